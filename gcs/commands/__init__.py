@@ -1,0 +1,1 @@
+"""One module per ``antijam`` command (see gcs/cli.py)."""

@@ -1,0 +1,1 @@
+"""The mathematics of antijam, pure and I/O-free: jamming model, geometry, features, the GCN."""

@@ -1,0 +1,1 @@
+"""The SITL stub: simulated vehicles behind jammer-degraded MAVLink links."""
