@@ -1,0 +1,79 @@
+"""The estimator's input and output, as plain values shared by every estimator.
+
+A ``Snapshot`` is what the swarm knows at one instant: each vehicle's position and
+velocity in the local frame, its measured disruption P and dP/dt. An ``Estimate`` is a
+list of jammers (most confident first), each with its uncertainty.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+@dataclass
+class Snapshot:
+    """One instant of the swarm. Arrays: positions/velocities (N, 2) m and m/s; p, dpdt (N,)."""
+
+    positions: NDArray[np.float64]
+    velocities: NDArray[np.float64]
+    p: NDArray[np.float64]
+    dpdt: NDArray[np.float64]
+    comm_range_m: float = 20.0
+    p_tau: float = 0.5
+    k: float = 1.0
+    # How each P was measured, for weighting: packets per window (None: unknown/exact).
+    window_packets: int | None = None
+    t: float = 0.0
+
+    @property
+    def n(self) -> int:
+        return int(self.positions.shape[0])
+
+    def adjacency(self) -> NDArray[np.float64]:
+        """Paper's A_ij: 1 where vehicles i != j are within comm range, else 0."""
+        d = np.linalg.norm(self.positions[:, None, :] - self.positions[None, :, :], axis=-1)
+        a = (d <= self.comm_range_m).astype(float)
+        np.fill_diagonal(a, 0.0)
+        return a
+
+
+@dataclass
+class JammerEstimate:
+    """One estimated jammer: position (m), strength A in (0, 1), danger radius (m), uncertainty."""
+
+    x: float
+    y: float
+    A: float
+    r_tau_m: float
+    cov_xy: NDArray[np.float64] = field(default_factory=lambda: np.eye(2) * 1e6)  # (2, 2) m^2
+    r_tau_std_m: float = 1e3
+
+    @property
+    def pos_std_m(self) -> float:
+        """Root of the larger eigenvalue of the position covariance (m)."""
+        return float(np.sqrt(np.max(np.linalg.eigvalsh(self.cov_xy))))
+
+    def to_dict(self) -> dict:
+        return {
+            "x": self.x,
+            "y": self.y,
+            "A": self.A,
+            "r_tau_m": self.r_tau_m,
+            "cov_xy": np.asarray(self.cov_xy).tolist(),
+            "pos_std_m": self.pos_std_m,
+            "r_tau_std_m": self.r_tau_std_m,
+        }
+
+
+@dataclass
+class Estimate:
+    """What an estimator believes: jammers most confident first; ``informative`` is False
+    when the measurements carried no information (no vehicle measured any loss)."""
+
+    jammers: list[JammerEstimate]
+    informative: bool = True
+
+    def to_dict(self) -> dict:
+        return {"jammers": [j.to_dict() for j in self.jammers], "informative": self.informative}
