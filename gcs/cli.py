@@ -23,6 +23,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "eval": ("gcs.commands.evaluate", "accuracy table of the estimators against baselines"),
     "bench": ("gcs.commands.bench", "performance table"),
     "plot": ("gcs.commands.plot", "figures from a run's .tlog or folder"),
+    "router": ("gcs.commands.router", "a zenoh router for multi-process deployments"),
 }
 
 
@@ -64,4 +65,7 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    # Run through the imported module, so commands and this entry share one CliError class.
+    from gcs.cli import main as _main
+
+    sys.exit(_main())
