@@ -43,3 +43,20 @@ def p_variance(p: ArrayLike, kind: str = "window", window_packets: int = 100, lo
     if kind == "lognormal":
         return (lognormal_sigma * p) ** 2
     return np.zeros_like(p)
+
+
+# The GCS and the training data both take dP/dt as the difference of two measurements
+# about this far apart (s): one measurement window is too noisy to differentiate.
+RATE_DT_S = 1.0
+
+
+def rate_from_history(p_now: ArrayLike, p_then: ArrayLike, dt_s: float) -> NDArray[np.float64]:
+    """dP/dt (1/s) from two measurements of P taken ``dt_s`` seconds apart (now - then).
+
+    This is the one definition of the measured rate: the GCS feeds the estimator what this
+    returns for each vehicle's newest P and its P from about ``RATE_DT_S`` ago, and the data
+    set draws both P values with independent noise, never the true derivative.
+    """
+    if not dt_s > 0:
+        raise ValueError("dt_s must be > 0")
+    return (np.asarray(p_now, dtype=float) - np.asarray(p_then, dtype=float)) / float(dt_s)
