@@ -1,0 +1,141 @@
+"""The GCN as an estimator: Snapshot(s) in, Estimate(s) out, with the shipped weights by default.
+
+``GcnEstimator.load()`` reads ``models/weights/gcn.pt`` (state dict and ``GcnConfig``)
+and ``models/weights/gcn.json`` (metadata: feature version, normalisation constants,
+training settings, calibration, the commit that trained them) and refuses weights
+made for other features with one line (``WeightsMismatch``).
+
+Three ways in: ``estimate(snapshot)``, ``estimate_batch(snapshots)`` (any sizes, padded)
+and ``estimate_arrays(...)`` (a batch of equal-N arrays, no Python per snapshot: the
+fast path, ~1,000 snapshots in one call).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from numpy.typing import NDArray
+
+from models import features as feat
+from models.features import FEATURE_VERSION, GraphBatch, build_features, from_snapshots
+from models.gcn import GcnConfig, JammerGcn, split
+from models.snapshot import Estimate, JammerEstimate, Snapshot
+
+WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
+WEIGHTS_FILE, META_FILE = "gcn.pt", "gcn.json"
+
+
+class WeightsMismatch(ValueError):
+    """Weights that do not fit this code (one line: which file, what differs)."""
+
+
+def normalisation() -> dict[str, float | int | list[str]]:
+    """The feature constants the weights were trained with (stored, and checked at load)."""
+    return {
+        "feature_version": FEATURE_VERSION, "length_scale_m": feat.LENGTH_SCALE_M,
+        "speed_scale_mps": feat.SPEED_SCALE_MPS, "lnp_scale": feat.LNP_SCALE, "p_floor_exact": feat.P_FLOOR_EXACT,
+        "dlnp_clip": feat.DLNP_CLIP, "dpdt_scale": feat.DPDT_SCALE, "gradient_ridge": feat.GRADIENT_RIDGE,
+        "node_features": list(feat.NODE_FEATURES), "global_features": list(feat.GLOBAL_FEATURES),
+    }
+
+
+@dataclass
+class BatchOutput:
+    """Estimates of B snapshots as arrays (world frame, calibrated)."""
+
+    xy: NDArray[np.float64]  # (B, 2) m
+    cov_xy: NDArray[np.float64]  # (B, 2, 2) m^2, calibrated (90% region: d^2 <= 4.605)
+    r_tau_m: NDArray[np.float64]  # (B,)
+    r_tau_std_m: NDArray[np.float64]  # (B,) calibrated, first-order from ln r_tau
+    A: NDArray[np.float64]  # (B,)
+    informative: NDArray[np.bool_]  # (B,) False where no vehicle measured any loss
+
+
+def save_weights(directory: Path, model: JammerGcn, meta: dict) -> None:
+    """Write ``gcn.pt`` and ``gcn.json`` (``meta`` plus the normalisation) into ``directory``."""
+    directory.mkdir(parents=True, exist_ok=True)
+    torch.save({"config": model.cfg.to_dict(), "state_dict": model.state_dict()}, directory / WEIGHTS_FILE)
+    full = {**meta, "normalisation": normalisation(), "model_config": model.cfg.to_dict()}
+    (directory / META_FILE).write_text(json.dumps(full, indent=2) + "\n", encoding="utf-8")
+
+
+def _check_meta(meta: dict, where: Path) -> None:
+    want = normalisation()
+    got = meta.get("normalisation", {})
+    if got.get("feature_version") != FEATURE_VERSION:
+        raise WeightsMismatch(
+            f"{where}: weights are for feature version {got.get('feature_version')!r}, "
+            f"this code builds version {FEATURE_VERSION}; retrain with 'antijam train'"
+        )
+    diff = [k for k in want if got.get(k) != want[k]]
+    if diff:
+        raise WeightsMismatch(f"{where}: normalisation differs from the code's in {', '.join(diff)}; retrain with 'antijam train'")
+
+
+class GcnEstimator:
+    """The trained GCN with its calibration; thread-compatible for inference (no state changes)."""
+
+    def __init__(self, model: JammerGcn, meta: dict) -> None:
+        self.model = model.eval()
+        self.meta = meta
+        cal = meta.get("calibration", {})
+        self.pos_cov_scale = float(cal.get("pos_cov_scale", 1.0))
+        self.r_var_scale = float(cal.get("r_var_scale", 1.0))
+
+    @classmethod
+    def load(cls, path: str | Path | None = None) -> "GcnEstimator":
+        """Weights from ``path`` (a folder with gcn.pt and gcn.json, or the .pt file); default: shipped."""
+        p = Path(path) if path is not None else WEIGHTS_DIR
+        folder = p if p.is_dir() else p.parent
+        weights = p if p.is_file() else folder / WEIGHTS_FILE
+        meta_path = folder / META_FILE
+        if not weights.is_file() or not meta_path.is_file():
+            raise WeightsMismatch(f"{folder}: needs {WEIGHTS_FILE} and {META_FILE}; run 'antijam train --out {folder}'")
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+        _check_meta(meta, meta_path)
+        blob = torch.load(weights, map_location="cpu", weights_only=True)
+        model = JammerGcn(GcnConfig(**blob["config"]))
+        model.load_state_dict(blob["state_dict"])
+        return cls(model, meta)
+
+    @torch.no_grad()
+    def _run(self, g: GraphBatch, p_tau: NDArray, k: NDArray, p_max: NDArray) -> BatchOutput:
+        raw = self.model(torch.from_numpy(g.nodes), torch.from_numpy(g.adjacency),
+                         torch.from_numpy(g.mask), torch.from_numpy(g.globals))
+        pred = split(raw)
+        xy, cov = g.frame.to_world(pred.mean.double().numpy(), pred.cov.double().numpy() * self.pos_cov_scale)
+        r = pred.r_tau_m.double().numpy()
+        r_std = r * np.sqrt(np.exp(pred.log_r_var.double().numpy()) * self.r_var_scale)
+        A = (p_tau / k) ** (1.0 / r)
+        return BatchOutput(xy=xy, cov_xy=cov, r_tau_m=r, r_tau_std_m=r_std, A=A, informative=p_max > 0)
+
+    def estimate_arrays(self, positions: NDArray, velocities: NDArray, p: NDArray, dpdt: NDArray,
+                        window_packets: NDArray | int | None = None, comm_range_m: float = 20.0,
+                        p_tau: float = 0.5, k: float = 1.0) -> BatchOutput:
+        """The fast path: B snapshots of N vehicles as arrays (B, N, 2) / (B, N) -> arrays."""
+        g = build_features(positions, velocities, p, dpdt, window_packets, comm_range_m)
+        return self._run(g, np.asarray(p_tau, dtype=float), np.asarray(k, dtype=float), np.asarray(p).max(axis=1))
+
+    def estimate_batch(self, snapshots: list[Snapshot]) -> list[Estimate]:
+        """One Estimate per snapshot; snapshots may have different N and settings."""
+        g = from_snapshots(snapshots)
+        p_tau = np.array([s.p_tau for s in snapshots], dtype=float)
+        k = np.array([s.k for s in snapshots], dtype=float)
+        p_max = np.array([float(np.max(s.p)) if s.n else 0.0 for s in snapshots])
+        out = self._run(g, p_tau, k, p_max)
+        return [_to_estimate(out, i) for i in range(len(snapshots))]
+
+    def estimate(self, snapshot: Snapshot) -> Estimate:
+        """The jammer estimate for one snapshot."""
+        return self.estimate_batch([snapshot])[0]
+
+
+def _to_estimate(out: BatchOutput, i: int) -> Estimate:
+    j = JammerEstimate(
+        x=float(out.xy[i, 0]), y=float(out.xy[i, 1]), A=float(out.A[i]), r_tau_m=float(out.r_tau_m[i]),
+        cov_xy=out.cov_xy[i].copy(), r_tau_std_m=float(out.r_tau_std_m[i]),
+    )
+    return Estimate(jammers=[j], informative=bool(out.informative[i]))
