@@ -1,0 +1,476 @@
+"""The ground-station side of the MAVLink mission protocol: one object per transfer.
+
+Rules for this module: a transfer (``MissionUpload``, ``MissionDownload``,
+``MissionClear``, ``MissionSetCurrent``) is a sans-IO state machine. ``start(now)``,
+``handle_message(msg, now)`` and ``handle_timer(now)`` return the messages to send;
+the caller calls ``handle_timer`` at ``next_timer()`` and drains events with
+``poll_events()``. Exactly one final event (``...Completed`` or ``...Failed``) ends a
+transfer, after which it ignores everything. A message that is not from the target,
+not addressed to us, of another mission type or not expected now is counted in
+``ignored`` and changes nothing; nothing here raises into the caller.
+"""
+from __future__ import annotations
+
+import math
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+from gcs.protocol.mission_server import REREQUEST_S
+from gcs.protocol.mission_types import (
+    DIALECT,
+    MAV_COMP_ID_ALL,
+    MAV_MISSION_ACCEPTED,
+    MAV_MISSION_INVALID_SEQUENCE,
+    MAV_MISSION_TYPE_MISSION,
+    MissionItem,
+    addressed_to,
+    mission_ack,
+    mission_type_of,
+    result_name,
+    src_of,
+)
+
+# mavlink.io mission protocol ("Timeouts and retries"): a GCS waits 1500 ms by default
+# for the next message of a transfer and retries about 5 times; 250 ms is the shortest
+# per-item timeout worth using on a fast link. from_link() stays inside this range.
+ITEM_TIMEOUT_MIN_S = 0.25
+ITEM_TIMEOUT_MAX_S = 1.5
+DEFAULT_RETRIES = 5
+MAX_RETRIES_CAP = 20  # our bound, so a dead link fails within seconds, not minutes
+# from_link() sizes retries so that all of them failing is this unlikely.
+TARGET_FAILURE_P = 1e-3
+
+
+@dataclass(frozen=True)
+class TransferTimeouts:
+    """How patient a transfer is.
+
+    ``item_timeout_s``: time (s) to wait for the vehicle's answer before resending.
+    ``max_retries``: resends in a row without progress before the transfer fails.
+    ``vehicle_rerequest_s``: time (s) the vehicle takes to re-request a lost item on
+    its own during an upload (ArduPilot: 1 s), so the GCS waits that much longer there.
+    ``max_duration_s``: hard limit (s) on the whole transfer.
+    """
+
+    item_timeout_s: float = ITEM_TIMEOUT_MAX_S
+    max_retries: int = DEFAULT_RETRIES
+    vehicle_rerequest_s: float = REREQUEST_S
+    max_duration_s: float = 120.0
+
+    @classmethod
+    def from_link(cls, rtt_s: float, loss: float) -> TransferTimeouts:
+        """Timeouts sized from a measured round-trip time (s) and one-way loss share.
+
+        The item timeout is three round trips plus 50 ms, inside the spec's range; the
+        retries make all of them failing less likely than ``TARGET_FAILURE_P``.
+        """
+        rtt = rtt_s if math.isfinite(rtt_s) and rtt_s >= 0 else ITEM_TIMEOUT_MAX_S
+        p = min(max(loss if math.isfinite(loss) else 1.0, 0.0), 1.0)
+        timeout = min(max(3.0 * rtt + 0.05, ITEM_TIMEOUT_MIN_S), ITEM_TIMEOUT_MAX_S)
+        round_trip_fails = 1.0 - (1.0 - p) ** 2
+        if round_trip_fails <= 0.0:
+            retries = DEFAULT_RETRIES
+        elif round_trip_fails >= 1.0:
+            retries = MAX_RETRIES_CAP
+        else:
+            needed = math.ceil(math.log(TARGET_FAILURE_P) / math.log(round_trip_fails)) - 1
+            retries = min(max(needed, DEFAULT_RETRIES), MAX_RETRIES_CAP)
+        return cls(item_timeout_s=timeout, max_retries=retries)
+
+
+# --- events
+
+
+@dataclass(frozen=True)
+class UploadCompleted:
+    """The vehicle acknowledged the whole mission with MAV_MISSION_ACCEPTED."""
+
+    retries: int
+    elapsed_s: float
+
+
+@dataclass(frozen=True)
+class UploadFailed:
+    """The upload ended without acceptance; ``result`` is the vehicle's MAV_MISSION_RESULT
+    when it refused, None when the link gave out."""
+
+    reason: str
+    result: int | None
+
+
+@dataclass(frozen=True)
+class DownloadCompleted:
+    """The vehicle's whole mission was read."""
+
+    items: tuple[MissionItem, ...]
+    retries: int = 0
+    elapsed_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class DownloadFailed:
+    """The download ended without the whole mission."""
+
+    reason: str
+    result: int | None
+
+
+@dataclass(frozen=True)
+class ClearCompleted:
+    """The vehicle acknowledged MISSION_CLEAR_ALL."""
+
+    retries: int
+
+
+@dataclass(frozen=True)
+class ClearFailed:
+    """The vehicle refused MISSION_CLEAR_ALL or never answered."""
+
+    reason: str
+    result: int | None
+
+
+@dataclass(frozen=True)
+class SetCurrentCompleted:
+    """The vehicle reported the requested item as current (MISSION_CURRENT)."""
+
+    seq: int
+    retries: int
+
+
+@dataclass(frozen=True)
+class SetCurrentFailed:
+    """The vehicle never reported the requested item as current."""
+
+    reason: str
+
+
+TransferEvent = (
+    UploadCompleted | UploadFailed | DownloadCompleted | DownloadFailed
+    | ClearCompleted | ClearFailed | SetCurrentCompleted | SetCurrentFailed
+)
+
+
+class _Transfer:
+    """What every GCS-side transfer shares: addressing, retry timer, events."""
+
+    def __init__(
+        self, target_system: int, target_component: int, own_system: int, own_component: int,
+        timeouts: TransferTimeouts, mission_type: int,
+    ) -> None:
+        self.target = (target_system, target_component)
+        self.own = (own_system, own_component)
+        self.timeouts = timeouts
+        self.mission_type = mission_type
+        self.retries = 0  # resends, silent waits and re-requests over the whole transfer
+        self.ignored = 0
+        self.ignored_reasons: Counter[str] = Counter()
+        self.done = False
+        self._misses = 0  # retries in a row without progress
+        self._started_at: float | None = None
+        self._deadline: float | None = None
+        self._events: list[TransferEvent] = []
+
+    # --- public entry points
+
+    def start(self, now: float) -> list[Any]:
+        """Begin the transfer; returns its first message(s)."""
+        if self._started_at is not None:
+            return []
+        self._started_at = now
+        self._progress(now)
+        return self._first_messages()
+
+    def next_timer(self) -> float | None:
+        """Absolute time at which ``handle_timer`` wants to be called, or None."""
+        if self.done or self._deadline is None or self._started_at is None:
+            return None
+        return min(self._deadline, self._started_at + self.timeouts.max_duration_s)
+
+    def handle_timer(self, now: float) -> list[Any]:
+        """Retry what is outstanding, or fail once retries are exhausted."""
+        due = self.next_timer()
+        if due is None or now < due:
+            return []
+        if self._started_at is not None and now >= self._started_at + self.timeouts.max_duration_s:
+            self._fail("transfer took longer than %.0f s" % self.timeouts.max_duration_s, None)
+            return []
+        if self._misses >= self.timeouts.max_retries:
+            self._fail(f"no answer from the vehicle after {self._misses} retries", None)
+            return []
+        self._misses += 1
+        self.retries += 1
+        self._deadline = now + self._wait_s()
+        return self._retry_messages()
+
+    def handle_message(self, msg: Any, now: float) -> list[Any]:
+        """Feed one decoded message from the link; returns the messages to send."""
+        if self.done or self._started_at is None:
+            return self._ignore("transfer not running") if self._is_mission_msg(msg) else []
+        if not self._is_mission_msg(msg):
+            return []
+        if not self._from_target(msg):
+            return self._ignore("not from the target or not addressed to us")
+        try:
+            return self._on_message(msg, now)
+        except (AttributeError, TypeError, ValueError, OverflowError):
+            return self._ignore("malformed message")
+
+    def poll_events(self) -> list[TransferEvent]:
+        """The events since the last call (at most one final event in all)."""
+        events, self._events = self._events, []
+        return events
+
+    # --- for subclasses
+
+    _MESSAGE_TYPES: frozenset[str] = frozenset()
+
+    def _first_messages(self) -> list[Any]:
+        raise NotImplementedError
+
+    def _retry_messages(self) -> list[Any]:
+        raise NotImplementedError
+
+    def _on_message(self, msg: Any, now: float) -> list[Any]:
+        raise NotImplementedError
+
+    def _wait_s(self) -> float:
+        return self.timeouts.item_timeout_s
+
+    def _progress(self, now: float) -> None:
+        """The vehicle moved the transfer on: restart the wait and the miss count."""
+        self._misses = 0
+        self._deadline = now + self._wait_s()
+
+    def _elapsed(self, now: float) -> float:
+        return now - (self._started_at if self._started_at is not None else now)
+
+    def _finish(self, event: TransferEvent) -> None:
+        self.done = True
+        self._events.append(event)
+
+    def _fail(self, reason: str, result: int | None) -> None:
+        raise NotImplementedError
+
+    def _ignore(self, reason: str) -> list[Any]:
+        self.ignored += 1
+        self.ignored_reasons[reason] += 1
+        return []
+
+    def _is_mission_msg(self, msg: Any) -> bool:
+        return msg.get_type() in self._MESSAGE_TYPES
+
+    def _from_target(self, msg: Any) -> bool:
+        sysid, compid = src_of(msg)
+        if sysid != self.target[0] or self.target[1] not in (compid, MAV_COMP_ID_ALL):
+            return False
+        if msg.get_type() == "MISSION_CURRENT":  # broadcast, carries no target
+            return True
+        return addressed_to(msg, *self.own) and mission_type_of(msg) == self.mission_type
+
+    def _ack(self, result: int) -> Any:
+        return mission_ack(self.target, result, self.mission_type)
+
+
+def _check_items(items: Sequence[MissionItem], mission_type: int) -> tuple[MissionItem, ...]:
+    out = tuple(items)
+    for i, it in enumerate(out):
+        if it.seq != i:
+            raise ValueError(f"mission item {i} has seq {it.seq}; number items 0, 1, ...")
+        if it.mission_type != mission_type:
+            raise ValueError(f"mission item {i} has mission_type {it.mission_type}, not {mission_type}")
+    return out
+
+
+class MissionUpload(_Transfer):
+    """Upload ``items`` to one vehicle (MISSION_COUNT, then answer its requests).
+
+    Each MISSION_REQUEST(_INT) is answered once with the item it names; items are never
+    pushed unasked. MISSION_COUNT is resent when the vehicle stays silent; during the
+    items the vehicle itself re-requests, so the wait there is longer by
+    ``vehicle_rerequest_s``. Success is only MAV_MISSION_ACCEPTED from the target,
+    for this mission type, after every item has been sent.
+    """
+
+    _MESSAGE_TYPES = frozenset({"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"})
+
+    def __init__(
+        self, target_system: int, target_component: int, items: Sequence[MissionItem],
+        own_system: int = 255, own_component: int = 190,
+        timeouts: TransferTimeouts = TransferTimeouts(), mission_type: int = MAV_MISSION_TYPE_MISSION,
+    ) -> None:
+        super().__init__(target_system, target_component, own_system, own_component, timeouts, mission_type)
+        self.items = _check_items(items, mission_type)
+        self.sent: set[int] = set()  # seqs sent at least once
+        self.last_result: int | None = None
+
+    @property
+    def _all_sent(self) -> bool:
+        return len(self.sent) == len(self.items)
+
+    def _count_msg(self) -> Any:
+        return DIALECT.MAVLink_mission_count_message(*self.target, len(self.items), self.mission_type)
+
+    def _first_messages(self) -> list[Any]:
+        return [self._count_msg()]
+
+    def _wait_s(self) -> float:
+        if self.sent and not self._all_sent:
+            return self.timeouts.item_timeout_s + self.timeouts.vehicle_rerequest_s
+        return self.timeouts.item_timeout_s
+
+    def _retry_messages(self) -> list[Any]:
+        if self.sent and not self._all_sent:
+            return []  # the vehicle drives the items: wait for its re-request
+        # Nothing asked yet, or the last item / final ACK was lost: start over. Only
+        # items sent after this COUNT count towards the vehicle's next ACCEPTED.
+        self.sent.clear()
+        return [self._count_msg()]
+
+    def _on_message(self, msg: Any, now: float) -> list[Any]:
+        if msg.get_type() == "MISSION_ACK":
+            return self._on_ack(int(msg.type), now)
+        seq = int(msg.seq)
+        if not 0 <= seq < len(self.items):
+            return self._ignore("request for an item we do not have")
+        if seq in self.sent:
+            self.retries += 1  # the vehicle re-requested: the item or its ACK was lost
+        self.sent.add(seq)
+        self._progress(now)
+        return [self.items[seq].to_msg(*self.target)]
+
+    def _on_ack(self, result: int, now: float) -> list[Any]:
+        self.last_result = result
+        if result == MAV_MISSION_ACCEPTED:
+            if not self._all_sent:
+                return self._ignore("ACCEPTED before every item was sent")
+            self._finish(UploadCompleted(retries=self.retries, elapsed_s=self._elapsed(now)))
+            return []
+        if result == MAV_MISSION_INVALID_SEQUENCE:
+            self._progress(now)  # recoverable: the vehicle will ask for the right item
+            return []
+        self._fail(f"vehicle refused the mission: {result_name(result)}", result)
+        return []
+
+    def _fail(self, reason: str, result: int | None) -> None:
+        self._finish(UploadFailed(reason=reason, result=result))
+
+
+class MissionDownload(_Transfer):
+    """Read one vehicle's mission (REQUEST_LIST, COUNT, REQUEST_INT each, final ACK)."""
+
+    _MESSAGE_TYPES = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"})
+
+    def __init__(
+        self, target_system: int, target_component: int, own_system: int = 255,
+        own_component: int = 190, timeouts: TransferTimeouts = TransferTimeouts(),
+        mission_type: int = MAV_MISSION_TYPE_MISSION,
+    ) -> None:
+        super().__init__(target_system, target_component, own_system, own_component, timeouts, mission_type)
+        self.count: int | None = None
+        self.received: list[MissionItem] = []
+
+    def _first_messages(self) -> list[Any]:
+        return [DIALECT.MAVLink_mission_request_list_message(*self.target, self.mission_type)]
+
+    def _request_next(self) -> Any:
+        return DIALECT.MAVLink_mission_request_int_message(*self.target, len(self.received), self.mission_type)
+
+    def _retry_messages(self) -> list[Any]:
+        return self._first_messages() if self.count is None else [self._request_next()]
+
+    def _on_message(self, msg: Any, now: float) -> list[Any]:
+        kind = msg.get_type()
+        if kind == "MISSION_ACK":
+            return self._on_ack(int(msg.type))
+        if kind == "MISSION_COUNT":
+            return self._on_count(int(msg.count), now)
+        return self._on_item(msg, now)
+
+    def _on_count(self, count: int, now: float) -> list[Any]:
+        if self.count is not None:
+            return self._ignore("repeated MISSION_COUNT")
+        self.count = count
+        self._progress(now)
+        return self._next_or_finish(now)
+
+    def _on_item(self, msg: Any, now: float) -> list[Any]:
+        if self.count is None or int(msg.seq) != len(self.received):
+            return self._ignore("item not the one requested")
+        self.received.append(MissionItem.from_msg(msg))
+        self._progress(now)
+        return self._next_or_finish(now)
+
+    def _next_or_finish(self, now: float) -> list[Any]:
+        if len(self.received) < (self.count or 0):
+            return [self._request_next()]
+        self._finish(DownloadCompleted(tuple(self.received), self.retries, self._elapsed(now)))
+        return [self._ack(MAV_MISSION_ACCEPTED)]
+
+    def _on_ack(self, result: int) -> list[Any]:
+        if result == MAV_MISSION_ACCEPTED:
+            return self._ignore("ACCEPTED during a download")
+        self._fail(f"vehicle refused the download: {result_name(result)}", result)
+        return []
+
+    def _fail(self, reason: str, result: int | None) -> None:
+        self._finish(DownloadFailed(reason=reason, result=result))
+
+
+class MissionClear(_Transfer):
+    """Clear one vehicle's mission (MISSION_CLEAR_ALL, expect MISSION_ACK)."""
+
+    _MESSAGE_TYPES = frozenset({"MISSION_ACK"})
+
+    def __init__(
+        self, target_system: int, target_component: int, own_system: int = 255,
+        own_component: int = 190, timeouts: TransferTimeouts = TransferTimeouts(),
+        mission_type: int = MAV_MISSION_TYPE_MISSION,
+    ) -> None:
+        super().__init__(target_system, target_component, own_system, own_component, timeouts, mission_type)
+
+    def _first_messages(self) -> list[Any]:
+        return [DIALECT.MAVLink_mission_clear_all_message(*self.target, self.mission_type)]
+
+    def _retry_messages(self) -> list[Any]:
+        return self._first_messages()
+
+    def _on_message(self, msg: Any, now: float) -> list[Any]:
+        result = int(msg.type)
+        if result == MAV_MISSION_ACCEPTED:
+            self._finish(ClearCompleted(retries=self.retries))
+        else:
+            self._fail(f"vehicle refused to clear: {result_name(result)}", result)
+        return []
+
+    def _fail(self, reason: str, result: int | None) -> None:
+        self._finish(ClearFailed(reason=reason, result=result))
+
+
+class MissionSetCurrent(_Transfer):
+    """Make item ``seq`` current (MISSION_SET_CURRENT, expect MISSION_CURRENT == seq)."""
+
+    _MESSAGE_TYPES = frozenset({"MISSION_CURRENT"})
+
+    def __init__(
+        self, target_system: int, target_component: int, seq: int, own_system: int = 255,
+        own_component: int = 190, timeouts: TransferTimeouts = TransferTimeouts(),
+    ) -> None:
+        super().__init__(target_system, target_component, own_system, own_component, timeouts, MAV_MISSION_TYPE_MISSION)
+        self.seq = seq
+
+    def _first_messages(self) -> list[Any]:
+        return [DIALECT.MAVLink_mission_set_current_message(*self.target, self.seq)]
+
+    def _retry_messages(self) -> list[Any]:
+        return self._first_messages()
+
+    def _on_message(self, msg: Any, now: float) -> list[Any]:
+        if int(msg.seq) != self.seq:
+            return self._ignore("MISSION_CURRENT for another item")
+        self._finish(SetCurrentCompleted(seq=self.seq, retries=self.retries))
+        return []
+
+    def _fail(self, reason: str, result: int | None) -> None:
+        self._finish(SetCurrentFailed(reason=reason))
