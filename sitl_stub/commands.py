@@ -1,0 +1,153 @@
+"""MAVLink commands (COMMAND_LONG and COMMAND_INT) as ArduCopter answers them.
+
+Each handler takes the vehicle, the normalised ``Command`` and the simulated time and
+returns a MAV_RESULT plus any messages the command asks for (a requested message goes
+out right after its COMMAND_ACK). Unknown commands get MAV_RESULT_UNSUPPORTED.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+from gcs.protocol.mission_types import DIALECT as M
+from sitl_stub import telemetry
+
+if TYPE_CHECKING:
+    from sitl_stub.vehicle import Vehicle
+
+FORCE_MAGIC = 21196  # MAV_CMD_COMPONENT_ARM_DISARM param2: force (common.xml)
+ACCEPTED, FAILED, DENIED = M.MAV_RESULT_ACCEPTED, M.MAV_RESULT_FAILED, M.MAV_RESULT_DENIED
+UNSUPPORTED, REJECTED = M.MAV_RESULT_UNSUPPORTED, M.MAV_RESULT_TEMPORARILY_REJECTED
+
+
+@dataclass(frozen=True)
+class Command:
+    """A command from COMMAND_LONG or COMMAND_INT; for COMMAND_INT ``p5``/``p6`` are degrees."""
+
+    command: int
+    params: tuple[float, float, float, float, float, float, float]
+    frame: int = M.MAV_FRAME_GLOBAL_RELATIVE_ALT
+    is_int: bool = False
+
+    @classmethod
+    def from_msg(cls, msg: Any) -> Command:
+        """From a decoded COMMAND_LONG or COMMAND_INT."""
+        if msg.get_type() == "COMMAND_INT":
+            p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x / 1e7, msg.y / 1e7, msg.z)
+            return cls(int(msg.command), tuple(float(v) for v in p), int(msg.frame), True)  # type: ignore[arg-type]
+        p = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        return cls(int(msg.command), tuple(float(v) for v in p))  # type: ignore[arg-type]
+
+
+Result = tuple[int, list[Any]]
+
+
+def _flag(x: float) -> bool:
+    return math.isfinite(x) and round(x) == 1
+
+
+def arm_disarm(v: Vehicle, c: Command, now: float) -> Result:
+    force = math.isfinite(c.params[1]) and round(c.params[1]) == FORCE_MAGIC
+    if _flag(c.params[0]):
+        return (ACCEPTED if v.ap.arm(now) else FAILED), []
+    return (ACCEPTED if v.ap.disarm(force) else FAILED), []
+
+
+def takeoff(v: Vehicle, c: Command, now: float) -> Result:
+    return (ACCEPTED if v.ap.takeoff(c.params[6]) else FAILED), []
+
+
+def do_set_mode(v: Vehicle, c: Command, now: float) -> Result:
+    if not int(c.params[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+        return UNSUPPORTED, []
+    return (ACCEPTED if v.ap.set_mode(int(c.params[1]), now) else FAILED), []
+
+
+def mission_start(v: Vehicle, c: Command, now: float) -> Result:
+    first = int(c.params[0]) if math.isfinite(c.params[0]) and c.params[0] > 0 else None
+    return (ACCEPTED if v.ap.start_mission(now, first) else FAILED), []
+
+
+def rtl(v: Vehicle, c: Command, now: float) -> Result:
+    return (ACCEPTED if v.ap.set_mode(6, now) else FAILED), []
+
+
+def land(v: Vehicle, c: Command, now: float) -> Result:
+    return (ACCEPTED if v.ap.set_mode(9, now) else FAILED), []
+
+
+def reposition(v: Vehicle, c: Command, now: float) -> Result:
+    lat, lon, alt = c.params[4], c.params[5], c.params[6]
+    return (ACCEPTED if v.ap.reposition(lat, lon, alt, now) else FAILED), []
+
+
+def change_speed(v: Vehicle, c: Command, now: float) -> Result:
+    return (ACCEPTED if v.ap.change_speed(c.params[1]) else FAILED), []
+
+
+def set_mission_current(v: Vehicle, c: Command, now: float) -> Result:
+    seq = int(c.params[0]) if math.isfinite(c.params[0]) else -1
+    if not v.ap.set_current(seq, now):
+        return FAILED, []
+    v.mission.current_seq = seq
+    return ACCEPTED, []
+
+
+def set_message_interval(v: Vehicle, c: Command, now: float) -> Result:
+    ok = v.streams.set_interval(v.i, int(c.params[0]), c.params[1], now)
+    return (ACCEPTED if ok else UNSUPPORTED), []
+
+
+def get_message_interval(v: Vehicle, c: Command, now: float) -> Result:
+    msg_id = int(c.params[0])
+    iv = v.streams.interval_us(v.i, msg_id)
+    return ACCEPTED, [M.MAVLink_message_interval_message(msg_id, 0 if iv is None else iv)]
+
+
+def request_message(v: Vehicle, c: Command, now: float) -> Result:
+    build = telemetry.on_request(int(c.params[0]))
+    if build is None:
+        return UNSUPPORTED, []
+    return ACCEPTED, [build(v, now)]
+
+
+def _requesting(msg_id: int) -> Callable[[Vehicle, Command, float], Result]:
+    def handler(v: Vehicle, c: Command, now: float) -> Result:
+        return ACCEPTED, [telemetry.on_request(msg_id)(v, now)]
+
+    return handler
+
+
+HANDLERS: dict[int, Callable[[Vehicle, Command, float], Result]] = {
+    M.MAV_CMD_COMPONENT_ARM_DISARM: arm_disarm,
+    M.MAV_CMD_NAV_TAKEOFF: takeoff,
+    M.MAV_CMD_DO_SET_MODE: do_set_mode,
+    M.MAV_CMD_MISSION_START: mission_start,
+    M.MAV_CMD_NAV_RETURN_TO_LAUNCH: rtl,
+    M.MAV_CMD_NAV_LAND: land,
+    M.MAV_CMD_DO_REPOSITION: reposition,
+    M.MAV_CMD_DO_CHANGE_SPEED: change_speed,
+    M.MAV_CMD_DO_SET_MISSION_CURRENT: set_mission_current,
+    M.MAV_CMD_SET_MESSAGE_INTERVAL: set_message_interval,
+    M.MAV_CMD_GET_MESSAGE_INTERVAL: get_message_interval,
+    M.MAV_CMD_REQUEST_MESSAGE: request_message,
+    M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: _requesting(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION),
+    M.MAV_CMD_REQUEST_PROTOCOL_VERSION: _requesting(300),
+    M.MAV_CMD_GET_HOME_POSITION: _requesting(M.MAVLINK_MSG_ID_HOME_POSITION),
+}
+
+
+def execute(v: Vehicle, msg: Any, now: float) -> list[Any]:
+    """Run a COMMAND_LONG / COMMAND_INT; returns the COMMAND_ACK and any requested messages."""
+    c = Command.from_msg(msg)
+    handler = HANDLERS.get(c.command)
+    if handler is None:
+        result, extra = UNSUPPORTED, []
+    elif v.world.jammed[v.i]:
+        result, extra = FAILED, []
+    else:
+        result, extra = handler(v, c, now)
+    ack = M.MAVLink_command_ack_message(c.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
+    return [ack, *extra]

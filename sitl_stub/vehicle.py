@@ -1,0 +1,172 @@
+"""One simulated vehicle's MAVLink side: decode, dispatch, answer (sans socket).
+
+The vehicle takes decoded messages with the simulated time ``now`` (flight logic,
+telemetry) and the wall time ``wall`` (mission protocol timeouts: the network does
+not speed up, DESIGN "Time") and returns the messages to send. Bytes in and out go
+through ``parse`` and ``encode``; the server moves them over UDP and the jammed link.
+"""
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from gcs.protocol.mission_server import CurrentSet, MissionCleared, MissionServer, MissionUploaded
+from gcs.protocol.mission_types import DIALECT as M
+from models.geo import Home
+from sitl_stub import commands
+from sitl_stub.autopilot import GUIDED, Autopilot
+from sitl_stub.link import JammedLink
+from sitl_stub.telemetry import StreamTable
+from sitl_stub.world import World
+
+COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1
+# SET_POSITION_TARGET_*: type_mask bits that ignore x, y, z (common.xml POSITION_TARGET_TYPEMASK)
+_IGNORE_POSITION = 0b111
+# A few ArduCopter parameters, so ground stations that fetch parameters get an answer.
+PARAMS: tuple[tuple[str, float], ...] = (
+    ("FORMAT_VERSION", 120.0), ("SYSID_THISMAV", 0.0), ("WPNAV_SPEED", 500.0), ("WPNAV_RADIUS", 200.0),
+    ("WPNAV_ACCEL", 250.0), ("RTL_ALT", 1500.0), ("PILOT_SPEED_UP", 250.0), ("LAND_SPEED", 150.0),
+)
+
+
+class Vehicle:
+    """System ``sysid`` (= index + 1): autopilot, mission server, radio and MAVLink codec."""
+
+    def __init__(self, index: int, world: World, home: Home, streams: StreamTable, link: JammedLink,
+                 flight_alt_m: float) -> None:
+        self.i = index
+        self.sysid = index + 1
+        self.world = world
+        self.home = home
+        self.streams = streams
+        self.link = link
+        self.ap = Autopilot(world, index, home, flight_alt_m)
+        self.mission = MissionServer(self.sysid, COMPONENT_ID)
+        self.peer: tuple[str, int] | None = None  # where the last valid frame came from
+        self.last_yaw = 0.0
+        self.rx_invalid = 0  # datagrams with no valid MAVLink frame
+        self._tx = M.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPONENT_ID)
+        self._rx = M.MAVLink(None)
+        self._rx.robust_parsing = True
+        self._handlers = {
+            "COMMAND_LONG": self._on_command, "COMMAND_INT": self._on_command, "SET_MODE": self._on_set_mode,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._on_position_target, "TIMESYNC": self._on_timesync,
+            "PARAM_REQUEST_LIST": self._on_param_list, "PARAM_REQUEST_READ": self._on_param_read,
+            "PARAM_SET": self._on_param_set,
+        }
+        self.params = dict(PARAMS)
+        self.params["SYSID_THISMAV"] = float(self.sysid)
+
+    @property
+    def flight_s(self) -> float:
+        """Seconds flown so far (drains the battery)."""
+        return float(self.world.flight_s[self.i])
+
+    # --- bytes ------------------------------------------------------------------------
+    def parse(self, datagram: bytes) -> list[Any]:
+        """The valid MAVLink frames in one datagram (garbage and bad CRCs are dropped)."""
+        rx = self._rx
+        rx.buf, rx.buf_index, rx.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2  # one datagram, one parse
+        try:
+            msgs = rx.parse_buffer(datagram) or []
+        except Exception:  # a daemon keeps running whatever arrives
+            msgs = []
+        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+        if not good:
+            self.rx_invalid += 1
+        return good
+
+    def encode(self, msg: Any) -> bytes:
+        """Pack ``msg`` as a MAVLink 2 frame from this vehicle (advances the sequence number)."""
+        buf = msg.pack(self._tx)
+        self.skip_seq()
+        return buf
+
+    def skip_seq(self) -> None:
+        """Advance the sequence number for a frame the radio lost (the GCS sees the gap)."""
+        self._tx.seq = (self._tx.seq + 1) % 256
+
+    # --- messages ---------------------------------------------------------------------
+    def handle(self, msg: Any, now: float, wall: float) -> list[Any]:
+        """Answer one decoded message; ``now`` simulated s, ``wall`` wall-clock s."""
+        handler = self._handlers.get(msg.get_type())
+        if handler is not None:
+            out = handler(msg, now) if self._for_me(msg) else []
+        else:
+            out = [m for m in self.mission.handle_message(msg, wall) if m.get_type() != "MISSION_CURRENT"]
+            self._mission_events(now)
+        return out + self.drain()
+
+    def mission_timer(self, wall: float) -> list[Any]:
+        """Run the mission protocol's timer (re-requests, cancel)."""
+        out = self.mission.handle_timer(wall)
+        self.mission.poll_events()
+        return out
+
+    def drain(self) -> list[Any]:
+        """Messages the autopilot queued (MISSION_CURRENT, MISSION_ITEM_REACHED, STATUSTEXT)."""
+        out, self.ap.outbox = self.ap.outbox, []
+        self.mission.current_seq = min(self.ap.seq, max(len(self.mission.items) - 1, 0))
+        return out
+
+    def _for_me(self, msg: Any) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.sysid) and tc in (0, COMPONENT_ID)
+
+    def _mission_events(self, now: float) -> None:
+        for ev in self.mission.poll_events():
+            if isinstance(ev, MissionUploaded):
+                self.ap.load_mission(ev.items, now)
+            elif isinstance(ev, MissionCleared):
+                self.ap.clear_mission()
+            elif isinstance(ev, CurrentSet):
+                self.ap.set_current(ev.seq, now)
+
+    def _on_command(self, msg: Any, now: float) -> list[Any]:
+        return commands.execute(self, msg, now)
+
+    def _on_set_mode(self, msg: Any, now: float) -> list[Any]:
+        ok = bool(msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and self.ap.set_mode(int(msg.custom_mode), now)
+        result = M.MAV_RESULT_ACCEPTED if ok else M.MAV_RESULT_FAILED
+        # ArduPilot acknowledges SET_MODE with a COMMAND_ACK whose command is the message id (11)
+        return [M.MAVLink_command_ack_message(M.MAVLINK_MSG_ID_SET_MODE, result, 0, 0,
+                                              msg.get_srcSystem(), msg.get_srcComponent())]
+
+    def _on_position_target(self, msg: Any, now: float) -> list[Any]:
+        if self.ap.mode == GUIDED and (msg.type_mask & _IGNORE_POSITION) != _IGNORE_POSITION:
+            self.ap.reposition(msg.lat_int / 1e7, msg.lon_int / 1e7, float(msg.alt), now)
+        return []
+
+    def _on_timesync(self, msg: Any, now: float) -> list[Any]:
+        if msg.tc1 != 0:
+            return []
+        return [M.MAVLink_timesync_message(int(now * 1e9), msg.ts1)]
+
+    # --- parameters (read-mostly) -----------------------------------------------------
+    def _param_msg(self, name: str) -> Any:
+        names = list(self.params)
+        return M.MAVLink_param_value_message(name.encode(), self.params[name], M.MAV_PARAM_TYPE_REAL32,
+                                             len(names), names.index(name))
+
+    def _on_param_list(self, msg: Any, now: float) -> list[Any]:
+        return [self._param_msg(n) for n in self.params]
+
+    def _on_param_read(self, msg: Any, now: float) -> list[Any]:
+        names = list(self.params)
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        if name.rstrip("\x00") in self.params:
+            return [self._param_msg(name.rstrip("\x00"))]
+        if 0 <= msg.param_index < len(names):
+            return [self._param_msg(names[msg.param_index])]
+        return []
+
+    def _on_param_set(self, msg: Any, now: float) -> list[Any]:
+        name = msg.param_id if isinstance(msg.param_id, str) else msg.param_id.decode(errors="replace")
+        name = name.rstrip("\x00")
+        if name not in self.params or not math.isfinite(msg.param_value) or name == "SYSID_THISMAV":
+            return [self._param_msg(name)] if name in self.params else []
+        self.params[name] = float(msg.param_value)
+        if name == "WPNAV_SPEED":
+            self.ap.change_speed(self.params[name] / 100.0)
+        return [self._param_msg(name)]
