@@ -15,6 +15,7 @@ of that (router, TLS, other endpoints).
 from __future__ import annotations
 
 import json
+import re
 import sys
 import threading
 import time
@@ -79,6 +80,12 @@ class Keys:
         return f"{self.root}/alive/vehicle/{sysid}"
 
 
+def _one_line(e: Exception) -> str:
+    """zenoh's message without its Rust source location, on one line."""
+    text = re.sub(r" at /\S+:\d+\.?", "", str(e))
+    return " ".join(text.split())
+
+
 def check_swarm(swarm: str) -> str:
     """A swarm name must be one zenoh key chunk: no ``/``, ``*``, ``$``, ``?``, ``#``, not empty."""
     if not swarm or any(c in swarm for c in "/*$?#") or swarm != swarm.strip():
@@ -98,7 +105,7 @@ def session_config(
         try:
             return zenoh.Config.from_file(str(config_path))
         except zenoh.ZError as e:
-            raise FanoutError(f"{config_path}: not a usable zenoh config: {str(e).split(' at ')[0]}") from None
+            raise FanoutError(f"{config_path}: not a usable zenoh config: {_one_line(e)}") from None
     conf = zenoh.Config()
     try:
         conf.insert_json5("mode", json.dumps(mode))
@@ -108,7 +115,7 @@ def session_config(
         conf.insert_json5("connect/retry", _RETRY)
         conf.insert_json5("connect/exit_on_failure", "false")
     except zenoh.ZError as e:
-        raise FanoutError(f"zenoh endpoint {listen or connect!r}: {str(e).split(' at ')[0]}") from None
+        raise FanoutError(f"zenoh endpoint {listen or connect!r}: {_one_line(e)}") from None
     return conf
 
 
@@ -117,7 +124,7 @@ def open_session(conf: zenoh.Config, what: str) -> zenoh.Session:
     try:
         return zenoh.open(conf)
     except zenoh.ZError as e:
-        raise FanoutError(f"cannot open zenoh session ({what}): {str(e).split(' at ')[0]}") from None
+        raise FanoutError(f"cannot open zenoh session ({what}): {_one_line(e)}") from None
 
 
 @dataclass
