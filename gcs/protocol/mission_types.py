@@ -186,13 +186,15 @@ def _wpl_line(lineno: int, line: str) -> MissionItem:
 def load_wpl(text: str) -> list[MissionItem]:
     """Parse QGC WPL 110 text (tab or space separated) into mission items.
 
-    Raises ``WplError`` naming the line for anything malformed; blank lines are skipped.
+    Raises ``WplError`` naming the line for anything malformed; blank lines and
+    ``#`` comment lines are skipped.
     """
     lines = text.splitlines()
     if not lines or not lines[0].strip().startswith(WPL_HEADER):
         raise WplError(f"line 1: expected header {WPL_HEADER!r}")
     items = [
-        _wpl_line(n, ln) for n, ln in enumerate(lines[1:], start=2) if ln.strip()
+        _wpl_line(n, ln) for n, ln in enumerate(lines[1:], start=2)
+        if ln.strip() and not ln.lstrip().startswith("#")  # MAVProxy writes # comments
     ]
     for i, it in enumerate(items):
         if it.seq != i:

@@ -1,0 +1,179 @@
+"""Property tests: both mission sides fed random, stale, duplicate and out-of-order input.
+
+Whatever arrives, nothing raises, and the vehicle's accepted mission is always either
+the one it had or a complete new upload; the GCS never reports an upload accepted that
+the vehicle did not accept in full.
+"""
+from __future__ import annotations
+
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+from gcs.protocol.mission import (
+    DIALECT,
+    MissionItem,
+    MissionServer,
+    MissionUpload,
+    MissionUploaded,
+    TransferTimeouts,
+    UploadCompleted,
+    waypoint,
+)
+from tests.protocol.helpers import GCS_IDS, Pair, stamp
+
+m = DIALECT
+SETTINGS = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SENDERS = [GCS_IDS, GCS_IDS, GCS_IDS, (250, 1), (1, 1)]
+TARGETS = [(1, 1), (1, 1), (1, 0), (2, 1)]
+
+
+def marked_item(seq: int, sender: tuple[int, int]) -> MissionItem:
+    """An item whose param3 says who sent it and alt says its seq, to check the result."""
+    wp = waypoint(seq, 36.0 + seq * 1e-4, 127.0, float(seq))
+    return MissionItem(**{**wp.__dict__, "param3": float(sender[0])})
+
+
+ops = st.one_of(
+    st.tuples(st.just("count"), st.sampled_from(SENDERS), st.sampled_from(TARGETS), st.integers(0, 4), st.sampled_from([0, 0, 1])),
+    st.tuples(st.just("item"), st.sampled_from(SENDERS), st.sampled_from(TARGETS), st.integers(0, 5), st.sampled_from([0, 0, 2])),
+    st.tuples(st.just("legacy"), st.sampled_from(SENDERS), st.sampled_from(TARGETS), st.integers(0, 5), st.just(0)),
+    st.tuples(st.just("ack"), st.sampled_from(SENDERS), st.sampled_from(TARGETS), st.integers(0, 16), st.just(0)),
+    st.tuples(st.just("clear"), st.sampled_from(SENDERS), st.sampled_from(TARGETS), st.just(0), st.sampled_from([0, 255, 1])),
+    st.tuples(st.just("list"), st.sampled_from(SENDERS), st.sampled_from(TARGETS), st.just(0), st.sampled_from([0, 1, 2, 7])),
+    st.tuples(st.just("request"), st.sampled_from(SENDERS), st.sampled_from(TARGETS), st.integers(-1, 6), st.just(0)),
+    st.tuples(st.just("current"), st.sampled_from(SENDERS), st.sampled_from(TARGETS), st.integers(0, 6), st.just(0)),
+    st.tuples(st.just("wait"), st.just(GCS_IDS), st.just((1, 1)), st.integers(0, 9000), st.just(0)),
+    # The next item in order for that sender, so that uploads get somewhere.
+    st.tuples(st.just("next"), st.sampled_from(SENDERS), st.just((1, 1)), st.just(0), st.just(0)),
+)
+# Weight the moves that make an upload progress, so scripts reach the interesting states.
+ops = st.one_of(ops, ops.filter(lambda op: op[0] in ("count", "next", "wait")))
+
+
+def build(op: tuple) -> object | None:
+    kind, sender, (ts, tc), n, mtype = op
+    if kind == "count":
+        return m.MAVLink_mission_count_message(ts, tc, n, mtype)
+    if kind == "item":
+        it = marked_item(n, sender)
+        return MissionItem(**{**it.__dict__, "mission_type": mtype}).to_msg(ts, tc)
+    if kind == "legacy":
+        return marked_item(n, sender).to_legacy_msg(ts, tc)
+    if kind == "ack":
+        return m.MAVLink_mission_ack_message(ts, tc, n, mtype)
+    if kind == "clear":
+        return m.MAVLink_mission_clear_all_message(ts, tc, mtype)
+    if kind == "list":
+        return m.MAVLink_mission_request_list_message(ts, tc, mtype)
+    if kind == "request":
+        return m.MAVLink_mission_request_int_message(ts, tc, max(n, 0), 0)
+    if kind == "current":
+        return m.MAVLink_mission_set_current_message(ts, tc, n)
+    return None
+
+
+def is_complete_upload(items: tuple[MissionItem, ...]) -> bool:
+    """Contiguous seqs from one sender (the alt and param3 markers agree)."""
+    senders = {it.param3 for it in items}
+    return [it.seq for it in items] == list(range(len(items))) and len(senders) <= 1 and all(
+        it.z == float(it.seq) for it in items
+    )
+
+
+@SETTINGS
+@given(st.lists(ops, max_size=40))
+@example([("count", GCS_IDS, (1, 1), 3, 0), ("next", GCS_IDS, (1, 1), 0, 0), ("wait", GCS_IDS, (1, 1), 9000, 0)])
+@example([("count", GCS_IDS, (1, 1), 2, 0), ("next", GCS_IDS, (1, 1), 0, 0), ("ack", GCS_IDS, (1, 1), 15, 0)])
+def test_server_mission_is_old_or_complete_new(script: list[tuple]) -> None:
+    server = MissionServer(1, 1)
+    old = tuple(marked_item(i, (9, 9)) for i in range(2))
+    server.items = old
+    now, seen = 0.0, {old, ()}
+    next_seq: dict[tuple[int, int], int] = {}
+    for op in script:
+        if op[0] == "count":
+            next_seq[op[1]] = 0
+        if op[0] == "next":
+            seq = next_seq.get(op[1], 0)
+            next_seq[op[1]] = seq + 1
+            op = ("item", op[1], op[2], seq, 0)
+        if op[0] == "wait":
+            now += op[3] / 1000.0
+            if (t := server.next_timer()) is not None and t <= now:
+                server.handle_timer(now)
+        else:
+            msg = stamp(build(op), *op[1])
+            for out in server.handle_message(msg, now):
+                # Replies go back to the sender (MISSION_CURRENT is a broadcast).
+                assert getattr(out, "target_system", op[1][0]) == op[1][0]
+        for ev in server.poll_events():
+            if isinstance(ev, MissionUploaded):
+                assert ev.items == server.items and is_complete_upload(ev.items)
+                seen.add(ev.items)
+        assert server.items in seen or server.items == ()
+        assert 0 <= server.current_seq < max(1, len(server.items))
+
+
+vehicle_ops = st.one_of(
+    st.tuples(st.just("request"), st.sampled_from([(1, 1), (1, 1), (2, 1)]), st.integers(-1, 4), st.sampled_from([0, 0, 1])),
+    st.tuples(st.just("legacy_request"), st.just((1, 1)), st.integers(0, 4), st.just(0)),
+    st.tuples(st.just("ack"), st.sampled_from([(1, 1), (1, 1), (2, 1)]), st.sampled_from([0, 0, 0, 13, 14, 15, 1, 4]), st.sampled_from([0, 0, 1])),
+    st.tuples(st.just("noise"), st.just((1, 1)), st.integers(0, 3), st.just(0)),
+    st.tuples(st.just("wait"), st.just((1, 1)), st.integers(0, 3000), st.just(0)),
+)
+
+
+@SETTINGS
+@given(st.lists(vehicle_ops, max_size=40))
+def test_upload_completes_only_after_accepted_for_every_item(script: list[tuple]) -> None:
+    items = [waypoint(i, 36.0, 127.0, 10.0) for i in range(3)]
+    up = MissionUpload(1, 1, items, timeouts=TransferTimeouts(item_timeout_s=0.5, max_retries=3))
+    up.start(0.0)
+    now, asked, finals = 0.0, set(), []
+    for kind, src, n, mtype in script:
+        if kind == "wait":
+            now += n / 1000.0
+            if (t := up.next_timer()) is not None and t <= now:
+                if any(o.get_type() == "MISSION_COUNT" for o in up.handle_timer(now)):
+                    asked.clear()
+        else:
+            if kind == "request":
+                msg = m.MAVLink_mission_request_int_message(*GCS_IDS, max(n, 0), mtype)
+            elif kind == "legacy_request":
+                msg = m.MAVLink_mission_request_message(*GCS_IDS, n)
+            elif kind == "ack":
+                msg = m.MAVLink_mission_ack_message(*GCS_IDS, n, mtype)
+            else:
+                msg = [m.MAVLink_heartbeat_message(1, 3, 0, 0, 4, 3), m.MAVLink_mission_count_message(*GCS_IDS, 2),
+                       m.MAVLink_mission_item_int_message(*GCS_IDS, 0, 0, 16, 0, 1, 0, 0, 0, 0, 0, 0, 0),
+                       m.MAVLink_mission_current_message(1)][n]
+            replies = up.handle_message(stamp(msg, *src), now)
+            for r in replies:
+                assert r.get_type() == "MISSION_ITEM_INT" and (r.target_system, r.target_component) == (1, 1)
+                asked.add(r.seq)
+            accepted_now = kind == "ack" and n == 0 and src == (1, 1) and mtype == 0
+        events = up.poll_events()
+        finals += events
+        for ev in events:
+            if isinstance(ev, UploadCompleted):
+                assert accepted_now and asked == {0, 1, 2}
+    assert len(finals) <= 1
+
+
+@SETTINGS
+@given(
+    seed=st.integers(0, 2**16), loss=st.sampled_from([0.0, 0.2, 0.4, 0.6]),
+    duplicate=st.sampled_from([0.0, 0.2]), jitter_s=st.sampled_from([0.0, 0.05, 0.3]), n=st.integers(0, 6),
+)
+def test_lossy_pair_never_disagrees(seed: int, loss: float, duplicate: float, jitter_s: float, n: int) -> None:
+    server = MissionServer(1, 1)
+    old = tuple(waypoint(i, 10.0, 10.0, 5.0) for i in range(2))
+    server.items = old
+    new = [waypoint(i, 36.0 + i * 1e-4, 127.0, 30.0) for i in range(n)]
+    pair = Pair(server, loss_up=loss, loss_down=loss, seed=seed, jitter_s=jitter_s, duplicate=duplicate)
+    events = pair.run(MissionUpload(1, 1, new, timeouts=TransferTimeouts.from_link(0.05, loss)), limit_s=200)
+    assert len(events) == 1
+    if isinstance(events[0], UploadCompleted):
+        assert server.items == tuple(new)
+    else:
+        assert server.items in (old, tuple(new))
