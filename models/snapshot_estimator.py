@@ -20,12 +20,16 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from models.baselines import informative, maximum_likelihood, to_estimate
+from models.baselines import informative, maximum_likelihood, to_estimate, weighted_centroid
 from models.likelihood import NoiseModel, noise_for, s_from_r_tau
 from models.snapshot import Estimate, Snapshot
 
 # Confidence of the distance bound when no loss was seen.
 BOUND_CONFIDENCE = 0.95
+# Seeded fits start close: this many Fisher-scoring iterations suffice.
+SEEDED_ITERS = 10
+# Farthest a seed is put along the GCN's uncertainty axis (m).
+SEED_SPREAD_MAX_M = 60.0
 
 
 def distance_bound_ratio(noise: NoiseModel, p_tau: float = 0.5, k: float = 1.0) -> float:
@@ -62,19 +66,38 @@ class SnapshotEstimator:
         return self._gcn is not None
 
     def gcn_seeds(self, snapshots: list[Snapshot]) -> NDArray[np.float64] | None:
-        """GCN answers as fit parameters (B, 1, 3), or None without a GCN."""
+        """GCN-based seeds (B, S, 3) for snapshots of one size and noise, or None without a GCN."""
+        if self._gcn is None or not snapshots:
+            return None
+        s0 = snapshots[0]
+        return self._seed_arrays(
+            np.stack([s.positions for s in snapshots]), np.stack([s.velocities for s in snapshots]),
+            np.stack([s.p for s in snapshots]), np.stack([s.dpdt for s in snapshots]),
+            s0.window_packets, s0.comm_range_m, s0.p_tau, s0.k,
+        )
+
+    def _seed_arrays(self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, window_packets: int | None,
+                     comm_range_m: float, p_tau: float, k: float) -> NDArray | None:
+        """The GCN's answer and two points along its main uncertainty axis (1.5 sigma each side)."""
         if self._gcn is None:
             return None
-        ests = self._gcn.estimate_batch(snapshots)
-        rows = []
-        for snap, est in zip(snapshots, ests):
-            if est.jammers:
-                j = est.jammers[0]
-                rows.append([j.x, j.y, float(s_from_r_tau(max(j.r_tau_m, 0.5), snap.p_tau, snap.k))])
-            else:
-                c = snap.positions.mean(axis=0)
-                rows.append([c[0], c[1], float(s_from_r_tau(20.0, snap.p_tau, snap.k))])
-        return np.asarray(rows, dtype=float)[:, None, :]
+        out = self._gcn.estimate_arrays(pos, vel, pm, dpdt, window_packets, comm_range_m, p_tau, k)
+        s = s_from_r_tau(np.maximum(out.r_tau_m, 0.5), p_tau, k)
+        val, vec = np.linalg.eigh(out.cov_xy)  # ascending: last column is the main axis
+        axis = vec[:, :, -1] * np.minimum(1.5 * np.sqrt(np.maximum(val[:, -1:], 0.0)), SEED_SPREAD_MAX_M)
+        xy = np.stack([out.xy, out.xy + axis, out.xy - axis], axis=1)  # (B, 3, 2)
+        return np.concatenate([xy, np.repeat(s[:, None, None], 3, axis=1)], axis=-1)
+
+    def estimate_arrays(
+        self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, noise: NoiseModel,
+        p_tau: float = 0.5, k: float = 1.0, comm_range_m: float = 20.0,
+    ) -> tuple[NDArray, NDArray]:
+        """The fast path on arrays (pos (B,N,2), pm (B,N), ...): theta (B, 3) and covariance (B, 3, 3).
+
+        With the GCN: its seeds, refined (few iterations: they start close). Without: the grid."""
+        packets = noise.window_packets if noise.kind == "window" else None
+        seeds = self._seed_arrays(pos, vel, pm, dpdt, packets, comm_range_m, p_tau, k)
+        return self.fit_arrays(pos, pm, noise, p_tau, k, seeds)
 
     def estimate(self, snapshot: Snapshot) -> Estimate:
         """The estimate for one snapshot."""
@@ -90,7 +113,10 @@ class SnapshotEstimator:
             snaps = [snapshots[i] for i in idx]
             pos = np.stack([s.positions for s in snaps]).astype(float)
             pm = np.stack([s.p for s in snaps]).astype(float)
-            theta, cov = self.fit_arrays(pos, pm, noise_for(packets, self.lognormal_sigma), p_tau, k, self.gcn_seeds(snaps))
+            vel = np.stack([s.velocities for s in snaps]).astype(float)
+            dpdt = np.stack([s.dpdt for s in snaps]).astype(float)
+            noise = noise_for(packets, self.lognormal_sigma)
+            theta, cov = self.estimate_arrays(pos, vel, pm, dpdt, noise, p_tau, k, snaps[0].comm_range_m)
             inf = informative(pm)
             for row, i in enumerate(idx):
                 out[i] = to_estimate(theta[row], cov[row], bool(inf[row]), p_tau, k)
@@ -100,6 +126,12 @@ class SnapshotEstimator:
     def fit_arrays(
         pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: float, seeds: NDArray | None = None
     ) -> tuple[NDArray, NDArray]:
-        """The fit on arrays (pos (B,N,2), pm (B,N)): theta (B, 3) and covariance (B, 3, 3)."""
-        theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=seeds, grid=True)
+        """The likelihood fit from ``seeds`` (B, S, 3) plus the weighted centroid, or from the
+        whole grid without seeds: theta (B, 3) and covariance (B, 3, 3)."""
+        if seeds is None:
+            theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, grid=True)
+            return theta, cov
+        wc, _ = weighted_centroid(pos, pm, noise, p_tau, k)
+        starts = np.concatenate([seeds, wc[:, None, :]], axis=1)
+        theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=starts, grid=False, iters=SEEDED_ITERS)
         return theta, cov
