@@ -1,0 +1,215 @@
+"""Getting each vehicle into the air, sans-IO: streams, GUIDED, arm, takeoff, then ready.
+
+The ArduPilot-like sequence per vehicle (issue 4): request telemetry rates
+(``SET_MESSAGE_INTERVAL``, and ``REQUEST_DATA_STREAM`` for autopilots that need it) and
+``AUTOPILOT_VERSION`` (its uid tells duplicate sysids apart), mode GUIDED, arm, takeoff
+to the flight altitude, and wait until it is nearly there. Every command goes through the
+protocol package's ``CommandSender`` (retries, ACK matched on sysid, compid and
+command); the required steps are retried after a pause when they fail, the optional ones
+(rates, version) are not. A vehicle that is already flying (the GCS restarted) is ready
+at once. Times are wall seconds (``now``); the altitude check uses the telemetry.
+"""
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from gcs.protocol.command import CommandAccepted, CommandFailed, CommandSender
+from gcs.protocol.mission_types import DIALECT as M
+
+COPTER_GUIDED = 4
+# A required step that failed is tried again after this pause (s, wall), this many times.
+STEP_RETRY_S = 1.0
+STEP_ATTEMPTS = 5
+# Ready once this share of the flight altitude is reached.
+READY_ALT_SHARE = 0.9
+# Messages whose rates we ask for: (message id, rate in Hz or None for the config's rate).
+STREAMS: tuple[tuple[int, float | None], ...] = (
+    (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, None),
+    (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0),
+    (M.MAVLINK_MSG_ID_MISSION_CURRENT, 2.0),
+    (M.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
+)
+
+Out = list[tuple[int, Any]]
+
+
+class OneCommand:
+    """One COMMAND_LONG on its own ``CommandSender``, in the shape of a mission transfer
+    (``start``, ``handle_message``, ``handle_timer``, ``next_timer``, ``poll_events``), so
+    the flight sequence and the uploader run commands and transfers alike. Its final
+    event is ``CommandAccepted`` or ``CommandFailed`` (progress events are dropped)."""
+
+    def __init__(self, target_system: int, target_component: int, command: int, params: list[float],
+                 own_system: int = 255, own_component: int = 190) -> None:
+        self.sender = CommandSender(own_system, own_component)
+        self.args = (target_system, target_component, command, list(params))
+        self.own = (own_system, own_component)
+
+    def start(self, now: float) -> list[Any]:
+        return self.sender.send_long(*self.args, now)
+
+    def handle_message(self, msg: Any, now: float) -> list[Any]:
+        return self.sender.handle_message(msg, now)
+
+    def handle_timer(self, now: float) -> list[Any]:
+        return self.sender.handle_timer(now)
+
+    def next_timer(self) -> float | None:
+        return self.sender.next_timer()
+
+    def poll_events(self) -> list[Any]:
+        return [e for e in self.sender.poll_events() if isinstance(e, (CommandAccepted, CommandFailed))]
+
+    def clone(self) -> OneCommand:
+        return OneCommand(*self.args, *self.own)
+
+
+@dataclass
+class _Step:
+    name: str
+    command: int
+    params: tuple[float, ...]
+    required: bool
+    attempts: int = 0
+
+
+@dataclass
+class _Sequence:
+    sysid: int
+    comp: int
+    steps: deque[_Step]
+    running: Any = None
+    step: _Step | None = None
+    wait_until: float | None = None
+    phase: str = "starting"  # starting | climbing | ready | failed
+    sent_at: float | None = None
+    rtt_samples: list[float] = field(default_factory=list)
+
+
+class Flight:
+    """The take-off sequence of every vehicle."""
+
+    def __init__(self, alt_m: float, telemetry_hz: float = 10.0, own_system: int = 255, own_component: int = 190) -> None:
+        self.alt_m = alt_m
+        self.telemetry_hz = telemetry_hz
+        self.own = (own_system, own_component)
+        self.seqs: dict[int, _Sequence] = {}
+        self.alerts: list[str] = []
+
+    def add(self, sysid: int, now: float, comp: int = 1, armed: bool = False, alt_m: float = 0.0) -> Out:
+        """Start the sequence for a newly found vehicle; returns the messages to send."""
+        if sysid in self.seqs:
+            return []
+        seq = _Sequence(sysid, comp, deque(self._steps(airborne=armed and alt_m >= READY_ALT_SHARE * self.alt_m)))
+        self.seqs[sysid] = seq
+        out: Out = [(sysid, self._data_stream_request(sysid, comp))]
+        return out + self._next(seq, now)
+
+    def _steps(self, airborne: bool) -> list[_Step]:
+        steps = [
+            _Step("rate", M.MAV_CMD_SET_MESSAGE_INTERVAL, (float(mid), 1e6 / (hz or self.telemetry_hz)), False)
+            for mid, hz in STREAMS
+        ]
+        steps.append(_Step("version", M.MAV_CMD_REQUEST_MESSAGE, (float(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION),), False))
+        if not airborne:
+            steps += [
+                _Step("guided", M.MAV_CMD_DO_SET_MODE, (float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(COPTER_GUIDED)), True),
+                _Step("arm", M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), True),
+                _Step("takeoff", M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, self.alt_m), True),
+            ]
+        return steps
+
+    def _data_stream_request(self, sysid: int, comp: int) -> Any:
+        return M.MAVLink_request_data_stream_message(sysid, comp, M.MAV_DATA_STREAM_ALL, int(self.telemetry_hz), 1)
+
+    # ---- I/O entry points ---------------------------------------------------------
+    def handle_message(self, sysid: int, msg: Any, now: float) -> Out:
+        seq = self.seqs.get(sysid)
+        if seq is None or seq.running is None:
+            return []
+        out = [(sysid, m) for m in seq.running.handle_message(msg, now)]
+        return out + self._collect(seq, now)
+
+    def handle_timer(self, now: float) -> Out:
+        out: Out = []
+        for seq in self.seqs.values():
+            if seq.running is not None:
+                due = seq.running.next_timer()
+                if due is not None and now >= due:
+                    out += [(seq.sysid, m) for m in seq.running.handle_timer(now)]
+                    out += self._collect(seq, now)
+            elif seq.wait_until is not None and now >= seq.wait_until:
+                seq.wait_until = None
+                out += self._next(seq, now)
+        return out
+
+    def next_timer(self) -> float | None:
+        times = []
+        for seq in self.seqs.values():
+            t = seq.running.next_timer() if seq.running is not None else seq.wait_until
+            if t is not None:
+                times.append(t)
+        return min(times, default=None)
+
+    def update(self, sysid: int, alt_m: float, armed: bool) -> None:
+        """Telemetry: a climbing vehicle near the flight altitude is ready."""
+        seq = self.seqs.get(sysid)
+        if seq is not None and seq.phase == "climbing" and armed and alt_m >= READY_ALT_SHARE * self.alt_m:
+            seq.phase = "ready"
+
+    def ready(self, sysid: int) -> bool:
+        seq = self.seqs.get(sysid)
+        return seq is not None and seq.phase == "ready"
+
+    def phase(self, sysid: int) -> str:
+        seq = self.seqs.get(sysid)
+        return seq.phase if seq is not None else "unknown"
+
+    def take_rtt_samples(self, sysid: int) -> list[float]:
+        seq = self.seqs.get(sysid)
+        if seq is None:
+            return []
+        out, seq.rtt_samples = seq.rtt_samples, []
+        return out
+
+    # ---- internals ----------------------------------------------------------------
+    def _next(self, seq: _Sequence, now: float) -> Out:
+        if not seq.steps:
+            seq.running, seq.step = None, None
+            if seq.phase == "starting":
+                seq.phase = "climbing"
+            return []
+        step = seq.steps.popleft()
+        step.attempts += 1
+        p = list(step.params) + [0.0] * (7 - len(step.params))
+        seq.step = step
+        seq.running = OneCommand(seq.sysid, seq.comp, step.command, p, *self.own)
+        seq.sent_at = now
+        return [(seq.sysid, m) for m in seq.running.start(now)] + self._collect(seq, now)
+
+    def _collect(self, seq: _Sequence, now: float) -> Out:
+        if seq.running is None:
+            return []
+        out: Out = []
+        for ev in seq.running.poll_events():
+            out += self._on_event(seq, ev, now)
+        return out
+
+    def _on_event(self, seq: _Sequence, ev: Any, now: float) -> Out:
+        step = seq.step
+        seq.running = None
+        ok = isinstance(ev, CommandAccepted)
+        if ok and ev.retries == 0:
+            seq.rtt_samples.append(ev.elapsed_s)
+        if ok or step is None or not step.required:
+            return self._next(seq, now)
+        if step.attempts >= STEP_ATTEMPTS:
+            seq.phase = "failed"
+            self.alerts.append(f"sysid {seq.sysid}: {step.name} failed {step.attempts} times: {getattr(ev, 'reason', ev)}")
+            return []
+        seq.steps.appendleft(step)
+        seq.wait_until = now + STEP_RETRY_S
+        return []
+

@@ -1,0 +1,109 @@
+"""``report.json`` of a demo run (DESIGN "Demo report"): the stub's ground truth plus the
+GCS's own counters and estimates. The GCS never sees the truth while it flies; this is
+only read afterwards.
+
+Fields: ``reached`` (sysids that reached the target), ``jammed`` (sysids ever inside a
+danger radius), ``regrouped`` (the survivors all reached the target and form one
+connected communication graph there: every vehicle within comm range of the group),
+``min_clearance_m`` (smallest distance from any vehicle to any danger-zone edge;
+negative inside), ``mission_time_s`` (vehicle seconds from the first mission upload to
+the last arrival, or to the end of the run), ``path_length_m`` (per sysid),
+``estimate_error_m`` (jammer position error over time, with the swarm's distance to
+the jammer), ``uploads`` (missions uploaded, retries, failures).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+# A vehicle within this of its formation slot at the end has reached the target (m).
+REACHED_RADIUS_M = 5.0
+
+
+@dataclass
+class GcsRecord:
+    """What the GCS itself counted during a run (vehicle seconds, local metres)."""
+
+    goals: dict[int, tuple[float, float]] = field(default_factory=dict)
+    first_upload_t: float | None = None
+    arrival_t: dict[int, float] = field(default_factory=dict)
+    end_t: float = 0.0
+    estimates: list[dict[str, Any]] = field(default_factory=list)  # {t, x, y, centroid}
+    uploads: dict[str, int] = field(default_factory=lambda: {"missions": 0, "retries": 0, "failures": 0})
+    replans: int = 0
+    alerts: list[str] = field(default_factory=list)
+
+
+def _connected(points: list[tuple[float, float]], range_m: float) -> bool:
+    if len(points) <= 1:
+        return True
+    seen, todo = {0}, [0]
+    while todo:
+        i = todo.pop()
+        for j, q in enumerate(points):
+            if j not in seen and math.dist(points[i], q) <= range_m + 1e-6:
+                seen.add(j)
+                todo.append(j)
+    return len(seen) == len(points)
+
+
+def _estimate_errors(truth_jammers: list[dict[str, Any]], rec: GcsRecord) -> list[dict[str, float]]:
+    """Per estimate: distance to the nearest true jammer and the swarm's distance to it (m)."""
+    if not truth_jammers:
+        return []
+    jams = np.array([[j["x"], j["y"]] for j in truth_jammers], dtype=float)
+    out = []
+    for e in rec.estimates:
+        d = np.linalg.norm(jams - np.array([e["x"], e["y"]]), axis=1)
+        i = int(np.argmin(d))
+        cx, cy = e["centroid"]
+        out.append({"t": round(e["t"], 2), "error_m": round(float(d[i]), 2),
+                    "swarm_distance_m": round(float(math.dist((cx, cy), jams[i])), 2)})
+    return out
+
+
+def build_report(truth: dict[str, Any], rec: GcsRecord, comm_range_m: float) -> dict[str, Any]:
+    """The report as DESIGN's contract, from the stub's truth file and the GCS's record."""
+    vehicles = {int(k): v for k, v in truth.get("vehicles", {}).items()}
+    jammed = sorted(s for s, v in vehicles.items() if v.get("jammed"))
+    reached = []
+    for s, v in sorted(vehicles.items()):
+        goal = rec.goals.get(s)
+        if s in jammed or goal is None:
+            continue
+        if math.dist((v["x"], v["y"]), goal) <= REACHED_RADIUS_M:
+            reached.append(s)
+    survivors = [s for s in vehicles if s not in jammed]
+    regrouped = bool(survivors) and set(survivors) <= set(reached) and _connected(
+        [(vehicles[s]["x"], vehicles[s]["y"]) for s in survivors], comm_range_m)
+    start = rec.first_upload_t if rec.first_upload_t is not None else 0.0
+    done = [rec.arrival_t[s] for s in reached if s in rec.arrival_t]
+    end = max(done) if reached and len(done) == len(reached) and set(reached) == set(survivors) else rec.end_t
+    return {
+        "reached": reached,
+        "jammed": jammed,
+        "regrouped": regrouped,
+        "min_clearance_m": _finite(truth.get("min_clearance_m")),
+        "mission_time_s": round(max(end - start, 0.0), 2),
+        "path_length_m": {str(s): round(float(v.get("path_length_m", 0.0)), 2) for s, v in sorted(vehicles.items())},
+        "estimate_error_m": _estimate_errors(truth.get("jammers", []), rec),
+        "uploads": dict(rec.uploads),
+        "replans": rec.replans,
+        "alerts": rec.alerts[:50],
+        "vehicles": len(vehicles),
+        "t_s": truth.get("t_s"),
+    }
+
+
+def write_report(path: str | Path, report: dict[str, Any]) -> None:
+    Path(path).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+
+
+def _finite(v: Any) -> float | None:
+    """A JSON-safe number: None for missing or infinite (no jammer at all)."""
+    return round(float(v), 3) if v is not None and math.isfinite(float(v)) else None

@@ -1,0 +1,296 @@
+"""The ground-control service: links + timers + the sans-IO cores + sinks, on one thread.
+
+One loop (``Service.step``) waits on every link at once (``gcs.link.Links``), feeds
+each message to the swarm state and to the vehicle's running protocol machines (take-off
+commands, mission transfers), fires their timers, sends what they return on the link the
+vehicle is heard on, and runs the control tick. Clocks (DESIGN "Time"): protocol
+timeouts and heartbeat supervision use the wall clock (``time.monotonic``); the control
+loop runs at ``loop_hz`` in *vehicle* time (the swarm's newest ``time_boot_ms``), so
+against a stub at ``--speed 10`` it ticks ten times as often in wall time, and reports
+carry vehicle seconds. Sinks are called on this thread and must not block; one that
+raises is counted and skipped, never allowed to stop the loop.
+"""
+from __future__ import annotations
+
+import math
+import sys
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from gcs.config import GcsConfig
+from gcs.controller import ControlParams, Controller, Decision, VehicleView
+from gcs.flight import Flight
+from gcs.link import Link, Links
+from gcs.protocol.heartbeat import HeartbeatSupervisor, VehicleFound, VehicleLost
+from gcs.protocol.mission import MissionItem, waypoint
+from gcs.protocol.mission_types import DIALECT as M
+from gcs.report import GcsRecord
+from gcs.sink import PlanReport, Sink, StatusReport, VehicleReport
+from gcs.swarm import Swarm
+from gcs.uploader import Uploader
+from gcs.vehicle import Vehicle
+from models.geo import Home
+
+# Telemetry goes to the sinks at most this often per vehicle (vehicle seconds).
+TELEMETRY_PERIOD_S = 0.2
+# The GCS heartbeat (MAVLink: 1 Hz); it is also what makes a udpout peer talk to us.
+HEARTBEAT_PERIOD_S = 1.0
+# Acceptance radius of the final (formation slot) waypoint (m).
+SLOT_ACCEPT_M = 1.0
+
+
+class Service:
+    """The GCS. ``open()``, then ``step()`` in a loop (or ``run()``), then ``close()``."""
+
+    def __init__(self, cfg: GcsConfig, sinks: Sequence[Sink] = (), estimator: Any = None,
+                 log: Callable[[str], None] | None = None) -> None:
+        self.cfg = cfg
+        self.sinks = list(sinks)
+        self.log = log or (lambda s: None)
+        self.home = Home(cfg.home.lat, cfg.home.lon, cfg.home.alt_m)
+        self.links = Links(on_frame=self._on_frame)
+        self.swarm = Swarm(self.home, cfg.comm_range_m, cfg.p_tau, cfg.k)
+        self.flight = Flight(cfg.home.alt_m, cfg.telemetry_hz, cfg.source_system)
+        self.uploader = Uploader(cfg.source_system, link_quality=self._link_quality)
+        self.supervisor = HeartbeatSupervisor(timeout_s=cfg.heartbeat_timeout_s, own_system=cfg.source_system)
+        self.controller = Controller(self._params(), estimator)
+        self.record = GcsRecord()
+        self.tick_count = 0
+        self.next_tick_t: float | None = None
+        self.next_heartbeat = 0.0
+        self.first_seen_wall: float | None = None
+        self.started = False
+        self.sink_errors = 0
+        self._last_telemetry: dict[int, float] = {}
+        self._alerted: set[str] = set()
+
+    def _params(self) -> ControlParams:
+        c = self.cfg
+        return ControlParams(
+            target=(c.target.x, c.target.y), formation=c.formation, spacing_m=c.spacing_m,
+            comm_range_m=c.comm_range_m, avoidance=c.avoidance, margin_m=c.margin_m,
+            sigma_margin=c.sigma_margin, geofence=c.geofence,
+        )
+
+    # ---- lifecycle ----------------------------------------------------------------
+    def open(self) -> None:
+        for ep in self.cfg.endpoints:
+            self.links.open(ep.label, ep.url, self.cfg.source_system, ep.baud)
+        self._heartbeat(time.monotonic())
+
+    def close(self) -> None:
+        self.links.close()
+        for s in self.sinks:
+            self._call(s.close)
+
+    def run(self, stop: threading.Event, done: Callable[[], bool] | None = None) -> None:
+        """Step until ``stop`` is set or ``done()`` says so."""
+        while not stop.is_set() and not (done is not None and done()):
+            self.step()
+
+    def step(self, max_wait_s: float = 0.05) -> None:
+        """One pass: wait for frames (at most until the next timer), handle them, run timers and the tick."""
+        now = time.monotonic()
+        due = [t for t in (self.flight.next_timer(), self.uploader.next_timer(), self.next_heartbeat) if t is not None]
+        wait = min([max_wait_s] + [t - now for t in due])
+        for link, msg in self.links.poll(max(wait, 0.0)):
+            self._ingest(link, msg, time.monotonic())
+        now = time.monotonic()
+        self._send_all(self.flight.handle_timer(now) + self.uploader.handle_timer(now))
+        if now >= self.next_heartbeat:
+            self._heartbeat(now)
+        self._supervise(now)
+        t = self.swarm.t_s
+        if self.swarm.vehicles and (self.next_tick_t is None or t >= self.next_tick_t):
+            period = 1.0 / self.cfg.loop_hz
+            self.next_tick_t = (t if self.next_tick_t is None else max(self.next_tick_t + period, t - period)) + period
+            self.tick(t, now)
+
+    # ---- ingest -------------------------------------------------------------------
+    def _ingest(self, link: Link, msg: Any, now: float) -> None:
+        new = msg.get_srcSystem() not in self.swarm.vehicles
+        v = self.swarm.handle(msg, link.label, now)
+        if v is None:
+            return
+        if new:
+            self.first_seen_wall = self.first_seen_wall or now
+            self.log(f"found vehicle {v.sysid} on {link.label}")
+            self._send_all(self.flight.add(v.sysid, now, v.comp_id, v.armed, v.airborne_alt_m))
+        if link.label != v.primary:
+            return
+        kind = msg.get_type()
+        if kind == "HEARTBEAT":
+            self.supervisor.handle_message(msg, now)
+            self._on_supervisor(self.supervisor.poll_events())
+        self._send_all(self.flight.handle_message(v.sysid, msg, now) + self.uploader.handle_message(v.sysid, msg, now))
+        for s in self.flight.take_rtt_samples(v.sysid):
+            v.note_rtt(s)
+        if kind == "GLOBAL_POSITION_INT":
+            self.flight.update(v.sysid, v.airborne_alt_m, v.armed)
+            self._telemetry(v)
+
+    def _supervise(self, now: float) -> None:
+        self.supervisor.handle_timer(now)
+        self._on_supervisor(self.supervisor.poll_events())
+        for v in self.swarm.vehicles.values():
+            v.failover(now, self.cfg.heartbeat_timeout_s / 2)
+
+    def _on_supervisor(self, events: list[Any]) -> None:
+        for ev in events:
+            v = self.swarm.vehicles.get(ev.sysid)
+            if v is None:
+                continue
+            if isinstance(ev, VehicleLost):
+                v.lost = True
+                self.log(f"vehicle {v.sysid} lost (silent)")
+            elif isinstance(ev, VehicleFound) and v.lost:
+                v.lost = False
+                self.log(f"vehicle {v.sysid} found again")
+
+    # ---- the control tick ---------------------------------------------------------
+    def tick(self, t: float, now: float) -> Decision:
+        t0 = time.perf_counter()
+        views = self._views()
+        start = self._ready_to_start(now)
+        snap = self.swarm.snapshot() if self.started or start else None
+        d = self.controller.tick(t, snap, views, start)
+        if start and not self.started and d.uploads:
+            self.started = True
+            self.record.first_upload_t = t
+            self.record.goals = dict(self.controller.goals)
+            self.log(f"t={t:.1f}s: first plan for {len(d.uploads)} vehicles")
+        for req in d.uploads:
+            self._start_upload(req.sysid, req.waypoints, req.version, req.reason, now, t)
+        self._record(t, d)
+        self.tick_count += 1
+        self._publish(t, d, (time.perf_counter() - t0) * 1e3)
+        return d
+
+    def _views(self) -> list[VehicleView]:
+        out = []
+        for sysid, v in sorted(self.swarm.vehicles.items()):
+            if v.fix is None or v.conflict is not None:
+                continue
+            out.append(VehicleView(sysid, v.fix.x, v.fix.y, self.flight.ready(sysid), v.mission_seq, v.lost,
+                                   self.uploader.active_version(sysid)))
+        return out
+
+    def _ready_to_start(self, now: float) -> bool:
+        if self.started:
+            return False
+        vs = [v for v in self.swarm.vehicles.values() if v.conflict is None]
+        ready = [v for v in vs if self.flight.ready(v.sysid)]
+        if not ready:
+            return False
+        settled = [v for v in vs if self.flight.ready(v.sysid) or v.lost or self.flight.phase(v.sysid) == "failed"]
+        if self.cfg.vehicles is not None:
+            return len(settled) >= self.cfg.vehicles
+        waited = self.first_seen_wall is not None and now - self.first_seen_wall >= self.cfg.discovery_s
+        return waited and len(settled) == len(vs)
+
+    def mission_items(self, waypoints: list[tuple[float, float]], in_flight: bool) -> list[MissionItem]:
+        """Item 0 = home, then the waypoints at the flight altitude; the last one is the slot."""
+        alt = self.cfg.home.alt_m
+        items = [waypoint(0, self.home.lat, self.home.lon, 0.0)]
+        for i, (x, y) in enumerate(waypoints, start=1):
+            lat, lon = self.home.to_global(x, y)
+            last = i == len(waypoints)
+            items.append(waypoint(i, lat, lon, alt, accept_radius_m=SLOT_ACCEPT_M if last else 0.0))
+        if in_flight and len(items) > 1:
+            from dataclasses import replace
+            items[1] = replace(items[1], current=1)  # the vehicle goes on with item 1 at once
+        return items
+
+    def _start_upload(self, sysid: int, wps: list[tuple[float, float]], version: int, reason: str, now: float, t: float) -> None:
+        v = self.swarm.vehicles.get(sysid)
+        if v is None:
+            return
+        in_flight = self.uploader.active_version(sysid) > 0
+        self._send_all(self.uploader.upload(sysid, self.mission_items(wps, in_flight), version, in_flight, now, v.comp_id))
+        self._emit("on_plan", PlanReport(sysid, t, list(wps), reason, False))
+
+    def _record(self, t: float, d: Decision) -> None:
+        rec = self.record
+        rec.end_t = t
+        rec.replans = self.controller.replans
+        for sysid in self.controller.arrived:
+            rec.arrival_t.setdefault(sysid, t)
+        est = d.estimate
+        if est is not None and est.informative and est.jammers and self.started:
+            live = self.swarm.live()
+            if live:
+                cx = sum(v.fix.x for v in live) / len(live)  # type: ignore[union-attr]
+                cy = sum(v.fix.y for v in live) / len(live)  # type: ignore[union-attr]
+                j = est.jammers[0]
+                rec.estimates.append({"t": t, "x": j.x, "y": j.y, "centroid": (cx, cy)})
+        c = self.uploader.counters
+        rec.uploads = {"missions": c["done"], "retries": c["retries"], "failures": c["failed"]}
+        for a in d.alerts + self.swarm.alerts() + self.flight.alerts:
+            if a not in self._alerted:
+                self._alerted.add(a)
+                rec.alerts.append(a)
+                self.log(f"alert: {a}")
+
+    # ---- done? --------------------------------------------------------------------
+    def finished(self) -> bool:
+        """Every vehicle has arrived at its slot or is lost (after the first plan)."""
+        if not self.started:
+            return False
+        return all(s in self.controller.arrived or v.lost for s, v in self.swarm.vehicles.items() if v.conflict is None)
+
+    # ---- output -------------------------------------------------------------------
+    def _send_all(self, out: list[tuple[int, Any]]) -> None:
+        for sysid, msg in out:
+            v = self.swarm.vehicles.get(sysid)
+            if v is not None and v.primary is not None:
+                self.links.send(v.primary, msg)
+
+    def _heartbeat(self, now: float) -> None:
+        self.next_heartbeat = now + HEARTBEAT_PERIOD_S
+        self.links.broadcast(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, M.MAV_STATE_ACTIVE, 3))
+
+    def _link_quality(self, sysid: int) -> tuple[float, float]:
+        v = self.swarm.vehicles.get(sysid)
+        if v is None:
+            return 0.1, 0.0
+        return (v.rtt_s if v.rtt_s is not None else 0.1), max(v.link_loss, v.p)
+
+    def _telemetry(self, v: Vehicle) -> None:
+        f = v.fix
+        if f is None or f.t_s - self._last_telemetry.get(v.sysid, -math.inf) < TELEMETRY_PERIOD_S:
+            return
+        self._last_telemetry[v.sysid] = f.t_s
+        self._emit("on_telemetry", VehicleReport(
+            sysid=v.sysid, t=f.t_s, x=f.x, y=f.y, alt_m=f.alt_m, lat=f.lat, lon=f.lon, vx=f.vx, vy=f.vy,
+            p=v.p, dpdt=v.dpdt, p_source=v.p_source, link=v.link_state, mode=v.mode, armed=v.armed,
+            mission_seq=v.mission_seq, mission_count=v.mission_total, link_loss=v.link_loss, rtt_s=v.rtt_s))
+
+    def _publish(self, t: float, d: Decision, tick_ms: float) -> None:
+        if d.estimate is not None:
+            self._emit("on_estimate", t, d.estimate)
+        lost = sorted(s for s, v in self.swarm.vehicles.items() if v.lost)
+        stats = [l.stats for l in self.links.links.values()]
+        counters = {"bad_frames": sum(s.bad_frames for s in stats), "frames_in": sum(s.frames_in for s in stats),
+                    "frames_out": sum(s.frames_out for s in stats), "replans": self.controller.replans,
+                    "sink_errors": self.sink_errors}
+        self._emit("on_status", StatusReport(t=t, tick=self.tick_count, vehicles=len(self.swarm.vehicles), lost=lost,
+                                            reached=sorted(self.controller.arrived), uploads=self.uploader.counters,
+                                            tick_ms=tick_ms, alerts=list(self.record.alerts[-5:]), counters=counters))
+
+    def _on_frame(self, raw: bytes, wall: float, outgoing: bool) -> None:
+        for s in self.sinks:
+            self._call(s.on_mavlink, raw, wall, outgoing)
+
+    def _emit(self, method: str, *args: Any) -> None:
+        for s in self.sinks:
+            self._call(getattr(s, method), *args)
+
+    def _call(self, fn: Callable[..., Any], *args: Any) -> None:
+        try:
+            fn(*args)
+        except Exception as e:  # a sink must never stop the GCS
+            self.sink_errors += 1
+            if self.sink_errors <= 3:
+                print(f"antijam gcs: sink error: {type(e).__name__}: {e}", file=sys.stderr)

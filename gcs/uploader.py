@@ -1,0 +1,221 @@
+"""Mission uploads per vehicle, sans-IO, on the shared ``MissionUpload`` machine.
+
+Each vehicle has one queue of jobs run one after another; vehicles' queues run
+concurrently. A mission is a job chain: upload (timeouts from the vehicle's measured
+RTT and loss), then either mode AUTO + MAV_CMD_MISSION_START (first mission) or
+MISSION_SET_CURRENT to item 1 (a mission replaced in flight). Every reply is fed to the
+job of the vehicle it came from (by its source sysid), and each job matches it further
+to its own transfer (MissionUpload checks sender, addressee and mission type; the
+command sender checks sysid, compid and command), so one vehicle's ACK never satisfies
+another's wait. A failed upload is retried by the loop after a back-off while it is
+still the mission wanted; a newer mission supersedes an older one at once (a new
+MISSION_COUNT restarts the vehicle's side).
+
+Job objects follow the protocol package's shape: ``start(now)``, ``handle_message(msg,
+now)``, ``handle_timer(now)`` return messages; ``next_timer()``; ``poll_events()``.
+"""
+from __future__ import annotations
+
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from gcs.flight import OneCommand
+from gcs.protocol.mission import (
+    MissionItem,
+    MissionSetCurrent,
+    MissionUpload,
+    TransferTimeouts,
+    UploadCompleted,
+    UploadFailed,
+)
+from gcs.protocol.mission_types import DIALECT
+
+# ArduCopter custom modes (ArduPilot Copter mode numbers).
+COPTER_AUTO = 3
+# Back-off before the loop retries a failed upload (s, wall), doubling up to the max.
+RETRY_BACKOFF_S = 0.5
+RETRY_BACKOFF_MAX_S = 4.0
+
+Out = list[tuple[int, Any]]  # (sysid to send to, message)
+
+
+@dataclass
+class MissionState:
+    """What the uploader knows of one vehicle's mission."""
+
+    wanted_version: int = 0
+    wanted_items: list[MissionItem] = field(default_factory=list)
+    in_flight: bool = False  # replacing a mission the vehicle is already flying
+    onboard_version: int = 0  # last version the vehicle accepted
+    active_version: int = 0  # last version the vehicle was told to fly (AUTO/start or set-current done)
+    attempts: int = 0
+    retry_at: float | None = None
+    failures: int = 0
+
+
+@dataclass
+class _Job:
+    kind: str  # "upload" | "command" | "set_current"
+    machine: Any
+    version: int
+
+
+class Uploader:
+    """Runs mission uploads for many vehicles at once. Counters: see ``counters``."""
+
+    def __init__(self, own_system: int = 255, own_component: int = 190,
+                 link_quality: Callable[[int], tuple[float, float]] | None = None) -> None:
+        self.own = (own_system, own_component)
+        self.link_quality = link_quality or (lambda sysid: (0.1, 0.0))
+        self.missions: dict[int, MissionState] = {}
+        self.queues: dict[int, deque[_Job]] = {}
+        self.running: dict[int, _Job] = {}
+        self.comp: dict[int, int] = {}
+        self.done = 0
+        self.retries = 0
+        self.failures = 0
+        self.events: list[tuple[int, str, int]] = []  # (sysid, "uploaded"|"failed"|"started", version)
+
+    # ---- commands -----------------------------------------------------------------
+    def upload(self, sysid: int, items: list[MissionItem], version: int, in_flight: bool, now: float, comp: int = 1) -> Out:
+        """Make ``items`` (item 0 = home) the vehicle's mission; supersedes any older one."""
+        st = self.missions.setdefault(sysid, MissionState())
+        self.comp[sysid] = comp
+        st.wanted_version, st.wanted_items, st.in_flight = version, list(items), in_flight
+        st.attempts, st.retry_at = 0, None
+        self.queues[sysid] = deque()
+        self.running.pop(sysid, None)
+        return self._start_upload(sysid, now)
+
+    def _start_upload(self, sysid: int, now: float) -> Out:
+        st = self.missions[sysid]
+        rtt, loss = self.link_quality(sysid)
+        up = MissionUpload(sysid, self.comp.get(sysid, 1), st.wanted_items, *self.own,
+                           timeouts=TransferTimeouts.from_link(rtt, loss))
+        st.attempts += 1
+        if st.attempts > 1:
+            self.retries += 1
+        return self._run(sysid, _Job("upload", up, st.wanted_version), now)
+
+    def _after_upload(self, sysid: int, version: int, now: float) -> Out:
+        st = self.missions[sysid]
+        comp = self.comp.get(sysid, 1)
+        q = self.queues.setdefault(sysid, deque())
+        if st.in_flight:
+            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own), version))
+        else:
+            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE,
+                                                   (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO)), version))
+            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_MISSION_START, (0, 0)), version))
+        return self._next(sysid, now)
+
+    def _command(self, sysid: int, command: int, params: tuple[float, ...]) -> Any:
+        p = list(params) + [0.0] * (7 - len(params))
+        return OneCommand(sysid, self.comp.get(sysid, 1), command, p, *self.own)
+
+    # ---- I/O entry points ---------------------------------------------------------
+    def handle_message(self, sysid: int, msg: Any, now: float) -> Out:
+        """A message heard from ``sysid``: only that vehicle's running job sees it."""
+        job = self.running.get(sysid)
+        if job is None:
+            return []
+        out = [(sysid, m) for m in job.machine.handle_message(msg, now)]
+        return out + self._collect(sysid, now)
+
+    def handle_timer(self, now: float) -> Out:
+        out: Out = []
+        for sysid, job in list(self.running.items()):
+            due = job.machine.next_timer()
+            if due is not None and now >= due:
+                out += [(sysid, m) for m in job.machine.handle_timer(now)]
+                out += self._collect(sysid, now)
+        for sysid, st in self.missions.items():
+            if st.retry_at is not None and now >= st.retry_at and sysid not in self.running:
+                st.retry_at = None
+                out += self._start_upload(sysid, now)
+        return out
+
+    def next_timer(self) -> float | None:
+        times = [t for job in self.running.values() if (t := job.machine.next_timer()) is not None]
+        times += [st.retry_at for st in self.missions.values() if st.retry_at is not None]
+        return min(times, default=None)
+
+    # ---- internals ----------------------------------------------------------------
+    def _run(self, sysid: int, job: _Job, now: float) -> Out:
+        self.running[sysid] = job
+        out = [(sysid, m) for m in job.machine.start(now)]
+        return out + self._collect(sysid, now)
+
+    def _next(self, sysid: int, now: float) -> Out:
+        q = self.queues.get(sysid)
+        if not q:
+            return []
+        return self._run(sysid, q.popleft(), now)
+
+    def _collect(self, sysid: int, now: float) -> Out:
+        job = self.running.get(sysid)
+        if job is None:
+            return []
+        out: Out = []
+        for ev in job.machine.poll_events():
+            out += self._on_event(sysid, job, ev, now)
+        return out
+
+    def _on_event(self, sysid: int, job: _Job, ev: Any, now: float) -> Out:
+        st = self.missions[sysid]
+        self.retries += int(getattr(ev, "retries", 0) or 0)
+        if self.running.get(sysid) is job:
+            del self.running[sysid]
+        if job.version != st.wanted_version:
+            return self._next(sysid, now)  # superseded meanwhile
+        if isinstance(ev, UploadCompleted):
+            self.done += 1
+            st.onboard_version = job.version
+            self.events.append((sysid, "uploaded", job.version))
+            return self._after_upload(sysid, job.version, now)
+        if isinstance(ev, UploadFailed):
+            return self._upload_failed(sysid, st, ev, now)
+        if _succeeded(ev):
+            if not self.queues.get(sysid):
+                st.active_version = job.version
+                self.events.append((sysid, "started", job.version))
+            return self._next(sysid, now)
+        # a mode/start/set-current command failed: try that step once more after a pause
+        self.failures += 1
+        self.queues.setdefault(sysid, deque()).appendleft(_Job(job.kind, _fresh(job.machine), job.version))
+        return self._next(sysid, now)
+
+    def _upload_failed(self, sysid: int, st: MissionState, ev: UploadFailed, now: float) -> Out:
+        self.failures += 1
+        st.failures += 1
+        self.events.append((sysid, "failed", st.wanted_version))
+        backoff = min(RETRY_BACKOFF_S * 2 ** (st.attempts - 1), RETRY_BACKOFF_MAX_S)
+        st.retry_at = now + backoff
+        return []
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """missions accepted, retries (resends + loop re-attempts), failures, in flight."""
+        return {"done": self.done, "retries": self.retries, "failed": self.failures, "in_flight": len(self.running)}
+
+    def active_version(self, sysid: int) -> int:
+        st = self.missions.get(sysid)
+        return st.active_version if st else 0
+
+    def busy(self, sysid: int) -> bool:
+        st = self.missions.get(sysid)
+        return sysid in self.running or bool(st and st.retry_at is not None)
+
+
+def _succeeded(ev: Any) -> bool:
+    name = type(ev).__name__
+    return name.endswith("Completed") or name.endswith("Accepted") or name.endswith("Succeeded")
+
+
+def _fresh(machine: Any) -> Any:
+    """A new copy of a finished command/set-current machine, to run again."""
+    if isinstance(machine, MissionSetCurrent):
+        return MissionSetCurrent(machine.target[0], machine.target[1], machine.seq, *machine.own)
+    return machine.clone() if hasattr(machine, "clone") else machine
