@@ -51,6 +51,7 @@ class Link:
         """Put messages on the air at ``now``."""
         for msg in msgs:
             data = msg.pack(self._mav)
+            self._mav.seq = (self._mav.seq + 1) % 256  # what MAVLink.send() does after pack
             self.sent += 1
             self.log.append(msg.get_type())
             if self.drop_first > 0 or self._rng.random() < self.loss:
