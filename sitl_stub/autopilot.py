@@ -12,8 +12,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from gcs.protocol.mission_types import DIALECT as M
-from gcs.protocol.mission_types import MissionItem
+from gcs.protocol.mission import DIALECT as M
+from gcs.protocol.mission import MissionItem
 from models.geo import Home
 from sitl_stub.world import World
 

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
-from gcs.protocol.mission_types import DIALECT as M
+from gcs.protocol.mission import DIALECT as M
 from sitl_stub import telemetry
 
 if TYPE_CHECKING:

@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from gcs.protocol.mission_types import DIALECT as M
+from gcs.protocol.mission import DIALECT as M
 
 if TYPE_CHECKING:
     from sitl_stub.vehicle import Vehicle

@@ -10,8 +10,8 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from gcs.protocol.mission_server import CurrentSet, MissionCleared, MissionServer, MissionUploaded
-from gcs.protocol.mission_types import DIALECT as M
+from gcs.protocol.mission import DIALECT as M
+from gcs.protocol.mission import CurrentSet, MissionCleared, MissionServer, MissionUploaded
 from models.geo import Home
 from sitl_stub import commands
 from sitl_stub.autopilot import GUIDED, Autopilot
