@@ -130,3 +130,36 @@ def polylines_cross(a: ArrayLike, b: ArrayLike) -> bool:
             if segments_cross(a[i], a[i + 1], b[j], b[j + 1]):
                 return True
     return False
+
+
+def crossing_pairs(polylines: list[Array], tol: float = 1e-9) -> list[tuple[int, int]]:
+    """Pairs ``(i, j)``, ``i < j``, of polylines that share a point (touching counts).
+
+    Vectorised over all legs at once: O(L^2) memory in the total number of legs L.
+    """
+    a_list, b_list, own_list = [], [], []
+    for k, pl in enumerate(polylines):
+        pl = np.atleast_2d(np.asarray(pl, dtype=float))
+        if len(pl) >= 2:
+            a_list.append(pl[:-1])
+            b_list.append(pl[1:])
+            own_list.append(np.full(len(pl) - 1, k))
+    if not a_list:
+        return []
+    a, b, own = np.vstack(a_list), np.vstack(b_list), np.concatenate(own_list)
+
+    def orient(p: Array, q: Array, r: Array) -> Array:  # p, q: (L, 2) as rows; r: (L, 2) as columns
+        return (q[:, None, 0] - p[:, None, 0]) * (r[None, :, 1] - p[:, None, 1]) - (q[:, None, 1] - p[:, None, 1]) * (
+            r[None, :, 0] - p[:, None, 0]
+        )
+
+    d1, d2 = orient(a, b, a), orient(a, b, b)  # [m, l]: leg l's ends against leg m's line
+    proper = (d1 * d2 < -tol * tol) & (d1.T * d2.T < -tol * tol)
+    touch = np.zeros_like(proper)
+    for ends in (a, b):
+        dist = segment_point_distance(a, b, ends)  # [m, l]: leg l's end to leg m
+        touch |= dist <= tol
+    hit = proper | touch | touch.T
+    li, lj = np.nonzero(hit)
+    pairs = {(int(min(own[x], own[y])), int(max(own[x], own[y]))) for x, y in zip(li, lj) if own[x] != own[y]}
+    return sorted(pairs)

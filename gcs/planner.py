@@ -37,14 +37,15 @@ there safely); the caller may move the goal with ``nearest_safe_point`` and plan
 """
 from __future__ import annotations
 
-import heapq
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcs.geometry import arc_vertices, polyline_clearance, segment_point_distance, sweep, tangent
+from gcs.assignment import min_cost_assignment, order_assignment
+from gcs.geometry import crossing_pairs, polyline_clearance, segment_point_distance
+from gcs.tangent_graph import route
 from models.snapshot import JammerEstimate
 
 Array = NDArray[np.float64]
@@ -53,12 +54,13 @@ Array = NDArray[np.float64]
 # when lanes are handed out: of two vehicles with the same miss distance the one ahead
 # takes the inner lane, so the one behind never has to cut across it.
 ALONG_TRACK_WEIGHT = 0.05
-# Legs are accepted when they come no closer than this fraction of a radius inside a
-# planning circle: tangent legs touch it by construction (round-off only).
-TOUCH_TOL = 1e-7
 # Distances kept between a start/goal and its planning circle (m), so tangents exist.
 MIN_STANDOFF_M = 0.1
 HUNGARIAN_MAX_N = 300
+# ``plan`` looks for crossing paths and untangles them for swarms up to this size,
+# trying at most this many repairs.
+UNTANGLE_MAX_N = 60
+UNTANGLE_MAX_TRIES = 8
 
 
 class PlanError(ValueError):
@@ -116,7 +118,9 @@ def assign_slots(positions: ArrayLike, target_center: ArrayLike, slots: ArrayLik
     ``target_center`` (taken as offsets when their centroid is nearer the origin than
     the target). The assignment minimises the total straight-line distance (Hungarian
     algorithm, N <= 300); such an assignment never has two straight paths crossing
-    (uncrossing two would shorten the sum), so the swarm keeps its lateral order.
+    (uncrossing two would shorten the sum), so the swarm keeps its lateral order; of
+    equal sums the one with the most even distances wins (a translated formation maps
+    onto itself).
     Larger swarms are matched by their order across and along the travel direction.
     """
     p = _as_points(positions, "positions")
@@ -127,59 +131,12 @@ def assign_slots(positions: ArrayLike, target_center: ArrayLike, slots: ArrayLik
     if np.linalg.norm(s.mean(axis=0)) < np.linalg.norm(s.mean(axis=0) - t):
         s = s + t
     if len(p) <= HUNGARIAN_MAX_N:
-        cost = np.linalg.norm(p[:, None, :] - s[None, :, :], axis=-1)
-        return _hungarian(cost)
-    return _order_match(p, s)
-
-
-def _order_match(p: Array, s: Array) -> NDArray[np.int64]:
-    u = s.mean(axis=0) - p.mean(axis=0)
-    u = u / (np.linalg.norm(u) or 1.0)
-    n = np.array([-u[1], u[0]])
-
-    def order(q: Array) -> NDArray[np.int64]:
-        rel = q - q.mean(axis=0)
-        return np.lexsort((np.round(rel @ u, 6), np.round(rel @ n, 6)))
-
-    perm = np.empty(len(p), dtype=np.int64)
-    perm[order(p)] = order(s)
-    return perm
-
-
-def _hungarian(cost: Array) -> NDArray[np.int64]:
-    """Min-cost perfect matching of a square cost matrix (shortest augmenting paths)."""
-    n = cost.shape[0]
-    u = np.zeros(n + 1)
-    v = np.zeros(n + 1)
-    match = np.zeros(n + 1, dtype=np.int64)  # match[j]: row (1-based) holding column j
-    for i in range(1, n + 1):
-        match[0] = i
-        j0 = 0
-        minv = np.full(n + 1, np.inf)
-        way = np.zeros(n + 1, dtype=np.int64)
-        used = np.zeros(n + 1, dtype=bool)
-        while match[j0] != 0:
-            used[j0] = True
-            i0 = match[j0]
-            free = ~used[1:]
-            cur = cost[i0 - 1] - u[i0] - v[1:]
-            better = free & (cur < minv[1:])
-            minv[1:][better] = cur[better]
-            way[1:][better] = j0
-            cand = np.where(free, minv[1:], np.inf)
-            j1 = int(np.argmin(cand)) + 1
-            delta = cand[j1 - 1]
-            u[match[used]] += delta
-            v[used] -= delta
-            minv[1:][free] -= delta
-            j0 = j1
-        while j0:
-            j1 = way[j0]
-            match[j0] = match[j1]
-            j0 = j1
-    perm = np.empty(n, dtype=np.int64)
-    perm[match[1:] - 1] = np.arange(n)
-    return perm
+        d = np.linalg.norm(p[:, None, :] - s[None, :, :], axis=-1)
+        # Ties (vehicles in file behind one another) go to the most even distances, i.e.
+        # a translated formation keeps its shape and a follower never flies through the
+        # slot where its leader stops. The term moves the sum by < 1e-7 of the longest leg.
+        return min_cost_assignment(d + 1e-7 * d * d / max(float(d.max()), 1e-9))
+    return order_assignment(p, s)
 
 
 # ---- planning ------------------------------------------------------------------------
@@ -211,17 +168,107 @@ def plan(
     if len(radii) == 0:
         return [gi.reshape(1, 2).copy() for gi in g]
     _check_goals(g, centres, radii)
-    lane = comm_range_m / 5.0 if lane_m is None else float(lane_m)
     exits = [_way_out(pi, gi, centres, radii, clearance_m) for pi, gi in zip(p, g)]
-    starts = np.array([e[-1] if len(e) else pi for e, pi in zip(exits, p)])
-    orient, plan_r = _sides_and_lanes(starts, g, centres, radii, clearance_m, lane)
-    step = math.radians(arc_step_deg)
+    scene = _Scene(
+        positions=p,
+        starts=np.array([e[-1] if len(e) else pi for e, pi in zip(exits, p)]),
+        goals=g,
+        exits=exits,
+        centres=centres,
+        radii=radii,
+        clusters=_clusters(centres, radii),
+        clearance_m=clearance_m,
+        lane_m=comm_range_m / 5.0 if lane_m is None else float(lane_m),
+        step_rad=math.radians(arc_step_deg),
+    )
+    return _untangle(scene)
+
+
+@dataclass
+class _Scene:
+    """Everything ``plan`` fixed before choosing sides and lanes."""
+
+    positions: Array
+    starts: Array  # where the search starts: the position, or the last exit point
+    goals: Array
+    exits: list[list[Array]]
+    centres: Array
+    radii: Array
+    clusters: list[list[int]]
+    clearance_m: float
+    lane_m: float
+    step_rad: float
+
+
+@dataclass
+class _Choice:
+    """Departures from the default sides and lane order, found by ``_untangle``."""
+
+    flips: frozenset[tuple[int, int]] = frozenset()  # (vehicle, cluster): the other side
+    swaps: frozenset[tuple[int, int, int]] = frozenset()  # (vehicle, vehicle, cluster): lanes swapped
+    paths: list[Array] = field(default_factory=list)
+    detours: dict[int, set[int]] = field(default_factory=dict)  # cluster -> vehicles pushed out by it
+    crossings: list[tuple[int, int]] = field(default_factory=list)
+    length_m: float = 0.0
+
+
+def _untangle(scene: _Scene) -> list[Array]:
+    """Plan with the default sides and lanes; while two paths cross, try flipping one of
+    the pair to the other side of a zone they share, or swapping their lanes (a local
+    search of at most ``UNTANGLE_MAX_TRIES`` steps), and keep the best plan seen (fewest
+    crossings, then shortest). Swarms above ``UNTANGLE_MAX_N`` keep the default (the
+    crossing test is quadratic in legs)."""
+    best = cur = _solve(scene, _Choice())
+    if len(scene.goals) > UNTANGLE_MAX_N:
+        return best.paths
+    seen = {(cur.flips, cur.swaps)}
+    for _ in range(UNTANGLE_MAX_TRIES):
+        if not best.crossings:
+            break
+        tries = [c for c in _repairs(cur) if (c.flips, c.swaps) not in seen]
+        if not tries:
+            break
+        seen |= {(c.flips, c.swaps) for c in tries}
+        # the best neighbour, even if no better: a plateau step may lead to an untangling
+        cur = min((_solve(scene, c) for c in tries), key=_badness)
+        if _badness(cur) < _badness(best):
+            best = cur
+    return best.paths
+
+
+def _badness(c: _Choice) -> tuple[int, float]:
+    return len(c.crossings), c.length_m
+
+
+def _repairs(c: _Choice) -> list[_Choice]:
+    """For the first crossing pair: flip either to the other side of a cluster both go
+    round, or swap their lanes there."""
+    i, j = c.crossings[0]
+    out = []
+    for ci, pushed in c.detours.items():
+        if i in pushed and j in pushed:
+            out += [
+                _Choice(c.flips ^ {(i, ci)}, c.swaps),
+                _Choice(c.flips ^ {(j, ci)}, c.swaps),
+                _Choice(c.flips, c.swaps ^ {(i, j, ci)}),
+            ]
+    return out
+
+
+def _solve(scene: _Scene, choice: _Choice) -> _Choice:
+    """Paths for one choice of sides and lanes, with their crossings and total length."""
+    orient, plan_r, detours = _sides_and_lanes(scene, choice)
     paths = []
-    for i in range(len(p)):
-        mid = _route(starts[i], g[i], centres, plan_r[i], orient[i], step, i)
-        pts = [*exits[i], *mid, g[i]]
-        paths.append(np.array(pts, dtype=float).reshape(-1, 2))
-    return paths
+    for i, (s, g) in enumerate(zip(scene.starts, scene.goals)):
+        mid = route(s, g, scene.centres, plan_r[i], orient[i], scene.step_rad)
+        if mid is None:
+            raise PlanError(f"vehicle {i}: no safe path from ({s[0]:.1f}, {s[1]:.1f}) to ({g[0]:.1f}, {g[1]:.1f})")
+        paths.append(np.array([*scene.exits[i], *mid, g], dtype=float).reshape(-1, 2))
+    polys = [np.vstack([s, pth]) for s, pth in zip(scene.positions, paths)]
+    choice.paths, choice.detours = paths, detours
+    choice.crossings = crossing_pairs(polys) if len(paths) <= UNTANGLE_MAX_N else []
+    choice.length_m = sum(path_length(s, pth) for s, pth in zip(scene.positions, paths))
+    return choice
 
 
 def _as_points(a: ArrayLike, name: str) -> Array:
@@ -293,35 +340,45 @@ def _clusters(centres: Array, radii: Array) -> list[list[int]]:
     return list(groups.values())
 
 
-def _sides_and_lanes(
-    s: Array, g: Array, centres: Array, radii: Array, clearance_m: float, lane_m: float
-) -> tuple[NDArray[np.int64], Array]:
-    """Per vehicle and zone: the orientation to go round it (+1 ccw) and the planning radius (m)."""
-    n, nz = len(s), len(radii)
-    orient = np.ones((n, nz), dtype=np.int64)
-    plan_r = np.tile(radii + clearance_m, (n, 1))
+def _sides_and_lanes(scene: _Scene, choice: _Choice) -> tuple[NDArray[np.int64], Array, dict[int, set[int]]]:
+    """Per vehicle and zone: the orientation to go round it (+1 ccw) and the planning
+    radius (m); and per cluster the vehicles whose straight path it pushes out."""
+    s, g, centres, radii = scene.starts, scene.goals, scene.centres, scene.radii
+    orient = np.ones((len(s), len(radii)), dtype=np.int64)
+    plan_r = np.tile(radii + scene.clearance_m, (len(s), 1))
     seg = g - s
     length = np.linalg.norm(seg, axis=1)
     u = seg / np.where(length > 0, length, 1.0)[:, None]
     line_d = segment_point_distance(s, g, centres)  # (n, nz): how close each straight path comes
-    for cl in _clusters(centres, radii):
+    detours: dict[int, set[int]] = {}
+    for ci, cl in enumerate(scene.clusters):
         ref = np.average(centres[cl], axis=0, weights=radii[cl] + 1e-9)
         rel = ref - s
         miss = u[:, 0] * rel[:, 1] - u[:, 1] * rel[:, 0]  # > 0: centre on the left
         along = -np.einsum("nd,nd->n", u, rel)  # ahead of the others: larger
         side = np.where(miss >= 0, 1, -1)
+        for i, cj in choice.flips:
+            if cj == ci:
+                side[i] = -side[i]
         orient[:, cl] = side[:, None]
+        pushed: set[int] = set()
         for sgn in (1, -1):
             members = np.flatnonzero(side == sgn)
-            key = np.abs(miss[members]) - ALONG_TRACK_WEIGHT * along[members]
+            order = list(members[np.argsort(np.abs(miss[members]) - ALONG_TRACK_WEIGHT * along[members], kind="stable")])
+            for i, j, cj in choice.swaps:
+                if cj == ci and i in order and j in order:
+                    a, b = order.index(i), order.index(j)
+                    order[a], order[b] = order[b], order[a]
             rank = 0
-            for i in members[np.argsort(key, kind="stable")]:
-                r_lane = radii[cl] + clearance_m + rank * lane_m
+            for i in order:
+                r_lane = radii[cl] + scene.clearance_m + rank * scene.lane_m
                 plan_r[i, cl] = r_lane
                 if np.any(line_d[i, cl] < r_lane):
+                    pushed.add(int(i))
                     rank += 1
-    _standoff(plan_r, s, g, centres, radii, clearance_m)
-    return orient, plan_r
+        detours[ci] = pushed
+    _standoff(plan_r, s, g, centres, radii, scene.clearance_m)
+    return orient, plan_r, detours
 
 
 def _standoff(plan_r: Array, s: Array, g: Array, centres: Array, radii: Array, clearance_m: float) -> None:
@@ -331,116 +388,6 @@ def _standoff(plan_r: Array, s: Array, g: Array, centres: Array, radii: Array, c
     near = np.minimum(ds, dg)
     floor = radii[None, :] + np.minimum(clearance_m, 0.5 * (near - radii[None, :]))
     plan_r[:] = np.maximum(np.minimum(plan_r, near - MIN_STANDOFF_M), floor)
-
-
-def _route(s: Array, g: Array, centres: Array, radii: Array, orient: NDArray[np.int64], step: float, who: int) -> list[Array]:
-    """The waypoints strictly between ``s`` and ``g`` of the shortest safe path."""
-    if polyline_clearance(np.stack([s, g]), centres, radii * (1 - TOUCH_TOL)) >= 0:
-        return []
-    found = _tangent_graph_path(s, g, centres, radii, [(int(o),) for o in orient], step)
-    if found is None:
-        found = _tangent_graph_path(s, g, centres, radii, [(1, -1)] * len(radii), step)
-    if found is None:
-        raise PlanError(f"vehicle {who}: no safe path from ({s[0]:.1f}, {s[1]:.1f}) to ({g[0]:.1f}, {g[1]:.1f})")
-    return found
-
-
-def _tangent_graph_path(
-    s: Array, g: Array, centres: Array, radii: Array, allowed: list[tuple[int, ...]], step: float
-) -> list[Array] | None:
-    """Dijkstra over tangent points; returns the arc waypoints of the best path, or None."""
-    graph = _Graph(s, g, centres, radii * (1 - TOUCH_TOL))
-    circles = [(z, o) for z in range(len(radii)) for o in allowed[z]]
-    for z, o in circles:
-        tt = tangent(s, 0.0, 0, centres[z], radii[z], o)
-        if tt is not None:
-            graph.straight(0, graph.node(tt[1], z, o, arrival=True))
-        tt = tangent(centres[z], radii[z], o, g, 0.0, 0)
-        if tt is not None:
-            graph.straight(graph.node(tt[0], z, o, arrival=False), 1)
-    for z1, o1 in circles:
-        for z2, o2 in circles:
-            tt = None if z1 == z2 else tangent(centres[z1], radii[z1], o1, centres[z2], radii[z2], o2)
-            if tt is not None:
-                graph.straight(graph.node(tt[0], z1, o1, arrival=False), graph.node(tt[1], z2, o2, arrival=True))
-    graph.add_arcs(centres, radii, step)
-    return _dijkstra(graph.edges)
-
-
-class _Graph:
-    """Tangent graph of one vehicle: node 0 is the start, node 1 the goal."""
-
-    def __init__(self, s: Array, g: Array, centres: Array, check_r: Array) -> None:
-        self.points: list[Array] = [s, g]
-        self.circle: list[tuple[int, int, bool]] = [(-1, 0, False), (-1, 0, False)]  # zone, orientation, arrival?
-        self.edges: list[list[tuple[int, float, Array | None]]] = [[], []]
-        self.centres, self.check_r = centres, check_r
-        self.straight(0, 1)
-
-    def node(self, pt: Array, z: int, o: int, arrival: bool) -> int:
-        self.points.append(pt)
-        self.circle.append((z, o, arrival))
-        self.edges.append([])
-        return len(self.points) - 1
-
-    def clear(self, pts: Array) -> bool:
-        return polyline_clearance(pts, self.centres, self.check_r) >= 0
-
-    def straight(self, a: int, b: int) -> None:
-        pa, pb = self.points[a], self.points[b]
-        if self.clear(np.stack([pa, pb])):
-            self.edges[a].append((b, float(np.linalg.norm(pb - pa)), None))
-
-    def add_arcs(self, centres: Array, radii: Array, step: float) -> None:
-        """Arc edges from every arrival to every departure on the same circle and orientation."""
-        by_circle: dict[tuple[int, int], tuple[list[int], list[int]]] = {}
-        for idx, (z, o, arrival) in enumerate(self.circle):
-            if z >= 0:
-                arr, dep = by_circle.setdefault((z, o), ([], []))
-                (arr if arrival else dep).append(idx)
-        for (z, o), (arr, dep) in by_circle.items():
-            dep = [b for b in dep if self.edges[b]]  # departures that lead somewhere
-            for a in arr:
-                phi_a = _angle(self.points[a], centres[z])
-                for b in dep:
-                    swept = sweep(phi_a, _angle(self.points[b], centres[z]), o)
-                    verts = arc_vertices(centres[z], radii[z], phi_a, swept, o, step)
-                    if self.clear(np.vstack([self.points[a], verts, self.points[b]])):
-                        self.edges[a].append((b, radii[z] * swept, verts))
-
-
-def _angle(p: Array, c: Array) -> float:
-    return math.atan2(p[1] - c[1], p[0] - c[0])
-
-
-def _dijkstra(edges: list[list[tuple[int, float, Array | None]]]) -> list[Array] | None:
-    """Shortest path from node 0 to node 1; the arc waypoints along it, or None."""
-    dist = {0: 0.0}
-    prev: dict[int, tuple[int, Array | None]] = {}
-    heap = [(0.0, 0)]
-    done: set[int] = set()
-    while heap:
-        d, a = heapq.heappop(heap)
-        if a in done:
-            continue
-        done.add(a)
-        if a == 1:
-            break
-        for b, w, verts in edges[a]:
-            nd = d + w
-            if nd < dist.get(b, math.inf):
-                dist[b] = nd
-                prev[b] = (a, verts)
-                heapq.heappush(heap, (nd, b))
-    if 1 not in done:
-        return None
-    out: list[Array] = []
-    node = 1
-    while node != 0:
-        node, verts = prev[node]
-        if verts is not None:
-            out[:0] = list(verts)
-    return out
 
 
 # ---- judging plans -------------------------------------------------------------------
