@@ -163,3 +163,21 @@ def crossing_pairs(polylines: list[Array], tol: float = 1e-9) -> list[tuple[int,
     li, lj = np.nonzero(hit)
     pairs = {(int(min(own[x], own[y])), int(max(own[x], own[y]))) for x, y in zip(li, lj) if own[x] != own[y]}
     return sorted(pairs)
+
+
+def polyline_clear(points: Array, discs: list[tuple[float, float, float]]) -> bool:
+    """Is the polyline (K >= 2 points) outside every disc ``(x, y, radius)``? (touching is outside)
+
+    Plain floats: for the planner's many tiny checks numpy's per-call cost would dominate.
+    """
+    pts = points.tolist()
+    for (ax, ay), (bx, by) in zip(pts[:-1], pts[1:]):
+        dx, dy = bx - ax, by - ay
+        ll = dx * dx + dy * dy
+        for cx, cy, r in discs:
+            t = ((cx - ax) * dx + (cy - ay) * dy) / ll if ll > 0.0 else 0.0
+            t = 0.0 if t < 0.0 else 1.0 if t > 1.0 else t
+            ex, ey = ax + t * dx - cx, ay + t * dy - cy
+            if ex * ex + ey * ey < r * r:
+                return False
+    return True

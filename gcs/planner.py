@@ -357,6 +357,8 @@ def _sides_and_lanes(scene: _Scene, choice: _Choice) -> tuple[NDArray[np.int64],
         miss = u[:, 0] * rel[:, 1] - u[:, 1] * rel[:, 0]  # > 0: centre on the left
         along = -np.einsum("nd,nd->n", u, rel)  # ahead of the others: larger
         side = np.where(miss >= 0, 1, -1)
+        ahead_g = -np.einsum("nd,nd->n", u, ref - g)
+        _split_files(side, miss, along, ahead_g, np.any(line_d[:, cl] < radii[cl] + scene.clearance_m, axis=1), scene.lane_m)
         for i, cj in choice.flips:
             if cj == ci:
                 side[i] = -side[i]
@@ -364,7 +366,8 @@ def _sides_and_lanes(scene: _Scene, choice: _Choice) -> tuple[NDArray[np.int64],
         pushed: set[int] = set()
         for sgn in (1, -1):
             members = np.flatnonzero(side == sgn)
-            order = list(members[np.argsort(np.abs(miss[members]) - ALONG_TRACK_WEIGHT * along[members], kind="stable")])
+            # inside out; a vehicle sent to the far side of the centre line is innermost there
+            order = list(members[np.argsort(sgn * miss[members] - ALONG_TRACK_WEIGHT * along[members], kind="stable")])
             for i, j, cj in choice.swaps:
                 if cj == ci and i in order and j in order:
                     a, b = order.index(i), order.index(j)
@@ -379,6 +382,26 @@ def _sides_and_lanes(scene: _Scene, choice: _Choice) -> tuple[NDArray[np.int64],
         detours[ci] = pushed
     _standoff(plan_r, s, g, centres, radii, scene.clearance_m)
     return orient, plan_r, detours
+
+
+def _split_files(side: NDArray[np.int64], miss: Array, ahead_s: Array, ahead_g: Array, pushed: NDArray[np.bool_], lane_m: float) -> None:
+    """Send every second vehicle of a file to the other side (in place).
+
+    Two vehicles in file (straight paths less than half a lane apart) whose starts and
+    goals come in the same order along the track cannot both go round one side without
+    crossing: the leader must take the inner lane to get in and the outer one to get out.
+    So the follower goes round the other side.
+    """
+    for sgn in (1, -1):
+        members = [int(i) for i in np.flatnonzero((side == sgn) & pushed)]
+        members.sort(key=lambda i: (abs(miss[i]), -ahead_s[i]))
+        kept: list[int] = []
+        for j in members:
+            lead = next((i for i in kept if abs(abs(miss[i]) - abs(miss[j])) < lane_m / 2), None)
+            if lead is not None and (ahead_s[lead] - ahead_s[j]) * (ahead_g[lead] - ahead_g[j]) > 0:
+                side[j] = -sgn
+            else:
+                kept.append(j)
 
 
 def _standoff(plan_r: Array, s: Array, g: Array, centres: Array, radii: Array, clearance_m: float) -> None:

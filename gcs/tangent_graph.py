@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.geometry import arc_vertices, polyline_clearance, sweep, tangent
+from gcs.geometry import arc_vertices, polyline_clear, sweep, tangent
 
 Array = NDArray[np.float64]
 
@@ -27,7 +27,7 @@ def route(s: Array, g: Array, centres: Array, radii: Array, orient: NDArray[np.i
     """The waypoints strictly between ``s`` and ``g`` of the shortest path outside every
     disc (``radii`` m), going round disc z with orientation ``orient[z]`` if it can, with
     either if it must; None when there is no such path. ``step``: most radians per arc waypoint."""
-    if polyline_clearance(np.stack([s, g]), centres, radii * (1 - TOUCH_TOL)) >= 0:
+    if polyline_clear(np.stack([s, g]), _discs(centres, radii * (1 - TOUCH_TOL))):
         return []
     found = _tangent_graph_path(s, g, centres, radii, [(int(o),) for o in orient], step)
     if found is None:
@@ -64,7 +64,7 @@ class _Graph:
         self.points: list[Array] = [s, g]
         self.circle: list[tuple[int, int, bool]] = [(-1, 0, False), (-1, 0, False)]  # zone, orientation, arrival?
         self.edges: list[list[tuple[int, float, Array | None]]] = [[], []]
-        self.centres, self.check_r = centres, check_r
+        self.discs = _discs(centres, check_r)
         self.straight(0, 1)
 
     def node(self, pt: Array, z: int, o: int, arrival: bool) -> int:
@@ -74,7 +74,7 @@ class _Graph:
         return len(self.points) - 1
 
     def clear(self, pts: Array) -> bool:
-        return polyline_clearance(pts, self.centres, self.check_r) >= 0
+        return polyline_clear(pts, self.discs)
 
     def straight(self, a: int, b: int) -> None:
         pa, pb = self.points[a], self.points[b]
@@ -97,6 +97,10 @@ class _Graph:
                     verts = arc_vertices(centres[z], radii[z], phi_a, swept, o, step)
                     if self.clear(np.vstack([self.points[a], verts, self.points[b]])):
                         self.edges[a].append((b, radii[z] * swept, verts))
+
+
+def _discs(centres: Array, radii: Array) -> list[tuple[float, float, float]]:
+    return [(float(x), float(y), float(r)) for (x, y), r in zip(centres, radii)]
 
 
 def _angle(p: Array, c: Array) -> float:
