@@ -50,16 +50,12 @@ from models.snapshot import JammerEstimate
 
 Array = NDArray[np.float64]
 
-# A leading vehicle (1 m further along its track) ranks as this much closer to the zone
-# when lanes are handed out: of two vehicles with the same miss distance the one ahead
-# takes the inner lane, so the one behind never has to cut across it.
-ALONG_TRACK_WEIGHT = 0.05
 # Distances kept between a start/goal and its planning circle (m), so tangents exist.
 MIN_STANDOFF_M = 0.1
 HUNGARIAN_MAX_N = 300
 # ``plan`` looks for crossing paths and untangles them for swarms up to this size,
 # trying at most this many repairs.
-UNTANGLE_MAX_N = 60
+UNTANGLE_MAX_N = 24
 UNTANGLE_MAX_TRIES = 8
 
 
@@ -258,16 +254,18 @@ def _repairs(c: _Choice) -> list[_Choice]:
 def _solve(scene: _Scene, choice: _Choice) -> _Choice:
     """Paths for one choice of sides and lanes, with their crossings and total length."""
     orient, plan_r, detours = _sides_and_lanes(scene, choice)
+    straight = np.all(segment_point_distance(scene.starts, scene.goals, scene.centres) >= plan_r, axis=1)
     paths = []
     for i, (s, g) in enumerate(zip(scene.starts, scene.goals)):
-        mid = route(s, g, scene.centres, plan_r[i], orient[i], scene.step_rad)
+        mid = [] if straight[i] else route(s, g, scene.centres, plan_r[i], orient[i], scene.step_rad)
         if mid is None:
             raise PlanError(f"vehicle {i}: no safe path from ({s[0]:.1f}, {s[1]:.1f}) to ({g[0]:.1f}, {g[1]:.1f})")
         paths.append(np.array([*scene.exits[i], *mid, g], dtype=float).reshape(-1, 2))
-    polys = [np.vstack([s, pth]) for s, pth in zip(scene.positions, paths)]
+    polys = [np.vstack([s, pth]) for s, pth in zip(scene.positions, paths)] if len(paths) <= UNTANGLE_MAX_N else []
     choice.paths, choice.detours = paths, detours
-    choice.crossings = crossing_pairs(polys) if len(paths) <= UNTANGLE_MAX_N else []
-    choice.length_m = sum(path_length(s, pth) for s, pth in zip(scene.positions, paths))
+    if len(paths) <= UNTANGLE_MAX_N:  # only the untangling search needs these
+        choice.crossings = crossing_pairs(polys)
+        choice.length_m = sum(path_length(s, pth) for s, pth in zip(scene.positions, paths))
     return choice
 
 
@@ -365,43 +363,69 @@ def _sides_and_lanes(scene: _Scene, choice: _Choice) -> tuple[NDArray[np.int64],
         orient[:, cl] = side[:, None]
         pushed: set[int] = set()
         for sgn in (1, -1):
-            members = np.flatnonzero(side == sgn)
-            # inside out; a vehicle sent to the far side of the centre line is innermost there
-            order = list(members[np.argsort(sgn * miss[members] - ALONG_TRACK_WEIGHT * along[members], kind="stable")])
-            for i, j, cj in choice.swaps:
-                if cj == ci and i in order and j in order:
-                    a, b = order.index(i), order.index(j)
-                    order[a], order[b] = order[b], order[a]
+            lanes = _lane_groups(np.flatnonzero(side == sgn), sgn * miss, along, scene.lane_m)
+            _apply_swaps(lanes, [(i, j) for i, j, cj in choice.swaps if cj == ci])
             rank = 0
-            for i in order:
+            for group in lanes:
                 r_lane = radii[cl] + scene.clearance_m + rank * scene.lane_m
-                plan_r[i, cl] = r_lane
-                if np.any(line_d[i, cl] < r_lane):
-                    pushed.add(int(i))
-                    rank += 1
+                plan_r[group, cl] = r_lane
+                hit = [int(i) for i in group if np.any(line_d[i, cl] < r_lane)]
+                pushed.update(hit)
+                rank += 1 if hit else 0
         detours[ci] = pushed
     _standoff(plan_r, s, g, centres, radii, scene.clearance_m)
     return orient, plan_r, detours
 
 
+def _lane_groups(members: NDArray[np.int64], depth: Array, along: Array, lane_m: float) -> list[list[int]]:
+    """Vehicles of one side, inside out, grouped into lanes.
+
+    ``depth``: how far each straight path passes from the centre on this side (m; a
+    vehicle sent to the far side of the centre line has a negative one and goes
+    innermost). Vehicles within half a lane of each other are one file; a file of one or
+    two gets a lane each (the leader inside), a longer file shares one lane.
+    """
+    order = [int(i) for i in members[np.argsort(depth[members], kind="stable")]]
+    files: list[list[int]] = []
+    for i in order:
+        if files and depth[i] - depth[files[-1][-1]] < lane_m / 2:
+            files[-1].append(i)
+        else:
+            files.append([i])
+    lanes: list[list[int]] = []
+    for f in files:
+        f.sort(key=lambda i: -along[i])
+        lanes += [[i] for i in f] if len(f) <= 2 else [f]
+    return lanes
+
+
+def _apply_swaps(lanes: list[list[int]], swaps: list[tuple[int, int]]) -> None:
+    """Exchange the lanes of each pair (in place)."""
+    for i, j in swaps:
+        where = {v: (k, m) for k, group in enumerate(lanes) for m, v in enumerate(group)}
+        if i in where and j in where:
+            (ki, mi), (kj, mj) = where[i], where[j]
+            lanes[ki][mi], lanes[kj][mj] = j, i
+
+
 def _split_files(side: NDArray[np.int64], miss: Array, ahead_s: Array, ahead_g: Array, pushed: NDArray[np.bool_], lane_m: float) -> None:
-    """Send every second vehicle of a file to the other side (in place).
+    """Send the follower of a pair in file to the other side (in place).
 
     Two vehicles in file (straight paths less than half a lane apart) whose starts and
-    goals come in the same order along the track cannot both go round one side without
-    crossing: the leader must take the inner lane to get in and the outer one to get out.
-    So the follower goes round the other side.
+    goals come in the same order along the track cannot both go round one side in
+    nested lanes without crossing: the leader must take the inner lane to get in and the
+    outer one to get out. So the follower goes round the other side. Longer files (big
+    swarms) stay together and share one lane, the followers flying in the leader's wake.
     """
     for sgn in (1, -1):
-        members = [int(i) for i in np.flatnonzero((side == sgn) & pushed)]
-        members.sort(key=lambda i: (abs(miss[i]), -ahead_s[i]))
-        kept: list[int] = []
-        for j in members:
-            lead = next((i for i in kept if abs(abs(miss[i]) - abs(miss[j])) < lane_m / 2), None)
-            if lead is not None and (ahead_s[lead] - ahead_s[j]) * (ahead_g[lead] - ahead_g[j]) > 0:
-                side[j] = -sgn
-            else:
-                kept.append(j)
+        members = np.flatnonzero((side == sgn) & pushed)
+        for i in members:
+            mates = members[np.abs(np.abs(miss[members]) - abs(miss[i])) < lane_m / 2]
+            if len(mates) != 2 or i != mates[0]:
+                continue  # longer files fly in file, sharing a lane
+            a, b = mates
+            if (ahead_s[a] - ahead_s[b]) * (ahead_g[a] - ahead_g[b]) > 0:
+                side[b if ahead_s[b] < ahead_s[a] else a] = -sgn
 
 
 def _standoff(plan_r: Array, s: Array, g: Array, centres: Array, radii: Array, clearance_m: float) -> None:
