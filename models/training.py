@@ -158,13 +158,17 @@ def _epoch(model: JammerGcn, opt: torch.optim.Optimizer, sched: torch.optim.lr_s
     return total / max(count, 1)
 
 
-def train(cfg: TrainConfig, model_cfg: GcnConfig | None = None, progress: Progress | None = None) -> TrainResult:
-    """Train a GCN from scratch; keep the weights with the best validation loss; calibrate."""
+def train(cfg: TrainConfig, model_cfg: GcnConfig | None = None, progress: Progress | None = None,
+          sets: tuple[list[Tensors], list[Tensors]] | None = None) -> TrainResult:
+    """Train a GCN from scratch; keep the weights with the best validation loss; calibrate.
+
+    ``sets`` (train, validation) replaces the generated data set (ablations reuse one).
+    """
     torch.set_num_threads(max(1, min(cfg.threads, 2)))
     torch.manual_seed(cfg.seed)
     model_cfg = model_cfg or GcnConfig()
     started = time.perf_counter()
-    train_sets, val_sets = make_sets(cfg)
+    train_sets, val_sets = sets if sets is not None else make_sets(cfg)
     model = JammerGcn(model_cfg)
     untrained = mean_loss(model, val_sets)
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)

@@ -15,7 +15,7 @@ from pathlib import Path
 
 from gcs.cli import CliError
 
-QUICK = {"samples": 6000, "epochs": 4}  # under a minute: for tests and smoke runs
+QUICK = {"samples": 4000, "epochs": 4, "threads": 1}  # under a minute: for tests and smoke runs
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lr", type=float, default=1e-3, help="learning rate (paper: 0.001)")
     parser.add_argument("--layers", type=int, default=2, help="graph-convolution layers (paper: 2)")
     parser.add_argument("--hidden", type=int, default=64, help="hidden width")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads, 1 or 2 (default 2; --quick: 1)")
 
 
 class _Bar:
@@ -86,8 +87,8 @@ def _config(args: argparse.Namespace):  # -> tuple[TrainConfig, GcnConfig]
     from models.gcn import GcnConfig
     from models.training import TrainConfig
 
-    samples = args.samples or (QUICK["samples"] if args.quick else 100_000)
-    epochs = args.epochs or (QUICK["epochs"] if args.quick else TrainConfig.epochs)
+    samples = args.samples if args.samples is not None else (QUICK["samples"] if args.quick else 100_000)
+    epochs = args.epochs if args.epochs is not None else (QUICK["epochs"] if args.quick else TrainConfig.epochs)
     for name, value in (("--samples", samples), ("--epochs", epochs), ("--batch-size", args.batch_size),
                         ("--layers", args.layers), ("--hidden", args.hidden)):
         if value < 1:
@@ -97,7 +98,8 @@ def _config(args: argparse.Namespace):  # -> tuple[TrainConfig, GcnConfig]
     if not args.lr > 0:
         raise CliError(f"--lr must be > 0, got {args.lr}")
     cfg = TrainConfig(samples=samples, epochs=epochs, seed=args.seed, batch_size=args.batch_size, lr=args.lr,
-                      time_limit_s=args.time_limit_min * 60.0 if args.time_limit_min > 0 else None)
+                      time_limit_s=args.time_limit_min * 60.0 if args.time_limit_min > 0 else None,
+                      threads=args.threads or (QUICK["threads"] if args.quick else 2))
     return cfg, GcnConfig(layers=args.layers, hidden=args.hidden)
 
 
