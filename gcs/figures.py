@@ -61,8 +61,11 @@ class World:
 
 
 def snapshot_times(track: Track, every_s: float = SNAPSHOT_EVERY_S, max_panels: int = MAX_PANELS) -> list[float]:
-    """Every ``every_s`` from the first sample to the last (a multiple of it if too many)."""
-    t0, t1 = track.span
+    """Every ``every_s`` from when all vehicles are heard to the last sample (a multiple of it if too many)."""
+    _, t1 = track.span
+    firsts = [samples[0][0] for samples in track.positions.values() if samples]
+    t0 = float(math.ceil(max(firsts))) if firsts else 0.0
+    t0 = min(t0, t1)
     step = every_s * max(1, math.ceil((t1 - t0) / every_s / max(max_panels - 1, 1)))
     n = int((t1 - t0) // step) + 1
     return [t0 + i * step for i in range(n)]
@@ -182,6 +185,9 @@ def draw_error_vs_distance(track: Track, world: World, path: str | Path) -> Path
         b.plot(t, err, color="red", label="position error (m)")
         b.plot(t, dist, color="black", linestyle="--", label="swarm to jammer (m)")
         b.legend(fontsize=8)
+        if err.max() > 50 * max(err.min(), 0.1):  # a far-off early guess would flatten the rest
+            for ax in (a, b):
+                ax.set_yscale("log")
     else:
         a.text(0.5, 0.5, "no estimates in this run", ha="center", transform=a.transAxes)
     a.set_xlabel("distance from swarm centroid to the jammer (m)")

@@ -1,8 +1,7 @@
 """Figures: the Fig. 5 snapshot grid and the error plot, from synthetic runs and from a .tlog."""
 from __future__ import annotations
 
-import subprocess
-import sys
+import json
 import time
 from pathlib import Path
 
@@ -10,10 +9,10 @@ import matplotlib.image as mpimg
 import numpy as np
 from pymavlink.dialects.v20 import common as mavlink2
 
+from gcs.cli import main
 from gcs.figures import World, draw_error_vs_distance, draw_snapshots, error_series, snapshot_times
 from gcs.tlog import TlogSink
 from gcs.track import Track
-from models.formation import FORMATIONS  # noqa: F401  (the scenario's formations exist)
 from models.jamming import Jammer
 from models.scenario import Scenario
 from models.snapshot import Estimate, JammerEstimate
@@ -96,28 +95,38 @@ def _tlog_of(track: Track, path: Path) -> None:
             sink.on_estimate(t, est)
 
 
-def test_antijam_plot_from_a_tlog(tmp_path: Path) -> None:
+def test_antijam_plot_from_a_tlog(tmp_path: Path, capsys) -> None:
     run = tmp_path / "run"
     run.mkdir()
     _tlog_of(_synthetic_run(), run / "run.tlog")
     (run / "scenario.json").write_text(Scenario().model_dump_json(), encoding="utf-8")
-    r = subprocess.run([sys.executable, "-m", "gcs.cli", "plot", str(run)], cwd=ROOT, capture_output=True, text=True, timeout=60)
-    assert r.returncode == 0, r.stderr
-    assert "6 vehicles, 71 estimates, t 0..70 s" in r.stdout
+    assert main(["plot", str(run)]) == 0
+    assert "6 vehicles, 71 estimates, t 0..70 s" in capsys.readouterr().out
     for name in ("snapshots.png", "error-vs-distance.png"):
         img = mpimg.imread(run / name)
         assert img.shape[0] > 300
     assert _colour_share(mpimg.imread(run / "snapshots.png"), (1, 0, 0)) > 0.0005
 
 
-def test_antijam_plot_bad_input_is_one_line_exit_2(tmp_path: Path) -> None:
-    def plot(*args: str) -> subprocess.CompletedProcess:
-        return subprocess.run([sys.executable, "-m", "gcs.cli", "plot", *args], cwd=ROOT, capture_output=True, text=True, timeout=60)
+def test_antijam_plot_bad_input_is_one_line_exit_2(tmp_path: Path, capsys) -> None:
+    def plot(*args: str) -> tuple[int, str]:
+        rc = main(["plot", *args])
+        return rc, capsys.readouterr().err
 
-    r = plot(str(tmp_path / "nothing.tlog"))
-    assert r.returncode == 2 and "nothing.tlog: no such file" in r.stderr and r.stderr.count("\n") == 1
+    rc, err = plot(str(tmp_path / "nothing.tlog"))
+    assert rc == 2 and "nothing.tlog: no such file" in err and err.count("\n") == 1
     (tmp_path / "x.tlog").write_bytes(b"\x00" * 100)
-    r = plot(str(tmp_path / "x.tlog"))
-    assert r.returncode == 2 and "no scenario.json or truth.json" in r.stderr
-    r = plot(str(tmp_path / "x.tlog"), "--scenario", str(ROOT / "scenarios" / "paper.toml"))
-    assert r.returncode == 2 and "no vehicle positions" in r.stderr and r.stderr.count("\n") == 1
+    rc, err = plot(str(tmp_path / "x.tlog"))
+    assert rc == 2 and "no scenario.json or truth.json" in err
+    rc, err = plot(str(tmp_path / "x.tlog"), "--scenario", str(ROOT / "scenarios" / "paper.toml"))
+    assert rc == 2 and "no vehicle positions" in err and err.count("\n") == 1
+    rc, err = plot(str(tmp_path / "x.tlog"), "--every", "0")
+    assert rc == 2 and "--every" in err
+
+
+def test_plot_takes_the_truth_from_truth_json(tmp_path: Path, capsys) -> None:
+    _tlog_of(_synthetic_run(20.0), tmp_path / "run.tlog")
+    truth = {"jammers": [{"x": 150.0, "y": 4.0, "A": 0.966, "r_tau_m": 20.0}], "p_tau": 0.5, "comm_range_m": 20.0}
+    (tmp_path / "truth.json").write_text(json.dumps(truth), encoding="utf-8")
+    assert main(["plot", str(tmp_path / "run.tlog"), "--out", str(tmp_path / "figs")]) == 0
+    assert (tmp_path / "figs" / "snapshots.png").exists() and (tmp_path / "figs" / "error-vs-distance.png").exists()

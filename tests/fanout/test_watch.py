@@ -6,6 +6,7 @@ import subprocess
 import sys
 import time
 
+from gcs.cli import main
 from gcs.fanout import Keys, ZenohSink, open_session, session_config
 from gcs.payloads import estimate_from, status_from, telemetry_from
 from gcs.watchview import WatchState, render
@@ -44,18 +45,17 @@ def test_the_view_shows_vehicles_estimate_and_alerts() -> None:
     assert "vehicle 2 JAMMED" in text
 
 
-def _watch_cli(*args: str, timeout_s: float = 20.0) -> subprocess.CompletedProcess:
-    return subprocess.run([sys.executable, "-m", "gcs.cli", "watch", *args], cwd=ROOT, capture_output=True,
-                          text=True, timeout=timeout_s)
+def test_bad_arguments_are_one_line_and_exit_2(tmp_path, capsys) -> None:
+    def watch(*args: str) -> tuple[int, str]:
+        rc = main(["watch", *args])
+        return rc, capsys.readouterr().err
 
-
-def test_bad_arguments_are_one_line_and_exit_2(tmp_path) -> None:
-    r = _watch_cli("--swarm", "a/b", "--duration", "1")
-    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "swarm" in r.stderr
-    r = _watch_cli("--config", str(tmp_path / "missing.json5"), "--duration", "1")
-    assert r.returncode == 2 and "missing.json5" in r.stderr and r.stderr.count("\n") == 1
-    r = _watch_cli("--duration", "-1")
-    assert r.returncode == 2 and "--duration" in r.stderr
+    rc, err = watch("--swarm", "a/b", "--duration", "1")
+    assert rc == 2 and err.count("\n") == 1 and "swarm" in err
+    rc, err = watch("--config", str(tmp_path / "missing.json5"), "--duration", "1")
+    assert rc == 2 and "missing.json5" in err and err.count("\n") == 1
+    rc, err = watch("--duration", "-1")
+    assert rc == 2 and "--duration" in err
 
 
 def test_watch_started_first_survives_the_gcs_restarting() -> None:
@@ -65,11 +65,15 @@ def test_watch_started_first_survives_the_gcs_restarting() -> None:
     try:
         time.sleep(1.0)  # the watcher is up, alone
         with ZenohSink(listen=ep, telemetry_hz=10.0) as sink:
-            for k in range(30):
+            deadline = time.monotonic() + 30.0
+            k = 0
+            while time.monotonic() < deadline:
+                k += 1
                 for s in (1, 2, 3):
                     sink.on_telemetry(vehicle_report(s, 0.1 * k))
-                time.sleep(0.05)
-            first = watch.wait_for(lambda ls: sum(l["key"] == keys.telemetry(1) for l in ls) >= 3, 15)
+                first = watch.wait_for(lambda ls: sum(l["key"] == keys.telemetry(1) for l in ls) >= 3, 0.05)
+                if sum(l["key"] == keys.telemetry(1) for l in first) >= 3:
+                    break
         assert sum(l["key"] == keys.telemetry(1) for l in first) >= 3
         watch.wait_for(lambda ls: any(l.get("alive") is False and l["key"] == keys.alive_gcs for l in ls), 15)
         with ZenohSink(listen=ep, telemetry_hz=10.0) as sink:  # the GCS again, same endpoint
@@ -90,15 +94,17 @@ def test_bad_payloads_are_reported_and_the_watch_goes_on() -> None:
     # a foreign publisher on our keys: one bad document, then a good one
     rogue = open_session(session_config(listen=ep), "rogue")
     watch = WatchProcess(ep)
+    token = rogue.liveliness().declare_token(keys.alive_gcs)
     try:
-        time.sleep(1.5)
+        assert watch.wait_for(lambda ls: any(l["key"] == keys.alive_gcs for l in ls), 20)  # connected
         rogue.put(keys.telemetry(9), b'{"schema": "antijam/telemetry/1", "t": "soon"}')
         rogue.put(keys.telemetry(5), telemetry_from(vehicle_report(5, 1.0)).to_json())
         lines = watch.wait_for(lambda ls: any(l["key"] == keys.telemetry(5) for l in ls), 10)
     finally:
         err = watch.stop()
+        token.undeclare()
         rogue.close()
-    assert [l["key"] for l in lines] == [keys.telemetry(5)]
+    assert [l["key"] for l in lines if l["via"] != "liveliness"] == [keys.telemetry(5)]
     assert err.startswith(f"antijam watch: {keys.telemetry(9)}: t: ") and err.count("\n") == 1
 
 
