@@ -2,7 +2,8 @@
 
 ``MissionServer`` is the vehicle side (the SITL stub runs one per vehicle);
 ``MissionUpload``, ``MissionDownload``, ``MissionClear`` and ``MissionSetCurrent`` are
-ground-station transfers. Items, the QGC WPL 110 format and the dialect live in
+ground-station transfers (``mission_client``; their timeouts and events in
+``mission_transfer``). Items, the QGC WPL 110 format and the dialect live in
 ``mission_types``. See each module's header for its rules.
 """
 from __future__ import annotations

@@ -309,3 +309,15 @@ def test_gcs_ack_cancels_its_own_upload() -> None:
     server.handle_message(_count(3), 0.0)
     server.handle_message(from_gcs(m.MAVLink_mission_ack_message(1, 1, m.MAV_MISSION_OPERATION_CANCELLED)), 0.1)
     assert not server.receiving and server.next_timer() is None
+
+
+def test_timeouts_from_link_stay_inside_the_spec_range() -> None:
+    fast = TransferTimeouts.from_link(rtt_s=0.001, loss=0.0)
+    slow = TransferTimeouts.from_link(rtt_s=2.0, loss=0.1)
+    bad = TransferTimeouts.from_link(rtt_s=float("nan"), loss=float("nan"))
+    assert (fast.item_timeout_s, fast.max_retries) == (0.25, 5)
+    assert slow.item_timeout_s == 1.5
+    assert TransferTimeouts.from_link(0.1, 0.3).item_timeout_s == pytest.approx(0.35)
+    retries = [TransferTimeouts.from_link(0.05, p).max_retries for p in (0.0, 0.2, 0.4, 0.6, 1.0)]
+    assert retries == sorted(retries) and retries[0] == 5 and retries[-1] == 20
+    assert (bad.item_timeout_s, bad.max_retries) == (1.5, 20)
