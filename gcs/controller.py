@@ -43,6 +43,11 @@ class ControlParams:
     max_zone_std_m: float = 60.0
     geofence: Any = None
     arrive_radius_m: float = 3.0
+    # Re-plan for a zone that merely changed at most this often (vehicle s), and only
+    # when no upload is in flight; a path that enters a zone re-plans at most every
+    # ``min_urgent_interval_s`` (an upload must get the chance to finish).
+    min_replan_interval_s: float = 2.0
+    min_urgent_interval_s: float = 1.0
 
 
 @dataclass
@@ -94,11 +99,18 @@ class Controller:
         self.arrived: set[int] = set()
         self.estimates: list[tuple[float, Estimate]] = []
         self.replans = 0
+        self.last_replan_t = -math.inf
+        self.reaction_m = 0.0
         self.last_estimate: Estimate | None = None
 
     # ---- one tick -----------------------------------------------------------------
-    def tick(self, now_s: float, snapshot: Snapshot | None, vehicles: list[VehicleView], start: bool) -> Decision:
-        """Decide at vehicle time ``now_s``. ``start``: the swarm is ready for its first plan."""
+    def tick(self, now_s: float, snapshot: Snapshot | None, vehicles: list[VehicleView], start: bool,
+             busy: bool = False, reaction_m: float = 0.0) -> Decision:
+        """Decide at vehicle time ``now_s``. ``start``: the swarm is ready for its first plan;
+        ``busy``: uploads are in flight (only an urgent re-plan interrupts them);
+        ``reaction_m``: how far a vehicle flies before a new mission can reach it (m), added
+        to every zone so that a threat is seen while there is still time to act on it."""
+        self.reaction_m = reaction_m
         d = Decision(t=now_s)
         if snapshot is not None and snapshot.n > 0 and self.estimator is not None:
             d.estimate = self.estimator.update(snapshot)
@@ -113,11 +125,22 @@ class Controller:
                 self._assign_goals(vehicles)
                 d.uploads = self._plan(flying, "initial", d.alerts)
             return d
-        if self.params.avoidance and self._threatened(flying):
+        if self.params.avoidance and self._should_replan(now_s, flying, busy):
             d.uploads = self._plan([v for v in flying if v.ready and v.sysid in self.paths], "replan", d.alerts)
             d.replanned = True
             self.replans += 1
+            self.last_replan_t = now_s
         return d
+
+    def _should_replan(self, now_s: float, flying: list[VehicleView], busy: bool) -> bool:
+        """A path entering a zone re-plans soon; a zone that merely changed waits for a quiet moment."""
+        since = now_s - self.last_replan_t
+        if since < self.params.min_urgent_interval_s:
+            return False
+        if any(planner.path_threatened(np.array([v.x, v.y]), r, self.zones)
+               for v in flying if (r := self.remaining(v)) is not None and len(r)):
+            return True
+        return not busy and since >= self.params.min_replan_interval_s and self._threatened(flying)
 
     # ---- zones --------------------------------------------------------------------
     def _refresh_zones(self, est: Estimate) -> None:
@@ -126,7 +149,8 @@ class Controller:
         good = [j for j in est.jammers if j.pos_std_m <= self.params.max_zone_std_m]
         if good:
             self.zones = [
-                planner.zone_from_estimate(j, margin_m=self.params.margin_m, sigma_margin=self.params.sigma_margin)
+                planner.zone_from_estimate(j, margin_m=self.params.margin_m + self.reaction_m,
+                                           sigma_margin=self.params.sigma_margin)
                 for j in good
             ]
 
@@ -169,7 +193,12 @@ class Controller:
         goals = np.array([self.goals[v.sysid] for v in flying], dtype=float)
         zones = list(self.zones) if self.params.avoidance else []
         if zones:
-            paths = planner.plan(pos, goals, zones, self.params.comm_range_m)
+            goals = np.array([planner.nearest_safe_point(g, zones) for g in goals])
+            try:
+                paths = planner.plan(pos, goals, zones, self.params.comm_range_m)
+            except planner.PlanError as e:
+                alerts.append(f"no plan: {e}")
+                return []
         else:
             paths = [g.reshape(1, 2) for g in goals]
         self.plan_zones = zones
@@ -195,7 +224,8 @@ class Controller:
 
     def _note_arrivals(self, vehicles: list[VehicleView]) -> None:
         for v in vehicles:
-            g = self.goals.get(v.sysid)
+            path = self.paths.get(v.sysid)
+            g = tuple(path[-1]) if path is not None and len(path) else self.goals.get(v.sysid)
             if g is not None and not v.lost and math.dist((v.x, v.y), g) <= self.params.arrive_radius_m:
                 self.arrived.add(v.sysid)
 

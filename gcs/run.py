@@ -23,7 +23,7 @@ from typing import Any
 
 from gcs.config import config_for_scenario
 from gcs.report import build_report, write_report
-from gcs.service import Service
+from gcs.service import Service, make_estimator
 from gcs.sink import Sink
 from models.scenario import Scenario
 
@@ -101,8 +101,7 @@ def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequen
     base = free_port_block(n)
     cfg = config_for_scenario(scenario, base, avoidance=avoidance)
     if estimator is None:
-        from models.tracker import Tracker
-        estimator = Tracker(p_tau=cfg.p_tau, k=cfg.k, comm_range_m=cfg.comm_range_m, max_jammers=cfg.max_jammers)
+        estimator = make_estimator(cfg)
     t0 = time.monotonic()
     proc = start_stub(scen_file, base, speed, truth_file, stub_args)
     svc = Service(cfg, sinks, estimator, log=progress)

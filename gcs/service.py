@@ -37,8 +37,27 @@ from models.geo import Home
 TELEMETRY_PERIOD_S = 0.2
 # The GCS heartbeat (MAVLink: 1 Hz); it is also what makes a udpout peer talk to us.
 HEARTBEAT_PERIOD_S = 1.0
+# Wall seconds a new mission takes to reach a vehicle, allowing one lost frame of an
+# upload (the vehicle re-requests after 1 s): zones grow by the distance flown meanwhile.
+REACTION_WALL_S = 1.0
 # Acceptance radius of the final (formation slot) waypoint (m).
 SLOT_ACCEPT_M = 1.0
+
+
+def make_estimator(cfg: GcsConfig) -> Any:
+    """The tracker the GCS flies with, warmed up: its first update loads torch and the GCN
+    weights (seconds), which must not happen inside the loop while vehicles wait."""
+    import numpy as np
+
+    from models.snapshot import Snapshot
+    from models.tracker import Tracker
+
+    est = Tracker(p_tau=cfg.p_tau, k=cfg.k, comm_range_m=cfg.comm_range_m, max_jammers=cfg.max_jammers)
+    pos = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    est.update(Snapshot(pos, np.zeros_like(pos), np.array([0.01, 0.02, 0.0]), np.zeros(3),
+                        cfg.comm_range_m, cfg.p_tau, cfg.k, 100, 0.0))
+    est.reset()
+    return est
 
 
 class Service:
@@ -63,6 +82,8 @@ class Service:
         self.first_seen_wall: float | None = None
         self.started = False
         self.sink_errors = 0
+        self.clock_rate = 1.0  # vehicle seconds per wall second, measured
+        self._clock_ref: tuple[float, float] | None = None
         self._last_telemetry: dict[int, float] = {}
         self._alerted: set[str] = set()
 
@@ -106,7 +127,18 @@ class Service:
         if self.swarm.vehicles and (self.next_tick_t is None or t >= self.next_tick_t):
             period = 1.0 / self.cfg.loop_hz
             self.next_tick_t = (t if self.next_tick_t is None else max(self.next_tick_t + period, t - period)) + period
+            self._measure_clock(t, now)
             self.tick(t, now)
+
+    def _measure_clock(self, t: float, now: float) -> None:
+        """How fast the vehicles' clock runs against the wall clock (x1 real, x10 a fast stub)."""
+        if self._clock_ref is None or t < self._clock_ref[0]:
+            self._clock_ref = (t, now)
+            return
+        dt_v, dt_w = t - self._clock_ref[0], now - self._clock_ref[1]
+        if dt_w >= 2.0:
+            self.clock_rate = 0.5 * self.clock_rate + 0.5 * max(dt_v / dt_w, 0.1)
+            self._clock_ref = (t, now)
 
     # ---- ingest -------------------------------------------------------------------
     def _ingest(self, link: Link, msg: Any, now: float) -> None:
@@ -155,7 +187,8 @@ class Service:
         views = self._views()
         start = self._ready_to_start(now)
         snap = self.swarm.snapshot() if self.started or start else None
-        d = self.controller.tick(t, snap, views, start)
+        d = self.controller.tick(t, snap, views, start, busy=bool(self.uploader.running),
+                                 reaction_m=self.cfg.speed_mps * self.clock_rate * REACTION_WALL_S)
         if start and not self.started and d.uploads:
             self.started = True
             self.record.first_upload_t = t
