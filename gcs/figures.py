@@ -84,14 +84,24 @@ def _extent(track: Track, world: World) -> tuple[float, float, float, float]:
     return min(xs) - MARGIN_M, max(xs) + MARGIN_M, min(ys) - MARGIN_M, max(ys) + MARGIN_M
 
 
-def _draw_field(ax: Axes, world: World, ext: tuple[float, float, float, float]) -> None:
-    """Contours of P and the danger zone P > P_tau filled black."""
+Field = tuple[np.ndarray, np.ndarray, np.ndarray]  # x grid, y grid, P (m, m, -)
+
+
+def _field(world: World, ext: tuple[float, float, float, float]) -> Field | None:
+    """P on a grid over the panel (computed once for all panels)."""
     if not world.jammers:
-        return
-    gx = np.linspace(ext[0], ext[1], 400)
-    gy = np.linspace(ext[2], ext[3], max(int(400 * (ext[3] - ext[2]) / (ext[1] - ext[0])), 50))
+        return None
+    gx = np.linspace(ext[0], ext[1], 300)
+    gy = np.linspace(ext[2], ext[3], max(int(300 * (ext[3] - ext[2]) / (ext[1] - ext[0])), 50))
     xx, yy = np.meshgrid(gx, gy)
-    p = disruption(np.stack([xx, yy], axis=-1), world.jammers)
+    return xx, yy, disruption(np.stack([xx, yy], axis=-1), world.jammers)
+
+
+def _draw_field(ax: Axes, world: World, field: Field | None) -> None:
+    """Contours of P and the danger zone P > P_tau filled black."""
+    if field is None:
+        return
+    xx, yy, p = field
     levels = [v for v in CONTOUR_LEVELS if v < world.p_tau]
     if levels:
         ax.contour(xx, yy, p, levels=levels, colors="black", linewidths=0.5)
@@ -113,8 +123,9 @@ def _draw_vehicles(ax: Axes, pos: dict[int, tuple[float, float]], world: World) 
         ax.scatter(xy[jammed, 0], xy[jammed, 1], s=30, color="red", marker="x", zorder=4)
 
 
-def _draw_panel(ax: Axes, track: Track, world: World, t: float, ext: tuple[float, float, float, float]) -> None:
-    _draw_field(ax, world, ext)
+def _draw_panel(ax: Axes, track: Track, world: World, t: float, ext: tuple[float, float, float, float],
+                field: Field | None) -> None:
+    _draw_field(ax, world, field)
     ax.add_patch(Circle(world.target, max(world.comm_range_m / 4, 3.0), fill=False, color="green", linewidth=1.5))
     est = track.estimate_at(t)
     if est is not None and est.jammers:
@@ -140,11 +151,12 @@ def draw_snapshots(track: Track, world: World, path: str | Path, every_s: float 
     width = 16.0
     panel_h = width / ncols * aspect + 0.45
     fig, axes = plt.subplots(nrows, ncols, figsize=(width, max(panel_h * nrows, 2.5)), squeeze=False)
+    field = _field(world, ext)
     for i, ax in enumerate(axes.flat):
         if i >= len(times):
             ax.axis("off")
             continue
-        _draw_panel(ax, track, world, times[i], ext)
+        _draw_panel(ax, track, world, times[i], ext, field)
         ax.set_title(f"({_panel_letter(i)}) t = {times[i]:.0f} s", fontsize=8)
     fig.suptitle("jammer contours of P (black), danger zone P > P_tau (filled), predicted jammer (red circle), "
                  "UAVs (red), links (blue), target (green)", fontsize=9)

@@ -8,10 +8,10 @@ The GCS's own jammer estimate is written into the same log as MAVLink frames fro
 system 255 (the GCS), component 190, so ``antijam plot`` recovers it afterwards (see
 docs/MAVLINK.md, "The estimate in the .tlog"):
 
-- ``NAMED_VALUE_INT`` ``JAM_N``: number of jammers in the estimate (sent first),
-  ``JAM_INF``: 1 if the estimate is informative, else 0; ``time_boot_ms`` = vehicle ms.
+- ``NAMED_VALUE_INT`` ``EST_N``: number of jammers in the estimate (sent first),
+  ``EST_INF``: 1 if the estimate is informative, else 0; ``time_boot_ms`` = vehicle ms.
 - per jammer ``i`` (most confident first, at most ``MAX_JAMMERS``): ``DEBUG_VECT``
-  ``JAM<i>`` x, y = local east/north (m), z = r_tau (m); ``DEBUG_VECT`` ``JAM<i>S``
+  ``EST<i>`` x, y = local east/north (m), z = r_tau (m); ``DEBUG_VECT`` ``EST<i>S``
   x = position 1-sigma (m), y = r_tau 1-sigma (m), z = strength A; ``time_usec`` =
   vehicle microseconds.
 
@@ -35,7 +35,7 @@ from models.snapshot import Estimate
 
 GCS_SYSID = 255
 GCS_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER
-MAX_JAMMERS = 10  # "JAM9S" is the longest name that fits DEBUG_VECT's char[10]
+MAX_JAMMERS = 10  # "EST9S" is the longest name that fits DEBUG_VECT's char[10]
 _STAMP = struct.Struct(">Q")
 _V2_MAGIC, _V1_MAGIC = 0xFD, 0xFE
 _V2_SIGNED = 0x01  # incompat_flags bit: 13-byte signature follows the checksum
@@ -73,12 +73,12 @@ def estimate_frames(t: float, estimate: Estimate, mav: mavlink2.MAVLink) -> list
     us = max(int(round(t * 1e6)), 0)
     jammers = estimate.jammers[:MAX_JAMMERS]
     msgs: list[Any] = [
-        mav.named_value_int_encode(ms, b"JAM_N", len(jammers)),
-        mav.named_value_int_encode(ms, b"JAM_INF", 1 if estimate.informative else 0),
+        mav.named_value_int_encode(ms, b"EST_N", len(jammers)),
+        mav.named_value_int_encode(ms, b"EST_INF", 1 if estimate.informative else 0),
     ]
     for i, j in enumerate(jammers):
-        msgs.append(mav.debug_vect_encode(f"JAM{i}".encode(), us, j.x, j.y, j.r_tau_m))
-        msgs.append(mav.debug_vect_encode(f"JAM{i}S".encode(), us, _f32(j.pos_std_m), _f32(j.r_tau_std_m), j.A))
+        msgs.append(mav.debug_vect_encode(f"EST{i}".encode(), us, j.x, j.y, j.r_tau_m))
+        msgs.append(mav.debug_vect_encode(f"EST{i}S".encode(), us, _f32(j.pos_std_m), _f32(j.r_tau_std_m), j.A))
     return [bytes(m.pack(mav)) for m in msgs]
 
 

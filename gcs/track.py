@@ -65,7 +65,7 @@ class Track:
 
 
 class _EstimateAssembler:
-    """Collects the JAM_N / JAM_INF / JAM<i> / JAM<i>S frames of one estimate."""
+    """Collects the EST_N / EST_INF / EST<i> / EST<i>S frames of one estimate."""
 
     def __init__(self) -> None:
         self.t_ms: int | None = None
@@ -78,7 +78,7 @@ class _EstimateAssembler:
 
     def add_vect(self, name: str, x: float, y: float, z: float) -> Estimate | None:
         """Add one DEBUG_VECT; return the estimate once all its jammers are in."""
-        if self.t_ms is None or not name.startswith("JAM"):
+        if self.t_ms is None or not name.startswith("EST"):
             return None
         body, what = (name[3:-1], "S") if name.endswith("S") else (name[3:], "P")
         if not body.isdigit():
@@ -127,11 +127,11 @@ def read_tlog(path: str | Path, home: Home | None = None) -> Track:
 
 def _on_named_int(est: _EstimateAssembler, msg: object, track: Track) -> None:
     name, value, t_ms = msg.name, int(msg.value), int(msg.time_boot_ms)  # type: ignore[attr-defined]
-    if name == "JAM_N":
+    if name == "EST_N":
         est.start(t_ms, value)
         if value == 0:
             track.add_estimate(t_ms / 1000.0, est.finish())
-    elif name == "JAM_INF" and est.t_ms == t_ms:
+    elif name == "EST_INF" and est.t_ms == t_ms:
         est.informative = bool(value)
-    elif name == "JAM_INF" and track.estimates and abs(track.estimates[-1][0] * 1000 - t_ms) < 1:
-        track.estimates[-1][1].informative = bool(value)  # JAM_N = 0 finished it already
+    elif name == "EST_INF" and track.estimates and abs(track.estimates[-1][0] * 1000 - t_ms) < 1:
+        track.estimates[-1][1].informative = bool(value)  # EST_N = 0 finished it already

@@ -68,7 +68,7 @@ def test_heartbeats_and_estimates_are_in_the_log_too(tmp_path: Path) -> None:
         counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
     conn.close()
     assert counts["HEARTBEAT"] == 20 and counts["GLOBAL_POSITION_INT"] == 20
-    assert counts["NAMED_VALUE_INT"] == 20 and counts["DEBUG_VECT"] == 20  # JAM_N+JAM_INF, JAM0+JAM0S
+    assert counts["NAMED_VALUE_INT"] == 20 and counts["DEBUG_VECT"] == 20  # EST_N+EST_INF, EST0+EST0S
 
 
 def test_estimates_are_recovered_from_the_log(tmp_path: Path) -> None:
