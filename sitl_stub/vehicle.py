@@ -71,7 +71,9 @@ class Vehicle:
             msgs = rx.parse_buffer(datagram) or []
         except Exception:  # a daemon keeps running whatever arrives
             msgs = []
-        good = [m for m in msgs if m.get_type() != "BAD_DATA"]
+        # pymavlink hands frames of unknown message ids over unchecked (it has no CRC
+        # extra for them); an autopilot cannot validate those either, so they are junk
+        good = [m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN_")]
         if not good:
             self.rx_invalid += 1
         return good

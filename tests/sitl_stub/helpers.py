@@ -123,11 +123,15 @@ class Client:
                 out.append(msg)
         return out
 
-    def command(self, target: int, cmd: int, *params: float, timeout: float = 3.0) -> Any:
-        """COMMAND_LONG to ``target``; its COMMAND_ACK (or None)."""
+    def command(self, target: int, cmd: int, *params: float, timeout: float = 1.0, tries: int = 4) -> Any:
+        """COMMAND_LONG to ``target``, resent up to ``tries`` times as a GCS does; its COMMAND_ACK or None."""
         p = list(params) + [0.0] * (7 - len(params))
-        self.mav.command_long_send(target, 1, cmd, 0, *p)
-        return self.wait("COMMAND_ACK", timeout, cond=lambda m: m.command == cmd)
+        for attempt in range(tries):
+            self.mav.command_long_send(target, 1, cmd, attempt, *p)
+            ack = self.wait("COMMAND_ACK", timeout, cond=lambda m: m.command == cmd)
+            if ack is not None:
+                return ack
+        return None
 
     def transfer(self, t: Any, timeout: float = 10.0) -> list[Any]:
         """Run a sans-IO mission transfer (gcs.protocol.mission) over this link; its events."""

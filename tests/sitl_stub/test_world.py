@@ -138,3 +138,11 @@ def test_a_frame_with_a_bad_crc_is_not_a_frame() -> None:
     frame = bytearray(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(client))
     frame[-1] ^= 0xFF
     assert v.parse(bytes(frame)) == [] and v.rx_invalid == 1
+
+
+def test_random_datagrams_are_almost_never_taken_for_frames() -> None:
+    """Only a CRC-valid frame of a known message counts (pymavlink alone accepts unknown ids unchecked)."""
+    v = _vehicle()
+    rng = np.random.default_rng(3)
+    accepted = sum(bool(v.parse(rng.bytes(1400))) for _ in range(600))
+    assert accepted <= 2
