@@ -20,6 +20,7 @@ import sys
 import threading
 import time
 from collections import deque
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -93,14 +94,24 @@ def check_swarm(swarm: str) -> str:
     return swarm
 
 
+Endpoints = str | Sequence[str] | None
+
+
+def _endpoints(e: Endpoints) -> list[str]:
+    return [] if e is None else [e] if isinstance(e, str) else list(e)
+
+
 def session_config(
     config_path: str | Path | None = None,
     *,
-    listen: str | None = None,
-    connect: str | None = None,
+    listen: Endpoints = None,
+    connect: Endpoints = None,
     mode: str = "peer",
+    multicast_scouting: bool = False,
 ) -> zenoh.Config:
-    """The zenoh config: the json5 file when given, else the embedded loopback default."""
+    """The zenoh config: the json5 file when given, else the embedded default built from
+    ``mode`` ("peer" | "client"), the endpoints (zenoh locators such as
+    ``tcp/127.0.0.1:7447``) and whether to scout by multicast."""
     if config_path is not None:
         try:
             return zenoh.Config.from_file(str(config_path))
@@ -109,13 +120,13 @@ def session_config(
     conf = zenoh.Config()
     try:
         conf.insert_json5("mode", json.dumps(mode))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        conf.insert_json5("listen/endpoints", json.dumps([listen] if listen else []))
-        conf.insert_json5("connect/endpoints", json.dumps([connect] if connect else []))
+        conf.insert_json5("scouting/multicast/enabled", json.dumps(bool(multicast_scouting)))
+        conf.insert_json5("listen/endpoints", json.dumps(_endpoints(listen)))
+        conf.insert_json5("connect/endpoints", json.dumps(_endpoints(connect)))
         conf.insert_json5("connect/retry", _RETRY)
         conf.insert_json5("connect/exit_on_failure", "false")
     except zenoh.ZError as e:
-        raise FanoutError(f"zenoh endpoint {listen or connect!r}: {_one_line(e)}") from None
+        raise FanoutError(f"zenoh endpoints listen {listen!r} connect {connect!r}: {_one_line(e)}") from None
     return conf
 
 
@@ -138,19 +149,23 @@ class ZenohSink:
     """Publishes the GCS's observations over zenoh without ever blocking the caller.
 
     Rates are maxima per key (Hz): a key updated faster is published at that rate with
-    its latest value; a key updated slower is published on every update.
+    its latest value; a key updated slower is published on every update. ``listen`` /
+    ``connect`` take one zenoh locator or a list; ``config_path`` (a zenoh json5 file)
+    replaces them, ``mode`` and ``multicast_scouting`` altogether.
     """
 
     def __init__(
         self,
         swarm: str = "default",
         config_path: str | Path | None = None,
-        listen: str | None = DEFAULT_LISTEN,
+        listen: Endpoints = DEFAULT_LISTEN,
         telemetry_hz: float = 5.0,
         estimate_hz: float = 2.0,
         plan_hz: float = 10.0,
         status_hz: float = 1.0,
-        connect: str | None = None,
+        connect: Endpoints = None,
+        mode: str = "peer",
+        multicast_scouting: bool = False,
     ) -> None:
         self.keys = Keys(check_swarm(swarm))
         rates = {"telemetry": telemetry_hz, "estimate": estimate_hz, "plan": plan_hz, "status": status_hz}
@@ -173,7 +188,9 @@ class ZenohSink:
         self._errors = 0
         self._telemetry_puts: deque[float] = deque(maxlen=20_000)
         self._started = time.monotonic()
-        self._session = open_session(session_config(config_path, listen=listen, connect=connect), f"GCS, listen {listen}")
+        conf = session_config(config_path, listen=listen, connect=connect, mode=mode, multicast_scouting=multicast_scouting)
+        where = f"config {config_path}" if config_path else f"{mode}, listen {_endpoints(listen)}, connect {_endpoints(connect)}"
+        self._session = open_session(conf, f"GCS, {where}")
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._tokens: dict[int, zenoh.LivelinessToken] = {}
         self._queryable = self._session.declare_queryable(self.keys.all, self._answer)

@@ -182,3 +182,19 @@ def test_setup_problems_are_one_line(tmp_path: Path) -> None:
         ZenohSink(swarm="a/b", listen=None)
     with pytest.raises(FanoutError, match="telemetry_hz"):
         ZenohSink(listen=None, telemetry_hz=0)
+
+
+def test_several_listen_endpoints_as_the_gcs_config_gives_them() -> None:
+    ep1, ep2 = free_endpoint(), free_endpoint()
+    with ZenohSink(listen=[ep1, ep2], mode="peer") as sink:
+        sink.on_telemetry(vehicle_report(2, 3.0))
+        time.sleep(0.2)
+        got = {}
+        for ep in (ep1, ep2):
+            session = _client(ep)
+            try:
+                time.sleep(0.3)
+                got[ep] = [str(r.ok.key_expr) for r in session.get(Keys().all, timeout=2.0) if r.ok]
+            finally:
+                session.close()
+    assert got == {ep1: [Keys().telemetry(2)], ep2: [Keys().telemetry(2)]}
