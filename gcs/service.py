@@ -327,3 +327,42 @@ class Service:
             self.sink_errors += 1
             if self.sink_errors <= 3:
                 print(f"antijam gcs: sink error: {type(e).__name__}: {e}", file=sys.stderr)
+
+
+def _daemon_sinks(cfg: GcsConfig) -> list[Any]:
+    """Zenoh fan-out and the .tlog, as configured, when their modules are there."""
+    sinks: list[Any] = []
+    if cfg.zenoh.enabled:
+        from gcs.fanout import ZenohSink
+
+        # ZenohSink takes one listen and one connect endpoint (peer mode, no scouting).
+        sinks.append(ZenohSink(swarm=cfg.swarm, listen=cfg.zenoh.listen[0] if cfg.zenoh.listen else None,
+                               connect=cfg.zenoh.connect[0] if cfg.zenoh.connect else None))
+    if cfg.tlog:
+        from gcs.tlog import TlogSink
+
+        sinks.append(TlogSink(cfg.tlog))
+    return sinks
+
+
+def run_daemon(cfg: GcsConfig, quiet: bool = False) -> int:
+    """``antijam gcs``: run until SIGINT/SIGTERM, then close links and sinks cleanly."""
+    import signal
+
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    say = (lambda s: None) if quiet else (lambda s: print(f"antijam gcs: {s}", flush=True))
+    svc = Service(cfg, _daemon_sinks(cfg), make_estimator(cfg), log=say)
+    svc.open()
+    say(f"listening on {len(cfg.endpoints)} endpoint(s): {', '.join(e.label for e in cfg.endpoints)}")
+    try:
+        svc.run(stop)
+    finally:
+        svc.close()
+        say(f"stopped after {svc.tick_count} ticks; uploads {svc.uploader.counters}")
+    return 0
