@@ -68,6 +68,11 @@ def stub_running(sc: Scenario | None = None, speed: float = 10.0, **kw: Any) -> 
         yield stub
 
 
+def big_buffer(sock: socket.socket) -> None:
+    """A 4 MiB receive buffer: a test client slowed by a busy machine must not drop what it is sent."""
+    sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 4 << 20)
+
+
 class Client:
     """A ground station on one vehicle's port: pymavlink ``udpout``, heartbeats at 1 Hz (wall)."""
 
@@ -75,6 +80,7 @@ class Client:
         self.conn = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=sysid,
                                                source_component=compid, dialect="ardupilotmega")
         self.mav = self.conn.mav
+        big_buffer(self.conn.port)
         self._last_hb = 0.0
         self.counts: Counter[str] = Counter()
 

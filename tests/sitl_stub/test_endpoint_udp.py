@@ -17,7 +17,7 @@ from gcs.protocol.mission import MissionClear, MissionDownload, MissionUpload, U
 from models.scenario import Scenario
 from sitl_stub import Stub
 from sitl_stub.server import start_positions
-from tests.sitl_stub.helpers import M, Client, home_of, mission_through, stub_running, take_off
+from tests.sitl_stub.helpers import M, Client, big_buffer, home_of, mission_through, stub_running, take_off
 
 SPEED = 10.0
 SC = Scenario()
@@ -124,10 +124,11 @@ def test_protocol_version_is_sent_as_a_valid_mavlink2_frame(stub: Stub) -> None:
     gcs = M.MAVLink(None, srcSystem=255, srcComponent=190)
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
+        big_buffer(s)
         s.settimeout(0.2)
         s.sendto(M.MAVLink_command_long_message(4, 1, M.MAV_CMD_REQUEST_PROTOCOL_VERSION, 0, 1, 0, 0, 0, 0, 0, 0)
                  .pack(gcs), ("127.0.0.1", stub.ports[3]))
-        end, frame = time.monotonic() + 3.0, None
+        end, frame = time.monotonic() + 5.0, None
         while time.monotonic() < end and frame is None:
             try:
                 data = s.recv(2048)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import os
 import socket
 
-from tests.sitl_stub.helpers import M, Client, scenario, stub_running
+from tests.sitl_stub.helpers import M, Client, big_buffer, scenario, stub_running
 
 
 def _junk(client: M.MAVLink) -> list[bytes]:
@@ -32,6 +32,7 @@ def test_garbage_and_bad_crcs_neither_stop_a_vehicle_nor_steal_its_stream() -> N
         b = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             b.bind(("127.0.0.1", 0))
+            big_buffer(b)
             b.settimeout(0.3)
             assert a.connect() is not None
             for datagram in _junk(M.MAVLink(None, srcSystem=200, srcComponent=1)):
