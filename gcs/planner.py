@@ -368,7 +368,7 @@ def _sides_and_lanes(scene: _Scene, choice: _Choice) -> tuple[NDArray[np.int64],
             rank = 0
             for group in lanes:
                 r_lane = radii[cl] + scene.clearance_m + rank * scene.lane_m
-                plan_r[group, cl] = r_lane
+                plan_r[np.ix_(group, cl)] = r_lane
                 hit = [int(i) for i in group if np.any(line_d[i, cl] < r_lane)]
                 pushed.update(hit)
                 rank += 1 if hit else 0
@@ -382,8 +382,9 @@ def _lane_groups(members: NDArray[np.int64], depth: Array, along: Array, lane_m:
 
     ``depth``: how far each straight path passes from the centre on this side (m; a
     vehicle sent to the far side of the centre line has a negative one and goes
-    innermost). Vehicles within half a lane of each other are one file; a file of one or
-    two gets a lane each (the leader inside), a longer file shares one lane.
+    innermost). Vehicles within half a lane of each other are one file: a file of one or
+    two gets a lane each (the leader inside), a longer file shares one lane, the
+    followers flying in the leader's wake (their paths touch where they join it).
     """
     order = [int(i) for i in members[np.argsort(depth[members], kind="stable")]]
     files: list[list[int]] = []
@@ -419,13 +420,18 @@ def _split_files(side: NDArray[np.int64], miss: Array, ahead_s: Array, ahead_g: 
     """
     for sgn in (1, -1):
         members = np.flatnonzero((side == sgn) & pushed)
-        for i in members:
-            mates = members[np.abs(np.abs(miss[members]) - abs(miss[i])) < lane_m / 2]
-            if len(mates) != 2 or i != mates[0]:
-                continue  # longer files fly in file, sharing a lane
-            a, b = mates
-            if (ahead_s[a] - ahead_s[b]) * (ahead_g[a] - ahead_g[b]) > 0:
-                side[b if ahead_s[b] < ahead_s[a] else a] = -sgn
+        if len(members) < 2:
+            continue
+        depth = np.abs(miss[members])
+        mates = members[depth - depth.min() < lane_m / 2]
+        if len(mates) != 2:
+            continue  # not a pair, or longer files: they fly in file, sharing a lane
+        a, b = mates
+        if (ahead_s[a] - ahead_s[b]) * (ahead_g[a] - ahead_g[b]) > 0:
+            # the one nearer the centre line crosses it (the follower on a tie)
+            da, db = abs(miss[a]), abs(miss[b])
+            nearer = a if (da, ahead_s[b]) < (db, ahead_s[a]) else b
+            side[nearer] = -sgn
 
 
 def _standoff(plan_r: Array, s: Array, g: Array, centres: Array, radii: Array, clearance_m: float) -> None:

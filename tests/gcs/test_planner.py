@@ -332,3 +332,27 @@ def test_random_single_zone_paths_clear_and_end_at_goal(x, y, r):
     for s, path, g in zip(pos, paths, goals):
         assert min_clearance(s, path, [zone]) > 0.0
         assert np.allclose(path[-1], g)
+
+
+def test_files_of_vehicles_round_overlapping_zones():
+    # a 3 x 3 grid has files of three (one behind another); they share a lane
+    pos, goals = paper_swarm(9, "grid")
+    zones = [Zone(150.0, 4.0, 25.0), Zone(170.0, -14.0, 18.0)]
+    paths = planner.plan(pos, goals, zones)
+    for s, path, g in zip(pos, paths, goals):
+        assert min_clearance(s, path, zones) > 0.0
+        assert np.allclose(path[-1], g)
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    x1=st.floats(80.0, 220.0), y1=st.floats(-30.0, 30.0), r1=st.floats(8.0, 30.0),
+    dx=st.floats(-60.0, 60.0), dy=st.floats(-60.0, 60.0), r2=st.floats(8.0, 30.0),
+)
+def test_random_two_zones_paths_clear_and_end_at_goal(x1, y1, r1, dx, dy, r2):
+    pos, goals = paper_swarm()
+    zones = [Zone(x1, y1, r1), Zone(x1 + dx, y1 + dy, r2)]
+    paths = planner.plan(pos, goals, zones)
+    for s, path, g in zip(pos, paths, goals):
+        assert min_clearance(s, path, zones) > 0.0
+        assert np.allclose(path[-1], g)
