@@ -145,6 +145,7 @@ def plan(
     clearance_m: float = 2.0,
     lane_m: float | None = None,
     arc_step_deg: float = 20.0,
+    move_unsafe_goals: bool = False,
 ) -> list[Array]:
     """One path per vehicle: waypoints (M_i, 2), not including its position, ending at its goal.
 
@@ -154,7 +155,9 @@ def plan(
     further out on one side of a zone (m; default ``comm_range_m / 5``: neighbours keep
     apart but stay in range). ``arc_step_deg``: the most an arc is turned between two
     waypoints (a 20 deg step costs ~1 % over the exact arc). See the module docstring for
-    the method. Raises ``PlanError`` for a goal inside a zone or a vehicle walled in.
+    the method. Raises ``PlanError`` for a goal inside a zone or a vehicle walled in;
+    with ``move_unsafe_goals`` such a goal is replaced by ``nearest_safe_point`` instead
+    (the path then ends there, not at the goal: the caller sees it in ``path[-1]``).
     """
     p = _as_points(positions, "positions")
     g = _as_points(goals, "goals")
@@ -163,6 +166,8 @@ def plan(
     centres, radii = _zone_arrays(zones)
     if len(radii) == 0:
         return [gi.reshape(1, 2).copy() for gi in g]
+    if move_unsafe_goals:
+        g = np.array([nearest_safe_point(gi, zones, clearance_m) for gi in g])
     _check_goals(g, centres, radii)
     exits = [_way_out(pi, gi, centres, radii, clearance_m) for pi, gi in zip(p, g)]
     scene = _Scene(

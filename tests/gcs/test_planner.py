@@ -356,3 +356,11 @@ def test_random_two_zones_paths_clear_and_end_at_goal(x1, y1, r1, dx, dy, r2):
     for s, path, g in zip(pos, paths, goals):
         assert min_clearance(s, path, zones) > 0.0
         assert np.allclose(path[-1], g)
+
+
+def test_unsafe_goal_can_be_moved_to_the_nearest_safe_point_instead():
+    path = planner.plan(np.array([[0.0, 0.0]]), np.array([[150.0, -10.0]]), [PAPER_ZONE], move_unsafe_goals=True)[0]
+    end = path[-1]
+    assert np.linalg.norm(end - PAPER_ZONE.centre) > PAPER_ZONE.radius_m
+    assert abs(end[0] - 150.0) < 1e-6 and end[1] < -10.0  # straight out below
+    assert min_clearance(np.array([0.0, 0.0]), path, [PAPER_ZONE]) > 0.0
