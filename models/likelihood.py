@@ -87,20 +87,47 @@ def model_p(theta: NDArray[np.float64], pos: NDArray[np.float64], k: float) -> t
 
     ``theta`` (B, J, 3) as (x, y, s); ``pos`` (B, M, 2) measurement positions (m).
     """
+    if theta.shape[1] == 1:
+        return _model_p_one(theta[:, 0, :], pos, k)
     d = pos[:, :, None, :] - theta[:, None, :, :2]  # (B, M, J, 2)
     r = np.maximum(np.sqrt(np.sum(d * d, axis=-1)), 1e-6)  # (B, M, J)
     beta = np.exp(theta[:, None, :, 2])  # (B, 1, J)
     pj = np.clip(k * np.exp(-beta * r), P_EPS, 1.0 - P_EPS)
     bp = beta * pj
     dpj = np.stack([bp * d[..., 0] / r, bp * d[..., 1] / r, -bp * r], axis=-1)  # (B, M, J, 3)
-    if theta.shape[1] == 1:
-        return pj[..., 0], dpj[:, :, 0, :]
     surv = 1.0 - pj
     total = np.prod(surv, axis=-1, keepdims=True)
     others = total / surv
     p = np.clip(1.0 - total[..., 0], P_EPS, 1.0 - P_EPS)
     jac = (others[..., None] * dpj).reshape(pos.shape[0], pos.shape[1], -1)
     return p, jac
+
+
+def _model_p_one(theta: NDArray, pos: NDArray, k: float) -> tuple[NDArray, NDArray]:
+    """``model_p`` for one jammer (theta (B, 3)): the common case, with fewer temporaries."""
+    dx = pos[..., 0] - theta[:, 0:1]
+    dy = pos[..., 1] - theta[:, 1:2]
+    r = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-6)
+    beta = np.exp(theta[:, 2:3])
+    p = np.clip(k * np.exp(-beta * r), P_EPS, 1.0 - P_EPS)
+    jac = np.empty(p.shape + (3,))
+    bp = beta * p
+    jac[..., 2] = -bp * r
+    bp /= r
+    jac[..., 0] = bp * dx
+    jac[..., 1] = bp * dy
+    return p, jac
+
+
+def deviance(theta: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float = 1.0) -> NDArray:
+    """Goodness of fit (B,): twice the nll above the saturated model's; about chi-square with
+    (measurements - parameters) degrees of freedom when the model fits."""
+    nll, _, _ = objective(theta, pos, pm, w, kind, k)
+    if kind != "binomial":
+        return 2.0 * nll
+    q = np.clip(pm, P_EPS, 1.0 - P_EPS)
+    sat = -np.sum(w * (pm * np.log(q) + (1.0 - pm) * np.log1p(-q)), axis=-1)
+    return 2.0 * (nll - sat)
 
 
 def objective(

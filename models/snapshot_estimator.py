@@ -21,13 +21,15 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.baselines import informative, maximum_likelihood, to_estimate, weighted_centroid
-from models.likelihood import NoiseModel, noise_for, s_from_r_tau
+from models.likelihood import NoiseModel, deviance, noise_for, s_from_r_tau
 from models.snapshot import Estimate, Snapshot
 
 # Confidence of the distance bound when no loss was seen.
 BOUND_CONFIDENCE = 0.95
 # Seeded fits start close: this many Fisher-scoring iterations suffice.
-SEEDED_ITERS = 10
+SEEDED_ITERS = 6
+# A seeded fit whose deviance exceeds this chi-square quantile is redone from every start.
+DEVIANCE_QUANTILE = 0.99
 # Farthest a seed is put along the GCN's uncertainty axis (m).
 SEED_SPREAD_MAX_M = 60.0
 
@@ -45,20 +47,28 @@ def distance_bound_ratio(noise: NoiseModel, p_tau: float = 0.5, k: float = 1.0) 
     return float(max(np.log(p_max / k) / np.log(p_tau / k), 0.0))
 
 
-def _load_gcn() -> Any | None:
+def _deviance_limit(n: int) -> float:
+    """Chi-square quantile for n - 3 degrees of freedom (Wilson-Hilferty), at least 1 dof."""
+    dof = max(n - 3, 1)
+    z = 2.326  # standard normal 99% quantile
+    return float(dof * (1 - 2 / (9 * dof) + z * np.sqrt(2 / (9 * dof))) ** 3)
+
+
+def _load_gcn(weights: str | None = None) -> Any | None:
     try:
         from models.gcn_estimator import GcnEstimator  # lazy: torch is slow to import
-        return GcnEstimator.load()
+        return GcnEstimator.load(weights)
     except Exception:  # no module, no weights, weights that do not fit: run without seeds
         return None
 
 
 class SnapshotEstimator:
-    """One-jammer estimates per snapshot; ``use_gcn=False`` skips the GCN seed."""
+    """One-jammer estimates per snapshot; ``use_gcn=False`` skips the GCN seed; ``weights``
+    names other GCN weights than the shipped ones (a folder or .pt file)."""
 
-    def __init__(self, use_gcn: bool = True, lognormal_sigma: float = 0.1) -> None:
+    def __init__(self, use_gcn: bool = True, lognormal_sigma: float = 0.1, weights: str | None = None) -> None:
         self.lognormal_sigma = lognormal_sigma
-        self._gcn = _load_gcn() if use_gcn else None
+        self._gcn = _load_gcn(weights) if use_gcn else None
 
     @property
     def has_gcn(self) -> bool:
@@ -131,7 +141,14 @@ class SnapshotEstimator:
         if seeds is None:
             theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, grid=True)
             return theta, cov
-        wc, _ = weighted_centroid(pos, pm, noise, p_tau, k)
-        starts = np.concatenate([seeds, wc[:, None, :]], axis=1)
-        theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=starts, grid=False, iters=SEEDED_ITERS)
+        theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=seeds[:, :1], grid=False, iters=SEEDED_ITERS)
+        # A fit that explains the data badly may sit in a local minimum: redo those from
+        # every start (the GCN's spread seeds, the weighted centroid and the grid).
+        dev = deviance(theta[:, None, :], pos, pm, noise.weights(pm), noise.objective, k)
+        bad = dev > _deviance_limit(pos.shape[1])
+        if np.any(bad):
+            wc, _ = weighted_centroid(pos[bad], pm[bad], noise, p_tau, k)
+            starts = np.concatenate([theta[bad][:, None, :], seeds[bad], wc[:, None, :]], axis=1)
+            th2, cov2, _ = maximum_likelihood(pos[bad], pm[bad], noise, p_tau, k, seeds=starts, grid=True)
+            theta[bad], cov[bad] = th2, cov2
         return theta, cov

@@ -70,12 +70,13 @@ class Tracker:
         split_every: int = 8,
         info_scale: float = 1.0,
         use_gcn: bool = True,
+        gcn_weights: str | None = None,
     ) -> None:
         self.p_tau, self.k, self.comm_range_m = p_tau, k, comm_range_m
         self.window_s, self.max_jammers = window_s, max(1, max_jammers)
         self.lognormal_sigma, self.iters_per_tick = lognormal_sigma, iters_per_tick
         self.reseed_every, self.split_every, self.info_scale = reseed_every, split_every, info_scale
-        self._use_gcn = use_gcn
+        self._use_gcn, self._gcn_weights = use_gcn, gcn_weights
         self._snap_est: SnapshotEstimator | None = None
         self.reset()
 
@@ -137,7 +138,7 @@ class Tracker:
         pos = np.asarray(snap.positions, dtype=float)[None]
         pm = np.nan_to_num(np.asarray(snap.p, dtype=float))[None]
         if self._snap_est is None:
-            self._snap_est = SnapshotEstimator(use_gcn=self._use_gcn, lognormal_sigma=self.lognormal_sigma)
+            self._snap_est = SnapshotEstimator(self._use_gcn, self.lognormal_sigma, self._gcn_weights)
         gcn = self._snap_est.gcn_seeds([snap]) if self._snap_est.has_gcn else None
         theta, _ = SnapshotEstimator.fit_arrays(pos, pm, self._noise, self.p_tau, self.k, gcn)
         grid = start_grid(pos, pm, self._noise.weights(pm), self.p_tau, self.k)[0, :9]

@@ -29,6 +29,7 @@ from typing import IO, Any
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from gcs.cli import CliError
 from models.likelihood import noise_for
 from models.snapshot import Snapshot
 
@@ -66,6 +67,7 @@ class SnapshotIn(_Strict):
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-gcn", action="store_true", help="fit without the GCN's seed (maximum likelihood from a grid)")
+    parser.add_argument("--weights", default=None, help="GCN weights (folder or .pt) instead of the shipped ones")
     parser.add_argument("--lognormal-sigma", type=float, default=0.1, help="sigma of P's log-normal noise when a line has no window_packets")
 
 
@@ -101,11 +103,24 @@ def answer(estimate: Any, snapshot: Snapshot, lognormal_sigma: float) -> dict[st
     return {**estimate.jammers[0].to_dict(), "informative": True}
 
 
+def _one_thread() -> None:
+    """Small graphs: torch's thread pool only adds contention (2-core machines above all)."""
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
 def run(args: argparse.Namespace, stdin: IO[str] | None = None, stdout: IO[str] | None = None) -> int:
     from models.snapshot_estimator import SnapshotEstimator
 
     src, out = stdin or sys.stdin, stdout or sys.stdout
-    estimator = SnapshotEstimator(use_gcn=not args.no_gcn, lognormal_sigma=args.lognormal_sigma)
+    _one_thread()
+    estimator = SnapshotEstimator(use_gcn=not args.no_gcn, lognormal_sigma=args.lognormal_sigma, weights=args.weights)
+    if args.weights and not estimator.has_gcn:
+        raise CliError(f"--weights {args.weights}: the GCN weights do not load")
     bad = 0
     for number, text in enumerate(src, start=1):
         if not text.strip():

@@ -42,6 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="seed of the data (default 1)")
     parser.add_argument("--out", type=Path, default=None, help="also write the output to this file")
     parser.add_argument("--no-gcn", action="store_true", help="leave the GCN out (ML from a grid instead)")
+    parser.add_argument("--weights", default=None, help="GCN weights (folder or .pt) instead of the shipped ones")
 
 
 def _progress(msg: str) -> None:
@@ -74,12 +75,12 @@ def snapshot_results(label: str, noise: NoiseModel, cases: int, seed: int, est: 
     return out
 
 
-def tracker_results(label: str, noise: NoiseModel, flights: int, seed: int, use_gcn: bool) -> tuple[list[ev.Result], list[float]]:
+def tracker_results(label: str, noise: NoiseModel, flights: int, seed: int, use_gcn: bool, weights: str | None = None) -> tuple[list[ev.Result], list[float]]:
     """The tracker over whole flights, and the track CRB of its window; tick times (s)."""
     cols: dict[str, list] = {k: [] for k in ("d", "e", "r", "inf", "in", "bd", "bc", "br")}
     ticks: list[float] = []
     for f in sample_flights(flights, seed, _config(noise)):
-        tr = Tracker(f.snapshots[0].p_tau, f.snapshots[0].k, f.snapshots[0].comm_range_m, use_gcn=use_gcn)
+        tr = Tracker(f.snapshots[0].p_tau, f.snapshots[0].k, f.snapshots[0].comm_range_m, use_gcn=use_gcn, gcn_weights=weights)
         for snap, d in zip(f.snapshots, f.distance_m):
             t0 = time.perf_counter()
             e = tr.update(snap)
@@ -101,10 +102,10 @@ def tracker_results(label: str, noise: NoiseModel, flights: int, seed: int, use_
     return [res, bound], ticks
 
 
-def timings(est: SnapshotEstimator, seed: int) -> dict[str, float]:
-    """Inference times (ms): one six-vehicle snapshot (median of 200), a batch of 1,000."""
+def timings(est: SnapshotEstimator, seed: int, singles: int = 200) -> dict[str, float]:
+    """Inference times (ms): one six-vehicle snapshot (median of ``singles``), a batch of 1,000."""
     ss = sample_snapshots(1000, seed + 7, _config(NoiseModel("window", 100)))
-    snaps = [ss.snapshot(i) for i in range(200)]
+    snaps = [ss.snapshot(i) for i in range(singles)]
     est.estimate(snaps[0])  # warm-up
     one = []
     for s in snaps:
@@ -135,12 +136,25 @@ def checks(results: list[ev.Result], snapshot_name: str) -> list[dict]:
     return out
 
 
+def _one_thread() -> None:
+    """Small graphs: torch's thread pool only adds contention (2-core machines above all)."""
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
 def run(args: argparse.Namespace) -> int:
     cases = args.cases or (300 if args.quick else 3000)
     flights = args.flights or (3 if args.quick else 40)
     if cases < 10 or flights < 1:
         raise CliError(f"--cases must be >= 10 and --flights >= 1 (got {cases}, {flights})")
-    est = SnapshotEstimator(use_gcn=not args.no_gcn)
+    _one_thread()
+    est = SnapshotEstimator(use_gcn=not args.no_gcn, weights=args.weights)
+    if args.weights and not est.has_gcn:
+        raise CliError(f"--weights {args.weights}: the GCN weights do not load")
     _progress(f"{cases} snapshots and {flights} flights per noise model; GCN {'on' if est.has_gcn else 'off'}")
     results: list[ev.Result] = []
     ticks: list[float] = []
@@ -148,11 +162,11 @@ def run(args: argparse.Namespace) -> int:
         _progress(f"{label}: snapshots")
         results += snapshot_results(label, noise, cases, args.seed + i, est)
         _progress(f"{label}: tracker over {flights} flights")
-        res, t = tracker_results(label, noise, flights, args.seed + 100 + i, est.has_gcn)
+        res, t = tracker_results(label, noise, flights, args.seed + 100 + i, est.has_gcn, args.weights)
         results += res
         ticks += t
     _progress("timing")
-    times = timings(est, args.seed)
+    times = timings(est, args.seed, 40 if args.quick else 200)
     times["tracker_tick_ms_median"] = 1e3 * float(np.median(ticks))
     times["tracker_tick_ms_p90"] = 1e3 * float(np.percentile(ticks, 90))
     table = ev.rows(results)
