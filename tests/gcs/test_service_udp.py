@@ -1,0 +1,16 @@
+"""The GCS service against the stub process over real UDP: avoidance off must lose a vehicle."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from gcs.run import fly
+from models.scenario import Scenario
+
+
+def test_without_avoidance_the_paper_swarm_flies_into_the_jammer(tmp_path: Path) -> None:
+    res = fly(Scenario(duration_s=120), tmp_path, speed=15.0, avoidance=False)
+    rep = res.report
+    assert len(rep["jammed"]) >= 1, rep
+    assert rep["min_clearance_m"] < 0
+    # the jammed vehicles went silent and were reported lost, not counted as arrived
+    assert not set(rep["jammed"]) & set(rep["reached"])
