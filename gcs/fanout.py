@@ -249,7 +249,7 @@ class ZenohSink:
 
     @property
     def errors(self) -> int:
-        """Values that could not be encoded (reported once each on stderr)."""
+        """Values that could not be encoded (the first three reported on stderr)."""
         return self._errors
 
     # --- the background thread -------------------------------------------------------
@@ -292,7 +292,8 @@ class ZenohSink:
             data = self._encode(item)
         except (ValueError, TypeError) as e:  # pydantic's ValidationError is a ValueError
             self._errors += 1
-            print(f"antijam fanout: {key}: cannot encode: {str(e).splitlines()[0]}", file=sys.stderr)
+            if self._errors <= 3:  # say it, but do not flood the GCS's stderr
+                print(f"antijam fanout: {key}: cannot encode: {' '.join(str(e).split())[:300]}", file=sys.stderr)
             return
         with self._lock:
             self._latest[key] = data

@@ -198,3 +198,20 @@ def test_several_listen_endpoints_as_the_gcs_config_gives_them() -> None:
             finally:
                 session.close()
     assert got == {ep1: [Keys().telemetry(2)], ep2: [Keys().telemetry(2)]}
+
+
+def test_a_value_that_cannot_be_encoded_is_counted_and_the_rest_goes_on(capfd) -> None:
+    ep = free_endpoint()
+    with ZenohSink(listen=ep, telemetry_hz=50.0) as sink:
+        sink.on_telemetry(vehicle_report(1, 1.0, link="confused"))  # not a link state
+        sink.on_telemetry(vehicle_report(2, 1.0))
+        time.sleep(0.3)
+        assert sink.errors == 1
+        session = _client(ep)
+        try:
+            time.sleep(0.3)
+            keys = [str(r.ok.key_expr) for r in session.get(Keys().all, timeout=2.0) if r.ok]
+        finally:
+            session.close()
+    assert keys == [Keys().telemetry(2)]
+    assert "vehicle/1/telemetry: cannot encode" in capfd.readouterr().err
