@@ -1,0 +1,124 @@
+"""``antijam bench [--quick] [--json] [--out FILE] [--only NAMES]``: the performance table.
+
+Runs the benchmarks of ``gcs.bench`` in the order of issue 7 (tick latency, ingest,
+mission upload, fan-out, simulation speed), each against a baseline measured in the
+same run. Progress goes to stderr, the Markdown table to stdout; ``--json`` prints
+one JSON object as the last line (``tick_ms`` keyed by swarm size, ``ingest`` with
+``gcs_msgs_per_s``, ``pymavlink_msgs_per_s`` and ``ratio``), ``--out`` writes it to a
+file. A benchmark that fails is reported in its row and in ``errors``; the others run.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from gcs.cli import CliError
+
+NAMES = ("tick", "ingest", "upload", "fanout", "simspeed")
+# (full, quick) settings of each benchmark
+TICKS = {6: (200, 30), 50: (160, 20), 200: (100, 10), 1000: (60, 6)}
+INGEST_SECONDS, INGEST_ROUNDS = (3.0, 3), (1.0, 1)
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--quick", action="store_true", help="a short run (under a minute): fewer ticks, rounds and sizes")
+    p.add_argument("--json", action="store_true", help="also print the results as one JSON object on the last line")
+    p.add_argument("--out", metavar="FILE", help="write the results as JSON to FILE")
+    p.add_argument("--only", metavar="NAMES", help=f"comma-separated subset of {','.join(NAMES)}")
+
+
+def _say(line: str) -> None:
+    print(f"[bench] {line}", file=sys.stderr, flush=True)
+
+
+def _selected(only: str | None) -> list[str]:
+    if not only:
+        return list(NAMES)
+    names = [n.strip() for n in only.split(",") if n.strip()]
+    bad = [n for n in names if n not in NAMES]
+    if bad or not names:
+        raise CliError(f"--only: unknown benchmark {', '.join(bad) or repr(only)}; known: {', '.join(NAMES)}")
+    return names
+
+
+def _tick(res: dict[str, Any], quick: bool) -> None:
+    from gcs.bench import tick
+
+    _say("tick: loading the tracker (torch, GCN weights)")
+    tracker = tick.make_tracker()
+    res["tick_ms"] = {}
+    for n, (full, short) in TICKS.items():
+        res["tick_ms"][str(n)] = tick.run_ticks(n, short if quick else full, tracker, _say)
+        t = res["tick_ms"][str(n)]
+        _say(f"tick N={n}: median {t['median']} ms, p99 {t['p99']} ms (CPU median {t['cpu_median']} ms)")
+    res["graph"] = [tick.graph_costs(n, 3 if quick else 10) for n in TICKS]
+
+
+def _ingest(res: dict[str, Any], quick: bool) -> None:
+    from gcs.bench import ingest
+
+    seconds, rounds = INGEST_SECONDS[1] if quick else INGEST_SECONDS[0], INGEST_ROUNDS[1] if quick else INGEST_ROUNDS[0]
+    res["ingest"] = ingest.run_ingest(seconds, rounds, _say)
+
+
+def _upload(res: dict[str, Any], quick: bool) -> None:
+    from gcs.bench import upload
+
+    res["upload"] = upload.run_uploads(quick, _say)
+
+
+def _fanout(res: dict[str, Any], quick: bool) -> None:
+    from gcs.bench import fanout
+
+    res["fanout"] = fanout.run_fanout(2.0 if quick else 5.0, _say)
+
+
+def _simspeed(res: dict[str, Any], quick: bool) -> None:
+    from gcs.bench import simspeed
+
+    res["simspeed"] = simspeed.run_simspeed(quick, _say)
+
+
+RUNNERS: dict[str, Callable[[dict[str, Any], bool], None]] = {
+    "tick": _tick, "ingest": _ingest, "upload": _upload, "fanout": _fanout, "simspeed": _simspeed,
+}
+
+
+def run(args: argparse.Namespace) -> int:
+    from gcs.bench import report
+    from gcs.bench.stats import reference_ms
+
+    names = _selected(args.only)
+    if args.out:
+        out = Path(args.out)
+        if out.exists() and out.is_dir():
+            raise CliError(f"--out {args.out}: is a directory")
+    res: dict[str, Any] = {"quick": bool(args.quick), "machine": report.machine(), "reference_ms": reference_ms(),
+                           "errors": {}}
+    t0 = time.monotonic()
+    for name in names:
+        _say(f"{name}: start")
+        t1 = time.monotonic()
+        try:
+            RUNNERS[name](res, args.quick)
+        except Exception as e:  # one failed benchmark must not hide the others
+            res["errors"][name] = f"{type(e).__name__}: {e}".splitlines()[0]
+            _say(f"{name}: failed: {res['errors'][name]}")
+        _say(f"{name}: done in {time.monotonic() - t1:.1f} s")
+    res["goals"] = report.goals(res)
+    res["wall_s"] = round(time.monotonic() - t0, 1)
+    print(report.markdown(res), end="")
+    text = json.dumps(res, default=float)
+    if args.out:
+        try:
+            Path(args.out).write_text(text + "\n", encoding="utf-8")
+        except OSError as e:
+            raise CliError(f"--out {args.out}: {e.strerror or e}") from None
+    if args.json:
+        print(text)
+    return 0
