@@ -139,15 +139,34 @@ HANDLERS: dict[int, Callable[[Vehicle, Command, float], Result]] = {
 }
 
 
+REPEAT_WINDOW_S = 30.0  # a resent command within this much simulated time is a retransmission
+_REQUESTS = frozenset({M.MAV_CMD_REQUEST_MESSAGE, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES,
+                       M.MAV_CMD_REQUEST_PROTOCOL_VERSION, M.MAV_CMD_GET_HOME_POSITION, M.MAV_CMD_GET_MESSAGE_INTERVAL})
+
+
 def execute(v: Vehicle, msg: Any, now: float) -> list[Any]:
-    """Run a COMMAND_LONG / COMMAND_INT; returns the COMMAND_ACK and any requested messages."""
+    """Run a COMMAND_LONG / COMMAND_INT; returns the COMMAND_ACK and any requested messages.
+
+    A COMMAND_LONG resent with ``confirmation`` > 0 (its ACK was lost) is answered with
+    the first result and not run twice: a second takeoff would otherwise be refused.
+    """
     c = Command.from_msg(msg)
-    handler = HANDLERS.get(c.command)
-    if handler is None:
-        result, extra = UNSUPPORTED, []
-    elif v.world.jammed[v.i]:
-        result, extra = FAILED, []
+    key = (msg.get_srcSystem(), msg.get_srcComponent(), c)
+    last = v.last_command
+    if (getattr(msg, "confirmation", 0) > 0 and last is not None and last[0] == key
+            and now - last[2] <= REPEAT_WINDOW_S and c.command not in _REQUESTS):
+        result, extra = last[1], []
     else:
-        result, extra = handler(v, c, now)
+        result, extra = _run(v, c, now)
+        v.last_command = (key, result, now)
     ack = M.MAVLink_command_ack_message(c.command, result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent())
     return [ack, *extra]
+
+
+def _run(v: Vehicle, c: Command, now: float) -> Result:
+    handler = HANDLERS.get(c.command)
+    if handler is None:
+        return UNSUPPORTED, []
+    if v.world.jammed[v.i]:
+        return FAILED, []
+    return handler(v, c, now)

@@ -166,7 +166,9 @@ def sys_status(v: Vehicle, now: float) -> Any:
     remaining = max(0, 100 - int(v.flight_s / 12.0))  # ~20 min of flight
     mv = int(12600 + 4200 * remaining / 100)
     drop = int(round(v.link.rx_share_lost() * 10000))
-    return M.MAVLink_sys_status_message(_SENSORS, _SENSORS, _SENSORS, 150, mv, 1000 if v.ap.armed else 50,
+    # ArduPilot sets the geofence health bit while no fence is breached (MAVProxy reads it)
+    health = _SENSORS | M.MAV_SYS_STATUS_GEOFENCE
+    return M.MAVLink_sys_status_message(_SENSORS, _SENSORS, health, 150, mv, 1000 if v.ap.armed else 50,
                                         remaining, drop, v.link.rx_lost & 0xFFFF, 0, 0, 0, 0)
 
 

@@ -26,6 +26,7 @@ _IGNORE_POSITION = 0b111
 PARAMS: tuple[tuple[str, float], ...] = (
     ("FORMAT_VERSION", 120.0), ("SYSID_THISMAV", 0.0), ("WPNAV_SPEED", 500.0), ("WPNAV_RADIUS", 200.0),
     ("WPNAV_ACCEL", 250.0), ("RTL_ALT", 1500.0), ("PILOT_SPEED_UP", 250.0), ("LAND_SPEED", 150.0),
+    ("ARMING_CHECK", 1.0),
 )
 
 
@@ -45,6 +46,7 @@ class Vehicle:
         self.peer: tuple[str, int] | None = None  # where the last valid frame came from
         self.last_yaw = 0.0
         self.rx_invalid = 0  # datagrams with no valid MAVLink frame
+        self.last_command: tuple[Any, int, float] | None = None  # (sender+command, result, sim s)
         self._tx = M.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPONENT_ID)
         self._rx = M.MAVLink(None)
         self._rx.robust_parsing = True

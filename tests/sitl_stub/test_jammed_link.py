@@ -65,7 +65,8 @@ def test_a_vehicle_that_enters_the_danger_radius_is_stuck_and_silent() -> None:
             take_off(c1, 1, alt_m=10.0)
             assert c1.wait("GLOBAL_POSITION_INT", 5.0, cond=lambda m: m.relative_alt > 9_500) is not None
             lat, lon = home_of(sc).to_global(100.0, -5.0)
-            c1.mav.command_long_send(1, 1, M.MAV_CMD_DO_REPOSITION, 0, -1, 0, 0, 0, lat, lon, 10.0)
+            ack = c1.command(1, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, lon, 10.0)  # resent if lost
+            assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
             last = None
             end = time.monotonic() + 6.0
             while time.monotonic() < end:  # until a whole simulated 10 s pass in silence

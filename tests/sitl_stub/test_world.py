@@ -146,3 +146,22 @@ def test_random_datagrams_are_almost_never_taken_for_frames() -> None:
     rng = np.random.default_rng(3)
     accepted = sum(bool(v.parse(rng.bytes(1400))) for _ in range(600))
     assert accepted <= 2
+
+
+def test_a_resent_command_is_answered_with_its_first_result_not_run_twice() -> None:
+    v = _vehicle()
+    gcs = M.MAVLink(None, srcSystem=255, srcComponent=190)
+
+    def send(cmd: int, confirmation: int, *p: float) -> int:
+        params = list(p) + [0.0] * (7 - len(p))
+        frame = M.MAVLink_command_long_message(1, 1, cmd, confirmation, *params).pack(gcs)
+        (msg,) = v.parse(frame)
+        (ack,) = [m for m in v.handle(msg, 1.0, 0.0) if m.get_type() == "COMMAND_ACK"]
+        return ack.result
+
+    assert send(M.MAV_CMD_DO_SET_MODE, 0, 1, 4) == M.MAV_RESULT_ACCEPTED
+    assert send(M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1) == M.MAV_RESULT_ACCEPTED
+    assert send(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 10) == M.MAV_RESULT_ACCEPTED
+    v.world.step(0.5, 1.5)  # off the ground now
+    assert send(M.MAV_CMD_NAV_TAKEOFF, 1, 0, 0, 0, 0, 0, 0, 10) == M.MAV_RESULT_ACCEPTED  # the retry
+    assert send(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 10) == M.MAV_RESULT_FAILED  # a new one: flying already
