@@ -56,7 +56,7 @@ def random_scenario(rng: np.random.Generator, seed: int) -> Scenario:
         jammers.append({"x": round(float(pos[0]), 1), "y": round(float(pos[1]), 1), "r_tau_m": round(float(r_tau), 1)})
     doc: dict[str, Any] = {
         "seed": seed,
-        "duration_s": 300.0,
+        "duration_s": 200.0,
         "jammers": jammers,
         "swarm": {"start": {"x": round(float(start[0]), 1), "y": round(float(start[1]), 1)}},
         "target": {"x": round(float(target[0]), 1), "y": round(float(target[1]), 1)},

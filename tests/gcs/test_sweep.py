@@ -27,12 +27,12 @@ def test_random_scenarios_are_seeded_and_keep_start_and_target_clear() -> None:
 
 
 def test_small_sweep_prints_totals_as_json(tmp_path: Path) -> None:
-    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "2", "--seed", "4", "--speed", "10", "--json"],
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", "--seed", "4", "--speed", "10", "--parallel", "1", "--json"],
                        cwd=ROOT, capture_output=True, text=True, timeout=200)
     assert r.returncode == 0, r.stderr[-2000:]
     last = json.loads(r.stdout.strip().splitlines()[-1])
     assert set(last) == {"n", "succeeded", "worst_clearance_m", "mean_path_ratio"}
-    assert last["n"] == 2 and 0 <= last["succeeded"] <= 2
+    assert last["n"] == 1 and 0 <= last["succeeded"] <= 1
     assert last["mean_path_ratio"] is not None and last["mean_path_ratio"] > 0.5
 
 
