@@ -24,6 +24,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "bench": ("gcs.commands.bench", "performance table"),
     "plot": ("gcs.commands.plot", "figures from a run's .tlog or folder"),
     "router": ("gcs.commands.router", "a zenoh router for multi-process deployments"),
+    "command": ("gcs.commands.command", "send one authenticated operator command (set-target, hold, resume, abort)"),
 }
 
 

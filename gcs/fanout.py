@@ -248,6 +248,11 @@ class ZenohSink:
         )
 
     @property
+    def session(self) -> zenoh.Session:
+        """The sink's zenoh session, for other GCS parts to share (``gcs.operator.OperatorChannel``)."""
+        return self._session
+
+    @property
     def errors(self) -> int:
         """Values that could not be encoded (the first three reported on stderr)."""
         return self._errors
