@@ -129,9 +129,13 @@ def _fanout(res: dict[str, Any]) -> list[str]:
     if not f:
         return head + (_error(res, "fanout") or ["_not measured_"])
     rows = [[f["offered_per_s"], f["published_per_s"], f["received_per_s"], f["latency_ms"]["median"],
-             f["latency_ms"]["p99"], f["raw_put_per_s"], f["raw_latency_ms"]["median"]]]
+             f["latency_ms"]["p99"], f["sink_call_us_mean"], f["raw_put_per_s"], f["raw_latency_ms"]["median"],
+             f["raw_latency_ms"]["p99"]]]
     return head + _table(["offered reports/s", "published/s", "received/s", "latency median ms", "latency p99 ms",
-                          "bare session.put/s (baseline)", "bare put latency median ms"], rows)
+                          "sink call us (control thread)", "bare put/s (baseline)", "bare latency median ms",
+                          "bare latency p99 ms"], rows) + [
+        "", f"The sink publishes each vehicle's telemetry at most {f['rate_limit_hz_per_vehicle']:g} Hz (latest value);"
+        " its latency includes that hold."]
 
 
 def _simspeed(res: dict[str, Any]) -> list[str]:

@@ -21,7 +21,7 @@ from gcs.cli import CliError
 
 NAMES = ("tick", "ingest", "upload", "fanout", "simspeed")
 # (full, quick) settings of each benchmark
-TICKS = {6: (200, 30), 50: (160, 20), 200: (100, 10), 1000: (60, 6)}
+TICKS = {6: (200, 30), 50: (160, 16), 200: (100, 8), 1000: (60, 4)}
 INGEST_SECONDS, INGEST_ROUNDS = (3.0, 3), (1.0, 1)
 
 

@@ -1,0 +1,36 @@
+"""The stub as a benchmark's counterpart: ``python -m sitl_stub`` in its own process on
+free ports (``gcs.run``: the GCS never imports the stub), stopped by its pid."""
+from __future__ import annotations
+
+import json
+import subprocess
+import tempfile
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+from gcs.run import free_port_block, start_stub, stop_stub
+from models.scenario import Scenario
+
+
+def scenario(vehicles: int) -> Scenario:
+    """The default scenario with ``vehicles`` vehicles (grid formation beyond 6)."""
+    data = json.loads(Scenario().model_dump_json())
+    data["swarm"]["vehicles"] = vehicles
+    if vehicles > 6:
+        data["swarm"]["formation"] = "grid"
+    return Scenario.model_validate(data)
+
+
+@contextmanager
+def stub(vehicles: int, speed: float) -> Iterator[tuple[subprocess.Popen, int]]:
+    """A running stub of ``vehicles`` at ``speed``: (process, base port); killed on exit."""
+    with tempfile.TemporaryDirectory() as tmp:
+        scen = Path(tmp) / "scenario.json"
+        scen.write_text(scenario(vehicles).model_dump_json(), encoding="utf-8")
+        base = free_port_block(vehicles)
+        proc = start_stub(scen, base, speed, Path(tmp) / "truth.json")
+        try:
+            yield proc, base
+        finally:
+            stop_stub(proc, timeout_s=5.0)
