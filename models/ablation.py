@@ -2,6 +2,7 @@
 
     python -m models.ablation [--samples 20000] [--epochs 6]   # the ablation table
     python -m models.ablation --timing                        # inference time, shipped weights
+    python -m models.ablation --validate                      # shipped weights on fresh samples
 
 Every variant trains on the same generated data (same seed) and is scored on the same
 validation samples: validation loss, median position error by distance band, coverage.
@@ -84,12 +85,33 @@ def timing(repeats: int = 200) -> dict[str, float]:
     return out
 
 
+def validation(samples: int = 30000, seed: int = 777) -> dict:
+    """The shipped weights on fresh six-vehicle samples (a seed training never used), by band and noise."""
+    from models.dataset import sample_snapshots
+    from models.gcn_estimator import GcnEstimator
+    from models.training import evaluate, to_tensors
+
+    est = GcnEstimator.load()
+    t = to_tensors(sample_snapshots(samples, seed=seed))
+    calib = {"pos_cov_scale": est.pos_cov_scale, "r_var_scale": est.r_var_scale}
+    return evaluate(est.model, [t], calib)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=20000)
     ap.add_argument("--epochs", type=int, default=6)
     ap.add_argument("--timing", action="store_true")
+    ap.add_argument("--validate", action="store_true")
     args = ap.parse_args()
+    if args.validate:
+        print("| noise | band (m) | n | median pos err (m) | p90 pos err (m) | median r_tau err (m) | 90% coverage pos / r_tau |")
+        print("| --- | --- | --- | --- | --- | --- | --- |")
+        for key, m in validation().items():
+            noise, band = key.split(" ")
+            print(f"| {noise} | {band} | {m['n']} | {m['pos_median_m']:.1f} | {m['pos_p90_m']:.1f} | {m['r_tau_median_m']:.1f} "
+                  f"| {m['coverage90_pos']:.2f} / {m['coverage90_r']:.2f} |")
+        return
     if args.timing:
         for k, v in timing().items():
             print(f"{k:32s} {v:8.3f} ms (median)")

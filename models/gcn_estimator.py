@@ -89,8 +89,9 @@ class GcnEstimator:
     def load(cls, path: str | Path | None = None) -> "GcnEstimator":
         """Weights from ``path`` (a folder with gcn.pt and gcn.json, or the .pt file); default: shipped."""
         p = Path(path) if path is not None else WEIGHTS_DIR
-        folder = p if p.is_dir() else p.parent
-        weights = p if p.is_file() else folder / WEIGHTS_FILE
+        is_pt = p.suffix == ".pt"
+        folder = p.parent if is_pt else p
+        weights = p if is_pt else folder / WEIGHTS_FILE
         meta_path = folder / META_FILE
         if not weights.is_file() or not meta_path.is_file():
             raise WeightsMismatch(f"{folder}: needs {WEIGHTS_FILE} and {META_FILE}; run 'antijam train --out {folder}'")
