@@ -85,7 +85,7 @@ def measure(vehicles: int, speed: float, wall_s: float) -> dict[str, Any]:
 def run_simspeed(quick: bool, say: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
     out = []
     for n in (6, 100):
-        r = measure(n, 1000.0, 3.0 if quick else 10.0)
+        r = measure(n, 200.0 if n <= 6 else 50.0, 3.0 if quick else 10.0)
         say(f"simspeed: {n} vehicles: {r['sim_per_wall']} simulated s per wall s (asked {r['asked_speed']})")
         out.append(r)
     return out

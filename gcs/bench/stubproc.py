@@ -12,11 +12,15 @@ from pathlib import Path
 from gcs.run import free_port_block, start_stub, stop_stub
 from models.scenario import Scenario
 
+# Simulated seconds the benchmark scenario lasts (long: a fast stub must not run out).
+BENCH_DURATION_S = 3600.0
+
 
 def scenario(vehicles: int) -> Scenario:
     """The default scenario with ``vehicles`` vehicles (grid formation beyond 6)."""
     data = json.loads(Scenario().model_dump_json())
     data["swarm"]["vehicles"] = vehicles
+    data["duration_s"] = BENCH_DURATION_S
     if vehicles > 6:
         data["swarm"]["formation"] = "grid"
     return Scenario.model_validate(data)

@@ -80,7 +80,8 @@ def upload_once(link: Link, n: int, rtt_s: float, loss: float) -> tuple[bool, fl
 
 
 def run_uploads(quick: bool, say: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
-    cases = [(10, 0.0), (100, 0.0), (10, 0.1), (10, 0.3)] + ([] if quick else [(100, 0.1), (100, 0.3)])
+    # 30% loss costs ~1 s per lost frame (the vehicle's re-request): full run only.
+    cases = [(10, 0.0), (100, 0.0), (10, 0.1)] + ([] if quick else [(100, 0.1), (10, 0.3), (100, 0.3)])
     runs = 1 if quick else 3
     out = []
     with stub(1, 1.0) as (proc, base):
