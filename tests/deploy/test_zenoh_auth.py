@@ -139,6 +139,8 @@ def test_acl_only_the_gcs_publishes_telemetry_and_only_the_operator_commands(tmp
                 for key in forged:
                     operator.put(key, "forged by operator")
                     watch.put(key, "forged by watch")
+                procs = {user: _antijam_command(tmp_path, endpoint, user) for user in ("operator", "watch")}
+                cli = {user: _finish(p) for user, p in procs.items()}
                 gcs.sink.on_status(status_report(1.0, 1))
                 assert wait_for(lambda: any(k == "antijam/t/status" for k, _ in seen_by_watch)), seen_by_watch
                 time.sleep(0.5)  # the forged puts were sent first: give them as long again
@@ -148,7 +150,28 @@ def test_acl_only_the_gcs_publishes_telemetry_and_only_the_operator_commands(tmp
           f"{sum('forged' in p for _, p in seen_by_gcs)}; commands applied: {[c.command for c in gcs.applied]}")
     assert not [p for _, p in seen_by_gcs if "forged" in p]
     assert any(k == "antijam/t/status" and "forged" not in p for k, p in seen_by_gcs)
-    assert [(c.command, c.operator) for c in gcs.applied] == [("set-target", "alice")]
+    assert (cli["operator"].returncode, cli["operator"].stdout.strip()) == (0, "accepted: hold applied"), cli["operator"].stderr
+    assert cli["watch"].returncode == 3 and "no GCS serves it" in cli["watch"].stderr, cli["watch"].stderr
+    assert [(c.command, c.operator) for c in gcs.applied] == [("set-target", "alice"), ("hold", "cli-operator")]
+
+
+def _antijam_command(tmp_path: Path, endpoint: str, user: str) -> subprocess.Popen:
+    """``antijam command hold`` as ``user`` of the router (its committed client config), started."""
+    conf, key = tmp_path / f"{user}.json", tmp_path / "swarm.key"
+    conf.write_text(str(client_config(f"{user}-client-usrpwd.json5", endpoint)))
+    key.write_text(KEY.hex())
+    cmd = [sys.executable, "-m", "gcs.cli", "command", "hold", "--swarm", "t", "--config", str(conf),
+           "--key-file", str(key), "--operator", f"cli-{user}", "--timeout", "2"]
+    return subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _finish(proc: subprocess.Popen, timeout_s: float = 30.0) -> subprocess.CompletedProcess:
+    try:
+        out, err = proc.communicate(timeout=timeout_s)
+    except subprocess.TimeoutExpired:
+        os.kill(proc.pid, signal.SIGKILL)
+        out, err = proc.communicate(timeout=10)
+    return subprocess.CompletedProcess(proc.args, proc.returncode, out, err)
 
 
 def _openssl(*args: str, cwd: Path) -> None:
