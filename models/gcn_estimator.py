@@ -21,7 +21,7 @@ from numpy.typing import NDArray
 
 from models import features as feat
 from models.features import FEATURE_VERSION, GraphBatch, build_features, from_snapshots
-from models.gcn import GcnConfig, JammerGcn, split
+from models.gcn import LOG_R_RANGE, LOG_STD_RANGE, LOG_VAR_RANGE, R_REF_M, GcnConfig, JammerGcn
 from models.snapshot import Estimate, JammerEstimate, Snapshot
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -102,14 +102,13 @@ class GcnEstimator:
         model.load_state_dict(blob["state_dict"])
         return cls(model, meta)
 
-    @torch.no_grad()
     def _run(self, g: GraphBatch, p_tau: NDArray, k: NDArray, p_max: NDArray) -> BatchOutput:
-        raw = self.model(torch.from_numpy(g.nodes), torch.from_numpy(g.adjacency),
-                         torch.from_numpy(g.mask), torch.from_numpy(g.globals))
-        pred = split(raw)
-        xy, cov = g.frame.to_world(pred.mean.double().numpy(), pred.cov.double().numpy() * self.pos_cov_scale)
-        r = pred.r_tau_m.double().numpy()
-        r_std = r * np.sqrt(np.exp(pred.log_r_var.double().numpy()) * self.r_var_scale)
+        with torch.inference_mode():
+            raw = self.model(torch.from_numpy(g.nodes), torch.from_numpy(g.adjacency),
+                             torch.from_numpy(g.mask), torch.from_numpy(g.globals))
+        mean, cov, r, log_r_var = _decode(raw.double().numpy())  # numpy: cheaper than torch for small B
+        xy, cov = g.frame.to_world(mean, cov * self.pos_cov_scale)
+        r_std = r * np.sqrt(np.exp(log_r_var) * self.r_var_scale)
         A = (p_tau / k) ** (1.0 / r)
         return BatchOutput(xy=xy, cov_xy=cov, r_tau_m=r, r_tau_std_m=r_std, A=A, informative=p_max > 0)
 
@@ -131,7 +130,24 @@ class GcnEstimator:
 
     def estimate(self, snapshot: Snapshot) -> Estimate:
         """The jammer estimate for one snapshot."""
-        return self.estimate_batch([snapshot])[0]
+        s = snapshot
+        if s.n == 0:
+            raise ValueError("a snapshot needs at least one vehicle")
+        g = build_features(s.positions[None], s.velocities[None], s.p[None], s.dpdt[None],
+                           s.window_packets or 0, s.comm_range_m)
+        out = self._run(g, np.float64(s.p_tau), np.float64(s.k), np.array([float(s.p.max())]))
+        return _to_estimate(out, 0)
+
+
+def _decode(raw: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """``models.gcn.split`` in numpy: mean (B, 2), cov (B, 2, 2), r_tau (B,) m, ln r_tau variance (B,)."""
+    l11 = np.exp(np.clip(raw[:, 2], *LOG_STD_RANGE))
+    l22 = np.exp(np.clip(raw[:, 4], *LOG_STD_RANGE))
+    l21 = raw[:, 3]
+    cov = np.empty((raw.shape[0], 2, 2))
+    cov[:, 0, 0], cov[:, 0, 1], cov[:, 1, 0], cov[:, 1, 1] = l11**2, l11 * l21, l11 * l21, l21**2 + l22**2
+    r = R_REF_M * np.exp(np.clip(raw[:, 5], *LOG_R_RANGE))
+    return raw[:, :2], cov, r, np.clip(raw[:, 6], *LOG_VAR_RANGE)
 
 
 def _to_estimate(out: BatchOutput, i: int) -> Estimate:

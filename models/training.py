@@ -37,13 +37,13 @@ class TrainConfig:
     samples: int = 100_000  # snapshots generated in all (train + validation)
     val_share: float = 0.1  # share held out for validation and calibration
     other_n_share: float = 0.2  # share of samples from OTHER_SWARMS (the rest: 6 in a triangle)
-    epochs: int = 60  # the paper's 1000 are not needed: the validation loss is flat long before
+    epochs: int = 20  # the paper's 1000 are not needed: the validation loss is flat long before
     batch_size: int = 32
     lr: float = 1e-3
     lr_final_share: float = 0.05  # cosine decay of the learning rate to this share of lr
     seed: int = 0
     time_limit_s: float | None = None  # stop after the epoch that would cross this (s)
-    threads: int = 2  # torch.set_num_threads
+    threads: int = 1  # torch.set_num_threads (2 at most; 1 is faster on a shared machine)
 
     def to_dict(self) -> dict:
         return asdict(self)

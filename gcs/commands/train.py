@@ -15,12 +15,12 @@ from pathlib import Path
 
 from gcs.cli import CliError
 
-QUICK = {"samples": 4000, "epochs": 4, "threads": 1}  # under a minute: for tests and smoke runs
+QUICK = {"samples": 4000, "epochs": 4}  # under a minute: for tests and smoke runs
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--samples", type=int, default=None, help="snapshots to generate, train + validation (default 100000)")
-    parser.add_argument("--epochs", type=int, default=None, help="training epochs (default 60)")
+    parser.add_argument("--epochs", type=int, default=None, help="training epochs (default 20)")
     parser.add_argument("--out", type=Path, default=Path("antijam-train"), help="output folder (default ./antijam-train)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the data set and the initial weights")
     parser.add_argument("--quick", action="store_true", help=f"small preset for tests, under a minute ({QUICK})")
@@ -29,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lr", type=float, default=1e-3, help="learning rate (paper: 0.001)")
     parser.add_argument("--layers", type=int, default=2, help="graph-convolution layers (paper: 2)")
     parser.add_argument("--hidden", type=int, default=64, help="hidden width")
-    parser.add_argument("--threads", type=int, default=None, help="torch threads, 1 or 2 (default 2; --quick: 1)")
+    parser.add_argument("--threads", type=int, default=None, help="torch threads, 1 or 2 (default 1: tiny batches gain nothing from a second thread on a busy machine)")
 
 
 class _Bar:
@@ -57,7 +57,10 @@ def _git_commit() -> str:
     root = Path(__file__).resolve().parents[2]
     try:
         head = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True, timeout=10)
-        return head.stdout.strip() or "unknown"
+        dirty = subprocess.run(["git", "status", "--porcelain", "--", "models", "gcs/commands/train.py"], cwd=root,
+                               capture_output=True, text=True, timeout=10)
+        commit = head.stdout.strip() or "unknown"
+        return commit + ("-dirty" if dirty.stdout.strip() else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 
@@ -95,11 +98,13 @@ def _config(args: argparse.Namespace):  # -> tuple[TrainConfig, GcnConfig]
             raise CliError(f"{name} must be >= 1, got {value}")
     if samples < 100:
         raise CliError(f"--samples must be >= 100, got {samples}")
+    if args.threads is not None and args.threads not in (1, 2):
+        raise CliError(f"--threads must be 1 or 2 (a 2-core machine), got {args.threads}")
     if not args.lr > 0:
         raise CliError(f"--lr must be > 0, got {args.lr}")
     cfg = TrainConfig(samples=samples, epochs=epochs, seed=args.seed, batch_size=args.batch_size, lr=args.lr,
                       time_limit_s=args.time_limit_min * 60.0 if args.time_limit_min > 0 else None,
-                      threads=args.threads or (QUICK["threads"] if args.quick else 2))
+                      threads=args.threads or 1)
     return cfg, GcnConfig(layers=args.layers, hidden=args.hidden)
 
 

@@ -81,6 +81,8 @@ def test_shipped_weights_reproduce_the_stored_fixture(shipped: GcnEstimator) -> 
         got = [j.x, j.y, j.A, j.r_tau_m, j.r_tau_std_m, *np.ravel(j.cov_xy)]
         np.testing.assert_allclose(got, case["expected"], rtol=1e-4, atol=1e-4)
         assert est.informative == case["informative"]
+    one = shipped.estimate(snaps[0]).jammers[0]
+    np.testing.assert_allclose([one.x, one.y, one.r_tau_m], fix["cases"][0]["expected"][:2] + fix["cases"][0]["expected"][3:4], rtol=1e-4)
 
 
 def test_shipped_estimator_is_order_invariant_and_rotates_with_the_world(shipped: GcnEstimator) -> None:
