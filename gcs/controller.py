@@ -22,6 +22,8 @@ from models.snapshot import Estimate, Snapshot
 
 # A re-planned path that stays within this of the old one everywhere is not re-uploaded (m).
 SAME_PATH_TOL_M = 2.0
+# While uploads are in flight an urgent re-plan waits at least this much wall time (s).
+URGENT_WALL_S = 0.5
 
 
 class Estimator(Protocol):
@@ -101,16 +103,19 @@ class Controller:
         self.replans = 0
         self.last_replan_t = -math.inf
         self.reaction_m = 0.0
+        self.clock_rate = 1.0
         self.last_estimate: Estimate | None = None
 
     # ---- one tick -----------------------------------------------------------------
     def tick(self, now_s: float, snapshot: Snapshot | None, vehicles: list[VehicleView], start: bool,
-             busy: bool = False, reaction_m: float = 0.0) -> Decision:
+             busy: bool = False, reaction_m: float = 0.0, clock_rate: float = 1.0) -> Decision:
         """Decide at vehicle time ``now_s``. ``start``: the swarm is ready for its first plan;
         ``busy``: uploads are in flight (only an urgent re-plan interrupts them);
         ``reaction_m``: how far a vehicle flies before a new mission can reach it (m), added
-        to every zone so that a threat is seen while there is still time to act on it."""
+        to every zone so that a threat is seen while there is still time to act on it;
+        ``clock_rate``: vehicle seconds per wall second (uploads take wall time)."""
         self.reaction_m = reaction_m
+        self.clock_rate = max(clock_rate, 1e-3)
         d = Decision(t=now_s)
         if snapshot is not None and snapshot.n > 0 and self.estimator is not None:
             d.estimate = self.estimator.update(snapshot)
@@ -135,7 +140,10 @@ class Controller:
     def _should_replan(self, now_s: float, flying: list[VehicleView], busy: bool) -> bool:
         """A path entering a zone re-plans soon; a zone that merely changed waits for a quiet moment."""
         since = now_s - self.last_replan_t
-        if since < self.params.min_urgent_interval_s:
+        urgent_gap = self.params.min_urgent_interval_s
+        if busy:  # let the uploads in flight land: they take wall time, whatever the clock
+            urgent_gap = max(urgent_gap, URGENT_WALL_S * self.clock_rate)
+        if since < urgent_gap:
             return False
         if any(planner.path_threatened(np.array([v.x, v.y]), r, self.zones)
                for v in flying if (r := self.remaining(v)) is not None and len(r)):
@@ -211,11 +219,13 @@ class Controller:
 
     def _request(self, v: VehicleView, path: NDArray[np.float64], reason: str, zones: list[Any], alerts: list[str]) -> MissionRequest | None:
         problems = safety.check_plan(np.vstack([[v.x, v.y], path]), zones, self.params.geofence)
+        old = self.remaining(v)
         if problems:
             alerts.extend(f"sysid {v.sysid}: {p}" for p in problems)
-            if v.sysid in self.paths:
-                return None  # keep flying the mission it has rather than a worse one
-        old = self.remaining(v)
+            here = np.array([v.x, v.y])
+            if old is not None and not planner.path_threatened(here, old, zones):
+                return None  # keep flying a mission that is safe rather than a flawed new one
+            # the mission it has runs into a zone: a plan that leads away is the better of two
         if reason != "initial" and old is not None and _same_path(old, path):
             return None
         self.paths[v.sysid] = path

@@ -39,7 +39,7 @@ TELEMETRY_PERIOD_S = 0.2
 HEARTBEAT_PERIOD_S = 1.0
 # Wall seconds a new mission takes to reach a vehicle, allowing one lost frame of an
 # upload (the vehicle re-requests after 1 s): zones grow by the distance flown meanwhile.
-REACTION_WALL_S = 1.0
+REACTION_WALL_S = 0.5
 # Acceptance radius of the final (formation slot) waypoint (m).
 SLOT_ACCEPT_M = 1.0
 
@@ -188,7 +188,8 @@ class Service:
         start = self._ready_to_start(now)
         snap = self.swarm.snapshot() if self.started or start else None
         d = self.controller.tick(t, snap, views, start, busy=bool(self.uploader.running),
-                                 reaction_m=self.cfg.speed_mps * self.clock_rate * REACTION_WALL_S)
+                                 reaction_m=self.cfg.speed_mps * self.clock_rate * REACTION_WALL_S,
+                                 clock_rate=self.clock_rate)
         if start and not self.started and d.uploads:
             self.started = True
             self.record.first_upload_t = t
