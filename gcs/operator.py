@@ -384,10 +384,11 @@ class OperatorChannel:
     def _finish(self, verdict: Verdict, query: Any, accepted: bool, reason: str) -> None:
         """Log the outcome and answer the query."""
         now = self._clock()
-        if accepted:
-            self.accepted += 1
-        else:
-            self.refused += 1
+        with self._auth_lock:  # _finish runs on zenoh's threads and on the control thread
+            if accepted:
+                self.accepted += 1
+            else:
+                self.refused += 1
         entry: dict[str, Any] = {
             "t": now, "swarm": self.swarm, "command": verdict.command, "operator": verdict.operator,
             "authenticated": verdict.item is not None, "accepted": accepted, "reason": reason,

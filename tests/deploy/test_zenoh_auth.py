@@ -134,7 +134,7 @@ def test_acl_only_the_gcs_publishes_telemetry_and_only_the_operator_commands(tmp
                 seen_by_watch = collect(watch, "antijam/t/**")
                 reply = send_command(operator, "t", "set-target", {"x": 200.0, "y": 5.0}, KEY, "alice", timeout_s=5)
                 assert reply["accepted"], reply
-                with pytest.raises(OperatorError, match="no GCS serves it"):
+                with pytest.raises(OperatorError, match="no GCS serves it|did not answer"):  # the router drops it
                     send_command(watch, "t", "abort", {}, KEY, "eve", timeout_s=1.5)
                 for key in forged:
                     operator.put(key, "forged by operator")
@@ -151,7 +151,7 @@ def test_acl_only_the_gcs_publishes_telemetry_and_only_the_operator_commands(tmp
     assert not [p for _, p in seen_by_gcs if "forged" in p]
     assert any(k == "antijam/t/status" and "forged" not in p for k, p in seen_by_gcs)
     assert (cli["operator"].returncode, cli["operator"].stdout.strip()) == (0, "accepted: hold applied"), cli["operator"].stderr
-    assert cli["watch"].returncode == 3 and "no GCS serves it" in cli["watch"].stderr, cli["watch"].stderr
+    assert cli["watch"].returncode == 3 and "antijam/t/command" in cli["watch"].stderr, cli["watch"].stderr
     assert [(c.command, c.operator) for c in gcs.applied] == [("set-target", "alice"), ("hold", "cli-operator")]
 
 
