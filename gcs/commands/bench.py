@@ -22,7 +22,7 @@ from gcs.cli import CliError
 NAMES = ("tick", "ingest", "upload", "fanout", "simspeed")
 # (full, quick) settings of each benchmark
 TICKS = {6: (200, 30), 50: (160, 16), 200: (100, 8), 1000: (60, 4)}
-INGEST_SECONDS, INGEST_ROUNDS = (3.0, 3), (1.0, 1)
+INGEST = {False: (3.0, 3), True: (1.0, 1)}  # quick? -> (seconds of traffic, rounds)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -62,7 +62,7 @@ def _tick(res: dict[str, Any], quick: bool) -> None:
 def _ingest(res: dict[str, Any], quick: bool) -> None:
     from gcs.bench import ingest
 
-    seconds, rounds = INGEST_SECONDS[1] if quick else INGEST_SECONDS[0], INGEST_ROUNDS[1] if quick else INGEST_ROUNDS[0]
+    seconds, rounds = INGEST[quick]
     res["ingest"] = ingest.run_ingest(seconds, rounds, _say)
 
 
