@@ -1,16 +1,23 @@
 """``antijam sitl``: the SITL stub as its own program (gcs/cli.py execs ``python -m sitl_stub``).
 
 Serves until SIGINT/SIGTERM (or ``--duration`` simulated seconds), printing a progress
-line to stderr every ~10 simulated seconds unless ``--quiet``. Bad input: one line
-``antijam sitl: error: ...`` and exit status 2.
+line to stderr every ~10 simulated seconds and the input counters at exit, unless
+``--quiet``. Bad input: one line ``antijam sitl: error: ...`` and exit status 2.
+
+Signing (MAVLink 2): the swarm key comes from ``--signing-key-file`` or the environment
+(``ANTIJAM_SWARM_KEY``, 64 hex digits; ``ANTIJAM_SWARM_PASSPHRASE``, hashed as
+MAVProxy's ``signing setup``). With a key every vehicle signs what it sends;
+``--require-signing`` also makes it ignore what is not validly signed.
 """
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from collections.abc import Sequence
 
+from gcs.protocol.signing import SigningConfig, SigningKeyError, load_swarm_key
 from models.scenario import Scenario, ScenarioError, load_scenario, scenario_schema
 
 PROG = "antijam sitl"
@@ -27,6 +34,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--truth-out", metavar="FILE", help="write the ground truth JSON here (once a simulated second)")
     p.add_argument("--print-schema", action="store_true", help="print the scenario file's JSON Schema and exit")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--signing-key-file", metavar="F",
+                   help="MAVLink 2 signing key (64 hex digits or 32 raw bytes); default: $ANTIJAM_SWARM_KEY "
+                   "(hex) or $ANTIJAM_SWARM_PASSPHRASE; with a key every frame sent is signed")
+    p.add_argument("--require-signing", action="store_true",
+                   help="ignore unsigned, wrongly signed and replayed frames (needs a key)")
+    p.add_argument("--signing-link-id", type=int, default=0, metavar="N", help="link id in signatures (0..255)")
     return p
 
 
@@ -42,7 +55,19 @@ def _check(args: argparse.Namespace) -> str | None:
         return f"--base-port: must be a UDP port 0..65535, got {args.base_port}"
     if args.duration is not None and not args.duration > 0:
         return f"--duration: must be > 0 simulated seconds, got {args.duration}"
+    if not 0 <= args.signing_link_id <= 255:
+        return f"--signing-link-id: must be 0..255, got {args.signing_link_id}"
     return None
+
+
+def _signing(args: argparse.Namespace) -> SigningConfig | None:
+    """The signing configuration from the key file or environment; raises SigningKeyError."""
+    key = load_swarm_key(args.signing_key_file, os.environ)
+    if key is None:
+        if args.require_signing:
+            raise SigningKeyError("--require-signing: no key: give --signing-key-file or set $ANTIJAM_SWARM_KEY")
+        return None
+    return SigningConfig(key, require=args.require_signing, link_id=args.signing_link_id)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -58,11 +83,15 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenario = load_scenario(args.scenario) if args.scenario else Scenario()
     except ScenarioError as e:
         return _fail(str(e))
+    try:
+        signing = _signing(args)
+    except SigningKeyError as e:
+        return _fail(str(e))
     from sitl_stub.server import PortInUseError, Stub  # after the quick paths: pymavlink is slow to import
 
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     try:
-        stub = Stub(scenario, args.base_port, args.speed, truth_out=args.truth_out, progress=progress)
+        stub = Stub(scenario, args.base_port, args.speed, truth_out=args.truth_out, progress=progress, signing=signing)
     except PortInUseError as e:
         return _fail(e.strerror or str(e))
     except OSError as e:

@@ -3,6 +3,10 @@
 Each handler takes the vehicle, the normalised ``Command`` and the simulated time and
 returns a MAV_RESULT plus any messages the command asks for (a requested message goes
 out right after its COMMAND_ACK). Unknown commands get MAV_RESULT_UNSUPPORTED.
+
+Absurd arguments (NaN where a number is needed, lat/lon outside the globe, an altitude
+beyond ``ALT_MAX_M``) are refused with MAV_RESULT_DENIED, as ArduPilot refuses a bad
+location, and counted in the vehicle's ``counts["absurd_values"]``; nothing is changed.
 """
 from __future__ import annotations
 
@@ -42,6 +46,26 @@ class Command:
 
 
 Result = tuple[int, list[Any]]
+ALT_MAX_M = 10_000.0  # a target altitude above this (m, above home) is not a copter's
+
+
+def int_param(x: float, lo: int = -(2**31), hi: int = 2**31 - 1) -> int | None:
+    """``x`` as an integer parameter, or None when it is not finite or outside [lo, hi]."""
+    if not math.isfinite(x) or not lo <= x <= hi:
+        return None
+    return int(x)
+
+
+def plausible_location(lat: float, lon: float, alt_m: float) -> bool:
+    """A target a vehicle may fly to: lat/lon on the globe, a finite altitude below ALT_MAX_M (NaN: keep)."""
+    if not (math.isfinite(lat) and math.isfinite(lon) and -90.0 <= lat <= 90.0 and -180.0 <= lon <= 180.0):
+        return False
+    return math.isnan(alt_m) or (math.isfinite(alt_m) and abs(alt_m) <= ALT_MAX_M)
+
+
+def _absurd(v: Vehicle) -> Result:
+    v.counts["absurd_values"] += 1
+    return DENIED, []
 
 
 def _flag(x: float) -> bool:
@@ -56,13 +80,18 @@ def arm_disarm(v: Vehicle, c: Command, now: float) -> Result:
 
 
 def takeoff(v: Vehicle, c: Command, now: float) -> Result:
+    if math.isfinite(c.params[6]) and abs(c.params[6]) > ALT_MAX_M:
+        return _absurd(v)
     return (ACCEPTED if v.ap.takeoff(c.params[6]) else FAILED), []
 
 
 def do_set_mode(v: Vehicle, c: Command, now: float) -> Result:
-    if not int(c.params[0]) & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+    base, custom = int_param(c.params[0], 0, 255), int_param(c.params[1], 0)
+    if base is None or custom is None:
+        return _absurd(v)
+    if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         return UNSUPPORTED, []
-    return (ACCEPTED if v.ap.set_mode(int(c.params[1]), now) else FAILED), []
+    return (ACCEPTED if v.ap.set_mode(custom, now) else FAILED), []
 
 
 def mission_start(v: Vehicle, c: Command, now: float) -> Result:
@@ -80,6 +109,8 @@ def land(v: Vehicle, c: Command, now: float) -> Result:
 
 def reposition(v: Vehicle, c: Command, now: float) -> Result:
     lat, lon, alt = c.params[4], c.params[5], c.params[6]
+    if not plausible_location(lat, lon, alt):
+        return _absurd(v)
     return (ACCEPTED if v.ap.reposition(lat, lon, alt, now) else FAILED), []
 
 
@@ -88,7 +119,9 @@ def change_speed(v: Vehicle, c: Command, now: float) -> Result:
 
 
 def set_mission_current(v: Vehicle, c: Command, now: float) -> Result:
-    seq = int(c.params[0]) if math.isfinite(c.params[0]) else -1
+    seq = int_param(c.params[0], 0, 65535)
+    if seq is None:
+        return _absurd(v)
     if not v.ap.set_current(seq, now):
         return FAILED, []
     v.mission.current_seq = seq
@@ -96,18 +129,26 @@ def set_mission_current(v: Vehicle, c: Command, now: float) -> Result:
 
 
 def set_message_interval(v: Vehicle, c: Command, now: float) -> Result:
-    ok = v.streams.set_interval(v.i, int(c.params[0]), c.params[1], now)
+    msg_id = int_param(c.params[0], 0, 2**24 - 1)
+    if msg_id is None or math.isnan(c.params[1]):
+        return _absurd(v)
+    ok = v.streams.set_interval(v.i, msg_id, c.params[1], now)
     return (ACCEPTED if ok else UNSUPPORTED), []
 
 
 def get_message_interval(v: Vehicle, c: Command, now: float) -> Result:
-    msg_id = int(c.params[0])
+    msg_id = int_param(c.params[0], 0, 2**24 - 1)
+    if msg_id is None:
+        return _absurd(v)
     iv = v.streams.interval_us(v.i, msg_id)
     return ACCEPTED, [M.MAVLink_message_interval_message(msg_id, 0 if iv is None else iv)]
 
 
 def request_message(v: Vehicle, c: Command, now: float) -> Result:
-    build = telemetry.on_request(int(c.params[0]))
+    msg_id = int_param(c.params[0], 0, 2**24 - 1)
+    if msg_id is None:
+        return _absurd(v)
+    build = telemetry.on_request(msg_id)
     if build is None:
         return UNSUPPORTED, []
     return ACCEPTED, [build(v, now)]

@@ -1,7 +1,8 @@
 """The stub's event loop: one thread, one selector over every vehicle's UDP socket.
 
 Vehicle ``i`` (sysid ``i + 1``) listens on ``host:(base_port + i)`` and replies to the
-address it last heard a valid MAVLink frame from. Each turn of the loop advances the
+address it last heard a valid MAVLink frame from (validly signed, where signing is
+required). Each turn of the loop advances the
 world to the simulated clock, delivers what arrived (through the jammed link), runs
 the mission protocol timers (wall clock) and sends the telemetry that is due
 (simulated clock). ``run()`` serves in a background thread for tests and embedding;
@@ -15,6 +16,7 @@ import selectors
 import socket
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -22,6 +24,7 @@ from typing import Any
 
 import numpy as np
 
+from gcs.protocol.signing import SigningConfig
 from models.formation import slots
 from models.geo import Home
 from models.scenario import Scenario
@@ -30,7 +33,7 @@ from sitl_stub.clock import SimClock
 from sitl_stub.link import JammedLink, RadioSettings
 from sitl_stub.telemetry import BUILDERS, StreamTable
 from sitl_stub.truth import MIN_WALL_S, TruthRecorder, write_atomic
-from sitl_stub.vehicle import Vehicle
+from sitl_stub.vehicle import COUNTER_NAMES, Vehicle
 from sitl_stub.world import World, StepEvents
 
 STEP_MAX_S = 0.05  # longest world step (simulated s)
@@ -55,7 +58,8 @@ class Stub:
     """N simulated vehicles behind jammed links, served over UDP."""
 
     def __init__(self, scenario: Scenario, base_port: int = 14540, speed: float = 1.0, host: str = "127.0.0.1",
-                 truth_out: str | Path | None = None, progress: Callable[[str], None] | None = None) -> None:
+                 truth_out: str | Path | None = None, progress: Callable[[str], None] | None = None,
+                 signing: SigningConfig | None = None) -> None:
         self.scenario = scenario
         self.speed = float(speed)
         self.truth_out = Path(truth_out) if truth_out is not None else None
@@ -70,6 +74,10 @@ class Stub:
             Vehicle(i, self.world, home, self.streams, JammedLink(scenario.seed, i + 1, radio), scenario.home.alt_m)
             for i in range(self.world.n)
         ]
+        self.signing = signing
+        if signing is not None:
+            for v in self.vehicles:
+                v.enable_signing(signing, time.time())
         self.recorder = TruthRecorder(self.world, jammers, scenario.world.p_tau, scenario.world.comm_range_m)
         self.socks = _bind_all(host, base_port, self.world.n)
         self.ports = [s.getsockname()[1] for s in self.socks]
@@ -89,7 +97,24 @@ class Stub:
     def truth(self) -> dict[str, Any]:
         """The ground-truth document now (``truth.py``), consistent with one world step."""
         with self._lock:
-            return self.recorder.document(self.world, [v.ap for v in self.vehicles], self._t)
+            doc = self.recorder.document(self.world, [v.ap for v in self.vehicles], self._t)
+            doc["counters"] = self._counters()
+            return doc
+
+    def counters(self) -> dict[str, Any]:
+        """Dropped and refused input: ``{"total": {kind: n}, "vehicles": {"<sysid>": {kind: n}}}``.
+
+        Kinds are ``sitl_stub.vehicle.COUNTER_NAMES`` (``datagrams`` counts every one read).
+        """
+        with self._lock:
+            return self._counters()
+
+    def _counters(self) -> dict[str, Any]:
+        per = {str(v.sysid): v.counters() for v in self.vehicles}
+        total: Counter[str] = Counter()
+        for c in per.values():
+            total.update(c)
+        return {"total": {k: int(total[k]) for k in COUNTER_NAMES}, "vehicles": per}
 
     def stop(self) -> None:
         """Ask ``serve`` to return (thread- and signal-safe)."""
@@ -128,9 +153,15 @@ class Stub:
             sel.close()
             self._write_truth()
             self._say(self._t, final=True)
+            if self.progress is not None:
+                self.progress(counters_line(self.counters()))
 
     # --- one turn --------------------------------------------------------------------
     def _turn(self, readable: list[int], now: float, wall: float) -> None:
+        if self.signing is not None:
+            unix = time.time()
+            for v in self.vehicles:
+                v.advance_signing(unix)
         if now - self._t >= STEP_MIN_S:
             self._advance(now)
         for i in readable:
@@ -182,13 +213,17 @@ class Stub:
                 return
             except OSError:
                 return
+            v.counts["datagrams"] += 1
             p = float(self.world.p_true[i])
             if not v.link.passes_in(p):
                 continue
             msgs = v.parse(data)
             if not msgs:
                 continue
-            v.peer = addr
+            if v.claims_peer(msgs):
+                v.peer = addr
+            elif v.require_signing:
+                continue  # only signing-exempt frames (RADIO_STATUS): nothing to answer
             for m in msgs:
                 for out in v.handle(m, now, wall):
                     self._send(v, out)
@@ -252,6 +287,12 @@ def progress_line(stub: Stub, now: float, final: bool = False) -> str:
     return f"{head} | {' '.join(where)}{more}"
 
 
+def counters_line(counters: dict[str, Any]) -> str:
+    """One line of the total counters that are not zero (``Stub.counters()``)."""
+    nonzero = [f"{k}={n}" for k, n in counters["total"].items() if n]
+    return "sitl counters: " + (" ".join(nonzero) if nonzero else "none")
+
+
 def _bind_all(host: str, base_port: int, n: int) -> list[socket.socket]:
     """One non-blocking UDP socket per vehicle on consecutive ports (base 0: any free ports)."""
     socks: list[socket.socket] = []
@@ -277,13 +318,16 @@ def _bind_all(host: str, base_port: int, n: int) -> list[socket.socket]:
 @contextmanager
 def run(scenario: Scenario | None = None, base_port: int = 14540, speed: float = 1.0, host: str = "127.0.0.1",
         truth_out: str | Path | None = None, duration_s: float | None = None,
-        progress: Callable[[str], None] | None = None) -> Iterator[Stub]:
+        progress: Callable[[str], None] | None = None, signing: SigningConfig | None = None) -> Iterator[Stub]:
     """Serve the stub in a background thread: ``with run(scenario, base_port=..., speed=...) as stub:``.
 
     ``stub.ports`` are the vehicles' UDP ports, ``stub.truth()`` the ground truth,
-    ``stub.now()`` the simulated time. Raises ``PortInUseError`` if a port is taken.
+    ``stub.now()`` the simulated time, ``stub.counters()`` the dropped input. With
+    ``signing`` every vehicle signs what it sends (and may require signatures).
+    Raises ``PortInUseError`` if a port is taken.
     """
-    stub = Stub(scenario if scenario is not None else Scenario(), base_port, speed, host, truth_out, progress)
+    stub = Stub(scenario if scenario is not None else Scenario(), base_port, speed, host, truth_out, progress,
+                signing)
     thread = threading.Thread(target=_serve_quietly, args=(stub, duration_s), name="sitl-stub", daemon=True)
     thread.start()
     try:

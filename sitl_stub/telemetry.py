@@ -75,8 +75,8 @@ class StreamTable:
     def set_interval(self, i: int, msg_id: int, interval_us: float, now: float) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default; False if not streamed."""
         cols = [c for c, s in enumerate(STREAMS) if s.msg_id == msg_id]
-        if not cols:
-            return False
+        if not cols or math.isnan(interval_us):
+            return False  # NaN would stop the stream and the loop's wait with it
         for c in cols:
             if interval_us < 0:
                 self.interval[i, c] = math.inf

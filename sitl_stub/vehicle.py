@@ -4,18 +4,27 @@ The vehicle takes decoded messages with the simulated time ``now`` (flight logic
 telemetry) and the wall time ``wall`` (mission protocol timeouts: the network does
 not speed up, DESIGN "Time") and returns the messages to send. Bytes in and out go
 through ``parse`` and ``encode``; the server moves them over UDP and the jammed link.
+
+Hostile input is dropped and counted in ``counts`` (``COUNTER_NAMES``): datagrams with
+no valid frame, bad CRCs, truncated frames, unknown message ids, frames from system 0,
+messages for another system, absurd values, refused mission messages and, with
+signing (``enable_signing``), frames refused as unsigned, badly signed or replayed.
+Where signing is required only a validly signed frame may claim the reply address.
 """
 from __future__ import annotations
 
 import math
+from collections import Counter
 from typing import Any
 
 from gcs.protocol.mission import DIALECT as M
-from gcs.protocol.mission import CurrentSet, MissionCleared, MissionServer, MissionUploaded
+from gcs.protocol.mission import CurrentSet, MissionCleared, MissionUploaded
+from gcs.protocol.signing import SigningConfig, SigningStats, advance, configure
 from models.geo import Home
 from sitl_stub import commands
 from sitl_stub.autopilot import GUIDED, Autopilot
 from sitl_stub.link import JammedLink
+from sitl_stub.mission import CheckedMissionServer
 from sitl_stub.telemetry import StreamTable
 from sitl_stub.world import World
 
@@ -27,6 +36,12 @@ PARAMS: tuple[tuple[str, float], ...] = (
     ("FORMAT_VERSION", 120.0), ("SYSID_THISMAV", 0.0), ("WPNAV_SPEED", 500.0), ("WPNAV_RADIUS", 200.0),
     ("WPNAV_ACCEL", 250.0), ("RTL_ALT", 1500.0), ("PILOT_SPEED_UP", 250.0), ("LAND_SPEED", 150.0),
     ("ARMING_CHECK", 1.0),
+)
+# What ``counters()`` reports, always all of them (frames or datagrams each)
+COUNTER_NAMES = (
+    "datagrams", "link_lost", "invalid", "bad_crc", "malformed", "truncated", "unknown_msgid", "bad_source",
+    "not_for_me", "absurd_values", "handler_errors", "mission_refused", "mission_ignored",
+    "good_signature", "bad_signature", "replayed", "unsigned", "unsigned_allowed",
 )
 
 
@@ -42,10 +57,13 @@ class Vehicle:
         self.streams = streams
         self.link = link
         self.ap = Autopilot(world, index, home, flight_alt_m)
-        self.mission = MissionServer(self.sysid, COMPONENT_ID)
+        self.mission = CheckedMissionServer(self.sysid, COMPONENT_ID)
         self.peer: tuple[str, int] | None = None  # where the last valid frame came from
         self.last_yaw = 0.0
         self.rx_invalid = 0  # datagrams with no valid MAVLink frame
+        self.counts: Counter[str] = Counter()  # hostile or broken input, by kind (COUNTER_NAMES)
+        self.require_signing = False
+        self.signing: SigningStats | None = None
         self.last_command: tuple[Any, int, float] | None = None  # (sender+command, result, sim s)
         self._tx = M.MAVLink(None, srcSystem=self.sysid, srcComponent=COMPONENT_ID)
         self._rx = M.MAVLink(None)
@@ -64,21 +82,68 @@ class Vehicle:
         """Seconds flown so far (drains the battery)."""
         return float(self.world.flight_s[self.i])
 
+    # --- signing ----------------------------------------------------------------------
+    def enable_signing(self, cfg: SigningConfig, now_unix_s: float) -> None:
+        """Sign every frame sent; check signatures of what arrives (``cfg.require``: refuse the rest)."""
+        configure(self._tx, cfg, now_unix_s)
+        self.signing = configure(self._rx, cfg, now_unix_s)
+        self.require_signing = cfg.require
+
+    def advance_signing(self, now_unix_s: float) -> None:
+        """Keep the signing clocks on the wall clock (``now_unix_s``, Unix seconds)."""
+        if self.signing is not None:
+            advance(self._tx, now_unix_s)
+            advance(self._rx, now_unix_s)
+
+    def claims_peer(self, msgs: list[Any]) -> bool:
+        """Whether these frames may take over the reply address (validly signed, where required)."""
+        return bool(msgs) and (not self.require_signing or any(getattr(m, "_signed", False) for m in msgs))
+
+    def counters(self) -> dict[str, int]:
+        """What arrived that was dropped or refused, by kind (``COUNTER_NAMES``), plus datagrams seen."""
+        c = {k: int(self.counts[k]) for k in COUNTER_NAMES}
+        c["link_lost"] = self.link.rx_lost
+        c["mission_ignored"] = self.mission.ignored
+        if self.signing is not None:
+            c.update(self.signing.as_dict())
+        return c
+
     # --- bytes ------------------------------------------------------------------------
     def parse(self, datagram: bytes) -> list[Any]:
-        """The valid MAVLink frames in one datagram (garbage and bad CRCs are dropped)."""
+        """The valid MAVLink frames in one datagram (garbage, bad CRCs and refused signatures are dropped)."""
         rx = self._rx
         rx.buf, rx.buf_index, rx.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2  # one datagram, one parse
         try:
             msgs = rx.parse_buffer(datagram) or []
         except Exception:  # a daemon keeps running whatever arrives
             msgs = []
-        # pymavlink hands frames of unknown message ids over unchecked (it has no CRC
-        # extra for them); an autopilot cannot validate those either, so they are junk
-        good = [m for m in msgs if m.get_type() != "BAD_DATA" and not m.get_type().startswith("UNKNOWN_")]
+            self.counts["malformed"] += 1
+        if rx.buf_len() > 0:
+            self.counts["truncated"] += 1  # a frame cut short: the datagram ended inside it
+        good = [m for m in msgs if self._acceptable(m)]
         if not good:
             self.rx_invalid += 1
+            self.counts["invalid"] += 1
         return good
+
+    def _acceptable(self, m: Any) -> bool:
+        kind = m.get_type()
+        if kind == "BAD_DATA":
+            reason = str(getattr(m, "reason", ""))
+            if "CRC" in reason:
+                self.counts["bad_crc"] += 1
+            elif "signature" not in reason:  # refused signatures are counted by their reason
+                self.counts["malformed"] += 1
+            return False
+        if kind.startswith("UNKNOWN_"):
+            # pymavlink hands frames of unknown message ids over unchecked (it has no CRC
+            # extra for them); an autopilot cannot validate those either, so they are junk
+            self.counts["unknown_msgid"] += 1
+            return False
+        if m.get_srcSystem() == 0:
+            self.counts["bad_source"] += 1  # system 0 is the broadcast address, never a sender
+            return False
+        return True
 
     def encode(self, msg: Any) -> bytes:
         """Pack ``msg`` as a MAVLink 2 frame from this vehicle (advances the sequence number)."""
@@ -94,11 +159,19 @@ class Vehicle:
     def handle(self, msg: Any, now: float, wall: float) -> list[Any]:
         """Answer one decoded message; ``now`` simulated s, ``wall`` wall-clock s."""
         handler = self._handlers.get(msg.get_type())
-        if handler is not None:
-            out = handler(msg, now) if self._for_me(msg) else []
-        else:
-            out = [m for m in self.mission.handle_message(msg, wall) if m.get_type() != "MISSION_CURRENT"]
-            self._mission_events(now)
+        try:
+            if handler is None:
+                out = [m for m in self.mission.handle_message(msg, wall) if m.get_type() != "MISSION_CURRENT"]
+                self._mission_events(now)
+                self.counts["mission_refused"] += sum(_refusing(m) for m in out)
+            elif self._for_me(msg):
+                out = handler(msg, now)
+            else:
+                self.counts["not_for_me"] += 1
+                out = []
+        except (ArithmeticError, ValueError, TypeError, AttributeError, IndexError):
+            self.counts["handler_errors"] += 1  # a daemon keeps running whatever arrives
+            out = []
         return out + self.drain()
 
     def mission_timer(self, wall: float) -> list[Any]:
@@ -139,7 +212,11 @@ class Vehicle:
 
     def _on_position_target(self, msg: Any, now: float) -> list[Any]:
         if self.ap.mode == GUIDED and (msg.type_mask & _IGNORE_POSITION) != _IGNORE_POSITION:
-            self.ap.reposition(msg.lat_int / 1e7, msg.lon_int / 1e7, float(msg.alt), now)
+            lat, lon, alt = msg.lat_int / 1e7, msg.lon_int / 1e7, float(msg.alt)
+            if not commands.plausible_location(lat, lon, alt):
+                self.counts["absurd_values"] += 1
+                return []
+            self.ap.reposition(lat, lon, alt, now)
         return []
 
     def _on_timesync(self, msg: Any, now: float) -> list[Any]:
@@ -174,3 +251,8 @@ class Vehicle:
         if name == "WPNAV_SPEED":
             self.ap.change_speed(self.params[name] / 100.0)
         return [self._param_msg(name)]
+
+
+def _refusing(msg: Any) -> bool:
+    """A MISSION_ACK that refuses (NO_SPACE, DENIED, INVALID_*, ...)."""
+    return msg.get_type() == "MISSION_ACK" and msg.type != M.MAV_MISSION_ACCEPTED

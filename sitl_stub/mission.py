@@ -1,0 +1,43 @@
+"""The stub's mission server: the shared protocol, plus the item checks an autopilot makes.
+
+ArduPilot refuses a mission item whose location cannot be flown (``AP_Mission``'s
+``check_lat``/``check_lng``: ``MAV_MISSION_INVALID_PARAM5_X`` / ``PARAM6_Y``) and one with
+a non-finite altitude (``MAV_MISSION_INVALID_PARAM7``). A refused item cancels the
+upload and the accepted mission stays as it was (the shared ``MissionServer`` rule).
+"""
+from __future__ import annotations
+
+import math
+
+from gcs.protocol.mission import DIALECT as M
+from gcs.protocol.mission import MissionItem, MissionServer
+from gcs.protocol.mission_types import GLOBAL_FRAMES
+from sitl_stub.commands import ALT_MAX_M
+
+LAT_MAX_E7, LON_MAX_E7 = 90 * 10**7, 180 * 10**7
+
+
+class CheckedMissionServer(MissionServer):
+    """``MissionServer`` that also refuses items a vehicle cannot fly; counts them in ``refused_items``."""
+
+    refused_items = 0
+
+    def _refusal(self, item: MissionItem) -> int | None:  # type: ignore[override]
+        refusal = MissionServer._refusal(item)
+        if refusal is None:
+            refusal = location_refusal(item)
+        if refusal is not None:
+            self.refused_items += 1
+        return refusal
+
+
+def location_refusal(item: MissionItem) -> int | None:
+    """The MAV_MISSION_RESULT refusing ``item``'s position, or None when it can be flown."""
+    if item.frame in GLOBAL_FRAMES:
+        if abs(item.x) > LAT_MAX_E7:
+            return M.MAV_MISSION_INVALID_PARAM5_X
+        if abs(item.y) > LON_MAX_E7:
+            return M.MAV_MISSION_INVALID_PARAM6_Y
+    if not math.isfinite(item.z) or abs(item.z) > ALT_MAX_M:
+        return M.MAV_MISSION_INVALID_PARAM7
+    return None
