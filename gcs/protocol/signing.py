@@ -101,9 +101,7 @@ def parse_key(data: bytes, where: str) -> bytes:
             return bytes(data)  # a raw binary key file
         raise SigningKeyError(f"{where}: not a swarm key: expected {2 * KEY_BYTES} hex digits "
                               f"or {KEY_BYTES} raw bytes") from None
-    if len(key) != KEY_BYTES:
-        if len(data) == KEY_BYTES:
-            return bytes(data)  # 32 raw bytes that happen to be hex digits
+    if len(key) != KEY_BYTES:  # hex text is read as hex, whatever its length: no silent guess
         raise SigningKeyError(f"{where}: swarm key is {len(key)} bytes, expected {KEY_BYTES}")
     return key
 
