@@ -33,15 +33,14 @@ import time
 from collections import OrderedDict
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
+from gcs.protocol import signing
+
 COMMAND_SCHEMA = "antijam/command/1"
 REPLY_SCHEMA = "antijam/command-reply/1"
-KEY_ENV = "ANTIJAM_SWARM_KEY"
-KEY_BYTES = 32  # a MAVLink 2 signing key is 32 bytes; the same key signs operator commands
 FRESH_S = 30.0  # issued_at may differ from the GCS's clock by this much (s)
 REPLAY_CACHE = 4096  # nonces remembered; older ones are refused as stale instead
 MAX_PAYLOAD_BYTES = 4096
@@ -57,32 +56,15 @@ class OperatorError(ValueError):
 
 # --- the swarm key -------------------------------------------------------------------
 
-def _parse_key(data: bytes, where: str) -> bytes:
-    text = data.strip()
-    try:
-        key = bytes.fromhex(text.decode("ascii"))
-    except (UnicodeDecodeError, ValueError):
-        key = data if len(data) == KEY_BYTES else b""  # a raw binary key file
-        if not key:
-            raise OperatorError(f"{where}: not a swarm key: expected {2 * KEY_BYTES} hex digits") from None
-    if len(key) != KEY_BYTES:
-        raise OperatorError(f"{where}: swarm key is {len(key)} bytes, expected {KEY_BYTES}")
-    return key
-
-
 def load_swarm_key(path: str | None, env: Mapping[str, str]) -> bytes | None:
-    """The swarm's 32-byte key: from the file at ``path`` (64 hex digits, or 32 raw bytes)
-    when given, else from ``$ANTIJAM_SWARM_KEY`` (hex), else None. Errors name the file or
-    the variable, never the key."""
-    if path:
-        try:
-            data = Path(path).read_bytes()
-        except OSError as e:
-            raise OperatorError(f"key file {path}: {e.strerror or e}") from None
-        return _parse_key(data, f"key file {path}")
-    if env.get(KEY_ENV):
-        return _parse_key(env[KEY_ENV].encode("utf-8", "replace"), f"${KEY_ENV}")
-    return None
+    """The swarm's 32-byte key, the one MAVLink signing uses (``gcs.protocol.signing``):
+    the file at ``path`` (64 hex digits, or 32 raw bytes) when given, else
+    ``$ANTIJAM_SWARM_KEY`` (hex), else ``$ANTIJAM_SWARM_PASSPHRASE`` (SHA-256, as MAVProxy),
+    else None. Errors name the file or the variable, never the key."""
+    try:
+        return signing.load_swarm_key(path, env)
+    except signing.SigningKeyError as e:
+        raise OperatorError(str(e)) from None
 
 
 # --- wire documents --------------------------------------------------------------------
