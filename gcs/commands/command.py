@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--swarm", default="default", help="swarm name in the keys (default: default)")
     parser.add_argument("--connect", default=DEFAULT_CONNECT, help=f"zenoh endpoint of the GCS or router (default {DEFAULT_CONNECT})")
     parser.add_argument("--config", metavar="FILE", help="zenoh json5 config file (replaces --connect; e.g. user/password for a router)")
-    parser.add_argument("--key-file", metavar="F", help="swarm key file, 64 hex digits (default: $ANTIJAM_SWARM_KEY)")
+    parser.add_argument("--key-file", metavar="F", help="swarm key file, 64 hex digits (default: $ANTIJAM_SWARM_KEY, else $ANTIJAM_SWARM_PASSPHRASE)")
     parser.add_argument("--operator", default=None, help="your name in the GCS's command log (default: the login name)")
     parser.add_argument("--timeout", type=float, default=5.0, metavar="S", help="seconds to wait for the answer (default 5)")
     parser.add_argument("--json", action="store_true", help="print the reply document as JSON")
@@ -72,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
     except (FanoutError, OperatorError) as e:
         raise CliError(str(e)) from None
     if key is None:
-        raise CliError("no swarm key: give --key-file F or set ANTIJAM_SWARM_KEY (hex)")
+        raise CliError("no swarm key: give --key-file F or set ANTIJAM_SWARM_KEY (hex) or ANTIJAM_SWARM_PASSPHRASE")
     try:
         conf = session_config(args.config, connect=None if args.config else args.connect)
         session = open_session(conf, f"command, connect {args.config or args.connect}")
