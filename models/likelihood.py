@@ -130,13 +130,30 @@ def deviance(theta: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k
     return 2.0 * (nll - sat)
 
 
+@dataclass(frozen=True)
+class Prior:
+    """A Gaussian prior on the parameters: ``mean`` (B, 3J) and ``precision`` (B, 3J, 3J)
+    (inverse covariance; zero rows leave a parameter free). With it ``objective`` and
+    ``fit`` work on the negative log-posterior (MAP), and the "Fisher information" they
+    return includes the prior's precision, so its inverse is the Laplace covariance."""
+
+    mean: NDArray[np.float64]
+    precision: NDArray[np.float64]
+
+    def terms(self, theta: NDArray) -> tuple[NDArray, NDArray]:
+        """(0.5 d^T P d (B,), P d (B, 3J)) at ``theta`` (B, J, 3)."""
+        d = theta.reshape(theta.shape[0], -1) - self.mean
+        pd = np.matmul(self.precision, d[..., None])[..., 0]
+        return 0.5 * np.sum(d * pd, axis=-1), pd
+
+
 def objective(
-    theta: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float
+    theta: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float, prior: Prior | None = None
 ) -> tuple[NDArray, NDArray, NDArray]:
     """Negative log-likelihood (B,), its gradient (B, 3J) and Fisher information (B, 3J, 3J).
 
     ``pm`` (B, M) measured P, ``w`` (B, M) weights (packets for ``binomial``, 1/var(ln p)
-    for ``loggauss``; 0 for a missing measurement).
+    for ``loggauss``; 0 for a missing measurement). With ``prior``: the log-posterior's.
     """
     p, jac = model_p(theta, pos, k)
     if kind == "binomial":
@@ -151,6 +168,9 @@ def objective(
         wj = jac / p[..., None]  # d ln P / d theta
         grad = -np.matmul((w * lres)[:, None, :], wj)[:, 0, :]
     fisher = np.matmul(np.swapaxes(wj * fw[..., None], -1, -2), wj)
+    if prior is not None:
+        extra, pgrad = prior.terms(theta)
+        nll, grad, fisher = nll + extra, grad + pgrad, fisher + prior.precision
     return nll, grad, fisher
 
 
@@ -174,18 +194,19 @@ def fit(
     iters: int = 20,
     lam0: float = 1e-2,
     tol: float = 1e-7,
+    prior: Prior | None = None,
 ) -> tuple[NDArray, NDArray, NDArray]:
     """Levenberg-Marquardt from ``theta0`` (B, J, 3): returns theta, nll (B,), Fisher (B, 3J, 3J).
 
     Each problem keeps its own damping; a step is taken only where it lowers the nll, so
     the returned nll never exceeds the start's. Stops early once no problem improves by
-    more than ``tol`` (relative).
+    more than ``tol`` (relative). ``prior``: fit the posterior mode instead (see ``Prior``).
     """
     b, j, _ = theta0.shape
     wsum = np.maximum(np.sum(w, axis=-1, keepdims=True), 1e-300)
     center = np.sum(w[..., None] * pos, axis=1) / wsum
     theta = _clamp(np.asarray(theta0, dtype=float), center)
-    nll, grad, fisher = objective(theta, pos, pm, w, kind, k)
+    nll, grad, fisher = objective(theta, pos, pm, w, kind, k, prior)
     lam = np.full(b, lam0)
     eye = np.eye(3 * j)
     for _ in range(iters):
@@ -193,7 +214,7 @@ def fit(
         a = fisher + (lam[:, None] * diag)[:, :, None] * eye
         step = -np.linalg.solve(a, grad[..., None])[..., 0]
         cand = _clamp(theta + step.reshape(b, j, 3), center)
-        n2, g2, f2 = objective(cand, pos, pm, w, kind, k)
+        n2, g2, f2 = objective(cand, pos, pm, w, kind, k, prior)
         ok = n2 < nll
         gain = np.where(ok, nll - n2, 0.0)
         theta = np.where(ok[:, None, None], cand, theta)

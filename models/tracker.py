@@ -1,14 +1,20 @@
-"""The estimator the GCS flies with: a sliding-window maximum-likelihood fit of all
+"""The estimator the GCS flies with: a sliding-window maximum-a-posteriori fit of all
 vehicles' measurements over the last ``window_s`` seconds, warm-started every tick.
 
 Each ``update(snapshot)`` appends the snapshot (any number of vehicles; vehicles may be
-missing) and drops those older than ``window_s``. The fit uses the likelihood that matches
-the radios (binomial windows when ``snapshot.window_packets`` is set, log-normal
-otherwise), starts from the previous tick's answer and takes a few Levenberg-Marquardt
-steps, so a tick costs well under the control period. Every ``reseed_every`` ticks it
-also tries fresh seeds (the snapshot estimator's answer for the newest snapshot, which
-the GCN seeds when its weights load, and a grid around the swarm) and keeps the best
-likelihood on the whole window.
+missing) to a ``models.track_window.MeasurementWindow`` (at most ``max_measurements``
+handed to the fit: old ticks are thinned, so a thousand vehicles cost about what a few
+hundred do). The fit uses the likelihood that matches the radios (binomial windows
+when ``snapshot.window_packets`` is set, log-normal otherwise), starts from the previous
+tick's answer and takes a few Levenberg-Marquardt steps. Every ``reseed_every`` ticks
+it also tries fresh seeds (the snapshot estimator's answer for a compact sub-swarm of
+the newest snapshot, which the GCN seeds when its weights load, and a grid around it):
+all are screened by one evaluation on the window and only the best two are fitted.
+
+Strength prior: a danger radius is log-normal around ``r_tau_prior_m`` (median, m) with
+``r_tau_prior_log_std``. Without it, one lost packet far from the jammer is "explained"
+best by a tiny jammer sitting on the vehicle that lost it, with a tiny stated
+uncertainty: the early-flight phantom. With it, weak data give a weak, wide answer.
 
 More than one jammer: every ``split_every`` ticks, while fewer than ``max_jammers`` are
 tracked, it fits one more (seeded where the current model explains the newest
@@ -16,41 +22,47 @@ measurements worst) and keeps it when the likelihood gain passes a BIC test; it 
 jammer when the model without it is as good. Jammers are reported most confident first
 (smallest position covariance).
 
-Uncertainty: the inverse Fisher information of the window at the answer, every tick.
-Measurements are treated as independent; radios whose packet windows overlap in time
-make them correlated, and ``info_scale`` (< 1) deflates the information to say so.
+Uncertainty: the Laplace covariance (inverse of Fisher information plus the prior's
+precision) at the answer, every tick, widened where the data are too few for it to hold
+(see ``_honest_cov``). Measurements are treated as independent; radios whose packet
+windows overlap in time make them correlated, and ``info_scale`` (< 1) deflates the
+information to say so (the stub draws each 2 Hz measurement afresh: 1).
 
 Nothing measurable (no loss anywhere in the window): the estimate is jammer-free with
 ``informative=False`` ("no known danger zone yet"); ``distance_bound_ratio`` says the
-jammer is at least that many of its danger radii from every vehicle.
+jammer is at least that many of its danger radii from every vehicle. ``informative``
+also stays False until the window holds ``min_events`` measurements with loss.
 """
 from __future__ import annotations
 
-from collections import deque
-from dataclasses import dataclass
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
 
 from models.baselines import start_grid, to_jammer
-from models.likelihood import NoiseModel, covariance, fit, model_p, noise_for, objective
+from models.likelihood import NoiseModel, Prior, covariance, fit, model_p, noise_for, objective, s_from_r_tau
 from models.snapshot import Estimate, Snapshot
 from models.snapshot_estimator import SnapshotEstimator, distance_bound_ratio
+from models.track_window import MAX_MEASUREMENTS, MeasurementWindow
 
-# Bounds on memory: at most this many snapshots in the window whatever the tick rate.
-MAX_TICKS = 1000
 # BIC: an extra jammer (3 parameters) must lower 2*nll by 3 ln(M) plus this margin.
 BIC_MARGIN = 10.0
-# Seeds for an extra jammer that are fitted (after screening by their starting nll).
-SPLIT_CANDIDATES = 4
+# Candidates (reseeds, extra-jammer seeds) fitted on the window after screening.
+FIT_CANDIDATES = 2
+# Seeds come from at most this many vehicles of the newest snapshot: the one that
+# measured the most loss and its nearest neighbours (the GCN was trained on 3-16).
+SEED_VEHICLES = 16
 
 
-@dataclass
-class _Tick:
-    t: float
-    pos: NDArray[np.float64]
-    pm: NDArray[np.float64]
-    w: NDArray[np.float64]
+def sub_swarm(snap: Snapshot, n: int = SEED_VEHICLES) -> Snapshot:
+    """The ``n`` vehicles nearest to the one with the highest measured P (all if fewer)."""
+    if snap.n <= n:
+        return snap
+    p = np.nan_to_num(np.asarray(snap.p, dtype=float), nan=-1.0)
+    d = np.linalg.norm(snap.positions - snap.positions[int(np.argmax(p))], axis=1)
+    idx = np.sort(np.argpartition(d, n - 1)[:n])
+    return replace(snap, positions=snap.positions[idx], velocities=snap.velocities[idx], p=snap.p[idx], dpdt=snap.dpdt[idx])
 
 
 class Tracker:
@@ -71,36 +83,45 @@ class Tracker:
         info_scale: float = 1.0,
         use_gcn: bool = True,
         gcn_weights: str | None = None,
+        r_tau_prior_m: float = 20.0,
+        r_tau_prior_log_std: float = 0.8,
+        min_events: int = 3,
+        max_measurements: int = MAX_MEASUREMENTS,
     ) -> None:
         self.p_tau, self.k, self.comm_range_m = p_tau, k, comm_range_m
         self.window_s, self.max_jammers = window_s, max(1, max_jammers)
         self.lognormal_sigma, self.iters_per_tick = lognormal_sigma, iters_per_tick
         self.reseed_every, self.split_every, self.info_scale = reseed_every, split_every, info_scale
+        self.r_tau_prior_m, self.r_tau_prior_log_std, self.min_events = r_tau_prior_m, r_tau_prior_log_std, min_events
         self._use_gcn, self._gcn_weights = use_gcn, gcn_weights
         self._snap_est: SnapshotEstimator | None = None
+        self._window = MeasurementWindow(window_s, max_measurements)
         self.reset()
 
     def reset(self) -> None:
         """Forget every measurement and jammer."""
-        self._ticks: deque[_Tick] = deque(maxlen=MAX_TICKS)
+        self._window.clear()
         self._theta: NDArray[np.float64] | None = None  # (J, 3)
         self._noise: NoiseModel | None = None
         self._count = 0
+        self._m = 0
         self.distance_bound_ratio = 0.0
 
     @property
     def n_measurements(self) -> int:
-        """Measurements in the window now."""
-        return sum(len(t.pm) for t in self._ticks)
+        """Measurements the fit used on the last tick (the window, thinned)."""
+        return self._m
 
     def update(self, snapshot: Snapshot) -> Estimate:
         """Add one snapshot (its ``t`` in seconds) and return the current estimate."""
         noise = noise_for(snapshot.window_packets, self.lognormal_sigma)
-        if self._noise != noise or (self._ticks and snapshot.t < self._ticks[-1].t - 1.0):
+        last = self._window.last_t
+        if self._noise != noise or (last is not None and snapshot.t < last - 1.0):
             self.reset()  # other radios, or the clock went back: a new flight
         self._noise = noise
         self._push(snapshot, noise)
-        pos, pm, w = self._arrays()
+        pos, pm, w = self._window.arrays()
+        self._m = pm.shape[-1]
         self.distance_bound_ratio = distance_bound_ratio(noise, self.p_tau, self.k)
         if pm.size == 0 or not np.any(pm > 0):
             self._theta = None
@@ -109,45 +130,59 @@ class Tracker:
         self._step(snapshot, pos, pm, w)
         return self._estimate(pos, pm, w)
 
-    # -- window -----------------------------------------------------------------------
+    # -- window and prior -------------------------------------------------------------
     def _push(self, snap: Snapshot, noise: NoiseModel) -> None:
         pm = np.asarray(snap.p, dtype=float).reshape(-1)
         pos = np.asarray(snap.positions, dtype=float).reshape(-1, 2)
         ok = np.isfinite(pm) & np.all(np.isfinite(pos), axis=1)
-        self._ticks.append(_Tick(float(snap.t), pos[ok], pm[ok], noise.weights(pm[ok]) * self.info_scale))
-        while self._ticks and self._ticks[0].t < snap.t - self.window_s:
-            self._ticks.popleft()
+        self._window.push(float(snap.t), pos[ok], pm[ok], noise.weights(pm[ok]) * self.info_scale)
 
-    def _arrays(self) -> tuple[NDArray, NDArray, NDArray]:
-        pos = np.concatenate([t.pos for t in self._ticks])[None]
-        pm = np.concatenate([t.pm for t in self._ticks])[None]
-        w = np.concatenate([t.w for t in self._ticks])[None]
-        return pos, pm, w
+    def _prior(self, j: int) -> Prior:
+        """The strength prior for ``j`` jammers (positions free), shaped to broadcast over a batch."""
+        mean = np.zeros((1, 3 * j))
+        prec = np.zeros((1, 3 * j, 3 * j))
+        s0 = float(s_from_r_tau(self.r_tau_prior_m, self.p_tau, self.k))
+        for i in range(j):
+            mean[0, 3 * i + 2] = s0
+            prec[0, 3 * i + 2, 3 * i + 2] = 1.0 / self.r_tau_prior_log_std**2
+        return Prior(mean, prec)
 
     # -- fitting ------------------------------------------------------------------------
     def _fit(self, theta: NDArray, pos: NDArray, pm: NDArray, w: NDArray, iters: int) -> tuple[NDArray, float]:
-        """Fit J jammers from (S, J, 3) starts on the window; best of the starts."""
+        """Fit J jammers from (S, J, 3) starts on the window (MAP); best of the starts."""
         s = theta.shape[0]
         rep = lambda a: np.repeat(a, s, axis=0)  # noqa: E731
-        th, nll, _ = fit(theta, rep(pos), rep(pm), rep(w), self._noise.objective, self.k, iters=iters)
+        th, nll, _ = fit(theta, rep(pos), rep(pm), rep(w), self._noise.objective, self.k, iters=iters,
+                         prior=self._prior(theta.shape[1]))
         best = int(np.argmin(nll))
         return th[best], float(nll[best])
 
+    def _screen(self, cands: NDArray, pos: NDArray, pm: NDArray, w: NDArray, keep: int = FIT_CANDIDATES) -> NDArray:
+        """The ``keep`` candidates (S, J, 3) with the lowest posterior nll where they start."""
+        s = cands.shape[0]
+        if s <= keep:
+            return cands
+        rep = lambda a: np.repeat(a, s, axis=0)  # noqa: E731
+        nll, _, _ = objective(cands, rep(pos), rep(pm), rep(w), self._noise.objective, self.k, self._prior(cands.shape[1]))
+        return cands[np.argsort(nll)[:keep]]
+
     def _snapshot_seeds(self, snap: Snapshot) -> NDArray:
-        """Single-jammer seeds (S, 3) from the newest snapshot alone."""
-        pos = np.asarray(snap.positions, dtype=float)[None]
-        pm = np.nan_to_num(np.asarray(snap.p, dtype=float))[None]
+        """Single-jammer seeds (S, 3) from a compact sub-swarm of the newest snapshot."""
+        sub = sub_swarm(snap)
+        pos = np.asarray(sub.positions, dtype=float)[None]
+        pm = np.nan_to_num(np.asarray(sub.p, dtype=float))[None]
         if self._snap_est is None:
             self._snap_est = SnapshotEstimator(self._use_gcn, self.lognormal_sigma, self._gcn_weights)
-        gcn = self._snap_est.gcn_seeds([snap]) if self._snap_est.has_gcn else None
+        gcn = self._snap_est.gcn_seeds([sub]) if self._snap_est.has_gcn else None
         theta, _ = SnapshotEstimator.fit_arrays(pos, pm, self._noise, self.p_tau, self.k, gcn)
         grid = start_grid(pos, pm, self._noise.weights(pm), self.p_tau, self.k)[0, :9]
-        return np.concatenate([theta, grid], axis=0)
+        parts = [theta] + ([gcn[0]] if gcn is not None else []) + [grid]
+        return np.concatenate(parts, axis=0)
 
     def _step(self, snap: Snapshot, pos: NDArray, pm: NDArray, w: NDArray) -> None:
         if self._theta is None:
             seeds = self._snapshot_seeds(snap)[:, None, :]
-            self._theta, _ = self._fit(seeds, pos, pm, w, iters=15)
+            self._theta, _ = self._fit(self._screen(seeds, pos, pm, w), pos, pm, w, iters=15)
             return
         theta, nll = self._fit(self._theta[None], pos, pm, w, self.iters_per_tick)
         if self._count % self.reseed_every == 0:
@@ -164,15 +199,8 @@ class Tracker:
             c = np.repeat(theta[None], len(seeds), axis=0)
             c[:, j, :] = seeds
             cands.append(c)
-        th, n2 = self._fit(np.concatenate(cands), pos, pm, w, iters=8)
+        th, n2 = self._fit(self._screen(np.concatenate(cands), pos, pm, w), pos, pm, w, iters=8)
         return (th, n2) if n2 < nll else (theta, nll)
-
-    def _screen(self, cands: NDArray, pos: NDArray, pm: NDArray, w: NDArray, keep: int) -> NDArray:
-        """The ``keep`` candidates (S, J, 3) with the lowest nll where they start."""
-        s = cands.shape[0]
-        rep = lambda a: np.repeat(a, s, axis=0)  # noqa: E731
-        nll, _, _ = objective(cands, rep(pos), rep(pm), rep(w), self._noise.objective, self.k)
-        return cands[np.argsort(nll)[:keep]]
 
     def _bic_penalty(self, m: int) -> float:
         return 0.5 * (3.0 * np.log(max(m, 2)) + BIC_MARGIN)
@@ -188,7 +216,7 @@ class Tracker:
             return theta, nll
         seeds = self._new_jammer_seeds(snap, theta)
         cands = np.concatenate([np.repeat(theta[None], len(seeds), axis=0), seeds[:, None, :]], axis=1)
-        th, n2 = self._fit(self._screen(cands, pos, pm, w, SPLIT_CANDIDATES), pos, pm, w, iters=10)
+        th, n2 = self._fit(self._screen(cands, pos, pm, w), pos, pm, w, iters=10)
         return (th, n2) if nll - n2 > pen else (theta, nll)
 
     def _new_jammer_seeds(self, snap: Snapshot, theta: NDArray) -> NDArray:
@@ -205,11 +233,11 @@ class Tracker:
     # -- output -------------------------------------------------------------------------
     def _estimate(self, pos: NDArray, pm: NDArray, w: NDArray) -> Estimate:
         assert self._theta is not None
-        _, _, fisher = objective(self._theta[None], pos, pm, w, self._noise.objective, self.k)
+        _, _, fisher = objective(self._theta[None], pos, pm, w, self._noise.objective, self.k, self._prior(self._theta.shape[0]))
         cov = covariance(fisher)[0]
         jams = []
         for j in range(self._theta.shape[0]):
             c = cov[3 * j : 3 * j + 3, 3 * j : 3 * j + 3]
             jams.append(to_jammer(self._theta[j], c, self.p_tau, self.k))
         jams.sort(key=lambda e: float(np.trace(e.cov_xy)))
-        return Estimate(jammers=jams, informative=True)
+        return Estimate(jammers=jams, informative=int(np.sum(pm > 0)) >= self.min_events)
