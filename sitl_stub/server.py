@@ -41,6 +41,9 @@ STEP_MIN_S = 0.01  # the world is not stepped more finely than this (simulated s
 WAIT_MIN_S, WAIT_MAX_S = 0.001, 0.05  # bounds of one select() wait (wall s)
 PROGRESS_PERIOD_S = 10.0  # simulated seconds between progress lines
 RECV_BURST = 64  # datagrams read from one socket per turn, so no vehicle starves the rest
+# wall seconds one turn may spend reading, so a flood leaves the sending its share; the
+# sockets are served from a rotating start, so the budget does not always end on the same ones
+RECV_BUDGET_S = 0.004
 
 
 class PortInUseError(OSError):
@@ -88,6 +91,7 @@ class Stub:
         self._clock: SimClock | None = None
         self._timed: set[int] = set()  # vehicles holding at a waypoint for a while
         self._uploading: set[int] = set()  # vehicles with a mission upload in progress
+        self._turns = 0
 
     # --- public ----------------------------------------------------------------------
     def now(self) -> float:
@@ -164,8 +168,13 @@ class Stub:
                 v.advance_signing(unix)
         if now - self._t >= STEP_MIN_S:
             self._advance(now)
-        for i in readable:
-            self._receive(i, now, wall)
+        self._turns += 1
+        if readable:
+            k = self._turns % len(readable)
+            deadline = time.monotonic() + RECV_BUDGET_S
+            for i in readable[k:] + readable[:k]:
+                if not self._receive(i, now, wall, deadline):
+                    break
         self._mission_timers(wall)
         self._telemetry(now)
 
@@ -204,15 +213,16 @@ class Stub:
             for msg in v.drain():
                 self._send(v, msg)
 
-    def _receive(self, i: int, now: float, wall: float) -> None:
+    def _receive(self, i: int, now: float, wall: float, deadline: float) -> bool:
+        """Read and handle up to RECV_BURST datagrams of vehicle ``i``; False once past ``deadline`` (wall)."""
         v, sock = self.vehicles[i], self.socks[i]
         for _ in range(RECV_BURST):
+            if time.monotonic() > deadline:
+                return False
             try:
                 data, addr = sock.recvfrom(65535)
-            except (BlockingIOError, InterruptedError):
-                return
-            except OSError:
-                return
+            except OSError:  # nothing left (BlockingIOError), or a socket error: next turn
+                return True
             v.counts["datagrams"] += 1
             p = float(self.world.p_true[i])
             if not v.link.passes_in(p):
@@ -229,6 +239,7 @@ class Stub:
                     self._send(v, out)
             if v.mission.receiving:
                 self._uploading.add(i)
+        return True
 
     def _mission_timers(self, wall: float) -> None:
         for i in list(self._uploading):

@@ -63,9 +63,13 @@ class StreamTable:
         """(vehicle, stream) pairs due at ``now``, each re-armed one interval later."""
         rows, cols = np.nonzero(self.next_due <= now)
         if len(rows):
-            nxt = self.next_due[rows, cols] + self.interval[rows, cols]
-            # a stream that fell behind (a slow loop) skips ahead rather than bursting
-            self.next_due[rows, cols] = np.where(nxt <= now, now + self.interval[rows, cols], nxt)
+            due, iv = self.next_due[rows, cols], self.interval[rows, cols]
+            # the next slot on the stream's own grid after now: a turn that comes late (a busy
+            # CPU) costs no message, and a stream that fell far behind skips the missed slots
+            # rather than bursting them out
+            with np.errstate(invalid="ignore"):
+                missed = np.where(np.isfinite(iv), np.floor((now - due) / iv), 0.0)
+            self.next_due[rows, cols] = due + (missed + 1.0) * iv
         return list(zip(rows.tolist(), cols.tolist()))
 
     def next_time(self) -> float:

@@ -21,7 +21,7 @@ from gcs.protocol.mission import DIALECT as M
 from gcs.protocol.mission import CurrentSet, MissionCleared, MissionUploaded
 from gcs.protocol.signing import SigningConfig, SigningStats, advance, configure
 from models.geo import Home
-from sitl_stub import commands
+from sitl_stub import commands, framing
 from sitl_stub.autopilot import GUIDED, Autopilot
 from sitl_stub.link import JammedLink
 from sitl_stub.mission import CheckedMissionServer
@@ -110,40 +110,55 @@ class Vehicle:
 
     # --- bytes ------------------------------------------------------------------------
     def parse(self, datagram: bytes) -> list[Any]:
-        """The valid MAVLink frames in one datagram (garbage, bad CRCs and refused signatures are dropped)."""
-        rx = self._rx
-        rx.buf, rx.buf_index, rx.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2  # one datagram, one parse
-        try:
-            msgs = rx.parse_buffer(datagram) or []
-        except Exception:  # a daemon keeps running whatever arrives
-            msgs = []
-            self.counts["malformed"] += 1
-        if rx.buf_len() > 0:
-            self.counts["truncated"] += 1  # a frame cut short: the datagram ended inside it
-        good = [m for m in msgs if self._acceptable(m)]
+        """The valid MAVLink frames in one datagram (garbage, bad CRCs and refused signatures are dropped).
+
+        A datagram that yields none is counted once, under the first reason found
+        (signature refusals are counted by the signing check).
+        """
+        good: list[Any] = []
+        pos = framing.next_start(datagram, 0)
+        verdict = "malformed" if pos != 0 else None  # junk before the first frame, or no frame at all
+        for _ in range(framing.MAX_CANDIDATES):
+            if pos < 0:
+                break
+            end = framing.frame_end(datagram, pos)
+            if end is None:
+                verdict = verdict or "truncated"  # the datagram ends inside the frame
+                pos = framing.next_start(datagram, pos + 1)
+                continue
+            m = self._decode(datagram[pos:end])
+            reason = _rejection(m)
+            if reason is None:
+                good.append(m)
+            verdict = verdict or reason
+            # a whole frame (good, unknown id, bad source) is passed; anything else may hide one
+            whole = reason in (None, "unknown_msgid", "bad_source")
+            pos = framing.next_start(datagram, end if whole else pos + 1)
         if not good:
             self.rx_invalid += 1
             self.counts["invalid"] += 1
+            if verdict is not None and verdict != "signature":
+                self.counts[verdict] += 1
         return good
 
-    def _acceptable(self, m: Any) -> bool:
-        kind = m.get_type()
-        if kind == "BAD_DATA":
-            reason = str(getattr(m, "reason", ""))
-            if "CRC" in reason:
-                self.counts["bad_crc"] += 1
-            elif "signature" not in reason:  # refused signatures are counted by their reason
-                self.counts["malformed"] += 1
-            return False
-        if kind.startswith("UNKNOWN_"):
-            # pymavlink hands frames of unknown message ids over unchecked (it has no CRC
-            # extra for them); an autopilot cannot validate those either, so they are junk
-            self.counts["unknown_msgid"] += 1
-            return False
-        if m.get_srcSystem() == 0:
-            self.counts["bad_source"] += 1  # system 0 is the broadcast address, never a sender
-            return False
-        return True
+    def _decode(self, frame: bytes) -> Any:
+        """One whole frame through pymavlink (CRC, signature): the message, BAD_DATA, a verdict, or None.
+
+        Unknown ids and bad CRCs are told apart first, at a tenth of pymavlink's cost.
+        """
+        cls = M.mavlink_map.get(framing.msg_id(frame))
+        if cls is None:
+            return "unknown_msgid"
+        at = framing.crc_index(frame)
+        if M.x25crc(frame[1:at] + bytes((cls.crc_extra,))).crc != int.from_bytes(frame[at:at + 2], "little"):
+            return "bad_crc"
+        rx = self._rx
+        rx.buf, rx.buf_index, rx.expected_length = bytearray(), 0, M.HEADER_LEN_V1 + 2
+        try:
+            msgs = rx.parse_buffer(frame) or []
+        except Exception:  # a daemon keeps running whatever arrives
+            return None
+        return msgs[0] if len(msgs) == 1 else None
 
     def encode(self, msg: Any) -> bytes:
         """Pack ``msg`` as a MAVLink 2 frame from this vehicle (advances the sequence number)."""
@@ -256,3 +271,23 @@ class Vehicle:
 def _refusing(msg: Any) -> bool:
     """A MISSION_ACK that refuses (NO_SPACE, DENIED, INVALID_*, ...)."""
     return msg.get_type() == "MISSION_ACK" and msg.type != M.MAV_MISSION_ACCEPTED
+
+
+
+def _rejection(m: Any) -> str | None:
+    """Why a decoded frame is dropped (a ``COUNTER_NAMES`` kind, or "signature"), or None to keep it."""
+    if m is None:
+        return "malformed"
+    if isinstance(m, str):
+        return m
+    kind = m.get_type()
+    if kind == "BAD_DATA":
+        reason = str(getattr(m, "reason", ""))
+        return "bad_crc" if "CRC" in reason else "signature" if "signature" in reason else "malformed"
+    if kind.startswith("UNKNOWN_"):
+        # pymavlink hands frames of unknown message ids over unchecked (it has no CRC
+        # extra for them); an autopilot cannot validate those either, so they are junk
+        return "unknown_msgid"
+    if m.get_srcSystem() == 0:
+        return "bad_source"  # system 0 is the broadcast address, never a sender
+    return None

@@ -93,6 +93,20 @@ def test_stream_table_runs_each_stream_at_its_rate_and_honours_intervals() -> No
     assert table.interval_us(1, gpi) == 100_000
 
 
+def test_stream_table_keeps_its_rate_when_turns_come_late_and_skips_a_long_stall() -> None:
+    table = StreamTable(1)
+    col = [s.key for s in STREAMS].index("GLOBAL_POSITION_INT")
+    rng = np.random.default_rng(3)
+    t, n = 0.0, 0
+    while t < 10.0:  # a busy loop: every turn up to 9 ms late for a 10 Hz stream (100 ms)
+        t += 0.004 + rng.random() * 0.009
+        n += sum(c == col for _, c in table.due(t))
+    assert abs(n - 100) <= 1
+    t += 2.0  # a 2 s stall: one message, not twenty
+    assert sum(c == col for _, c in table.due(t)) == 1
+    assert sum(c == col for _, c in table.due(t + 0.001)) == 0
+
+
 def test_autopilot_flies_a_mission_in_auto_and_reports_each_item() -> None:
     w = World(np.array([[0.0, 0.0]]), [], 0.5, speed_mps=5.0)
     ap = Autopilot(w, 0, HOME, flight_alt_m=20.0)
