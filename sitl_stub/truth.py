@@ -24,7 +24,11 @@ than every ``MIN_WALL_S`` wall seconds, and once more at exit::
           "track": [[0.0, 0.0, 0.0], [1.0, 0.4, -0.1]]   # [t_s, x, y] once a simulated second
         }
       },
-      "min_clearance_m": 87.5         # the smallest over all vehicles
+      "min_clearance_m": 87.5,        # the smallest over all vehicles
+      "counters": {                   # dropped and refused input (Stub.counters(), vehicle.COUNTER_NAMES)
+        "total": {"datagrams": 120, "invalid": 3, "bad_crc": 1, "unsigned": 2, ...},
+        "vehicles": {"1": {"datagrams": 60, ...}}
+      }
     }
 
 Clearance is ``models.jamming.clearance``: distance to the nearest single-jammer
