@@ -83,9 +83,12 @@ def p_floor(window_packets: NDArray | int | None) -> NDArray[np.float64]:
 
 def adjacency(positions: NDArray, mask: NDArray, comm_range_m: float | NDArray) -> NDArray:
     """(B, N, N) paper's A_ij: 1 where two real vehicles i != j are within comm range."""
-    d = np.linalg.norm(positions[:, :, None, :] - positions[:, None, :, :], axis=-1)
+    # Squared distances coordinate by coordinate: no (B, N, N, 2) intermediate and no
+    # square root, which is what makes 1,000 vehicles cheap (N^2 = 1e6 pairs).
+    x, y = positions[..., 0], positions[..., 1]
+    d2 = np.square(x[:, :, None] - x[:, None, :]) + np.square(y[:, :, None] - y[:, None, :])
     r = np.asarray(comm_range_m, dtype=float).reshape(-1, 1, 1)
-    a = (d <= r) & mask[:, :, None] & mask[:, None, :]
+    a = (d2 <= r * r) & mask[:, :, None] & mask[:, None, :]
     n = positions.shape[1]
     a &= ~np.eye(n, dtype=bool)[None]
     return a.astype(np.float32)
