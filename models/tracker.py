@@ -24,7 +24,7 @@ jammer when the model without it is as good. Jammers are reported most confident
 
 Uncertainty: the Laplace covariance (inverse of Fisher information plus the prior's
 precision) at the answer, every tick, widened where the data are too few for it to hold
-(see ``_honest_cov``). Measurements are treated as independent; radios whose packet
+(see ``_honest``). Measurements are treated as independent; radios whose packet
 windows overlap in time make them correlated, and ``info_scale`` (< 1) deflates the
 information to say so (the stub draws each 2 Hz measurement afresh: 1).
 
@@ -42,6 +42,7 @@ from numpy.typing import NDArray
 
 from models.baselines import start_grid, to_jammer
 from models.likelihood import NoiseModel, Prior, covariance, fit, model_p, noise_for, objective, s_from_r_tau
+from models.posterior import importance_moments, log_posterior
 from models.snapshot import Estimate, Snapshot
 from models.snapshot_estimator import SnapshotEstimator, distance_bound_ratio
 from models.track_window import MAX_MEASUREMENTS, MeasurementWindow
@@ -53,6 +54,17 @@ FIT_CANDIDATES = 2
 # Seeds come from at most this many vehicles of the newest snapshot: the one that
 # measured the most loss and its nearest neighbours (the GCN was trained on 3-16).
 SEED_VEHICLES = 16
+# The Laplace covariance holds while the position std is below this share of the range
+# from the swarm to the jammer (the model's curvature is then negligible); beyond it
+# the posterior is sampled (``models.posterior``).
+LAPLACE_MAX_STD_RANGE = 0.05
+# Importance samples per round, and rounds; the posterior is sampled every this many
+# ticks, and in between its covariance is kept (the swarm closes in: it only shrinks).
+POSTERIOR_SAMPLES, POSTERIOR_ROUNDS, POSTERIOR_EVERY = 192, 3, 4
+# The Laplace covariance is widened by this factor: measured on ``sample_flights``
+# (seeds 300-400, not the eval's), the stated 90% region held the truth 83-86% of the
+# time with the plain inverse information (finite windows, a slightly lagging warm start).
+LAPLACE_INFLATION = 1.3
 
 
 def sub_swarm(snap: Snapshot, n: int = SEED_VEHICLES) -> Snapshot:
@@ -105,6 +117,9 @@ class Tracker:
         self._noise: NoiseModel | None = None
         self._count = 0
         self._m = 0
+        self._rng = np.random.default_rng(0)
+        # (J, covariance about the fit) of the last posterior sampled: kept for POSTERIOR_EVERY ticks
+        self._correction: tuple[int, NDArray] | None = None
         self.distance_bound_ratio = 0.0
 
     @property
@@ -233,11 +248,35 @@ class Tracker:
     # -- output -------------------------------------------------------------------------
     def _estimate(self, pos: NDArray, pm: NDArray, w: NDArray) -> Estimate:
         assert self._theta is not None
-        _, _, fisher = objective(self._theta[None], pos, pm, w, self._noise.objective, self.k, self._prior(self._theta.shape[0]))
-        cov = covariance(fisher)[0]
+        prior = self._prior(self._theta.shape[0])
+        _, _, fisher = objective(self._theta[None], pos, pm, w, self._noise.objective, self.k, prior)
+        mean, cov = self._honest(self._theta, covariance(fisher)[0] * LAPLACE_INFLATION, pos, pm, w, prior)
         jams = []
         for j in range(self._theta.shape[0]):
             c = cov[3 * j : 3 * j + 3, 3 * j : 3 * j + 3]
-            jams.append(to_jammer(self._theta[j], c, self.p_tau, self.k))
+            jams.append(to_jammer(mean[j], c, self.p_tau, self.k))
         jams.sort(key=lambda e: float(np.trace(e.cov_xy)))
         return Estimate(jammers=jams, informative=int(np.sum(pm > 0)) >= self.min_events)
+
+    def _honest(self, theta: NDArray, cov: NDArray, pos: NDArray, pm: NDArray, w: NDArray,
+                prior: Prior) -> tuple[NDArray, NDArray]:
+        """The answer (J, 3) and its covariance (3J, 3J): the fit, with its (widened) Laplace
+        covariance where that holds, else the sampled posterior's spread about the fit
+        (sampled every ``POSTERIOR_EVERY`` ticks and kept in between)."""
+        centre = pos[0].mean(axis=0)
+        rng_m = np.linalg.norm(theta[:, :2] - centre, axis=1)
+        std = np.sqrt([np.max(np.linalg.eigvalsh(cov[3 * j : 3 * j + 2, 3 * j : 3 * j + 2])) for j in range(len(theta))])
+        j = theta.shape[0]
+        if np.all(std <= LAPLACE_MAX_STD_RANGE * rng_m):
+            self._correction = None
+            return theta, cov
+        corr = self._correction
+        if corr is None or corr[0] != j or self._count % POSTERIOR_EVERY == 0:
+            kind = self._noise.objective
+            post = lambda x: log_posterior(x.reshape(-1, j, 3), pos, pm, w, kind, self.k, prior)  # noqa: E731
+            mean, pcov, _ = importance_moments(theta.reshape(-1), cov, post, self._rng, POSTERIOR_SAMPLES, POSTERIOR_ROUNDS)
+            shift = mean - theta.reshape(-1)
+            # the region is centred on the fit: the posterior's spread about it
+            corr = (j, pcov + np.outer(shift, shift))
+            self._correction = corr
+        return theta, corr[1]
