@@ -62,3 +62,37 @@ def test_vehicles_come_and_go_and_memory_is_bounded() -> None:
         est = tr.update(Snapshot(s.positions[keep], s.velocities[keep], s.p[keep], s.dpdt[keep], window_packets=100, t=s.t))
         assert tr.n_measurements <= 21 * 6
     assert est.informative and np.hypot(est.jammers[0].x - 100, est.jammers[0].y - 10) < 5
+
+
+def test_early_in_a_flight_no_confident_phantom_and_the_region_holds() -> None:
+    """Far from the jammer with windows of 20 packets (a lost packet here and there), the tracker
+    is never confidently wrong, and its stated 90% region holds the truth most of the time."""
+    from models.crb import inside_region
+    from models.dataset import FlightConfig, sample_flights
+
+    inside, phantom, far = [], 0, 0
+    for f in sample_flights(4, 21, FlightConfig(noise_kind="window", window_packets=20)):
+        tr = Tracker(use_gcn=False)
+        for snap, d in zip(f.snapshots, f.distance_m):
+            e = tr.update(snap)
+            if d < 60 or not (e.informative and e.jammers):
+                continue
+            j = e.jammers[0]
+            err = np.array([j.x, j.y]) - f.jammer[:2]
+            far += 1
+            inside.append(bool(inside_region(err[None], j.cov_xy[None])[0]))
+            phantom += int(np.hypot(*err) > 50 and j.pos_std_m < 10)
+    assert far > 100 and phantom == 0
+    assert np.mean(inside) > 0.75, np.mean(inside)
+
+
+def test_the_strength_prior_keeps_one_lost_packet_from_making_a_tiny_jammer() -> None:
+    jam = Jammer(200.0, 10.0, 0.966)
+    snaps = flight([jam], "window", packets=20, seed=8, length_m=40.0)
+    for s in snaps:
+        s.p = np.zeros(6)
+    snaps[-1].p[2] = 0.05  # one packet of 20, at one vehicle
+    tr = Tracker(use_gcn=False, min_events=1)
+    ests = _fly(tr, snaps)
+    j = ests[-1].jammers[0]
+    assert j.r_tau_m > 3.0 and j.pos_std_m > 20.0  # a weak answer, not a 0.7 m jammer on the vehicle
