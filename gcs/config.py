@@ -19,6 +19,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
 
+from gcs.link import LinkSigning
+from gcs.protocol.signing import KEY_ENV, SigningKeyError, load_swarm_key
 from models.formation import FORMATIONS
 from models.scenario import HomeModel, PointModel, Scenario
 
@@ -43,6 +45,7 @@ class EndpointModel(_Strict):
     url: str = Field(description="pymavlink connection string: udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, /dev/ttyUSB0[,BAUD]")
     name: str | None = Field(None, description="label used in logs and alerts (default: the url)")
     baud: int = Field(57600, gt=0, description="serial baud rate (serial devices only)")
+    require_signing: bool | None = Field(None, description="refuse unsigned MAVLink on this link (default: the global require_signing)")
 
     @field_validator("url")
     @classmethod
@@ -103,6 +106,10 @@ class GcsConfig(_Strict):
     zenoh: ZenohModel = Field(default_factory=ZenohModel)
     tlog: str | None = Field(None, description="write every MAVLink frame to this .tlog file")
     source_system: int = Field(255, ge=1, le=255, description="the GCS's own MAVLink system id")
+    signing_key_file: str | None = Field(None, description="MAVLink 2 signing key file (64 hex digits or 32 raw bytes); "
+                                         "default: $ANTIJAM_SWARM_KEY or $ANTIJAM_SWARM_PASSPHRASE; with a key all frames sent are signed")
+    require_signing: bool = Field(False, description="refuse unsigned, wrongly signed and replayed MAVLink on every link (needs a key)")
+    signing_link_id: int = Field(0, ge=0, le=255, description="link id stamped into outgoing signatures")
 
 
 def _format_error(where: str, err: ValidationError) -> str:
@@ -145,13 +152,19 @@ def _apply_env(data: dict[str, Any], env: Mapping[str, str]) -> tuple[dict[str, 
 
 def parse_config(data: dict[str, Any], where: str = "<config>", env: Mapping[str, str] | None = None) -> GcsConfig:
     """Validate a config document (already parsed), with environment overrides applied."""
-    merged, used = _apply_env(data, os.environ if env is None else env)
+    env = os.environ if env is None else env
+    merged, used = _apply_env(data, env)
     try:
-        return GcsConfig.model_validate(merged)
+        cfg = GcsConfig.model_validate(merged)
     except ValidationError as err:
         field0 = ".".join(str(p) for p in err.errors()[0]["loc"])
         hits = [n for n in used if n[len(ENV_PREFIX):].lower().replace("__", ".") in field0]
         raise ConfigError(_format_error(hits[0] if hits else where, err)) from None
+    try:
+        link_signing(cfg, env)  # a bad or missing key is an error now, not when the links open
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+    return cfg
 
 
 def load_config(path: str | Path | None, env: Mapping[str, str] | None = None) -> GcsConfig:
@@ -190,9 +203,30 @@ def config_for_scenario(scenario: Scenario, base_port: int, **overrides: Any) ->
         "p_tau": scenario.world.p_tau,
         "k": scenario.world.k,
         "speed_mps": scenario.swarm.speed_mps,
+        # positions at 5 Hz serve a 2 Hz control loop; at --speed 10 that is still 50 Hz
+        # of wall time per vehicle, and every message costs the GCS's one thread
+        "telemetry_hz": 5.0,
     }
     data.update(overrides)
     return parse_config(data, "<demo>", env={})
+
+
+def link_signing(cfg: GcsConfig, env: Mapping[str, str] | None = None) -> LinkSigning | None:
+    """The links' signing setup: the swarm key (file, else environment) and where it is required.
+
+    None when no key is configured and none is required; raises ``ConfigError`` (naming the
+    file or variable, never the key) for a bad key or a requirement without one."""
+    env = os.environ if env is None else env
+    try:
+        key = load_swarm_key(cfg.signing_key_file, env)
+    except SigningKeyError as e:
+        raise ConfigError(f"signing_key_file: {e}") from None
+    required = {ep.label: ep.require_signing for ep in cfg.endpoints if ep.require_signing is not None}
+    if key is None:
+        if cfg.require_signing or any(required.values()):
+            raise ConfigError(f"require_signing: no key: set signing_key_file or ${KEY_ENV}")
+        return None
+    return LinkSigning(key, cfg.require_signing, required, cfg.signing_link_id)
 
 
 def config_schema() -> str:
