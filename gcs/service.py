@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from gcs.config import GcsConfig
+from gcs.config import GcsConfig, link_signing
 from gcs.controller import ControlParams, Controller, Decision, VehicleView
 from gcs.flight import Flight
 from gcs.link import Link, Links
@@ -69,7 +69,7 @@ class Service:
         self.sinks = list(sinks)
         self.log = log or (lambda s: None)
         self.home = Home(cfg.home.lat, cfg.home.lon, cfg.home.alt_m)
-        self.links = Links(on_frame=self._on_frame)
+        self.links = Links(on_frame=self._on_frame, signing=link_signing(cfg))
         self.swarm = Swarm(self.home, cfg.comm_range_m, cfg.p_tau, cfg.k)
         self.flight = Flight(cfg.home.alt_m, cfg.telemetry_hz, cfg.source_system)
         self.uploader = Uploader(cfg.source_system, link_quality=self._link_quality)
