@@ -1,11 +1,19 @@
 """The control logic of the GCS as a sans-IO core: swarm state and time in, decisions out.
 
-Each tick (``Controller.tick``): snapshot -> tracker -> danger zones (informative
-estimates only; a zone once seen is kept and refined, jammers do not vanish) -> if any
-vehicle's remaining path is threatened (``planner.needs_replan``) -> re-plan every
-vehicle still flying, jointly, from where it is -> safety check -> the missions that
-changed are handed back to be uploaded. No sockets, no clock: ``now_s`` is vehicle
-time, so the same code runs against the stub at any ``--speed`` and in tests.
+Each tick (``Controller.tick``): snapshot -> tracker -> danger zones (``gcs.zones``:
+tracked over ticks, widened by distance and jitter, clipped by the P the vehicles
+measure) -> which vehicles' remaining paths are threatened -> if any, re-plan every
+vehicle still flying, jointly, from where it is, and hand back new missions for the
+vehicles that need one. No sockets, no clock: ``now_s`` is vehicle time, so the same
+code runs against the stub at any ``--speed`` and in tests.
+
+Re-planning is rare by design (issue 4: "an estimate that moves a little does not
+re-upload everything"): paths are planned ``plan_pad_m`` outside the zones, and a vehicle
+gets a new mission only when its own path enters a zone (``urgent``: the service first
+sends it one cheap reposition command to the new path's first waypoint, so it stops
+approaching while the mission uploads), or when its path ends short of its slot because
+the slot was inside a zone that has since shrunk. A mission being uploaded is never
+replaced unless it is itself threatened. Zones that merely move or shrink change nothing.
 """
 from __future__ import annotations
 
@@ -17,13 +25,18 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs import planner, safety
+from gcs.geometry import segment_point_distance
+from gcs.zones import ZoneKeeper, ZoneParams
 from models import formation
 from models.snapshot import Estimate, Snapshot
 
+Array = NDArray[np.float64]
 # A re-planned path that stays within this of the old one everywhere is not re-uploaded (m).
 SAME_PATH_TOL_M = 2.0
-# While uploads are in flight an urgent re-plan waits at least this much wall time (s).
+# Wall seconds an upload in flight is left alone before a newer threat may replace it.
 URGENT_WALL_S = 0.5
+# A path ending this far from its slot was cut short by a zone over the slot (m).
+GOAL_MOVED_M = 1.0
 
 
 class Estimator(Protocol):
@@ -45,11 +58,16 @@ class ControlParams:
     max_zone_std_m: float = 60.0
     geofence: Any = None
     arrive_radius_m: float = 3.0
-    # Re-plan for a zone that merely changed at most this often (vehicle s), and only
-    # when no upload is in flight; a path that enters a zone re-plans at most every
-    # ``min_urgent_interval_s`` (an upload must get the chance to finish).
-    min_replan_interval_s: float = 2.0
+    # Paths keep this far outside the zones, so a zone may grow or move this much before
+    # it threatens them (the re-planning hysteresis, m).
+    plan_pad_m: float = 6.0
+    # Arcs round a zone turn at most this much between waypoints (deg): fewer items.
+    arc_step_deg: float = 40.0
+    # A vehicle is re-planned at most this often (vehicle s), and the whole swarm's
+    # non-urgent re-plans (goal freed) at most every ``min_replan_interval_s``.
     min_urgent_interval_s: float = 1.0
+    min_replan_interval_s: float = 2.0
+    p_tau: float = 0.5
 
 
 @dataclass
@@ -63,6 +81,8 @@ class VehicleView:
     mission_seq: int = -1  # the vehicle's current mission item (item 0 = home)
     lost: bool = False
     mission_version: int = 0  # which of our missions it is flying (0: none yet)
+    p: float = 0.0  # measured disruption
+    busy: bool = False  # an upload to it is in flight
 
 
 @dataclass
@@ -71,8 +91,9 @@ class MissionRequest:
 
     sysid: int
     waypoints: list[tuple[float, float]]
-    reason: str  # "initial" | "replan"
+    reason: str  # "initial" | "replan" | "goal"
     version: int
+    urgent: bool = False  # its mission runs into a zone: reposition it first
 
 
 @dataclass
@@ -93,11 +114,14 @@ class Controller:
     def __init__(self, params: ControlParams, estimator: Estimator | None) -> None:
         self.params = params
         self.estimator = estimator
+        zp = ZoneParams(margin_m=params.margin_m, sigma_k=params.sigma_margin, max_std_m=params.max_zone_std_m)
+        self.keeper = ZoneKeeper(zp, params.p_tau)
         self.zones: list[Any] = []
         self.plan_zones: list[Any] = []
         self.goals: dict[int, tuple[float, float]] = {}
-        self.paths: dict[int, NDArray[np.float64]] = {}  # sysid -> (M, 2) waypoints of its mission
+        self.paths: dict[int, Array] = {}  # sysid -> (M, 2) waypoints of its newest mission
         self.versions: dict[int, int] = {}
+        self.replanned_at: dict[int, float] = {}
         self.arrived: set[int] = set()
         self.estimates: list[tuple[float, Estimate]] = []
         self.replans = 0
@@ -110,68 +134,96 @@ class Controller:
     def tick(self, now_s: float, snapshot: Snapshot | None, vehicles: list[VehicleView], start: bool,
              busy: bool = False, reaction_m: float = 0.0, clock_rate: float = 1.0) -> Decision:
         """Decide at vehicle time ``now_s``. ``start``: the swarm is ready for its first plan;
-        ``busy``: uploads are in flight (only an urgent re-plan interrupts them);
-        ``reaction_m``: how far a vehicle flies before a new mission can reach it (m), added
-        to every zone so that a threat is seen while there is still time to act on it;
-        ``clock_rate``: vehicle seconds per wall second (uploads take wall time)."""
+        ``busy``: uploads are in flight (per vehicle: ``VehicleView.busy``); ``reaction_m``:
+        how far a vehicle flies before a command can reach it (m), added to every zone so a
+        threat is seen while there is time to act; ``clock_rate``: vehicle s per wall s."""
         self.reaction_m = reaction_m
         self.clock_rate = max(clock_rate, 1e-3)
         d = Decision(t=now_s)
+        est = None
         if snapshot is not None and snapshot.n > 0 and self.estimator is not None:
-            d.estimate = self.estimator.update(snapshot)
-            self.last_estimate = d.estimate
-            self.estimates.append((now_s, d.estimate))
-            self._refresh_zones(d.estimate)
+            est = d.estimate = self.estimator.update(snapshot)
+            self.last_estimate = est
+            self.estimates.append((now_s, est))
+            self.keeper.window_packets = snapshot.window_packets
+        live = [v for v in vehicles if not v.lost]
+        pos = np.array([[v.x, v.y] for v in live], dtype=float).reshape(-1, 2)
+        self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float), reaction_m)
         d.zones = list(self.zones)
         self._note_arrivals(vehicles)
-        flying = [v for v in vehicles if not v.lost and v.sysid not in self.arrived]
+        flying = [v for v in live if v.sysid not in self.arrived]
         if not self.goals:
             if start and vehicles:
                 self._assign_goals(vehicles)
-                d.uploads = self._plan(flying, "initial", d.alerts)
+                d.uploads = self._plan(flying, flying, set(), "initial", d.alerts)
             return d
-        if self.params.avoidance and self._should_replan(now_s, flying, busy):
-            d.uploads = self._plan([v for v in flying if v.ready and v.sysid in self.paths], "replan", d.alerts)
-            d.replanned = True
-            self.replans += 1
-            self.last_replan_t = now_s
+        if self.params.avoidance and self.zones:
+            d.uploads = self._replan(now_s, [v for v in flying if v.ready and v.sysid in self.paths], d)
         return d
 
-    def _should_replan(self, now_s: float, flying: list[VehicleView], busy: bool) -> bool:
-        """A path entering a zone re-plans soon; a zone that merely changed waits for a quiet moment."""
-        since = now_s - self.last_replan_t
-        urgent_gap = self.params.min_urgent_interval_s
-        if busy:  # let the uploads in flight land: they take wall time, whatever the clock
-            urgent_gap = max(urgent_gap, URGENT_WALL_S * self.clock_rate)
-        if since < urgent_gap:
-            return False
-        if any(planner.path_threatened(np.array([v.x, v.y]), r, self.zones)
-               for v in flying if (r := self.remaining(v)) is not None and len(r)):
-            return True
-        return not busy and since >= self.params.min_replan_interval_s and self._threatened(flying)
+    def _replan(self, now_s: float, flying: list[VehicleView], d: Decision) -> list[MissionRequest]:
+        """New missions for the vehicles whose paths are threatened or whose slots came free."""
+        if not flying:
+            return []
+        threat = self.threatened(flying)
+        # a vehicle being uploaded to was sent towards a safe point already: its upload
+        # gets some wall time to land before a newer zone may supersede it
+        busy_gap = max(self.params.min_urgent_interval_s, URGENT_WALL_S * self.clock_rate)
+        urgent = {v.sysid for v, t in zip(flying, threat)
+                  if t and now_s - self.replanned_at.get(v.sysid, -math.inf)
+                  >= (busy_gap if v.busy else self.params.min_urgent_interval_s)}
+        freed: set[int] = set()
+        if not urgent and now_s - self.last_replan_t >= self.params.min_replan_interval_s:
+            freed = {v.sysid for v in flying if not v.busy and self._goal_freed(v)}
+        if not urgent and not freed:
+            return []
+        out = self._plan(flying, [v for v in flying if v.sysid in urgent | freed], urgent, "replan", d.alerts)
+        d.replanned = True
+        self.replans += 1
+        self.last_replan_t = now_s
+        for r in out:
+            self.replanned_at[r.sysid] = now_s
+        return out
 
-    # ---- zones --------------------------------------------------------------------
-    def _refresh_zones(self, est: Estimate) -> None:
-        if not est.informative:
-            return
-        good = [j for j in est.jammers if j.pos_std_m <= self.params.max_zone_std_m]
-        if good:
-            self.zones = [
-                planner.zone_from_estimate(j, margin_m=self.params.margin_m + self.reaction_m,
-                                           sigma_margin=self.params.sigma_margin)
-                for j in good
-            ]
+    # ---- zones and threats ----------------------------------------------------------
+    def threat_zones(self) -> list[planner.Zone]:
+        """The zones a path must stay out of now (the reaction distance included)."""
+        return list(self.zones)
 
-    def _threatened(self, flying: list[VehicleView]) -> bool:
-        if not self.zones:
-            return False
-        for v in flying:
+    def threatened(self, vehicles: list[VehicleView]) -> list[bool]:
+        """Per vehicle: does its remaining path enter a threat zone? (vectorised over all legs)"""
+        zones = self.threat_zones()
+        if not zones or not vehicles:
+            return [False] * len(vehicles)
+        a, b, owner = [], [], []
+        for i, v in enumerate(vehicles):
             rest = self.remaining(v)
-            if rest is not None and len(rest) and planner.needs_replan(np.array([v.x, v.y]), rest, self.plan_zones, self.zones):
-                return True
-        return False
+            if rest is None or not len(rest):
+                continue
+            pts = np.vstack([[v.x, v.y], rest])
+            a.append(pts[:-1])
+            b.append(pts[1:])
+            owner += [i] * (len(pts) - 1)
+        if not owner:
+            return [False] * len(vehicles)
+        centres = np.array([[z.x, z.y] for z in zones])
+        radii = np.array([z.radius_m for z in zones])
+        a_, b_ = np.vstack(a), np.vstack(b)
+        dist = segment_point_distance(a_, b_, centres)  # (legs, zones)
+        bad = np.any((dist < radii[None, :]) & ~_leads_out(a_, b_, centres, radii, np.asarray(owner)), axis=1)
+        out = [False] * len(vehicles)
+        for i in np.asarray(owner)[bad]:
+            out[int(i)] = True
+        return out
 
-    def remaining(self, v: VehicleView) -> NDArray[np.float64] | None:
+    def _goal_freed(self, v: VehicleView) -> bool:
+        """Its path stops short of its slot (a zone covered it) and the slot is clear now."""
+        path, goal = self.paths.get(v.sysid), self.goals.get(v.sysid)
+        if path is None or goal is None or math.dist(tuple(path[-1]), goal) <= GOAL_MOVED_M:
+            return False
+        return all(math.dist((z.x, z.y), goal) > z.radius_m + self.params.plan_pad_m for z in self.threat_zones())
+
+    def remaining(self, v: VehicleView) -> Array | None:
         """The part of a vehicle's path still ahead of it (item 0 is home, waypoints from 1)."""
         path = self.paths.get(v.sysid)
         if path is None:
@@ -193,31 +245,37 @@ class Controller:
         for i, v in enumerate(vehicles):
             self.goals[v.sysid] = (float(slots[perm[i]][0]), float(slots[perm[i]][1]))
 
-    def _plan(self, flying: list[VehicleView], reason: str, alerts: list[str]) -> list[MissionRequest]:
+    def _plan(self, flying: list[VehicleView], send: list[VehicleView], urgent: set[int], reason: str,
+              alerts: list[str]) -> list[MissionRequest]:
+        """Plan all of ``flying`` jointly (so paths do not cross); missions for ``send`` only."""
         flying = [v for v in flying if v.sysid in self.goals]
         if not flying:
             return []
         pos = np.array([[v.x, v.y] for v in flying], dtype=float)
         goals = np.array([self.goals[v.sysid] for v in flying], dtype=float)
-        zones = list(self.zones) if self.params.avoidance else []
+        zones = self.threat_zones() if self.params.avoidance else []
         if zones:
-            goals = np.array([planner.nearest_safe_point(g, zones) for g in goals])
             try:
-                paths = planner.plan(pos, goals, zones, self.params.comm_range_m)
+                paths = planner.plan(pos, goals, zones, self.params.comm_range_m, clearance_m=self.params.plan_pad_m,
+                                     arc_step_deg=self.params.arc_step_deg, move_unsafe_goals=True)
             except planner.PlanError as e:
                 alerts.append(f"no plan: {e}")
                 return []
         else:
             paths = [g.reshape(1, 2) for g in goals]
         self.plan_zones = zones
+        wanted = {v.sysid for v in send}
         out = []
         for v, path in zip(flying, paths):
+            if v.sysid not in wanted:
+                continue
             req = self._request(v, np.asarray(path, dtype=float).reshape(-1, 2), reason, zones, alerts)
             if req is not None:
+                req.urgent = v.sysid in urgent
                 out.append(req)
         return out
 
-    def _request(self, v: VehicleView, path: NDArray[np.float64], reason: str, zones: list[Any], alerts: list[str]) -> MissionRequest | None:
+    def _request(self, v: VehicleView, path: Array, reason: str, zones: list[Any], alerts: list[str]) -> MissionRequest | None:
         problems = safety.check_plan(np.vstack([[v.x, v.y], path]), zones, self.params.geofence)
         old = self.remaining(v)
         if problems:
@@ -234,12 +292,21 @@ class Controller:
 
     def _note_arrivals(self, vehicles: list[VehicleView]) -> None:
         for v in vehicles:
-            path = self.paths.get(v.sysid)
-            g = tuple(path[-1]) if path is not None and len(path) else self.goals.get(v.sysid)
+            g = self.goals.get(v.sysid)
             if g is not None and not v.lost and math.dist((v.x, v.y), g) <= self.params.arrive_radius_m:
                 self.arrived.add(v.sysid)
 
 
-def _same_path(a: NDArray[np.float64], b: NDArray[np.float64]) -> bool:
+def _leads_out(a: Array, b: Array, centres: Array, radii: Array, owner: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """(legs, zones): a vehicle's first leg that starts inside a zone and leads straight out
+    of it (the planner's way out) is no threat from that zone."""
+    first = np.r_[True, owner[1:] != owner[:-1]]
+    da = np.linalg.norm(a[:, None, :] - centres[None], axis=-1)
+    db = np.linalg.norm(b[:, None, :] - centres[None], axis=-1)
+    outward = np.einsum("ld,lzd->lz", b - a, a[:, None, :] - centres[None]) >= 0.0
+    return first[:, None] & (da < radii[None]) & (db >= radii[None]) & outward
+
+
+def _same_path(a: Array, b: Array) -> bool:
     """Same number of waypoints, each within ``SAME_PATH_TOL_M``."""
     return a.shape == b.shape and bool(np.all(np.linalg.norm(a - b, axis=1) <= SAME_PATH_TOL_M))

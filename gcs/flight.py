@@ -1,21 +1,26 @@
 """Getting each vehicle into the air, sans-IO: streams, GUIDED, arm, takeoff, then ready.
 
-The ArduPilot-like sequence per vehicle (issue 4): request telemetry rates
-(``SET_MESSAGE_INTERVAL``, and ``REQUEST_DATA_STREAM`` for autopilots that need it) and
-``AUTOPILOT_VERSION`` (its uid tells duplicate sysids apart), mode GUIDED, arm, takeoff
-to the flight altitude, and wait until it is nearly there. Every command goes through the
-protocol package's ``CommandSender`` (retries, ACK matched on sysid, compid and
-command); the required steps are retried after a pause when they fail, the optional ones
-(rates, version) are not. A vehicle that is already flying (the GCS restarted) is ready
-at once. Times are wall seconds (``now``); the altitude check uses the telemetry.
+The ArduPilot-like sequence per vehicle (issue 4): ``REQUEST_DATA_STREAM`` (for
+autopilots that need it), mode GUIDED, arm, takeoff to the flight altitude; then, while
+it climbs, the telemetry rates (``SET_MESSAGE_INTERVAL``; streams the GCS never reads
+are switched off) and ``AUTOPILOT_VERSION`` (its uid tells duplicate sysids apart); ready
+when it is nearly at altitude. Every command goes through the protocol package's
+``CommandSender`` (ACK matched on sysid, compid and command) with timeouts sized from
+the vehicle's link (``command_timeouts``: a vehicle starting near a jammer loses frames,
+and fast resends get a one-frame command through where patience does not); the
+required steps are retried after a pause when they fail, the optional ones are not. A
+vehicle that is already flying (the GCS restarted) is ready at once. Times are wall
+seconds (``now``); the altitude check uses the telemetry.
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, field
+from collections.abc import Callable
 from typing import Any
 
-from gcs.protocol.command import CommandAccepted, CommandFailed, CommandSender
+from gcs.protocol.command import CommandAccepted, CommandFailed, CommandSender, CommandTimeouts
 from gcs.protocol.mission_types import DIALECT as M
 
 COPTER_GUIDED = 4
@@ -31,6 +36,15 @@ STREAMS: tuple[tuple[int, float | None], ...] = (
     (M.MAVLINK_MSG_ID_MISSION_CURRENT, 2.0),
     (M.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
 )
+# Streams an autopilot sends by default that the GCS never reads: switched off
+# (interval -1), about half of the traffic at the stub's defaults, so the GCS's one
+# thread spends its time on what it uses (at --speed 10 every stream is 10x as dense).
+UNUSED_STREAMS: tuple[int, ...] = (
+    M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
+    M.MAVLINK_MSG_ID_ATTITUDE,
+    M.MAVLINK_MSG_ID_VFR_HUD,
+    M.MAVLINK_MSG_ID_GPS_RAW_INT,
+)
 
 Out = list[tuple[int, Any]]
 
@@ -42,12 +56,20 @@ class OneCommand:
     event is ``CommandAccepted`` or ``CommandFailed`` (progress events are dropped)."""
 
     def __init__(self, target_system: int, target_component: int, command: int, params: list[float],
-                 own_system: int = 255, own_component: int = 190) -> None:
-        self.sender = CommandSender(own_system, own_component)
+                 own_system: int = 255, own_component: int = 190, timeouts: CommandTimeouts = CommandTimeouts(),
+                 position: tuple[int, int, float] | None = None) -> None:
+        self.sender = CommandSender(own_system, own_component, timeouts)
         self.args = (target_system, target_component, command, list(params))
         self.own = (own_system, own_component)
+        self.timeouts = timeouts
+        self.position = position  # (lat_e7, lon_e7, alt_m): sent as COMMAND_INT (no float32 rounding)
 
     def start(self, now: float) -> list[Any]:
+        if self.position is not None:
+            sysid, comp, command, params = self.args
+            lat_e7, lon_e7, alt_m = self.position
+            return self.sender.send_int(sysid, comp, command, now, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                        params=params[:4], x=lat_e7, y=lon_e7, z=alt_m)
         return self.sender.send_long(*self.args, now)
 
     def handle_message(self, msg: Any, now: float) -> list[Any]:
@@ -63,7 +85,19 @@ class OneCommand:
         return [e for e in self.sender.poll_events() if isinstance(e, (CommandAccepted, CommandFailed))]
 
     def clone(self) -> OneCommand:
-        return OneCommand(*self.args, *self.own)
+        return OneCommand(*self.args, *self.own, timeouts=self.timeouts, position=self.position)
+
+
+def command_timeouts(rtt_s: float, loss: float) -> CommandTimeouts:
+    """ACK timeout and retries sized from the link (RTT in s, one-way loss share): three
+    round trips plus 50 ms (0.1-1 s), and enough resends that all of them failing is
+    below 1e-3 (3-20). A command is one frame each way, so on a jammed link a fast resend
+    is what gets it through, not patience."""
+    rtt = rtt_s if math.isfinite(rtt_s) and rtt_s >= 0 else 1.0
+    p = min(max(loss if math.isfinite(loss) else 1.0, 0.0), 0.99)
+    fail = 1.0 - (1.0 - p) ** 2
+    retries = 3 if fail <= 0 else min(max(math.ceil(math.log(1e-3) / math.log(fail)) - 1, 3), 20)
+    return CommandTimeouts(ack_timeout_s=min(max(3.0 * rtt + 0.05, 0.1), 1.0), max_retries=retries)
 
 
 @dataclass
@@ -91,10 +125,13 @@ class _Sequence:
 class Flight:
     """The take-off sequence of every vehicle."""
 
-    def __init__(self, alt_m: float, telemetry_hz: float = 10.0, own_system: int = 255, own_component: int = 190) -> None:
+    def __init__(self, alt_m: float, telemetry_hz: float = 10.0, own_system: int = 255, own_component: int = 190,
+                 link_quality: Callable[[int], tuple[float, float]] | None = None) -> None:
         self.alt_m = alt_m
         self.telemetry_hz = telemetry_hz
         self.own = (own_system, own_component)
+        # (RTT s, loss share) of a vehicle's link: command timeouts are sized from it
+        self.link_quality = link_quality or (lambda sysid: (0.1, 0.0))
         self.seqs: dict[int, _Sequence] = {}
         self.alerts: list[str] = []
 
@@ -108,17 +145,20 @@ class Flight:
         return out + self._next(seq, now)
 
     def _steps(self, airborne: bool) -> list[_Step]:
-        steps = [
-            _Step("rate", M.MAV_CMD_SET_MESSAGE_INTERVAL, (float(mid), 1e6 / (hz or self.telemetry_hz)), False)
-            for mid, hz in STREAMS
-        ]
-        steps.append(_Step("version", M.MAV_CMD_REQUEST_MESSAGE, (float(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION),), False))
+        """Take-off first (the climb takes seconds, the optional requests go meanwhile)."""
+        steps: list[_Step] = []
         if not airborne:
             steps += [
                 _Step("guided", M.MAV_CMD_DO_SET_MODE, (float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(COPTER_GUIDED)), True),
                 _Step("arm", M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), True),
                 _Step("takeoff", M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, self.alt_m), True),
             ]
+        steps += [
+            _Step("rate", M.MAV_CMD_SET_MESSAGE_INTERVAL, (float(mid), 1e6 / (hz or self.telemetry_hz)), False)
+            for mid, hz in STREAMS
+        ]
+        steps += [_Step("rate", M.MAV_CMD_SET_MESSAGE_INTERVAL, (float(mid), -1.0), False) for mid in UNUSED_STREAMS]
+        steps.append(_Step("version", M.MAV_CMD_REQUEST_MESSAGE, (float(M.MAVLINK_MSG_ID_AUTOPILOT_VERSION),), False))
         return steps
 
     def _data_stream_request(self, sysid: int, comp: int) -> Any:
@@ -185,7 +225,8 @@ class Flight:
         step.attempts += 1
         p = list(step.params) + [0.0] * (7 - len(step.params))
         seq.step = step
-        seq.running = OneCommand(seq.sysid, seq.comp, step.command, p, *self.own)
+        seq.running = OneCommand(seq.sysid, seq.comp, step.command, p, *self.own,
+                                 timeouts=command_timeouts(*self.link_quality(seq.sysid)))
         seq.sent_at = now
         return [(seq.sysid, m) for m in seq.running.start(now)] + self._collect(seq, now)
 
@@ -201,6 +242,8 @@ class Flight:
         step = seq.step
         seq.running = None
         ok = isinstance(ev, CommandAccepted)
+        if ok and step is not None and step.name == "takeoff" and seq.phase == "starting":
+            seq.phase = "climbing"  # the optional requests that follow need not hold it up
         if ok and ev.retries == 0:
             seq.rtt_samples.append(ev.elapsed_s)
         if ok or step is None or not step.required:

@@ -17,6 +17,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any
 
 from gcs.config import GcsConfig, link_signing
@@ -37,9 +38,11 @@ from models.geo import Home
 TELEMETRY_PERIOD_S = 0.2
 # The GCS heartbeat (MAVLink: 1 Hz); it is also what makes a udpout peer talk to us.
 HEARTBEAT_PERIOD_S = 1.0
-# Wall seconds a new mission takes to reach a vehicle, allowing one lost frame of an
-# upload (the vehicle re-requests after 1 s): zones grow by the distance flown meanwhile.
-REACTION_WALL_S = 0.5
+# Reaction distance added to every zone: a threatened vehicle gets a reposition command
+# (fast retries) about one control tick plus this much wall time after the zone changed,
+# a control period later at worst, and then needs about REACTION_TURN_S (vehicle s) to turn away.
+REACTION_WALL_S = 0.1
+REACTION_TURN_S = 0.5
 # Acceptance radius of the final (formation slot) waypoint (m).
 SLOT_ACCEPT_M = 1.0
 
@@ -64,14 +67,14 @@ class Service:
     """The GCS. ``open()``, then ``step()`` in a loop (or ``run()``), then ``close()``."""
 
     def __init__(self, cfg: GcsConfig, sinks: Sequence[Sink] = (), estimator: Any = None,
-                 log: Callable[[str], None] | None = None) -> None:
+                 log: Callable[[str], None] | None = None, threaded: bool = True) -> None:
         self.cfg = cfg
         self.sinks = list(sinks)
         self.log = log or (lambda s: None)
         self.home = Home(cfg.home.lat, cfg.home.lon, cfg.home.alt_m)
         self.links = Links(on_frame=self._on_frame, signing=link_signing(cfg))
         self.swarm = Swarm(self.home, cfg.comm_range_m, cfg.p_tau, cfg.k)
-        self.flight = Flight(cfg.home.alt_m, cfg.telemetry_hz, cfg.source_system)
+        self.flight = Flight(cfg.home.alt_m, cfg.telemetry_hz, cfg.source_system, link_quality=self._link_quality)
         self.uploader = Uploader(cfg.source_system, link_quality=self._link_quality)
         self.supervisor = HeartbeatSupervisor(timeout_s=cfg.heartbeat_timeout_s, own_system=cfg.source_system)
         self.controller = Controller(self._params(), estimator)
@@ -85,6 +88,9 @@ class Service:
         self.clock_rate = 1.0  # vehicle seconds per wall second, measured
         self._clock_ref: tuple[float, float] | None = None
         self._last_telemetry: dict[int, float] = {}
+        self._worker = ThreadPoolExecutor(1, thread_name_prefix="antijam-control") if threaded else None
+        self._pending: tuple[Future[Decision], float, float] | None = None
+        self._tick_start = False
         self._alerted: set[str] = set()
 
     def _params(self) -> ControlParams:
@@ -92,7 +98,7 @@ class Service:
         return ControlParams(
             target=(c.target.x, c.target.y), formation=c.formation, spacing_m=c.spacing_m,
             comm_range_m=c.comm_range_m, avoidance=c.avoidance, margin_m=c.margin_m,
-            sigma_margin=c.sigma_margin, geofence=c.geofence,
+            sigma_margin=c.sigma_margin, geofence=c.geofence, p_tau=c.p_tau,
         )
 
     # ---- lifecycle ----------------------------------------------------------------
@@ -102,6 +108,8 @@ class Service:
         self._heartbeat(time.monotonic())
 
     def close(self) -> None:
+        if self._worker is not None:
+            self._worker.shutdown(wait=True)
         self.links.close()
         for s in self.sinks:
             self._call(s.close)
@@ -123,12 +131,21 @@ class Service:
         if now >= self.next_heartbeat:
             self._heartbeat(now)
         self._supervise(now)
+        if self._pending is not None and self._pending[0].done():
+            fut, t_tick, t0 = self._pending
+            self._pending = None
+            self._apply(t_tick, time.monotonic(), fut.result(), t0)
         t = self.swarm.t_s
-        if self.swarm.vehicles and (self.next_tick_t is None or t >= self.next_tick_t):
+        if self.swarm.vehicles and self._pending is None and (self.next_tick_t is None or t >= self.next_tick_t):
             period = 1.0 / self.cfg.loop_hz
-            self.next_tick_t = (t if self.next_tick_t is None else max(self.next_tick_t + period, t - period)) + period
+            # on the period's grid; a loop that fell behind skips the missed ticks, no burst
+            nxt = t + period if self.next_tick_t is None else self.next_tick_t + period
+            self.next_tick_t = nxt if nxt > t else t + period
             self._measure_clock(t, now)
-            self.tick(t, now)
+            if self._worker is None:
+                self.tick(t, now)
+            else:  # the tracker and planner run beside the I/O: round trips never wait for them
+                self._pending = (self._worker.submit(self._prepare(t, now)), t, time.perf_counter())
 
     def _measure_clock(self, t: float, now: float) -> None:
         """How fast the vehicles' clock runs against the wall clock (x1 real, x10 a fast stub)."""
@@ -183,20 +200,31 @@ class Service:
 
     # ---- the control tick ---------------------------------------------------------
     def tick(self, t: float, now: float) -> Decision:
+        """One control tick here and now (the loop runs them on its worker thread)."""
         t0 = time.perf_counter()
+        return self._apply(t, now, self._prepare(t, now)(), t0)
+
+    def _prepare(self, t: float, now: float) -> Callable[[], Decision]:
+        """The controller's input, taken on the I/O thread; the call runs anywhere, since
+        only the controller's own state is touched while it runs."""
         views = self._views()
         start = self._ready_to_start(now)
         snap = self.swarm.snapshot() if self.started or start else None
-        d = self.controller.tick(t, snap, views, start, busy=bool(self.uploader.running),
-                                 reaction_m=self.cfg.speed_mps * self.clock_rate * REACTION_WALL_S,
-                                 clock_rate=self.clock_rate)
+        reaction_m = self.cfg.speed_mps * (self.clock_rate * REACTION_WALL_S + 1.0 / self.cfg.loop_hz + REACTION_TURN_S)
+        busy, rate = bool(self.uploader.running), self.clock_rate
+        self._tick_start = start
+        return lambda: self.controller.tick(t, snap, views, start, busy=busy, reaction_m=reaction_m, clock_rate=rate)
+
+    def _apply(self, t: float, now: float, d: Decision, t0: float) -> Decision:
+        """Act on a decision on the I/O thread: start its uploads, record, publish."""
+        start = self._tick_start
         if start and not self.started and d.uploads:
             self.started = True
             self.record.first_upload_t = t
             self.record.goals = dict(self.controller.goals)
             self.log(f"t={t:.1f}s: first plan for {len(d.uploads)} vehicles")
         for req in d.uploads:
-            self._start_upload(req.sysid, req.waypoints, req.version, req.reason, now, t)
+            self._start_upload(req.sysid, req.waypoints, req.version, req.reason, now, t, req.urgent)
         self._record(t, d)
         self.tick_count += 1
         self._publish(t, d, (time.perf_counter() - t0) * 1e3)
@@ -208,7 +236,7 @@ class Service:
             if v.fix is None or v.conflict is not None:
                 continue
             out.append(VehicleView(sysid, v.fix.x, v.fix.y, self.flight.ready(sysid), v.mission_seq, v.lost,
-                                   self.uploader.active_version(sysid)))
+                                   self.uploader.active_version(sysid), v.p, self.uploader.busy(sysid)))
         return out
 
     def _ready_to_start(self, now: float) -> bool:
@@ -237,12 +265,18 @@ class Service:
             items[1] = replace(items[1], current=1)  # the vehicle goes on with item 1 at once
         return items
 
-    def _start_upload(self, sysid: int, wps: list[tuple[float, float]], version: int, reason: str, now: float, t: float) -> None:
+    def _start_upload(self, sysid: int, wps: list[tuple[float, float]], version: int, reason: str, now: float, t: float,
+                      urgent: bool = False) -> None:
         v = self.swarm.vehicles.get(sysid)
         if v is None:
             return
         in_flight = self.uploader.active_version(sysid) > 0
-        self._send_all(self.uploader.upload(sysid, self.mission_items(wps, in_flight), version, in_flight, now, v.comp_id))
+        hold = None
+        if urgent and wps:
+            lat, lon = self.home.to_global(*wps[0])
+            hold = (int(round(lat * 1e7)), int(round(lon * 1e7)), self.cfg.home.alt_m)
+        self._send_all(self.uploader.upload(sysid, self.mission_items(wps, in_flight), version, in_flight, now, v.comp_id,
+                                            reposition=hold))
         self._emit("on_plan", PlanReport(sysid, t, list(wps), reason, False))
 
     def _record(self, t: float, d: Decision) -> None:
@@ -260,7 +294,7 @@ class Service:
                 j = est.jammers[0]
                 rec.estimates.append({"t": t, "x": j.x, "y": j.y, "centroid": (cx, cy)})
         c = self.uploader.counters
-        rec.uploads = {"missions": c["done"], "retries": c["retries"], "failures": c["failed"]}
+        rec.uploads = {"missions": c["done"], "retries": c["retries"], "failures": c["failed"], "repositions": c["repositions"]}
         for a in d.alerts + self.swarm.alerts() + self.flight.alerts:
             if a not in self._alerted:
                 self._alerted.add(a)

@@ -16,12 +16,13 @@ now)``, ``handle_timer(now)`` return messages; ``next_timer()``; ``poll_events()
 """
 from __future__ import annotations
 
+import math
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcs.flight import OneCommand
+from gcs.flight import OneCommand, command_timeouts
 from gcs.protocol.mission import (
     MissionItem,
     MissionSetCurrent,
@@ -53,11 +54,12 @@ class MissionState:
     attempts: int = 0
     retry_at: float | None = None
     failures: int = 0
+    needs_auto: bool = False  # repositioned (GUIDED): the new mission must be resumed in AUTO
 
 
 @dataclass
 class _Job:
-    kind: str  # "upload" | "command" | "set_current"
+    kind: str  # "upload" | "command" | "set_current" | "reposition"
     machine: Any
     version: int
 
@@ -76,24 +78,35 @@ class Uploader:
         self.done = 0
         self.retries = 0
         self.failures = 0
+        self.repositions = 0
         self.events: list[tuple[int, str, int]] = []  # (sysid, "uploaded"|"failed"|"started", version)
 
     # ---- commands -----------------------------------------------------------------
-    def upload(self, sysid: int, items: list[MissionItem], version: int, in_flight: bool, now: float, comp: int = 1) -> Out:
-        """Make ``items`` (item 0 = home) the vehicle's mission; supersedes any older one."""
+    def upload(self, sysid: int, items: list[MissionItem], version: int, in_flight: bool, now: float, comp: int = 1,
+               reposition: tuple[int, int, float] | None = None) -> Out:
+        """Make ``items`` (item 0 = home) the vehicle's mission; supersedes any older one.
+
+        ``reposition`` (lat_e7, lon_e7, alt_m): first send one MAV_CMD_DO_REPOSITION there
+        (GUIDED; a single fast-retried command, so the vehicle stops following a mission
+        that runs into a zone at once), then upload, then resume in AUTO."""
         st = self.missions.setdefault(sysid, MissionState())
         self.comp[sysid] = comp
         st.wanted_version, st.wanted_items, st.in_flight = version, list(items), in_flight
         st.attempts, st.retry_at = 0, None
         self.queues[sysid] = deque()
         self.running.pop(sysid, None)
-        return self._start_upload(sysid, now)
+        if reposition is None:
+            return self._start_upload(sysid, now)
+        st.needs_auto = True
+        lat_e7, lon_e7, alt_m = reposition
+        cmd = self._command(sysid, DIALECT.MAV_CMD_DO_REPOSITION, (-1.0, 1.0, 0.0, math.nan), (lat_e7, lon_e7, alt_m))
+        self.repositions += 1
+        return self._run(sysid, _Job("reposition", cmd, version), now)
 
     def _start_upload(self, sysid: int, now: float) -> Out:
         st = self.missions[sysid]
-        rtt, loss = self.link_quality(sysid)
         up = MissionUpload(sysid, self.comp.get(sysid, 1), st.wanted_items, *self.own,
-                           timeouts=TransferTimeouts.from_link(rtt, loss))
+                           timeouts=TransferTimeouts.from_link(*self.link_quality(sysid)))
         st.attempts += 1
         if st.attempts > 1:
             self.retries += 1
@@ -103,17 +116,23 @@ class Uploader:
         st = self.missions[sysid]
         comp = self.comp.get(sysid, 1)
         q = self.queues.setdefault(sysid, deque())
+        fast = TransferTimeouts.from_link(*self.link_quality(sysid))
         if st.in_flight:
-            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own), version))
+            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own, timeouts=fast), version))
+            if st.needs_auto:
+                q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE,
+                                                       (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO)), version))
         else:
             q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE,
                                                    (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO)), version))
             q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_MISSION_START, (0, 0)), version))
         return self._next(sysid, now)
 
-    def _command(self, sysid: int, command: int, params: tuple[float, ...]) -> Any:
+    def _command(self, sysid: int, command: int, params: tuple[float, ...],
+                 position: tuple[int, int, float] | None = None) -> Any:
         p = list(params) + [0.0] * (7 - len(params))
-        return OneCommand(sysid, self.comp.get(sysid, 1), command, p, *self.own)
+        return OneCommand(sysid, self.comp.get(sysid, 1), command, p, *self.own,
+                          timeouts=command_timeouts(*self.link_quality(sysid)), position=position)
 
     # ---- I/O entry points ---------------------------------------------------------
     def handle_message(self, sysid: int, msg: Any, now: float) -> Out:
@@ -170,6 +189,9 @@ class Uploader:
             del self.running[sysid]
         if job.version != st.wanted_version:
             return self._next(sysid, now)  # superseded meanwhile
+        if job.kind == "reposition":  # done or not, the upload goes next (it is what matters)
+            self.events.append((sysid, "repositioned" if _succeeded(ev) else "reposition failed", job.version))
+            return self._start_upload(sysid, now)
         if isinstance(ev, UploadCompleted):
             self.done += 1
             st.onboard_version = job.version
@@ -180,6 +202,7 @@ class Uploader:
         if _succeeded(ev):
             if not self.queues.get(sysid):
                 st.active_version = job.version
+                st.needs_auto = False
                 self.events.append((sysid, "started", job.version))
             return self._next(sysid, now)
         # a mode/start/set-current command failed: try that step once more after a pause
@@ -198,7 +221,8 @@ class Uploader:
     @property
     def counters(self) -> dict[str, int]:
         """missions accepted, retries (resends + loop re-attempts), failures, in flight."""
-        return {"done": self.done, "retries": self.retries, "failed": self.failures, "in_flight": len(self.running)}
+        return {"done": self.done, "retries": self.retries, "failed": self.failures, "in_flight": len(self.running),
+                "repositions": self.repositions}
 
     def active_version(self, sysid: int) -> int:
         st = self.missions.get(sysid)

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from gcs import planner
@@ -352,6 +352,8 @@ def test_files_of_vehicles_round_overlapping_zones():
 def test_random_two_zones_paths_clear_and_end_at_goal(x1, y1, r1, dx, dy, r2):
     pos, goals = paper_swarm()
     zones = [Zone(x1, y1, r1), Zone(x1 + dx, y1 + dy, r2)]
+    ends = np.vstack([pos, goals])
+    assume(all(np.min(np.linalg.norm(ends - z.centre, axis=1)) > z.radius_m + 1.0 for z in zones))  # starts and goals outside
     paths = planner.plan(pos, goals, zones)
     for s, path, g in zip(pos, paths, goals):
         assert min_clearance(s, path, zones) > 0.0
