@@ -311,7 +311,8 @@ class Links:
             if link.signing_stats is not None:
                 sig = link.signing_stats
                 for k, v in (("good_signature", sig.good), ("unsigned", sig.unsigned),
-                             ("bad_signature", sig.bad_signature), ("replayed", sig.replayed)):
+                             ("bad_signature", sig.bad_signature), ("replayed", sig.replayed),
+                             ("unsigned_allowed", sig.unsigned_allowed)):
                     out[k] = out.get(k, 0) + v
         return out
 
