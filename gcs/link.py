@@ -161,8 +161,9 @@ class Link:
                 return out
             self.stats.datagrams += 1
             good, reasons = framing.split(data, self._screen)
-            for r in _once_per_datagram(reasons):
-                self.stats.refuse(r)
+            if reasons:
+                for r in (reasons if len(reasons) == 1 else _once_per_datagram(reasons)):
+                    self.stats.refuse(r)
             msgs = [m for m in (self._decode(f) for f in good) if m is not None]
             if msgs and self.conn.udp_server:
                 self.conn.clients.add(addr)
@@ -171,8 +172,9 @@ class Link:
         self.stats.capped_polls += 1
         return out
 
-    def _screen(self, frame: bytes) -> str | None:
-        return framing.screen(frame, mavutil.mavlink.mavlink_map, _crc)
+    @staticmethod
+    def _screen(frame: bytes) -> str | None:
+        return framing.screen(frame, _MAP, _crc)
 
     def _decode(self, frame: bytes) -> Any:
         """One whole, CRC-valid frame through pymavlink (signature check included)."""
@@ -228,6 +230,9 @@ def _once_per_datagram(reasons: list[str]) -> list[str]:
     """Frame refusals as they are, but junk ("malformed", "truncated") once per datagram."""
     junk = [r for r in ("malformed", "truncated") if r in reasons]
     return junk + [r for r in reasons if r not in ("malformed", "truncated")]
+
+
+_MAP = mavutil.mavlink.mavlink_map
 
 
 def _crc(data: bytes) -> int:

@@ -66,6 +66,9 @@ def screen(frame: bytes, classes: Mapping[int, Any], crc: Callable[[bytes], int]
     cls = classes.get(msg_id(frame))
     if cls is None:
         return "unknown_msgid"
+    size = cls.unpacker.size  # the whole payload; MAVLink 2 may trim trailing zeros, never add
+    if frame[1] > size or frame[1] == 0 and frame[0] == V1_MAGIC:
+        return "bad_crc"  # a length this id cannot have: the CRC could not match either
     at = crc_index(frame)
     if crc(frame[1:at] + bytes((cls.crc_extra,))) != int.from_bytes(frame[at:at + 2], "little"):
         return "bad_crc"
