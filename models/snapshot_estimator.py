@@ -62,6 +62,23 @@ def _load_gcn(weights: str | None = None) -> Any | None:
         return None
 
 
+def _wider_position(cov: NDArray, gcn_cov_xy: NDArray) -> NDArray:
+    """The fit's covariance (B, 3, 3) with its position block replaced by the GCN's calibrated
+    one wherever that is the wider (larger determinant).
+
+    The likelihood's Laplace covariance from one snapshot is too narrow where the fit is
+    weakly constrained (its 90% region held the truth only 62-85% of the time with packet
+    windows); the GCN's is calibrated on validation. The larger of the two keeps the fit's
+    honest precision where the data are strong and the GCN's caution where they are not.
+    """
+    out = cov.copy()
+    wider = np.linalg.det(gcn_cov_xy) > np.linalg.det(cov[:, :2, :2])
+    out[wider, :2, :2] = gcn_cov_xy[wider]
+    out[wider, :2, 2] = 0.0
+    out[wider, 2, :2] = 0.0
+    return out
+
+
 class SnapshotEstimator:
     """One-jammer estimates per snapshot; ``use_gcn=False`` skips the GCN seed; ``weights``
     names other GCN weights than the shipped ones (a folder or .pt file)."""
@@ -80,23 +97,25 @@ class SnapshotEstimator:
         if self._gcn is None or not snapshots:
             return None
         s0 = snapshots[0]
-        return self._seed_arrays(
+        return self._gcn_answer(
             np.stack([s.positions for s in snapshots]), np.stack([s.velocities for s in snapshots]),
             np.stack([s.p for s in snapshots]), np.stack([s.dpdt for s in snapshots]),
             s0.window_packets, s0.comm_range_m, s0.p_tau, s0.k,
-        )
+        )[0]
 
-    def _seed_arrays(self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, window_packets: int | None,
-                     comm_range_m: float, p_tau: float, k: float) -> NDArray | None:
-        """The GCN's answer and two points along its main uncertainty axis (1.5 sigma each side)."""
+    def _gcn_answer(self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, window_packets: int | None,
+                    comm_range_m: float, p_tau: float, k: float) -> tuple[NDArray | None, NDArray | None]:
+        """Seeds (B, 3, 3): the GCN's answer and two points along its main uncertainty axis
+        (1.5 sigma each side); and its calibrated position covariance (B, 2, 2). (None, None)
+        without a GCN."""
         if self._gcn is None:
-            return None
+            return None, None
         out = self._gcn.estimate_arrays(pos, vel, pm, dpdt, window_packets, comm_range_m, p_tau, k)
         s = s_from_r_tau(np.maximum(out.r_tau_m, 0.5), p_tau, k)
         val, vec = np.linalg.eigh(out.cov_xy)  # ascending: last column is the main axis
         axis = vec[:, :, -1] * np.minimum(1.5 * np.sqrt(np.maximum(val[:, -1:], 0.0)), SEED_SPREAD_MAX_M)
         xy = np.stack([out.xy, out.xy + axis, out.xy - axis], axis=1)  # (B, 3, 2)
-        return np.concatenate([xy, np.repeat(s[:, None, None], 3, axis=1)], axis=-1)
+        return np.concatenate([xy, np.repeat(s[:, None, None], 3, axis=1)], axis=-1), out.cov_xy
 
     def estimate_arrays(
         self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, noise: NoiseModel,
@@ -106,8 +125,11 @@ class SnapshotEstimator:
 
         With the GCN: its seeds, refined (few iterations: they start close). Without: the grid."""
         packets = noise.window_packets if noise.kind == "window" else None
-        seeds = self._seed_arrays(pos, vel, pm, dpdt, packets, comm_range_m, p_tau, k)
-        return self.fit_arrays(pos, pm, noise, p_tau, k, seeds)
+        seeds, gcn_cov_xy = self._gcn_answer(pos, vel, pm, dpdt, packets, comm_range_m, p_tau, k)
+        theta, cov = self.fit_arrays(pos, pm, noise, p_tau, k, seeds)
+        if gcn_cov_xy is not None:
+            cov = _wider_position(cov, gcn_cov_xy)
+        return theta, cov
 
     def estimate(self, snapshot: Snapshot) -> Estimate:
         """The estimate for one snapshot."""
