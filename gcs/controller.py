@@ -83,6 +83,7 @@ class VehicleView:
     mission_version: int = 0  # which of our missions it is flying (0: none yet)
     p: float = 0.0  # measured disruption
     busy: bool = False  # an upload to it is in flight
+    guided_index: int | None = None  # repositioned to this waypoint of its newest path while it uploads
 
 
 @dataclass
@@ -229,7 +230,8 @@ class Controller:
         if path is None:
             return None
         if v.mission_version != self.versions.get(v.sysid):
-            return path  # the new mission is not on board yet: all of it is ahead
+            # not on board yet: all of it is ahead, or from the waypoint it was sent to
+            return path[min(v.guided_index or 0, len(path) - 1):]
         first = max(v.mission_seq, 1) - 1
         return path[min(first, len(path) - 1):]
 

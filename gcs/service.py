@@ -43,6 +43,11 @@ HEARTBEAT_PERIOD_S = 1.0
 # a control period later at worst, and then needs about REACTION_TURN_S (vehicle s) to turn away.
 REACTION_WALL_S = 0.1
 REACTION_TURN_S = 0.5
+# A repositioned vehicle this near its waypoint is sent on to the next (m).
+GUIDED_NEXT_M = 3.0
+# Wall seconds a vehicle may idle in GUIDED with our mission on board before it is told AUTO.
+GUIDED_IDLE_S = 1.0
+COPTER_GUIDED = 4
 # Acceptance radius of the final (formation slot) waypoint (m).
 SLOT_ACCEPT_M = 1.0
 
@@ -91,6 +96,8 @@ class Service:
         self._worker = ThreadPoolExecutor(1, thread_name_prefix="antijam-control") if threaded else None
         self._pending: tuple[Future[Decision], float, float] | None = None
         self._tick_start = False
+        self._guided_xy: dict[int, list[tuple[float, float]]] = {}
+        self._guided_idle: dict[int, float] = {}
         self._alerted: set[str] = set()
 
     def _params(self) -> ControlParams:
@@ -131,6 +138,7 @@ class Service:
         if now >= self.next_heartbeat:
             self._heartbeat(now)
         self._supervise(now)
+        self._guide(now)
         if self._pending is not None and self._pending[0].done():
             fut, t_tick, t0 = self._pending
             self._pending = None
@@ -146,6 +154,23 @@ class Service:
                 self.tick(t, now)
             else:  # the tracker and planner run beside the I/O: round trips never wait for them
                 self._pending = (self._worker.submit(self._prepare(t, now)), t, time.perf_counter())
+
+    def _guide(self, now: float) -> None:
+        """Repositioned vehicles whose uploads still run: on to the next waypoint once at one;
+        and a vehicle idle in GUIDED with our mission on board is told to fly it (AUTO)."""
+        for sysid, v in self.swarm.vehicles.items():
+            if v.fix is None or v.lost:
+                continue
+            k = self.uploader.guided_index(sysid)
+            wps = self._guided_xy.get(sysid)
+            if k is not None and wps and k < len(wps) and math.dist((v.fix.x, v.fix.y), wps[k]) <= GUIDED_NEXT_M:
+                self._send_all(self.uploader.step_guided(sysid, now))
+            idle = (self.started and v.custom_mode == COPTER_GUIDED and not self.uploader.busy(sysid)
+                    and self.uploader.active_version(sysid) > 0 and sysid not in self.controller.arrived)
+            since = self._guided_idle.setdefault(sysid, now) if idle else self._guided_idle.pop(sysid, None)
+            if idle and since is not None and now - since >= GUIDED_IDLE_S:
+                self._guided_idle.pop(sysid, None)
+                self._send_all(self.uploader.resume_auto(sysid, now))
 
     def _measure_clock(self, t: float, now: float) -> None:
         """How fast the vehicles' clock runs against the wall clock (x1 real, x10 a fast stub)."""
@@ -236,7 +261,8 @@ class Service:
             if v.fix is None or v.conflict is not None:
                 continue
             out.append(VehicleView(sysid, v.fix.x, v.fix.y, self.flight.ready(sysid), v.mission_seq, v.lost,
-                                   self.uploader.active_version(sysid), v.p, self.uploader.busy(sysid)))
+                                   self.uploader.active_version(sysid), v.p, self.uploader.busy(sysid),
+                                   self.uploader.guided_index(sysid)))
         return out
 
     def _ready_to_start(self, now: float) -> bool:
@@ -271,12 +297,13 @@ class Service:
         if v is None:
             return
         in_flight = self.uploader.active_version(sysid) > 0
-        hold = None
+        guided = None
         if urgent and wps:
-            lat, lon = self.home.to_global(*wps[0])
-            hold = (int(round(lat * 1e7)), int(round(lon * 1e7)), self.cfg.home.alt_m)
+            guided = [(int(round(la * 1e7)), int(round(lo * 1e7)), self.cfg.home.alt_m)
+                      for la, lo in (self.home.to_global(x, y) for x, y in wps)]
+            self._guided_xy[sysid] = list(wps)
         self._send_all(self.uploader.upload(sysid, self.mission_items(wps, in_flight), version, in_flight, now, v.comp_id,
-                                            reposition=hold))
+                                            guided=guided))
         self._emit("on_plan", PlanReport(sysid, t, list(wps), reason, False))
 
     def _record(self, t: float, d: Decision) -> None:

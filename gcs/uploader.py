@@ -11,6 +11,14 @@ another's wait. A failed upload is retried by the loop after a back-off while it
 still the mission wanted; a newer mission supersedes an older one at once (a new
 MISSION_COUNT restarts the vehicle's side).
 
+Urgent missions (the one being flown runs into a danger zone) start with one
+MAV_CMD_DO_REPOSITION (GUIDED) to the new path's first waypoint: a single command with
+retries sized from the link, where an upload near a jammer costs the vehicle's 1 s
+re-request per lost frame. While the upload runs, ``step_guided`` sends the vehicle on
+waypoint by waypoint (one side command at a time, dropped before the AUTO so none can
+arrive after it); once the mission is on board it is made current from the waypoint
+reached and the vehicle resumes in AUTO.
+
 Job objects follow the protocol package's shape: ``start(now)``, ``handle_message(msg,
 now)``, ``handle_timer(now)`` return messages; ``next_timer()``; ``poll_events()``.
 """
@@ -55,6 +63,8 @@ class MissionState:
     retry_at: float | None = None
     failures: int = 0
     needs_auto: bool = False  # repositioned (GUIDED): the new mission must be resumed in AUTO
+    guided: list[tuple[int, int, float]] = field(default_factory=list)  # its waypoints (lat_e7, lon_e7, alt_m)
+    guided_index: int = -1  # the waypoint it was last sent to by reposition (-1: none)
 
 
 @dataclass
@@ -79,29 +89,64 @@ class Uploader:
         self.retries = 0
         self.failures = 0
         self.repositions = 0
+        self.resumes = 0
+        self.side: dict[int, OneCommand] = {}  # a reposition sent beside a running upload
         self.events: list[tuple[int, str, int]] = []  # (sysid, "uploaded"|"failed"|"started", version)
 
     # ---- commands -----------------------------------------------------------------
     def upload(self, sysid: int, items: list[MissionItem], version: int, in_flight: bool, now: float, comp: int = 1,
-               reposition: tuple[int, int, float] | None = None) -> Out:
+               guided: list[tuple[int, int, float]] | None = None) -> Out:
         """Make ``items`` (item 0 = home) the vehicle's mission; supersedes any older one.
 
-        ``reposition`` (lat_e7, lon_e7, alt_m): first send one MAV_CMD_DO_REPOSITION there
-        (GUIDED; a single fast-retried command, so the vehicle stops following a mission
-        that runs into a zone at once), then upload, then resume in AUTO."""
+        ``guided``: the mission's waypoints (lat_e7, lon_e7, alt_m). First send one
+        MAV_CMD_DO_REPOSITION to the first (GUIDED; one fast-retried command, so the
+        vehicle stops following a mission that runs into a zone at once), then upload;
+        while the upload runs ``step_guided`` sends it on waypoint by waypoint; once the
+        mission is on board it is made current from the waypoint reached and resumed in AUTO."""
         st = self.missions.setdefault(sysid, MissionState())
         self.comp[sysid] = comp
         st.wanted_version, st.wanted_items, st.in_flight = version, list(items), in_flight
         st.attempts, st.retry_at = 0, None
         self.queues[sysid] = deque()
         self.running.pop(sysid, None)
-        if reposition is None:
+        self.side.pop(sysid, None)
+        st.guided, st.guided_index = list(guided or []), -1
+        if not st.guided:
             return self._start_upload(sysid, now)
-        st.needs_auto = True
-        lat_e7, lon_e7, alt_m = reposition
-        cmd = self._command(sysid, DIALECT.MAV_CMD_DO_REPOSITION, (-1.0, 1.0, 0.0, math.nan), (lat_e7, lon_e7, alt_m))
+        st.needs_auto, st.guided_index = True, 0
         self.repositions += 1
-        return self._run(sysid, _Job("reposition", cmd, version), now)
+        return self._run(sysid, _Job("reposition", self._reposition(sysid, st.guided[0]), version), now)
+
+    def step_guided(self, sysid: int, now: float) -> Out:
+        """The vehicle reached its reposition point while its upload still runs (or waits
+        to be retried): send it on to the next waypoint of the new mission."""
+        st = self.missions.get(sysid)
+        job = self.running.get(sysid)
+        uploading = (job is not None and job.kind == "upload") or (job is None and st is not None and st.retry_at is not None)
+        if st is None or not uploading or st.guided_index < 0 or st.guided_index + 1 >= len(st.guided) or sysid in self.side:
+            return []
+        st.guided_index += 1
+        self.repositions += 1
+        cmd = self.side[sysid] = self._reposition(sysid, st.guided[st.guided_index])
+        return [(sysid, m) for m in cmd.start(now)] + self._collect_side(sysid)
+
+    def guided_index(self, sysid: int) -> int | None:
+        """The waypoint (0-based) a repositioned vehicle was last sent to, while its mission uploads."""
+        st = self.missions.get(sysid)
+        return st.guided_index if st is not None and st.needs_auto and st.guided_index >= 0 else None
+
+    def resume_auto(self, sysid: int, now: float) -> Out:
+        """Tell an idle vehicle that has our mission on board to fly it (mode AUTO): for one
+        left in GUIDED, say by a reposition that arrived late."""
+        st = self.missions.get(sysid)
+        if st is None or self.busy(sysid) or st.active_version == 0:
+            return []
+        self.resumes += 1
+        mode = self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO))
+        return self._run(sysid, _Job("command", mode, st.wanted_version), now)
+
+    def _reposition(self, sysid: int, where: tuple[int, int, float]) -> OneCommand:
+        return self._command(sysid, DIALECT.MAV_CMD_DO_REPOSITION, (-1.0, 1.0, 0.0, math.nan), where)
 
     def _start_upload(self, sysid: int, now: float) -> Out:
         st = self.missions[sysid]
@@ -117,11 +162,14 @@ class Uploader:
         comp = self.comp.get(sysid, 1)
         q = self.queues.setdefault(sysid, deque())
         fast = TransferTimeouts.from_link(*self.link_quality(sysid))
-        if st.in_flight:
+        self.side.pop(sysid, None)  # no reposition may arrive after the AUTO below
+        auto = (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO)
+        if st.needs_auto:  # repositioned: go on from the waypoint it was sent to, in AUTO
+            seq = max(st.guided_index, 0) + 1
+            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
+            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, auto), version))
+        elif st.in_flight:
             q.append(_Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own, timeouts=fast), version))
-            if st.needs_auto:
-                q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE,
-                                                       (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO)), version))
         else:
             q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE,
                                                    (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO)), version))
@@ -137,14 +185,22 @@ class Uploader:
     # ---- I/O entry points ---------------------------------------------------------
     def handle_message(self, sysid: int, msg: Any, now: float) -> Out:
         """A message heard from ``sysid``: only that vehicle's running job sees it."""
+        out: Out = []
+        side = self.side.get(sysid)
+        if side is not None:
+            out += [(sysid, m) for m in side.handle_message(msg, now)] + self._collect_side(sysid)
         job = self.running.get(sysid)
         if job is None:
-            return []
-        out = [(sysid, m) for m in job.machine.handle_message(msg, now)]
+            return out
+        out += [(sysid, m) for m in job.machine.handle_message(msg, now)]
         return out + self._collect(sysid, now)
 
     def handle_timer(self, now: float) -> Out:
         out: Out = []
+        for sysid, side in list(self.side.items()):
+            due = side.next_timer()
+            if due is not None and now >= due:
+                out += [(sysid, m) for m in side.handle_timer(now)] + self._collect_side(sysid)
         for sysid, job in list(self.running.items()):
             due = job.machine.next_timer()
             if due is not None and now >= due:
@@ -159,9 +215,17 @@ class Uploader:
     def next_timer(self) -> float | None:
         times = [t for job in self.running.values() if (t := job.machine.next_timer()) is not None]
         times += [st.retry_at for st in self.missions.values() if st.retry_at is not None]
+        times += [t for side in self.side.values() if (t := side.next_timer()) is not None]
         return min(times, default=None)
 
     # ---- internals ----------------------------------------------------------------
+    def _collect_side(self, sysid: int) -> Out:
+        """A side reposition ends with its ACK or its last retry; either way it is done."""
+        side = self.side.get(sysid)
+        if side is not None and side.poll_events():
+            del self.side[sysid]
+        return []
+
     def _run(self, sysid: int, job: _Job, now: float) -> Out:
         self.running[sysid] = job
         out = [(sysid, m) for m in job.machine.start(now)]
@@ -202,7 +266,7 @@ class Uploader:
         if _succeeded(ev):
             if not self.queues.get(sysid):
                 st.active_version = job.version
-                st.needs_auto = False
+                st.needs_auto, st.guided_index = False, -1
                 self.events.append((sysid, "started", job.version))
             return self._next(sysid, now)
         # a mode/start/set-current command failed: try that step once more after a pause
