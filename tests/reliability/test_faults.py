@@ -1,0 +1,86 @@
+"""Faults over real UDP: a vehicle process killed and restarted, a link that flaps.
+
+The stub runs as its own process; the GCS is the real service in this one. A stub killed
+with SIGKILL mid-mission and started again on the same ports is marked lost, then found
+again. A link (a relay between the GCS and the vehicle) that drops everything for a few
+seconds, again and again, is ridden out: the vehicle is lost and found each time and
+still arrives. The zenoh side (a subscriber that disappears or stalls never slows the
+control loop) is tested with the fan-out: tests/fanout/test_zenoh_sink.py.
+"""
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import pytest
+
+from gcs.bench.relay import LossyRelay
+from gcs.config import config_for_scenario
+from gcs.service import Service
+from tests.reliability.helpers import StubProc, record, service, small_scenario, step_until, uploaded
+
+
+def _kill_and_restart(tmp_path: Path, restarts: int) -> None:
+    sc = small_scenario(n=1, target_x=400.0)
+    stub = StubProc(sc, tmp_path, 5.0)
+    try:
+        with service(sc, stub.base, heartbeat_timeout_s=1.5) as svc:
+            assert step_until(svc, lambda: uploaded(svc, 1), 30.0), svc.uploader.counters
+            for k in range(restarts):
+                stub.kill()
+                lost = step_until(svc, lambda: svc.swarm.vehicles[1].lost, 10.0)
+                stub.start()
+                found = step_until(svc, lambda: not svc.swarm.vehicles[1].lost, 30.0)
+                record("restarts", fault=f"stub vehicle process SIGKILLed and restarted (#{k + 1})",
+                       lost_then_found=lost and found)
+                assert lost and found, (k, lost, found)
+    finally:
+        stub.stop()
+
+
+def test_a_vehicle_process_killed_and_restarted_is_found_again(tmp_path: Path) -> None:
+    _kill_and_restart(tmp_path, 1)
+
+
+@pytest.mark.reliability
+def test_a_vehicle_process_killed_and_restarted_three_times(tmp_path: Path) -> None:
+    _kill_and_restart(tmp_path, 3)
+
+
+def _flapping(tmp_path: Path, flaps: int, down_s: float, up_s: float) -> None:
+    sc = small_scenario(n=1, target_x=120.0)
+    stub = StubProc(sc, tmp_path, 2.0)
+    relay = LossyRelay(("127.0.0.1", stub.base), 0.0, seed=3)
+    cfg = config_for_scenario(sc, 0, endpoints=[{"url": f"udpout:127.0.0.1:{relay.port}"}],
+                              zenoh={"enabled": False}, heartbeat_timeout_s=1.5)
+    svc = Service(cfg, (), None)
+    svc.open()
+    seen_lost = 0
+    try:
+        assert step_until(svc, lambda: uploaded(svc, 1), 30.0), svc.uploader.counters
+        for _ in range(flaps):
+            relay.loss = 1.0  # everything dropped, both ways
+            if step_until(svc, lambda: svc.swarm.vehicles[1].lost, down_s + 1.0):
+                seen_lost += 1
+            step_until(svc, lambda: False, max(0.0, down_s - 1.5))
+            relay.loss = 0.0
+            assert step_until(svc, lambda: not svc.swarm.vehicles[1].lost, 10.0), "not found again after a flap"
+            step_until(svc, lambda: False, up_s)
+        arrived = step_until(svc, svc.finished, 90.0)
+    finally:
+        svc.close()
+        relay.close()
+        stub.stop()
+    record("restarts", fault=f"link flapping: {flaps} x ({down_s:.0f} s down, {up_s:.0f} s up)",
+           lost_then_found=f"{seen_lost}/{flaps}", arrived=arrived)
+    assert seen_lost == flaps
+    assert arrived, "the flight did not finish after the link came back"
+
+
+def test_a_flapping_link_is_ridden_out(tmp_path: Path) -> None:
+    _flapping(tmp_path, 2, 2.5, 1.5)
+
+
+@pytest.mark.reliability
+def test_a_link_flapping_five_times_is_ridden_out(tmp_path: Path) -> None:
+    _flapping(tmp_path, 5, 3.0, 2.0)
