@@ -84,7 +84,7 @@ def soak(sim_s: float, speed: float, tmp: Path, n: int = 3, say: Any = print) ->
     return {"sim_h": round(sim_s / 3600, 2), "speed": speed, "rss_start_mib": round(start["VmRSS"] / 1024, 1),
             "rss_end_mib": round(end["VmRSS"] / 1024, 1), "rss_growth": f"{growth:+.1%}",
             "threads_start": start["Threads"], "threads_end": end["Threads"],
-            "jammed": len(truth.get("jammed", [])) if isinstance(truth.get("jammed"), list) else truth.get("jammed")}
+            "jammed": sum(bool(v.get("jammed")) for v in truth.get("vehicles", {}).values())}
 
 
 def _wait_line(proc: subprocess.Popen[str], lines: list[str], text: str, timeout_s: float) -> None:
