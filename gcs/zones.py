@@ -4,8 +4,9 @@ Pure numpy, local frame (x east, y north, metres), no clock: ``ZoneKeeper.update
 one tick's estimate and the vehicles' positions and measured P, and returns the discs the
 planner keeps out of. Three things the raw estimate does not give:
 
-1. *Memory.* Each jammer is a track: estimates are matched to tracks by nearest centre,
-   and a track's zone is the median of its last ``history`` estimates (centre, r_tau and
+1. *Memory.* Each jammer is a track: estimates are matched to tracks by nearest centre
+   (a new track only when the tracker reports more jammers than there are tracks), and
+   a track's zone is the median of its last ``history`` estimates (centre, r_tau and
    std). One wild tick (early fits jump by 50-150 m) cannot move a zone, and the spread
    of the recent centres (their median distance from the median centre, "jitter") is
    uncertainty too. A track that goes unmatched for ``forget_ticks`` informative ticks
@@ -48,7 +49,6 @@ class ZoneParams:
     safe_share: float = 0.8  # P below this share of P_tau (upper bound) proves a vehicle safe
     clip_gap_m: float = 1.0  # a safe vehicle is left this far outside a clipped zone
     history: int = 5  # estimates per track in the median
-    gate_m: float = 40.0  # an estimate further than this from every track starts a new one
     forget_ticks: int = 20  # unmatched informative ticks before a track is dropped
 
 
@@ -80,23 +80,24 @@ class ZoneKeeper:
         return self.zones(positions, p, extra_m)
 
     def _match(self, entries: list[tuple[float, float, float, float]]) -> None:
-        free = list(range(len(self.tracks)))
-        hit: set[int] = set()
-        for e in entries:
-            if free:
-                d = [math.dist(self.tracks[k].centre(), e[:2]) for k in free]
-                k = free[int(np.argmin(d))]
-                if min(d) <= max(self.params.gate_m, 3.0 * e[3]):
-                    self.tracks[k].entries.append(e)
-                    free.remove(k)
-                    hit.add(k)
-                    continue
-            t = _Track(deque(maxlen=self.params.history))
-            t.entries.append(e)
-            self.tracks.append(t)
-            hit.add(len(self.tracks) - 1)
+        """Each estimate joins its nearest track (pairs taken nearest first); an estimate
+        left over (the tracker reports more jammers than there are tracks) starts one."""
+        pairs = sorted((math.dist(t.centre(), e[:2]), k, i) for k, t in enumerate(self.tracks) for i, e in enumerate(entries))
+        used_t: set[int] = set()
+        used_e: set[int] = set()
+        for _, k, i in pairs:
+            if k not in used_t and i not in used_e:
+                self.tracks[k].entries.append(entries[i])
+                used_t.add(k)
+                used_e.add(i)
+        for i, e in enumerate(entries):
+            if i not in used_e:
+                t = _Track(deque(maxlen=self.params.history))
+                t.entries.append(e)
+                self.tracks.append(t)
+                used_t.add(len(self.tracks) - 1)
         for k, t in enumerate(self.tracks):
-            t.missed = 0 if k in hit else t.missed + 1
+            t.missed = 0 if k in used_t else t.missed + 1
         if entries:
             self.tracks = [t for t in self.tracks if t.missed < self.params.forget_ticks]
 

@@ -51,8 +51,9 @@ def stub(tmp_path: Path):
         stop_stub(proc, timeout_s=5)
 
 
-def _upload_all(base: int, loss: float) -> tuple[Uploader, Links, dict[int, str], list[LossyRelay]]:
-    relays = [LossyRelay(base + i, loss, seed=100 + i) for i in range(6)]
+def _upload_all(base: int, loss: float, n: int = 6) -> tuple[Uploader, Links, dict[int, str], list[LossyRelay]]:
+    """Upload a 10-item mission to vehicles 1..n at once through relays losing ``loss`` each way."""
+    relays = [LossyRelay(base + i, loss, seed=100 + i) for i in range(n)]
     links = Links()
     labels = {}
     for i, r in enumerate(relays):
@@ -61,20 +62,20 @@ def _upload_all(base: int, loss: float) -> tuple[Uploader, Links, dict[int, str]
     hb = links.mav.MAVLink_heartbeat_message(6, 8, 0, 0, 4, 3)
     seen: set[int] = set()
     t_end = time.monotonic() + 15
-    while len(seen) < 6 and time.monotonic() < t_end:  # the stub answers whoever spoke first
+    while len(seen) < n and time.monotonic() < t_end:  # the stub answers whoever spoke first
         links.broadcast(hb)
         seen |= {m.get_srcSystem() for _, m in links.poll(0.1)}
-    assert seen == set(range(1, 7))
+    assert seen == set(range(1, n + 1))
     up = Uploader(link_quality=lambda sysid: (0.01, loss))
     now = time.monotonic()
-    for sysid in range(1, 7):
+    for sysid in range(1, n + 1):
         for s, m in up.upload(sysid, _items(sysid), version=1, in_flight=True, now=now):
             links.send(labels[s], m)
 
     def machine(kind, sysid, msg, now):
         return up.handle_message(sysid, msg, now) if kind == "msg" else up.handle_timer(now)
 
-    _pump(links, labels, machine, lambda: up.done >= 6, timeout_s=75)
+    _pump(links, labels, machine, lambda: up.done >= n, timeout_s=75)
     return up, links, labels, relays
 
 
@@ -111,12 +112,13 @@ def test_ten_item_missions_upload_to_six_vehicles_at_once(stub: int) -> None:
 
 
 def test_uploads_complete_through_30_percent_loss_each_way_with_retries_counted(stub: int) -> None:
-    up, links, labels, relays = _upload_all(stub, loss=0.3)
+    # two vehicles at once (each lost frame costs the vehicle's 1 s re-request; six take ~35 s)
+    up, links, labels, relays = _upload_all(stub, loss=0.3, n=2)
     try:
         assert sum(r.dropped for r in relays) > 0
-        assert up.done == 6, up.counters
+        assert up.done == 2, up.counters
         assert up.retries > 0
-        for sysid in (5,):
+        for sysid in (2,):
             got = _download(links, labels, sysid, 0.3)
             assert [(i.x, i.y) for i in got] == [(i.x, i.y) for i in _items(sysid)]
     finally:
