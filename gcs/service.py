@@ -3,7 +3,11 @@
 One loop (``Service.step``) waits on every link at once (``gcs.link.Links``), feeds
 each message to the swarm state and to the vehicle's running protocol machines (take-off
 commands, mission transfers), fires their timers, sends what they return on the link the
-vehicle is heard on, and runs the control tick. Clocks (DESIGN "Time"): protocol
+vehicle is heard on, and runs the control tick. The tick (tracker + planner, tens of ms
+on a loaded machine, more when the tracker reseeds) runs on one worker thread: its input
+is taken on the I/O thread, its decision acted on there when it is done, and only the
+controller's own state is touched meanwhile, so a mission transfer's round trips never
+wait for it (at ``--speed 10`` a 100 ms stall is 5 m of flight per round trip). Clocks (DESIGN "Time"): protocol
 timeouts and heartbeat supervision use the wall clock (``time.monotonic``); the control
 loop runs at ``loop_hz`` in *vehicle* time (the swarm's newest ``time_boot_ms``), so
 against a stub at ``--speed 10`` it ticks ten times as often in wall time, and reports
@@ -99,13 +103,15 @@ class Service:
         self._guided_xy: dict[int, list[tuple[float, float]]] = {}
         self._guided_idle: dict[int, float] = {}
         self._alerted: set[str] = set()
+        self.peers: Any = None  # gcs.peers.PeerVehicles when other parts of the swarm are heard over zenoh
+        self._seen = (0, 0)  # vehicles in the last tick's snapshot: all, and from other parts
 
     def _params(self) -> ControlParams:
         c = self.cfg
         return ControlParams(
             target=(c.target.x, c.target.y), formation=c.formation, spacing_m=c.spacing_m,
             comm_range_m=c.comm_range_m, avoidance=c.avoidance, margin_m=c.margin_m,
-            sigma_margin=c.sigma_margin, geofence=c.geofence, p_tau=c.p_tau,
+            sigma_margin=c.sigma_margin, geofence=c.geofence, p_tau=c.p_tau, swarm_size=c.swarm_size,
         )
 
     # ---- lifecycle ----------------------------------------------------------------
@@ -117,6 +123,8 @@ class Service:
     def close(self) -> None:
         if self._worker is not None:
             self._worker.shutdown(wait=True)
+        if self.peers is not None:
+            self.peers.close()
         self.links.close()
         for s in self.sinks:
             self._call(s.close)
@@ -235,10 +243,18 @@ class Service:
         views = self._views()
         start = self._ready_to_start(now)
         snap = self.swarm.snapshot() if self.started or start else None
+        rows = self.peers.snapshot_rows(self.clock_rate) if self.peers is not None else None
+        if snap is not None and rows is not None:
+            from gcs.peers import merge_snapshot
+
+            snap = merge_snapshot(snap, rows)
+        self._seen = (snap.n if snap is not None else 0, rows.n if rows is not None else 0)
+        remote = rows.points() if rows is not None else []
         reaction_m = self.cfg.speed_mps * (self.clock_rate * REACTION_WALL_S + 1.0 / self.cfg.loop_hz + REACTION_TURN_S)
         busy, rate = bool(self.uploader.running), self.clock_rate
         self._tick_start = start
-        return lambda: self.controller.tick(t, snap, views, start, busy=busy, reaction_m=reaction_m, clock_rate=rate)
+        return lambda: self.controller.tick(t, snap, views, start, busy=busy, reaction_m=reaction_m, clock_rate=rate,
+                                            remote=remote)
 
     def _apply(self, t: float, now: float, d: Decision, t0: float) -> Decision:
         """Act on a decision on the I/O thread: start its uploads, record, publish."""
@@ -369,7 +385,9 @@ class Service:
         stats = [l.stats for l in self.links.links.values()]
         counters = {"bad_frames": sum(s.bad_frames for s in stats), "frames_in": sum(s.frames_in for s in stats),
                     "frames_out": sum(s.frames_out for s in stats), "replans": self.controller.replans,
-                    "sink_errors": self.sink_errors}
+                    "sink_errors": self.sink_errors, "vehicles_seen": self._seen[0], "peer_vehicles": self._seen[1]}
+        if self.peers is not None:
+            counters["peer_bad_payloads"] = self.peers.bad_payloads
         self._emit("on_status", StatusReport(t=t, tick=self.tick_count, vehicles=len(self.swarm.vehicles), lost=lost,
                                             reached=sorted(self.controller.arrived), uploads=self.uploader.counters,
                                             tick_ms=tick_ms, alerts=list(self.record.alerts[-5:]), counters=counters))
@@ -419,7 +437,13 @@ def run_daemon(cfg: GcsConfig, quiet: bool = False) -> int:
     signal.signal(signal.SIGINT, _stop)
     signal.signal(signal.SIGTERM, _stop)
     say = (lambda s: None) if quiet else (lambda s: print(f"antijam gcs: {s}", flush=True))
-    svc = Service(cfg, _daemon_sinks(cfg), make_estimator(cfg), log=say)
+    sinks = _daemon_sinks(cfg)
+    svc = Service(cfg, sinks, make_estimator(cfg), log=say)
+    if cfg.swarm_size is not None and sinks and hasattr(sinks[0], "session"):
+        from gcs.peers import PeerVehicles
+
+        svc.peers = PeerVehicles(sinks[0].session, cfg.swarm, lambda: set(svc.swarm.vehicles))
+        say(f"one part of a swarm of {cfg.swarm_size}: other parts' vehicles heard on zenoh")
     svc.open()
     say(f"listening on {len(cfg.endpoints)} endpoint(s): {', '.join(e.label for e in cfg.endpoints)}")
     try:

@@ -99,9 +99,9 @@ class Vehicle:
         src = self._source(link, wall_s)
         src.loss.observe(msg.get_seq())
         kind = msg.get_type()
-        handler = getattr(self, f"_on_{kind.lower()}", None)
+        handler = _HANDLERS.get(kind)  # one dict lookup, not a getattr on a built name per message
         if handler is not None and (link == self.primary or kind == "AUTOPILOT_VERSION"):
-            handler(msg, src, wall_s)
+            handler(self, msg, src, wall_s)
         elif kind == "GLOBAL_POSITION_INT":
             self._check_second_source(msg, src, wall_s)
 
@@ -233,3 +233,9 @@ class Vehicle:
         if sample_s <= 0:
             return
         self.rtt_s = sample_s if self.rtt_s is None else 0.8 * self.rtt_s + 0.2 * sample_s
+
+
+# message type -> Vehicle handler (the ``_on_<type>`` methods)
+_HANDLERS: dict[str, Any] = {
+    name[4:].upper(): fn for name, fn in vars(Vehicle).items() if name.startswith("_on_") and callable(fn)
+}
