@@ -22,13 +22,15 @@ from gcs.protocol.mission import (
     DIALECT as M, DownloadCompleted, MissionDownload, MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed,
     waypoint,
 )
+from gcs.uploader import RETRY_BACKOFF_MAX_S, RETRY_BACKOFF_S
 from models.geo import Home
 from tests.reliability.helpers import record
 
 HOME = Home(36.3725, 127.3604, 0.0)
 ITEMS = 10
 RTT_S = 0.002  # loopback through the relay; the timeouts' floor (0.1 s) dominates anyway
-FAIL_BY_S = 120.0  # an upload that cannot succeed must end (fail) within this
+FAIL_BY_S = 120.0  # one transfer that cannot succeed must end (fail) within this
+ATTEMPTS = 4  # transfers per trial (the uploader keeps trying while the mission is wanted)
 
 
 def _items(trial: int) -> list[Any]:
@@ -80,7 +82,7 @@ def _onboard(base: int) -> tuple[Any, ...] | None:
     return done[0].items if done else None
 
 
-def _trial(base: int, loss: float, trial: int) -> tuple[bool, float, int]:
+def _trial(base: int, loss: float, trial: int, attempts: int) -> tuple[bool, float, int]:
     relay = LossyRelay(("127.0.0.1", base), loss, seed=1000 * int(loss * 100) + trial)
     link = Link("gcs", f"udpout:127.0.0.1:{relay.port}")
     items = _items(trial)
@@ -88,25 +90,36 @@ def _trial(base: int, loss: float, trial: int) -> tuple[bool, float, int]:
         if loss < 0.9:  # past that the upload is meant to fail: no need to be heard first
             while not _hello(link):
                 pass
-        up = MissionUpload(1, 1, items, timeouts=TransferTimeouts.from_link(RTT_S, loss))
-        events, wall = _run(link, up, FAIL_BY_S)
+        ok, wall, retries = _attempts(link, items, loss, attempts)
     finally:
         link.close()
         relay.close()
-    ok = any(isinstance(e, UploadCompleted) for e in events)
-    failed = any(isinstance(e, UploadFailed) for e in events)
-    assert ok or failed, f"the upload at {loss:.0%} neither finished nor failed in {FAIL_BY_S} s"
     onboard = _onboard(base)
     if ok:  # accepted means the vehicle has exactly this mission (a failure may still have landed: the ACK was lost)
         assert onboard is not None and tuple(i.x for i in onboard) == tuple(i.x for i in items), (loss, trial)
-    return ok, wall, up.retries
+    return ok, wall, retries
 
 
-def _matrix(cases: list[tuple[float, int]]) -> list[dict[str, Any]]:
+def _attempts(link: Link, items: list[Any], loss: float, attempts: int) -> tuple[bool, float, int]:
+    """Upload as the GCS's uploader does: a failed transfer is tried again after its back-off
+    (``gcs.uploader``), up to ``ATTEMPTS`` times; (accepted, wall s, resends + re-attempts)."""
+    t0, retries = time.monotonic(), 0
+    for attempt in range(attempts):
+        up = MissionUpload(1, 1, items, timeouts=TransferTimeouts.from_link(RTT_S, loss))
+        events, _ = _run(link, up, FAIL_BY_S)
+        retries += up.retries + (attempt > 0)
+        if any(isinstance(e, UploadCompleted) for e in events):
+            return True, time.monotonic() - t0, retries
+        assert any(isinstance(e, UploadFailed) for e in events), f"the upload at {loss:.0%} neither finished nor failed"
+        time.sleep(min(RETRY_BACKOFF_S * 2 ** attempt, RETRY_BACKOFF_MAX_S))
+    return False, time.monotonic() - t0, retries
+
+
+def _matrix(cases: list[tuple[float, int]], attempts: int = ATTEMPTS) -> list[dict[str, Any]]:
     rows = []
     with stub(1, 1.0) as (_proc, base):
         for loss, trials in cases:
-            results = [_trial(base, loss, k) for k in range(trials)]
+            results = [_trial(base, loss, k, attempts) for k in range(trials)]
             ok = [r for r in results if r[0]]
             row = {"loss": f"{loss:.0%}", "trials": trials, "ok": len(ok),
                    "median_s": round(statistics.median(r[1] for r in ok), 2) if ok else None,
@@ -120,12 +133,13 @@ def _matrix(cases: list[tuple[float, int]]) -> list[dict[str, Any]]:
 
 
 def test_upload_through_10_percent_loss_and_a_clean_failure_at_95() -> None:
-    rows = _matrix([(0.1, 1), (0.95, 1)])
+    rows = _matrix([(0.1, 1), (0.95, 1)], attempts=1)
     assert rows[0]["ok"] == 1
     assert rows[1]["ok"] == 0 and rows[1]["max_s"] < FAIL_BY_S
 
 
 @pytest.mark.reliability
+@pytest.mark.timeout(480)
 def test_upload_matrix_up_to_50_percent_loss_each_way() -> None:
     # about a second per lost frame (the vehicle re-requests after 1 s): 50% each way is slow
     rows = _matrix([(0.0, 3), (0.1, 3), (0.3, 3), (0.5, 2), (0.7, 1)])
