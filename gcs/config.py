@@ -86,6 +86,8 @@ class GcsConfig(_Strict):
     endpoints: list[EndpointModel] = Field(default_factory=list, description="MAVLink connections to open")
     swarm: str = Field("default", pattern=r"^[A-Za-z0-9_\-]+$", description="swarm name in zenoh keys")
     vehicles: int | None = Field(None, ge=1, le=250, description="vehicles to wait for before the first plan (default: all seen after discovery_s)")
+    swarm_size: int | None = Field(None, ge=1, le=250, description="vehicles in the whole formation when this GCS flies one part of a larger swarm whose other parts "
+                                   "it hears over zenoh (gcs.peers); slots go by global sysid order (default: the vehicles this GCS flies)")
     discovery_s: float = Field(3.0, gt=0, description="wall seconds to wait for vehicles when `vehicles` is not given (s)")
     home: HomeModel = Field(default_factory=HomeModel, description="origin of the local frame; alt_m is the flight altitude")
     target: PointModel = Field(default_factory=lambda: PointModel(x=300.0, y=0.0), description="formation centre at the target (m)")

@@ -18,13 +18,14 @@ replaced unless it is itself threatened. Zones that merely move or shrink change
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs import planner, safety
+from gcs import parts, planner, safety
 from gcs.geometry import segment_point_distance
 from gcs.zones import ZoneKeeper, ZoneParams
 from models import formation
@@ -68,6 +69,8 @@ class ControlParams:
     min_urgent_interval_s: float = 1.0
     min_replan_interval_s: float = 2.0
     p_tau: float = 0.5
+    # Vehicles in the whole formation when this GCS flies one part of the swarm (gcs.peers).
+    swarm_size: int | None = None
 
 
 @dataclass
@@ -133,11 +136,13 @@ class Controller:
 
     # ---- one tick -----------------------------------------------------------------
     def tick(self, now_s: float, snapshot: Snapshot | None, vehicles: list[VehicleView], start: bool,
-             busy: bool = False, reaction_m: float = 0.0, clock_rate: float = 1.0) -> Decision:
+             busy: bool = False, reaction_m: float = 0.0, clock_rate: float = 1.0,
+             remote: Sequence[tuple[int, float, float]] = ()) -> Decision:
         """Decide at vehicle time ``now_s``. ``start``: the swarm is ready for its first plan;
         ``busy``: uploads are in flight (per vehicle: ``VehicleView.busy``); ``reaction_m``:
         how far a vehicle flies before a command can reach it (m), added to every zone so a
-        threat is seen while there is time to act; ``clock_rate``: vehicle s per wall s."""
+        threat is seen while there is time to act; ``clock_rate``: vehicle s per wall s;
+        ``remote``: ``(sysid, x, y)`` of other parts' vehicles, for the formation (gcs.peers)."""
         self.reaction_m = reaction_m
         self.clock_rate = max(clock_rate, 1e-3)
         d = Decision(t=now_s)
@@ -154,8 +159,7 @@ class Controller:
         self._note_arrivals(vehicles)
         flying = [v for v in live if v.sysid not in self.arrived]
         if not self.goals:
-            if start and vehicles:
-                self._assign_goals(vehicles)
+            if start and vehicles and self._assign_goals(vehicles, remote):
                 d.uploads = self._plan(flying, flying, set(), "initial", d.alerts)
             return d
         if self.params.avoidance and self.zones:
@@ -236,7 +240,14 @@ class Controller:
         return path[min(first, len(path) - 1):]
 
     # ---- planning -----------------------------------------------------------------
-    def _assign_goals(self, vehicles: list[VehicleView]) -> None:
+    def _assign_goals(self, vehicles: list[VehicleView], remote: Sequence[tuple[int, float, float]] = ()) -> bool:
+        """Formation slots for every vehicle; False while the rest of a larger swarm is unheard."""
+        size = self.params.swarm_size
+        if size is not None and size > len(vehicles):  # one part of a larger swarm: gcs.parts
+            goals = parts.part_goals([(v.sysid, v.x, v.y) for v in vehicles], remote, size, self.params.target,
+                                     self.params.formation, self.params.spacing_m)
+            self.goals.update(goals or {})
+            return goals is not None
         pos = np.array([[v.x, v.y] for v in vehicles], dtype=float)
         tx, ty = self.params.target
         c = pos.mean(axis=0)
@@ -246,6 +257,7 @@ class Controller:
         perm = planner.assign_slots(pos, np.array([tx, ty]), slots)
         for i, v in enumerate(vehicles):
             self.goals[v.sysid] = (float(slots[perm[i]][0]), float(slots[perm[i]][1]))
+        return True
 
     def _plan(self, flying: list[VehicleView], send: list[VehicleView], urgent: set[int], reason: str,
               alerts: list[str]) -> list[MissionRequest]:
