@@ -8,7 +8,8 @@ from models.scenario import Scenario
 
 
 def test_without_avoidance_the_paper_swarm_flies_into_the_jammer(tmp_path: Path) -> None:
-    res = fly(Scenario(duration_s=120), tmp_path, speed=15.0, avoidance=False)
+    # straight at 5 m/s from take-off (~20 s) the swarm is at the jammer by ~50 s: 75 s is enough
+    res = fly(Scenario(duration_s=75), tmp_path, speed=15.0, avoidance=False)
     rep = res.report
     assert len(rep["jammed"]) >= 1, rep
     assert rep["min_clearance_m"] < 0
