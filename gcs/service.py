@@ -415,9 +415,11 @@ def _daemon_sinks(cfg: GcsConfig) -> list[Any]:
     if cfg.zenoh.enabled:
         from gcs.fanout import ZenohSink
 
-        # ZenohSink takes one listen and one connect endpoint (peer mode, no scouting).
+        # ZenohSink takes one listen and one connect endpoint; two peers behind one router
+        # hear nothing of each other, so the configured mode (client) matters.
         sinks.append(ZenohSink(swarm=cfg.swarm, listen=cfg.zenoh.listen[0] if cfg.zenoh.listen else None,
-                               connect=cfg.zenoh.connect[0] if cfg.zenoh.connect else None))
+                               connect=cfg.zenoh.connect[0] if cfg.zenoh.connect else None,
+                               mode=cfg.zenoh.mode, multicast_scouting=cfg.zenoh.multicast_scouting))
     if cfg.tlog:
         from gcs.tlog import TlogSink
 
