@@ -100,10 +100,13 @@ def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequen
     n = scenario.swarm.vehicles
     base = free_port_block(n)
     cfg = config_for_scenario(scenario, base, avoidance=avoidance)
-    if estimator is None:
-        estimator = make_estimator(cfg)
     t0 = time.monotonic()
     proc = start_stub(scen_file, base, speed, truth_file, stub_args)
+    try:  # the stub boots while torch and the GCN weights load (seconds each)
+        estimator = make_estimator(cfg) if estimator is None else estimator
+    except BaseException:
+        stop_stub(proc)
+        raise
     svc = Service(cfg, sinks, estimator, log=progress)
     try:
         svc.open()
