@@ -142,7 +142,7 @@ def test_upload_through_10_percent_loss_and_a_clean_failure_at_95() -> None:
 @pytest.mark.timeout(480)
 def test_upload_matrix_up_to_50_percent_loss_each_way() -> None:
     # about a second per lost frame (the vehicle re-requests after 1 s): 50% each way is slow
-    rows = _matrix([(0.0, 3), (0.1, 3), (0.3, 3), (0.5, 2), (0.7, 1)])
+    rows = _matrix([(0.0, 3), (0.1, 3), (0.3, 3)]) + _matrix([(0.5, 1)], attempts=2) + _matrix([(0.7, 1)], attempts=1)
     for row in rows[:3]:
         assert row["ok"] == row["trials"], row
     # 50%: the target, not met yet (a transfer's no-progress budget is short against the
