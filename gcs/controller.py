@@ -161,6 +161,9 @@ class Controller:
         if not self.goals:
             if start and vehicles and self._assign_goals(vehicles, remote):
                 d.uploads = self._plan(flying, flying, set(), "initial", d.alerts)
+            elif start and vehicles:
+                d.alerts.append(f"waiting for the rest of the swarm: {len({v.sysid for v in vehicles} | {s for s, _, _ in remote})}"
+                                f" of {self.params.swarm_size} vehicles heard")
             return d
         if self.params.avoidance and self.zones:
             d.uploads = self._replan(now_s, [v for v in flying if v.ready and v.sysid in self.paths], d)

@@ -81,7 +81,8 @@ def test_parts_claim_distinct_slots_of_one_formation() -> None:
 def test_controller_of_one_part_waits_for_the_rest_of_the_swarm() -> None:
     c = Controller(ControlParams(target=(300.0, 0.0), swarm_size=6), estimator=None)
     own = [VehicleView(s, 0.0, 10.0 * s, ready=True) for s in (1, 2, 3)]
-    assert c.tick(1.0, None, own, start=True).uploads == []
+    waiting = c.tick(1.0, None, own, start=True)
+    assert waiting.uploads == [] and waiting.alerts == ["waiting for the rest of the swarm: 3 of 6 vehicles heard"]
     remote = [(s, 0.0, 10.0 * s) for s in (4, 5, 6)]
     d = c.tick(1.5, None, own, start=True, remote=remote)
     assert sorted(r.sysid for r in d.uploads) == [1, 2, 3]
