@@ -79,7 +79,10 @@ def test_watch_started_first_survives_the_gcs_restarting() -> None:
         with ZenohSink(listen=ep, telemetry_hz=10.0) as sink:  # the GCS again, same endpoint
             sink.on_telemetry(vehicle_report(1, 100.0))
             sink.on_estimate(100.0, estimate())
-            lines = watch.wait_for(lambda ls: any(l.get("payload", {}).get("t") == 100.0 and l["key"] == keys.estimate for l in ls), 15)
+            # estimate and telemetry go out at their own rates: wait for both before the GCS leaves
+            lines = watch.wait_for(lambda ls: all(
+                any(l.get("payload", {}).get("t") == 100.0 and l["key"] == key for l in ls)
+                for key in (keys.estimate, keys.telemetry(1))), 15)
     finally:
         err = watch.stop()
     assert watch.proc.returncode in (0, -2, 130), err

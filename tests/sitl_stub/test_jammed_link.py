@@ -65,7 +65,9 @@ def test_a_vehicle_that_enters_the_danger_radius_is_stuck_and_silent() -> None:
             take_off(c1, 1, alt_m=10.0)
             assert c1.wait("GLOBAL_POSITION_INT", 5.0, cond=lambda m: m.relative_alt > 9_500) is not None
             lat, lon = home_of(sc).to_global(100.0, -5.0)
-            ack = c1.command(1, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, lon, 10.0)  # resent if lost
+            # resent if lost: the link already loses ~12% each way here, and a loaded machine
+            # delays the stub's thread, so allow a GCS's worth of patience
+            ack = c1.command(1, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, lon, 10.0, timeout=2.0, tries=8)
             assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
             last = None
             end = time.monotonic() + 6.0
