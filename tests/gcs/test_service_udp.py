@@ -8,8 +8,10 @@ from models.scenario import Scenario
 
 
 def test_without_avoidance_the_paper_swarm_flies_into_the_jammer(tmp_path: Path) -> None:
-    # straight at 5 m/s from take-off (~20 s) the swarm is at the jammer by ~50 s: 75 s is enough
-    res = fly(Scenario(duration_s=75), tmp_path, speed=15.0, avoidance=False)
+    # straight at 5 m/s from take-off (~20 s) the swarm is at the jammer by ~50 s; the stub's
+    # clock also runs while the GCS loads its estimator (seconds of wall time at x15), so
+    # give the flight 150 simulated seconds: it ends earlier, once every vehicle is done
+    res = fly(Scenario(duration_s=150), tmp_path, speed=15.0, avoidance=False)
     rep = res.report
     assert len(rep["jammed"]) >= 1, rep
     assert rep["min_clearance_m"] < 0
