@@ -31,10 +31,17 @@ ROOT = Path(__file__).resolve().parents[1]
 # Wall seconds the stub gets to come up, and to write its truth file after SIGINT.
 STUB_START_S = 20.0
 STUB_STOP_S = 10.0
+# Port blocks tried: free_port_block's ports are free when it looks, but another process
+# may bind one before the stub does (parallel sweeps, other test runs).
+STUB_TRIES = 3
 
 
 class RunError(RuntimeError):
     """The run could not be made (the stub did not start, no truth file)."""
+
+
+class _StubDidNotStart(RuntimeError):
+    """The stub exited before any vehicle was heard (a port taken since we looked?)."""
 
 
 def free_port_block(n: int, tries: int = 50) -> int:
@@ -97,25 +104,34 @@ def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequen
     scen_file = out_dir / "scenario.json"
     scen_file.write_text(scenario.model_dump_json(indent=2), encoding="utf-8")
     truth_file = out_dir / "truth.json"
-    n = scenario.swarm.vehicles
-    base = free_port_block(n)
-    cfg = config_for_scenario(scenario, base, avoidance=avoidance)
     t0 = time.monotonic()
-    proc = start_stub(scen_file, base, speed, truth_file, stub_args)
-    try:  # the stub boots while torch and the GCN weights load (seconds each)
-        estimator = make_estimator(cfg) if estimator is None else estimator
-    except BaseException:
-        stop_stub(proc)
-        raise
-    svc = Service(cfg, sinks, estimator, log=progress)
-    try:
-        svc.open()
-        _fly_until_done(svc, proc, scenario, speed, progress)
-    finally:
-        svc.close()
-        err = stop_stub(proc)
+    for attempt in range(1, STUB_TRIES + 1):
+        base = free_port_block(scenario.swarm.vehicles)
+        cfg = config_for_scenario(scenario, base, avoidance=avoidance)
+        proc = start_stub(scen_file, base, speed, truth_file, stub_args)
+        try:  # the stub boots while torch and the GCN weights load (seconds each)
+            estimator = make_estimator(cfg) if estimator is None else estimator
+        except BaseException:
+            stop_stub(proc)
+            raise
+        svc = Service(cfg, sinks, estimator, log=progress)
+        try:
+            svc.open()
+            _fly_until_done(svc, proc, scenario, speed, progress)
+            break
+        except _StubDidNotStart as e:
+            if attempt == STUB_TRIES:
+                lines = stop_stub(proc).strip().splitlines()
+                raise RunError(f"{e}: {lines[-1] if lines else 'no output'}") from None
+            # most likely a port taken between our check and its bind: another block
+        finally:
+            svc.close(sinks=False)
+            err = stop_stub(proc)
+    for s in sinks:
+        svc.close_sink(s)
     if not truth_file.exists():
-        raise RunError(f"the stub wrote no truth file {truth_file}: {err.strip().splitlines()[-1:] or 'no output'}")
+        lines = err.strip().splitlines()
+        raise RunError(f"the stub wrote no truth file {truth_file}: {lines[-1] if lines else 'no output'}")
     truth = json.loads(truth_file.read_text(encoding="utf-8"))
     report = build_report(truth, svc.record, cfg.comm_range_m)
     write_report(out_dir / "report.json", report)
@@ -132,6 +148,8 @@ def _fly_until_done(svc: Service, proc: subprocess.Popen, scenario: Scenario, sp
         svc.step()
         now = time.monotonic()
         if proc.poll() is not None:
+            if not svc.swarm.vehicles:
+                raise _StubDidNotStart(f"the stub exited at start with status {proc.returncode}")
             raise RunError(f"the stub exited early with status {proc.returncode}")
         if not svc.swarm.vehicles and now > start_by:
             raise RunError("no vehicle heard from the stub")

@@ -120,14 +120,20 @@ class Service:
             self.links.open(ep.label, ep.url, self.cfg.source_system, ep.baud)
         self._heartbeat(time.monotonic())
 
-    def close(self) -> None:
+    def close(self, sinks: bool = True) -> None:
+        """Stop the worker, close peers and links, and the sinks unless ``sinks`` is False."""
         if self._worker is not None:
             self._worker.shutdown(wait=True)
         if self.peers is not None:
             self.peers.close()
         self.links.close()
-        for s in self.sinks:
-            self._call(s.close)
+        if sinks:
+            for s in self.sinks:
+                self.close_sink(s)
+
+    def close_sink(self, sink: Sink) -> None:
+        """Close one sink (an error is counted, never raised)."""
+        self._call(sink.close)
 
     def run(self, stop: threading.Event, done: Callable[[], bool] | None = None) -> None:
         """Step until ``stop`` is set or ``done()`` says so."""
