@@ -17,11 +17,12 @@ import math
 from collections import Counter
 from typing import Any
 
+from gcs.protocol import framing
 from gcs.protocol.mission import DIALECT as M
 from gcs.protocol.mission import CurrentSet, MissionCleared, MissionUploaded
 from gcs.protocol.signing import SigningConfig, SigningStats, advance, configure
 from models.geo import Home
-from sitl_stub import commands, framing
+from sitl_stub import commands
 from sitl_stub.autopilot import GUIDED, Autopilot
 from sitl_stub.link import JammedLink
 from sitl_stub.mission import CheckedMissionServer

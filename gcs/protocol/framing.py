@@ -6,7 +6,7 @@ message ids without any CRC check (it has no CRC extra for them), so random data
 get through about half the time. Here candidate frame starts are found with
 ``bytes.find``, each is cut to the length its header announces, and a frame is only
 decoded when its id is known and its CRC matches (``screen``). Shared by the GCS's
-links; the same rules as the stub's own ``sitl_stub/framing.py``.
+links and the stub's vehicles.
 """
 from __future__ import annotations
 
