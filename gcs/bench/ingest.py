@@ -87,11 +87,13 @@ def _receive(poll: Callable[[], int], wait: Callable[[float], bool], deadline_s:
     while time.monotonic() < end:
         if not wait(IDLE_S if first is not None else 5.0):
             break
+        # time each poll from its start: one poll may drain a whole blast on an idle machine
+        # (bare recv_msg reads until the socket is dry), which a poll-end stamp would call 0 s
+        began = time.perf_counter()
         got = poll()
         if got:
-            now = time.perf_counter()
-            first = now if first is None else first
-            last, count = now, count + got
+            first = began if first is None else first
+            last, count = time.perf_counter(), count + got
     wall = (last - first) if first is not None and last is not None else 0.0
     return {"msgs": count, "wall_s": wall, "cpu_s": time.thread_time() - cpu0}
 
