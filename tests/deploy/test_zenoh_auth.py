@@ -205,9 +205,15 @@ def test_tls_router_admits_only_clients_with_a_certificate_from_the_ca(tmp_path:
         with zenoh.open(client_config("client-tls.json5", endpoint, **tls)) as sub, \
                 zenoh.open(client_config("client-tls.json5", endpoint, **tls)) as pub:
             got = collect(sub, "antijam/**")
-            for i in range(3):
+            # keep publishing until the subscription has reached the router: puts made before
+            # it propagates are (rightly) dropped, and an idle machine gets there first
+            deadline = time.monotonic() + 15.0
+            i = 0
+            while len(got) < 3 and time.monotonic() < deadline:
                 pub.put("antijam/t/status", f"m{i}")
-            assert wait_for(lambda: len(got) >= 3), got
+                i += 1
+                time.sleep(0.1)
+            assert len(got) >= 3, got
         no_cert = zenoh.Config.from_file(str(ZDIR / "client-tls.json5"))
         no_cert.insert_json5("connect/endpoints", json.dumps([endpoint]))
         no_cert.insert_json5("transport/link/tls/root_ca_certificate", json.dumps(str(tmp_path / "ca.pem")))
