@@ -2,10 +2,7 @@
 from __future__ import annotations
 
 import os
-import random
-import select
 import socket
-import threading
 from typing import Any
 
 os.environ["MAVLINK20"] = "1"
@@ -49,54 +46,3 @@ def named(t_s: float, name: str, value: float) -> Any:
 
 def version(uid: int) -> Any:
     return M.MAVLink_autopilot_version_message(0, 0, 0, 0, 0, b"\0" * 8, b"\0" * 8, b"\0" * 8, 0, 0, uid, b"\0" * 18)
-
-
-class LossyRelay:
-    """A UDP relay between a GCS and one vehicle port that drops each datagram with
-    probability ``loss`` in either direction (seeded). The GCS sends to ``port``."""
-
-    def __init__(self, target_port: int, loss: float, seed: int) -> None:
-        self.rng = random.Random(seed)
-        self.loss = loss
-        self.target = ("127.0.0.1", target_port)
-        self.front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.front.bind(("127.0.0.1", 0))
-        self.back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.back.bind(("127.0.0.1", 0))
-        self.port = self.front.getsockname()[1]
-        self.client: tuple[str, int] | None = None
-        self.dropped = 0
-        self.passed = 0
-        self._stop = threading.Event()
-        self._thread = threading.Thread(target=self._loop, daemon=True)
-        self._thread.start()
-
-    def _loop(self) -> None:
-        while not self._stop.is_set():
-            ready, _, _ = select.select([self.front, self.back], [], [], 0.05)
-            for s in ready:
-                try:
-                    data, addr = s.recvfrom(65535)
-                except OSError:
-                    continue
-                if s is self.front:
-                    self.client = addr
-                    dest, out = self.target, self.back
-                elif self.client is not None:
-                    dest, out = self.client, self.front
-                else:
-                    continue
-                if self.rng.random() < self.loss:
-                    self.dropped += 1
-                    continue
-                self.passed += 1
-                try:
-                    out.sendto(data, dest)
-                except OSError:
-                    pass
-
-    def close(self) -> None:
-        self._stop.set()
-        self._thread.join(2)
-        self.front.close()
-        self.back.close()

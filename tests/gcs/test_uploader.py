@@ -12,7 +12,7 @@ from gcs.run import free_port_block, start_stub, stop_stub
 from gcs.uploader import Uploader
 from models.geo import Home
 from models.scenario import Scenario
-from tests.gcs.helpers import LossyRelay
+from gcs.bench.relay import LossyRelay
 
 HOME = Home(36.3725, 127.3604, 30.0)
 
@@ -53,7 +53,7 @@ def stub(tmp_path: Path):
 
 def _upload_all(base: int, loss: float, n: int = 6) -> tuple[Uploader, Links, dict[int, str], list[LossyRelay]]:
     """Upload a 10-item mission to vehicles 1..n at once through relays losing ``loss`` each way."""
-    relays = [LossyRelay(base + i, loss, seed=100 + i) for i in range(n)]
+    relays = [LossyRelay(("127.0.0.1", base + i), loss, seed=100 + i) for i in range(n)]
     links = Links()
     labels = {}
     for i, r in enumerate(relays):
