@@ -104,6 +104,7 @@ class Service:
         self._guided_idle: dict[int, float] = {}
         self._alerted: set[str] = set()
         self.peers: Any = None  # gcs.peers.PeerVehicles when other parts of the swarm are heard over zenoh
+        self.operator: Any = None  # gcs.operations.Operations when operator commands are taken (run_daemon)
         self._seen = (0, 0)  # vehicles in the last tick's snapshot: all, and from other parts
 
     def _params(self) -> ControlParams:
@@ -126,6 +127,8 @@ class Service:
             self._worker.shutdown(wait=True)
         if self.peers is not None:
             self.peers.close()
+        if self.operator is not None:
+            self.operator.close()
         self.links.close()
         if sinks:
             for s in self.sinks:
@@ -153,6 +156,8 @@ class Service:
             self._heartbeat(now)
         self._supervise(now)
         self._guide(now)
+        if self.operator is not None:  # queued operator commands, applied on this thread
+            self._send_all(self.operator.poll(now))
         if self._pending is not None and self._pending[0].done():
             fut, t_tick, t0 = self._pending
             self._pending = None
@@ -452,6 +457,10 @@ def run_daemon(cfg: GcsConfig, quiet: bool = False) -> int:
 
         svc.peers = PeerVehicles(sinks[0].session, cfg.swarm, lambda: set(svc.swarm.vehicles))
         say(f"one part of a swarm of {cfg.swarm_size}: other parts' vehicles heard on zenoh")
+    if sinks and hasattr(sinks[0], "session"):
+        from gcs.operations import attach_operator
+
+        svc.operator = attach_operator(svc, sinks[0].session)  # None when operator commands are off
     svc.open()
     say(f"listening on {len(cfg.endpoints)} endpoint(s): {', '.join(e.label for e in cfg.endpoints)}")
     try:
