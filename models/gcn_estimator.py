@@ -5,13 +5,15 @@ and ``models/weights/gcn.json`` (metadata: feature version, normalisation consta
 training settings, calibration, the commit that trained them) and refuses weights
 made for other features with one line (``WeightsMismatch``).
 
-Three ways in: ``estimate(snapshot)``, ``estimate_batch(snapshots)`` (any sizes, padded)
-and ``estimate_arrays(...)`` (a batch of equal-N arrays, no Python per snapshot: the
-fast path, ~1,000 snapshots in one call).
+Four ways in: ``estimate(snapshot)``, ``estimate_batch(snapshots)`` (any sizes, padded),
+``estimate_arrays(...)`` (a batch of equal-N arrays, no Python per snapshot: the fast
+path for ~1,000 snapshots in one call) and ``estimate_one(...)`` (one snapshot's arrays
+through the numpy copy of the network, ``models.gcn_numpy``: the fast path for one).
 """
 from __future__ import annotations
 
 import json
+import math
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -22,6 +24,7 @@ from numpy.typing import NDArray
 from models import features as feat
 from models.features import FEATURE_VERSION, GraphBatch, build_features, from_snapshots
 from models.gcn import LOG_R_RANGE, LOG_STD_RANGE, LOG_VAR_RANGE, R_REF_M, GcnConfig, JammerGcn
+from models.gcn_numpy import NumpyGcn, graph_one
 from models.snapshot import Estimate, JammerEstimate, Snapshot
 
 WEIGHTS_DIR = Path(__file__).resolve().parent / "weights"
@@ -54,6 +57,18 @@ class BatchOutput:
     informative: NDArray[np.bool_]  # (B,) False where no vehicle measured any loss
 
 
+@dataclass
+class OneOutput:
+    """The estimate of one snapshot (world frame, calibrated): ``BatchOutput``'s row."""
+
+    xy: NDArray[np.float64]  # (2,) m
+    cov_xy: NDArray[np.float64]  # (2, 2) m^2
+    r_tau_m: float
+    r_tau_std_m: float
+    A: float
+    informative: bool
+
+
 def save_weights(directory: Path, model: JammerGcn, meta: dict) -> None:
     """Write ``gcn.pt`` and ``gcn.json`` (``meta`` plus the normalisation) into ``directory``."""
     directory.mkdir(parents=True, exist_ok=True)
@@ -84,6 +99,7 @@ class GcnEstimator:
         cal = meta.get("calibration", {})
         self.pos_cov_scale = float(cal.get("pos_cov_scale", 1.0))
         self.r_var_scale = float(cal.get("r_var_scale", 1.0))
+        self.numpy_net = NumpyGcn.from_torch(self.model)
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> "GcnEstimator":
@@ -118,6 +134,25 @@ class GcnEstimator:
         """The fast path: B snapshots of N vehicles as arrays (B, N, 2) / (B, N) -> arrays."""
         g = build_features(positions, velocities, p, dpdt, window_packets, comm_range_m)
         return self._run(g, np.asarray(p_tau, dtype=float), np.asarray(k, dtype=float), np.asarray(p).max(axis=1))
+
+    def estimate_one(self, positions: NDArray, velocities: NDArray, p: NDArray, dpdt: NDArray,
+                     window_packets: int | None = None, comm_range_m: float = 20.0,
+                     p_tau: float = 0.5, k: float = 1.0) -> OneOutput:
+        """One snapshot (N >= 1) as float arrays (N, 2) / (N,): ``estimate_arrays``'s answer
+        for it, by the numpy network (about 10x less time than torch for six vehicles)."""
+        g = graph_one(positions, velocities, p, dpdt, window_packets, comm_range_m)
+        raw = self.numpy_net.forward(g)
+        l11 = math.exp(min(max(raw[2], LOG_STD_RANGE[0]), LOG_STD_RANGE[1]))
+        l22 = math.exp(min(max(raw[4], LOG_STD_RANGE[0]), LOG_STD_RANGE[1]))
+        l21 = float(raw[3])
+        cov = np.array([[l11 * l11, l11 * l21], [l11 * l21, l21 * l21 + l22 * l22]])
+        rot, scale = g.rotation, feat.LENGTH_SCALE_M
+        xy = g.origin + rot @ (raw[:2] * scale)
+        cov = rot @ cov @ rot.T * (scale * scale * self.pos_cov_scale)
+        r = R_REF_M * math.exp(min(max(raw[5], LOG_R_RANGE[0]), LOG_R_RANGE[1]))
+        log_r_var = min(max(raw[6], LOG_VAR_RANGE[0]), LOG_VAR_RANGE[1])
+        r_std = r * math.sqrt(math.exp(log_r_var) * self.r_var_scale)
+        return OneOutput(xy, cov, r, r_std, (p_tau / k) ** (1.0 / r), bool(np.max(p) > 0))
 
     def estimate_batch(self, snapshots: list[Snapshot]) -> list[Estimate]:
         """One Estimate per snapshot; snapshots may have different N and settings."""

@@ -15,13 +15,14 @@ missing, the fit runs from the grid alone and is still the maximum-likelihood an
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from models.baselines import informative, maximum_likelihood, to_estimate, weighted_centroid
-from models.likelihood import NoiseModel, deviance, noise_for, s_from_r_tau
+from models.likelihood import NoiseModel, covariance, deviance, deviance_one, fit_one, noise_for, s_from_r_tau
 from models.snapshot import Estimate, Snapshot
 
 # Confidence of the distance bound when no loss was seen.
@@ -132,8 +133,31 @@ class SnapshotEstimator:
         return theta, cov
 
     def estimate(self, snapshot: Snapshot) -> Estimate:
-        """The estimate for one snapshot."""
-        return self.estimate_batch([snapshot])[0]
+        """The estimate for one snapshot: ``estimate_batch([snapshot])[0]``, by the one-snapshot
+        fast path (numpy network, ``fit_one``) when the GCN is loaded."""
+        if self._gcn is None or snapshot.n == 0:
+            return self.estimate_batch([snapshot])[0]
+        return self._estimate_one(snapshot)
+
+    def _estimate_one(self, s: Snapshot) -> Estimate:
+        """The seeded fit of one snapshot without a batch axis; the rare fit that explains the
+        data badly (deviance above the 99% quantile) is redone by the batch path, from every start."""
+        pos = np.asarray(s.positions, dtype=float)
+        pm = np.asarray(s.p, dtype=float)
+        informative_ = bool(np.any(pm > 0))
+        noise = noise_for(s.window_packets, self.lognormal_sigma)
+        g = self._gcn.estimate_one(pos, np.asarray(s.velocities, dtype=float), pm, np.asarray(s.dpdt, dtype=float),
+                                   s.window_packets, s.comm_range_m, s.p_tau, s.k)
+        seed = np.array([g.xy[0], g.xy[1], math.log(math.log(s.k / s.p_tau) / max(g.r_tau_m, 0.5))])
+        w = noise.weights(pm)
+        theta, nll, fisher = fit_one(seed, pos, pm, w, noise.objective, s.k, iters=SEEDED_ITERS, step_tol=0.0)
+        if deviance_one(nll, pm, w, noise.objective) > _deviance_limit(pos.shape[0]):
+            return self.estimate_batch([s])[0]
+        cov = covariance(fisher)
+        if np.linalg.det(g.cov_xy) > np.linalg.det(cov[:2, :2]):
+            cov[:2, :2] = g.cov_xy
+            cov[:2, 2] = cov[2, :2] = 0.0
+        return to_estimate(theta, cov, informative_, s.p_tau, s.k)
 
     def estimate_batch(self, snapshots: list[Snapshot]) -> list[Estimate]:
         """Estimates for many snapshots; those sharing size and noise are fitted as one batch."""
