@@ -1,13 +1,12 @@
 """Shared helpers of the stub tests: free ports, a stub in a thread, a pymavlink client.
 
 Everything here is real: UDP sockets on 127.0.0.1, MAVLink bytes from pymavlink.
-Ports are found by bind-testing a random consecutive range, and a stub that still
+Ports are found with gcs.run.free_port_block (an OS-picked base, bind-tested), and a stub that still
 loses the race for one is simply started again elsewhere.
 """
 from __future__ import annotations
 
 import os
-import random
 import socket
 import time
 from collections import Counter
@@ -20,6 +19,7 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink.mavutil picks its di
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.protocol.mission import DIALECT, MissionItem, waypoint  # noqa: E402
+from gcs.run import free_port_block  # noqa: E402
 from models.geo import Home  # noqa: E402
 from models.scenario import Scenario, parse_scenario  # noqa: E402
 from sitl_stub import PortInUseError, Stub, run  # noqa: E402
@@ -33,23 +33,9 @@ def scenario(**overrides: Any) -> Scenario:
     return parse_scenario(dict(overrides), "<test>")
 
 
-def free_base_port(n: int, attempts: int = 50) -> int:
+def free_base_port(n: int) -> int:
     """A base port such that ``n`` consecutive UDP ports on 127.0.0.1 are free right now."""
-    for _ in range(attempts):
-        base = random.randrange(20000, 60000 - n)
-        socks = []
-        try:
-            for i in range(n):
-                s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                socks.append(s)
-                s.bind(("127.0.0.1", base + i))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free UDP port range found")
+    return free_port_block(n)
 
 
 @contextmanager
