@@ -21,6 +21,7 @@ import pytest
 
 from gcs.protocol.mission import MissionUpload, UploadCompleted, UploadFailed, waypoint
 from sitl_stub import Stub
+from tests.reliability.flood import SENDER  # the flood sender the GCS's flood test uses too
 from tests.sitl_stub.helpers import M, Client, home_of, mission_through, scenario, stub_running, take_off
 
 SC = scenario(swarm={"vehicles": 1})
@@ -139,27 +140,6 @@ def test_each_kind_of_garbage_is_counted_and_the_vehicle_keeps_serving() -> None
         finally:
             s.close()
             c.close()
-
-
-SENDER = r"""
-import socket, sys, time
-port, n, pool_file = int(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
-data = open(pool_file, "rb").read()
-pool, k = [], 0
-while k < len(data):
-    size = int.from_bytes(data[k:k + 2], "little")
-    pool.append(data[k + 2:k + 2 + size])
-    k += 2 + size
-s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-dest = ("127.0.0.1", port)
-t0 = time.monotonic()
-for i in range(n):
-    try:
-        s.sendto(pool[i % len(pool)], dest)
-    except OSError:
-        pass
-print(t0, time.monotonic(), flush=True)
-"""
 
 
 def _positions(c: Client, seconds: float, until: subprocess.Popen[str] | None = None) -> list[tuple[float, float]]:
