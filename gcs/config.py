@@ -82,6 +82,19 @@ class ZenohModel(_Strict):
     multicast_scouting: bool = Field(False, description="zenoh multicast scouting")
 
 
+class OperatorModel(_Strict):
+    """Operator commands over zenoh (``antijam command``; gcs.operator, gcs.operations).
+
+    A command is accepted only when signed (HMAC-SHA256) with the swarm key: the same key
+    MAVLink signing uses (``signing_key_file``, else ``$ANTIJAM_SWARM_KEY`` or
+    ``$ANTIJAM_SWARM_PASSPHRASE``); without a key every command is refused. Needs the
+    zenoh fan-out (``zenoh.enabled``)."""
+
+    enabled: bool = Field(True, description="serve antijam/<swarm>/command (set-target, hold, resume, abort)")
+    log_file: str | None = Field(None, description="append every command and its outcome to this JSON-lines file "
+                                 "(always also one line on stderr); never holds the key or the mac")
+
+
 class GcsConfig(_Strict):
     endpoints: list[EndpointModel] = Field(default_factory=list, description="MAVLink connections to open")
     swarm: str = Field("default", pattern=r"^[A-Za-z0-9_\-]+$", description="swarm name in zenoh keys")
@@ -106,6 +119,7 @@ class GcsConfig(_Strict):
     telemetry_hz: float = Field(10.0, gt=0, le=50, description="position stream rate requested (Hz)")
     geofence: GeofenceModel | None = Field(None, description="box the plans must stay inside (none: no fence)")
     zenoh: ZenohModel = Field(default_factory=ZenohModel)
+    operator: OperatorModel = Field(default_factory=OperatorModel, description="operator commands over zenoh")
     tlog: str | None = Field(None, description="write every MAVLink frame to this .tlog file")
     source_system: int = Field(255, ge=1, le=255, description="the GCS's own MAVLink system id")
     signing_key_file: str | None = Field(None, description="MAVLink 2 signing key file (64 hex digits or 32 raw bytes); "

@@ -14,12 +14,25 @@ sends it one cheap reposition command to the new path's first waypoint, so it st
 approaching while the mission uploads), or when its path ends short of its slot because
 the slot was inside a zone that has since shrunk. A mission being uploaded is never
 replaced unless it is itself threatened. Zones that merely move or shrink change nothing.
+
+Operator orders (``gcs.operations``, from the I/O thread while a tick may be running on
+the worker): ``retarget`` queues a new formation target that the next tick applies
+(new slots for every vehicle not lost, every one re-planned and sent urgently, reason
+``"operator"`` or ``"abort"``); ``hold`` stops all new missions until ``resume`` (zones
+are still tracked, and the first tick after it re-plans what the zones now threaten).
+
+Safety (``gcs.safety.check_plan``, issue 6): a plan that fails the checks is never
+sent. Its reasons go into ``Decision.alerts`` as ``"plan for sysid N not sent: ..."``
+(the service publishes alerts on ``antijam/<swarm>/status``). A vehicle whose own
+mission runs into a zone then gets the safe fallback if that passes: straight out of
+the zone it is in, or a stop where it is.
 """
 from __future__ import annotations
 
 import math
+import threading
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
@@ -38,6 +51,8 @@ SAME_PATH_TOL_M = 2.0
 URGENT_WALL_S = 0.5
 # A path ending this far from its slot was cut short by a zone over the slot (m).
 GOAL_MOVED_M = 1.0
+# Plan reasons that replace every vehicle's mission even when the path looks the same.
+OPERATOR_REASONS = ("operator", "abort")
 
 
 class Estimator(Protocol):
@@ -95,7 +110,7 @@ class MissionRequest:
 
     sysid: int
     waypoints: list[tuple[float, float]]
-    reason: str  # "initial" | "replan" | "goal"
+    reason: str  # "initial" | "replan" | "operator" | "abort" | "safe-stop"
     version: int
     urgent: bool = False  # its mission runs into a zone: reposition it first
 
@@ -133,6 +148,38 @@ class Controller:
         self.reaction_m = 0.0
         self.clock_rate = 1.0
         self.last_estimate: Estimate | None = None
+        self.held = False  # operator hold: no new missions (set from the I/O thread)
+        self._orders_lock = threading.Lock()
+        self._retarget: tuple[tuple[float, float], str] | None = None
+
+    # ---- operator orders (any thread; applied by the next tick) --------------------
+    def retarget(self, target: tuple[float, float], reason: str = "operator") -> None:
+        """Move the formation target (local m) and lift any hold: the next tick gives every
+        vehicle not lost a slot there and a new mission with ``reason``."""
+        with self._orders_lock:
+            self._retarget = ((float(target[0]), float(target[1])), reason)
+            self.held = False
+
+    def hold(self) -> None:
+        """Send no new missions until ``resume`` or ``retarget`` (zones are still tracked)."""
+        self.held = True
+
+    def resume(self) -> None:
+        """Missions may go out again; the next tick re-plans what the zones threaten now."""
+        self.held = False
+
+    @property
+    def target(self) -> tuple[float, float]:
+        """The formation target now, a queued retarget included (local m)."""
+        with self._orders_lock:
+            return self._retarget[0] if self._retarget is not None else self.params.target
+
+    def _take_retarget(self) -> tuple[tuple[float, float], str] | None:
+        with self._orders_lock:
+            order, self._retarget = self._retarget, None
+        if order is not None:
+            self.params = replace(self.params, target=order[0])
+        return order
 
     # ---- one tick -----------------------------------------------------------------
     def tick(self, now_s: float, snapshot: Snapshot | None, vehicles: list[VehicleView], start: bool,
@@ -156,17 +203,39 @@ class Controller:
         pos = np.array([[v.x, v.y] for v in live], dtype=float).reshape(-1, 2)
         self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float), reaction_m)
         d.zones = list(self.zones)
+        order = self._take_retarget()
+        if order is not None and self.goals:
+            return self._apply_retarget(now_s, live, order[1], remote, d)
         self._note_arrivals(vehicles)
         flying = [v for v in live if v.sysid not in self.arrived]
+        if self.held:
+            return d
         if not self.goals:
             if start and vehicles and self._assign_goals(vehicles, remote):
-                d.uploads = self._plan(flying, flying, set(), "initial", d.alerts)
+                d.uploads = self._plan(flying, flying, set(), order[1] if order else "initial", d.alerts)
             elif start and vehicles:
                 d.alerts.append(f"waiting for the rest of the swarm: {len({v.sysid for v in vehicles} | {s for s, _, _ in remote})}"
                                 f" of {self.params.swarm_size} vehicles heard")
             return d
         if self.params.avoidance and self.zones:
             d.uploads = self._replan(now_s, [v for v in flying if v.ready and v.sysid in self.paths], d)
+        return d
+
+    def _apply_retarget(self, now_s: float, live: list[VehicleView], reason: str,
+                        remote: Sequence[tuple[int, float, float]], d: Decision) -> Decision:
+        """New slots at the new target for every vehicle not lost, and a mission for each,
+        sent urgently (reposition first: it turns at once, from AUTO or from a hold)."""
+        self.goals.clear()
+        self.arrived.clear()
+        if not live or not self._assign_goals(live, remote):
+            d.alerts.append(f"{reason}: no vehicle to send to ({self.params.target[0]:.1f}, {self.params.target[1]:.1f})")
+            return d
+        d.uploads = self._plan(live, live, {v.sysid for v in live}, reason, d.alerts)
+        d.replanned = True
+        self.replans += 1
+        self.last_replan_t = now_s
+        for r in d.uploads:
+            self.replanned_at[r.sysid] = now_s
         return d
 
     def _replan(self, now_s: float, flying: list[VehicleView], d: Decision) -> list[MissionRequest]:
@@ -251,15 +320,9 @@ class Controller:
                                      self.params.formation, self.params.spacing_m)
             self.goals.update(goals or {})
             return goals is not None
-        pos = np.array([[v.x, v.y] for v in vehicles], dtype=float)
-        tx, ty = self.params.target
-        c = pos.mean(axis=0)
-        heading = math.atan2(ty - c[1], tx - c[0])
-        offsets = formation.slots(len(vehicles), self.params.formation, self.params.spacing_m, heading)
-        slots = np.array([tx, ty]) + offsets
-        perm = planner.assign_slots(pos, np.array([tx, ty]), slots)
-        for i, v in enumerate(vehicles):
-            self.goals[v.sysid] = (float(slots[perm[i]][0]), float(slots[perm[i]][1]))
+        pos = [(v.x, v.y) for v in vehicles]
+        for v, slot in zip(vehicles, formation_goals(pos, self.params.target, self.params.formation, self.params.spacing_m)):
+            self.goals[v.sysid] = slot
         return True
 
     def _plan(self, flying: list[VehicleView], send: list[VehicleView], urgent: set[int], reason: str,
@@ -293,25 +356,65 @@ class Controller:
         return out
 
     def _request(self, v: VehicleView, path: Array, reason: str, zones: list[Any], alerts: list[str]) -> MissionRequest | None:
-        problems = safety.check_plan(np.vstack([[v.x, v.y], path]), zones, self.params.geofence)
+        """The mission for ``path``, if it passes the safety checks and is new; else None
+        (or the safe fallback, when the mission it has runs into a zone)."""
+        here = np.array([v.x, v.y])
+        problems = safety.check_plan(np.vstack([here, path]), zones, self.params.geofence)
         old = self.remaining(v)
         if problems:
-            alerts.extend(f"sysid {v.sysid}: {p}" for p in problems)
-            here = np.array([v.x, v.y])
-            if old is not None and not planner.path_threatened(here, old, zones):
-                return None  # keep flying a mission that is safe rather than a flawed new one
-            # the mission it has runs into a zone: a plan that leads away is the better of two
-        if reason != "initial" and old is not None and _same_path(old, path):
+            alerts.append(f"plan for sysid {v.sysid} not sent: {'; '.join(problems)}")
+            if old is None or not planner.path_threatened(here, old, zones):
+                return None  # it keeps the mission it has (safe), or none yet
+            path, reason = self._fallback(v, zones, alerts)
+            if path is None:
+                return None
+        elif reason not in OPERATOR_REASONS and reason != "initial" and old is not None and _same_path(old, path):
             return None
         self.paths[v.sysid] = path
         self.versions[v.sysid] = self.versions.get(v.sysid, 0) + 1
         return MissionRequest(v.sysid, [(float(x), float(y)) for x, y in path], reason, self.versions[v.sysid])
+
+    def _fallback(self, v: VehicleView, zones: list[Any], alerts: list[str]) -> tuple[Array | None, str]:
+        """Instead of a mission into a zone: straight out of the zone it is deepest in
+        (``plan_pad_m`` past its edge), or a stop where it is; only if that passes the checks."""
+        here = np.array([v.x, v.y])
+        depth = [(z.radius_m - math.dist((v.x, v.y), (z.x, z.y)), z) for z in zones]
+        inside = max((dz for dz in depth if dz[0] > 0), key=lambda dz: dz[0], default=None)
+        if inside is None:
+            path = here.reshape(1, 2)
+        else:
+            z = inside[1]
+            away = here - np.array([z.x, z.y])
+            n = float(np.linalg.norm(away))
+            unit = away / n if n > 1e-6 else np.array([-1.0, 0.0])
+            path = (np.array([z.x, z.y]) + unit * (z.radius_m + self.params.plan_pad_m)).reshape(1, 2)
+        problems = safety.check_plan(np.vstack([here, path]), zones, self.params.geofence)
+        if problems:
+            alerts.append(f"plan for sysid {v.sysid} not sent: no safe fallback either: {'; '.join(problems)}")
+            return None, "safe-stop"
+        alerts.append(f"sysid {v.sysid}: flies the safe fallback to ({path[0, 0]:.1f}, {path[0, 1]:.1f}) instead")
+        return path, "safe-stop"
 
     def _note_arrivals(self, vehicles: list[VehicleView]) -> None:
         for v in vehicles:
             g = self.goals.get(v.sysid)
             if g is not None and not v.lost and math.dist((v.x, v.y), g) <= self.params.arrive_radius_m:
                 self.arrived.add(v.sysid)
+
+
+def formation_goals(positions: Sequence[tuple[float, float]], target: tuple[float, float], kind: str,
+                    spacing_m: float) -> list[tuple[float, float]]:
+    """Each vehicle's slot (local m, in the order of ``positions``) in formation ``kind`` at
+    ``target``, heading from the vehicles' centroid to the target (pure)."""
+    pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+    if not len(pos):
+        return []
+    tx, ty = target
+    c = pos.mean(axis=0)
+    heading = math.atan2(ty - c[1], tx - c[0])
+    slots = np.array([tx, ty]) + formation.slots(len(pos), kind, spacing_m, heading)
+    perm = planner.assign_slots(pos, np.array([tx, ty]), slots)
+    return [(float(slots[perm[i]][0]), float(slots[perm[i]][1])) for i in range(len(pos))]
 
 
 def _leads_out(a: Array, b: Array, centres: Array, radii: Array, owner: NDArray[np.int64]) -> NDArray[np.bool_]:
