@@ -19,13 +19,11 @@ Two objectives (negative log-likelihoods up to constants):
 The fit is Levenberg-Marquardt on Fisher scoring (the expected Hessian ``J^T W J``),
 vectorised over a batch of B independent problems of M measurements each; a weight of 0
 marks a missing measurement, so problems of different sizes share one batch.
-``fit_one`` is the same algorithm for one problem and one jammer (the snapshot
-estimator's hot path): no batch axis, an analytic 3x3 solve, and a stop once the step it
-would take is negligible against the problem's own uncertainty.
+``models.single_fit`` is the same algorithm for one problem and one jammer (the snapshot
+estimator's hot path), without the batch axis.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -237,103 +235,3 @@ def covariance(fisher: NDArray) -> NDArray:
     reg = fisher + (scale * 1e-12 + 1e-12)[..., None, None] * np.eye(n)
     return np.linalg.inv(reg)
 
-
-def objective_one(theta: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str,
-                  k: float) -> tuple[float, NDArray, NDArray]:
-    """``objective`` for one problem and one jammer: theta (3,), pos (M, 2), pm and w (M,)
-    -> nll, gradient (3,), Fisher information (3, 3). The same numbers, fewer temporaries."""
-    dx = pos[:, 0] - theta[0]
-    dy = pos[:, 1] - theta[1]
-    r = np.sqrt(dx * dx + dy * dy)
-    np.maximum(r, 1e-6, out=r)
-    beta = math.exp(theta[2])
-    p = np.exp(-beta * r)
-    if k != 1.0:
-        p *= k
-    np.minimum(np.maximum(p, P_EPS, out=p), 1.0 - P_EPS, out=p)
-    wj = np.empty((3, r.size))  # d ln P / d theta
-    br = beta / r
-    wj[0], wj[1], wj[2] = br * dx, br * dy, -beta * r
-    if kind == "binomial":
-        q = 1.0 - p
-        nll = -float(w @ (pm * np.log(p) + (1.0 - pm) * np.log1p(-p)))
-        fw = w * p / q  # Fisher weight of ln P: w p^2 / (p (1 - p))
-        grad = -(wj @ (w * (pm - p) / q))
-    else:
-        lres = np.log(np.maximum(pm, P_EPS)) - np.log(p)
-        wl = w * lres
-        nll = 0.5 * float(wl @ lres)
-        fw = w
-        grad = -(wj @ wl)
-    return nll, grad, (wj * fw) @ wj.T
-
-
-def _solve3(a: NDArray, b: NDArray) -> NDArray:
-    """a^-1 b for a symmetric 3x3 a (Cramer's rule; falls back to numpy when near singular)."""
-    a00, a01, a02, a11, a12, a22 = a[0, 0], a[0, 1], a[0, 2], a[1, 1], a[1, 2], a[2, 2]
-    c00 = a11 * a22 - a12 * a12
-    c01 = a02 * a12 - a01 * a22
-    c02 = a01 * a12 - a02 * a11
-    det = a00 * c00 + a01 * c01 + a02 * c02
-    if not abs(det) > 1e-300 * max(abs(a00 * a11 * a22), 1e-300):
-        return np.linalg.lstsq(a, b, rcond=None)[0]
-    c11 = a00 * a22 - a02 * a02
-    c12 = a01 * a02 - a00 * a12
-    c22 = a00 * a11 - a01 * a01
-    b0, b1, b2 = b
-    return np.array([c00 * b0 + c01 * b1 + c02 * b2, c01 * b0 + c11 * b1 + c12 * b2,
-                     c02 * b0 + c12 * b1 + c22 * b2]) / det
-
-
-def _clamp_one(theta: NDArray, center: NDArray) -> NDArray:
-    """``_clamp`` for one (x, y, s)."""
-    out = theta.copy()
-    out[2] = min(max(out[2], S_MIN), S_MAX)
-    ox, oy = out[0] - center[0], out[1] - center[1]
-    dist = math.hypot(ox, oy)
-    if dist > MAX_RANGE_M:
-        f = MAX_RANGE_M / dist
-        out[0], out[1] = center[0] + ox * f, center[1] + oy * f
-    return out
-
-
-def fit_one(theta0: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float = 1.0,
-            iters: int = 20, lam0: float = 1e-2, tol: float = 1e-7,
-            step_tol: float = 1e-6) -> tuple[NDArray, float, NDArray]:
-    """``fit`` for one problem and one jammer: theta0 (3,) -> theta (3,), nll, Fisher (3, 3).
-
-    Same damping, acceptance and stopping rules as ``fit``, and one more stop: once the
-    accepted step's size in the Fisher metric (``step^T F step``, squared standard
-    deviations) is below ``step_tol``, the answer moves by less than 0.1% of its own
-    uncertainty per iteration and the fit ends (0 keeps ``fit``'s rules alone).
-    """
-    wsum = max(float(w.sum()), 1e-300)
-    center = (w @ pos) / wsum
-    theta = _clamp_one(np.asarray(theta0, dtype=float), center)
-    nll, grad, fisher = objective_one(theta, pos, pm, w, kind, k)
-    lam = lam0
-    for _ in range(iters):
-        a = fisher.copy()
-        a.flat[::4] += lam * (a.flat[::4] + 1e-9)
-        step = _solve3(a, grad)
-        cand = _clamp_one(theta - step, center)
-        n2, g2, f2 = objective_one(cand, pos, pm, w, kind, k)
-        ok = n2 < nll
-        gain = nll - n2 if ok else 0.0
-        if ok:
-            moved = cand - theta
-            theta, nll, grad, fisher = cand, n2, g2, f2
-            if float(moved @ fisher @ moved) < step_tol:
-                break
-        lam = min(max(lam * 0.3 if ok else lam * 10.0, 1e-7), 1e7)
-        if gain <= tol * (abs(nll) + 1e-9) and (ok or lam > 1e3):
-            break
-    return theta, nll, fisher
-
-
-def deviance_one(nll: float, pm: NDArray, w: NDArray, kind: str) -> float:
-    """``deviance`` from a fit's nll (one problem): no model evaluation needed."""
-    if kind != "binomial":
-        return 2.0 * nll
-    q = np.minimum(np.maximum(pm, P_EPS), 1.0 - P_EPS)
-    return 2.0 * (nll + float(w @ (pm * np.log(q) + (1.0 - pm) * np.log1p(-q))))

@@ -22,7 +22,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.baselines import informative, maximum_likelihood, to_estimate, weighted_centroid
-from models.likelihood import NoiseModel, covariance, deviance, deviance_one, fit_one, noise_for, s_from_r_tau
+from models.likelihood import NoiseModel, deviance, noise_for, s_from_r_tau
+from models.single_fit import covariance_one, deviance_one, fit_one
 from models.snapshot import Estimate, Snapshot
 
 # Confidence of the distance bound when no loss was seen.
@@ -150,10 +151,10 @@ class SnapshotEstimator:
                                    s.window_packets, s.comm_range_m, s.p_tau, s.k)
         seed = np.array([g.xy[0], g.xy[1], math.log(math.log(s.k / s.p_tau) / max(g.r_tau_m, 0.5))])
         w = noise.weights(pm)
-        theta, nll, fisher = fit_one(seed, pos, pm, w, noise.objective, s.k, iters=SEEDED_ITERS, step_tol=0.0)
+        theta, nll, fisher = fit_one(seed, pos, pm, w, noise.objective, s.k, iters=SEEDED_ITERS)
         if deviance_one(nll, pm, w, noise.objective) > _deviance_limit(pos.shape[0]):
             return self.estimate_batch([s])[0]
-        cov = covariance(fisher)
+        cov = covariance_one(fisher)
         if np.linalg.det(g.cov_xy) > np.linalg.det(cov[:2, :2]):
             cov[:2, :2] = g.cov_xy
             cov[:2, 2] = cov[2, :2] = 0.0

@@ -14,7 +14,8 @@ from models.features import build_features
 from models.gcn import GcnConfig, JammerGcn
 from models.gcn_estimator import GcnEstimator
 from models.gcn_numpy import NumpyGcn, graph_one
-from models.likelihood import NoiseModel, deviance, deviance_one, fit, fit_one, objective, objective_one
+from models.likelihood import NoiseModel, covariance, deviance, fit, objective
+from models.single_fit import OneProblem, covariance_one, deviance_one, fit_one
 from models.snapshot import Snapshot
 from models.snapshot_estimator import SnapshotEstimator
 
@@ -79,23 +80,30 @@ def test_shipped_numpy_network_reproduces_the_stored_fixture() -> None:
         assert out.informative == case["informative"]
 
 
+@pytest.mark.parametrize("n", [6, 40])  # Python floats, numpy arrays
 @pytest.mark.parametrize("noise", NOISES, ids=lambda n: f"{n.kind}{n.window_packets}")
-def test_fit_one_takes_the_steps_fit_takes(noise: NoiseModel) -> None:
+def test_fit_one_takes_the_steps_fit_takes(noise: NoiseModel, n: int) -> None:
     rng = np.random.default_rng(7)
-    ss = sample_snapshots(40, 3, FlightConfig(noise_kind=noise.kind, window_packets=noise.window_packets))
+    cfg = FlightConfig(n_vehicles=n, formation="grid" if n > 6 else "triangle", noise_kind=noise.kind,
+                       window_packets=noise.window_packets)
+    ss = sample_snapshots(30, 3, cfg)
     for i in range(len(ss.p)):
         pos, pm = ss.positions[i], ss.p[i]
         w = noise.weights(pm)
         start = np.array([*(ss.jammer[i, :2] + rng.normal(0, 20, 2)), rng.uniform(-4, -1)])
-        nll_b, grad_b, fish_b = objective(start[None, None], pos[None], pm[None], w[None], noise.objective, 1.0)
-        nll_o, grad_o, fish_o = objective_one(start, pos, pm, w, noise.objective, 1.0)
+        nll_b, grad_b, fish_b = objective(start[None, None], pos[None], pm[None], w[None], noise.objective, 0.9)
+        nll_o, grad_o, fish_o = OneProblem(pos, pm, w, noise.objective, 0.9).evaluate(*start)
         np.testing.assert_allclose([nll_o, *grad_o], [nll_b[0], *grad_b[0]], rtol=1e-9, atol=1e-9)
-        np.testing.assert_allclose(fish_o, fish_b[0], rtol=1e-9, atol=1e-12)
+        f = fish_b[0]
+        np.testing.assert_allclose(fish_o, [f[0, 0], f[0, 1], f[0, 2], f[1, 1], f[1, 2], f[2, 2]], rtol=1e-9, atol=1e-12)
         th_b, n_b, f_b = fit(start[None, None], pos[None], pm[None], w[None], noise.objective, 1.0, iters=8)
-        th_o, n_o, f_o = fit_one(start, pos, pm, w, noise.objective, 1.0, iters=8, step_tol=0.0)
+        th_o, n_o, f_o = fit_one(start, pos, pm, w, noise.objective, 1.0, iters=8)
         np.testing.assert_allclose(th_o, th_b[0, 0], rtol=1e-8, atol=1e-8)
         assert n_o == pytest.approx(float(n_b[0]), rel=1e-10, abs=1e-10)
-        dev = deviance(th_b[:, :], pos[None], pm[None], w[None], noise.objective)[0]
+        ref = covariance(f_b)[0]
+        sd = np.sqrt(np.diag(ref))  # compared in units of the standard deviations (ill-conditioned far away)
+        np.testing.assert_allclose(covariance_one(f_o) / np.outer(sd, sd), ref / np.outer(sd, sd), atol=1e-6)
+        dev = deviance(th_b, pos[None], pm[None], w[None], noise.objective)[0]
         assert deviance_one(n_o, pm, w, noise.objective) == pytest.approx(float(dev), rel=1e-8, abs=1e-8)
 
 
