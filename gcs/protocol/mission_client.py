@@ -30,7 +30,9 @@ from gcs.protocol.mission_types import (
     DIALECT,
     MAV_COMP_ID_ALL,
     MAV_MISSION_ACCEPTED,
+    MAV_MISSION_ERROR,
     MAV_MISSION_INVALID_SEQUENCE,
+    MAV_MISSION_OPERATION_CANCELLED,
     MAV_MISSION_TYPE_MISSION,
     MissionItem,
     addressed_to,
@@ -57,6 +59,7 @@ class _Transfer:
         self.ignored_reasons: Counter[str] = Counter()
         self.done = False
         self._misses = 0  # retries in a row without progress
+        self._progress_at = 0.0  # when the vehicle last moved the transfer on
         self._started_at: float | None = None
         self._deadline: float | None = None
         self._events: list[TransferEvent] = []
@@ -85,9 +88,8 @@ class _Transfer:
         if self._started_at is not None and now >= self._started_at + self.timeouts.max_duration_s:
             self._fail("transfer took longer than %.0f s" % self.timeouts.max_duration_s, None)
             return []
-        if self._misses >= self.timeouts.max_retries:
-            self._fail(f"no answer from the vehicle after {self._misses} retries", None)
-            return []
+        if self._out_of_patience(now):
+            return self._exhausted(now)
         self._misses += 1
         self.retries += 1
         self._deadline = now + self._wait_s()
@@ -127,9 +129,19 @@ class _Transfer:
     def _wait_s(self) -> float:
         return self.timeouts.item_timeout_s
 
+    def _out_of_patience(self, now: float) -> bool:
+        """Whether the timer at ``now`` ends the waiting (else it retries once more)."""
+        return self._misses >= self.timeouts.max_retries
+
+    def _exhausted(self, now: float) -> list[Any]:
+        """Patience ran out: fail (an upload may start over instead)."""
+        self._fail(f"no answer from the vehicle after {self._misses} retries", None)
+        return []
+
     def _progress(self, now: float) -> None:
         """The vehicle moved the transfer on: restart the wait and the miss count."""
         self._misses = 0
+        self._progress_at = now
         self._deadline = now + self._wait_s()
 
     def _elapsed(self, now: float) -> float:
@@ -175,14 +187,25 @@ def _check_items(items: Sequence[MissionItem], mission_type: int) -> tuple[Missi
 class MissionUpload(_Transfer):
     """Upload ``items`` to one vehicle (MISSION_COUNT, then answer its requests).
 
-    Each MISSION_REQUEST(_INT) is answered once with the item it names; items are never
-    pushed unasked. MISSION_COUNT is resent when the vehicle stays silent; during the
-    items the vehicle itself re-requests, so the wait there is longer by
-    ``vehicle_rerequest_s``. Success is only MAV_MISSION_ACCEPTED from the target,
-    for this mission type, after every item has been sent.
+    Every MISSION_REQUEST(_INT) is answered with the item it names, a repeated request
+    again (the item was lost). Items are never pushed ahead of a request, but, as the
+    mavlink.io spec's "Timeouts and retries" has it, what expects an answer is resent
+    when ``item_timeout_s`` expires: the COUNT until the first request, then the item
+    last sent (a lost item costs one timeout, not the vehicle's 1 s re-request; a
+    vehicle that already has it answers MAV_MISSION_INVALID_SEQUENCE and re-requests
+    the next one itself). While items are outstanding the GCS waits at least
+    ``vehicle_cancel_s`` without progress, as long as the vehicle would.
+
+    Success is only MAV_MISSION_ACCEPTED from the target, for this mission type, after
+    every item has been sent since the last COUNT. A vehicle that has left the upload
+    (MAV_MISSION_ERROR: ArduPilot's answer to an item when it is not receiving, e.g.
+    after its ACCEPTED was lost; OPERATION_CANCELLED; or silence after the last item)
+    is sent a new COUNT and the upload runs again, at most ``max_restarts`` times: an
+    ACCEPTED that never arrived is never assumed. Other refusals end the transfer.
     """
 
     _MESSAGE_TYPES = frozenset({"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"})
+    _RESTART_RESULTS = frozenset({MAV_MISSION_ERROR, MAV_MISSION_OPERATION_CANCELLED})
 
     def __init__(
         self, target_system: int, target_component: int, items: Sequence[MissionItem],
@@ -191,7 +214,9 @@ class MissionUpload(_Transfer):
     ) -> None:
         super().__init__(target_system, target_component, own_system, own_component, timeouts, mission_type)
         self.items = _check_items(items, mission_type)
-        self.sent: set[int] = set()  # seqs sent at least once
+        self.sent: set[int] = set()  # seqs sent since the last COUNT
+        self.last_sent: int | None = None  # the highest seq requested since the last COUNT
+        self.restarts = 0  # COUNTs sent again after the vehicle left the upload
         self.last_result: int | None = None
 
     @property
@@ -204,17 +229,34 @@ class MissionUpload(_Transfer):
     def _first_messages(self) -> list[Any]:
         return [self._count_msg()]
 
-    def _wait_s(self) -> float:
-        if self.sent and not self._all_sent:
-            return self.timeouts.item_timeout_s + self.timeouts.vehicle_rerequest_s
-        return self.timeouts.item_timeout_s
-
     def _retry_messages(self) -> list[Any]:
-        if self.sent and not self._all_sent:
-            return []  # the vehicle drives the items: wait for its re-request
-        # Nothing asked yet, or the last item / final ACK was lost: start over. Only
-        # items sent after this COUNT count towards the vehicle's next ACCEPTED.
+        if self.last_sent is None:
+            return [self._count_msg()]  # no request yet: the COUNT or its answer was lost
+        return [self.items[self.last_sent].to_msg(*self.target)]
+
+    def _out_of_patience(self, now: float) -> bool:
+        if self._misses < self.timeouts.max_retries:
+            return False
+        if self.last_sent is None or self._all_sent:
+            return True
+        # Items outstanding: the vehicle re-requests on its own until it cancels.
+        return now - self._progress_at >= self.timeouts.vehicle_cancel_s
+
+    def _exhausted(self, now: float) -> list[Any]:
+        if self.last_sent is None:
+            return super()._exhausted(now)
+        return self._restart(now, f"no answer from the vehicle after {self._misses} retries", None)
+
+    def _restart(self, now: float, why: str, result: int | None) -> list[Any]:
+        """The vehicle is not (or may not be) in our upload any more: send COUNT again."""
+        if self.restarts >= self.timeouts.max_restarts:
+            self._fail(f"{why} (after {self.restarts} restarts)", result)
+            return []
+        self.restarts += 1
+        self.retries += 1
         self.sent.clear()
+        self.last_sent = None
+        self._progress(now)
         return [self._count_msg()]
 
     def _on_message(self, msg: Any, now: float) -> list[Any]:
@@ -224,9 +266,12 @@ class MissionUpload(_Transfer):
         if not 0 <= seq < len(self.items):
             return self._ignore("request for an item we do not have")
         if seq in self.sent:
-            self.retries += 1  # the vehicle re-requested: the item or its ACK was lost
-        self.sent.add(seq)
-        self._progress(now)
+            self.retries += 1  # the vehicle re-requested: the item or the next request was lost
+            self._deadline = now + self._wait_s()  # answered now: no resend right after
+        else:
+            self.sent.add(seq)
+            self._progress(now)
+        self.last_sent = seq if self.last_sent is None else max(self.last_sent, seq)
         return [self.items[seq].to_msg(*self.target)]
 
     def _on_ack(self, result: int, now: float) -> list[Any]:
@@ -237,8 +282,11 @@ class MissionUpload(_Transfer):
             self._finish(UploadCompleted(retries=self.retries, elapsed_s=self._elapsed(now)))
             return []
         if result == MAV_MISSION_INVALID_SEQUENCE:
-            self._progress(now)  # recoverable: the vehicle will ask for the right item
+            # Recoverable (mavlink.io): the vehicle has the item we resent and asks for
+            # the one it awaits by itself. Not progress: the timer keeps running.
             return []
+        if result in self._RESTART_RESULTS:
+            return self._restart(now, f"vehicle left the upload: {result_name(result)}", result)
         self._fail(f"vehicle refused the mission: {result_name(result)}", result)
         return []
 

@@ -18,6 +18,7 @@ from gcs.protocol.mission_types import (
     KNOWN_FRAMES,
     MAV_MISSION_ACCEPTED,
     MAV_MISSION_DENIED,
+    MAV_MISSION_ERROR,
     MAV_MISSION_INVALID_SEQUENCE,
     MAV_MISSION_OPERATION_CANCELLED,
     MAV_MISSION_TYPE_ALL,
@@ -201,7 +202,12 @@ class MissionServer:
 
     def _on_item(self, msg: Any, now: float) -> list[Any]:
         up = self._upload
-        if up is None or up.sender != src_of(msg) or mission_type_of(msg) != up.mission_type:
+        if up is None:
+            # ArduPilot (GCS_MAVLINK::handle_mission_item): not receiving, so MAV_MISSION_ERROR;
+            # a GCS that resends its last item after our ACCEPTED was lost hears this.
+            self._count_ignored("item outside an upload")
+            return [mission_ack(src_of(msg), MAV_MISSION_ERROR, mission_type_of(msg))]
+        if up.sender != src_of(msg) or mission_type_of(msg) != up.mission_type:
             return self._ignore("item outside an upload from its sender")
         item = MissionItem.from_msg(msg)
         if item.seq != up.next_seq:

@@ -7,34 +7,55 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from gcs.protocol.mission_server import REREQUEST_S
+from gcs.protocol.mission_server import REREQUEST_S, UPLOAD_CANCEL_S
 from gcs.protocol.mission_types import MissionItem
 
-# mavlink.io mission protocol ("Timeouts and retries"): a GCS waits 1500 ms by default
-# for the next message of a transfer and retries about 5 times; 250 ms is the shortest
-# per-item timeout worth using on a fast link. from_link() stays inside this range.
+# mavlink.io mission protocol ("Timeouts and retries"): a message that expects an answer
+# is resent when its timeout expires; 1500 ms by default, 250 ms for mission items,
+# about 5 retries. from_link() stays inside 250-1500 ms.
 ITEM_TIMEOUT_MIN_S = 0.25
 ITEM_TIMEOUT_MAX_S = 1.5
 DEFAULT_RETRIES = 5
 MAX_RETRIES_CAP = 20  # our bound, so a dead link fails within seconds, not minutes
-# from_link() sizes retries so that all of them failing is this unlikely.
+DEFAULT_RESTARTS = 3
+MAX_RESTARTS_CAP = 20
+# from_link() sizes retries and restarts so that all of them failing is this unlikely.
 TARGET_FAILURE_P = 1e-3
+
+
+def _attempts_for(fail_p: float, floor: int, cap: int) -> int:
+    """Tries after the first so that all of them failing (each with ``fail_p``) is
+    below ``TARGET_FAILURE_P``, inside [floor, cap]."""
+    if fail_p <= 0.0:
+        return floor
+    if fail_p >= 1.0:
+        return cap
+    needed = math.ceil(math.log(TARGET_FAILURE_P) / math.log(fail_p)) - 1
+    return min(max(needed, floor), cap)
 
 
 @dataclass(frozen=True)
 class TransferTimeouts:
     """How patient a transfer is.
 
-    ``item_timeout_s``: time (s) to wait for the vehicle's answer before resending.
-    ``max_retries``: resends in a row without progress before the transfer fails.
-    ``vehicle_rerequest_s``: time (s) the vehicle takes to re-request a lost item on
-    its own during an upload (ArduPilot: 1 s), so the GCS waits that much longer there.
+    ``item_timeout_s``: time (s) to wait for the vehicle's answer before resending (the
+    COUNT, the item last sent, a request of a download, ...).
+    ``max_retries``: resends in a row without progress before the transfer fails (an
+    upload waiting on items also waits out ``vehicle_cancel_s``, see below).
+    ``vehicle_rerequest_s``: time (s) the vehicle takes to re-request a lost item on its
+    own during an upload (ArduPilot: 1 s); informative, the GCS does not wait for it.
+    ``vehicle_cancel_s``: time (s) without an item after which the vehicle gives an
+    upload up (ArduPilot: 8 s); while items are outstanding the GCS is at least as patient.
+    ``max_restarts``: new MISSION_COUNTs an upload may send after the vehicle left it
+    (MAV_MISSION_ERROR / OPERATION_CANCELLED, or silence after the last item).
     ``max_duration_s``: hard limit (s) on the whole transfer.
     """
 
     item_timeout_s: float = ITEM_TIMEOUT_MAX_S
     max_retries: int = DEFAULT_RETRIES
     vehicle_rerequest_s: float = REREQUEST_S
+    vehicle_cancel_s: float = UPLOAD_CANCEL_S
+    max_restarts: int = DEFAULT_RESTARTS
     max_duration_s: float = 120.0
 
     @classmethod
@@ -42,20 +63,16 @@ class TransferTimeouts:
         """Timeouts sized from a measured round-trip time (s) and one-way loss share.
 
         The item timeout is three round trips plus 50 ms, inside the spec's range; the
-        retries make all of them failing less likely than ``TARGET_FAILURE_P``.
+        retries make all of them failing less likely than ``TARGET_FAILURE_P`` (a round
+        trip fails with 1 - (1 - loss)^2), and so do the restarts (an upload restarts
+        when the vehicle's one final ACK is lost, with ``loss``).
         """
         rtt = rtt_s if math.isfinite(rtt_s) and rtt_s >= 0 else ITEM_TIMEOUT_MAX_S
         p = min(max(loss if math.isfinite(loss) else 1.0, 0.0), 1.0)
         timeout = min(max(3.0 * rtt + 0.05, ITEM_TIMEOUT_MIN_S), ITEM_TIMEOUT_MAX_S)
-        round_trip_fails = 1.0 - (1.0 - p) ** 2
-        if round_trip_fails <= 0.0:
-            retries = DEFAULT_RETRIES
-        elif round_trip_fails >= 1.0:
-            retries = MAX_RETRIES_CAP
-        else:
-            needed = math.ceil(math.log(TARGET_FAILURE_P) / math.log(round_trip_fails)) - 1
-            retries = min(max(needed, DEFAULT_RETRIES), MAX_RETRIES_CAP)
-        return cls(item_timeout_s=timeout, max_retries=retries)
+        retries = _attempts_for(1.0 - (1.0 - p) ** 2, DEFAULT_RETRIES, MAX_RETRIES_CAP)
+        restarts = _attempts_for(p, DEFAULT_RESTARTS, MAX_RESTARTS_CAP)
+        return cls(item_timeout_s=timeout, max_retries=retries, max_restarts=restarts)
 
 
 # --- events

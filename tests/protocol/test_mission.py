@@ -124,7 +124,87 @@ def test_retries_counted_when_items_are_lost() -> None:
     done = final(pair.run(MissionUpload(1, 1, mission(10), timeouts=TransferTimeouts.from_link(0.02, 0.3))))
     assert isinstance(done, UploadCompleted)
     assert pair.up.dropped > 0 and done.retries > 0
-    assert done.elapsed_s > 1.0  # the vehicle's 1 s re-requests carried it through
+    # Each lost COUNT or item costs one item timeout (the GCS resends it), not the
+    # vehicle's 1 s re-request; a lost item or ACK may cost a restart, still bounded.
+    assert done.elapsed_s <= 0.3 * pair.up.dropped + 0.2
+
+
+def test_lost_item_is_resent_after_the_item_timeout() -> None:
+    up = MissionUpload(1, 1, mission(3), timeouts=TransferTimeouts(item_timeout_s=0.25, max_retries=3))
+    assert [o.get_type() for o in up.start(0.0)] == ["MISSION_COUNT"]
+    assert [o.seq for o in up.handle_message(from_vehicle(m.MAVLink_mission_request_int_message(255, 190, 0)), 0.01)] == [0]
+    assert up.next_timer() == pytest.approx(0.26)  # one item timeout, not the vehicle's 1 s
+    assert [(o.get_type(), o.seq) for o in up.handle_timer(0.26)] == [("MISSION_ITEM_INT", 0)]
+    # The vehicle re-requests item 0 anyway: answered again, and no resend right after.
+    again = up.handle_message(from_vehicle(m.MAVLink_mission_request_int_message(255, 190, 0)), 0.3)
+    assert [o.seq for o in again] == [0] and up.next_timer() == pytest.approx(0.55)
+    # It had item 0 after all (its request for 1 was lost): INVALID_SEQUENCE changes nothing.
+    assert up.handle_message(from_vehicle(_ack(m.MAV_MISSION_INVALID_SEQUENCE)), 0.31) == [] and not up.done
+    assert [o.seq for o in up.handle_message(from_vehicle(m.MAVLink_mission_request_int_message(255, 190, 1)), 0.4)] == [1]
+    assert up.retries == 2 and up.restarts == 0
+
+
+class _DropFirst:
+    """Wraps a pair's link: drops the first message of type ``kind`` it is given."""
+
+    def __init__(self, link, kind: str) -> None:
+        self.link, self.kind, self.dropped = link, kind, 0
+        self._send = link.send
+        link.send = self.send
+
+    def send(self, msgs, now: float) -> None:
+        keep = []
+        for msg in msgs:
+            if not self.dropped and msg.get_type() == self.kind:
+                self.dropped = 1
+                continue
+            keep.append(msg)
+        self._send(keep, now)
+
+
+def test_lost_final_ack_is_never_assumed_the_upload_runs_again() -> None:
+    server = MissionServer(1, 1)
+    items = mission(4)
+    pair = Pair(server)
+    lost = _DropFirst(pair.down, "MISSION_ACK")
+    up = MissionUpload(1, 1, items, timeouts=TransferTimeouts(item_timeout_s=0.25))
+    done = final(pair.run(up))
+    assert lost.dropped == 1 and isinstance(done, UploadCompleted)
+    # The resent last item met a vehicle that was no longer receiving: MAV_MISSION_ERROR
+    # (ArduPilot), then a new COUNT, all items again, and this time the ACCEPTED arrived.
+    assert pair.up.log.count("MISSION_COUNT") == 2 and up.restarts == 1
+    assert pair.down.log.count("MISSION_ACK") == 2  # ERROR, then ACCEPTED (the first was lost)
+    assert server.ignored_reasons["item outside an upload"] == 1
+    assert server.items == tuple(items)
+    assert [type(e) for e in pair.vehicle_events] == [MissionUploaded, MissionUploaded]
+
+
+def test_vehicle_gone_mid_upload_starts_over_then_fails_in_bounded_time() -> None:
+    t = TransferTimeouts(item_timeout_s=0.25, max_retries=4, vehicle_cancel_s=8.0, max_restarts=2)
+    up = MissionUpload(1, 1, mission(3), timeouts=t)
+    sent = up.start(0.0) + up.handle_message(from_vehicle(m.MAVLink_mission_request_int_message(255, 190, 0)), 0.0)
+    now = 0.0
+    while (due := up.next_timer()) is not None:
+        now = due
+        sent += up.handle_timer(now)
+    done = final(up.poll_events())
+    assert isinstance(done, UploadFailed) and done.result is None and "4 retries" in done.reason
+    kinds = [o.get_type() for o in sent]
+    # Item 0 resent every 0.25 s for as long as the vehicle itself would wait for it (8 s),
+    # then a new COUNT, resent 4 times to no answer: failed after 8 + 5 x 0.25 s.
+    assert kinds[:2] == ["MISSION_COUNT", "MISSION_ITEM_INT"] and kinds.count("MISSION_ITEM_INT") == 1 + 31
+    assert kinds[-5:] == ["MISSION_COUNT"] * 5 and kinds.count("MISSION_COUNT") == 6 and up.restarts == 1
+    assert now == pytest.approx(8.0 + 5 * 0.25)
+
+
+def test_refusal_during_upload_fails_but_cancelled_starts_over() -> None:
+    up = _upload_started(2)
+    up.handle_message(from_vehicle(m.MAVLink_mission_request_int_message(255, 190, 0)), 0.1)
+    out = up.handle_message(from_vehicle(_ack(m.MAV_MISSION_OPERATION_CANCELLED)), 0.2)
+    assert [o.get_type() for o in out] == ["MISSION_COUNT"] and not up.done and up.restarts == 1
+    up.handle_message(from_vehicle(_ack(m.MAV_MISSION_DENIED)), 0.3)
+    done = final(up.poll_events())
+    assert isinstance(done, UploadFailed) and done.result == m.MAV_MISSION_DENIED
 
 
 # --- MAVSDK-style edge cases (the GCS side)
@@ -192,8 +272,10 @@ def test_each_request_answered_once_and_invalid_sequence_recovers() -> None:
     assert not up.done
     legacy = from_vehicle(m.MAVLink_mission_request_message(255, 190, 2))
     assert [o.seq for o in up.handle_message(legacy, 0.3)] == [2]
-    # Silence while items are outstanding: the vehicle re-requests, so nothing is pushed.
-    assert up.handle_timer(up.next_timer() or 0.0) == []
+    # Silence while items are outstanding: the item last sent is resent (mavlink.io
+    # "Timeouts and retries"), never one the vehicle has not asked for.
+    again = up.handle_timer(up.next_timer() or 0.0)
+    assert [(o.get_type(), o.seq) for o in again] == [("MISSION_ITEM_INT", 2)]
 
 
 def test_refusal_ack_fails_with_result() -> None:
@@ -263,6 +345,19 @@ def test_partial_upload_keeps_old_mission_and_cancels_after_8_s() -> None:
     assert len(rerequests) - 1 == pytest.approx(UPLOAD_CANCEL_S, abs=1)
     assert rerequests[-1].type == m.MAV_MISSION_OPERATION_CANCELLED
     assert isinstance(server.poll_events()[-1], MissionUploadCancelled)
+
+
+def test_item_when_not_receiving_gets_mission_error() -> None:
+    # ArduPilot's GCS_MAVLINK::handle_mission_item: MAV_MISSION_ERROR when no upload runs
+    # (what a GCS hears when it resends its last item after the ACCEPTED was lost).
+    server = MissionServer(1, 1)
+    items = mission(1)
+    server.handle_message(_count(1), 0.0)
+    assert server.handle_message(_item(items[0]), 0.1)[0].type == m.MAV_MISSION_ACCEPTED
+    reply = server.handle_message(_item(items[0]), 0.2)
+    assert reply[0].get_type() == "MISSION_ACK" and reply[0].type == m.MAV_MISSION_ERROR
+    assert (reply[0].target_system, reply[0].target_component) == GCS_IDS
+    assert server.items == tuple(items) and not server.receiving
 
 
 def test_out_of_order_item_gets_invalid_sequence() -> None:

@@ -149,8 +149,14 @@ def test_upload_completes_only_after_accepted_for_every_item(script: list[tuple]
                        m.MAVLink_mission_current_message(1)][n]
             replies = up.handle_message(stamp(msg, *src), now)
             for r in replies:
-                assert r.get_type() == "MISSION_ITEM_INT" and (r.target_system, r.target_component) == (1, 1)
-                asked.add(r.seq)
+                assert (r.target_system, r.target_component) == (1, 1)
+                if r.get_type() == "MISSION_COUNT":
+                    # Starting over is only for a vehicle that left the upload (ERROR, CANCELLED).
+                    assert kind == "ack" and n in (1, 15) and src == (1, 1) and mtype == 0
+                    asked.clear()
+                else:
+                    assert r.get_type() == "MISSION_ITEM_INT"
+                    asked.add(r.seq)
             accepted_now = kind == "ack" and n == 0 and src == (1, 1) and mtype == 0
         events = up.poll_events()
         finals += events
@@ -177,3 +183,86 @@ def test_lossy_pair_never_disagrees(seed: int, loss: float, duplicate: float, ji
         assert server.items == tuple(new)
     else:
         assert server.items in (old, tuple(new))
+
+
+# One in-flight message each way may be delivered, delivered twice (a duplicate), held
+# back behind the next one (reordered) or dropped; either side's timer may fire early.
+NET_MOVES = ["up"] * 4 + ["down"] * 4 + ["up2", "up_drop", "up_swap", "down2", "down_drop", "down_swap",
+                                       "gcs_timer", "vehicle_timer"]
+net_ops = st.lists(st.sampled_from(NET_MOVES), max_size=80)
+
+
+def _take(queue: list, op: str) -> list:
+    """The messages ``op`` delivers from the head of ``queue`` (removing what it uses)."""
+    if not queue:
+        return []
+    if op.endswith("_swap") and len(queue) > 1:
+        queue[0], queue[1] = queue[1], queue[0]
+        return []
+    head = queue.pop(0)
+    if op.endswith("_drop"):
+        return []
+    return [head, head] if op.endswith("2") else [head]
+
+
+@SETTINGS
+@given(net_ops, st.integers(1, 4))
+@example(["up", "down", "up", "down_drop", "gcs_timer", "up", "down", "up", "down", "up", "down"], 2)
+@example(["up", "down", "up", "down", "up", "down_drop", "gcs_timer", "up", "down", "gcs_timer", "up", "down"], 2)
+# The last item lost, the vehicle's re-requests and its CANCELLED lost: the resent item
+# then meets a vehicle that is not receiving (MAV_MISSION_ERROR), which is not success.
+@example(["up", "down", "up", "down", "up_drop"] + ["vehicle_timer"] * 9 + ["down_drop"] * 9
+         + ["gcs_timer", "up", "down"], 2)
+def test_resent_items_and_repeated_requests_never_corrupt_a_mission(script: list[str], n: int) -> None:
+    """The GCS resends its last item on a timeout and answers repeated requests again;
+    whatever the network does with those copies, the vehicle keeps its old mission or
+    takes the whole new one, the GCS only ever sends an item the vehicle asked for since
+    its last COUNT, and it reports success only when the vehicle has the new mission."""
+    server = MissionServer(1, 1)
+    old = tuple(marked_item(i, (9, 9)) for i in range(3))
+    server.items = old
+    new = [marked_item(i, GCS_IDS) for i in range(n)]
+    up = MissionUpload(1, 1, new, timeouts=TransferTimeouts(item_timeout_s=0.25, max_retries=3, vehicle_cancel_s=8.0))
+    now, to_vehicle, to_gcs, asked = 0.0, [stamp(msg, *GCS_IDS) for msg in up.start(0.0)], [], set()
+    finals: list = []
+
+    def from_gcs(msgs: list) -> None:
+        for msg in msgs:
+            if msg.get_type() == "MISSION_COUNT":
+                asked.clear()
+            elif msg.get_type() == "MISSION_ITEM_INT":
+                assert msg.seq in asked, (msg.seq, asked)
+            to_vehicle.append(stamp(msg, *GCS_IDS))
+
+    # The script, then a clean link (every message delivered, timers when it is quiet).
+    for k in range(len(script) + 400):
+        if k < len(script):
+            op = script[k]
+        elif up.done and not to_vehicle and not to_gcs:
+            break
+        else:
+            op = "up" if to_vehicle else "down" if to_gcs else "gcs_timer"
+            vt, gt = server.next_timer(), up.next_timer()
+            if op == "gcs_timer" and vt is not None and (gt is None or vt < gt):
+                op = "vehicle_timer"
+        now += 0.01
+        if op.startswith("up"):
+            for msg in _take(to_vehicle, op):
+                to_gcs += [stamp(r, 1, 1) for r in server.handle_message(msg, now)]
+        elif op.startswith("down"):
+            for msg in _take(to_gcs, op):
+                if msg.get_type().startswith("MISSION_REQUEST"):
+                    asked.add(msg.seq)
+                from_gcs(up.handle_message(msg, now))
+        elif op == "gcs_timer" and (t := up.next_timer()) is not None:
+            now = max(now, t)
+            from_gcs(up.handle_timer(now))
+        elif op == "vehicle_timer" and (t := server.next_timer()) is not None:
+            now = max(now, t)
+            to_gcs += [stamp(r, 1, 1) for r in server.handle_timer(now)]
+        assert server.items in (old, tuple(new))
+        for ev in up.poll_events():
+            finals.append(ev)
+            if isinstance(ev, UploadCompleted):
+                assert server.items == tuple(new)
+    assert len(finals) == 1  # the clean tail always ends the transfer, one way or the other
