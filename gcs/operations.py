@@ -68,6 +68,8 @@ class Operations:
         self.modes: dict[int, ModeChange] = {}  # sysid -> mode command in flight
         self.last_mode_at: dict[int, float] = {}  # sysid -> wall s of its last mode command
         self.mode_failures: list[str] = []
+        # how mode commands ended: ACK accepted, mode seen in the heartbeat first, failed
+        self.counters = {"mode_acked": 0, "mode_seen": 0, "mode_failed": 0, "mode_reasserted": 0}
         self.applied: list[tuple[str, bool, str]] = []  # (command, accepted, reason), newest last
         self._out: Out = []
         self._now = 0.0
@@ -198,13 +200,17 @@ class Operations:
         """End a mode command on its final ACK, or once the heartbeat shows the mode."""
         v = self.svc.swarm.vehicles.get(sysid)
         events = mc.command.poll_events()
-        if any(isinstance(e, CommandAccepted) for e in events) or (v is not None and v.custom_mode == mc.mode):
-            self.modes.pop(sysid, None)
-            return
-        failed = [e for e in events if isinstance(e, CommandFailed)]
-        if failed:
-            self.modes.pop(sysid, None)
+        if any(isinstance(e, CommandAccepted) for e in events):
+            self.counters["mode_acked"] += 1
+        elif v is not None and v.custom_mode == mc.mode:
+            self.counters["mode_seen"] += 1
+        elif failed := [e for e in events if isinstance(e, CommandFailed)]:
+            self.counters["mode_failed"] += 1
             self.mode_failures.append(f"sysid {sysid}: mode {mc.mode}: {result_name(failed[0].result)}")
+        else:
+            return
+        if self.modes.get(sysid) is mc:
+            del self.modes[sysid]
 
     def _keep_held(self, now: float) -> None:
         for sysid in self._flying():
@@ -212,6 +218,7 @@ class Operations:
             if sysid in self.modes or v.custom_mode == COPTER_LOITER:
                 continue
             if now - self.last_mode_at.get(sysid, -math.inf) >= REASSERT_S:
+                self.counters["mode_reasserted"] += 1
                 self._set_mode(sysid, COPTER_LOITER)
 
 
@@ -229,4 +236,5 @@ def attach_operator(svc: Any, session: Any) -> Operations | None:
         key = None  # parse_config already refused a bad key; never here in practice
     ops = Operations(svc)
     ops.channel = OperatorChannel(session, cfg.swarm, key, ops.apply, op.log_file)
+    svc.log(f"operator commands on {ops.channel.key_expr}" + ("" if key else " (no swarm key: every one is refused)"))
     return ops

@@ -2,10 +2,11 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 
-from gcs import planner
+from gcs import planner, safety
 from gcs.controller import ControlParams, Controller, VehicleView
 from models.snapshot import Estimate, JammerEstimate, Snapshot
 
@@ -91,3 +92,78 @@ def test_threat_check_is_per_vehicle_and_ignores_a_way_straight_out():
     assert ctl.threatened([inside]) == [False]
     ctl.paths[2] = np.array([[150.0, -80.0], [300.0, 0.0]])  # out through the centre
     assert ctl.threatened([inside]) == [True]
+
+
+# ---- safety checks before any upload (issue 6 item 6) ------------------------------------
+
+def test_a_plan_outside_the_geofence_is_not_sent_and_the_reason_is_an_alert():
+    fence = safety.Geofence(x_min=-50.0, x_max=200.0, y_min=-50.0, y_max=50.0)
+    ctl = Controller(ControlParams(target=(300.0, 0.0), geofence=fence), Fixed())
+    pos = np.array([[0.0, -10.0], [0.0, 0.0], [0.0, 10.0]])
+    d = ctl.tick(0.0, _snap(pos, 0.0), _views(pos, ctl), start=True)
+    assert d.uploads == []
+    refused = [a for a in d.alerts if a.startswith("plan for sysid ") and "not sent" in a]
+    assert len(refused) == 3 and all("outside the geofence" in a for a in refused), d.alerts
+    assert ctl.paths == {} and ctl.versions == {}
+
+
+def test_a_threatened_vehicle_whose_new_plan_fails_flies_a_safe_fallback_not_the_flawed_plan():
+    # the way round the zone leaves the fence's narrow corridor: that plan is refused, and
+    # the vehicle, whose mission runs into the zone, is stopped where it is instead
+    ctl, est, pos = _start()
+    ctl.params = replace(ctl.params, geofence=safety.Geofence(x_min=-50.0, x_max=400.0, y_min=-15.0, y_max=15.0))
+    pos = pos + [100.0, 0.0]
+    est.set(150.0, 0.0, r_tau=15.0)
+    d = ctl.tick(20.0, _snap(pos, 20.0), _views(pos, ctl), start=False)
+    assert any("not sent" in a and "geofence" in a for a in d.alerts), d.alerts
+    assert d.uploads, d.alerts
+    for r in d.uploads:
+        here = pos[r.sysid - 1]
+        assert r.reason == "safe-stop" and r.urgent
+        assert safety.check_plan(np.vstack([here, r.waypoints]), ctl.zones, ctl.params.geofence) == []
+
+
+# ---- operator orders -----------------------------------------------------------------------
+
+def test_retarget_gives_every_vehicle_a_slot_at_the_new_target_urgently_with_the_reason():
+    ctl, est, pos = _start()
+    pos = pos + [50.0, 0.0]
+    ctl.retarget((100.0, 80.0), "operator")
+    assert ctl.target == (100.0, 80.0)
+    d = ctl.tick(10.0, _snap(pos, 10.0), _views(pos, ctl), start=False)
+    assert sorted(r.sysid for r in d.uploads) == [1, 2, 3]
+    assert all(r.reason == "operator" and r.urgent for r in d.uploads)
+    ends = np.array([r.waypoints[-1] for r in d.uploads])
+    assert np.allclose(ends.mean(axis=0), [100.0, 80.0], atol=1e-6)
+    assert len({tuple(np.round(e, 3)) for e in ends}) == 3
+    again = ctl.tick(11.0, _snap(pos, 11.0), _views(pos, ctl), start=False)
+    assert again.uploads == []  # applied once
+
+
+def test_abort_to_the_same_target_still_sends_everyone_a_mission():
+    ctl, est, pos = _start()
+    ctl.retarget((300.0, 0.0), "abort")  # the paths look the same: an operator order sends them anyway
+    d = ctl.tick(1.0, _snap(pos, 1.0), _views(pos, ctl), start=False)
+    assert sorted(r.sysid for r in d.uploads) == [1, 2, 3] and {r.reason for r in d.uploads} == {"abort"}
+
+
+def test_hold_sends_nothing_even_under_threat_and_resume_re_plans_what_the_zones_threaten():
+    ctl, est, pos = _start()
+    ctl.hold()
+    pos = pos + [100.0, 0.0]
+    est.set(150.0, 30.0)  # a new zone across the northern vehicle's line
+    for t in (20.0, 21.0, 22.0):
+        d = ctl.tick(t, _snap(pos, t), _views(pos, ctl), start=False)
+        assert d.uploads == [] and d.zones  # still tracked
+    ctl.resume()
+    d = ctl.tick(23.0, _snap(pos, 23.0), _views(pos, ctl), start=False)
+    assert [r.sysid for r in d.uploads] == [3] and d.uploads[0].urgent
+
+
+def test_retarget_before_the_first_plan_moves_where_the_first_plan_goes():
+    ctl = Controller(ControlParams(target=(300.0, 0.0)), Fixed())
+    ctl.retarget((50.0, 50.0), "operator")
+    pos = np.array([[0.0, -10.0], [0.0, 0.0], [0.0, 10.0]])
+    d = ctl.tick(0.0, _snap(pos, 0.0), _views(pos, ctl), start=True)
+    ends = np.array([r.waypoints[-1] for r in d.uploads])
+    assert len(ends) == 3 and np.allclose(ends.mean(axis=0), [50.0, 50.0], atol=1e-6)

@@ -250,3 +250,54 @@ def test_operator_commands_drive_the_flying_swarm(flight: Flight) -> None:
         ("set-target", False), ("set-target", True), ("hold", False), ("hold", True), ("hold", False),
         ("resume", True), ("resume", False), ("abort", True)]
     assert not any("mac" in e for e in entries) and KEY_HEX not in f.log_file.read_text()
+
+
+# ---- in process: the mode commands' ACKs, and a hold kept against a late AUTO ----------------
+
+class HookedService:
+    """The service with the one hook ``gcs.operations`` asks for: every message a vehicle
+    sends on its primary link also goes to ``operator.handle_message`` (its COMMAND_ACKs)."""
+
+    @staticmethod
+    def make(cfg: Any) -> Any:
+        from gcs.service import Service
+
+        class _Svc(Service):
+            def _ingest(self, link: Any, msg: Any, now: float) -> None:
+                super()._ingest(link, msg, now)
+                v = self.swarm.vehicles.get(msg.get_srcSystem())
+                if self.operator is not None and v is not None and link.label == v.primary:
+                    self._send_all(self.operator.handle_message(v.sysid, msg, now))
+
+        return _Svc(cfg, (), None)
+
+
+def test_mode_commands_end_on_their_acks_and_a_hold_outlasts_a_late_auto(tmp_path: Path) -> None:
+    from gcs.config import config_for_scenario
+    from gcs.operations import COPTER_AUTO, COPTER_LOITER, Operations
+    from gcs.operator import OperatorCommand
+    from tests.reliability.helpers import small_scenario, step_until, stub_process, uploaded
+
+    sc = small_scenario(n=2, target_x=400.0)
+    with stub_process(sc, tmp_path, speed=5.0) as stub:
+        svc = HookedService.make(config_for_scenario(sc, stub.base, zenoh={"enabled": False}))
+        ops = svc.operator = Operations(svc)
+        svc.open()
+        try:
+            assert step_until(svc, lambda: uploaded(svc, 2), 30.0), svc.uploader.counters
+            ok, reason = ops.apply(OperatorCommand("hold", "t", "n1", 0.0))
+            assert ok, reason
+            modes = lambda m: all(v.custom_mode == m for v in svc.swarm.vehicles.values())  # noqa: E731
+            assert step_until(svc, lambda: modes(COPTER_LOITER) and not ops.modes, 10.0)
+            assert ops.counters["mode_acked"] == 2, ops.counters  # ended by the ACKs, not by the heartbeat
+            # an AUTO the GCS itself sends meanwhile (an upload begun before the hold ends so)
+            svc._send_all(svc.uploader.resume_auto(1, time.monotonic()))
+            assert step_until(svc, lambda: svc.swarm.vehicles[1].custom_mode == COPTER_AUTO, 10.0)
+            assert step_until(svc, lambda: modes(COPTER_LOITER), 10.0)
+            assert ops.counters["mode_reasserted"] >= 1
+            ok, reason = ops.apply(OperatorCommand("resume", "t", "n2", 0.0))
+            assert ok, reason
+            assert step_until(svc, lambda: modes(COPTER_AUTO) and not ops.modes, 10.0)
+            assert ops.counters["mode_failed"] == 0 and ops.mode_failures == []
+        finally:
+            svc.close()
