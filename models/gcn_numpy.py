@@ -21,7 +21,6 @@ from models import features as feat
 from models.gcn import GcnConfig, JammerGcn
 
 _LN100 = math.log(100.0)
-_RIDGE = feat.GRADIENT_RIDGE * np.eye(2)
 
 
 @dataclass
@@ -35,9 +34,8 @@ class OneGraph:
     rotation: NDArray[np.float64]  # (2, 2), columns: frame axes in world coordinates
 
 
-def _rotation(vel: NDArray) -> NDArray:
-    """The frame's rotation: x axis along the mean velocity, world axes below the heading speed."""
-    vx, vy = float(vel[:, 0].mean()), float(vel[:, 1].mean())
+def _rotation(vx: float, vy: float) -> NDArray:
+    """The frame's rotation for a mean velocity (m/s): x axis along it, world axes below the heading speed."""
     if math.hypot(vx, vy) >= feat.MIN_HEADING_SPEED_MPS:
         ang = math.atan2(vy, vx)
         c, s = math.cos(ang), math.sin(ang)
@@ -47,13 +45,14 @@ def _rotation(vel: NDArray) -> NDArray:
 
 
 def _a_hat(pos: NDArray, comm_range_m: float) -> NDArray:
-    """Normalised adjacency with self-loops: pairs within comm range (the diagonal is 1 anyway)."""
+    """D^-1/2 (A + I) D^-1/2: the pairs within comm range, the diagonal included (distance 0)."""
     x, y = pos[:, 0], pos[:, 1]
-    d2 = np.square(x[:, None] - x[None, :]) + np.square(y[:, None] - y[None, :])
-    a = (d2 <= comm_range_m * comm_range_m).astype(float)
-    np.fill_diagonal(a, 1.0)
+    dx, dy = x[:, None] - x, y[:, None] - y
+    a = (dx * dx + dy * dy <= comm_range_m * comm_range_m) * 1.0
     inv = 1.0 / np.sqrt(a.sum(axis=1))
-    return inv[:, None] * a * inv[None, :]
+    a *= inv[:, None]
+    a *= inv
+    return a
 
 
 def graph_one(pos: NDArray, vel: NDArray, p: NDArray, dpdt: NDArray, window_packets: int | None,
@@ -61,26 +60,32 @@ def graph_one(pos: NDArray, vel: NDArray, p: NDArray, dpdt: NDArray, window_pack
     """The graph of one snapshot: pos/vel (N, 2) m and m/s, p/dpdt (N,); ``window_packets``
     0/None for non-window P. Same values as ``build_features`` (which casts to float32)."""
     n = pos.shape[0]
-    rot = _rotation(vel)
-    origin = pos.mean(axis=0)
+    vx, vy = (vel.sum(axis=0) * (1.0 / n)).tolist()
+    rot = _rotation(vx, vy)
+    origin = pos.sum(axis=0) * (1.0 / n)
     xy = (pos - origin) @ rot * (1.0 / feat.LENGTH_SCALE_M)
-    v = vel @ rot * (1.0 / feat.SPEED_SCALE_MPS)
     floor = 0.5 / window_packets if window_packets else feat.P_FLOOR_EXACT
     pf = np.maximum(p, floor)
     lnp = np.log(pf) * (1.0 / feat.LNP_SCALE)
     ln_floor = math.log(floor) / feat.LNP_SCALE
+    clip = feat.DLNP_CLIP
     nodes = np.empty((n, 9))
-    nodes[:, 0:2], nodes[:, 2:4], nodes[:, 4] = xy, v, lnp
+    nodes[:, 0:2] = xy
+    nodes[:, 2:4] = vel @ rot * (1.0 / feat.SPEED_SCALE_MPS)
+    nodes[:, 4] = lnp
     nodes[:, 5] = p <= 0
-    nodes[:, 6] = np.clip(dpdt / pf, -feat.DLNP_CLIP, feat.DLNP_CLIP)
-    nodes[:, 7] = np.clip(dpdt * feat.DPDT_SCALE, -feat.DLNP_CLIP, feat.DLNP_CLIP)
+    nodes[:, 6] = np.minimum(np.maximum(dpdt / pf, -clip), clip)
+    nodes[:, 7] = np.minimum(np.maximum(dpdt * feat.DPDT_SCALE, -clip), clip)
     nodes[:, 8] = ln_floor
-    mean_l = float(lnp.mean())
-    grad = np.linalg.solve(xy.T @ xy + _RIDGE, xy.T @ (lnp - mean_l))
-    vm = v.mean(axis=0)
+    # swarm level: the ridge fit ln P ~ a + g . xy (xy is centred), with its 2x2 solve by hand
+    mean_l = float(lnp.sum()) / n
+    (sxx, sxy), (_, syy) = (xy.T @ xy).tolist()
+    bx, by = (xy.T @ (lnp - mean_l)).tolist()
+    rxx, ryy = sxx + feat.GRADIENT_RIDGE, syy + feat.GRADIENT_RIDGE
+    det = rxx * ryy - sxy * sxy
     glob = np.array([
-        math.log(n) / _LN100, math.sqrt(float(np.sum(xy * xy)) / n), math.hypot(vm[0], vm[1]), ln_floor,
-        comm_range_m / feat.LENGTH_SCALE_M, mean_l, grad[0], grad[1],
+        math.log(n) / _LN100, math.sqrt((sxx + syy) / n), math.hypot(vx, vy) / feat.SPEED_SCALE_MPS, ln_floor,
+        comm_range_m / feat.LENGTH_SCALE_M, mean_l, (ryy * bx - sxy * by) / det, (rxx * by - sxy * bx) / det,
     ])
     return OneGraph(nodes, _a_hat(pos, comm_range_m), glob, origin, rot)
 
@@ -117,7 +122,7 @@ class NumpyGcn:
         for w, b in self.convs:
             out = np.maximum(g.a_hat @ (h @ w + b), 0.0)
             h = h + out if self.cfg.residual else out
-        parts = [h.mean(axis=0)]
+        parts = [h.sum(axis=0) * (1.0 / h.shape[0])]
         if self.cfg.readout == "meanmax":
             parts.append(h.max(axis=0))
         if self.cfg.use_globals:

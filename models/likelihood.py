@@ -234,4 +234,3 @@ def covariance(fisher: NDArray) -> NDArray:
     scale = np.maximum(np.einsum("...ii->...i", fisher).max(axis=-1), 1e-30)
     reg = fisher + (scale * 1e-12 + 1e-12)[..., None, None] * np.eye(n)
     return np.linalg.inv(reg)
-

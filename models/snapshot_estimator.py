@@ -16,6 +16,7 @@ missing, the fit runs from the grid alone and is still the maximum-likelihood an
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -99,25 +100,30 @@ class SnapshotEstimator:
         if self._gcn is None or not snapshots:
             return None
         s0 = snapshots[0]
+        if len(snapshots) == 1:  # the tracker's case: the numpy network, no torch
+            g = self._gcn_one(s0)
+            return spread_seeds(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), s0.p_tau, s0.k)
         return self._gcn_answer(
             np.stack([s.positions for s in snapshots]), np.stack([s.velocities for s in snapshots]),
             np.stack([s.p for s in snapshots]), np.stack([s.dpdt for s in snapshots]),
             s0.window_packets, s0.comm_range_m, s0.p_tau, s0.k,
         )[0]
 
+    def _gcn_one(self, s: Snapshot) -> Any:
+        """The GCN's ``OneOutput`` for one snapshot (numpy network)."""
+        assert self._gcn is not None
+        return self._gcn.estimate_one(np.asarray(s.positions, dtype=float), np.asarray(s.velocities, dtype=float),
+                                      np.asarray(s.p, dtype=float), np.asarray(s.dpdt, dtype=float),
+                                      s.window_packets, s.comm_range_m, s.p_tau, s.k)
+
     def _gcn_answer(self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, window_packets: int | None,
                     comm_range_m: float, p_tau: float, k: float) -> tuple[NDArray | None, NDArray | None]:
-        """Seeds (B, 3, 3): the GCN's answer and two points along its main uncertainty axis
-        (1.5 sigma each side); and its calibrated position covariance (B, 2, 2). (None, None)
-        without a GCN."""
+        """Seeds (B, 3, 3) (``spread_seeds``) and the GCN's calibrated position covariance
+        (B, 2, 2); (None, None) without a GCN."""
         if self._gcn is None:
             return None, None
         out = self._gcn.estimate_arrays(pos, vel, pm, dpdt, window_packets, comm_range_m, p_tau, k)
-        s = s_from_r_tau(np.maximum(out.r_tau_m, 0.5), p_tau, k)
-        val, vec = np.linalg.eigh(out.cov_xy)  # ascending: last column is the main axis
-        axis = vec[:, :, -1] * np.minimum(1.5 * np.sqrt(np.maximum(val[:, -1:], 0.0)), SEED_SPREAD_MAX_M)
-        xy = np.stack([out.xy, out.xy + axis, out.xy - axis], axis=1)  # (B, 3, 2)
-        return np.concatenate([xy, np.repeat(s[:, None, None], 3, axis=1)], axis=-1), out.cov_xy
+        return spread_seeds(out.xy, out.cov_xy, out.r_tau_m, p_tau, k), out.cov_xy
 
     def estimate_arrays(
         self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, noise: NoiseModel,
@@ -141,24 +147,18 @@ class SnapshotEstimator:
         return self._estimate_one(snapshot)
 
     def _estimate_one(self, s: Snapshot) -> Estimate:
-        """The seeded fit of one snapshot without a batch axis; the rare fit that explains the
-        data badly (deviance above the 99% quantile) is redone by the batch path, from every start."""
-        pos = np.asarray(s.positions, dtype=float)
+        """``estimate_arrays`` for one snapshot, without a batch axis (``_fit_seeded_one``)."""
         pm = np.asarray(s.p, dtype=float)
-        informative_ = bool(np.any(pm > 0))
-        noise = noise_for(s.window_packets, self.lognormal_sigma)
-        g = self._gcn.estimate_one(pos, np.asarray(s.velocities, dtype=float), pm, np.asarray(s.dpdt, dtype=float),
-                                   s.window_packets, s.comm_range_m, s.p_tau, s.k)
+        g = self._gcn_one(s)
         seed = np.array([g.xy[0], g.xy[1], math.log(math.log(s.k / s.p_tau) / max(g.r_tau_m, 0.5))])
-        w = noise.weights(pm)
-        theta, nll, fisher = fit_one(seed, pos, pm, w, noise.objective, s.k, iters=SEEDED_ITERS)
-        if deviance_one(nll, pm, w, noise.objective) > _deviance_limit(pos.shape[0]):
-            return self.estimate_batch([s])[0]
-        cov = covariance_one(fisher)
-        if np.linalg.det(g.cov_xy) > np.linalg.det(cov[:2, :2]):
+        more = lambda: spread_seeds(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), s.p_tau, s.k)  # noqa: E731
+        noise = noise_for(s.window_packets, self.lognormal_sigma)
+        theta, cov = _fit_seeded_one(np.asarray(s.positions, dtype=float), pm, noise, s.p_tau, s.k, seed, more)
+        (a, b), (_, c) = g.cov_xy.tolist()
+        if a * c - b * b > cov[0, 0] * cov[1, 1] - cov[0, 1] * cov[1, 0]:  # _wider_position
             cov[:2, :2] = g.cov_xy
             cov[:2, 2] = cov[2, :2] = 0.0
-        return to_estimate(theta, cov, informative_, s.p_tau, s.k)
+        return to_estimate(theta, cov, bool(np.any(pm > 0)), s.p_tau, s.k)
 
     def estimate_batch(self, snapshots: list[Snapshot]) -> list[Estimate]:
         """Estimates for many snapshots; those sharing size and noise are fitted as one batch."""
@@ -188,14 +188,49 @@ class SnapshotEstimator:
         if seeds is None:
             theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, grid=True)
             return theta, cov
+        if pos.shape[0] == 1:
+            th, cv = _fit_seeded_one(pos[0], pm[0], noise, p_tau, k, seeds[0, 0], lambda: seeds)
+            return th[None], cv[None]
         theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=seeds[:, :1], grid=False, iters=SEEDED_ITERS)
         # A fit that explains the data badly may sit in a local minimum: redo those from
         # every start (the GCN's spread seeds, the weighted centroid and the grid).
         dev = deviance(theta[:, None, :], pos, pm, noise.weights(pm), noise.objective, k)
         bad = dev > _deviance_limit(pos.shape[1])
         if np.any(bad):
-            wc, _ = weighted_centroid(pos[bad], pm[bad], noise, p_tau, k)
-            starts = np.concatenate([theta[bad][:, None, :], seeds[bad], wc[:, None, :]], axis=1)
-            th2, cov2, _ = maximum_likelihood(pos[bad], pm[bad], noise, p_tau, k, seeds=starts, grid=True)
-            theta[bad], cov[bad] = th2, cov2
+            theta[bad], cov[bad] = _refit_from_every_start(theta[bad], seeds[bad], pos[bad], pm[bad], noise, p_tau, k)
         return theta, cov
+
+
+def spread_seeds(xy: NDArray, cov_xy: NDArray, r_tau_m: NDArray, p_tau: float, k: float) -> NDArray[np.float64]:
+    """Seeds (B, 3, 3) from the GCN's answers: xy (B, 2), cov_xy (B, 2, 2), r_tau (B,): the
+    answer, and two points along its main uncertainty axis (1.5 sigma each side, at most
+    ``SEED_SPREAD_MAX_M``), all with the answer's strength."""
+    s = s_from_r_tau(np.maximum(r_tau_m, 0.5), p_tau, k)
+    val, vec = np.linalg.eigh(cov_xy)  # ascending: last column is the main axis
+    axis = vec[:, :, -1] * np.minimum(1.5 * np.sqrt(np.maximum(val[:, -1:], 0.0)), SEED_SPREAD_MAX_M)
+    pts = np.stack([xy, xy + axis, xy - axis], axis=1)  # (B, 3, 2)
+    return np.concatenate([pts, np.repeat(s[:, None, None], 3, axis=1)], axis=-1)
+
+
+def _refit_from_every_start(theta: NDArray, seeds: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel,
+                            p_tau: float, k: float) -> tuple[NDArray, NDArray]:
+    """The full multi-start fit of B problems (theta (B, 3) so far, seeds (B, S, 3)): from the
+    answer so far, the seeds, the weighted centroid and the grid. (theta, cov)."""
+    wc, _ = weighted_centroid(pos, pm, noise, p_tau, k)
+    starts = np.concatenate([theta[:, None, :], seeds, wc[:, None, :]], axis=1)
+    th, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=starts, grid=True)
+    return th, cov
+
+
+def _fit_seeded_one(pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: float, seed: NDArray,
+                    more_seeds: Callable[[], NDArray]) -> tuple[NDArray, NDArray]:
+    """``fit_arrays`` for one problem (pos (N, 2), pm (N,)) from ``seed`` (3,): theta (3,), cov (3, 3).
+
+    ``more_seeds()`` gives the (1, S, 3) seeds of the rare refit from every start (a fit whose
+    deviance says it explains the data badly), so they are only made when needed."""
+    w = noise.weights(pm)
+    theta, nll, fisher = fit_one(seed, pos, pm, w, noise.objective, k, iters=SEEDED_ITERS)
+    if deviance_one(nll, pm, w, noise.objective) <= _deviance_limit(pos.shape[0]):
+        return theta, covariance_one(fisher)
+    th, cov = _refit_from_every_start(theta[None], more_seeds(), pos[None], pm[None], noise, p_tau, k)
+    return th[0], cov[0]
