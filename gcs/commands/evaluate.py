@@ -102,22 +102,36 @@ def tracker_results(label: str, noise: NoiseModel, flights: int, seed: int, use_
     return [res, bound], ticks
 
 
-def timings(est: SnapshotEstimator, seed: int, singles: int = 200) -> dict[str, float]:
-    """Inference times (ms): one six-vehicle snapshot (median of ``singles``), a batch of 1,000."""
+def timings(est: SnapshotEstimator, seed: int, singles: int = 200, batches: int = 3) -> dict[str, float]:
+    """Inference times (ms): one six-vehicle snapshot through ``estimate`` (the ``antijam
+    estimate`` path; median and min over ``singles`` snapshots, wall clock and CPU), and a
+    batch of 1,000 through ``estimate_arrays`` (best of ``batches`` runs, wall and CPU).
+
+    Best-of and CPU time are what the code costs; on a machine shared with other jobs the
+    wall-clock median also carries the scheduler's delays."""
     ss = sample_snapshots(1000, seed + 7, _config(NoiseModel("window", 100)))
     snaps = [ss.snapshot(i) for i in range(singles)]
-    est.estimate(snaps[0])  # warm-up
-    one = []
-    for s in snaps:
-        t0 = time.perf_counter()
+    for s in snaps[:20]:  # warm-up: first calls fill caches and allocators
         est.estimate(s)
-        one.append(time.perf_counter() - t0)
+    wall, cpu = [], []
+    for s in snaps:
+        t0, c0 = time.perf_counter(), time.process_time()
+        est.estimate(s)
+        cpu.append(time.process_time() - c0)
+        wall.append(time.perf_counter() - t0)
     noise = NoiseModel("window", 100)
     est.estimate_arrays(ss.positions, ss.velocities, ss.p, ss.dpdt, noise)
-    t0 = time.perf_counter()
-    est.estimate_arrays(ss.positions, ss.velocities, ss.p, ss.dpdt, noise)
-    batch = time.perf_counter() - t0
-    return {"snapshot_ms_median": 1e3 * float(np.median(one)), "batch1000_ms": 1e3 * batch}
+    b_wall, b_cpu = [], []
+    for _ in range(batches):
+        t0, c0 = time.perf_counter(), time.process_time()
+        est.estimate_arrays(ss.positions, ss.velocities, ss.p, ss.dpdt, noise)
+        b_cpu.append(time.process_time() - c0)
+        b_wall.append(time.perf_counter() - t0)
+    return {
+        "snapshot_ms_median": 1e3 * float(np.median(wall)), "snapshot_ms_min": 1e3 * min(wall),
+        "snapshot_cpu_ms_median": 1e3 * float(np.median(cpu)),
+        "batch1000_ms": 1e3 * min(b_wall), "batch1000_cpu_ms": 1e3 * min(b_cpu),
+    }
 
 
 def checks(results: list[ev.Result], snapshot_name: str) -> list[dict]:
