@@ -123,7 +123,8 @@ class Status(_Payload):
     reached: list[int]
     uploads: dict[str, int]
     tick_ms: float = Field(ge=0, description="duration of the control tick (ms)")
-    alerts: list[str]
+    alerts: list[str] = Field(description='the newest alerts, one line each, e.g. a plan refused by the safety checks: '
+                              '"plan for sysid 3 not sent: waypoint 1 (150.0, 0.0) is outside the geofence"')
     counters: dict[str, int]
     fanout: FanoutStats | None = None
 

@@ -301,3 +301,37 @@ def test_mode_commands_end_on_their_acks_and_a_hold_outlasts_a_late_auto(tmp_pat
             assert ops.counters["mode_failed"] == 0 and ops.mode_failures == []
         finally:
             svc.close()
+
+
+# ---- replies without a flight ---------------------------------------------------------------
+
+def _idle_service(**overrides: Any) -> Any:
+    from gcs.config import parse_config
+    from gcs.service import Service
+
+    return Service(parse_config({"endpoints": [{"url": "udpout:127.0.0.1:9"}], **overrides}, env={}), (), None,
+                   threaded=False)
+
+
+def test_replies_name_why_a_command_cannot_apply_now() -> None:
+    from gcs.operations import Operations
+    from gcs.operator import OperatorCommand
+
+    svc = _idle_service(geofence=FENCE)
+    ops = Operations(svc)
+    cmd = lambda c, target=None: ops.apply(OperatorCommand(c, "t", "nonce-1", 0.0, target))  # noqa: E731
+    assert cmd("hold") == (False, "hold: the swarm has no mission yet")
+    assert cmd("resume") == (False, "resume: not held")
+    assert cmd("set-target", (500.0, 0.0)) == (False, "set-target: (500.0, 0.0) is outside the geofence")
+    assert svc.controller.target == (300.0, 0.0)  # refused: unchanged
+    ok, reason = cmd("set-target", (50.0, 20.0))
+    assert ok and "(50.0, 20.0)" in reason and svc.controller.target == (50.0, 20.0)
+    ok, reason = cmd("abort")
+    assert ok and svc.controller.target == (0.0, 0.0)
+    assert ops.poll(0.0) == []  # nothing to send to vehicles it has not heard
+
+
+def test_operator_commands_can_be_switched_off() -> None:
+    from gcs.operations import attach_operator
+
+    assert attach_operator(_idle_service(operator={"enabled": False}), session=None) is None
