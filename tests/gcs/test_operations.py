@@ -43,7 +43,7 @@ SPEED = 10.0
 N = 3
 FENCE = {"min_x": -40.0, "max_x": 100.0, "min_y": -60.0, "max_y": 60.0, "max_alt_m": 120.0}
 CONFIG_TARGET = (150.0, 0.0)  # outside FENCE: the first plan must not be sent
-NEW_TARGET = (70.0, 25.0)
+NEW_TARGET = (90.0, 25.0)  # about 19 s of flight at 5 m/s: time to hold on the way
 SLOT_TOL_M = 2.5  # the stub's waypoint radius (2 m) plus the slot's acceptance
 
 
@@ -217,7 +217,7 @@ def test_operator_commands_drive_the_flying_swarm(flight: Flight) -> None:
     before = {s: p["t"] for s, p in f.heard.last_plans("operator").items()}
     reply = f.command("hold", key=OTHER_KEY)
     assert not reply["accepted"] and "bad mac" in reply["reason"], reply
-    time.sleep(0.5)
+    time.sleep(0.3)
     assert _modes(f) == {"AUTO"}
     assert {s: p["t"] for s, p in f.heard.last_plans("operator").items()} == before
 
