@@ -9,8 +9,12 @@ when it is nearly at altitude. Every command goes through the protocol package's
 the vehicle's link (``command_timeouts``: a vehicle starting near a jammer loses frames,
 and fast resends get a one-frame command through where patience does not); the
 required steps are retried after a pause when they fail, the optional ones are not. A
-vehicle that is already flying (the GCS restarted) is ready at once. Times are wall
-seconds (``now``); the altitude check uses the telemetry.
+vehicle that is already flying (the GCS restarted) is ready at once. Whether it flies is
+decided from what the vehicle says, not from what the GCS has not heard yet: a sequence
+starts ``waiting`` (only the stream request goes out, again each second) until a
+HEARTBEAT says disarmed (on the ground), or a HEARTBEAT and a position report are both
+in (armed: airborne once near the flight altitude). Times are wall seconds (``now``);
+the altitude check uses the telemetry.
 """
 from __future__ import annotations
 
@@ -29,6 +33,9 @@ STEP_RETRY_S = 1.0
 STEP_ATTEMPTS = 5
 # Ready once this share of the flight altitude is reached.
 READY_ALT_SHARE = 0.9
+# A vehicle whose state is not known yet gets the stream request again this often (s, wall).
+WAIT_RESEND_S = 1.0
+ARMED_FLAG = M.MAV_MODE_FLAG_SAFETY_ARMED
 # Messages whose rates we ask for: (message id, rate in Hz or None for the config's rate).
 STREAMS: tuple[tuple[int, float | None], ...] = (
     (M.MAVLINK_MSG_ID_GLOBAL_POSITION_INT, None),
@@ -117,9 +124,12 @@ class _Sequence:
     running: Any = None
     step: _Step | None = None
     wait_until: float | None = None
-    phase: str = "starting"  # starting | climbing | ready | failed
+    phase: str = "waiting"  # waiting | starting | climbing | ready | failed
     sent_at: float | None = None
     rtt_samples: list[float] = field(default_factory=list)
+    armed: bool | None = None  # from its first HEARTBEAT (None: none heard yet)
+    alt_m: float | None = None  # from its first position report (m above home)
+    airborne: bool | None = None  # what it was found doing: decided once, when the sequence starts
 
 
 class Flight:
@@ -135,14 +145,40 @@ class Flight:
         self.seqs: dict[int, _Sequence] = {}
         self.alerts: list[str] = []
 
-    def add(self, sysid: int, now: float, comp: int = 1, armed: bool = False, alt_m: float = 0.0) -> Out:
-        """Start the sequence for a newly found vehicle; returns the messages to send."""
+    def add(self, sysid: int, now: float, comp: int = 1) -> Out:
+        """Take on a newly found vehicle; returns the messages to send (the stream request).
+
+        The take-off sequence starts once its state is known (``handle_message``)."""
         if sysid in self.seqs:
             return []
-        seq = _Sequence(sysid, comp, deque(self._steps(airborne=armed and alt_m >= READY_ALT_SHARE * self.alt_m)))
-        self.seqs[sysid] = seq
-        out: Out = [(sysid, self._data_stream_request(sysid, comp))]
-        return out + self._next(seq, now)
+        seq = self.seqs[sysid] = _Sequence(sysid, comp, deque())
+        seq.wait_until = now + WAIT_RESEND_S
+        return [(sysid, self._data_stream_request(sysid, comp))]
+
+    def reset(self, sysid: int) -> None:
+        """Forget a vehicle's sequence (it restarted): ``add`` takes it on afresh."""
+        self.seqs.pop(sysid, None)
+
+    def found_airborne(self, sysid: int) -> bool | None:
+        """Was the vehicle flying when it was found? None until that is known."""
+        seq = self.seqs.get(sysid)
+        return seq.airborne if seq is not None else None
+
+    def _observe(self, seq: _Sequence, msg: Any, now: float) -> Out:
+        """A waiting sequence learns the vehicle's state; starts once it is known."""
+        kind = msg.get_type()
+        if kind == "HEARTBEAT" and seq.armed is None:
+            seq.armed = bool(msg.base_mode & ARMED_FLAG)
+        elif kind == "GLOBAL_POSITION_INT" and seq.alt_m is None:
+            alt = msg.relative_alt / 1000.0
+            seq.alt_m = alt if math.isfinite(alt) else 0.0
+        if seq.armed is None or (seq.armed and seq.alt_m is None):
+            return []
+        seq.airborne = bool(seq.armed and (seq.alt_m or 0.0) >= READY_ALT_SHARE * self.alt_m)
+        seq.steps = deque(self._steps(airborne=seq.airborne))
+        # flying already: the optional requests need not hold it up (as after a take-off)
+        seq.phase, seq.wait_until = ("climbing" if seq.airborne else "starting"), None
+        return self._next(seq, now)
 
     def _steps(self, airborne: bool) -> list[_Step]:
         """Take-off first (the climb takes seconds, the optional requests go meanwhile)."""
@@ -167,6 +203,8 @@ class Flight:
     # ---- I/O entry points ---------------------------------------------------------
     def handle_message(self, sysid: int, msg: Any, now: float) -> Out:
         seq = self.seqs.get(sysid)
+        if seq is not None and seq.phase == "waiting":
+            return self._observe(seq, msg, now)
         if seq is None or seq.running is None:
             return []
         out = [(sysid, m) for m in seq.running.handle_message(msg, now)]
@@ -180,6 +218,9 @@ class Flight:
                 if due is not None and now >= due:
                     out += [(seq.sysid, m) for m in seq.running.handle_timer(now)]
                     out += self._collect(seq, now)
+            elif seq.wait_until is not None and now >= seq.wait_until and seq.phase == "waiting":
+                seq.wait_until = now + WAIT_RESEND_S
+                out.append((seq.sysid, self._data_stream_request(seq.sysid, seq.comp)))
             elif seq.wait_until is not None and now >= seq.wait_until:
                 seq.wait_until = None
                 out += self._next(seq, now)

@@ -117,6 +117,21 @@ class Uploader:
         self.repositions += 1
         return self._run(sysid, _Job("reposition", self._reposition(sysid, st.guided[0]), version), now)
 
+    def adopt(self, sysid: int, items: list[MissionItem], version: int, comp: int = 1) -> None:
+        """Take a mission the vehicle already flies (read back by a restarted GCS) as
+        ``version``: on board and active, so the next upload replaces it in flight."""
+        self.forget(sysid)
+        self.comp[sysid] = comp
+        self.missions[sysid] = MissionState(wanted_version=version, wanted_items=list(items), in_flight=True,
+                                            onboard_version=version, active_version=version)
+
+    def forget(self, sysid: int) -> None:
+        """Drop everything about a vehicle's missions (it restarted with none on board)."""
+        self.missions.pop(sysid, None)
+        self.queues.pop(sysid, None)
+        self.running.pop(sysid, None)
+        self.side.pop(sysid, None)
+
     def step_guided(self, sysid: int, now: float) -> Out:
         """The vehicle reached its reposition point while its upload still runs (or waits
         to be retried): send it on to the next waypoint of the new mission."""

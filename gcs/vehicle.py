@@ -7,6 +7,12 @@ carry several vehicles (a router, a radio) and several links may lead to one veh
 airframe: positions far apart or boot clocks that disagree) are a conflict: reported,
 never merged. No I/O here: ``handle`` takes a decoded message, the link's label and the
 wall time; positions go into the local frame of ``models.geo.Home``.
+
+A vehicle that restarts (its process or autopilot rebooted) comes back with its boot
+clock near 0. Two reports in a row behind the newest one by more than
+``REBOOT_BACK_S`` are a restart (one stale or forged frame is not): ``reboots`` counts
+them, and the vehicle's time goes on from where it was (``t_s`` = boot time + an offset),
+so the swarm's clock, which the control loop follows, never runs backwards.
 """
 from __future__ import annotations
 
@@ -26,6 +32,8 @@ ARMED_FLAG = mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
 CONFLICT_DISTANCE_M = 30.0
 # ... or whose boot clocks differ by more than this (s).
 CONFLICT_CLOCK_S = 5.0
+# A boot clock this far behind the newest report (s) is a restart, once confirmed.
+REBOOT_BACK_S = 1.0
 
 
 @dataclass
@@ -92,6 +100,10 @@ class Vehicle:
         self.conflict: str | None = None
         self.alerts: list[str] = []
         self.heartbeats = 0
+        self.reboots = 0  # restarts seen (boot clock went back)
+        self._clock_offset_s = 0.0  # added to the boot clock: vehicle time across restarts (s)
+        self._last_boot_s: float | None = None  # newest boot-clock reading (s)
+        self._back_boot_s: float | None = None  # a reading behind it, waiting for confirmation (s)
 
     # ---- ingest -------------------------------------------------------------------
     def handle(self, msg: Any, link: str, wall_s: float) -> None:
@@ -134,8 +146,26 @@ class Vehicle:
         except Exception:  # an autopilot pymavlink has no mode table for
             self.mode = str(msg.custom_mode)
 
+    def _clock(self, boot_s: float) -> float:
+        """Vehicle time (s) of a boot-clock reading; notices a restart (module docstring)."""
+        last = self._last_boot_s
+        if last is None or boot_s >= last - REBOOT_BACK_S:
+            self._last_boot_s = boot_s if last is None else max(last, boot_s)
+            self._back_boot_s = None
+            return boot_s + self._clock_offset_s
+        back = self._back_boot_s
+        if back is None or not back - REBOOT_BACK_S <= boot_s:
+            self._back_boot_s = boot_s  # one frame behind: stale or forged until another follows
+            return boot_s + self._clock_offset_s
+        self.reboots += 1
+        self._clock_offset_s = self.t_s - back + 1e-3
+        self._last_boot_s, self._back_boot_s = boot_s, None
+        self.mission_seq, self.mission_total, self.reached_seq = -1, 0, -1
+        self.p_history.clear()
+        return boot_s + self._clock_offset_s
+
     def _on_global_position_int(self, msg: Any, src: Source, wall_s: float) -> None:
-        t_s = msg.time_boot_ms / 1000.0
+        t_s = self._clock(msg.time_boot_ms / 1000.0)
         lat, lon = msg.lat / 1e7, msg.lon / 1e7
         x, y = self.home.to_local(lat, lon)
         # MAVLink: vx is north, vy is east (cm/s); the local frame is x east, y north.
@@ -148,7 +178,7 @@ class Vehicle:
 
     def _on_named_value_float(self, msg: Any, src: Source, wall_s: float) -> None:
         name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode(errors="replace").rstrip("\x00")
-        t_s = msg.time_boot_ms / 1000.0
+        t_s = self._clock(msg.time_boot_ms / 1000.0)
         if name == "JAM_P" and math.isfinite(msg.value):
             self.p = min(max(float(msg.value), 0.0), 1.0)
             self.p_source = "reported"
