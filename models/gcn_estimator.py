@@ -164,14 +164,16 @@ class GcnEstimator:
         return [_to_estimate(out, i) for i in range(len(snapshots))]
 
     def estimate(self, snapshot: Snapshot) -> Estimate:
-        """The jammer estimate for one snapshot."""
+        """The jammer estimate for one snapshot (``estimate_one``: the numpy network)."""
         s = snapshot
         if s.n == 0:
             raise ValueError("a snapshot needs at least one vehicle")
-        g = build_features(s.positions[None], s.velocities[None], s.p[None], s.dpdt[None],
-                           s.window_packets or 0, s.comm_range_m)
-        out = self._run(g, np.float64(s.p_tau), np.float64(s.k), np.array([float(s.p.max())]))
-        return _to_estimate(out, 0)
+        o = self.estimate_one(np.asarray(s.positions, dtype=float), np.asarray(s.velocities, dtype=float),
+                              np.asarray(s.p, dtype=float), np.asarray(s.dpdt, dtype=float),
+                              s.window_packets, s.comm_range_m, s.p_tau, s.k)
+        j = JammerEstimate(x=float(o.xy[0]), y=float(o.xy[1]), A=o.A, r_tau_m=o.r_tau_m, cov_xy=o.cov_xy,
+                           r_tau_std_m=o.r_tau_std_m)
+        return Estimate(jammers=[j], informative=o.informative)
 
 
 def _decode(raw: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray]:
