@@ -142,7 +142,7 @@ class SnapshotEstimator:
     def estimate(self, snapshot: Snapshot) -> Estimate:
         """The estimate for one snapshot: ``estimate_batch([snapshot])[0]``, by the one-snapshot
         fast path (numpy network, ``fit_one``) when the GCN is loaded."""
-        if self._gcn is None or snapshot.n == 0:
+        if self._gcn is None or snapshot.n == 0 or not snapshot.k > snapshot.p_tau:  # P_tau >= k: no danger radius
             return self.estimate_batch([snapshot])[0]
         return self._estimate_one(snapshot)
 

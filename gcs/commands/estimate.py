@@ -27,7 +27,7 @@ import sys
 from typing import IO, Any
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from gcs.cli import CliError
 from models.likelihood import noise_for
@@ -54,6 +54,12 @@ class SnapshotIn(_Strict):
     k: float = Field(1.0, gt=0, le=1, description="jamming constant k")
     window_packets: int | None = Field(None, ge=1, description="packets per measurement window (absent: log-normal)")
 
+    @model_validator(mode="after")
+    def _threshold_below_k(self) -> "SnapshotIn":
+        if not self.p_tau < self.k:  # P = k A^r never reaches P_tau: no danger radius
+            raise ValueError(f"p_tau: must be below k ({self.k})")
+        return self
+
     def to_snapshot(self) -> Snapshot:
         v = self.vehicles
         return Snapshot(
@@ -73,6 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def _validation_message(err: ValidationError) -> str:
     e = err.errors()[0]
+    if not e["loc"] and e["type"] == "value_error":  # a check across fields names its own field
+        return str(e["ctx"]["error"])
     where = ".".join(str(p) for p in e["loc"]) or "(top level)"
     msg = "unknown key" if e["type"] == "extra_forbidden" else e["msg"]
     return f"{where}: {msg}"

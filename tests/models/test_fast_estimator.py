@@ -142,3 +142,13 @@ def test_estimate_of_odd_sizes_and_a_silent_swarm() -> None:
         assert fast.jammers[0].x == pytest.approx(ref.jammers[0].x, abs=1e-3 * np.sqrt(ref.jammers[0].cov_xy[0, 0]) + 1e-6)
     pos, vel, _, dpdt = _scene(6, 3, 20)
     assert est.estimate(Snapshot(pos, vel, np.zeros(6), dpdt, window_packets=20)).informative is False
+
+
+def test_a_threshold_at_or_above_k_is_a_bad_line_not_a_crash() -> None:
+    from gcs.commands.estimate import parse_line
+
+    body = {"comm_range_m": 20, "k": 0.3, "p_tau": 0.5, "vehicles": [{"x": 0, "y": 0, "p": 0.1}, {"x": 9, "y": 2, "p": 0.2}]}
+    with pytest.raises(ValueError, match=r"^p_tau: must be below k \(0.3\)$"):
+        parse_line(json.dumps(body))
+    pos, vel, p, dpdt = _scene(6, 4, 100)
+    SnapshotEstimator().estimate(Snapshot(pos, vel, p, dpdt, p_tau=0.5, k=0.5, window_packets=100))  # no exception
