@@ -21,7 +21,7 @@ than every ``MIN_WALL_S`` wall seconds, and once more at exit::
           "mission_done": false,      # flew its whole mission (last item reached)
           "p": 0.01,                  # true disruption P now
           "mode": "AUTO", "armed": true,
-          "track": [[0.0, 0.0, 0.0], [1.0, 0.4, -0.1]]   # [t_s, x, y] once a simulated second
+          "track": [[0.0, 0.0, 0.0], [1.0, 0.4, -0.1]]   # [t_s, x, y] once a simulated second (see below)
         }
       },
       "min_clearance_m": 87.5,        # the smallest over all vehicles
@@ -33,6 +33,12 @@ than every ``MIN_WALL_S`` wall seconds, and once more at exit::
 
 Clearance is ``models.jamming.clearance``: distance to the nearest single-jammer
 danger-disc edge. The recorder here is pure; ``write_atomic`` is the only I/O.
+
+The track is bounded: at most ``TRACK_MAX_POINTS`` points per vehicle (an hour at 1 Hz).
+When the tracks would grow past that, every other point is dropped and the period
+doubles (1 s, 2 s, 4 s, ...), so a long run at high ``--speed`` keeps its whole path,
+more coarsely, in bounded memory (a run at ``--speed 1000`` grew to 11.7 GB before).
+Points stay on multiples of the current period, ``track_period_s`` in the recorder.
 """
 from __future__ import annotations
 
@@ -54,6 +60,7 @@ if TYPE_CHECKING:
 
 SCHEMA = "antijam/sitl-truth/1"
 TRACK_PERIOD_S = 1.0
+TRACK_MAX_POINTS = 3600
 MIN_WALL_S = 0.5
 
 
@@ -68,6 +75,7 @@ class TruthRecorder:
         self.path_length_m = np.zeros(world.n)
         self.min_clearance_m = self._clearance(world)
         self.tracks: list[list[list[float]]] = [[] for _ in range(world.n)]
+        self.track_period_s = TRACK_PERIOD_S
         self._next_track_t = 0.0
         self.observe(world, 0.0)
 
@@ -85,7 +93,15 @@ class TruthRecorder:
             t = round(now, 3)
             for i, (x, y) in enumerate(world.pos.tolist()):
                 self.tracks[i].append([t, round(x, 3), round(y, 3)])
-            self._next_track_t = math.floor(now / TRACK_PERIOD_S + 1e-9) * TRACK_PERIOD_S + TRACK_PERIOD_S
+            if self.tracks and len(self.tracks[0]) > TRACK_MAX_POINTS:
+                self._thin_tracks()
+            period = self.track_period_s
+            self._next_track_t = math.floor(now / period + 1e-9) * period + period
+
+    def _thin_tracks(self) -> None:
+        """Keep every other track point (the first one included) and double the period."""
+        self.tracks = [track[::2] for track in self.tracks]
+        self.track_period_s *= 2.0
 
     def document(self, world: World, autopilots: list[Autopilot], now: float) -> dict[str, Any]:
         """The truth JSON document (see the module docstring)."""

@@ -1,86 +1,219 @@
-"""Mission upload time through a lossy relay, against the round-trip floor.
+"""Mission uploads and commands through a lossy relay, against the stub's vehicles.
 
-One stub vehicle in its own process; the GCS side is the real ``gcs.link.Link`` and the
-real sans-IO ``gcs.protocol.mission_client.MissionUpload`` (timeouts from
-``TransferTimeouts.from_link`` on the measured RTT and the relay's loss, as the GCS's
-uploader sizes them), driven by a small loop here. The relay (``gcs.bench.relay``)
-drops a share of datagrams each way. The floor is (items + 1) x RTT: MISSION_COUNT,
-then one request/item round trip per item, the ACK riding on the last one; RTT is the
-median COMMAND_LONG -> COMMAND_ACK round trip through the clean relay.
+The stub runs in its own process; the GCS side is the real ``gcs.link.Link`` and the
+real sans-IO machines (``gcs.protocol.mission_client.MissionUpload`` with timeouts from
+``TransferTimeouts.from_link``, ``gcs.flight.OneCommand`` with ``command_timeouts``), as
+the GCS's uploader and flight sequence size them. ``drive`` runs any number of them at
+once, each on its own link, in one loop (a vehicle each, so trials run side by side);
+``Retrying`` tries a failed upload again after the uploader's back-off. The relay
+(``gcs.bench.relay``) drops a share of datagrams each way.
+
+``run_uploads`` is the ``antijam bench`` section: the floor is (items + 1) x RTT
+(MISSION_COUNT, then one request/item round trip per item, the ACK riding on the last
+one); RTT is the median COMMAND_LONG -> COMMAND_ACK round trip through a clean relay.
 """
 from __future__ import annotations
 
+import selectors
 import statistics
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
 from typing import Any
 
 from gcs.bench.relay import LossyRelay
 from gcs.bench.stubproc import stub
+from gcs.flight import OneCommand, command_timeouts
 from gcs.link import Link
 from gcs.protocol.mission_client import MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed
 from gcs.protocol.mission_types import DIALECT as M
-from gcs.protocol.mission_types import waypoint
+from gcs.protocol.mission_types import MissionItem, waypoint
+from gcs.uploader import RETRY_BACKOFF_MAX_S, RETRY_BACKOFF_S
 from models.geo import Home
 
 HOME = Home(36.3725, 127.3604, 0.0)
 STUB_UP_S = 30.0
+HELLO_EVERY_S = 0.3
+POLL_MAX_S = 0.02  # longest wait for input between timer checks (s)
+COPTER_GUIDED = 4
 
 
-def _items(n: int) -> list[Any]:
+def mission_items(n: int, variant: float = 0.0) -> list[MissionItem]:
+    """``n`` items (item 0 = home); ``variant`` shifts the waypoints, so that missions of
+    different trials differ and an older one cannot pass for a newer one."""
     out = [waypoint(0, HOME.lat, HOME.lon, 0.0)]
     for i in range(1, n):
-        lat, lon = HOME.to_global(10.0 * i, 5.0 * (i % 2))
+        lat, lon = HOME.to_global(10.0 * i + variant, 5.0 * (i % 2) + 0.5 * variant)
         out.append(waypoint(i, lat, lon, 30.0))
     return out
 
 
-def _wait_for(link: Link, kind: str, timeout_s: float) -> Any | None:
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        for msg in link.read():
-            if msg.get_type() == kind:
-                return msg
-        time.sleep(0.0005)
-    return None
+@dataclass
+class Outcome:
+    """How one machine run by ``drive`` ended: its events and wall seconds taken."""
+
+    events: list[Any] = field(default_factory=list)
+    wall_s: float = 0.0
+    done: bool = False
+
+    @property
+    def ok(self) -> bool:
+        """Ended with a ``...Completed``/``...Accepted`` event."""
+        return bool(self.events) and type(self.events[-1]).__name__.endswith(("Completed", "Accepted"))
 
 
-def measure_rtt(link: Link, samples: int) -> float:
+def drive(jobs: Sequence[tuple[Link, Any]], limit_s: float) -> list[Outcome]:
+    """Run each (link, machine) until every machine is done or ``limit_s`` wall s pass.
+
+    Machines have the protocol package's shape (``start``, ``handle_message``,
+    ``handle_timer``, ``next_timer``, ``poll_events``, ``done``); each sees only its own
+    link's messages. Returns one ``Outcome`` per job, in order.
+    """
+    sel = selectors.DefaultSelector()
+    t0 = time.monotonic()
+    outs = [Outcome() for _ in jobs]
+    for k, (link, machine) in enumerate(jobs):
+        sel.register(link.fileno(), selectors.EVENT_READ, k)
+        for msg in machine.start(t0):
+            link.send(msg)
+    try:
+        while not all(o.done for o in outs) and time.monotonic() - t0 < limit_s:
+            due = [t for (_, m), o in zip(jobs, outs) if not o.done and (t := m.next_timer()) is not None]
+            wait = min([POLL_MAX_S] + [max(t - time.monotonic(), 0.0) for t in due])
+            ready = {key.data for key, _ in sel.select(wait)}
+            for k, ((link, machine), out) in enumerate(zip(jobs, outs)):
+                if not out.done:
+                    _step(link, machine, out, k in ready, t0)
+    finally:
+        sel.close()
+    for (_, machine), out in zip(jobs, outs):
+        out.events += machine.poll_events()
+    return outs
+
+
+def _step(link: Link, machine: Any, out: Outcome, readable: bool, t0: float) -> None:
+    now = time.monotonic()
+    for msg in link.read() if readable else []:
+        for reply in machine.handle_message(msg, now):
+            link.send(reply)
+    due = machine.next_timer()
+    if due is not None and time.monotonic() >= due:
+        for msg in machine.handle_timer(time.monotonic()):
+            link.send(msg)
+    out.events += machine.poll_events()
+    if machine.done:
+        out.done, out.wall_s = True, time.monotonic() - t0
+
+
+class Retrying:
+    """Uploads as ``gcs.uploader`` does: a failed transfer is started again after the
+    uploader's back-off (``RETRY_BACKOFF_S`` doubling up to ``RETRY_BACKOFF_MAX_S``), at
+    most ``attempts`` transfers in all. Final event: the transfer's ``UploadCompleted``,
+    or the last ``UploadFailed``. ``retries``: resends of all transfers plus re-attempts."""
+
+    def __init__(self, make: Callable[[], MissionUpload], attempts: int) -> None:
+        self.make, self.attempts = make, attempts
+        self.current: MissionUpload | None = None
+        self.started = 0
+        self.finished_retries = 0
+        self.resume_at: float | None = None
+        self.done = False
+        self._events: list[Any] = []
+
+    @property
+    def retries(self) -> int:
+        running = self.current.retries if self.current is not None else 0
+        return self.finished_retries + running + max(self.started - 1, 0)
+
+    def start(self, now: float) -> list[Any]:
+        self.current, self.started = self.make(), self.started + 1
+        return self.current.start(now) + self._collect(now)
+
+    def handle_message(self, msg: Any, now: float) -> list[Any]:
+        if self.current is None:
+            return []
+        return self.current.handle_message(msg, now) + self._collect(now)
+
+    def handle_timer(self, now: float) -> list[Any]:
+        if self.resume_at is not None:
+            if now < self.resume_at:
+                return []
+            self.resume_at = None
+            return self.start(now)
+        return [] if self.current is None else self.current.handle_timer(now) + self._collect(now)
+
+    def next_timer(self) -> float | None:
+        if self.done:
+            return None
+        return self.resume_at if self.resume_at is not None else self.current.next_timer() if self.current else None
+
+    def poll_events(self) -> list[Any]:
+        events, self._events = self._events, []
+        return events
+
+    def _collect(self, now: float) -> list[Any]:
+        assert self.current is not None
+        for ev in self.current.poll_events():
+            if isinstance(ev, UploadFailed) and self.started < self.attempts:
+                self.finished_retries += self.current.retries
+                self.current = None
+                self.resume_at = now + min(RETRY_BACKOFF_S * 2 ** (self.started - 1), RETRY_BACKOFF_MAX_S)
+                return []
+            if isinstance(ev, (UploadCompleted, UploadFailed)):
+                self.done = True
+                self._events.append(ev)
+        return []
+
+
+def set_mode(sysid: int, rtt_s: float, loss: float, mode: int = COPTER_GUIDED) -> OneCommand:
+    """COMMAND_LONG MAV_CMD_DO_SET_MODE (custom ``mode``), timeouts as the GCS sizes them."""
+    params = [float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode)] + [0.0] * 5
+    return OneCommand(sysid, 1, M.MAV_CMD_DO_SET_MODE, params, timeouts=command_timeouts(rtt_s, loss))
+
+
+def hello(links: Sequence[Link], timeout_s: float = STUB_UP_S) -> list[bool]:
+    """Say hello on every link until its vehicle streams to us (it answers whoever spoke
+    last); True for each link that heard from it within ``timeout_s``."""
+    heard = [False] * len(links)
+    end, next_send = time.monotonic() + timeout_s, 0.0
+    while not all(heard) and time.monotonic() < end:
+        if time.monotonic() >= next_send:
+            next_send = time.monotonic() + HELLO_EVERY_S
+            for link, h in zip(links, heard):
+                if not h:
+                    link.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
+        for k, link in enumerate(links):
+            heard[k] = heard[k] or bool(link.read())
+        time.sleep(0.002)
+    return heard
+
+
+def measure_rtt(link: Link, samples: int, target: int = 1) -> float:
     """Median COMMAND_LONG(REQUEST_MESSAGE) -> COMMAND_ACK round trip (s)."""
     out = []
     for _ in range(samples):
         t0 = time.perf_counter()
-        link.send(M.MAVLink_command_long_message(1, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
+        link.send(M.MAVLink_command_long_message(target, 1, M.MAV_CMD_REQUEST_MESSAGE, 0,
                                                  M.MAVLINK_MSG_ID_AUTOPILOT_VERSION, 0, 0, 0, 0, 0, 0))
-        if _wait_for(link, "COMMAND_ACK", 1.0) is not None:
+        end = time.monotonic() + 1.0
+        while time.monotonic() < end and not any(m.get_type() == "COMMAND_ACK" for m in link.read()):
+            time.sleep(0.0005)
+        if time.monotonic() < end:
             out.append(time.perf_counter() - t0)
     if not out:
         raise RuntimeError("the stub vehicle never acknowledged a command")
     return statistics.median(out)
 
 
-def upload_once(link: Link, n: int, rtt_s: float, loss: float) -> tuple[bool, float, int]:
+def upload_once(link: Link, n: int, rtt_s: float, loss: float, target: int = 1) -> tuple[bool, float, int]:
     """One upload of ``n`` items: (succeeded, wall s, retries)."""
-    up = MissionUpload(1, 1, _items(n), timeouts=TransferTimeouts.from_link(rtt_s, loss))
-    t0 = time.monotonic()
-    for msg in up.start(t0):
-        link.send(msg)
-    while not up.done:
-        now = time.monotonic()
-        for msg in link.read():
-            for out in up.handle_message(msg, now):
-                link.send(out)
-        due = up.next_timer()
-        if due is not None and time.monotonic() >= due:
-            for out in up.handle_timer(time.monotonic()):
-                link.send(out)
-        time.sleep(0.0002)
-    ev = [e for e in up.poll_events() if isinstance(e, (UploadCompleted, UploadFailed))]
-    return bool(ev) and isinstance(ev[-1], UploadCompleted), time.monotonic() - t0, up.retries
+    up = MissionUpload(target, 1, mission_items(n), timeouts=TransferTimeouts.from_link(rtt_s, loss))
+    out = drive([(link, up)], up.timeouts.max_duration_s + 5.0)[0]
+    return out.ok, out.wall_s, up.retries
 
 
 def run_uploads(quick: bool, say: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
-    # 30% loss costs ~1 s per lost frame (the vehicle's re-request): full run only.
+    """The ``antijam bench`` upload section: one row per (items, loss)."""
     cases = [(10, 0.0), (100, 0.0), (10, 0.1)] + ([] if quick else [(100, 0.1), (10, 0.3), (100, 0.3)])
     runs = 1 if quick else 3
     out = []
@@ -88,7 +221,7 @@ def run_uploads(quick: bool, say: Callable[[str], None] = lambda s: None) -> lis
         clean = LossyRelay(("127.0.0.1", base), 0.0)
         link = Link("bench", f"udpout:127.0.0.1:{clean.port}")
         try:
-            if _wait_for_stub(link) is None:
+            if not hello([link])[0]:
                 raise RuntimeError("the stub vehicle did not answer")
             rtt = measure_rtt(link, 10 if quick else 30)
         finally:
@@ -96,35 +229,29 @@ def run_uploads(quick: bool, say: Callable[[str], None] = lambda s: None) -> lis
             clean.close()
         say(f"upload: RTT {rtt * 1e3:.2f} ms through the relay")
         for k, (n, loss) in enumerate(cases):
-            times, retries, ok = [], [], 0
-            for r in range(runs):
-                relay = LossyRelay(("127.0.0.1", base), loss, seed=100 * k + r)
-                link = Link("bench", f"udpout:127.0.0.1:{relay.port}")
-                try:
-                    _wait_for_stub(link)
-                    good, wall, tries = upload_once(link, n, rtt, loss)
-                finally:
-                    link.close()
-                    relay.close()
-                ok += good
-                times.append(wall)
-                retries.append(tries)
-            floor = (n + 1) * rtt
-            row = {"items": n, "loss": loss, "runs": runs, "ok": ok, "median_s": round(statistics.median(times), 4),
-                   "max_s": round(max(times), 4), "retries_mean": round(statistics.mean(retries), 1),
-                   "rtt_ms": round(rtt * 1e3, 3), "floor_s": round(floor, 4),
-                   "over_floor": round(statistics.median(times) / floor, 1)}
-            say(f"upload: {n} items at {loss:.0%} loss: {row['median_s']} s ({row['over_floor']}x floor), {ok}/{runs} ok")
+            row = _bench_row(base, n, loss, runs, rtt, seed=100 * k)
+            say(f"upload: {n} items at {loss:.0%} loss: {row['median_s']} s ({row['over_floor']}x floor), "
+                f"{row['ok']}/{runs} ok")
             out.append(row)
     return out
 
 
-def _wait_for_stub(link: Link) -> Any | None:
-    """Say hello until the vehicle streams to us (it answers whoever spoke last)."""
-    end = time.monotonic() + STUB_UP_S
-    while time.monotonic() < end:
-        link.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
-        msg = _wait_for(link, "HEARTBEAT", 0.3)
-        if msg is not None:
-            return msg
-    return None
+def _bench_row(base: int, n: int, loss: float, runs: int, rtt: float, seed: int) -> dict[str, Any]:
+    times, retries, ok = [], [], 0
+    for r in range(runs):
+        relay = LossyRelay(("127.0.0.1", base), loss, seed=seed + r)
+        link = Link("bench", f"udpout:127.0.0.1:{relay.port}")
+        try:
+            hello([link])
+            good, wall, tries = upload_once(link, n, rtt, loss)
+        finally:
+            link.close()
+            relay.close()
+        ok += good
+        times.append(wall)
+        retries.append(tries)
+    floor = (n + 1) * rtt
+    return {"items": n, "loss": loss, "runs": runs, "ok": ok, "median_s": round(statistics.median(times), 4),
+            "max_s": round(max(times), 4), "retries_mean": round(statistics.mean(retries), 1),
+            "rtt_ms": round(rtt * 1e3, 3), "floor_s": round(floor, 4),
+            "over_floor": round(statistics.median(times) / floor, 1)}

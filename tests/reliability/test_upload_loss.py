@@ -1,150 +1,136 @@
-"""Mission upload through a lossy relay (each way), against the stub process over real UDP.
+"""Mission upload and commands through a lossy relay (each way), against the stub over real UDP.
 
-Item 1 of issue 6: a 10-item mission uploads at 0, 10, 30 and 50% loss each way (a few
-trials each; success rate and median time go to the matrix), and past that (70%) the
-upload fails cleanly, in bounded time. A mission is never taken as accepted unless the
-vehicle has it: after every upload reported done, the vehicle's mission is downloaded
-over a clean link and compared item by item (each trial sends different items, so an
-older mission cannot pass for the new one).
+Item 1 of issue 6: a 10-item mission uploads at 0, 10, 30 and 50% loss each way (ten
+transfers at 50%, each to its own stub vehicle through its own relay, side by side;
+success share and median time go to the matrix), and past that (70%) a transfer ends in
+bounded time, cleanly. A mission is never taken as accepted unless the vehicle has it:
+after every row, each vehicle's mission is downloaded over a clean link and compared
+item by item (each trial sends different items, so an older mission cannot pass for
+the new one); a failed transfer leaves the vehicle's mission either as it was or
+exactly the new one (its ACCEPTED lost), never part of it. COMMAND_LONG
+(MAV_CMD_DO_SET_MODE) goes through the same relays at 0-50%.
 """
 from __future__ import annotations
 
 import statistics
-import time
+from dataclasses import replace
 from typing import Any
 
 import pytest
 
 from gcs.bench.relay import LossyRelay
 from gcs.bench.stubproc import stub
+from gcs.bench.upload import Outcome, Retrying, drive, hello, mission_items, set_mode
 from gcs.link import Link
-from gcs.protocol.mission import (
-    DIALECT as M, DownloadCompleted, MissionDownload, MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed,
-    waypoint,
-)
-from gcs.uploader import RETRY_BACKOFF_MAX_S, RETRY_BACKOFF_S
-from models.geo import Home
+from gcs.protocol.mission import DownloadCompleted, MissionDownload, MissionUpload, TransferTimeouts, UploadFailed
+from gcs.uploader import RETRY_BACKOFF_MAX_S
 from tests.reliability.helpers import record
 
-HOME = Home(36.3725, 127.3604, 0.0)
 ITEMS = 10
-RTT_S = 0.002  # loopback through the relay; the timeouts' floor (0.1 s) dominates anyway
-FAIL_BY_S = 120.0  # one transfer that cannot succeed must end (fail) within this
+VEHICLES = 10
+RTT_S = 0.002  # loopback through the relay; the timeouts' floor (0.25 s) dominates anyway
+FAIL_BY_S = TransferTimeouts().max_duration_s  # one transfer that cannot succeed ends (fails) within this
 ATTEMPTS = 4  # transfers per trial (the uploader keeps trying while the mission is wanted)
 
 
-def _items(trial: int) -> list[Any]:
-    out = [waypoint(0, HOME.lat, HOME.lon, 0.0)]
-    for i in range(1, ITEMS):
-        lat, lon = HOME.to_global(10.0 * i + trial, 5.0 * (i % 2) + 0.5 * trial)
-        out.append(waypoint(i, lat, lon, 30.0))
-    return out
+def _x(items: Any) -> tuple[int, ...] | None:
+    return None if items is None else tuple(i.x for i in items)
 
 
-def _run(link: Link, machine: Any, limit_s: float) -> tuple[list[Any], float]:
-    t0 = time.monotonic()
-    for m in machine.start(t0):
-        link.send(m)
-    while not machine.done and time.monotonic() - t0 < limit_s:
-        now = time.monotonic()
-        for msg in link.read():
-            for out in machine.handle_message(msg, now):
-                link.send(out)
-        due = machine.next_timer()
-        if due is not None and time.monotonic() >= due:
-            for out in machine.handle_timer(time.monotonic()):
-                link.send(out)
-        time.sleep(0.0005)
-    return machine.poll_events(), time.monotonic() - t0
+class Fleet:
+    """The stub's vehicles, what each has on board (read back), and the rows' serial."""
+
+    def __init__(self, base: int, n: int) -> None:
+        self.base, self.n = base, n
+        self.onboard = self.read_back()
+        self.rows = 0
+
+    def read_back(self) -> list[tuple[int, ...] | None]:
+        """Every vehicle's mission (item lats), downloaded over clean, direct links."""
+        links = [Link(f"check{k}", f"udpout:127.0.0.1:{self.base + k}") for k in range(self.n)]
+        try:
+            assert all(hello(links))
+            jobs = [(link, MissionDownload(k + 1, 1, timeouts=TransferTimeouts.from_link(RTT_S, 0.0)))
+                    for k, link in enumerate(links)]
+            outs = drive(jobs, 20.0)
+        finally:
+            for link in links:
+                link.close()
+        done = [[e for e in out.events if isinstance(e, DownloadCompleted)] for out in outs]
+        return [_x(d[0].items) if d else None for d in done]
+
+    def through_relays(self, loss: float, trials: int, machines: list[Any], limit_s: float) -> list[Outcome]:
+        """Run ``machines[k]`` against vehicle k, each through its own relay at ``loss``."""
+        self.rows += 1
+        relays = [LossyRelay(("127.0.0.1", self.base + k), loss, seed=1000 * self.rows + k) for k in range(trials)]
+        links = [Link(f"gcs{k}", f"udpout:127.0.0.1:{r.port}") for k, r in enumerate(relays)]
+        try:
+            if loss < 0.9:  # past that nothing is meant to get through: no need to be heard first
+                assert all(hello(links, 120.0)), "a vehicle never answered through its relay"
+            return drive(list(zip(links, machines)), limit_s)
+        finally:
+            for link, relay in zip(links, relays):
+                link.close()
+                relay.close()
 
 
-def _hello(link: Link) -> bool:
-    end = time.monotonic() + 30.0
-    while time.monotonic() < end:
-        link.send(M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 4, 3))
-        t = time.monotonic() + 0.3
-        while time.monotonic() < t:
-            if any(m.get_type() == "HEARTBEAT" for m in link.read()):
-                return True
-            time.sleep(0.005)
-    return False
+def _upload_row(fleet: Fleet, loss: float, trials: int, attempts: int, max_duration_s: float = FAIL_BY_S) -> dict[str, Any]:
+    sent = [mission_items(ITEMS, variant=20.0 * (fleet.rows + 1) + k) for k in range(trials)]
+    timeouts = replace(TransferTimeouts.from_link(RTT_S, loss), max_duration_s=max_duration_s)
+    machines = [Retrying(lambda k=k: MissionUpload(k + 1, 1, sent[k], timeouts=timeouts), attempts) for k in range(trials)]
+    outs = fleet.through_relays(loss, trials, machines, attempts * (max_duration_s + RETRY_BACKOFF_MAX_S) + 5.0)
+    after = fleet.read_back()
+    for k, out in enumerate(outs):
+        assert out.done, f"upload {k} at {loss:.0%} neither finished nor failed"
+        if out.ok:  # accepted means the vehicle has exactly this mission
+            assert after[k] == _x(sent[k]), (loss, k)
+        else:  # failed: the old mission, or the new one whole (its ACCEPTED was lost)
+            assert isinstance(out.events[-1], UploadFailed) and out.events[-1].reason
+            assert after[k] in (fleet.onboard[k], _x(sent[k])), (loss, k)
+    fleet.onboard = after
+    return _row("upload", loss, outs, [m.retries for m in machines])
 
 
-def _onboard(base: int) -> tuple[Any, ...] | None:
-    """The vehicle's mission, read over a clean (direct) link."""
-    link = Link("check", f"udpout:127.0.0.1:{base}")
-    try:
-        assert _hello(link)
-        events, _ = _run(link, MissionDownload(1, 1, timeouts=TransferTimeouts.from_link(RTT_S, 0.0)), 20.0)
-    finally:
-        link.close()
-    done = [e for e in events if isinstance(e, DownloadCompleted)]
-    return done[0].items if done else None
+def _command_row(fleet: Fleet, loss: float, trials: int) -> dict[str, Any]:
+    machines = [set_mode(k + 1, RTT_S, loss) for k in range(trials)]
+    outs = fleet.through_relays(loss, trials, machines, 60.0)
+    assert all(o.done for o in outs), f"a command at {loss:.0%} neither finished nor failed"
+    return _row("command", loss, outs, [sum(getattr(e, "retries", 0) for e in o.events) for o in outs])
 
 
-def _trial(base: int, loss: float, trial: int, attempts: int) -> tuple[bool, float, int]:
-    relay = LossyRelay(("127.0.0.1", base), loss, seed=1000 * int(loss * 100) + trial)
-    link = Link("gcs", f"udpout:127.0.0.1:{relay.port}")
-    items = _items(trial)
-    try:
-        if loss < 0.9:  # past that the upload is meant to fail: no need to be heard first
-            while not _hello(link):
-                pass
-        ok, wall, retries = _attempts(link, items, loss, attempts)
-    finally:
-        link.close()
-        relay.close()
-    onboard = _onboard(base)
-    if ok:  # accepted means the vehicle has exactly this mission (a failure may still have landed: the ACK was lost)
-        assert onboard is not None and tuple(i.x for i in onboard) == tuple(i.x for i in items), (loss, trial)
-    return ok, wall, retries
+def _row(what: str, loss: float, outs: list[Outcome], retries: list[int]) -> dict[str, Any]:
+    ok = [o.wall_s for o in outs if o.ok]
+    row = {"loss": f"{loss:.0%}", "trials": len(outs), "ok": len(ok),
+           "median_s": round(statistics.median(ok), 2) if ok else None,
+           "max_s": round(max(o.wall_s for o in outs), 2), "retries": round(statistics.mean(retries), 1)}
+    print(f"\n{what} at {row['loss']} loss each way: {row['ok']}/{row['trials']} ok, median {row['median_s']} s, "
+          f"max {row['max_s']} s, {row['retries']} retries on average")
+    record("upload" if what == "upload" else "commands", **row)
+    return row
 
 
-def _attempts(link: Link, items: list[Any], loss: float, attempts: int) -> tuple[bool, float, int]:
-    """Upload as the GCS's uploader does: a failed transfer is tried again after its back-off
-    (``gcs.uploader``), up to ``ATTEMPTS`` times; (accepted, wall s, resends + re-attempts)."""
-    t0, retries = time.monotonic(), 0
-    for attempt in range(attempts):
-        up = MissionUpload(1, 1, items, timeouts=TransferTimeouts.from_link(RTT_S, loss))
-        events, _ = _run(link, up, FAIL_BY_S)
-        retries += up.retries + (attempt > 0)
-        if any(isinstance(e, UploadCompleted) for e in events):
-            return True, time.monotonic() - t0, retries
-        assert any(isinstance(e, UploadFailed) for e in events), f"the upload at {loss:.0%} neither finished nor failed"
-        time.sleep(min(RETRY_BACKOFF_S * 2 ** attempt, RETRY_BACKOFF_MAX_S))
-    return False, time.monotonic() - t0, retries
-
-
-def _matrix(cases: list[tuple[float, int]], attempts: int = ATTEMPTS) -> list[dict[str, Any]]:
-    rows = []
-    with stub(1, 1.0) as (_proc, base):
-        for loss, trials in cases:
-            results = [_trial(base, loss, k, attempts) for k in range(trials)]
-            ok = [r for r in results if r[0]]
-            row = {"loss": f"{loss:.0%}", "trials": trials, "ok": len(ok),
-                   "median_s": round(statistics.median(r[1] for r in ok), 2) if ok else None,
-                   "max_s": round(max(r[1] for r in results), 2),
-                   "retries": round(statistics.mean(r[2] for r in results), 1)}
-            print(f"\nupload {ITEMS} items at {row['loss']} loss each way: {row['ok']}/{trials} ok, median "
-                  f"{row['median_s']} s, max {row['max_s']} s, {row['retries']} retries on average")
-            record("upload", **row)
-            rows.append(row)
-    return rows
-
-
-def test_upload_through_10_percent_loss_and_a_clean_failure_at_95() -> None:
-    rows = _matrix([(0.1, 1), (0.95, 1)], attempts=1)
-    assert rows[0]["ok"] == 1
-    assert rows[1]["ok"] == 0 and rows[1]["max_s"] < FAIL_BY_S
+def test_upload_through_30_percent_loss_and_a_clean_failure_at_95() -> None:
+    with stub(4, 1.0) as (_proc, base):
+        fleet = Fleet(base, 4)
+        # Four single transfers side by side, each cut at 9 s: most finish well before (a
+        # restart after a lost final ACK included), one that runs out fails cleanly; every
+        # accepted mission is on board, every failed one left the old mission or the new whole.
+        row = _upload_row(fleet, 0.3, 4, attempts=1, max_duration_s=9.0)
+        assert row["ok"] >= 1 and row["max_s"] <= 9.5, row
+        failed = _upload_row(fleet, 0.95, 2, attempts=1)
+        assert failed["ok"] == 0 and failed["max_s"] < FAIL_BY_S
 
 
 @pytest.mark.reliability
-@pytest.mark.timeout(480)
-def test_upload_matrix_up_to_50_percent_loss_each_way() -> None:
-    # about a second per lost frame (the vehicle re-requests after 1 s): 50% each way is slow
-    rows = _matrix([(0.0, 3), (0.1, 3), (0.3, 3)]) + _matrix([(0.5, 1)], attempts=2) + _matrix([(0.7, 1)], attempts=1)
+@pytest.mark.timeout(900)
+def test_upload_and_command_matrix_up_to_50_percent_loss_each_way() -> None:
+    with stub(VEHICLES, 1.0) as (_proc, base):
+        fleet = Fleet(base, VEHICLES)
+        rows = [_upload_row(fleet, loss, trials, ATTEMPTS) for loss, trials in ((0.0, 3), (0.1, 5), (0.3, 5), (0.5, 10))]
+        past = _upload_row(fleet, 0.7, 3, attempts=1)  # past the target: ends within FAIL_BY_S either way
+        commands = [_command_row(fleet, loss, VEHICLES) for loss in (0.0, 0.1, 0.3, 0.5)]
     for row in rows[:3]:
         assert row["ok"] == row["trials"], row
-    # 50%: the issue's target, not met yet (a transfer's no-progress budget is short against the
-    # vehicle's 1 s re-request; docs/RELIABILITY.md): its figures go to the matrix, and every
-    # upload reported accepted was read back from the vehicle (in _trial)
+    assert rows[3]["ok"] >= 9 and rows[3]["median_s"] < 60.0, rows[3]
+    assert past["max_s"] < FAIL_BY_S + 1.0, past
+    assert all(c["ok"] == c["trials"] for c in commands[:3]) and commands[3]["ok"] >= 9, commands
