@@ -216,3 +216,117 @@ def reset_restarted(controller: Controller, sysids: set[int]) -> set[int]:
         controller.paths.pop(s, None)
         controller.replanned_at.pop(s, None)
     return {s for s in sysids if s in controller.goals}
+
+
+# A vehicle that flew and now reports this little altitude, disarmed, is on the ground (m).
+GROUND_ALT_M = 1.0
+# After a restarted GCS took over, a vehicle the old one had sent off its mission (GUIDED)
+# is not sent back onto it before the new estimate has had this long to judge it (s, wall).
+ADOPTED_GUIDED_IDLE_S = 3.0
+
+
+class Takeover:
+    """The service's side of restarts, on its I/O thread: reading missions back before the
+    first plan, adopting them, restarted vehicles, fresh paths. Holds the service's parts
+    (``swarm``, ``flight``, ``uploader``, ``controller``); returns messages to send and
+    missions to upload, and touches the controller only in ``adopt`` and ``between_ticks``
+    (which the service calls while no tick runs)."""
+
+    def __init__(self, home: Home, swarm: Any, flight: Any, uploader: Uploader, controller: Controller,
+                 log: Callable[[str], None], own_system: int = 255, link_quality: Callable[[int], tuple[float, float]]
+                 | None = None, swarm_size: int | None = None) -> None:
+        self.home, self.swarm, self.flight, self.uploader, self.controller = home, swarm, flight, uploader, controller
+        self.log = log
+        self.swarm_size = swarm_size
+        self.downloads = Downloads(own_system, link_quality=link_quality)
+        self.recovered: dict[int, Adopted] = {}  # missions read back and flown on
+        self.restarts: dict[int, int] = {}  # vehicle restarts seen mid-mission, by sysid
+        self.adopted_wall = -math.inf  # when the missions read back were taken over (wall s)
+        self._reboots: dict[int, int] = {}  # Vehicle.reboots already acted on
+        self._restarted: set[int] = set()  # whose controller state is reset between ticks
+        self._fresh: set[int] = set()  # to be given a fresh path to their slot once ready
+
+    def on_message(self, v: Any, msg: Any, now: float, started: bool) -> Out:
+        """After the service handled one message of ``v``: downloads, restarts."""
+        out = self.downloads.handle_message(v.sysid, msg, now)
+        if msg.get_type() == "GLOBAL_POSITION_INT":
+            out += self._check_restart(v, now)
+        if not started and v.sysid not in self.downloads.tried and self.flight.found_airborne(v.sysid) \
+                and flies_a_mission(v.custom_mode):
+            self.log(f"vehicle {v.sysid} found flying ({v.mode}): reading its mission back")
+            out += self.downloads.start(v.sysid, now, v.comp_id)
+        return out
+
+    def _check_restart(self, v: Any, now: float) -> Out:
+        """A vehicle that restarted mid-mission: its take-off and missions start over."""
+        s, ctl = v.sysid, self.controller
+        if v.reboots > self._reboots.get(s, 0):
+            self._reboots[s] = v.reboots
+            why = "its boot clock went back"
+        elif (self.flight.ready(s) and not v.armed and v.airborne_alt_m < GROUND_ALT_M and s in ctl.goals
+              and s not in ctl.arrived):
+            why = "found disarmed on the ground after it flew"
+        else:
+            return []
+        self.restarts[s] = self.restarts.get(s, 0) + 1
+        self.log(f"vehicle {s} restarted ({why}): taking off again, then a fresh plan to its slot")
+        self.flight.reset(s)
+        self.uploader.forget(s)
+        self._restarted.add(s)
+        return list(self.flight.add(s, now, v.comp_id))
+
+    def adopt(self, t: float, now: float) -> bool:
+        """Fly on the missions read back; False when there are none (plan from scratch)."""
+        good, bad = self.downloads.adoptable(self.home)
+        for s, why in bad.items():
+            self.log(f"vehicle {s}: {why}: planned from scratch")
+        if not good:
+            return False
+        adopt(self.controller, self.uploader, good, {s: v.comp_id for s, v in self.swarm.vehicles.items()})
+        self.recovered, self.adopted_wall = good, now
+        self.log(f"t={t:.1f}s: downloaded {len(good)} missions (vehicles {sorted(good)}), flying them on")
+        return True
+
+    def may_resume(self, sysid: int, now: float) -> bool:
+        """May a vehicle idle in GUIDED be sent back onto its mission (AUTO) now?"""
+        return sysid not in self.recovered or now >= self.adopted_wall + ADOPTED_GUIDED_IDLE_S
+
+    def _orphans(self, started: bool) -> list[int]:
+        """Vehicles flying with no slot after the first plan (found late, say one a restarted
+        GCS did not hear in time, or whose download failed): they get a free slot."""
+        ctl = self.controller
+        if not started or self.swarm_size is not None or len(ctl.goals) >= len(self.swarm.vehicles):
+            return []
+        return [v.sysid for v in self.swarm.live() if v.sysid not in ctl.goals and self.flight.ready(v.sysid)]
+
+    def due(self, started: bool) -> bool:
+        """Is there anything for ``between_ticks`` to do?"""
+        return bool(self._restarted or self._fresh or self._orphans(started))
+
+    def between_ticks(self, t: float, started: bool) -> list[tuple[int, list[tuple[float, float]], int]]:
+        """Restarted vehicles' state reset, slots for orphans, and the fresh paths of the
+        vehicles that need one and are ready: ``(sysid, waypoints, version)`` to upload."""
+        ctl = self.controller
+        self._fresh |= reset_restarted(ctl, self._restarted)
+        self._restarted.clear()
+        orphans = {s: self.swarm.vehicles[s].position() for s in self._orphans(started)}
+        if orphans:
+            goals = free_goals(dict(ctl.goals), orphans, ctl.params)
+            ctl.goals.update(goals)
+            self._fresh.update(goals)
+            self.log(f"t={t:.1f}s: free slots for vehicles {sorted(goals)}, which had none")
+        out = []
+        for s in sorted(self._fresh):
+            v, goal = self.swarm.vehicles.get(s), ctl.goals.get(s)
+            if goal is None:
+                self._fresh.discard(s)
+                continue
+            if v is None or v.fix is None or v.lost or not self.flight.ready(s) or self.uploader.busy(s):
+                continue
+            path = fresh_path((v.fix.x, v.fix.y), goal, ctl.threat_zones(), ctl.params)
+            version = ctl.versions.get(s, 0) + 1
+            ctl.paths[s], ctl.versions[s] = path, version
+            self._fresh.discard(s)
+            self.log(f"t={t:.1f}s: vehicle {s}: fresh plan to its slot ({len(path)} waypoints)")
+            out.append((s, [(float(x), float(y)) for x, y in path], version))
+        return out

@@ -38,7 +38,7 @@ from gcs.link import Link, Links
 from gcs.protocol.heartbeat import HeartbeatSupervisor, VehicleFound, VehicleLost
 from gcs.protocol.mission import MissionItem, waypoint
 from gcs.protocol.mission_types import DIALECT as M
-from gcs.recovery import Adopted, Downloads, adopt, flies_a_mission, free_goals, fresh_path, reset_restarted
+from gcs.recovery import Takeover
 from gcs.report import GcsRecord
 from gcs.sink import PlanReport, Sink, StatusReport, VehicleReport
 from gcs.swarm import Swarm
@@ -62,8 +62,6 @@ GUIDED_IDLE_S = 1.0
 COPTER_GUIDED = 4
 # Acceptance radius of the final (formation slot) waypoint (m).
 SLOT_ACCEPT_M = 1.0
-# A vehicle that flew and now reports this little altitude, disarmed, is on the ground (m).
-GROUND_ALT_M = 1.0
 
 
 def make_estimator(cfg: GcsConfig) -> Any:
@@ -95,9 +93,6 @@ class Service:
         self.swarm = Swarm(self.home, cfg.comm_range_m, cfg.p_tau, cfg.k)
         self.flight = Flight(cfg.home.alt_m, cfg.telemetry_hz, cfg.source_system, link_quality=self._link_quality)
         self.uploader = Uploader(cfg.source_system, link_quality=self._link_quality)
-        self.downloads = Downloads(cfg.source_system, link_quality=self._link_quality)
-        self.recovered: dict[int, Adopted] = {}  # missions read back and flown on (a restarted GCS)
-        self.restarts: dict[int, int] = {}  # vehicle restarts seen mid-mission, by sysid
         self.supervisor = HeartbeatSupervisor(timeout_s=cfg.heartbeat_timeout_s, own_system=cfg.source_system)
         self.controller = Controller(self._params(), estimator)
         self.record = GcsRecord()
@@ -119,9 +114,23 @@ class Service:
         self.peers: Any = None  # gcs.peers.PeerVehicles when other parts of the swarm are heard over zenoh
         self.operator: Any = None  # gcs.operations.Operations when operator commands are taken (run_daemon)
         self._seen = (0, 0)  # vehicles in the last tick's snapshot: all, and from other parts
-        self._reboots: dict[int, int] = {}  # Vehicle.reboots already acted on
-        self._restarted: set[int] = set()  # restarted vehicles whose controller state is reset between ticks
-        self._fresh: set[int] = set()  # vehicles to give a fresh path to their slot once ready
+        # restarts (gcs.recovery): missions read back, restarted vehicles, fresh paths
+        self.takeover = Takeover(self.home, self.swarm, self.flight, self.uploader, self.controller, self._say,
+                                 cfg.source_system, self._link_quality, cfg.swarm_size)
+        self.downloads = self.takeover.downloads
+
+    @property
+    def recovered(self) -> dict[int, Any]:
+        """Missions read back and flown on, by sysid (``gcs.recovery.Adopted``)."""
+        return self.takeover.recovered
+
+    @property
+    def restarts(self) -> dict[int, int]:
+        """Vehicle restarts seen mid-mission, by sysid."""
+        return self.takeover.restarts
+
+    def _say(self, line: str) -> None:
+        self.log(line)  # late-bound: a caller may replace ``log`` after construction
 
     def _params(self) -> ControlParams:
         c = self.cfg
@@ -180,8 +189,10 @@ class Service:
             self._pending = None
             self._apply(t_tick, time.monotonic(), fut.result(), t0)
         t = self.swarm.t_s
-        if self._pending is None and (self._restarted or self._fresh or self._orphans()):
-            self._between_ticks(t, now)
+        if self._pending is None and self.takeover.due(self.started):
+            for sysid, wps, version in self.takeover.between_ticks(t, self.started):
+                self._guided_xy.pop(sysid, None)
+                self._start_upload(sysid, wps, version, "fresh", now, t)
         if self.swarm.vehicles and self._pending is None and (self.next_tick_t is None or t >= self.next_tick_t):
             period = 1.0 / self.cfg.loop_hz
             # on the period's grid; a loop that fell behind skips the missed ticks, no burst
@@ -206,7 +217,7 @@ class Service:
             idle = (self.started and v.custom_mode == COPTER_GUIDED and not self.uploader.busy(sysid)
                     and self.uploader.active_version(sysid) > 0 and sysid not in self.controller.arrived)
             since = self._guided_idle.setdefault(sysid, now) if idle else self._guided_idle.pop(sysid, None)
-            if idle and since is not None and now - since >= GUIDED_IDLE_S:
+            if idle and self.takeover.may_resume(sysid, now) and since is not None and now - since >= GUIDED_IDLE_S:
                 self._guided_idle.pop(sysid, None)
                 self._send_all(self.uploader.resume_auto(sysid, now))
 
@@ -236,86 +247,13 @@ class Service:
         if kind == "HEARTBEAT":
             self.supervisor.handle_message(msg, now)
             self._on_supervisor(self.supervisor.poll_events())
-        self._send_all(self.flight.handle_message(v.sysid, msg, now) + self.uploader.handle_message(v.sysid, msg, now)
-                       + self.downloads.handle_message(v.sysid, msg, now))
+        self._send_all(self.flight.handle_message(v.sysid, msg, now) + self.uploader.handle_message(v.sysid, msg, now))
         for s in self.flight.take_rtt_samples(v.sysid):
             v.note_rtt(s)
+        self._send_all(self.takeover.on_message(v, msg, now, self.started))
         if kind == "GLOBAL_POSITION_INT":
-            self._check_restart(v, now)
             self.flight.update(v.sysid, v.airborne_alt_m, v.armed)
             self._telemetry(v)
-        if not self.started and v.sysid not in self.downloads.tried and self.flight.found_airborne(v.sysid) \
-                and flies_a_mission(v.custom_mode):
-            self.log(f"vehicle {v.sysid} found flying ({v.mode}): reading its mission back")
-            self._send_all(self.downloads.start(v.sysid, now, v.comp_id))
-
-    # ---- restarts -----------------------------------------------------------------
-    def _check_restart(self, v: Vehicle, now: float) -> None:
-        """A vehicle that restarted mid-mission: its take-off and missions start over."""
-        s = v.sysid
-        if v.reboots > self._reboots.get(s, 0):
-            self._reboots[s] = v.reboots
-            why = "its boot clock went back"
-        elif (self.flight.ready(s) and not v.armed and v.airborne_alt_m < GROUND_ALT_M and s in self.controller.goals
-              and s not in self.controller.arrived):
-            why = "found disarmed on the ground after it flew"
-        else:
-            return
-        self.restarts[s] = self.restarts.get(s, 0) + 1
-        self.log(f"vehicle {s} restarted ({why}): taking off again, then a fresh plan to its slot")
-        self.flight.reset(s)
-        self.uploader.forget(s)
-        self._guided_xy.pop(s, None)
-        self._guided_idle.pop(s, None)
-        self._restarted.add(s)
-        self._send_all(self.flight.add(s, now, v.comp_id))
-
-    def _orphans(self) -> list[int]:
-        """Vehicles flying with no slot after the first plan (found late, say the one a
-        restarted GCS did not hear in time): they get a free slot of the formation."""
-        if not self.started or self.cfg.swarm_size is not None or len(self.controller.goals) >= len(self.swarm.vehicles):
-            return []
-        return [v.sysid for v in self.swarm.live() if v.sysid not in self.controller.goals and self.flight.ready(v.sysid)]
-
-    def _between_ticks(self, t: float, now: float) -> None:
-        """Restarted vehicles' controller state reset, slots for orphans, fresh paths for the
-        vehicles that need one and are ready (no tick runs meanwhile: the controller is ours)."""
-        ctl = self.controller
-        self._fresh |= reset_restarted(ctl, self._restarted)
-        self._restarted.clear()
-        orphans = {s: self.swarm.vehicles[s].position() for s in self._orphans()}
-        if orphans:
-            goals = free_goals(dict(ctl.goals), orphans, ctl.params)  # type: ignore[arg-type]
-            ctl.goals.update(goals)
-            self._fresh.update(goals)
-            self.log(f"t={t:.1f}s: free slots for vehicles {sorted(goals)}, found after the first plan")
-        for s in sorted(self._fresh):
-            v, goal = self.swarm.vehicles.get(s), ctl.goals.get(s)
-            if goal is None:
-                self._fresh.discard(s)
-                continue
-            if v is None or v.fix is None or v.lost or not self.flight.ready(s) or self.uploader.busy(s):
-                continue
-            path = fresh_path((v.fix.x, v.fix.y), goal, ctl.threat_zones(), ctl.params)
-            version = ctl.versions.get(s, 0) + 1
-            ctl.paths[s], ctl.versions[s] = path, version
-            self._fresh.discard(s)
-            self.log(f"t={t:.1f}s: vehicle {s}: fresh plan to its slot ({len(path)} waypoints)")
-            self._start_upload(s, [(float(x), float(y)) for x, y in path], version, "fresh", now, t)
-
-    def _adopt(self, t: float) -> bool:
-        """Fly on the missions read back (a restarted GCS); False when there are none."""
-        good, bad = self.downloads.adoptable(self.home)
-        for s, why in bad.items():
-            self.log(f"vehicle {s}: {why}: planned from scratch")
-        if not good:
-            return False
-        adopt(self.controller, self.uploader, good, {s: v.comp_id for s, v in self.swarm.vehicles.items()})
-        self.recovered, self.started = good, True
-        self.record.first_upload_t = t
-        self.record.goals = dict(self.controller.goals)
-        self.log(f"t={t:.1f}s: downloaded {len(good)} missions (vehicles {sorted(good)}), flying them on")
-        return True
 
     def _supervise(self, now: float) -> None:
         self.supervisor.handle_timer(now)
@@ -346,8 +284,11 @@ class Service:
         only the controller's own state is touched while it runs."""
         views = self._views()
         start = self._ready_to_start(now)
-        if start and self.downloads.results and self._adopt(t):
+        if start and self.downloads.results and self.takeover.adopt(t, now):
             start = False  # the missions read back are flown on: no first plan over them
+            self.started = True
+            self.record.first_upload_t = t
+            self.record.goals = dict(self.controller.goals)
         snap = self.swarm.snapshot() if self.started or start else None
         rows = self.peers.snapshot_rows(self.clock_rate) if self.peers is not None else None
         if snap is not None and rows is not None:
