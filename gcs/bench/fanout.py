@@ -80,12 +80,12 @@ def run_fanout(seconds: float, say: Callable[[str], None] = lambda s: None) -> d
         time.sleep(0.5)
         st = sink.stats()
         published, call_us = st.published, st.call_us_mean
-        say(f"fanout: sink offered {offered} reports in {seconds:.0f} s")
+        say(f"fanout: sink offered {offered} reports in {seconds:g} s")
         raw = zenoh.open(session_config(connect=f"tcp/127.0.0.1:{port}"))
         time.sleep(0.5)
         pubs = {s: raw.declare_publisher(f"antijam/{SWARM}/raw/{s}") for s in range(1, VEHICLES + 1)}
         raw_calls = _drive(lambda s, t: pubs[s].put(json.dumps({"t": t})), seconds)
-        say(f"fanout: bare put offered {raw_calls} in {seconds:.0f} s")
+        say(f"fanout: bare put offered {raw_calls} in {seconds:g} s")
         time.sleep(0.5)
         proc.stdin.write("stop\n")  # type: ignore[union-attr]
         proc.stdin.flush()  # type: ignore[union-attr]

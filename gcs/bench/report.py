@@ -67,7 +67,8 @@ def goals(res: dict[str, Any]) -> list[dict[str, Any]]:
 def markdown(res: dict[str, Any]) -> str:
     """The whole table set, in the order of the issue."""
     m = res["machine"]
-    lines = [f"## antijam bench{' --quick' if res.get('quick') else ''}", "",
+    flag = {"quick": " --quick", "smoke": " --smoke"}.get(res.get("preset", "quick" if res.get("quick") else "full"), "")
+    lines = [f"## antijam bench{flag}", "",
              f"Machine: {m.get('cpu')}, {m.get('cores')} cores, load {m.get('load_avg_1m')} at start; "
              f"Python {m.get('python')}, numpy {m.get('numpy')}, torch {m.get('torch')} "
              f"({m.get('torch_threads')} threads), pymavlink {m.get('pymavlink')}. "

@@ -82,10 +82,11 @@ def measure(vehicles: int, speed: float, wall_s: float) -> dict[str, Any]:
             "msgs_per_s": round(msgs / dw)}
 
 
-def run_simspeed(quick: bool, say: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
+def run_simspeed(wall_s: float, say: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
+    """The stub with 6 and with 100 vehicles, each clocked for ``wall_s`` wall seconds."""
     out = []
     for n in (6, 100):
-        r = measure(n, 200.0 if n <= 6 else 50.0, 3.0 if quick else 10.0)
+        r = measure(n, 200.0 if n <= 6 else 50.0, wall_s)
         say(f"simspeed: {n} vehicles: {r['sim_per_wall']} simulated s per wall s (asked {r['asked_speed']})")
         out.append(r)
     return out

@@ -1,4 +1,9 @@
-"""``antijam bench --quick`` as a real subprocess: every row printed, the JSON last line has the keys."""
+"""``antijam bench --smoke`` as a real subprocess: every row printed, the JSON last line has the keys.
+
+``--smoke`` is ``--quick`` with the least of each benchmark (``gcs.commands.bench.PRESETS``):
+the same code end to end, seconds instead of half a minute; the README's figures come
+from ``--quick`` and the full run, not from this.
+"""
 from __future__ import annotations
 
 import json
@@ -19,15 +24,16 @@ def _bench(*args: str, timeout_s: float = 150.0) -> subprocess.CompletedProcess:
         pytest.fail(f"antijam bench {' '.join(args)} did not finish in {timeout_s} s")
 
 
-def test_quick_bench_prints_every_row(tmp_path: Path) -> None:
+def test_smoke_bench_prints_every_row(tmp_path: Path) -> None:
     out = tmp_path / "bench.json"
-    proc = _bench("--quick", "--json", "--out", str(out))
+    proc = _bench("--smoke", "--json", "--out", str(out))
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert "[bench]" in proc.stderr  # progress on stderr
     lines = proc.stdout.strip().splitlines()
     res = json.loads(lines[-1])
     assert json.loads(out.read_text()) == res
     assert res["errors"] == {}, res["errors"]
+    assert res["preset"] == "smoke" and "## antijam bench --smoke" in proc.stdout
     assert set(res["tick_ms"]) == {"6", "50", "200", "1000"}
     for n, t in res["tick_ms"].items():
         assert 0 < t["median"] <= t["p99"], (n, t)
