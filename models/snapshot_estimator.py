@@ -13,7 +13,7 @@ jammer must be at least, in units of its own danger radius (95% confidence).
 One snapshot (``estimate``, ``antijam estimate``'s path) takes a path without a batch axis:
 the numpy copy of the network (``GcnEstimator.estimate_one``) and ``models.single_fit``,
 the same algorithm as the batch fit on Python floats; its answer is the batch path's
-(tested), in about a sixth of the time (docs/ESTIMATOR.md "Speed").
+(tested), in a sixth to a tenth of the time (docs/ESTIMATOR.md "Speed").
 
 Seeds: the GCN is imported lazily (``models.gcn_estimator``); if it or its weights are
 missing, the fit runs from the grid alone and is still the maximum-likelihood answer.
