@@ -262,6 +262,8 @@ class Takeover:
         s, ctl = v.sysid, self.controller
         if v.reboots > self._reboots.get(s, 0):
             self._reboots[s] = v.reboots
+            if self.flight.phase(s) == "waiting":
+                return []  # already taken on afresh (found on the ground a frame ago): nothing sent yet
             why = "its boot clock went back"
         elif (self.flight.ready(s) and not v.armed and v.airborne_alt_m < GROUND_ALT_M and s in ctl.goals
               and s not in ctl.arrived):

@@ -10,6 +10,7 @@ arrives.
 """
 from __future__ import annotations
 
+import math
 import re
 import time
 from pathlib import Path
@@ -54,7 +55,7 @@ def _gcs_restart(tmp_path: Path, sc: Scenario, speed: float, kill_at_x: float) -
                     or "first plan" in line or "scratch" in line))
     record("restarts", fault="GCS SIGKILLed and restarted mid-mission",
            detail=f"{sc.swarm.vehicles} vehicles, --speed {speed:g}, killed at x={x_killed:.0f} m, "
-                  f"down {down_s:.1f} s wall", downloaded=f"{downloaded}/{sc.swarm.vehicles}",
+                  f"down {down_s:.1f} s wall", downloaded=f"{downloaded}/{sc.swarm.vehicles}", lost_then_found="-",
            arrived=f"{len(got['arrived'])}/{got['n']}", jammed=len(got["jammed"]),
            min_clearance_m=got["min_clearance_m"])
     assert "first plan for" not in log, "the restarted GCS planned from scratch over the missions"
@@ -80,23 +81,28 @@ def test_gcs_killed_and_restarted_mid_mission_flies_the_swarm_round_the_jammer(t
     _gcs_restart(tmp_path, paper_with_room(), SPEED, kill_at_x=15.0)
 
 
-def _vehicle_restart(tmp_path: Path, target_x: float, speed: float, kill_after_s: float) -> dict[str, object]:
+def _vehicle_restart(tmp_path: Path, target_x: float, speed: float, kill_after_s: float,
+                     restarts: int = 1) -> dict[str, object]:
     """One vehicle flying ``target_x`` m east: its stub killed after ``kill_after_s`` wall
-    seconds of flight, started again; returns the figures."""
+    seconds of flight and started again, ``restarts`` times; returns the figures."""
     sc = small_scenario(n=1, target_x=target_x)
     stub = StubProc(sc, tmp_path, speed)
     logs: list[str] = []
+    xs: list[int] = []
     try:
         with service(sc, stub.base, heartbeat_timeout_s=1.5) as svc:
             svc.log = logs.append
             assert step_until(svc, lambda: uploaded(svc, 1), 30.0), svc.uploader.counters
-            step_until(svc, lambda: False, kill_after_s)
-            x_killed = svc.swarm.vehicles[1].fix.x  # type: ignore[union-attr]
-            stub.kill()
-            lost = step_until(svc, lambda: svc.swarm.vehicles[1].lost, 10.0)
-            stub.start()
-            replanned = step_until(svc, lambda: svc.restarts.get(1, 0) >= 1 and svc.uploader.active_version(1) > 0, 60.0)
-            arrived = replanned and step_until(svc, svc.finished, 90.0)
+            for k in range(1, restarts + 1):
+                step_until(svc, lambda: False, kill_after_s)
+                xs.append(round(svc.swarm.vehicles[1].fix.x))  # type: ignore[union-attr]
+                stub.kill()
+                lost = step_until(svc, lambda: svc.swarm.vehicles[1].lost, 10.0)
+                stub.start()
+                replanned = step_until(svc, lambda: svc.restarts.get(1, 0) >= k and svc.uploader.active_version(1) > 0,
+                                       60.0)
+                assert lost and replanned, (k, lost, replanned, logs)
+            arrived = step_until(svc, svc.finished, 90.0)
             step_until(svc, lambda: bool((read_truth(stub.truth) or {}).get("vehicles", {}).get("1", {}).get("mission_done")),
                        10.0)
             fix = svc.swarm.vehicles[1].fix
@@ -105,17 +111,25 @@ def _vehicle_restart(tmp_path: Path, target_x: float, speed: float, kill_after_s
         stub.stop()
     truth = read_truth(stub.truth) or {"vehicles": {}}
     v = truth["vehicles"].get("1", {})
-    print(f"\nvehicle killed at x={x_killed:.0f} m; lost={lost} replanned={replanned} arrived={arrived}; "
+    print(f"\nvehicle killed at x={xs} m; arrived={arrived}; "
           f"truth {({k: v.get(k) for k in ('x', 'y', 'mission_done', 'jammed', 'armed')})}")
     print("\n".join(line for line in logs if "restarted" in line or "fresh plan" in line or "found" in line))
-    assert lost and replanned and arrived, logs
-    assert fix is not None and goal is not None and abs(fix.x - goal[0]) <= 3.0
+    assert arrived, logs
+    assert fix is not None and goal is not None and math.dist((fix.x, fix.y), goal) <= 3.0
     assert v.get("mission_done") and not v.get("jammed"), v
-    return {"x_killed": round(x_killed), "log": [line for line in logs if "restarted" in line]}
+    return {"x_killed": xs}
 
 
 def test_a_vehicle_restarted_mid_mission_takes_off_again_and_arrives(tmp_path: Path) -> None:
     got = _vehicle_restart(tmp_path, 120.0, 5.0, 2.0)
     record("restarts", fault="stub vehicle process SIGKILLed mid-mission and restarted",
-           detail=f"1 vehicle, --speed 5, killed at x={got['x_killed']} m of 120", downloaded="-",
+           detail=f"1 vehicle, --speed 5, killed at x={got['x_killed']} m of 120", downloaded="-", lost_then_found=True,
            arrived="1/1 (took off again, fresh plan)", jammed=0)
+
+
+@pytest.mark.reliability
+def test_a_vehicle_restarted_three_times_mid_mission_still_arrives(tmp_path: Path) -> None:
+    got = _vehicle_restart(tmp_path, 200.0, 5.0, 2.0, restarts=3)
+    record("restarts", fault="stub vehicle process SIGKILLed mid-mission and restarted, 3 times",
+           detail=f"1 vehicle, --speed 5, killed at x={got['x_killed']} m of 200", downloaded="-", lost_then_found="3/3",
+           arrived="1/1 (took off again, fresh plan, each time)", jammed=0)
