@@ -30,7 +30,7 @@ from tests.deploy.test_router import client_config, free_tcp_port
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = {"a": ROOT / "deploy/gcs/two-gcs-a.toml", "b": ROOT / "deploy/gcs/two-gcs-b.toml"}
-SPEED = 5.0
+SPEED = 10.0  # the demo's speed (control loop and rates are in vehicle time); at 20 the parts' peer rows went stale on a loaded machine
 WALL_LIMIT_S = 50.0
 
 
@@ -89,6 +89,16 @@ def _gcs(part: str, base: int, router_port: int, log: Path) -> subprocess.Popen:
                             stdout=log.open("w"), stderr=subprocess.STDOUT)
 
 
+def _wait_for_final_statuses(heard: _Listener, deadline: float) -> None:
+    """Until each part has published a status after all of its own vehicles arrived."""
+    while time.monotonic() < deadline:
+        with heard.lock:
+            done = {tuple(st["reached"]) for st in heard.statuses}
+        if {(1, 2, 3), (4, 5, 6)} <= done:
+            return
+        time.sleep(0.1)
+
+
 def _fly(tmp_path: Path, sc: Scenario) -> tuple[dict[str, Any] | None, _Listener, list[int | None]]:
     router_port, base = free_tcp_port(), free_port_block(sc.swarm.vehicles)
     truth_file = tmp_path / "truth.json"
@@ -111,8 +121,8 @@ def _fly(tmp_path: Path, sc: Scenario) -> tuple[dict[str, Any] | None, _Listener
                 truth = _read_truth(truth_file)
                 if truth and len(truth["vehicles"]) == 6 and all(v["mission_done"] for v in truth["vehicles"].values()):
                     break
-                time.sleep(0.5)
-            time.sleep(1.0)  # a last status from each part, after its arrivals
+                time.sleep(0.2)
+            _wait_for_final_statuses(heard, deadline + 5.0)
     finally:
         _stop(a, b, stub, router)
     return _read_truth(truth_file), heard, [p.returncode if p else None for p in (a, b)]
