@@ -66,8 +66,8 @@ def drive(jobs: Sequence[tuple[Link, Any]], limit_s: float) -> list[Outcome]:
     """Run each (link, machine) until every machine is done or ``limit_s`` wall s pass.
 
     Machines have the protocol package's shape (``start``, ``handle_message``,
-    ``handle_timer``, ``next_timer``, ``poll_events``, ``done``); each sees only its own
-    link's messages. Returns one ``Outcome`` per job, in order.
+    ``handle_timer``, ``next_timer``, ``poll_events``; ``done``, or done at their first
+    event, as ``gcs.flight.OneCommand``); each sees only its own link's messages. Returns one ``Outcome`` per job, in order.
     """
     sel = selectors.DefaultSelector()
     t0 = time.monotonic()
@@ -101,7 +101,8 @@ def _step(link: Link, machine: Any, out: Outcome, readable: bool, t0: float) -> 
         for msg in machine.handle_timer(time.monotonic()):
             link.send(msg)
     out.events += machine.poll_events()
-    if machine.done:
+    # Transfers say ``done``; a OneCommand only reports its final event.
+    if getattr(machine, "done", bool(out.events)):
         out.done, out.wall_s = True, time.monotonic() - t0
 
 
