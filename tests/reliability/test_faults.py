@@ -47,22 +47,28 @@ def test_a_vehicle_process_killed_and_restarted_three_times(tmp_path: Path) -> N
     _kill_and_restart(tmp_path, 3)
 
 
-def _flapping(tmp_path: Path, flaps: int, down_s: float, up_s: float) -> None:
+def _flapping(tmp_path: Path, flaps: int, down_s: float, up_s: float, speed: float = 2.0,
+              heartbeat_timeout_s: float = 1.5) -> list[bool]:
+    """``flaps`` times: the relay drops everything for ``down_s`` wall s, then passes all for
+    ``up_s``; the stub at ``speed``. Every flap must be seen (lost), ridden out (found) and
+    the flight, 120 m at 5 m/s, must still arrive. Returns, per flap, whether the vehicle
+    was still on its way when the link went down."""
     sc = small_scenario(n=1, target_x=120.0)
-    stub = StubProc(sc, tmp_path, 2.0)
+    stub = StubProc(sc, tmp_path, speed)
     relay = LossyRelay(("127.0.0.1", stub.base), 0.0, seed=3)
     cfg = config_for_scenario(sc, 0, endpoints=[{"url": f"udpout:127.0.0.1:{relay.port}"}],
-                              zenoh={"enabled": False}, heartbeat_timeout_s=1.5)
+                              zenoh={"enabled": False}, heartbeat_timeout_s=heartbeat_timeout_s)
     svc = Service(cfg, (), None)
     svc.open()
-    seen_lost = 0
+    seen_lost, en_route = 0, []
     try:
         assert step_until(svc, lambda: uploaded(svc, 1), 30.0), svc.uploader.counters
         for _ in range(flaps):
+            en_route.append(1 not in svc.controller.arrived)
             relay.loss = 1.0  # everything dropped, both ways
             if step_until(svc, lambda: svc.swarm.vehicles[1].lost, down_s + 1.0):
                 seen_lost += 1
-            step_until(svc, lambda: False, max(0.0, down_s - 1.5))
+            step_until(svc, lambda: False, max(0.0, down_s - heartbeat_timeout_s))
             relay.loss = 0.0
             assert step_until(svc, lambda: not svc.swarm.vehicles[1].lost, 10.0), "not found again after a flap"
             step_until(svc, lambda: False, up_s)
@@ -71,14 +77,17 @@ def _flapping(tmp_path: Path, flaps: int, down_s: float, up_s: float) -> None:
         svc.close()
         relay.close()
         stub.stop()
-    record("restarts", fault=f"link flapping: {flaps} x ({down_s:.0f} s down, {up_s:.0f} s up)",
+    record("restarts", fault=f"link flapping: {flaps} x ({down_s:g} s down, {up_s:g} s up)",
            lost_then_found=f"{seen_lost}/{flaps}", arrived=arrived)
     assert seen_lost == flaps
+    return en_route
     assert arrived, "the flight did not finish after the link came back"
 
 
 def test_a_flapping_link_is_ridden_out(tmp_path: Path) -> None:
-    _flapping(tmp_path, 2, 2.5, 1.5)
+    # the stub at x4: the 24 simulated s of flight (6 wall s) span both flaps (~4.5 wall s)
+    en_route = _flapping(tmp_path, 2, 1.3, 0.8, speed=4.0, heartbeat_timeout_s=0.8)
+    assert all(en_route), "the vehicle had arrived before a flap: it rode nothing out"
 
 
 @pytest.mark.reliability
