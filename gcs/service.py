@@ -172,7 +172,8 @@ class Service:
         """One pass: wait for frames (at most until the next timer), handle them, run timers and the tick."""
         now = time.monotonic()
         due = [t for t in (self.flight.next_timer(), self.uploader.next_timer(), self.downloads.next_timer(),
-                           self.next_heartbeat) if t is not None]
+                           self.next_heartbeat, self.operator.next_timer() if self.operator is not None else None)
+               if t is not None]
         wait = min([max_wait_s] + [t - now for t in due])
         for link, msg in self.links.poll(max(wait, 0.0)):
             self._ingest(link, msg, time.monotonic())
@@ -248,6 +249,8 @@ class Service:
             self.supervisor.handle_message(msg, now)
             self._on_supervisor(self.supervisor.poll_events())
         self._send_all(self.flight.handle_message(v.sysid, msg, now) + self.uploader.handle_message(v.sysid, msg, now))
+        if self.operator is not None:  # ACKs of the operator's mode commands
+            self._send_all(self.operator.handle_message(v.sysid, msg, now))
         for s in self.flight.take_rtt_samples(v.sysid):
             v.note_rtt(s)
         self._send_all(self.takeover.on_message(v, msg, now, self.started))

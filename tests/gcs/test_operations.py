@@ -252,35 +252,18 @@ def test_operator_commands_drive_the_flying_swarm(flight: Flight) -> None:
     assert not any("mac" in e for e in entries) and KEY_HEX not in f.log_file.read_text()
 
 
-# ---- in process: the mode commands' ACKs, and a hold kept against a late AUTO ----------------
-
-class HookedService:
-    """The service with the one hook ``gcs.operations`` asks for: every message a vehicle
-    sends on its primary link also goes to ``operator.handle_message`` (its COMMAND_ACKs)."""
-
-    @staticmethod
-    def make(cfg: Any) -> Any:
-        from gcs.service import Service
-
-        class _Svc(Service):
-            def _ingest(self, link: Any, msg: Any, now: float) -> None:
-                super()._ingest(link, msg, now)
-                v = self.swarm.vehicles.get(msg.get_srcSystem())
-                if self.operator is not None and v is not None and link.label == v.primary:
-                    self._send_all(self.operator.handle_message(v.sysid, msg, now))
-
-        return _Svc(cfg, (), None)
-
+# ---- in process: the mode commands' ACKs (Service feeds them to operator.handle_message), and a hold kept against a late AUTO
 
 def test_mode_commands_end_on_their_acks_and_a_hold_outlasts_a_late_auto(tmp_path: Path) -> None:
     from gcs.config import config_for_scenario
     from gcs.operations import COPTER_AUTO, COPTER_LOITER, Operations
     from gcs.operator import OperatorCommand
+    from gcs.service import Service
     from tests.reliability.helpers import small_scenario, step_until, stub_process, uploaded
 
     sc = small_scenario(n=2, target_x=400.0)
     with stub_process(sc, tmp_path, speed=5.0) as stub:
-        svc = HookedService.make(config_for_scenario(sc, stub.base, zenoh={"enabled": False}))
+        svc = Service(config_for_scenario(sc, stub.base, zenoh={"enabled": False}), (), None)
         ops = svc.operator = Operations(svc)
         svc.open()
         try:
