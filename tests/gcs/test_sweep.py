@@ -36,7 +36,9 @@ def test_random_scenarios_are_seeded_per_index_and_follow_the_documented_distrib
 
 
 def test_small_sweep_prints_totals_as_json(tmp_path: Path) -> None:
-    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", "--seed", "1", "--speed", "10", "--parallel", "1", "--json"],
+    # x20 (the sweep of 50 runs at the default x10): the control loop runs in vehicle time,
+    # so the flight is the same; clearances at x20 were 28-41 m over 6 runs
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", "--seed", "1", "--speed", "20", "--parallel", "1", "--json"],
                        cwd=ROOT, capture_output=True, text=True, timeout=200)
     assert r.returncode == 0, r.stderr[-2000:]
     lines = r.stdout.strip().splitlines()
