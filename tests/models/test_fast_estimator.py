@@ -151,4 +151,5 @@ def test_a_threshold_at_or_above_k_is_a_bad_line_not_a_crash() -> None:
     with pytest.raises(ValueError, match=r"^p_tau: must be below k \(0.3\)$"):
         parse_line(json.dumps(body))
     pos, vel, p, dpdt = _scene(6, 4, 100)
-    SnapshotEstimator().estimate(Snapshot(pos, vel, p, dpdt, p_tau=0.5, k=0.5, window_packets=100))  # no exception
+    with np.errstate(divide="ignore", invalid="ignore"):  # the batch path's old answer: NaN strength, no exception
+        SnapshotEstimator().estimate(Snapshot(pos, vel, p, dpdt, p_tau=0.5, k=0.5, window_packets=100))
