@@ -31,6 +31,8 @@ COPTER_GUIDED = 4
 # A required step that failed is tried again after this pause (s, wall), this many times.
 STEP_RETRY_S = 1.0
 STEP_ATTEMPTS = 5
+# A command's resends last at least this long (s, wall) before it counts as failed.
+COMMAND_PATIENCE_S = 2.0
 # Ready once this share of the flight altitude is reached.
 READY_ALT_SHARE = 0.9
 # A vehicle whose state is not known yet gets the stream request again this often (s, wall).
@@ -98,13 +100,16 @@ class OneCommand:
 def command_timeouts(rtt_s: float, loss: float) -> CommandTimeouts:
     """ACK timeout and retries sized from the link (RTT in s, one-way loss share): three
     round trips plus 50 ms (0.1-1 s), and enough resends that all of them failing is
-    below 1e-3 (3-20). A command is one frame each way, so on a jammed link a fast resend
-    is what gets it through, not patience."""
+    below 1e-3, and that they last at least ``COMMAND_PATIENCE_S`` (3-20). A command is
+    one frame each way, so on a jammed link a fast resend is what gets it through; the
+    patience floor rides out a vehicle (or a loaded machine) that stalls for a moment."""
     rtt = rtt_s if math.isfinite(rtt_s) and rtt_s >= 0 else 1.0
     p = min(max(loss if math.isfinite(loss) else 1.0, 0.0), 0.99)
     fail = 1.0 - (1.0 - p) ** 2
-    retries = 3 if fail <= 0 else min(max(math.ceil(math.log(1e-3) / math.log(fail)) - 1, 3), 20)
-    return CommandTimeouts(ack_timeout_s=min(max(3.0 * rtt + 0.05, 0.1), 1.0), max_retries=retries)
+    ack = min(max(3.0 * rtt + 0.05, 0.1), 1.0)
+    needed = 3 if fail <= 0 else math.ceil(math.log(1e-3) / math.log(fail)) - 1
+    patience = math.ceil(COMMAND_PATIENCE_S / ack) - 1
+    return CommandTimeouts(ack_timeout_s=ack, max_retries=min(max(needed, patience, 3), 20))
 
 
 @dataclass
