@@ -12,6 +12,7 @@ from tests.reliability.helpers import MATRIX
 
 TITLES = {
     "upload": "Mission upload, 10 items, through a lossy relay (loss each way)",
+    "commands": "COMMAND_LONG (MAV_CMD_DO_SET_MODE) through the lossy relay (loss each way)",
     "flood": "Flood of junk datagrams at a GCS link: vehicle telemetry kept (positions/s)",
     "restarts": "Faults survived",
     "signing": "Signed MAVLink 2 cases",
