@@ -118,8 +118,12 @@ def test_uploads_complete_through_30_percent_loss_each_way_with_retries_counted(
         assert sum(r.dropped for r in relays) > 0
         assert up.done == 2, up.counters
         assert up.retries > 0
-        for sysid in (2,):
-            got = _download(links, labels, sysid, 0.3)
+        # what the vehicles now hold, read back over a clean link (a lossy download is the
+        # reliability matrix's and the protocol tests' business; here it cost ~4 s)
+        for r in relays:
+            r.loss = 0.0
+        for sysid in (1, 2):
+            got = _download(links, labels, sysid)
             assert [(i.x, i.y) for i in got] == [(i.x, i.y) for i in _items(sysid)]
     finally:
         links.close()
