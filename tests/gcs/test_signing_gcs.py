@@ -50,14 +50,18 @@ def test_gcs_with_the_key_flies_a_signed_swarm(tmp_path: Path) -> None:
 def test_stub_requiring_signing_ignores_a_gcs_without_the_key(tmp_path: Path, gcs_key: str | None) -> None:
     key = key_file(tmp_path)
     over = {} if gcs_key is None else {"signing_key_file": str(key_file(tmp_path, gcs_key, "other.key"))}
+    kind = "unsigned" if gcs_key is None else "bad_signature"
     with stub_process(SC, tmp_path, 10.0, ("--signing-key-file", str(key), "--require-signing")) as stub:
         with service(SC, stub.base, **over) as svc:
-            step_until(svc, lambda: False, 3.0)
+            # until the stub has refused what the GCS sent (its counters: once a simulated
+            # second) and the GCS has had a wall second of heartbeats to be answered
+            t0 = time.monotonic()
+            step_until(svc, lambda: time.monotonic() - t0 > 1.0 and _stub_counters(stub.truth).get(kind, 0) > 0, 6.0)
+            step_until(svc, lambda: False, 0.3)  # an answer to the last refused frame would be here by now
             found = len(svc.swarm.vehicles)
-            time.sleep(1.2)  # the stub writes its counters once a simulated second
         err = stub.stop()
     n = _stub_counters(stub.truth)
-    refused = n.get("unsigned", 0) if gcs_key is None else n.get("bad_signature", 0)
+    refused = n.get(kind, 0)
     record("signing", case=f"GCS {'without a key' if gcs_key is None else 'with another key'} -> stub requiring signing",
            accepted=found > 0, detail=f"stub refused {refused} frames")
     assert found == 0, "the stub answered a GCS that cannot sign"
@@ -68,7 +72,8 @@ def test_gcs_requiring_signing_ignores_unsigned_telemetry(tmp_path: Path) -> Non
     key = key_file(tmp_path)
     with stub_process(SC, tmp_path, 10.0) as stub:  # the stub signs nothing
         with service(SC, stub.base, signing_key_file=str(key), require_signing=True) as svc:
-            step_until(svc, lambda: False, 3.0)
+            t0 = time.monotonic()  # a wall second, and the vehicles' streams heard and refused
+            step_until(svc, lambda: time.monotonic() - t0 > 1.0 and svc.links.counters()["unsigned"] > 20, 6.0)
             c = svc.links.counters()
             found = len(svc.swarm.vehicles)
     record("signing", case="unsigned vehicle -> GCS requiring signing", accepted=found > 0,
@@ -83,8 +88,11 @@ def test_gcs_not_requiring_signing_accepts_unsigned_telemetry_and_signs(tmp_path
     with stub_process(SC, tmp_path, 10.0, ("--signing-key-file", str(key))) as stub:  # stub signs, accepts either
         with service(SC, stub.base, signing_key_file=str(key)) as svc:
             ok = step_until(svc, lambda: len(svc.swarm.vehicles) == 2, 15.0)
-            step_until(svc, lambda: False, 1.5)
-        time.sleep(1.2)
+            step_until(svc, lambda: False, 1.0)  # the requests and commands that follow discovery
+        deadline = time.monotonic() + 5.0  # the stub writes its counters once a simulated second
+        while _stub_counters(stub.truth).get("good_signature", 0) == 0 and time.monotonic() < deadline:
+            time.sleep(0.05)
+        time.sleep(0.2)  # one more write, after the last frame the GCS sent
     n = _stub_counters(stub.truth)
     assert ok
     assert n.get("good_signature", 0) > 0 and n.get("unsigned", 0) == 0, n  # what the GCS sent was signed
@@ -106,8 +114,7 @@ def test_the_key_is_never_printed_logged_or_published(tmp_path: Path) -> None:
                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, start_new_session=True)
         watch = None
         try:
-            time.sleep(1.0)
-            watch = WatchProcess(endpoint)
+            watch = WatchProcess(endpoint)  # it connects once the daemon listens
             watch.wait_for(lambda lines: sum("telemetry" in json.dumps(x) for x in lines) >= 10, 40.0)
         finally:
             if watch is not None:
