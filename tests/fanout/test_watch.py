@@ -114,12 +114,12 @@ def test_bad_payloads_are_reported_and_the_watch_goes_on() -> None:
 def test_the_terminal_view_draws_what_the_gcs_publishes() -> None:
     ep = free_endpoint()
     with ZenohSink(listen=ep, telemetry_hz=20.0) as sink:
-        proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "watch", "--connect", ep, "--duration", "4"],
+        proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "watch", "--connect", ep, "--duration", "2"],
                                 cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
-            end = time.monotonic() + 3.5
-            while time.monotonic() < end:
-                t = 4.0 - (end - time.monotonic())
+            t0 = time.monotonic()
+            while proc.poll() is None and time.monotonic() < t0 + 15.0:  # publish until the view exits
+                t = time.monotonic() - t0
                 for s in range(1, 7):
                     sink.on_telemetry(vehicle_report(s, t))
                 sink.on_estimate(t, estimate(148.0, 5.0, 20.0, 3.0))

@@ -40,7 +40,7 @@ def test_six_vehicles_reach_a_subscriber_process_at_the_configured_rate() -> Non
         assert watch.wait_for(lambda ls: any(l.get("key", "").endswith("alive/gcs") for l in ls), 30)
         for s in VEHICLES:
             sink.on_plan(plan_report(s, 0.0))
-        _feed(sink, 4.0)
+        _feed(sink, 3.0)  # 15 telemetry samples a vehicle at the configured 5 Hz
         lines = watch.wait_for(lambda ls: False, 0.5)
     finally:
         sink.close()
