@@ -91,10 +91,6 @@ def test_mavproxy_loads_lists_and_saves_a_mission_and_arms(tmp_path: Path) -> No
             assert out.wait_for("ARMED", 10.0), "".join(out.seen)
             assert stub.truth()["vehicles"]["1"]["armed"] and stub.truth()["vehicles"]["1"]["mode"] == "GUIDED"
         finally:
-            if proc.poll() is None:
-                proc.terminate()
-                try:
-                    proc.wait(timeout=5)
-                except subprocess.TimeoutExpired:
-                    proc.kill()
-                    proc.wait(timeout=5)
+            if proc.poll() is None:  # MAVProxy sat out SIGTERM for the whole 5 s: kill it by its pid
+                proc.kill()
+                proc.wait(timeout=5)
