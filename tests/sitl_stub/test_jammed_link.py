@@ -14,7 +14,10 @@ import pytest
 from models.jamming import Jammer, disruption
 from tests.sitl_stub.helpers import M, Client, home_of, scenario, stub_running, take_off
 
-SPEED = 10.0
+SPEED = 20.0  # simulated seconds per wall second; the waits below are sized in simulated time
+# the stuck-vehicle test arms and takes off through a ~12%-lossy link: at x20 a lost take-off
+# command's resend (1 wall s later) came after the copter's auto-disarm on the ground
+STUCK_SPEED = 10.0
 
 
 def _sent_and_received(msgs: list) -> tuple[int, int]:
@@ -38,7 +41,7 @@ def test_packet_loss_in_both_directions_is_the_true_disruption(p_true: float) ->
         c = Client(stub.ports[0])
         try:
             assert c.connect(timeout=8.0) is not None
-            msgs = c.collect(2.0)
+            msgs = c.collect(20.0 / SPEED)  # 20 simulated s of telemetry
             n, k = _sent_and_received(msgs)
             assert n > 400 and _within(k, n, 1.0 - p_true), (k, n)
             jam_p = [m.value for m in msgs if m.get_type() == "NAMED_VALUE_FLOAT" and m.name == "JAM_P"]
@@ -47,7 +50,7 @@ def test_packet_loss_in_both_directions_is_the_true_disruption(p_true: float) ->
                 c.heartbeat()
             sent = c.mav.total_packets_sent
             time.sleep(0.3)
-            c.collect(0.2)
+            c.collect(2.0 / SPEED)
             radio = c.wait("RADIO_STATUS")
             assert radio is not None and _within(radio.rxerrors, sent, p_true, 4.5), (radio.rxerrors, sent)
             assert stub.truth()["vehicles"]["1"]["jammed"] is False
@@ -58,7 +61,7 @@ def test_packet_loss_in_both_directions_is_the_true_disruption(p_true: float) ->
 def test_a_vehicle_that_enters_the_danger_radius_is_stuck_and_silent() -> None:
     sc = scenario(swarm={"vehicles": 2, "formation": "line", "spacing_m": 10.0},
                   jammers=[{"x": 60.0, "y": -5.0, "r_tau_m": 20.0}])
-    with stub_running(sc, speed=SPEED) as stub:
+    with stub_running(sc, speed=STUCK_SPEED) as stub:
         c1, c2 = Client(stub.ports[0]), Client(stub.ports[1])
         try:
             assert c1.connect() is not None and c2.connect() is not None
@@ -70,9 +73,9 @@ def test_a_vehicle_that_enters_the_danger_radius_is_stuck_and_silent() -> None:
             ack = c1.command(1, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, lon, 10.0, timeout=2.0, tries=8)
             assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
             last = None
-            end = time.monotonic() + 6.0
+            end = time.monotonic() + 60.0 / STUCK_SPEED
             while time.monotonic() < end:  # until a whole simulated 10 s pass in silence
-                m = c1.recv(1.0)
+                m = c1.recv(10.0 / STUCK_SPEED)
                 if m is None and last is not None:
                     break
                 if m is not None and m.get_type() == "LOCAL_POSITION_NED":
@@ -84,7 +87,7 @@ def test_a_vehicle_that_enters_the_danger_radius_is_stuck_and_silent() -> None:
             assert truth["min_clearance_m"] < 0.0
             for _ in range(5):
                 c1.mav.command_long_send(1, 1, M.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
-            assert c1.collect(1.0) == []  # silent for good, deaf too
+            assert c1.collect(10.0 / STUCK_SPEED) == []  # silent for good, deaf too
             after = stub.truth()["vehicles"]["1"]
             assert (after["x"], after["y"], after["alt_m"]) == (truth["x"], truth["y"], truth["alt_m"])
             assert c2.wait("HEARTBEAT", 2.0) is not None  # the other vehicle flies on
