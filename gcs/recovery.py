@@ -20,13 +20,13 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs import planner
+from gcs import planner, safety, slotfit
 from gcs.protocol.mission import DownloadCompleted, DownloadFailed, MissionDownload, MissionItem, TransferTimeouts
 from gcs.protocol.mission_types import GLOBAL_FRAMES
 from models import formation
@@ -40,8 +40,10 @@ Array = NDArray[np.float64]
 Out = list[tuple[int, Any]]
 
 # ArduCopter custom modes in which a vehicle follows what a GCS gave it.
-COPTER_AUTO, COPTER_GUIDED = 3, 4
+COPTER_AUTO, COPTER_GUIDED, COPTER_LOITER = 3, 4, 5
 MISSION_MODES = frozenset({COPTER_AUTO, COPTER_GUIDED})
+# ... and in which one waits, mission on board: an operator's hold (gcs.operations).
+HOLD_MODES = frozenset({COPTER_LOITER})
 NAV_WAYPOINT = 16
 # Headings tried when the formation's orientation is read back from adopted slots.
 HEADING_STEPS = 720
@@ -50,6 +52,11 @@ HEADING_STEPS = 720
 def flies_a_mission(custom_mode: int) -> bool:
     """Is a vehicle in this (ArduCopter) mode following a GCS's mission or commands?"""
     return custom_mode in MISSION_MODES
+
+
+def holds(custom_mode: int) -> bool:
+    """Is a vehicle in this (ArduCopter) mode held (LOITER), its mission waiting?"""
+    return custom_mode in HOLD_MODES
 
 
 @dataclass(frozen=True)
@@ -65,10 +72,11 @@ class Adopted:
 def items_to_path(items: Sequence[MissionItem], home: Home) -> Array | None:
     """The local-frame path (M, 2) of a mission as the GCS uploads it: item 0 is home and
     skipped, every global NAV_WAYPOINT after it a waypoint, the last one the slot. None
-    when there is none, or an item is no waypoint of ours (another GCS's mission)."""
+    when there is none, or an item is no waypoint of ours (another GCS's mission, or a
+    waypoint at lat/lon 0, 0: an unset position)."""
     pts = []
     for it in items[1:]:
-        if it.command != NAV_WAYPOINT or it.frame not in GLOBAL_FRAMES:
+        if it.command != NAV_WAYPOINT or it.frame not in GLOBAL_FRAMES or (it.x == 0 and it.y == 0):
             return None
         x, y = home.to_local(it.x / 1e7, it.y / 1e7)
         if not (math.isfinite(x) and math.isfinite(y)):
@@ -153,6 +161,39 @@ def adopt(controller: Controller, uploader: Uploader, missions: dict[int, Adopte
         controller.paths[sysid] = a.path.copy()
         controller.versions[sysid] = version
         uploader.adopt(sysid, list(a.items), version, comp.get(sysid, 1))
+
+
+def settle_slots(missions: dict[int, Adopted], where: dict[int, tuple[tuple[float, float], int]], n: int,
+                 params: ControlParams, zones: list[Any]) -> tuple[dict[int, Adopted], dict[int, str], tuple[float, float] | None]:
+    """Read-back missions with their formation slots as goals. Their ends are fitted to one
+    formation of ``n`` (``gcs.slotfit``: at the configured target, or where an operator
+    moved it), each end snapped to its slot and the read-back path kept (a path cut short
+    of its slot is re-planned to it once the slot is clear, as in flight). Refused, with
+    why: a mission ending far from every slot (not ours), or whose path ahead fails
+    ``safety.check_plan`` from where the vehicle is (``where``: sysid -> (position m,
+    mission item)). Returns the kept missions, the refused, and the target the missions
+    fit when it is not the configured one (None when it is)."""
+    if not missions:
+        return {}, {}, None
+    sysids = sorted(missions)
+    ends = np.array([missions[s].path[-1] for s in sysids], dtype=float)
+    fit = slotfit.fit_formation(ends, n, params.formation, params.spacing_m, params.target)
+    kept: dict[int, Adopted] = {}
+    refused: dict[int, str] = {}
+    for s, j in zip(sysids, slotfit.snap(ends, fit.slots)):
+        a = missions[s]
+        end = (float(a.path[-1, 0]), float(a.path[-1, 1]))
+        if j is None:
+            refused[s] = f"its mission ends at ({end[0]:.1f}, {end[1]:.1f}), no slot of the formation: not ours"
+            continue
+        here, seq = where.get(s, (end, len(a.path)))
+        ahead = a.path[min(max(seq, 1) - 1, len(a.path) - 1):]
+        problems = safety.check_plan(np.vstack([here, ahead]), zones, params.geofence)
+        if problems:
+            refused[s] = f"its mission fails the safety checks: {'; '.join(problems)}"
+            continue
+        kept[s] = replace(a, goal=(float(fit.slots[j][0]), float(fit.slots[j][1])))
+    return kept, refused, (None if fit.configured else fit.target)
 
 
 def free_goals(taken: dict[int, tuple[float, float]], others: dict[int, tuple[float, float]],
@@ -245,6 +286,8 @@ class Takeover:
         self._reboots: dict[int, int] = {}  # Vehicle.reboots already acted on
         self._restarted: set[int] = set()  # whose controller state is reset between ticks
         self._fresh: set[int] = set()  # to be given a fresh path to their slot once ready
+        self._found_held: set[int] = set()  # found airborne in LOITER (an operator's hold)
+        self._landed: set[int] = set()  # found on the ground with no restart: alerted, left there
 
     def on_message(self, v: Any, msg: Any, now: float, started: bool) -> Out:
         """After the service handled one message of ``v``: downloads, restarts."""
@@ -252,45 +295,107 @@ class Takeover:
         if msg.get_type() == "GLOBAL_POSITION_INT":
             out += self._check_restart(v, now)
         if not started and v.sysid not in self.downloads.tried and self.flight.found_airborne(v.sysid) \
-                and flies_a_mission(v.custom_mode):
+                and (flies_a_mission(v.custom_mode) or holds(v.custom_mode)):
             self.log(f"vehicle {v.sysid} found flying ({v.mode}): reading its mission back")
+            if holds(v.custom_mode):
+                self._found_held.add(v.sysid)
             out += self.downloads.start(v.sysid, now, v.comp_id)
         return out
 
     def _check_restart(self, v: Any, now: float) -> Out:
-        """A vehicle that restarted mid-mission: its take-off and missions start over."""
-        s, ctl = v.sysid, self.controller
+        """A vehicle that restarted mid-mission (its boot clock went back): its take-off and
+        missions start over, once per restart. One found disarmed on the ground after it
+        flew, with no restart in its clock (an autopilot failsafe landed it), is alerted
+        and left there: it is not the GCS's to take off again."""
+        s = v.sysid
         if v.reboots > self._reboots.get(s, 0):
             self._reboots[s] = v.reboots
+            self._forget_download(s)
             if self.flight.phase(s) == "waiting":
-                return []  # already taken on afresh (found on the ground a frame ago): nothing sent yet
-            why = "its boot clock went back"
-        elif (self.flight.ready(s) and not v.armed and v.airborne_alt_m < GROUND_ALT_M and s in ctl.goals
-              and s not in ctl.arrived):
-            why = "found disarmed on the ground after it flew"
-        else:
-            return []
+                return []  # taken on afresh already: nothing sent yet
+            return self._restart(v, now)
+        if s not in self._landed and not v.clock_in_doubt and self._on_the_ground(v):
+            self._landed.add(s)
+            v.alert(f"vehicle {s} is on the ground, disarmed, with no restart in its boot clock (a failsafe "
+                    f"landing?): not taken off again")
+            self.flight.reset(s)  # not ready: no missions for it; a restart takes it on afresh
+            self.uploader.forget(s)
+        return []
+
+    def _on_the_ground(self, v: Any) -> bool:
+        ctl = self.controller
+        return (self.flight.ready(v.sysid) and not v.armed and v.airborne_alt_m < GROUND_ALT_M
+                and v.sysid in ctl.goals and v.sysid not in ctl.arrived)
+
+    def _restart(self, v: Any, now: float) -> Out:
+        s = v.sysid
         self.restarts[s] = self.restarts.get(s, 0) + 1
-        self.log(f"vehicle {s} restarted ({why}): taking off again, then a fresh plan to its slot")
+        self._landed.discard(s)
+        self.log(f"vehicle {s} restarted (its boot clock went back): taking off again, then a fresh plan to its slot")
         self.flight.reset(s)
         self.uploader.forget(s)
         self._restarted.add(s)
         return list(self.flight.add(s, now, v.comp_id))
 
+    def _forget_download(self, s: int) -> None:
+        """A restarted vehicle's mission is gone: what was read back of it is not adopted."""
+        dl = self.downloads
+        dl.running.pop(s, None)
+        dl.results.pop(s, None)
+        dl.reasons.pop(s, None)
+        self.recovered.pop(s, None)
+        self._found_held.discard(s)
+
     def adopt(self, t: float, now: float) -> bool:
-        """Fly on the missions read back; False when there are none (plan from scratch)."""
+        """Fly on the missions read back, their ends snapped to formation slots
+        (``settle_slots``); False when there are none (plan from scratch). Tried once: the
+        downloads' results are used up. Vehicles found in LOITER keep the hold (no AUTO
+        until an operator resumes)."""
         good, bad = self.downloads.adoptable(self.home)
-        for s, why in bad.items():
+        self.downloads.results.clear()
+        self.downloads.reasons.clear()
+        ctl = self.controller
+        good, refused, target = settle_slots(good, self._where(good), self._formation_size(len(good)), ctl.params,
+                                             ctl.threat_zones())
+        bad.update(refused)
+        for s, why in sorted(bad.items()):
             self.log(f"vehicle {s}: {why}: planned from scratch")
+        self._keep_hold(t)
         if not good:
             return False
-        adopt(self.controller, self.uploader, good, {s: v.comp_id for s, v in self.swarm.vehicles.items()})
+        if target is not None:
+            self.log(f"t={t:.1f}s: the missions fly to ({target[0]:.1f}, {target[1]:.1f}), not the configured "
+                     f"({ctl.params.target[0]:.1f}, {ctl.params.target[1]:.1f}): it is the formation target")
+            ctl.params = replace(ctl.params, target=target)
+        adopt(ctl, self.uploader, good, {s: v.comp_id for s, v in self.swarm.vehicles.items()})
         self.recovered, self.adopted_wall = good, now
         self.log(f"t={t:.1f}s: downloaded {len(good)} missions (vehicles {sorted(good)}), flying them on")
         return True
 
+    def _where(self, sysids: Any) -> dict[int, tuple[tuple[float, float], int]]:
+        """Where each vehicle is (m) and which mission item it flies."""
+        vs = self.swarm.vehicles
+        return {s: (vs[s].position(), vs[s].mission_seq) for s in sysids if s in vs and vs[s].fix is not None}
+
+    def _formation_size(self, adopted: int) -> int:
+        """Slots in the formation the old GCS made: the whole swarm's."""
+        if self.swarm_size is not None:
+            return self.swarm_size
+        return max(adopted, sum(1 for v in self.swarm.vehicles.values() if v.conflict is None))
+
+    def _keep_hold(self, t: float) -> None:
+        """A GCS restarted during a hold: vehicles found in LOITER stay held."""
+        found = sorted(s for s in self._found_held if s in self.swarm.vehicles)
+        if found and not self.controller.held:
+            self.controller.hold()
+            self.log(f"t={t:.1f}s: vehicles {found} found in LOITER: the hold goes on, no missions or AUTO "
+                     f"until an operator resumes")
+
     def may_resume(self, sysid: int, now: float) -> bool:
-        """May a vehicle idle in GUIDED be sent back onto its mission (AUTO) now?"""
+        """May a vehicle idle in GUIDED be sent back onto its mission (AUTO) now? Never
+        during a hold."""
+        if self.controller.held:
+            return False
         return sysid not in self.recovered or now >= self.adopted_wall + ADOPTED_GUIDED_IDLE_S
 
     def _orphans(self, started: bool) -> list[int]:
@@ -303,11 +408,12 @@ class Takeover:
 
     def due(self, started: bool) -> bool:
         """Is there anything for ``between_ticks`` to do?"""
-        return bool(self._restarted or self._fresh or self._orphans(started))
+        return bool(self._restarted or (self._fresh and not self.controller.held) or self._orphans(started))
 
     def between_ticks(self, t: float, started: bool) -> list[tuple[int, list[tuple[float, float]], int]]:
         """Restarted vehicles' state reset, slots for orphans, and the fresh paths of the
-        vehicles that need one and are ready: ``(sysid, waypoints, version)`` to upload."""
+        vehicles that need one and are ready: ``(sysid, waypoints, version)`` to upload
+        (none during a hold: they wait for the resume)."""
         ctl = self.controller
         self._fresh |= reset_restarted(ctl, self._restarted)
         self._restarted.clear()
@@ -317,8 +423,8 @@ class Takeover:
             ctl.goals.update(goals)
             self._fresh.update(goals)
             self.log(f"t={t:.1f}s: free slots for vehicles {sorted(goals)}, which had none")
-        out = []
-        for s in sorted(self._fresh):
+        out: list[tuple[int, list[tuple[float, float]], int]] = []
+        for s in sorted(self._fresh) if not ctl.held else []:
             v, goal = self.swarm.vehicles.get(s), ctl.goals.get(s)
             if goal is None:
                 self._fresh.discard(s)

@@ -229,6 +229,11 @@ class Vehicle:
             why = f"{math.dist(prim.last_xy, src.last_xy):.0f} m apart" if far else "boot clocks disagree"
             self._flag_conflict(f"sysid {self.sysid}: two vehicles on links {self.primary} and {src.link} ({why})")
 
+    def alert(self, text: str) -> None:
+        """Report ``text`` once (``alerts``, which the service publishes)."""
+        if text not in self.alerts:
+            self.alerts.append(text)
+
     def _flag_conflict(self, text: str) -> None:
         if self.conflict is None:
             self.conflict = text
@@ -250,6 +255,12 @@ class Vehicle:
         if self.lost:
             return "lost"
         return "degraded" if max(self.p, self.link_loss) > 0.1 else "ok"
+
+    @property
+    def clock_in_doubt(self) -> bool:
+        """A boot-clock reading behind the newest one waits for confirmation (a restart,
+        or one stale frame): what the last frames say of the vehicle may be either."""
+        return self._back_boot_s is not None
 
     @property
     def airborne_alt_m(self) -> float:

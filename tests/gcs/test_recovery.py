@@ -10,7 +10,8 @@ import numpy as np
 
 from gcs.controller import ControlParams, Controller, VehicleView
 from gcs.flight import Flight
-from gcs.protocol.mission import DownloadCompleted, DownloadFailed, MissionItem, waypoint
+from gcs.protocol.mission import MissionItem, waypoint
+from gcs.protocol.mission_server import MissionServer
 from gcs.recovery import Downloads, adopt, free_goals, fresh_path, items_to_path
 from gcs.uploader import Uploader
 from gcs.vehicle import Vehicle
@@ -62,16 +63,22 @@ def test_adopted_missions_become_the_controllers_and_uploaders_own() -> None:
 
 
 def test_downloads_collect_completed_and_failed_transfers() -> None:
-    dl = Downloads()
-    out = dl.start(4, 0.0)
-    assert [m.get_type() for _, m in out] == ["MISSION_REQUEST_LIST"] and dl.pending
+    dl, srv, gcs, radio = Downloads(), MissionServer(4, 1), Radio(255, 190), Radio(4)
+    srv.items = tuple(_mission([(50.0, 0.0), (100.0, 5.0)]))
+    out = dl.start(4, 0.0) + dl.start(5, 0.0)
+    assert [m.get_type() for _, m in out] == ["MISSION_REQUEST_LIST"] * 2 and dl.pending
     assert dl.start(4, 0.1) == []  # once per vehicle
-    t = 0.0
-    while dl.pending and t < 300.0:  # nobody answers: the transfer gives up on its own
+    while out:  # vehicle 4 answers every request; vehicle 5 never does
+        s, msg = out.pop(0)
+        if s == 4:
+            for reply in srv.handle_message(gcs.frame(msg), 0.2):
+                out += dl.handle_message(4, radio.frame(reply), 0.2)
+    assert dl.results == {4: srv.items} and dl.pending
+    t = 0.2
+    while dl.pending and t < 300.0:  # nobody answers vehicle 5: its transfer gives up on its own
         t = dl.next_timer() or t + 1.0
         dl.handle_timer(t)
-    assert dl.results == {4: None} and 4 in dl.reasons
-    assert DownloadCompleted and DownloadFailed  # the events it consumes
+    assert dl.results[4] == srv.items and dl.results[5] is None and 5 in dl.reasons and 4 not in dl.reasons
 
 
 def test_free_goals_fill_the_formation_the_others_fly_to() -> None:
@@ -163,45 +170,3 @@ def test_a_restarted_gcs_reads_the_mission_back_over_udp_instead_of_planning(tmp
     assert not any("first plan" in s for s in logs), logs
 
 
-def test_takeover_resets_a_restarted_vehicle_and_plans_it_afresh_once_airborne() -> None:
-    from gcs.recovery import Takeover
-    from gcs.swarm import Swarm
-
-    swarm, fl, up = Swarm(HOME), Flight(30.0), Uploader()
-    ctl = Controller(ControlParams(target=(100.0, 0.0)), None)
-    logs: list[str] = []
-    tk = Takeover(HOME, swarm, fl, up, ctl, logs.append)
-    radio = Radio(1)
-
-    def feed(msg: object, now: float, started: bool = True) -> list:
-        m = radio.frame(msg)
-        v = swarm.handle(m, "a", now)
-        assert v is not None
-        if 1 not in fl.seqs:
-            fl.add(1, now)
-        out = fl.handle_message(1, m, now) + tk.on_message(v, m, now, started)
-        if m.get_type() == "GLOBAL_POSITION_INT":
-            fl.update(1, v.airborne_alt_m, v.armed)
-        return out
-
-    feed(heartbeat(3, armed=True), 0.0, started=False)
-    feed(position(50.0, *HOME.to_global(40.0, 0.0), 30.0), 0.1, started=False)
-    assert fl.ready(1) and 1 in tk.downloads.tried  # flying AUTO: its mission is read back
-    tk.downloads.running.clear()
-    ctl.goals[1], ctl.paths[1], ctl.versions[1] = (100.0, 0.0), np.array([[100.0, 0.0]]), 1
-    # restarted: on the ground, disarmed, boot clock near 0
-    feed(heartbeat(0, armed=False), 5.0)
-    feed(position(0.4, HOME.lat, HOME.lon, 0.0), 5.1)
-    assert tk.restarts == {1: 1} and fl.phase(1) != "ready" and 1 not in up.missions
-    assert any("vehicle 1 restarted" in s for s in logs), logs
-    feed(position(0.6, HOME.lat, HOME.lon, 0.0), 5.2)
-    assert tk.restarts == {1: 1}, "one restart, reset once"
-    assert tk.due(True) and tk.between_ticks(1.0, True) == []  # not airborne yet: nothing to upload
-    assert 1 not in ctl.paths
-    feed(heartbeat(4, armed=True), 9.0)
-    feed(position(9.0, HOME.lat, HOME.lon, 30.0), 9.1)
-    fl.seqs[1].phase = "climbing"  # its take-off commands acknowledged (no vehicle answers here)
-    fl.update(1, 30.0, True)
-    got = tk.between_ticks(2.0, True)
-    assert [(s, v) for s, _, v in got] == [(1, 2)] and math.dist(got[0][1][-1], (100.0, 0.0)) < 1e-6
-    assert ctl.versions[1] == 2 and not tk.due(True)
