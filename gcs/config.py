@@ -17,7 +17,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from gcs.link import LinkSigning
 from gcs.protocol.signing import KEY_ENV, SigningKeyError, load_swarm_key
@@ -70,6 +70,14 @@ class GeofenceModel(_Strict):
     min_y: float = Field(-1000.0, description="south edge (m)")
     max_y: float = Field(1000.0, description="north edge (m)")
     max_alt_m: float = Field(120.0, gt=0, description="ceiling above home (m)")
+
+    @model_validator(mode="after")
+    def _not_inverted(self) -> GeofenceModel:
+        if not self.min_x < self.max_x:
+            raise ValueError(f"min_x ({self.min_x:g}) must be less than max_x ({self.max_x:g})")
+        if not self.min_y < self.max_y:
+            raise ValueError(f"min_y ({self.min_y:g}) must be less than max_y ({self.max_y:g})")
+        return self
 
 
 class ZenohModel(_Strict):
@@ -131,7 +139,7 @@ class GcsConfig(_Strict):
 def _format_error(where: str, err: ValidationError) -> str:
     e = err.errors()[0]
     field = ".".join(str(p) for p in e["loc"]) or "(top level)"
-    msg = "unknown key" if e["type"] == "extra_forbidden" else e["msg"]
+    msg = "unknown key" if e["type"] == "extra_forbidden" else e["msg"].removeprefix("Value error, ")
     more = f" (and {err.error_count() - 1} more)" if err.error_count() > 1 else ""
     return f"{where}: {field}: {msg}{more}"
 

@@ -149,6 +149,9 @@ class Controller:
         self.clock_rate = 1.0
         self.last_estimate: Estimate | None = None
         self.held = False  # operator hold: no new missions (set from the I/O thread)
+        # sysid -> plan reason: given a slot but no mission yet (not ready at a retarget, or its
+        # request was dropped by the service during a hold); planned once ready, not busy, not held
+        self.unsent: dict[int, str] = {}
         self._orders_lock = threading.Lock()
         self._retarget: tuple[tuple[float, float], str] | None = None
 
@@ -167,6 +170,13 @@ class Controller:
     def resume(self) -> None:
         """Missions may go out again; the next tick re-plans what the zones threaten now."""
         self.held = False
+
+    def mark_unsent(self, sysid: int, reason: str) -> None:
+        """The mission planned for ``sysid`` was not sent (call between ticks): it gets a fresh
+        plan to its slot once ready, not busy and not held, unless someone else (``gcs.recovery``)
+        gives it a path first."""
+        self.paths.pop(sysid, None)
+        self.unsent[sysid] = reason
 
     @property
     def target(self) -> tuple[float, float]:
@@ -203,9 +213,10 @@ class Controller:
         pos = np.array([[v.x, v.y] for v in live], dtype=float).reshape(-1, 2)
         self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float), reaction_m)
         d.zones = list(self.zones)
+        target_was = self.params.target
         order = self._take_retarget()
         if order is not None and self.goals:
-            return self._apply_retarget(now_s, live, order[1], remote, d)
+            return self._apply_retarget(now_s, live, order[1], remote, d, target_was)
         self._note_arrivals(vehicles)
         flying = [v for v in live if v.sysid not in self.arrived]
         if self.held:
@@ -219,18 +230,44 @@ class Controller:
             return d
         if self.params.avoidance and self.zones:
             d.uploads = self._replan(now_s, [v for v in flying if v.ready and v.sysid in self.paths], d)
+        d.uploads += self._send_unsent(flying, d)
         return d
 
+    def _send_unsent(self, flying: list[VehicleView], d: Decision) -> list[MissionRequest]:
+        """Missions for the vehicles that were given a slot but no mission, once they can take one."""
+        for s in [s for s in self.unsent if s in self.paths or s not in self.goals]:
+            del self.unsent[s]  # given a path meanwhile (a fresh one after a restart), or no slot
+        due = [v for v in flying if v.sysid in self.unsent and v.ready and not v.busy]
+        out: list[MissionRequest] = []
+        for reason in sorted({self.unsent[v.sysid] for v in due}):
+            send = [v for v in due if self.unsent[v.sysid] == reason]
+            joint = [v for v in flying if v.ready and (v.sysid in self.paths or v in send)]
+            out += self._plan(joint, send, set(), reason, d.alerts)
+            for v in send:
+                self.unsent.pop(v.sysid, None)
+        return out
+
     def _apply_retarget(self, now_s: float, live: list[VehicleView], reason: str,
-                        remote: Sequence[tuple[int, float, float]], d: Decision) -> Decision:
-        """New slots at the new target for every vehicle not lost, and a mission for each,
-        sent urgently (reposition first: it turns at once, from AUTO or from a hold)."""
+                        remote: Sequence[tuple[int, float, float]], d: Decision,
+                        target_was: tuple[float, float]) -> Decision:
+        """New slots at the new target for every vehicle not lost, and a mission for each one
+        ready, sent urgently (reposition first: it turns at once, from AUTO or from a hold); the
+        others (taking off, restarting) get theirs once ready. When no slots can be given (every
+        vehicle lost, the rest of a larger swarm unheard) the old target and slots stay."""
+        old = (dict(self.goals), set(self.arrived), target_was)
         self.goals.clear()
-        self.arrived.clear()
         if not live or not self._assign_goals(live, remote):
-            d.alerts.append(f"{reason}: no vehicle to send to ({self.params.target[0]:.1f}, {self.params.target[1]:.1f})")
+            d.alerts.append(f"{reason}: not applied, no vehicle to send to ({self.params.target[0]:.1f}, "
+                            f"{self.params.target[1]:.1f}); the old slots stay")
+            self.goals, self.arrived = old[0], old[1]
+            self.params = replace(self.params, target=old[2])
             return d
-        d.uploads = self._plan(live, live, {v.sysid for v in live}, reason, d.alerts)
+        self.arrived.clear()
+        ready = [v for v in live if v.ready]
+        for v in live:
+            if not v.ready:
+                self.mark_unsent(v.sysid, reason)
+        d.uploads = self._plan(ready, ready, {v.sysid for v in ready}, reason, d.alerts)
         d.replanned = True
         self.replans += 1
         self.last_replan_t = now_s

@@ -21,14 +21,27 @@ COMMAND_ACKs). What each command does, as an ArduCopter ground station would:
 - ``abort``: every vehicle to its slot at home (local (0, 0)), through the same
   avoidance, reason ``"abort"``; lifts a hold.
 
+While held, nothing else the service does moves a vehicle: no new missions, no
+repositions, no AUTO (``Uploader.hold``; an upload already running lands and is only made
+current; the service's own "idle in GUIDED -> AUTO" rescue waits for the resume).
+
 A mode change counts as done on its COMMAND_ACK or as soon as the vehicle's heartbeat
 shows the mode (so it also works where the ACKs are not handed to ``handle_message``).
-The reply names what was done, or why not ("resume: not held").
+One that fails (DENIED, timeout) is an alert on ``antijam/<swarm>/status`` (``alerts``)
+and is not the end of it: a held vehicle out of LOITER is told again (backing off from
+``REASSERT_S`` to ``REASSERT_MAX_S``), and after a resume the service tells a vehicle
+left in LOITER or GUIDED on its mission, not arrived, AUTO again. The reply names what was
+done, or why not ("resume: not held").
+
+Mode numbers are ArduCopter's (custom modes 3 AUTO, 5 LOITER): a PX4 vehicle (its
+custom_mode packs main/sub modes differently) would be sent the wrong mode; ArduCopter
+only, like the rest of the service's mode handling (``gcs.recovery``, ``gcs.uploader``).
 """
 from __future__ import annotations
 
 import math
 import os
+from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
@@ -44,6 +57,8 @@ COPTER_AUTO = 3
 COPTER_LOITER = 5
 # A held vehicle seen out of LOITER this long after its last mode command is told again (s, wall).
 REASSERT_S = 1.0
+REASSERT_MAX_S = 8.0  # ... doubling per reassert that did not take, up to this
+MODE_NAMES = {COPTER_AUTO: "AUTO", COPTER_LOITER: "LOITER"}
 HOME_XY = (0.0, 0.0)  # the local frame's origin is the plan home (DESIGN "Scenario file")
 
 Out = list[tuple[int, Any]]
@@ -67,10 +82,11 @@ class Operations:
         self.held = False
         self.modes: dict[int, ModeChange] = {}  # sysid -> mode command in flight
         self.last_mode_at: dict[int, float] = {}  # sysid -> wall s of its last mode command
-        self.mode_failures: list[str] = []
+        self.mode_failures: deque[str] = deque(maxlen=50)  # newest last
+        self._reasserts: dict[int, int] = {}  # sysid -> reasserts since it was last seen in LOITER
         # how mode commands ended: ACK accepted, mode seen in the heartbeat first, failed
         self.counters = {"mode_acked": 0, "mode_seen": 0, "mode_failed": 0, "mode_reasserted": 0}
-        self.applied: list[tuple[str, bool, str]] = []  # (command, accepted, reason), newest last
+        self.applied: deque[tuple[str, bool, str]] = deque(maxlen=200)  # (command, accepted, reason), newest last
         self._out: Out = []
         self._now = 0.0
 
@@ -103,6 +119,10 @@ class Operations:
         """Wall time of the earliest mode-command resend, or None."""
         return min((t for mc in self.modes.values() if (t := mc.command.next_timer()) is not None), default=None)
 
+    def alerts(self) -> list[str]:
+        """Mode commands that failed, for the status key (the service shows each text once)."""
+        return list(self.mode_failures)
+
     def close(self) -> None:
         if self.channel is not None:
             self.channel.close()
@@ -122,20 +142,24 @@ class Operations:
         problem = self._outside_fence(cmd.target)
         if problem:
             return False, problem
-        return True, self._go(cmd.target, "operator", f"formation target now ({cmd.target[0]:.1f}, {cmd.target[1]:.1f})")
+        return self._go(cmd.target, "operator", f"formation target now ({cmd.target[0]:.1f}, {cmd.target[1]:.1f})")
 
     def _abort(self, cmd: OperatorCommand) -> tuple[bool, str]:
-        return True, self._go(HOME_XY, "abort", f"returning home ({HOME_XY[0]:.1f}, {HOME_XY[1]:.1f})")
+        return self._go(HOME_XY, "abort", f"returning home ({HOME_XY[0]:.1f}, {HOME_XY[1]:.1f})")
 
-    def _go(self, target: tuple[float, float], reason: str, what: str) -> str:
+    def _go(self, target: tuple[float, float], reason: str, what: str) -> tuple[bool, str]:
+        svc = self.svc
+        if svc.started and not any(not v.lost and v.conflict is None for v in svc.swarm.vehicles.values()):
+            return False, "every vehicle is lost: nothing to send (the old target stays)"
         was_held = self.held
         self.held = False
         self.modes.clear()  # a LOITER resent after the reposition would stop it again
+        self.svc.uploader.hold(False, self._now)
         self.svc.controller.retarget(target, reason)
         n = len(self._flying())
         if not self.svc.started:
-            return f"{what}; the first plan goes there"
-        return f"{what}; new missions for {n} vehicle(s) follow" + ("; hold lifted" if was_held else "")
+            return True, f"{what}; the first plan goes there"
+        return True, f"{what}; new missions for {n} vehicle(s) follow" + ("; hold lifted" if was_held else "")
 
     def _hold(self, cmd: OperatorCommand) -> tuple[bool, str]:
         if self.held:
@@ -147,6 +171,8 @@ class Operations:
             return False, "no vehicle in the air"
         self.held = True
         self.svc.controller.hold()
+        self._out += self.svc.uploader.hold(True, self._now)  # no AUTO, reposition or start may follow
+        self._reasserts.clear()
         for sysid in flying:
             self._set_mode(sysid, COPTER_LOITER)
         return True, f"LOITER sent to {len(flying)} vehicle(s) {flying}; no new missions until resume"
@@ -158,7 +184,9 @@ class Operations:
         self.modes.clear()
         self.svc.controller.resume()
         up = self.svc.uploader
-        ready = [s for s in self._flying() if up.active_version(s) > 0]
+        up.hold(False, self._now)
+        # not the arrived: AUTO on a finished mission restarts it from waypoint 1 (ArduPilot)
+        ready = [s for s in self._flying() if up.active_version(s) > 0 and s not in self.svc.reached]
         for sysid in ready:
             self._set_mode(sysid, COPTER_AUTO)
         return True, f"AUTO sent to {len(ready)} vehicle(s) {ready}; paths the zones threaten now are re-planned"
@@ -206,7 +234,8 @@ class Operations:
             self.counters["mode_seen"] += 1
         elif failed := [e for e in events if isinstance(e, CommandFailed)]:
             self.counters["mode_failed"] += 1
-            self.mode_failures.append(f"sysid {sysid}: mode {mc.mode}: {result_name(failed[0].result)}")
+            name = MODE_NAMES.get(mc.mode, str(mc.mode))
+            self.mode_failures.append(f"sysid {sysid}: mode {name} not set: {result_name(failed[0].result)}")
         else:
             return
         if self.modes.get(sysid) is mc:
@@ -215,10 +244,15 @@ class Operations:
     def _keep_held(self, now: float) -> None:
         for sysid in self._flying():
             v = self.svc.swarm.vehicles[sysid]
-            if sysid in self.modes or v.custom_mode == COPTER_LOITER:
+            if v.custom_mode == COPTER_LOITER:
+                self._reasserts.pop(sysid, None)
                 continue
-            if now - self.last_mode_at.get(sysid, -math.inf) >= REASSERT_S:
+            if sysid in self.modes:
+                continue
+            n = self._reasserts.get(sysid, 0)
+            if now - self.last_mode_at.get(sysid, -math.inf) >= min(REASSERT_S * 2 ** n, REASSERT_MAX_S):
                 self.counters["mode_reasserted"] += 1
+                self._reasserts[sysid] = n + 1
                 self._set_mode(sysid, COPTER_LOITER)
 
 

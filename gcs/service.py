@@ -60,6 +60,9 @@ GUIDED_NEXT_M = 3.0
 # Wall seconds a vehicle may idle in GUIDED with our mission on board before it is told AUTO.
 GUIDED_IDLE_S = 1.0
 COPTER_GUIDED = 4
+# ArduCopter modes a vehicle with our mission is left idle in (a late reposition, a hold
+# lifted by a retarget that could not send it a new mission, a resume whose AUTO failed).
+IDLE_MODES = (COPTER_GUIDED, 5)  # GUIDED, LOITER
 # Acceptance radius of the final (formation slot) waypoint (m).
 SLOT_ACCEPT_M = 1.0
 
@@ -111,6 +114,11 @@ class Service:
         self._guided_xy: dict[int, list[tuple[float, float]]] = {}
         self._guided_idle: dict[int, float] = {}
         self._alerted: set[str] = set()
+        self.tick_errors = 0  # ticks that raised (counted, alerted, logged; the loop goes on)
+        # the controller's slots and arrivals as of the last tick, for the I/O thread (the
+        # worker changes the controller's own sets while a tick runs)
+        self.slots: dict[int, tuple[float, float]] = {}
+        self.reached: frozenset[int] = frozenset()
         self.peers: Any = None  # gcs.peers.PeerVehicles when other parts of the swarm are heard over zenoh
         self.operator: Any = None  # gcs.operations.Operations when operator commands are taken (run_daemon)
         self._seen = (0, 0)  # vehicles in the last tick's snapshot: all, and from other parts
@@ -188,12 +196,21 @@ class Service:
         if self._pending is not None and self._pending[0].done():
             fut, t_tick, t0 = self._pending
             self._pending = None
-            self._apply(t_tick, time.monotonic(), fut.result(), t0)
+            try:
+                d = fut.result()
+            except Exception as e:  # noqa: BLE001 - a tick that raises must not end the GCS
+                self._tick_failed(t_tick, e)
+            else:
+                self._apply(t_tick, time.monotonic(), d, t0)
         t = self.swarm.t_s
         if self._pending is None and self.takeover.due(self.started):
             for sysid, wps, version in self.takeover.between_ticks(t, self.started):
                 self._guided_xy.pop(sysid, None)
-                self._start_upload(sysid, wps, version, "fresh", now, t)
+                if self.controller.held:  # planned once the operator resumes
+                    self.controller.mark_unsent(sysid, "fresh")
+                else:
+                    self._start_upload(sysid, wps, version, "fresh", now, t)
+            self._snapshot_controller()
         if self.swarm.vehicles and self._pending is None and (self.next_tick_t is None or t >= self.next_tick_t):
             period = 1.0 / self.cfg.loop_hz
             # on the period's grid; a loop that fell behind skips the missed ticks, no burst
@@ -201,13 +218,35 @@ class Service:
             self.next_tick_t = nxt if nxt > t else t + period
             self._measure_clock(t, now)
             if self._worker is None:
-                self.tick(t, now)
+                try:
+                    self.tick(t, now)
+                except Exception as e:  # noqa: BLE001 - as on the worker
+                    self._tick_failed(t, e)
             else:  # the tracker and planner run beside the I/O: round trips never wait for them
                 self._pending = (self._worker.submit(self._prepare(t, now)), t, time.perf_counter())
 
+    def _tick_failed(self, t: float, e: Exception) -> None:
+        """A tick raised: counted (``tick_errors``), alerted once per message, logged; the loop goes on."""
+        self.tick_errors += 1
+        self.tick_count += 1
+        msg = f"control tick failed: {type(e).__name__}: {e}"
+        if msg not in self._alerted:
+            self.log(f"t={t:.1f}s: {msg}")
+        self._record(t, Decision(t=t, alerts=[msg]))
+        self._publish(t, Decision(t=t), 0.0)
+
+    def _snapshot_controller(self) -> None:
+        """Copy the controller's slots and arrivals for the I/O thread (call while no tick runs)."""
+        self.slots = dict(self.controller.goals)
+        self.reached = frozenset(self.controller.arrived)
+
     def _guide(self, now: float) -> None:
         """Repositioned vehicles whose uploads still run: on to the next waypoint once at one;
-        and a vehicle idle in GUIDED with our mission on board is told to fly it (AUTO)."""
+        and a vehicle idle in GUIDED or LOITER with our mission on board, not arrived, is told
+        to fly it (AUTO). Nothing while the operator holds the swarm."""
+        if self.controller.held:
+            self._guided_idle.clear()
+            return
         for sysid, v in self.swarm.vehicles.items():
             if v.fix is None or v.lost:
                 continue
@@ -215,8 +254,9 @@ class Service:
             wps = self._guided_xy.get(sysid)
             if k is not None and wps and k < len(wps) and math.dist((v.fix.x, v.fix.y), wps[k]) <= GUIDED_NEXT_M:
                 self._send_all(self.uploader.step_guided(sysid, now))
-            idle = (self.started and v.custom_mode == COPTER_GUIDED and not self.uploader.busy(sysid)
-                    and self.uploader.active_version(sysid) > 0 and sysid not in self.controller.arrived)
+            idle = (self.started and v.custom_mode in IDLE_MODES and not self.uploader.busy(sysid)
+                    and self.uploader.active_version(sysid) > 0 and sysid not in self.reached
+                    and (self.operator is None or sysid not in self.operator.modes))
             since = self._guided_idle.setdefault(sysid, now) if idle else self._guided_idle.pop(sysid, None)
             if idle and self.takeover.may_resume(sysid, now) and since is not None and now - since >= GUIDED_IDLE_S:
                 self._guided_idle.pop(sysid, None)
@@ -292,6 +332,7 @@ class Service:
             self.started = True
             self.record.first_upload_t = t
             self.record.goals = dict(self.controller.goals)
+            self._snapshot_controller()
         snap = self.swarm.snapshot() if self.started or start else None
         rows = self.peers.snapshot_rows(self.clock_rate) if self.peers is not None else None
         if snap is not None and rows is not None:
@@ -315,7 +356,12 @@ class Service:
             self.record.goals = dict(self.controller.goals)
             self.log(f"t={t:.1f}s: first plan for {len(d.uploads)} vehicles")
         for req in d.uploads:
+            if self.controller.held or not self.flight.ready(req.sysid):
+                # held since the tick began, or restarted/landed meanwhile: planned again later
+                self.controller.mark_unsent(req.sysid, req.reason)
+                continue
             self._start_upload(req.sysid, req.waypoints, req.version, req.reason, now, t, req.urgent)
+        self._snapshot_controller()
         self._record(t, d)
         self.tick_count += 1
         self._publish(t, d, (time.perf_counter() - t0) * 1e3)
@@ -390,7 +436,8 @@ class Service:
                 rec.estimates.append({"t": t, "x": j.x, "y": j.y, "centroid": (cx, cy)})
         c = self.uploader.counters
         rec.uploads = {"missions": c["done"], "retries": c["retries"], "failures": c["failed"], "repositions": c["repositions"]}
-        for a in d.alerts + self.swarm.alerts() + self.flight.alerts:
+        ops = self.operator.alerts() if self.operator is not None and hasattr(self.operator, "alerts") else []
+        for a in d.alerts + self.swarm.alerts() + self.flight.alerts + ops:
             if a not in self._alerted:
                 self._alerted.add(a)
                 rec.alerts.append(a)
@@ -401,7 +448,7 @@ class Service:
         """Every vehicle has arrived at its slot or is lost (after the first plan)."""
         if not self.started:
             return False
-        return all(s in self.controller.arrived or v.lost for s, v in self.swarm.vehicles.items() if v.conflict is None)
+        return all(s in self.reached or v.lost for s, v in self.swarm.vehicles.items() if v.conflict is None)
 
     # ---- output -------------------------------------------------------------------
     def _send_all(self, out: list[tuple[int, Any]]) -> None:
@@ -437,7 +484,7 @@ class Service:
         stats = [l.stats for l in self.links.links.values()]
         counters = {"bad_frames": sum(s.bad_frames for s in stats), "frames_in": sum(s.frames_in for s in stats),
                     "frames_out": sum(s.frames_out for s in stats), "replans": self.controller.replans,
-                    "sink_errors": self.sink_errors, "vehicles_seen": self._seen[0], "peer_vehicles": self._seen[1]}
+                    "sink_errors": self.sink_errors, "tick_errors": self.tick_errors, "vehicles_seen": self._seen[0], "peer_vehicles": self._seen[1]}
         if self.peers is not None:
             counters["peer_bad_payloads"] = self.peers.bad_payloads
         self._emit("on_status", StatusReport(t=t, tick=self.tick_count, vehicles=len(self.swarm.vehicles), lost=lost,

@@ -46,6 +46,10 @@ COPTER_AUTO = 3
 # Back-off before the loop retries a failed upload (s, wall), doubling up to the max.
 RETRY_BACKOFF_S = 0.5
 RETRY_BACKOFF_MAX_S = 4.0
+# A mode/start/set-current command that failed is tried again after this pause (s, wall),
+# doubling, at most COMMAND_TRIES times in all; then the chain is given up ("gave up" event).
+COMMAND_RETRY_S = 0.5
+COMMAND_TRIES = 3
 
 Out = list[tuple[int, Any]]  # (sysid to send to, message)
 
@@ -65,6 +69,8 @@ class MissionState:
     needs_auto: bool = False  # repositioned (GUIDED): the new mission must be resumed in AUTO
     guided: list[tuple[int, int, float]] = field(default_factory=list)  # its waypoints (lat_e7, lon_e7, alt_m)
     guided_index: int = -1  # the waypoint it was last sent to by reposition (-1: none)
+    command_tries: int = 0  # failed tries of the current chain's command step
+    command_retry: tuple[float, Any] | None = None  # (wall s, job) of a command step to try again
 
 
 @dataclass
@@ -91,6 +97,7 @@ class Uploader:
         self.repositions = 0
         self.resumes = 0
         self.side: dict[int, OneCommand] = {}  # a reposition sent beside a running upload
+        self.held = False  # operator hold: no mode commands, repositions or MISSION_START (see ``hold``)
         self.events: list[tuple[int, str, int]] = []  # (sysid, "uploaded"|"failed"|"started", version)
 
     # ---- commands -----------------------------------------------------------------
@@ -110,7 +117,8 @@ class Uploader:
         self.queues[sysid] = deque()
         self.running.pop(sysid, None)
         self.side.pop(sysid, None)
-        st.guided, st.guided_index = list(guided or []), -1
+        st.guided, st.guided_index = ([] if self.held else list(guided or [])), -1
+        st.command_tries, st.command_retry = 0, None
         if not st.guided:
             return self._start_upload(sysid, now)
         st.needs_auto, st.guided_index = True, 0
@@ -132,13 +140,35 @@ class Uploader:
         self.running.pop(sysid, None)
         self.side.pop(sysid, None)
 
+    def hold(self, held: bool, now: float) -> Out:
+        """Operator hold on or off. While held no job may move a vehicle: queued, running or
+        retried mode commands (AUTO), MISSION_STARTs and repositions are dropped, no new ones
+        are made, and an upload that lands is only made current (the vehicle stays in LOITER
+        until the operator's resume sends AUTO)."""
+        self.held = held
+        out: Out = []
+        if not held:
+            return out
+        self.side.clear()
+        for sysid, st in self.missions.items():
+            self.queues[sysid] = deque(j for j in self.queues.get(sysid, ()) if j.kind in ("upload", "set_current"))
+            st.command_retry = None
+            job = self.running.get(sysid)
+            if job is not None and job.kind in ("command", "reposition"):
+                del self.running[sysid]
+                if job.kind == "reposition" and job.version == st.wanted_version:
+                    out += self._start_upload(sysid, now)  # the upload still goes, without the reposition
+            if not self.busy(sysid) and st.onboard_version == st.wanted_version and st.active_version != st.wanted_version:
+                st.active_version, st.needs_auto, st.guided_index = st.onboard_version, False, -1  # on board, no AUTO
+        return out
+
     def step_guided(self, sysid: int, now: float) -> Out:
         """The vehicle reached its reposition point while its upload still runs (or waits
         to be retried): send it on to the next waypoint of the new mission."""
         st = self.missions.get(sysid)
         job = self.running.get(sysid)
         uploading = (job is not None and job.kind == "upload") or (job is None and st is not None and st.retry_at is not None)
-        if st is None or not uploading or st.guided_index < 0 or st.guided_index + 1 >= len(st.guided) or sysid in self.side:
+        if self.held or st is None or not uploading or st.guided_index < 0 or st.guided_index + 1 >= len(st.guided) or sysid in self.side:
             return []
         st.guided_index += 1
         self.repositions += 1
@@ -154,7 +184,7 @@ class Uploader:
         """Tell an idle vehicle that has our mission on board to fly it (mode AUTO): for one
         left in GUIDED, say by a reposition that arrived late."""
         st = self.missions.get(sysid)
-        if st is None or self.busy(sysid) or st.active_version == 0:
+        if self.held or st is None or self.busy(sysid) or st.active_version == 0:
             return []
         self.resumes += 1
         mode = self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO))
@@ -179,7 +209,10 @@ class Uploader:
         fast = TransferTimeouts.from_link(*self.link_quality(sysid))
         self.side.pop(sysid, None)  # no reposition may arrive after the AUTO below
         auto = (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO)
-        if st.needs_auto:  # repositioned: go on from the waypoint it was sent to, in AUTO
+        if self.held:  # on board and current, no AUTO: the operator's resume sends that
+            seq = max(st.guided_index, 0) + 1 if st.needs_auto else 1
+            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
+        elif st.needs_auto:  # repositioned: go on from the waypoint it was sent to, in AUTO
             seq = max(st.guided_index, 0) + 1
             q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
             q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, auto), version))
@@ -225,11 +258,15 @@ class Uploader:
             if st.retry_at is not None and now >= st.retry_at and sysid not in self.running:
                 st.retry_at = None
                 out += self._start_upload(sysid, now)
+            if st.command_retry is not None and now >= st.command_retry[0] and sysid not in self.running:
+                job, st.command_retry = st.command_retry[1], None
+                out += self._run(sysid, job, now)
         return out
 
     def next_timer(self) -> float | None:
         times = [t for job in self.running.values() if (t := job.machine.next_timer()) is not None]
         times += [st.retry_at for st in self.missions.values() if st.retry_at is not None]
+        times += [st.command_retry[0] for st in self.missions.values() if st.command_retry is not None]
         times += [t for side in self.side.values() if (t := side.next_timer()) is not None]
         return min(times, default=None)
 
@@ -279,15 +316,23 @@ class Uploader:
         if isinstance(ev, UploadFailed):
             return self._upload_failed(sysid, st, ev, now)
         if _succeeded(ev):
+            st.command_tries = 0
             if not self.queues.get(sysid):
                 st.active_version = job.version
                 st.needs_auto, st.guided_index = False, -1
                 self.events.append((sysid, "started", job.version))
             return self._next(sysid, now)
-        # a mode/start/set-current command failed: try that step once more after a pause
+        # a mode/start/set-current command failed: try that step again after a pause, a few times
         self.failures += 1
-        self.queues.setdefault(sysid, deque()).appendleft(_Job(job.kind, _fresh(job.machine), job.version))
-        return self._next(sysid, now)
+        st.command_tries += 1
+        if st.command_tries >= COMMAND_TRIES:
+            st.command_tries = 0
+            self.queues[sysid] = deque()
+            self.events.append((sysid, "gave up", job.version))
+            return []
+        pause = COMMAND_RETRY_S * 2 ** (st.command_tries - 1)
+        st.command_retry = (now + pause, _Job(job.kind, _fresh(job.machine), job.version))
+        return []
 
     def _upload_failed(self, sysid: int, st: MissionState, ev: UploadFailed, now: float) -> Out:
         self.failures += 1
@@ -309,7 +354,7 @@ class Uploader:
 
     def busy(self, sysid: int) -> bool:
         st = self.missions.get(sysid)
-        return sysid in self.running or bool(st and st.retry_at is not None)
+        return sysid in self.running or bool(st and (st.retry_at is not None or st.command_retry is not None))
 
 
 def _succeeded(ev: Any) -> bool:

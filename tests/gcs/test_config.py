@@ -90,3 +90,15 @@ def test_cli_bad_config_is_one_line_exit_2(tmp_path: Path) -> None:
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "loop_hz" in lines[0]
+
+
+def test_an_inverted_geofence_is_one_config_error_line() -> None:
+    import pytest
+
+    from gcs.config import ConfigError, parse_config
+
+    with pytest.raises(ConfigError) as e:
+        parse_config({"geofence": {"min_x": 100.0, "max_x": -100.0}}, env={})
+    assert str(e.value) == "<config>: geofence: min_x (100) must be less than max_x (-100)"
+    with pytest.raises(ConfigError, match="min_y"):
+        parse_config({"geofence": {"min_y": 5.0, "max_y": 5.0}}, env={})

@@ -273,15 +273,19 @@ def test_mode_commands_end_on_their_acks_and_a_hold_outlasts_a_late_auto(tmp_pat
             modes = lambda m: all(v.custom_mode == m for v in svc.swarm.vehicles.values())  # noqa: E731
             assert step_until(svc, lambda: modes(COPTER_LOITER) and not ops.modes, 10.0)
             assert ops.counters["mode_acked"] == 2, ops.counters  # ended by the ACKs, not by the heartbeat
-            # an AUTO the GCS itself sends meanwhile (an upload begun before the hold ends so)
-            svc._send_all(svc.uploader.resume_auto(1, time.monotonic()))
+            assert svc.uploader.resume_auto(1, time.monotonic()) == []  # the GCS itself sends no AUTO while held
+            # an AUTO from elsewhere meanwhile (another ground station, a script)
+            from gcs.protocol.mission_types import DIALECT as M
+            svc._send_all([(1, M.MAVLink_command_long_message(1, 1, M.MAV_CMD_DO_SET_MODE, 0,
+                                                              M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO,
+                                                              0, 0, 0, 0, 0))])
             assert step_until(svc, lambda: svc.swarm.vehicles[1].custom_mode == COPTER_AUTO, 10.0)
             assert step_until(svc, lambda: modes(COPTER_LOITER), 10.0)
             assert ops.counters["mode_reasserted"] >= 1
             ok, reason = ops.apply(OperatorCommand("resume", "t", "n2", 0.0))
             assert ok, reason
             assert step_until(svc, lambda: modes(COPTER_AUTO) and not ops.modes, 10.0)
-            assert ops.counters["mode_failed"] == 0 and ops.mode_failures == []
+            assert ops.counters["mode_failed"] == 0 and not ops.mode_failures
         finally:
             svc.close()
 
@@ -311,7 +315,7 @@ def test_replies_name_why_a_command_cannot_apply_now() -> None:
     assert ok and "(50.0, 20.0)" in reason and svc.controller.target == (50.0, 20.0)
     ok, reason = cmd("abort")
     assert ok and svc.controller.target == (0.0, 0.0)
-    assert ops.poll(0.0) == []  # nothing to send to vehicles it has not heard
+    assert ops.poll(0.0) == [] and not ops.modes  # no vehicle heard: no mode command made or sent
 
 
 def test_operator_commands_can_be_switched_off() -> None:
