@@ -61,7 +61,9 @@ def _drive(put: Callable[[int, float], None], seconds: float) -> int:
     return calls
 
 
-def run_fanout(seconds: float, say: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
+def run_fanout(seconds: float, say: Callable[[str], None] = lambda s: None, settle_s: float = 0.5) -> dict[str, Any]:
+    """Drive the sink, then bare puts, ``seconds`` each; ``settle_s``: wall seconds let pass for
+    the last samples to arrive and for the second session's routes."""
     import zenoh
 
     from gcs.fanout import ZenohSink, session_config
@@ -77,16 +79,16 @@ def run_fanout(seconds: float, say: Callable[[str], None] = lambda s: None) -> d
         if _line(proc, 30.0).strip() != "ready":
             raise RuntimeError("the subscriber process did not start")
         offered = _drive(lambda s, t: sink.on_telemetry(_report(s, t)), seconds)
-        time.sleep(0.5)
+        time.sleep(settle_s)
         st = sink.stats()
         published, call_us = st.published, st.call_us_mean
         say(f"fanout: sink offered {offered} reports in {seconds:g} s")
         raw = zenoh.open(session_config(connect=f"tcp/127.0.0.1:{port}"))
-        time.sleep(0.5)
+        time.sleep(settle_s)
         pubs = {s: raw.declare_publisher(f"antijam/{SWARM}/raw/{s}") for s in range(1, VEHICLES + 1)}
         raw_calls = _drive(lambda s, t: pubs[s].put(json.dumps({"t": t})), seconds)
         say(f"fanout: bare put offered {raw_calls} in {seconds:g} s")
-        time.sleep(0.5)
+        time.sleep(settle_s)
         proc.stdin.write("stop\n")  # type: ignore[union-attr]
         proc.stdin.flush()  # type: ignore[union-attr]
         got = json.loads(_line(proc, 15.0) or "{}")

@@ -80,12 +80,13 @@ class Sender:
                 self.proc.wait(5)
 
 
-def _receive(poll: Callable[[], int], wait: Callable[[float], bool], deadline_s: float) -> dict[str, float]:
-    """Drain until idle: messages, wall seconds from the first to the last, CPU seconds used."""
+def _receive(poll: Callable[[], int], wait: Callable[[float], bool], deadline_s: float,
+             idle_s: float = IDLE_S) -> dict[str, float]:
+    """Drain until idle for ``idle_s``: messages, wall seconds from the first to the last, CPU seconds used."""
     count, first, last, cpu0 = 0, None, None, time.thread_time()
     end = time.monotonic() + deadline_s
     while time.monotonic() < end:
-        if not wait(IDLE_S if first is not None else 5.0):
+        if not wait(idle_s if first is not None else 5.0):
             break
         # time each poll from its start: one poll may drain a whole blast on an idle machine
         # (bare recv_msg reads until the socket is dry), which a poll-end stamp would call 0 s
@@ -169,8 +170,10 @@ def _rate(r: dict[str, float]) -> float:
     return r["msgs"] / r["wall_s"] if r["wall_s"] > 0 else 0.0
 
 
-def run_ingest(seconds: float, rounds: int, say: Callable[[str], None] = lambda s: None) -> dict[str, Any]:
-    """Blast rounds for each receiver (alternating, best round each), one paced round for the GCS."""
+def run_ingest(seconds: float, rounds: int, say: Callable[[str], None] = lambda s: None,
+               idle_s: float = IDLE_S) -> dict[str, Any]:
+    """Blast rounds for each receiver (alternating, best round each), one paced round for the GCS;
+    a receiver stops after ``idle_s`` wall seconds without a frame."""
     sender = Sender(250, seconds, 4.0)
     try:
         say(f"ingest: sender ready, {sender.frames} frames ({sender.bytes} bytes) per round")
@@ -180,7 +183,7 @@ def run_ingest(seconds: float, rounds: int, say: Callable[[str], None] = lambda 
             for name, make in (("gcs", gcs_receiver), ("pymavlink", bare_receiver)):
                 port, poll, wait, close = make()
                 sender.start(f"blast 127.0.0.1 {port}")
-                r = _receive(poll, wait, 60.0)
+                r = _receive(poll, wait, 60.0, idle_s)
                 sent, _ = sender.wait_done()
                 close()
                 best[name] = max(best[name], _rate(r))
@@ -196,7 +199,7 @@ def run_ingest(seconds: float, rounds: int, say: Callable[[str], None] = lambda 
         for label, buf in (("default", None), ("rcvbuf_4mb", 4 << 20)):
             port, poll, wait, close = gcs_receiver(buf)
             sender.start(f"paced 127.0.0.1 {port}")
-            r = _receive(poll, wait, seconds + 30.0)
+            r = _receive(poll, wait, seconds + 30.0, idle_s)
             sent, sent_wall = sender.wait_done()
             paced[label] = {"received_share": round(r["msgs"] / sent, 4) if sent else 0.0,
                             "cpu_share": round(r["cpu_s"] / sent_wall, 3) if sent_wall else 0.0, "vehicles_seen": close()}

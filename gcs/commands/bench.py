@@ -35,15 +35,17 @@ class Preset:
     graph_repeats: int
     ingest_s: float  # seconds of 1,000-vehicle traffic per round
     ingest_rounds: int
+    ingest_idle_s: float  # a receiver stops after this long without a frame
     upload_quick: bool  # gcs.bench.upload's quick case list
     fanout_s: float  # seconds each fan-out sender drives
+    fanout_settle_s: float  # for the tail of each drive to arrive, and the second session's routes
     simspeed_s: float  # wall seconds the stub is clocked, per swarm size
 
 
 PRESETS = {
-    "full": Preset({6: 200, 50: 160, 200: 100, 1000: 60}, 10, 3.0, 3, False, 5.0, 10.0),
-    "quick": Preset({6: 30, 50: 16, 200: 8, 1000: 4}, 3, 1.0, 1, True, 2.0, 3.0),
-    "smoke": Preset({6: 4, 50: 3, 200: 2, 1000: 2}, 1, 0.25, 1, True, 0.5, 1.0),
+    "full": Preset({6: 200, 50: 160, 200: 100, 1000: 60}, 10, 3.0, 3, 0.4, False, 5.0, 0.5, 10.0),
+    "quick": Preset({6: 30, 50: 16, 200: 8, 1000: 4}, 3, 1.0, 1, 0.4, True, 2.0, 0.5, 3.0),
+    "smoke": Preset({6: 4, 50: 3, 200: 2, 1000: 2}, 1, 0.25, 1, 0.15, True, 0.5, 0.25, 0.5),
 }
 
 
@@ -87,7 +89,7 @@ def _tick(res: dict[str, Any], pre: Preset) -> None:
 def _ingest(res: dict[str, Any], pre: Preset) -> None:
     from gcs.bench import ingest
 
-    res["ingest"] = ingest.run_ingest(pre.ingest_s, pre.ingest_rounds, _say)
+    res["ingest"] = ingest.run_ingest(pre.ingest_s, pre.ingest_rounds, _say, pre.ingest_idle_s)
 
 
 def _upload(res: dict[str, Any], pre: Preset) -> None:
@@ -99,7 +101,7 @@ def _upload(res: dict[str, Any], pre: Preset) -> None:
 def _fanout(res: dict[str, Any], pre: Preset) -> None:
     from gcs.bench import fanout
 
-    res["fanout"] = fanout.run_fanout(pre.fanout_s, _say)
+    res["fanout"] = fanout.run_fanout(pre.fanout_s, _say, pre.fanout_settle_s)
 
 
 def _simspeed(res: dict[str, Any], pre: Preset) -> None:
