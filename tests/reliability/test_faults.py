@@ -21,10 +21,10 @@ from tests.reliability.helpers import StubProc, record, service, small_scenario,
 
 
 def _kill_and_restart(tmp_path: Path, restarts: int) -> None:
-    sc = small_scenario(n=1, target_x=400.0)
-    stub = StubProc(sc, tmp_path, 5.0)
+    sc = small_scenario(n=1, target_x=800.0)  # 160 simulated s of flight: killed mid-mission at x10
+    stub = StubProc(sc, tmp_path, 10.0)
     try:
-        with service(sc, stub.base, heartbeat_timeout_s=1.5) as svc:
+        with service(sc, stub.base, heartbeat_timeout_s=0.8) as svc:
             assert step_until(svc, lambda: uploaded(svc, 1), 30.0), svc.uploader.counters
             for k in range(restarts):
                 stub.kill()
@@ -48,12 +48,12 @@ def test_a_vehicle_process_killed_and_restarted_three_times(tmp_path: Path) -> N
 
 
 def _flapping(tmp_path: Path, flaps: int, down_s: float, up_s: float, speed: float = 2.0,
-              heartbeat_timeout_s: float = 1.5) -> list[bool]:
+              heartbeat_timeout_s: float = 1.5, target_x: float = 120.0) -> list[bool]:
     """``flaps`` times: the relay drops everything for ``down_s`` wall s, then passes all for
     ``up_s``; the stub at ``speed``. Every flap must be seen (lost), ridden out (found) and
-    the flight, 120 m at 5 m/s, must still arrive. Returns, per flap, whether the vehicle
+    the flight, ``target_x`` m east at 5 m/s, must still arrive. Returns, per flap, whether the vehicle
     was still on its way when the link went down."""
-    sc = small_scenario(n=1, target_x=120.0)
+    sc = small_scenario(n=1, target_x=target_x)
     stub = StubProc(sc, tmp_path, speed)
     relay = LossyRelay(("127.0.0.1", stub.base), 0.0, seed=3)
     cfg = config_for_scenario(sc, 0, endpoints=[{"url": f"udpout:127.0.0.1:{relay.port}"}],
@@ -85,8 +85,8 @@ def _flapping(tmp_path: Path, flaps: int, down_s: float, up_s: float, speed: flo
 
 
 def test_a_flapping_link_is_ridden_out(tmp_path: Path) -> None:
-    # the stub at x4: the 24 simulated s of flight (6 wall s) span both flaps (~4.5 wall s)
-    en_route = _flapping(tmp_path, 2, 1.3, 0.8, speed=4.0, heartbeat_timeout_s=0.8)
+    # the stub at x8 (a quicker take-off): 240 m, 6 wall s of flight, span both flaps (~4.5 wall s)
+    en_route = _flapping(tmp_path, 2, 1.3, 0.8, speed=8.0, heartbeat_timeout_s=0.8, target_x=240.0)
     assert all(en_route), "the vehicle had arrived before a flap: it rode nothing out"
 
 
