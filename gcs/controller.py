@@ -241,7 +241,8 @@ class Controller:
         out: list[MissionRequest] = []
         for reason in sorted({self.unsent[v.sysid] for v in due}):
             send = [v for v in due if self.unsent[v.sysid] == reason]
-            joint = [v for v in flying if v.ready and (v.sysid in self.paths or v in send)]
+            ids = {v.sysid for v in send}
+            joint = [v for v in flying if v.ready and (v.sysid in self.paths or v.sysid in ids)]
             out += self._plan(joint, send, set(), reason, d.alerts)
             for v in send:
                 self.unsent.pop(v.sysid, None)

@@ -89,8 +89,17 @@ def test_a_hold_stops_the_services_own_auto_repositions_and_uploads() -> None:
     assert svc.controller.unsent == {1: "replan"}
     ok, reason = _cmd(ops, "resume")
     assert ok and "[1, 2]" in reason, reason
-    svc.controller.tick(13.0, None, svc._views(), False)  # noqa: the next tick plans vehicle 1 again
-    assert not svc.controller.unsent or svc.controller.unsent == {1: "replan"}
+    d = svc.controller.tick(13.0, None, svc._views(), False)  # the next tick plans it afresh
+    assert [(r.sysid, r.reason) for r in d.uploads] == [(1, "replan")] and not svc.controller.unsent
+
+
+def test_a_request_for_a_vehicle_that_restarted_since_the_tick_began_is_not_started() -> None:
+    from gcs.controller import Decision, MissionRequest
+
+    svc, _, sent = _service()
+    _vehicle(svc, 1, 10.0, 0.0, GUIDED, ready=False)  # taking off again
+    svc._apply(12.0, 1.0, Decision(t=12.0, uploads=[MissionRequest(1, [(40.0, 40.0)], "operator", 2, True)]), 0.0)
+    assert sent == [] and not svc.uploader.busy(1) and svc.controller.unsent == {1: "operator"}
 
 
 def test_an_upload_landing_during_a_hold_is_made_current_without_auto() -> None:
