@@ -94,6 +94,9 @@ class Operations:
     def poll(self, now: float) -> Out:
         """Apply queued operator commands, run mode-command timers, keep a hold; what to send."""
         self._now = now
+        if self.svc.controller.held and not self.held:  # a hold restored by a restarted GCS (gcs.recovery)
+            self.held = True
+            self._out += self.svc.uploader.hold(True, now)
         if self.channel is not None:
             self.channel.poll()
         for sysid, mc in list(self.modes.items()):

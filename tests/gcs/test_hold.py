@@ -240,3 +240,14 @@ def test_a_tick_that_raises_is_counted_and_alerted_once_and_the_loop_goes_on() -
         svc.step(max_wait_s=0.0)
     assert len(calls) == 3 and svc.tick_errors == 3
     assert svc.record.alerts.count("control tick failed: ValueError: geofence min_x > max_x") == 1
+
+
+def test_a_hold_restored_by_a_restarted_gcs_is_the_operators_to_resume() -> None:
+    svc, ops, sent = _service()
+    _vehicle(svc, 1, 100.0, 0.0, COPTER_LOITER)
+    svc.controller.hold()  # what gcs.recovery does for vehicles found in LOITER
+    ops.poll(0.0)
+    assert ops.held and svc.uploader.held and svc.uploader.resume_auto(1, 0.0) == []
+    ok, reason = _cmd(ops, "resume")
+    assert ok and "[1]" in reason and not svc.controller.held and not svc.uploader.held
+    assert _modes_set(ops.poll(0.0)) == [(1, COPTER_AUTO)]
