@@ -228,7 +228,7 @@ class Controller:
                 d.alerts.append(f"waiting for the rest of the swarm: {len({v.sysid for v in vehicles} | {s for s, _, _ in remote})}"
                                 f" of {self.params.swarm_size} vehicles heard")
             return d
-        if self.params.avoidance and self.zones:
+        if self.params.avoidance:  # with no zones left, a path cut short is still sent on to its slot
             d.uploads = self._replan(now_s, [v for v in flying if v.ready and v.sysid in self.paths], d)
         d.uploads += self._send_unsent(flying, d)
         return d

@@ -14,11 +14,12 @@ against a stub at ``--speed 10`` it ticks ten times as often in wall time, and r
 carry vehicle seconds. Sinks are called on this thread and must not block; one that
 raises is counted and skipped, never allowed to stop the loop.
 
-Restarts (``gcs.recovery``): a vehicle found flying a mission (armed, airborne, AUTO or
-GUIDED) before the first plan has its mission read back, and the missions read back are
-flown on instead of a new first plan (a GCS restarted mid-mission). A vehicle that
-restarted mid-mission (its boot clock went back, or it is found disarmed on the ground
-after it flew) is taken off again and given a fresh path to its slot. Whatever touches
+Restarts (``gcs.recovery``): a vehicle found flying a mission (armed, airborne, AUTO,
+GUIDED or LOITER) before the first plan has its mission read back, and the missions read
+back are flown on instead of a new first plan (a GCS restarted mid-mission; LOITER keeps
+the swarm held). A vehicle whose boot clock went back (it restarted mid-mission) is taken
+off again and given a fresh path to its slot; one found landed without a restart (an
+autopilot failsafe) is alerted, not taken off. Whatever touches
 the controller's state is done between ticks, never while one runs on the worker.
 """
 from __future__ import annotations
