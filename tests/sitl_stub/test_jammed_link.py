@@ -68,14 +68,15 @@ def test_a_vehicle_that_enters_the_danger_radius_is_stuck_and_silent() -> None:
             take_off(c1, 1, alt_m=10.0)
             assert c1.wait("GLOBAL_POSITION_INT", 5.0, cond=lambda m: m.relative_alt > 9_500) is not None
             lat, lon = home_of(sc).to_global(100.0, -5.0)
-            # resent if lost: the link already loses ~12% each way here, and a loaded machine
-            # delays the stub's thread, so allow a GCS's worth of patience
-            ack = c1.command(1, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, lon, 10.0, timeout=2.0, tries=8)
-            assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+            # resent if lost: the link already loses ~12% each way here (a round trip ~23%), and the
+            # vehicle flies into the danger disc 8 simulated s (0.8 wall s) after the first try, so
+            # resend often: a 2 s timeout lost the test whenever the first ACK was lost (2 in 10)
+            ack = c1.command(1, M.MAV_CMD_DO_REPOSITION, -1, 0, 0, 0, lat, lon, 10.0, timeout=0.12, tries=25)
+            assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED, (ack, stub.truth()["vehicles"]["1"], c1.counts)
             last = None
             end = time.monotonic() + 60.0 / STUCK_SPEED
-            while time.monotonic() < end:  # until a whole simulated 10 s pass in silence
-                m = c1.recv(10.0 / STUCK_SPEED)
+            while time.monotonic() < end:  # until 5 simulated s (50 positions at 10 Hz) pass in silence
+                m = c1.recv(5.0 / STUCK_SPEED)
                 if m is None and last is not None:
                     break
                 if m is not None and m.get_type() == "LOCAL_POSITION_NED":
@@ -87,7 +88,7 @@ def test_a_vehicle_that_enters_the_danger_radius_is_stuck_and_silent() -> None:
             assert truth["min_clearance_m"] < 0.0
             for _ in range(5):
                 c1.mav.command_long_send(1, 1, M.MAV_CMD_NAV_RETURN_TO_LAUNCH, 0, 0, 0, 0, 0, 0, 0, 0)
-            assert c1.collect(10.0 / STUCK_SPEED) == []  # silent for good, deaf too
+            assert c1.collect(5.0 / STUCK_SPEED) == []  # silent for good, deaf too
             after = stub.truth()["vehicles"]["1"]
             assert (after["x"], after["y"], after["alt_m"]) == (truth["x"], truth["y"], truth["alt_m"])
             assert c2.wait("HEARTBEAT", 2.0) is not None  # the other vehicle flies on
