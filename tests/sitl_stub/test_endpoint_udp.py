@@ -1,7 +1,8 @@
 """The stub over real UDP with pymavlink as the ground station: discovery, streams, commands, missions.
 
-One six-vehicle stub (the paper's scenario) at speed 10 serves the module; each test
-uses its own vehicles so the tests do not depend on one another's order.
+One six-vehicle stub (the paper's scenario) at speed 20 serves the module; each test
+uses its own vehicles so the tests do not depend on one another's order. Rates are read
+in simulated time (``time_boot_ms``), waits are sized from ``SPEED``.
 """
 from __future__ import annotations
 
@@ -19,7 +20,7 @@ from sitl_stub import Stub
 from sitl_stub.server import start_positions
 from tests.sitl_stub.helpers import M, Client, big_buffer, home_of, mission_through, stub_running, take_off
 
-SPEED = 10.0
+SPEED = 20.0
 SC = Scenario()
 
 
@@ -63,10 +64,10 @@ def test_all_six_vehicles_answer_by_sysid_as_ardupilot_copters(stub: Stub, clien
 
 def test_streams_arrive_at_their_rates_in_simulated_time(stub: Stub, clients: list[Client]) -> None:
     c = _client(stub, 2, clients)
-    msgs = c.collect(2.0)
+    msgs = c.collect(20.0 / SPEED)
     gpi = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
     span_s = (gpi[-1].time_boot_ms - gpi[0].time_boot_ms) / 1000.0
-    assert span_s > 12.0  # ~20 simulated s in 2 wall s at speed 10
+    assert span_s > 12.0  # ~20 simulated s
     rates = {"GLOBAL_POSITION_INT": 10, "LOCAL_POSITION_NED": 10, "ATTITUDE": 4, "HEARTBEAT": 1, "SYS_STATUS": 1,
              "RADIO_STATUS": 1, "EXTENDED_SYS_STATE": 1, "MISSION_CURRENT": 1}
     for kind, hz in rates.items():
@@ -88,15 +89,15 @@ def test_set_message_interval_changes_and_disables_a_stream(stub: Stub, clients:
     c.mav.command_long_send(3, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, gpi_id, 0, 0, 0, 0, 0, 0)
     iv = c.wait("MESSAGE_INTERVAL", cond=lambda m: m.message_id == gpi_id)
     assert iv is not None and iv.interval_us == 500_000
-    c.collect(0.2)  # let what was queued at the old rates drain
-    msgs = c.collect(1.5)
+    c.collect(2.0 / SPEED)  # let what was queued at the old rates drain
+    msgs = c.collect(15.0 / SPEED)
     hb = [m for m in msgs if m.get_type() == "HEARTBEAT"]
     gpi = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
     span_s = (gpi[-1].time_boot_ms - gpi[0].time_boot_ms) / 1000.0
     assert abs(len(gpi) / span_s - 2.0) <= 0.5 and len(hb) >= 8
     assert not any(m.get_type() == "ATTITUDE" for m in msgs)
     assert c.command(3, M.MAV_CMD_SET_MESSAGE_INTERVAL, gpi_id, 0).result == M.MAV_RESULT_ACCEPTED
-    msgs = c.collect(0.6)
+    msgs = c.collect(6.0 / SPEED)
     assert sum(m.get_type() == "GLOBAL_POSITION_INT" for m in msgs) >= 30  # back to 10 Hz
 
 
@@ -197,7 +198,7 @@ def test_a_mission_is_uploaded_downloaded_identical_and_flown_to_completion(stub
     assert reached == [1, 2, 3]
     cur = c.wait("MISSION_CURRENT")
     assert cur.seq == 3 and cur.mission_state == M.MISSION_STATE_COMPLETE
-    c.collect(0.5)  # it holds at the last waypoint
+    c.collect(5.0 / SPEED)  # it holds at the last waypoint
     truth = stub.truth()["vehicles"]["5"]
     assert truth["mission_done"] and truth["mode"] == "AUTO"
     assert np.hypot(truth["x"] - pts[-1][0], truth["y"] - pts[-1][1]) < 2.0 and abs(truth["alt_m"] - 20) < 1.0
