@@ -121,10 +121,11 @@ def test_a_stalled_or_vanished_subscriber_does_not_slow_the_control_thread() -> 
     try:
         assert watch.wait_for(lambda ls: len(ls) > 0, 30)
         os.kill(watch.proc.pid, signal.SIGSTOP)  # stalled: stops reading its socket
-        calls_s = _timed_calls(sink, seconds=2.0, vehicles=60)
+        # ~30,000 puts a second: the stalled reader's socket buffers fill well within the second
+        calls_s = _timed_calls(sink, seconds=1.0, vehicles=60)
         published_while_stalled = sink.stats().published
         os.kill(watch.proc.pid, signal.SIGKILL)  # vanished
-        calls_s += _timed_calls(sink, seconds=1.0, vehicles=60)
+        calls_s += _timed_calls(sink, seconds=0.5, vehicles=60)
     finally:
         t0 = time.monotonic()
         sink.close()
