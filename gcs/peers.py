@@ -39,8 +39,11 @@ from gcs import payloads
 from models.snapshot import Snapshot
 
 Array = NDArray[np.float64]
-# Remote reports older than this are left out (vehicle seconds): a few control ticks.
+# Remote reports older than this are left out (vehicle seconds): a few control ticks...
 MAX_AGE_S = 3.0
+# ...but never younger than this (wall s): the fan-out publishes telemetry on the wall
+# clock (5 Hz), so against a fast stub (x20: 3 vehicle s = 0.15 s) every row would be stale.
+MIN_AGE_WALL_S = 1.0
 
 
 @dataclass(frozen=True)
@@ -96,11 +99,12 @@ class PeerTable:
 
     def rows(self, now: float, own: Collection[int], clock_rate: float = 1.0) -> PeerRows:
         """Remote vehicles fresh at wall time ``now``: not in ``own``, link not lost, received
-        at most ``max_age_s`` vehicle seconds ago (``clock_rate``: vehicle s per wall s)."""
+        at most ``max_age_s`` vehicle seconds ago (``clock_rate``: vehicle s per wall s), or
+        ``MIN_AGE_WALL_S`` wall seconds if that is longer."""
         with self._lock:
             items = sorted(self._latest.items())
-        keep = [doc for s, (doc, seen) in items
-                if s not in own and doc.link != "lost" and (now - seen) * max(clock_rate, 1e-3) <= self.max_age_s]
+        max_wall = max(self.max_age_s / max(clock_rate, 1e-3), MIN_AGE_WALL_S)
+        keep = [doc for s, (doc, seen) in items if s not in own and doc.link != "lost" and now - seen <= max_wall]
         if not keep:
             return EMPTY_ROWS
         return PeerRows(

@@ -37,8 +37,12 @@ def test_table_keeps_other_parts_fresh_vehicles() -> None:
     assert rows.sysids == (4,)  # own vehicle 2 and lost vehicle 5 left out
     assert rows.positions.tolist() == [[10.0, 2.0]] and rows.p.tolist() == [0.1]
     assert rows.points() == [(4, 10.0, 2.0)]
-    # age is wall time since receipt in vehicle seconds: 0.5 wall s at x10 is 5 s, too old
-    assert t.rows(now=100.5, own={2}, clock_rate=10.0).n == 0
+    # age is wall time since receipt in vehicle seconds: 0.5 wall s at x10 is 5 s, too old...
+    assert t.rows(now=101.5, own={2}, clock_rate=10.0).n == 0
+    # ...but a row is kept for MIN_AGE_WALL_S of wall time at least: the fan-out publishes
+    # at 5 Hz of wall time, so at x20 (3 vehicle s = 0.15 s) every row would be stale
+    assert t.rows(now=100.5, own={2}, clock_rate=10.0).sysids == (4,)
+    assert t.rows(now=100.9, own={2}, clock_rate=20.0).sysids == (4,)
     assert t.rows(now=103.5, own=set()).n == 0
 
 
