@@ -82,19 +82,29 @@ def test_gcs_killed_and_restarted_mid_mission_flies_the_swarm_round_the_jammer(t
 
 
 def _vehicle_restart(tmp_path: Path, target_x: float, speed: float, kill_after_s: float,
-                     restarts: int = 1) -> dict[str, object]:
+                     restarts: int = 1, kill_at_x: float | None = None,
+                     heartbeat_timeout_s: float = 1.5) -> dict[str, object]:
     """One vehicle flying ``target_x`` m east: its stub killed after ``kill_after_s`` wall
-    seconds of flight and started again, ``restarts`` times; returns the figures."""
+    seconds of flight (or, given ``kill_at_x``, once the GCS sees it past that x, m) and
+    started again, ``restarts`` times; returns the figures."""
     sc = small_scenario(n=1, target_x=target_x)
     stub = StubProc(sc, tmp_path, speed)
     logs: list[str] = []
     xs: list[int] = []
+
+    def past(x: float) -> bool:
+        fix = svc.swarm.vehicles[1].fix
+        return fix is not None and fix.x >= x
+
     try:
-        with service(sc, stub.base, heartbeat_timeout_s=1.5) as svc:
+        with service(sc, stub.base, heartbeat_timeout_s=heartbeat_timeout_s) as svc:
             svc.log = logs.append
             assert step_until(svc, lambda: uploaded(svc, 1), 30.0), svc.uploader.counters
             for k in range(1, restarts + 1):
-                step_until(svc, lambda: False, kill_after_s)
+                if kill_at_x is None:
+                    step_until(svc, lambda: False, kill_after_s)
+                else:
+                    assert step_until(svc, lambda: past(kill_at_x), 30.0), logs
                 xs.append(round(svc.swarm.vehicles[1].fix.x))  # type: ignore[union-attr]
                 stub.kill()
                 lost = step_until(svc, lambda: svc.swarm.vehicles[1].lost, 10.0)
@@ -121,9 +131,10 @@ def _vehicle_restart(tmp_path: Path, target_x: float, speed: float, kill_after_s
 
 
 def test_a_vehicle_restarted_mid_mission_takes_off_again_and_arrives(tmp_path: Path) -> None:
-    got = _vehicle_restart(tmp_path, 120.0, 5.0, 2.0)
+    # killed half way (the GCS saw it past x=40 m of 80), lost after 1 wall s of silence
+    got = _vehicle_restart(tmp_path, 80.0, 20.0, 0.0, kill_at_x=40.0, heartbeat_timeout_s=1.0)
     record("restarts", fault="stub vehicle process SIGKILLed mid-mission and restarted",
-           detail=f"1 vehicle, --speed 5, killed at x={got['x_killed']} m of 120", downloaded="-", lost_then_found=True,
+           detail=f"1 vehicle, --speed 20, killed at x={got['x_killed']} m of 80", downloaded="-", lost_then_found=True,
            arrived="1/1 (took off again, fresh plan)", jammed=0)
 
 
