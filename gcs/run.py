@@ -16,7 +16,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -98,8 +98,12 @@ class RunResult:
 
 def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequence[Sink] = (),
         avoidance: bool = True, progress: Callable[[str], None] | None = None,
-        estimator: Any = None, stub_args: Sequence[str] = ()) -> RunResult:
-    """Fly ``scenario`` once; writes ``out_dir/report.json`` (and the stub's truth.json)."""
+        estimator: Any = None, stub_args: Sequence[str] = (), config: Mapping[str, Any] | None = None) -> RunResult:
+    """Fly ``scenario`` once; writes ``out_dir/report.json`` (and the stub's truth.json).
+
+    ``config``: GCS config fields over the demo's (``{"heartbeat_timeout_s": 1.0}``: a
+    silent vehicle is lost after 1 wall second instead of 3); ``avoidance`` wins over
+    a key of that name in it."""
     out_dir.mkdir(parents=True, exist_ok=True)
     scen_file = out_dir / "scenario.json"
     scen_file.write_text(scenario.model_dump_json(indent=2), encoding="utf-8")
@@ -107,7 +111,7 @@ def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequen
     t0 = time.monotonic()
     for attempt in range(1, STUB_TRIES + 1):
         base = free_port_block(scenario.swarm.vehicles)
-        cfg = config_for_scenario(scenario, base, avoidance=avoidance)
+        cfg = config_for_scenario(scenario, base, **{**(config or {}), "avoidance": avoidance})
         proc = start_stub(scen_file, base, speed, truth_file, stub_args)
         try:  # the stub boots while torch and the GCN weights load (seconds each)
             estimator = make_estimator(cfg) if estimator is None else estimator
