@@ -74,8 +74,9 @@ class Fleet:
                 relay.close()
 
 
-def _upload_row(fleet: Fleet, loss: float, trials: int, attempts: int, max_duration_s: float = FAIL_BY_S) -> dict[str, Any]:
-    sent = [mission_items(ITEMS, variant=20.0 * (fleet.rows + 1) + k) for k in range(trials)]
+def _upload_row(fleet: Fleet, loss: float, trials: int, attempts: int, max_duration_s: float = FAIL_BY_S,
+                items: int = ITEMS) -> dict[str, Any]:
+    sent = [mission_items(items, variant=20.0 * (fleet.rows + 1) + k) for k in range(trials)]
     timeouts = replace(TransferTimeouts.from_link(RTT_S, loss), max_duration_s=max_duration_s)
     machines = [Retrying(lambda k=k: MissionUpload(k + 1, 1, sent[k], timeouts=timeouts), attempts) for k in range(trials)]
     outs = fleet.through_relays(loss, trials, machines, attempts * (max_duration_s + RETRY_BACKOFF_MAX_S) + 5.0)
@@ -113,13 +114,14 @@ def _row(what: str, loss: float, outs: list[Outcome], retries: list[int]) -> dic
 def test_upload_through_30_percent_loss_and_a_clean_failure_at_95() -> None:
     with stub(4, 1.0) as (_proc, base):
         fleet = Fleet(base, 4)
-        # Four single transfers side by side, each cut at 9 s: most finish well before (a
-        # restart after a lost final ACK included), one that runs out fails cleanly; every
+        # Four single 5-item transfers side by side, each cut at 5 s: most finish well before
+        # (a restart after a lost final ACK included), one that runs out fails cleanly; every
         # accepted mission is on board, every failed one left the old mission or the new whole.
-        row = _upload_row(fleet, 0.3, 4, attempts=1, max_duration_s=9.0)
-        assert row["ok"] >= 1 and row["max_s"] <= 9.5, row
-        failed = _upload_row(fleet, 0.95, 2, attempts=1)
-        assert failed["ok"] == 0 and failed["max_s"] < FAIL_BY_S
+        row = _upload_row(fleet, 0.3, 4, attempts=1, max_duration_s=5.0, items=5)
+        assert row["ok"] >= 1 and row["max_s"] <= 5.5, row
+        # At 95% nothing gets through: both transfers fail cleanly, by their 2 s limit.
+        failed = _upload_row(fleet, 0.95, 2, attempts=1, max_duration_s=2.0)
+        assert failed["ok"] == 0 and failed["max_s"] < 2.5, failed
 
 
 @pytest.mark.reliability
