@@ -1,6 +1,6 @@
 """Operator commands drive a flying swarm (issue 6, items 5 and 6), with real parts only.
 
-The flight: ``python -m sitl_stub`` (three vehicles, free UDP ports, --speed 10) and the
+The flight: ``python -m sitl_stub`` (three vehicles, free UDP ports, --speed 15) and the
 daemon as ``antijam gcs`` (zenoh listening on a free loopback port, the swarm key from a
 file). The test is the operator: ``gcs.operator.send_command`` over a zenoh session of its
 own, and telemetry, plans and status read back from zenoh; ground truth from the stub's
@@ -10,8 +10,9 @@ swarm, which is what an operator sees):
 1. the configured target lies outside the geofence: no plan is sent, the reason is on
    ``antijam/<swarm>/status``, nothing is uploaded and nobody moves;
 2. a target outside the fence is refused; one inside is flown to (reason "operator");
-3. a command signed with another key changes nothing;
-4. hold: every vehicle LOITERs and stops; resume: AUTO, and they go on to their slots;
+3. hold: every vehicle LOITERs and stops; a resume signed with another key changes
+   nothing (still LOITER, still still, no new plan);
+4. resume: AUTO, and they go on to their slots;
 5. abort: everyone comes home.
 """
 from __future__ import annotations
@@ -39,11 +40,11 @@ from tests.fanout.helpers import ROOT, free_endpoint
 
 KEY_HEX = "5a" * 4 + "0123456789abcdef" * 3 + "c3" * 4
 OTHER_KEY = bytes.fromhex("77" * 32)
-SPEED = 10.0
+SPEED = 15.0
 N = 3
 FENCE = {"min_x": -40.0, "max_x": 100.0, "min_y": -60.0, "max_y": 60.0, "max_alt_m": 120.0}
 CONFIG_TARGET = (150.0, 0.0)  # outside FENCE: the first plan must not be sent
-NEW_TARGET = (90.0, 25.0)  # about 19 s of flight at 5 m/s: time to hold on the way
+NEW_TARGET = (90.0, 25.0)  # about 19 s of flight at 5 m/s (1.3 s wall): time to hold on the way
 SLOT_TOL_M = 2.5  # the stub's waypoint radius (2 m) plus the slot's acceptance
 
 
@@ -213,24 +214,23 @@ def test_operator_commands_drive_the_flying_swarm(flight: Flight) -> None:
     assert math.dist(_centre(list(goals.values())), NEW_TARGET) < 1.0, goals
     f.wait("all in AUTO and on their way", lambda: _modes(f) == {"AUTO"} and all(x > 15.0 for x, _ in _xy(f).values()), 20.0)
 
-    # 3. a command signed with another key changes nothing
-    before = {s: p["t"] for s, p in f.heard.last_plans("operator").items()}
-    reply = f.command("hold", key=OTHER_KEY)
-    assert not reply["accepted"] and "bad mac" in reply["reason"], reply
-    time.sleep(0.3)
-    assert _modes(f) == {"AUTO"}
-    assert {s: p["t"] for s, p in f.heard.last_plans("operator").items()} == before
-
-    # 4. hold: LOITER, and they stop; resume: AUTO, and they arrive
+    # 3. hold: LOITER, and they stop; a resume signed with another key changes nothing
     assert f.command("hold")["accepted"]
     f.wait("every vehicle in LOITER", lambda: _modes(f) == {"LOITER"}, 10.0)
-    time.sleep(0.3)  # settle (at --speed 10 that is 3 s of flight)
+    time.sleep(3.0 / SPEED)  # settle: 3 s of flight
     still = _xy(f)
-    time.sleep(1.0)
+    before = {s: p["t"] for s, p in f.heard.last_plans("operator").items()}
+    reply = f.command("resume", key=OTHER_KEY)
+    assert not reply["accepted"] and "bad mac" in reply["reason"], reply
+    time.sleep(10.0 / SPEED)  # 10 s of flight: held, the vehicles must not have moved
     moved = {s: math.dist(p, still[s]) for s, p in _xy(f).items()}
     assert max(moved.values()) < 1.0, moved
+    assert _modes(f) == {"LOITER"}
+    assert {s: p["t"] for s, p in f.heard.last_plans("operator").items()} == before
     assert not _at(f, goals)
     assert f.command("hold")["reason"] == "hold: already held"
+
+    # 4. resume: AUTO, and they arrive
     reply = f.command("resume")
     assert reply["accepted"], reply
     assert f.command("resume")["reason"] == "resume: not held"
@@ -247,7 +247,7 @@ def test_operator_commands_drive_the_flying_swarm(flight: Flight) -> None:
     # every command was logged, with its outcome and never the key or the mac
     entries = [json.loads(line) for line in f.log_file.read_text(encoding="utf-8").splitlines()]
     assert [(e["command"], e["accepted"]) for e in entries] == [
-        ("set-target", False), ("set-target", True), ("hold", False), ("hold", True), ("hold", False),
+        ("set-target", False), ("set-target", True), ("hold", True), ("resume", False), ("hold", False),
         ("resume", True), ("resume", False), ("abort", True)]
     assert not any("mac" in e for e in entries) and KEY_HEX not in f.log_file.read_text()
 
@@ -262,7 +262,7 @@ def test_mode_commands_end_on_their_acks_and_a_hold_outlasts_a_late_auto(tmp_pat
     from tests.reliability.helpers import small_scenario, step_until, stub_process, uploaded
 
     sc = small_scenario(n=2, target_x=400.0)
-    with stub_process(sc, tmp_path, speed=5.0) as stub:
+    with stub_process(sc, tmp_path, speed=10.0) as stub:
         svc = Service(config_for_scenario(sc, stub.base, zenoh={"enabled": False}), (), None)
         ops = svc.operator = Operations(svc)
         svc.open()
