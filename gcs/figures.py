@@ -25,6 +25,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.axes import Axes  # noqa: E402
+from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
 from gcs.track import Track, read_tlog  # noqa: E402
@@ -160,11 +161,28 @@ def draw_snapshots(track: Track, world: World, path: str | Path, every_s: float 
         ax.set_title(f"({_panel_letter(i)}) t = {times[i]:.0f} s", fontsize=8)
     fig.suptitle("jammer contours of P (black), danger zone P > P_tau (filled), predicted jammer (red circle), "
                  "UAVs (red), links (blue), target (green)", fontsize=9)
-    fig.tight_layout()
+    _grid_layout(fig, nrows, ncols)
     out = Path(path)
     fig.savefig(out, dpi=110)
     plt.close(fig)
     return out
+
+
+# Room (inches) the snapshot grid leaves round its panels: the 6-point tick labels left of
+# and below each panel, its 8-point title above it, the 9-point suptitle over the grid.
+# Fixed, where tight_layout measured every label (a second's drawing of a 16-panel grid).
+_ROOM_IN = {"left": 0.4, "right": 0.1, "bottom": 0.3, "top": 0.5, "wspace": 0.45, "hspace": 0.5}
+
+
+def _grid_layout(fig: Figure, nrows: int, ncols: int) -> None:
+    """Place an ``nrows`` x ``ncols`` grid of panels with the fixed room of ``_ROOM_IN``."""
+    w, h = fig.get_size_inches()
+    r = _ROOM_IN
+    left, right, bottom, top = r["left"] / w, 1.0 - r["right"] / w, r["bottom"] / h, 1.0 - r["top"] / h
+    ax_w = max(((right - left) * w - (ncols - 1) * r["wspace"]) / ncols, 0.1)
+    ax_h = max(((top - bottom) * h - (nrows - 1) * r["hspace"]) / nrows, 0.1)
+    fig.subplots_adjust(left=left, right=right, bottom=bottom, top=top,
+                        wspace=r["wspace"] / ax_w, hspace=r["hspace"] / ax_h)
 
 
 def _panel_letter(i: int) -> str:
