@@ -21,7 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gcs.config import config_for_scenario
+from gcs.config import GcsConfig, config_for_scenario
 from gcs.report import build_report, write_report
 from gcs.service import Service, make_estimator
 from gcs.sink import Sink
@@ -98,12 +98,14 @@ class RunResult:
 
 def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequence[Sink] = (),
         avoidance: bool = True, progress: Callable[[str], None] | None = None,
-        estimator: Any = None, stub_args: Sequence[str] = (), config: Mapping[str, Any] | None = None) -> RunResult:
+        estimator: Any = None, stub_args: Sequence[str] = (), config: Mapping[str, Any] | None = None,
+        estimator_for: Callable[[GcsConfig], Any] = make_estimator) -> RunResult:
     """Fly ``scenario`` once; writes ``out_dir/report.json`` (and the stub's truth.json).
 
     ``config``: GCS config fields over the demo's (``{"heartbeat_timeout_s": 1.0}``: a
     silent vehicle is lost after 1 wall second instead of 3); ``avoidance`` wins over
-    a key of that name in it."""
+    a key of that name in it. Without ``estimator``, ``estimator_for(cfg)`` makes one
+    while the stub boots."""
     out_dir.mkdir(parents=True, exist_ok=True)
     scen_file = out_dir / "scenario.json"
     scen_file.write_text(scenario.model_dump_json(indent=2), encoding="utf-8")
@@ -114,7 +116,7 @@ def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequen
         cfg = config_for_scenario(scenario, base, **{**(config or {}), "avoidance": avoidance})
         proc = start_stub(scen_file, base, speed, truth_file, stub_args)
         try:  # the stub boots while torch and the GCN weights load (seconds each)
-            estimator = make_estimator(cfg) if estimator is None else estimator
+            estimator = estimator_for(cfg) if estimator is None else estimator
         except BaseException:
             stop_stub(proc)
             raise

@@ -33,6 +33,7 @@ import math
 import multiprocessing
 import tempfile
 import time
+from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
@@ -128,12 +129,26 @@ def _fly_one(i: int, doc: str, base: str, speed: float) -> dict[str, Any]:
     t0 = time.monotonic()
     out: dict[str, Any] = {"i": i, "error": None}
     try:
-        res = fly(sc, d, speed, estimator=_estimator_for(sc))
+        res = fly(sc, d, speed, estimator_for=lambda _cfg: _estimator_for(sc))  # made while the stub boots
         out["report"] = res.report
     except (RunError, OSError) as e:
         out["error"] = f"{type(e).__name__}: {e}"
     out["wall_s"] = round(time.monotonic() - t0, 1)
     return out
+
+
+def _flights(scenarios: list[Scenario], base: Path, speed: float, workers: int) -> Iterator[dict[str, Any]]:
+    """Each scenario's ``_fly_one`` result as it ends: in ``workers`` spawned processes, or
+    one after another in this process for one worker (no second interpreter to start)."""
+    if workers == 1:
+        for i, sc in enumerate(scenarios):
+            yield _fly_one(i, sc.model_dump_json(), str(base), speed)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futs = [pool.submit(_fly_one, i, sc.model_dump_json(), str(base), speed) for i, sc in enumerate(scenarios)]
+        for fut in as_completed(futs):
+            yield fut.result()
 
 
 def score(sc: Scenario, res: dict[str, Any]) -> dict[str, Any]:
@@ -172,15 +187,11 @@ def run(args: argparse.Namespace) -> int:
     base = Path(args.out) if args.out else Path(tmp.name)  # type: ignore[union-attr]
     t0 = time.monotonic()
     scores: list[dict[str, Any]] = [{} for _ in range(args.n)]
-    ctx = multiprocessing.get_context("spawn")
     try:
-        with ProcessPoolExecutor(max_workers=min(args.parallel, args.n), mp_context=ctx) as pool:
-            futs = [pool.submit(_fly_one, i, sc.model_dump_json(), str(base), args.speed) for i, sc in enumerate(scenarios)]
-            for k, fut in enumerate(as_completed(futs), start=1):
-                res = fut.result()
-                i = res["i"]
-                scores[i] = s = score(scenarios[i], res)
-                print(_line(k, args.n, scenarios[i], s, res["wall_s"]), flush=True)
+        for k, res in enumerate(_flights(scenarios, base, args.speed, min(args.parallel, args.n)), start=1):
+            i = res["i"]
+            scores[i] = s = score(scenarios[i], res)
+            print(_line(k, args.n, scenarios[i], s, res["wall_s"]), flush=True)
     finally:
         if tmp is not None:
             tmp.cleanup()
