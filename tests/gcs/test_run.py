@@ -17,7 +17,7 @@ def test_a_stub_that_cannot_bind_is_started_again_on_other_ports(tmp_path: Path,
     real = run.free_port_block
     monkeypatch.setattr(run, "free_port_block", lambda n: blocks.pop() if blocks else real(n))
     try:
-        res = run.fly(Scenario(duration_s=25.0, swarm={"vehicles": 2}), tmp_path, speed=15.0)
+        res = run.fly(Scenario(duration_s=8.0, swarm={"vehicles": 2}), tmp_path, speed=15.0)
     finally:
         taken.close()
     assert not blocks  # the taken block was tried
