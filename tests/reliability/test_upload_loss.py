@@ -119,9 +119,9 @@ def test_upload_through_30_percent_loss_and_a_clean_failure_at_95() -> None:
         # accepted mission is on board, every failed one left the old mission or the new whole.
         row = _upload_row(fleet, 0.3, 4, attempts=1, max_duration_s=5.0, items=5)
         assert row["ok"] >= 1 and row["max_s"] <= 5.5, row
-        # At 95% nothing gets through: both transfers fail cleanly, by their 2 s limit.
-        failed = _upload_row(fleet, 0.95, 2, attempts=1, max_duration_s=2.0)
-        assert failed["ok"] == 0 and failed["max_s"] < 2.5, failed
+        # At 95% nothing gets through: both transfers fail cleanly, by their 1 s limit.
+        failed = _upload_row(fleet, 0.95, 2, attempts=1, max_duration_s=1.0)
+        assert failed["ok"] == 0 and failed["max_s"] < 1.5, failed
 
 
 @pytest.mark.reliability
