@@ -1,6 +1,6 @@
 """Operator commands drive a flying swarm (issue 6, items 5 and 6), with real parts only.
 
-The flight: ``python -m sitl_stub`` (three vehicles, free UDP ports, --speed 20) and the
+The flight: ``python -m sitl_stub`` (three vehicles, free UDP ports, --speed 15) and the
 daemon as ``antijam gcs`` (zenoh listening on a free loopback port, the swarm key from a
 file). The test is the operator: ``gcs.operator.send_command`` over a zenoh session of its
 own, and telemetry, plans and status read back from zenoh; ground truth from the stub's
@@ -40,11 +40,11 @@ from tests.fanout.helpers import ROOT, free_endpoint
 
 KEY_HEX = "5a" * 4 + "0123456789abcdef" * 3 + "c3" * 4
 OTHER_KEY = bytes.fromhex("77" * 32)
-SPEED = 20.0
+SPEED = 15.0
 N = 3
 FENCE = {"min_x": -40.0, "max_x": 100.0, "min_y": -60.0, "max_y": 60.0, "max_alt_m": 120.0}
 CONFIG_TARGET = (150.0, 0.0)  # outside FENCE: the first plan must not be sent
-NEW_TARGET = (90.0, 25.0)  # about 19 s of flight at 5 m/s (~1 s wall): time to hold on the way
+NEW_TARGET = (90.0, 25.0)  # about 19 s of flight at 5 m/s (1.3 s wall): time to hold on the way
 SLOT_TOL_M = 2.5  # the stub's waypoint radius (2 m) plus the slot's acceptance
 
 
@@ -261,8 +261,8 @@ def test_mode_commands_end_on_their_acks_and_a_hold_outlasts_a_late_auto(tmp_pat
     from gcs.service import Service
     from tests.reliability.helpers import small_scenario, step_until, stub_process, uploaded
 
-    sc = small_scenario(n=2, target_x=800.0)
-    with stub_process(sc, tmp_path, speed=20.0) as stub:
+    sc = small_scenario(n=2, target_x=400.0)
+    with stub_process(sc, tmp_path, speed=10.0) as stub:
         svc = Service(config_for_scenario(sc, stub.base, zenoh={"enabled": False}), (), None)
         ops = svc.operator = Operations(svc)
         svc.open()
