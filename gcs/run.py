@@ -76,8 +76,8 @@ def start_stub(scenario_file: Path, base_port: int, speed: float, truth_out: Pat
                             stderr=subprocess.PIPE, start_new_session=True)
 
 
-def stop_stub(proc: subprocess.Popen, timeout_s: float = STUB_STOP_S) -> str:
-    """SIGINT, then SIGKILL after ``timeout_s``; returns the tail of its stderr."""
+def stop_process(proc: subprocess.Popen, timeout_s: float) -> None:
+    """End a process by its pid: SIGINT, then SIGKILL after ``timeout_s``."""
     if proc.poll() is None:
         proc.send_signal(signal.SIGINT)
         try:
@@ -85,6 +85,11 @@ def stop_stub(proc: subprocess.Popen, timeout_s: float = STUB_STOP_S) -> str:
         except subprocess.TimeoutExpired:
             proc.kill()
             proc.wait(5)
+
+
+def stop_stub(proc: subprocess.Popen, timeout_s: float = STUB_STOP_S) -> str:
+    """SIGINT, then SIGKILL after ``timeout_s``; returns the tail of its stderr."""
+    stop_process(proc, timeout_s)
     err = proc.stderr.read().decode(errors="replace") if proc.stderr else ""
     return err[-2000:]
 

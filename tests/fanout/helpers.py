@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 import os
-import signal
 import socket
 import subprocess
 import sys
@@ -13,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from gcs.run import stop_process
 from gcs.sink import PlanReport, StatusReport, VehicleReport
 from models.snapshot import Estimate, JammerEstimate
 
@@ -92,13 +92,7 @@ class WatchProcess:
 
     def stop(self) -> str:
         """Kill by pid (SIGINT first, then SIGKILL); return stderr."""
-        if self.proc.poll() is None:
-            os.kill(self.proc.pid, signal.SIGINT)
-            try:
-                self.proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                os.kill(self.proc.pid, signal.SIGKILL)
-                self.proc.wait(timeout=5)
+        stop_process(self.proc, 5.0)
         self._reader.join(timeout=5)
         assert self.proc.stderr is not None
         return self.proc.stderr.read()

@@ -20,7 +20,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import signal
 import subprocess
 import sys
 import threading
@@ -34,7 +33,7 @@ import zenoh
 
 from gcs.fanout import open_session, session_config
 from gcs.operator import send_command
-from gcs.run import free_port_block, start_stub, stop_stub
+from gcs.run import free_port_block, start_stub, stop_process, stop_stub
 from models.scenario import parse_scenario
 from tests.fanout.helpers import ROOT, free_endpoint
 
@@ -150,13 +149,7 @@ log_file = "{self.log_file}"
 
     def close(self) -> None:
         self.session.close()
-        if self.gcs.poll() is None:
-            os.kill(self.gcs.pid, signal.SIGINT)
-            try:
-                self.gcs.wait(timeout=10)
-            except subprocess.TimeoutExpired:
-                os.kill(self.gcs.pid, signal.SIGKILL)
-                self.gcs.wait(timeout=5)
+        stop_process(self.gcs, 10.0)
         stop_stub(self.stub)
 
 
