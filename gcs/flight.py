@@ -27,7 +27,9 @@ from typing import Any
 from gcs.protocol.command import CommandAccepted, CommandFailed, CommandSender, CommandTimeouts
 from gcs.protocol.mission_types import DIALECT as M
 
-COPTER_GUIDED = 4
+# ArduCopter custom modes (HEARTBEAT.custom_mode, MAV_CMD_DO_SET_MODE param 2) the GCS uses;
+# PX4 numbers its modes otherwise and is not mapped.
+COPTER_AUTO, COPTER_GUIDED, COPTER_LOITER = 3, 4, 5
 # A required step that failed is tried again after this pause (s, wall), this many times.
 STEP_RETRY_S = 1.0
 STEP_ATTEMPTS = 5

@@ -46,15 +46,13 @@ from dataclasses import dataclass
 from typing import Any
 
 from gcs.controller import formation_goals
-from gcs.flight import OneCommand, command_timeouts
+from gcs.flight import COPTER_AUTO, COPTER_LOITER, OneCommand, command_timeouts
 from gcs.operator import OperatorChannel, OperatorCommand, OperatorError, load_swarm_key
 from gcs.protocol.command import CommandAccepted, CommandFailed, result_name
 from gcs.protocol.mission_types import DIALECT as M
 from gcs.safety import Geofence
 
 # ArduCopter custom modes (ArduCopter/mode.h).
-COPTER_AUTO = 3
-COPTER_LOITER = 5
 # A held vehicle seen out of LOITER this long after its last mode command is told again (s, wall).
 REASSERT_S = 1.0
 REASSERT_MAX_S = 8.0  # ... doubling per reassert that did not take, up to this

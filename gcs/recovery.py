@@ -27,7 +27,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs import planner, safety, slotfit
+from gcs.flight import COPTER_AUTO, COPTER_GUIDED, COPTER_LOITER
 from gcs.protocol.mission import DownloadCompleted, DownloadFailed, MissionDownload, MissionItem, TransferTimeouts
+from gcs.protocol.mission_types import DIALECT as M
 from gcs.protocol.mission_types import GLOBAL_FRAMES
 from models import formation
 from models.geo import Home
@@ -39,14 +41,10 @@ if TYPE_CHECKING:
 Array = NDArray[np.float64]
 Out = list[tuple[int, Any]]
 
-# ArduCopter custom modes in which a vehicle follows what a GCS gave it.
-COPTER_AUTO, COPTER_GUIDED, COPTER_LOITER = 3, 4, 5
+# ArduCopter custom modes in which a vehicle follows what a GCS gave it...
 MISSION_MODES = frozenset({COPTER_AUTO, COPTER_GUIDED})
 # ... and in which one waits, mission on board: an operator's hold (gcs.operations).
 HOLD_MODES = frozenset({COPTER_LOITER})
-NAV_WAYPOINT = 16
-# Headings tried when the formation's orientation is read back from adopted slots.
-HEADING_STEPS = 720
 
 
 def flies_a_mission(custom_mode: int) -> bool:
@@ -76,7 +74,7 @@ def items_to_path(items: Sequence[MissionItem], home: Home) -> Array | None:
     waypoint at lat/lon 0, 0: an unset position)."""
     pts = []
     for it in items[1:]:
-        if it.command != NAV_WAYPOINT or it.frame not in GLOBAL_FRAMES or (it.x == 0 and it.y == 0):
+        if it.command != M.MAV_CMD_NAV_WAYPOINT or it.frame not in GLOBAL_FRAMES or (it.x == 0 and it.y == 0):
             return None
         x, y = home.to_local(it.x / 1e7, it.y / 1e7)
         if not (math.isfinite(x) and math.isfinite(y)):
@@ -209,8 +207,9 @@ def free_goals(taken: dict[int, tuple[float, float]], others: dict[int, tuple[fl
     pos = np.array(list(others.values()), dtype=float)
     if taken:
         held = np.array(list(taken.values()), dtype=float)
-        headings = np.linspace(0.0, 2 * math.pi, HEADING_STEPS, endpoint=False)
-        fits = [_fit(target + formation.slots(n, params.formation, params.spacing_m, h), held) for h in headings]
+        headings, offs = slotfit.offsets(n, params.formation, params.spacing_m)
+        # per heading: each held slot's distance to its nearest slot of that formation, summed (m)
+        fits = np.linalg.norm(held[None, :, None, :] - (target + offs)[:, None, :, :], axis=-1).min(axis=2).sum(axis=1)
         heading = float(headings[int(np.argmin(fits))])
     else:
         c = pos.mean(axis=0)
@@ -227,11 +226,6 @@ def free_goals(taken: dict[int, tuple[float, float]], others: dict[int, tuple[fl
         j = int(perm[i]) if perm is not None else int(np.argmin(np.linalg.norm(open_slots - pos[i], axis=1)))
         out[sysid] = (float(open_slots[j][0]), float(open_slots[j][1]))
     return out
-
-
-def _fit(slots: Array, held: Array) -> float:
-    """Sum of each held slot's distance to its nearest slot of a formation (m)."""
-    return float(np.linalg.norm(held[:, None, :] - slots[None, :, :], axis=-1).min(axis=1).sum())
 
 
 def fresh_path(here: tuple[float, float], goal: tuple[float, float], zones: list[Any],

@@ -34,7 +34,7 @@ from typing import Any
 
 from gcs.config import GcsConfig, link_signing
 from gcs.controller import ControlParams, Controller, Decision, VehicleView
-from gcs.flight import Flight
+from gcs.flight import COPTER_GUIDED, Flight
 from gcs.link import Link, Links
 from gcs.protocol.heartbeat import HeartbeatSupervisor, VehicleFound, VehicleLost
 from gcs.protocol.mission import MissionItem, waypoint
@@ -60,7 +60,6 @@ REACTION_TURN_S = 0.5
 GUIDED_NEXT_M = 3.0
 # Wall seconds a vehicle may idle in GUIDED with our mission on board before it is told AUTO.
 GUIDED_IDLE_S = 1.0
-COPTER_GUIDED = 4
 # ArduCopter modes a vehicle with our mission is left idle in (a late reposition, a hold
 # lifted by a retarget that could not send it a new mission, a resume whose AUTO failed).
 IDLE_MODES = (COPTER_GUIDED, 5)  # GUIDED, LOITER

@@ -49,7 +49,7 @@ class FormationFit:
     configured: bool
 
 
-def _offsets(n: int, kind: str, spacing_m: float) -> tuple[Array, Array]:
+def offsets(n: int, kind: str, spacing_m: float) -> tuple[Array, Array]:
     """Headings (H,) and the formation's slot offsets at each (H, n, 2) (m)."""
     headings = np.linspace(0.0, 2 * math.pi, HEADING_STEPS, endpoint=False)
     return headings, np.stack([formation.slots(n, kind, spacing_m, float(h)) for h in headings])
@@ -72,7 +72,7 @@ def fit_formation(ends: Array, n: int, kind: str, spacing_m: float, target: tupl
     """The formation of ``n`` slots that read-back ends (k, 2) fit best (module docstring)."""
     ends = np.asarray(ends, dtype=float).reshape(-1, 2)
     n = max(n, len(ends), 1)
-    headings, offs = _offsets(n, kind, spacing_m)
+    headings, offs = offsets(n, kind, spacing_m)
     cfg = np.broadcast_to(np.asarray(target, dtype=float), (len(headings), 2))
     i, inl, cost = _best(ends, cfg, offs)
     best = (inl, -cost, tuple(cfg[i]), i, True)

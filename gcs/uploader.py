@@ -30,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcs.flight import OneCommand, command_timeouts
+from gcs.flight import COPTER_AUTO, OneCommand, command_timeouts
 from gcs.protocol.mission import (
     MissionItem,
     MissionSetCurrent,
@@ -42,7 +42,6 @@ from gcs.protocol.mission import (
 from gcs.protocol.mission_types import DIALECT
 
 # ArduCopter custom modes (ArduPilot Copter mode numbers).
-COPTER_AUTO = 3
 # Back-off before the loop retries a failed upload (s, wall), doubling up to the max.
 RETRY_BACKOFF_S = 0.5
 RETRY_BACKOFF_MAX_S = 4.0

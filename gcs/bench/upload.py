@@ -23,7 +23,7 @@ from typing import Any
 
 from gcs.bench.relay import LossyRelay
 from gcs.bench.stubproc import stub
-from gcs.flight import OneCommand, command_timeouts
+from gcs.flight import COPTER_GUIDED, OneCommand, command_timeouts
 from gcs.link import Link
 from gcs.protocol.mission_client import MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed
 from gcs.protocol.mission_types import DIALECT as M
@@ -35,7 +35,6 @@ HOME = Home(36.3725, 127.3604, 0.0)
 STUB_UP_S = 30.0
 HELLO_EVERY_S = 0.3
 POLL_MAX_S = 0.02  # longest wait for input between timer checks (s)
-COPTER_GUIDED = 4
 
 
 def mission_items(n: int, variant: float = 0.0) -> list[MissionItem]:
