@@ -53,6 +53,11 @@ COMMAND_TRIES = 3
 Out = list[tuple[int, Any]]  # (sysid to send to, message)
 
 
+def upload_backoff_s(attempts: int) -> float:
+    """Wall seconds before a failed upload is tried again, after ``attempts`` transfers."""
+    return min(RETRY_BACKOFF_S * 2 ** (attempts - 1), RETRY_BACKOFF_MAX_S)
+
+
 @dataclass
 class MissionState:
     """What the uploader knows of one vehicle's mission."""
@@ -337,8 +342,7 @@ class Uploader:
         self.failures += 1
         st.failures += 1
         self.events.append((sysid, "failed", st.wanted_version))
-        backoff = min(RETRY_BACKOFF_S * 2 ** (st.attempts - 1), RETRY_BACKOFF_MAX_S)
-        st.retry_at = now + backoff
+        st.retry_at = now + upload_backoff_s(st.attempts)
         return []
 
     @property

@@ -28,7 +28,7 @@ from gcs.link import Link
 from gcs.protocol.mission_client import MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed
 from gcs.protocol.mission_types import DIALECT as M
 from gcs.protocol.mission_types import MissionItem, waypoint
-from gcs.uploader import RETRY_BACKOFF_MAX_S, RETRY_BACKOFF_S
+from gcs.uploader import upload_backoff_s
 from models.geo import Home
 
 HOME = Home(36.3725, 127.3604, 0.0)
@@ -107,7 +107,7 @@ def _step(link: Link, machine: Any, out: Outcome, readable: bool, t0: float) -> 
 
 class Retrying:
     """Uploads as ``gcs.uploader`` does: a failed transfer is started again after the
-    uploader's back-off (``RETRY_BACKOFF_S`` doubling up to ``RETRY_BACKOFF_MAX_S``), at
+    uploader's back-off (``gcs.uploader.upload_backoff_s``), at
     most ``attempts`` transfers in all. Final event: the transfer's ``UploadCompleted``,
     or the last ``UploadFailed``. ``retries``: resends of all transfers plus re-attempts."""
 
@@ -157,7 +157,7 @@ class Retrying:
             if isinstance(ev, UploadFailed) and self.started < self.attempts:
                 self.finished_retries += self.current.retries
                 self.current = None
-                self.resume_at = now + min(RETRY_BACKOFF_S * 2 ** (self.started - 1), RETRY_BACKOFF_MAX_S)
+                self.resume_at = now + upload_backoff_s(self.started)
                 return []
             if isinstance(ev, (UploadCompleted, UploadFailed)):
                 self.done = True
