@@ -30,6 +30,12 @@ from gcs.protocol.mission_types import DIALECT as M
 # ArduCopter custom modes (HEARTBEAT.custom_mode, MAV_CMD_DO_SET_MODE param 2) the GCS uses;
 # PX4 numbers its modes otherwise and is not mapped.
 COPTER_AUTO, COPTER_GUIDED, COPTER_LOITER = 3, 4, 5
+
+
+def set_mode_params(mode: int) -> tuple[float, float]:
+    """Params 1-2 of MAV_CMD_DO_SET_MODE for a custom (ArduCopter) ``mode``."""
+    return float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode)
+
 # A required step that failed is tried again after this pause (s, wall), this many times.
 STEP_RETRY_S = 1.0
 STEP_ATTEMPTS = 5
@@ -192,7 +198,7 @@ class Flight:
         steps: list[_Step] = []
         if not airborne:
             steps += [
-                _Step("guided", M.MAV_CMD_DO_SET_MODE, (float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(COPTER_GUIDED)), True),
+                _Step("guided", M.MAV_CMD_DO_SET_MODE, set_mode_params(COPTER_GUIDED), True),
                 _Step("arm", M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), True),
                 _Step("takeoff", M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, self.alt_m), True),
             ]

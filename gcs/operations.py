@@ -46,7 +46,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from gcs.controller import formation_goals
-from gcs.flight import COPTER_AUTO, COPTER_LOITER, OneCommand, command_timeouts
+from gcs.flight import COPTER_AUTO, COPTER_LOITER, OneCommand, command_timeouts, set_mode_params
 from gcs.operator import OperatorChannel, OperatorCommand, OperatorError, load_swarm_key
 from gcs.protocol.command import CommandAccepted, CommandFailed, result_name
 from gcs.protocol.mission_types import DIALECT as M
@@ -219,7 +219,7 @@ class Operations:
             return
         cfg = self.svc.cfg
         cmd = OneCommand(sysid, v.comp_id, M.MAV_CMD_DO_SET_MODE,
-                         [float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode), 0, 0, 0, 0, 0],
+                         list(set_mode_params(mode)),
                          cfg.source_system, timeouts=command_timeouts(*self.svc.uploader.link_quality(sysid)))
         self.modes[sysid] = ModeChange(mode, cmd, self._now)
         self.last_mode_at[sysid] = self._now

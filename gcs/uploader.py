@@ -30,7 +30,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcs.flight import COPTER_AUTO, OneCommand, command_timeouts
+from gcs.flight import COPTER_AUTO, OneCommand, command_timeouts, set_mode_params
 from gcs.protocol.mission import (
     MissionItem,
     MissionSetCurrent,
@@ -191,7 +191,7 @@ class Uploader:
         if self.held or st is None or self.busy(sysid) or st.active_version == 0:
             return []
         self.resumes += 1
-        mode = self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO))
+        mode = self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, set_mode_params(COPTER_AUTO))
         return self._run(sysid, _Job("command", mode, st.wanted_version), now)
 
     def _reposition(self, sysid: int, where: tuple[int, int, float]) -> OneCommand:
@@ -212,7 +212,7 @@ class Uploader:
         q = self.queues.setdefault(sysid, deque())
         fast = TransferTimeouts.from_link(*self.link_quality(sysid))
         self.side.pop(sysid, None)  # no reposition may arrive after the AUTO below
-        auto = (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO)
+        auto = set_mode_params(COPTER_AUTO)
         if self.held:  # on board and current, no AUTO: the operator's resume sends that
             seq = max(st.guided_index, 0) + 1 if st.needs_auto else 1
             q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
@@ -223,8 +223,7 @@ class Uploader:
         elif st.in_flight:
             q.append(_Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own, timeouts=fast), version))
         else:
-            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE,
-                                                   (DIALECT.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, COPTER_AUTO)), version))
+            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, auto), version))
             q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_MISSION_START, (0, 0)), version))
         return self._next(sysid, now)
 

@@ -23,7 +23,7 @@ from typing import Any
 
 from gcs.bench.relay import LossyRelay
 from gcs.bench.stubproc import stub
-from gcs.flight import COPTER_GUIDED, OneCommand, command_timeouts
+from gcs.flight import COPTER_GUIDED, OneCommand, command_timeouts, set_mode_params
 from gcs.link import Link
 from gcs.protocol.mission_client import MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed
 from gcs.protocol.mission_types import DIALECT as M
@@ -167,8 +167,8 @@ class Retrying:
 
 def set_mode(sysid: int, rtt_s: float, loss: float, mode: int = COPTER_GUIDED) -> OneCommand:
     """COMMAND_LONG MAV_CMD_DO_SET_MODE (custom ``mode``), timeouts as the GCS sizes them."""
-    params = [float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode)] + [0.0] * 5
-    return OneCommand(sysid, 1, M.MAV_CMD_DO_SET_MODE, params, timeouts=command_timeouts(rtt_s, loss))
+    return OneCommand(sysid, 1, M.MAV_CMD_DO_SET_MODE, list(set_mode_params(mode)),
+                      timeouts=command_timeouts(rtt_s, loss))
 
 
 def hello(links: Sequence[Link], timeout_s: float = STUB_UP_S) -> list[bool]:
