@@ -162,9 +162,13 @@ def test_commands_arm_take_off_reposition_and_return(stub: Stub, clients: list[C
     home = home_of(SC)
     x0, y0 = start_positions(SC)[3]
     lat, lon = home.to_global(x0 + 30.0, y0)
-    c.mav.command_int_send(4, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION, 0, 0,
-                           -1, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 20.0)
-    ack = c.wait("COMMAND_ACK", cond=lambda m: m.command == M.MAV_CMD_DO_REPOSITION)
+    ack = None
+    for attempt in range(4):  # resent as a GCS does: the paper scenario's jammer costs ~0.5% of frames here
+        c.mav.command_int_send(4, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_DO_REPOSITION, 0, 0,
+                               -1, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 20.0)
+        ack = c.wait("COMMAND_ACK", 1.0, cond=lambda m: m.command == M.MAV_CMD_DO_REPOSITION)
+        if ack is not None:
+            break
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
     there = c.wait("LOCAL_POSITION_NED", 5.0, cond=lambda m: abs(m.y - (x0 + 30.0)) < 0.5 and abs(m.vy) < 0.1)
     assert there is not None
