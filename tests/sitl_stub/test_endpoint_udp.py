@@ -150,8 +150,12 @@ def test_commands_arm_take_off_reposition_and_return(stub: Stub, clients: list[C
     c = _client(stub, 4, clients)
     assert c.command(4, 31010, 1).result == M.MAV_RESULT_UNSUPPORTED  # MAV_CMD_USER_1
     assert c.command(4, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 20).result == M.MAV_RESULT_FAILED  # disarmed
-    c.mav.set_mode_send(4, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)  # the SET_MODE message: GUIDED
-    ack = c.wait("COMMAND_ACK", cond=lambda m: m.command == M.MAVLINK_MSG_ID_SET_MODE)
+    ack = None
+    for attempt in range(4):  # resent as a GCS does (see the DO_REPOSITION below)
+        c.mav.set_mode_send(4, M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED, 4)  # the SET_MODE message: GUIDED
+        ack = c.wait("COMMAND_ACK", 1.0, cond=lambda m: m.command == M.MAVLINK_MSG_ID_SET_MODE)
+        if ack is not None:
+            break
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
     take_off(c, 4, alt_m=20.0)
     hb = c.wait("HEARTBEAT", cond=lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
