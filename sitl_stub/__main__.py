@@ -1,4 +1,4 @@
-"""``antijam sitl``: the SITL stub as its own program (gcs/cli.py execs ``python -m sitl_stub``).
+"""``antijam sitl``: the SITL stub as its own program (gcs/cli/__init__.py execs ``python -m sitl_stub``).
 
 Serves until SIGINT/SIGTERM (or ``--duration`` simulated seconds), printing a progress
 line to stderr every ~10 simulated seconds and the input counters at exit, unless
@@ -18,7 +18,7 @@ import sys
 from collections.abc import Sequence
 
 from gcs.protocol.signing import SigningConfig, SigningKeyError, load_swarm_key
-from models.scenario import Scenario, ScenarioError, load_scenario, scenario_schema
+from models.world.scenario import Scenario, ScenarioError, load_scenario, scenario_schema
 
 PROG = "antijam sitl"
 

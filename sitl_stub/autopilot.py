@@ -14,7 +14,7 @@ from typing import Any
 
 from gcs.protocol.mission import DIALECT as M
 from gcs.protocol.mission import MissionItem
-from models.geo import Home
+from models.world.geo import Home
 from sitl_stub.world import World
 
 # ArduCopter custom modes (ArduCopter/mode.h)

@@ -4,7 +4,7 @@ Every packet in either direction is lost with the vehicle's true disruption ``P`
 (paper, Section II). Once the vehicle is jammed (``P > P_tau``) the link is dead for
 the rest of the run: nothing goes out, nothing comes in. The vehicle's own measurement
 of ``P`` (reported as NAMED_VALUE_FLOAT ``JAM_P``, docs/MAVLINK.md) uses the scenario's
-radio noise model (``models.measurement.measure_p``).
+radio noise model (``models.world.measurement.measure_p``).
 
 All randomness is seeded from the scenario seed and the system id, so a run repeats.
 """
@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from models.measurement import measure_p
+from models.world.measurement import measure_p
 
 # SiK radios report RSSI and noise as 0..254 (255: unknown)
 RSSI_MAX = 254

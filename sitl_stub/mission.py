@@ -12,7 +12,7 @@ import math
 from gcs.protocol.mission import DIALECT as M
 from gcs.protocol.mission import MissionItem, MissionServer
 from gcs.protocol.mission_types import GLOBAL_FRAMES
-from sitl_stub.commands import ALT_MAX_M
+from sitl_stub.command_server import ALT_MAX_M
 
 LAT_MAX_E7, LON_MAX_E7 = 90 * 10**7, 180 * 10**7
 

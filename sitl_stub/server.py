@@ -25,9 +25,9 @@ from typing import Any
 import numpy as np
 
 from gcs.protocol.signing import SigningConfig
-from models.formation import slots
-from models.geo import Home
-from models.scenario import Scenario
+from models.world.formation import slots
+from models.world.geo import Home
+from models.world.scenario import Scenario
 from sitl_stub.autopilot import MODE_NAMES
 from sitl_stub.clock import SimClock
 from sitl_stub.link import JammedLink, RadioSettings

@@ -31,7 +31,7 @@ than every ``MIN_WALL_S`` wall seconds, and once more at exit::
       }
     }
 
-Clearance is ``models.jamming.clearance``: distance to the nearest single-jammer
+Clearance is ``models.world.jamming.clearance``: distance to the nearest single-jammer
 danger-disc edge. The recorder here is pure; ``write_atomic`` is the only I/O.
 
 The track is bounded: at most ``TRACK_MAX_POINTS`` points per vehicle (an hour at 1 Hz).
@@ -51,7 +51,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from models.jamming import Jammer, clearance
+from models.world.jamming import Jammer, clearance
 from sitl_stub.autopilot import MODE_NAMES
 
 if TYPE_CHECKING:

@@ -21,8 +21,8 @@ from gcs.protocol import framing
 from gcs.protocol.mission import DIALECT as M
 from gcs.protocol.mission import CurrentSet, MissionCleared, MissionUploaded
 from gcs.protocol.signing import SigningConfig, SigningStats, advance, configure
-from models.geo import Home
-from sitl_stub import commands
+from models.world.geo import Home
+from sitl_stub import command_server
 from sitl_stub.autopilot import GUIDED, Autopilot
 from sitl_stub.link import JammedLink
 from sitl_stub.mission import CheckedMissionServer
@@ -217,7 +217,7 @@ class Vehicle:
                 self.ap.set_current(ev.seq, now)
 
     def _on_command(self, msg: Any, now: float) -> list[Any]:
-        return commands.execute(self, msg, now)
+        return command_server.execute(self, msg, now)
 
     def _on_set_mode(self, msg: Any, now: float) -> list[Any]:
         ok = bool(msg.base_mode & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED) and self.ap.set_mode(int(msg.custom_mode), now)
@@ -229,7 +229,7 @@ class Vehicle:
     def _on_position_target(self, msg: Any, now: float) -> list[Any]:
         if self.ap.mode == GUIDED and (msg.type_mask & _IGNORE_POSITION) != _IGNORE_POSITION:
             lat, lon, alt = msg.lat_int / 1e7, msg.lon_int / 1e7, float(msg.alt)
-            if not commands.plausible_location(lat, lon, alt):
+            if not command_server.plausible_location(lat, lon, alt):
                 self.counts["absurd_values"] += 1
                 return []
             self.ap.reposition(lat, lon, alt, now)

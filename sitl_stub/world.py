@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from models.jamming import Jammer, disruption
+from models.world.jamming import Jammer, disruption
 
 ACCEL_MPS2 = 2.5  # horizontal acceleration bound
 CLIMB_MPS = 2.5  # ArduCopter PILOT_SPEED_UP default

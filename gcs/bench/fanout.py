@@ -1,6 +1,6 @@
 """Fan-out: how fast the GCS's ``ZenohSink`` publishes, and how late a subscriber process sees it.
 
-The sink (``gcs.fanout.ZenohSink``, its default per-key rate limits) listens on a free
+The sink (``gcs.edge.fanout.ZenohSink``, its default per-key rate limits) listens on a free
 loopback TCP port; a subscriber process (``gcs.bench.subscriber``) connects, peer mode,
 no scouting. For ``seconds`` the benchmark calls ``on_telemetry`` for 100 vehicles at
 20 Hz each (the payload ``t`` set to the wall clock, so the subscriber can measure
@@ -21,7 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from gcs.bench.stats import summary
-from gcs.sink import VehicleReport
+from gcs.edge.sink import VehicleReport
 
 ROOT = Path(__file__).resolve().parents[2]
 VEHICLES, HZ = 100, 20.0
@@ -66,7 +66,7 @@ def run_fanout(seconds: float, say: Callable[[str], None] = lambda s: None, sett
     the last samples to arrive and for the second session's routes."""
     import zenoh
 
-    from gcs.fanout import ZenohSink, session_config
+    from gcs.edge.fanout import ZenohSink, session_config
 
     port = _free_tcp_port()
     sink = ZenohSink(swarm=SWARM, listen=f"tcp/127.0.0.1:{port}")

@@ -5,9 +5,9 @@ at 4x the stub's rates (35,000 frames/s: the traffic of 1,000 vehicles at 10 Hz
 position with their other streams) over real UDP on 127.0.0.1. Receivers, each in this
 process, one after another on the same frames:
 
-- ``gcs``: the GCS's own path: ``gcs.link.Links.poll`` (pymavlink ``recv_msg`` through
-  one selector, the .tlog hook) and ``gcs.swarm.Swarm.handle`` (routing by sysid and the
-  per-vehicle state update of ``gcs.vehicle.Vehicle``);
+- ``gcs``: the GCS's own path: ``gcs.edge.link.Links.poll`` (pymavlink ``recv_msg`` through
+  one selector, the .tlog hook) and ``gcs.fleet.swarm.Swarm.handle`` (routing by sysid and the
+  per-vehicle state update of ``gcs.fleet.vehicle.Vehicle``);
 - ``pymavlink``: the baseline, bare pymavlink on the same socket path (a
   ``mavutil.mavlink_connection("udpin:...")`` and ``recv_msg`` until it is dry);
 - ``parse_buffer``: pymavlink's parser alone on the same bytes in memory
@@ -31,9 +31,9 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from gcs.link import Links
-from gcs.swarm import Swarm
-from models.geo import Home
+from gcs.edge.link import Links
+from gcs.fleet.swarm import Swarm
+from models.world.geo import Home
 
 ROOT = Path(__file__).resolve().parents[2]
 IDLE_S = 0.4  # a receiver stops after this long without a frame (wall s)
@@ -101,7 +101,7 @@ def _receive(poll: Callable[[], int], wait: Callable[[float], bool], deadline_s:
 
 def gcs_receiver(rcvbuf: int | None = None) -> tuple[int, Callable[[], int], Callable[[float], bool], Callable[[], Any]]:
     """The GCS path on a udpin link: (port, poll, wait, close). ``rcvbuf``: a socket
-    receive buffer (bytes) to try instead of the OS default (not what gcs.link does today)."""
+    receive buffer (bytes) to try instead of the OS default (not what gcs.edge.link does today)."""
     links = Links(on_frame=lambda raw, wall, out: None)  # the service always sets the .tlog hook
     link = links.open("bench", "udpin:127.0.0.1:0")
     if rcvbuf is not None:

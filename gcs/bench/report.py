@@ -105,7 +105,7 @@ def _ingest(res: dict[str, Any]) -> list[str]:
     i = res.get("ingest")
     if not i:
         return head + (_error(res, "ingest") or ["_not measured_"])
-    rows = [["GCS receive path (gcs.link + gcs.swarm/vehicle)", i["gcs_msgs_per_s"], i["gcs_msgs_per_cpu_s"]],
+    rows = [["GCS receive path (gcs.edge.link + gcs.fleet.swarm/vehicle)", i["gcs_msgs_per_s"], i["gcs_msgs_per_cpu_s"]],
             ["bare pymavlink recv_msg (baseline)", i["pymavlink_msgs_per_s"], i["pymavlink_msgs_per_cpu_s"]],
             ["pymavlink parse_buffer in memory (ceiling)", i["parse_buffer_msgs_per_s"], i["parse_buffer_msgs_per_cpu_s"]],
             ["ratio GCS / bare", i["ratio"], i["ratio_cpu"]]]

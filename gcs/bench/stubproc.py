@@ -1,5 +1,5 @@
 """The stub as a benchmark's counterpart: ``python -m sitl_stub`` in its own process on
-free ports (``gcs.run``: the GCS never imports the stub), stopped by its pid."""
+free ports (``gcs.app.run``: the GCS never imports the stub), stopped by its pid."""
 from __future__ import annotations
 
 import json
@@ -9,8 +9,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from gcs.run import free_port_block, start_stub, stop_stub
-from models.scenario import Scenario
+from gcs.app.run import free_port_block, start_stub, stop_stub
+from models.world.scenario import Scenario
 
 # Simulated seconds the benchmark scenario lasts (long: a fast stub must not run out).
 BENCH_DURATION_S = 3600.0

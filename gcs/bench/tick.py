@@ -1,10 +1,10 @@
 """Tick latency: what the GCS controller does once per control period, for N vehicles.
 
 A synthetic flight, no sockets: N vehicles in a grid formation fly toward a target past
-one jammer (``models.jamming``), each tick measuring P over a window of 100 packets
+one jammer (``models.world.jamming``), each tick measuring P over a window of 100 packets
 (binomial noise, as the stub's radios) and dP/dt; every tick calls the very code
-``gcs.service.Service.tick`` calls, ``Controller.tick`` with the tracker the GCS flies
-with (``models.tracker.Tracker``, warmed up as ``gcs.service.make_estimator`` does),
+``gcs.app.service.Service.tick`` calls, ``Controller.tick`` with the tracker the GCS flies
+with (``models.estimator.tracker.Tracker``, warmed up as ``gcs.app.service.make_estimator`` does),
 so the time covers the estimator (sliding-window fit, reseeds, splits; the GCN seeds
 on reseed ticks), the zones, the re-plan test for every vehicle and the re-plans
 themselves. Missions are "uploaded" at once and the vehicles follow them at cruise
@@ -24,10 +24,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.bench.stats import reference_ms, summary, timed
-from gcs.controller import ControlParams, Controller, VehicleView
-from models import formation
-from models.jamming import Jammer, disruption, disruption_rate
-from models.snapshot import Estimate, Snapshot
+from gcs.control.controller import ControlParams, Controller, VehicleView
+from models.world import formation
+from models.world.jamming import Jammer, disruption, disruption_rate
+from models.estimator.snapshot import Estimate, Snapshot
 
 LOOP_HZ = 2.0  # GcsConfig.loop_hz default (vehicle Hz)
 SPEED_MPS = 5.0
@@ -57,8 +57,8 @@ def make_tracker() -> Any:
     """The GCS's tracker with its config defaults, warmed up (torch and the GCN loaded)."""
     from types import SimpleNamespace
 
-    from gcs.config import GcsConfig
-    from gcs.service import make_estimator
+    from gcs.app.config import GcsConfig
+    from gcs.app.service import make_estimator
 
     d = {k: GcsConfig.model_fields[k].default for k in ("p_tau", "k", "comm_range_m", "max_jammers")}
     return make_estimator(SimpleNamespace(**d))

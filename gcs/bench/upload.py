@@ -1,8 +1,8 @@
 """Mission uploads and commands through a lossy relay, against the stub's vehicles.
 
-The stub runs in its own process; the GCS side is the real ``gcs.link.Link`` and the
+The stub runs in its own process; the GCS side is the real ``gcs.edge.link.Link`` and the
 real sans-IO machines (``gcs.protocol.mission_client.MissionUpload`` with timeouts from
-``TransferTimeouts.from_link``, ``gcs.flight.OneCommand`` with ``command_timeouts``), as
+``TransferTimeouts.from_link``, ``gcs.fleet.takeoff.OneCommand`` with ``command_timeouts``), as
 the GCS's uploader and flight sequence size them. ``drive`` runs any number of them at
 once, each on its own link, in one loop (a vehicle each, so trials run side by side);
 ``Retrying`` tries a failed upload again after the uploader's back-off. The relay
@@ -23,13 +23,13 @@ from typing import Any
 
 from gcs.bench.relay import LossyRelay
 from gcs.bench.stubproc import stub
-from gcs.flight import COPTER_GUIDED, OneCommand, command_timeouts, set_mode_params
-from gcs.link import Link
+from gcs.fleet.takeoff import COPTER_GUIDED, OneCommand, command_timeouts, set_mode_params
+from gcs.edge.link import Link
 from gcs.protocol.mission_client import MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed
 from gcs.protocol.mission_types import DIALECT as M
 from gcs.protocol.mission_types import MissionItem, waypoint
-from gcs.uploader import upload_backoff_s
-from models.geo import Home
+from gcs.fleet.uploader import upload_backoff_s
+from models.world.geo import Home
 
 HOME = Home(36.3725, 127.3604, 0.0)
 STUB_UP_S = 30.0
@@ -66,7 +66,7 @@ def drive(jobs: Sequence[tuple[Link, Any]], limit_s: float) -> list[Outcome]:
 
     Machines have the protocol package's shape (``start``, ``handle_message``,
     ``handle_timer``, ``next_timer``, ``poll_events``; ``done``, or done at their first
-    event, as ``gcs.flight.OneCommand``); each sees only its own link's messages. Returns one ``Outcome`` per job, in order.
+    event, as ``gcs.fleet.takeoff.OneCommand``); each sees only its own link's messages. Returns one ``Outcome`` per job, in order.
     """
     sel = selectors.DefaultSelector()
     t0 = time.monotonic()
@@ -106,8 +106,8 @@ def _step(link: Link, machine: Any, out: Outcome, readable: bool, t0: float) -> 
 
 
 class Retrying:
-    """Uploads as ``gcs.uploader`` does: a failed transfer is started again after the
-    uploader's back-off (``gcs.uploader.upload_backoff_s``), at
+    """Uploads as ``gcs.fleet.uploader`` does: a failed transfer is started again after the
+    uploader's back-off (``gcs.fleet.uploader.upload_backoff_s``), at
     most ``attempts`` transfers in all. Final event: the transfer's ``UploadCompleted``,
     or the last ``UploadFailed``. ``retries``: resends of all transfers plus re-attempts."""
 

@@ -13,8 +13,8 @@ import pytest
 import yaml
 import zenoh
 
-from gcs.config import load_config
-from models.scenario import load_scenario
+from gcs.app.config import load_config
+from models.world.scenario import load_scenario
 from tests.deploy.helpers import check_antijam_argv
 
 ROOT = Path(__file__).resolve().parents[2]

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import pytest
 
-from gcs.config import load_config
+from gcs.app.config import load_config
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = sorted((ROOT / "deploy" / "real").glob("*.toml"))

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import zenoh
 
-from gcs.run import free_port_block
+from gcs.app.run import free_port_block
 from tests.deploy.helpers import ANTIJAM
 from tests.deploy.test_router import client_config, free_tcp_port
 

@@ -20,11 +20,11 @@ from typing import Any
 
 import zenoh
 
-from gcs.config import load_config
-from gcs.report import REACHED_RADIUS_M, GcsRecord, build_report
-from gcs.run import free_port_block
-from models import formation
-from models.scenario import Scenario
+from gcs.app.config import load_config
+from gcs.app.report import REACHED_RADIUS_M, GcsRecord, build_report
+from gcs.app.run import free_port_block
+from models.world import formation
+from models.world.scenario import Scenario
 from tests.deploy.helpers import ANTIJAM
 from tests.deploy.test_router import client_config, free_tcp_port
 
@@ -35,7 +35,7 @@ WALL_LIMIT_S = 50.0
 
 
 def _expected_slots(sc: Scenario) -> dict[int, tuple[float, float]]:
-    """The paper formation at the target; slot r for sysid r + 1 (gcs.parts' rule)."""
+    """The paper formation at the target; slot r for sysid r + 1 (gcs.control.parts' rule)."""
     heading = math.atan2(sc.target.y - sc.swarm.start.y, sc.target.x - sc.swarm.start.x)
     offs = formation.slots(sc.swarm.vehicles, sc.swarm.formation, sc.swarm.spacing_m, heading)
     return {i + 1: (sc.target.x + float(x), sc.target.y + float(y)) for i, (x, y) in enumerate(offs)}

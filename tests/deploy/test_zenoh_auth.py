@@ -21,9 +21,9 @@ from pathlib import Path
 import pytest
 import zenoh
 
-from gcs.fanout import ZenohSink
-from gcs.operator import OperatorChannel, OperatorCommand, OperatorError, send_command
-from tests.fanout.helpers import status_report
+from gcs.edge.fanout import ZenohSink
+from gcs.edge.operator_channel import OperatorChannel, OperatorCommand, OperatorError, send_command
+from tests.edge.helpers import status_report
 
 ROOT = Path(__file__).resolve().parents[2]
 ZDIR = ROOT / "deploy" / "zenoh"

@@ -4,10 +4,10 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from models.formation import slots
-from models.jamming import Jammer, disruption, disruption_rate, strength_for_radius
-from models.measurement import measure_p
-from models.snapshot import Snapshot
+from models.world.formation import slots
+from models.world.jamming import Jammer, disruption, disruption_rate, strength_for_radius
+from models.world.measurement import measure_p
+from models.estimator.snapshot import Snapshot
 
 
 def scenes(n: int, distance_m: float, seed: int, r_tau_m: tuple[float, float] = (10.0, 40.0)) -> tuple[NDArray, NDArray, NDArray]:

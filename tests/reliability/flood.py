@@ -1,6 +1,6 @@
 """Flood measurement at a GCS link: real vehicle telemetry from one process, junk from another.
 
-``measure_udpin_flood`` opens a ``udpin`` link (``gcs.link.Links``), starts a talker
+``measure_udpin_flood`` opens a ``udpin`` link (``gcs.edge.link.Links``), starts a talker
 process that sends a vehicle's HEARTBEAT and GLOBAL_POSITION_INT (real pymavlink frames)
 to it at ``TALK_HZ``, and a sender process that fires ``n`` junk datagrams (random
 bytes, truncated and bad-CRC frames, unknown ids, absurd values) at the same port.
@@ -16,10 +16,10 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from gcs.link import Links
-from gcs.swarm import Swarm
-from models.geo import Home
-from tests.fanout.helpers import ROOT
+from gcs.edge.link import Links
+from gcs.fleet.swarm import Swarm
+from models.world.geo import Home
+from tests.edge.helpers import ROOT
 
 TALK_HZ = 100.0
 HOME = Home(36.3725, 127.3604, 0.0)

@@ -1,7 +1,7 @@
 """Shared helpers of the reliability tests: the stub as a process, the GCS in this one, figures.
 
 Everything is real: the stub is ``python -m sitl_stub`` on free UDP ports (stopped by its
-pid), the GCS is ``gcs.service.Service`` over real sockets. ``record`` files a figure for
+pid), the GCS is ``gcs.app.service.Service`` over real sockets. ``record`` files a figure for
 the matrix that ``tests/reliability/conftest.py`` prints at the end of the session.
 """
 from __future__ import annotations
@@ -15,10 +15,10 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
-from gcs.config import config_for_scenario
-from gcs.run import free_port_block, start_stub, stop_stub
-from gcs.service import Service
-from models.scenario import Scenario, parse_scenario
+from gcs.app.config import config_for_scenario
+from gcs.app.run import free_port_block, start_stub, stop_stub
+from gcs.app.service import Service
+from models.world.scenario import Scenario, parse_scenario
 
 KEY_HEX = "5a" * 4 + "0123456789abcdef" * 3 + "c3" * 4  # 64 hex digits: a test swarm key
 OTHER_KEY_HEX = "77" * 32

@@ -18,8 +18,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from gcs.config import config_for_scenario
-from models.scenario import Scenario
+from gcs.app.config import config_for_scenario
+from models.world.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 

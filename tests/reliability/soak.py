@@ -20,7 +20,7 @@ import time
 from pathlib import Path
 from typing import Any
 
-from gcs.run import ROOT, free_port_block
+from gcs.app.run import ROOT, free_port_block
 from tests.reliability.helpers import StubProc, small_scenario
 
 RSS_GROWTH_MAX = 0.20

@@ -5,7 +5,7 @@ with SIGKILL mid-mission and started again on the same ports is marked lost, the
 again. A link (a relay between the GCS and the vehicle) that drops everything for a few
 seconds, again and again, is ridden out: the vehicle is lost and found each time and
 still arrives. The zenoh side (a subscriber that disappears or stalls never slows the
-control loop) is tested with the fan-out: tests/fanout/test_zenoh_sink.py.
+control loop) is tested with the fan-out: tests/edge/test_zenoh_sink.py.
 """
 from __future__ import annotations
 
@@ -15,8 +15,8 @@ from pathlib import Path
 import pytest
 
 from gcs.bench.relay import LossyRelay
-from gcs.config import config_for_scenario
-from gcs.service import Service
+from gcs.app.config import config_for_scenario
+from gcs.app.service import Service
 from tests.reliability.helpers import StubProc, record, service, small_scenario, step_until, uploaded
 
 

@@ -17,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from models.scenario import Scenario
+from models.world.scenario import Scenario
 from tests.reliability.helpers import StubProc, record, service, small_scenario, step_until, uploaded
 from tests.reliability.restart_helpers import GcsProc, all_done, gcs_config_file, min_x, outcome, read_truth, wait
 

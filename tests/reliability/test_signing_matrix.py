@@ -1,4 +1,4 @@
-"""The signing cases of ``tests/gcs/test_signing_gcs.py``, run again under ``-m reliability``
+"""The signing cases of ``tests/app/test_signing_gcs.py``, run again under ``-m reliability``
 so the matrix shows them (the default run has them already)."""
 from __future__ import annotations
 
@@ -6,7 +6,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.gcs import test_signing_gcs as cases
+from tests.app import test_signing_gcs as cases
 
 
 @pytest.mark.reliability

@@ -1,7 +1,7 @@
 """Shared helpers of the stub tests: free ports, a stub in a thread, a pymavlink client.
 
 Everything here is real: UDP sockets on 127.0.0.1, MAVLink bytes from pymavlink.
-Ports are found with gcs.run.free_port_block (an OS-picked base, bind-tested), and a stub that still
+Ports are found with gcs.app.run.free_port_block (an OS-picked base, bind-tested), and a stub that still
 loses the race for one is simply started again elsewhere.
 """
 from __future__ import annotations
@@ -19,9 +19,9 @@ os.environ.setdefault("MAVLINK20", "1")  # before pymavlink.mavutil picks its di
 from pymavlink import mavutil  # noqa: E402
 
 from gcs.protocol.mission import DIALECT, MissionItem, waypoint  # noqa: E402
-from gcs.run import free_port_block  # noqa: E402
-from models.geo import Home  # noqa: E402
-from models.scenario import Scenario, parse_scenario  # noqa: E402
+from gcs.app.run import free_port_block  # noqa: E402
+from models.world.geo import Home  # noqa: E402
+from models.world.scenario import Scenario, parse_scenario  # noqa: E402
 from sitl_stub import PortInUseError, Stub, run  # noqa: E402
 
 GCS_SYSID, GCS_COMPID = 255, 190

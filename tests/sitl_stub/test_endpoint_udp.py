@@ -15,7 +15,7 @@ import pytest
 from pymavlink.generator.mavcrc import x25crc
 
 from gcs.protocol.mission import MissionClear, MissionDownload, MissionUpload, UploadCompleted
-from models.scenario import Scenario
+from models.world.scenario import Scenario
 from sitl_stub import Stub
 from sitl_stub.server import start_positions
 from tests.sitl_stub.helpers import M, Client, big_buffer, home_of, mission_through, stub_running, take_off

@@ -11,7 +11,7 @@ import time
 
 import pytest
 
-from models.jamming import Jammer, disruption
+from models.world.jamming import Jammer, disruption
 from tests.sitl_stub.helpers import M, Client, home_of, scenario, stub_running, take_off
 
 SPEED = 20.0  # simulated seconds per wall second; the waits below are sized in simulated time

@@ -6,8 +6,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from gcs.protocol.mission import DIALECT as M
-from models.geo import Home
-from models.jamming import Jammer, danger_radius
+from models.world.geo import Home
+from models.world.jamming import Jammer, danger_radius
 from sitl_stub.autopilot import AUTO, GUIDED, Autopilot
 from sitl_stub.link import JammedLink
 from sitl_stub.telemetry import STREAMS, StreamTable

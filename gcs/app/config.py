@@ -1,0 +1,258 @@
+"""The ground-control service's configuration: a pydantic model read from TOML.
+
+Built at the edge (``antijam gcs --config FILE``, ``antijam demo``) and handed to the
+service as plain values. Unknown keys are errors. Every field can be overridden from
+the environment: ``ANTIJAM_GCS_<FIELD>`` for a top-level field and
+``ANTIJAM_GCS_<SECTION>__<FIELD>`` for a nested one (``ANTIJAM_GCS_ZENOH__MODE=client``,
+``ANTIJAM_GCS_LOOP_HZ=4``); values are read as TOML values (``true``, ``2.5``,
+``["udpout:127.0.0.1:14540"]``) and fall back to plain strings. Every problem becomes
+one ``ConfigError`` line naming the file or variable, the field and the reason.
+"""
+from __future__ import annotations
+
+import json
+import os
+import tomllib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from gcs.edge.link import LinkSigning
+from gcs.protocol.signing import KEY_ENV, SigningKeyError, load_swarm_key
+from models.world.formation import FORMATIONS
+from models.world.scenario import HomeModel, PointModel, Scenario
+
+ENV_PREFIX = "ANTIJAM_GCS_"
+
+# Connection-string schemes pymavlink's mavlink_connection understands that make sense
+# for a ground station (a bare device path or COMx is a serial port).
+_SCHEMES = ("udpout:", "udpin:", "udp:", "udpbcast:", "tcp:", "tcpin:", "serial:")
+
+
+class ConfigError(ValueError):
+    """A GCS configuration that cannot be used; one line naming where and why."""
+
+
+class _Strict(BaseModel):
+    model_config = ConfigDict(extra="forbid", frozen=True)
+
+
+class EndpointModel(_Strict):
+    """One MAVLink connection. Several vehicles may share one; several may lead to one vehicle."""
+
+    url: str = Field(description="pymavlink connection string: udpout:HOST:PORT, udpin:HOST:PORT, tcp:HOST:PORT, /dev/ttyUSB0[,BAUD]")
+    name: str | None = Field(None, description="label used in logs and alerts (default: the url)")
+    baud: int = Field(57600, gt=0, description="serial baud rate (serial devices only)")
+    require_signing: bool | None = Field(None, description="refuse unsigned MAVLink on this link (default: the global require_signing)")
+
+    @field_validator("url")
+    @classmethod
+    def _known_scheme(cls, v: str) -> str:
+        v = v.strip()
+        if not v:
+            raise ValueError("empty connection string")
+        if v.startswith(_SCHEMES) or v.startswith("/") or v.upper().startswith("COM"):
+            return v
+        raise ValueError(f"unknown connection string {v!r}; use udpout:, udpin:, tcp:, or a serial device path")
+
+    @property
+    def label(self) -> str:
+        return self.name or self.url
+
+
+class GeofenceModel(_Strict):
+    """A box in the local frame no planned waypoint may leave (metres)."""
+
+    min_x: float = Field(-1000.0, description="west edge (m)")
+    max_x: float = Field(1000.0, description="east edge (m)")
+    min_y: float = Field(-1000.0, description="south edge (m)")
+    max_y: float = Field(1000.0, description="north edge (m)")
+    max_alt_m: float = Field(120.0, gt=0, description="ceiling above home (m)")
+
+    @model_validator(mode="after")
+    def _not_inverted(self) -> GeofenceModel:
+        if not self.min_x < self.max_x:
+            raise ValueError(f"min_x ({self.min_x:g}) must be less than max_x ({self.max_x:g})")
+        if not self.min_y < self.max_y:
+            raise ValueError(f"min_y ({self.min_y:g}) must be less than max_y ({self.max_y:g})")
+        return self
+
+
+class ZenohModel(_Strict):
+    """Fan-out over Eclipse Zenoh (DESIGN "Zenoh keys")."""
+
+    enabled: bool = Field(True, description="publish telemetry, plans, estimates and status")
+    mode: Literal["peer", "client"] = Field("peer", description="zenoh session mode")
+    listen: list[str] = Field(default_factory=lambda: ["tcp/127.0.0.1:7447"], description="endpoints to listen on")
+    connect: list[str] = Field(default_factory=list, description="endpoints (routers/peers) to connect to")
+    multicast_scouting: bool = Field(False, description="zenoh multicast scouting")
+
+
+class OperatorModel(_Strict):
+    """Operator commands over zenoh (``antijam command``; gcs.edge.operator_channel, gcs.app.orders).
+
+    A command is accepted only when signed (HMAC-SHA256) with the swarm key: the same key
+    MAVLink signing uses (``signing_key_file``, else ``$ANTIJAM_SWARM_KEY`` or
+    ``$ANTIJAM_SWARM_PASSPHRASE``); without a key every command is refused. Needs the
+    zenoh fan-out (``zenoh.enabled``)."""
+
+    enabled: bool = Field(True, description="serve antijam/<swarm>/command (set-target, hold, resume, abort)")
+    log_file: str | None = Field(None, description="append every command and its outcome to this JSON-lines file "
+                                 "(always also one line on stderr); never holds the key or the mac")
+
+
+class GcsConfig(_Strict):
+    endpoints: list[EndpointModel] = Field(default_factory=list, description="MAVLink connections to open")
+    swarm: str = Field("default", pattern=r"^[A-Za-z0-9_\-]+$", description="swarm name in zenoh keys")
+    vehicles: int | None = Field(None, ge=1, le=250, description="vehicles to wait for before the first plan (default: all seen after discovery_s)")
+    swarm_size: int | None = Field(None, ge=1, le=250, description="vehicles in the whole formation when this GCS flies one part of a larger swarm whose other parts "
+                                   "it hears over zenoh (gcs.edge.peers); slots go by global sysid order (default: the vehicles this GCS flies)")
+    discovery_s: float = Field(3.0, gt=0, description="wall seconds to wait for vehicles when `vehicles` is not given (s)")
+    home: HomeModel = Field(default_factory=HomeModel, description="origin of the local frame; alt_m is the flight altitude")
+    target: PointModel = Field(default_factory=lambda: PointModel(x=300.0, y=0.0), description="formation centre at the target (m)")
+    formation: Literal[FORMATIONS] = Field("triangle", description="formation at the target")  # type: ignore[valid-type]
+    spacing_m: float = Field(10.0, gt=0, description="distance between neighbours in formation (m)")
+    comm_range_m: float = Field(20.0, gt=0, description="maximum inter-vehicle communication range d (m)")
+    p_tau: float = Field(0.5, gt=0, lt=1, description="loss threshold P_tau")
+    k: float = Field(1.0, gt=0, le=1, description="jamming model constant k")
+    loop_hz: float = Field(2.0, gt=0, le=50, description="control loop rate in vehicle time (Hz)")
+    avoidance: bool = Field(True, description="plan around the estimated danger zone (false: fly straight)")
+    margin_m: float = Field(4.0, ge=0, description="fixed margin added to the estimated danger radius (m)")
+    sigma_margin: float = Field(2.0, ge=0, description="extra margin per standard deviation of the estimate (m/m)")
+    max_jammers: int = Field(2, ge=1, le=8, description="jammers the tracker may report")
+    speed_mps: float = Field(5.0, gt=0, le=50, description="cruise speed asked of the vehicles (m/s)")
+    heartbeat_timeout_s: float = Field(3.0, gt=0, description="wall seconds of silence before a vehicle is lost (s)")
+    telemetry_hz: float = Field(10.0, gt=0, le=50, description="position stream rate requested (Hz)")
+    geofence: GeofenceModel | None = Field(None, description="box the plans must stay inside (none: no fence)")
+    zenoh: ZenohModel = Field(default_factory=ZenohModel)
+    operator: OperatorModel = Field(default_factory=OperatorModel, description="operator commands over zenoh")
+    tlog: str | None = Field(None, description="write every MAVLink frame to this .tlog file")
+    source_system: int = Field(255, ge=1, le=255, description="the GCS's own MAVLink system id")
+    signing_key_file: str | None = Field(None, description="MAVLink 2 signing key file (64 hex digits or 32 raw bytes); "
+                                         "default: $ANTIJAM_SWARM_KEY or $ANTIJAM_SWARM_PASSPHRASE; with a key all frames sent are signed")
+    require_signing: bool = Field(False, description="refuse unsigned, wrongly signed and replayed MAVLink on every link (needs a key)")
+    signing_link_id: int = Field(0, ge=0, le=255, description="link id stamped into outgoing signatures")
+
+
+def _format_error(where: str, err: ValidationError) -> str:
+    e = err.errors()[0]
+    field = ".".join(str(p) for p in e["loc"]) or "(top level)"
+    msg = "unknown key" if e["type"] == "extra_forbidden" else e["msg"].removeprefix("Value error, ")
+    more = f" (and {err.error_count() - 1} more)" if err.error_count() > 1 else ""
+    return f"{where}: {field}: {msg}{more}"
+
+
+def _env_value(text: str) -> Any:
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _apply_env(data: dict[str, Any], env: Mapping[str, str]) -> tuple[dict[str, Any], list[str]]:
+    """Overlay ``ANTIJAM_GCS_*`` variables onto ``data``; returns the data and the names used."""
+    out = json.loads(json.dumps(data))
+    used = []
+    for name in sorted(env):
+        if not name.startswith(ENV_PREFIX):
+            continue
+        path = name[len(ENV_PREFIX):].lower().split("__")
+        node = out
+        for key in path[:-1]:
+            child = node.get(key)
+            if not isinstance(child, dict):
+                child = {}
+                node[key] = child
+            node = child
+        value = _env_value(env[name])
+        if path == ["endpoints"] and isinstance(value, list):
+            value = [v if isinstance(v, dict) else {"url": v} for v in value]
+        node[path[-1]] = value
+        used.append(name)
+    return out, used
+
+
+def parse_config(data: dict[str, Any], where: str = "<config>", env: Mapping[str, str] | None = None) -> GcsConfig:
+    """Validate a config document (already parsed), with environment overrides applied."""
+    env = os.environ if env is None else env
+    merged, used = _apply_env(data, env)
+    try:
+        cfg = GcsConfig.model_validate(merged)
+    except ValidationError as err:
+        field0 = ".".join(str(p) for p in err.errors()[0]["loc"])
+        hits = [n for n in used if n[len(ENV_PREFIX):].lower().replace("__", ".") in field0]
+        raise ConfigError(_format_error(hits[0] if hits else where, err)) from None
+    try:
+        link_signing(cfg, env)  # a bad or missing key is an error now, not when the links open
+    except ConfigError as e:
+        raise ConfigError(f"{where}: {e}") from None
+    return cfg
+
+
+def load_config(path: str | Path | None, env: Mapping[str, str] | None = None) -> GcsConfig:
+    """Read a TOML (or ``.json``) config file; ``None`` means defaults plus the environment."""
+    if path is None:
+        return parse_config({}, "<defaults>", env)
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as e:
+        raise ConfigError(f"{p}: cannot read: {e.strerror}") from None
+    try:
+        data = json.loads(text) if p.suffix.lower() == ".json" else tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
+        raise ConfigError(f"{p}: not valid {'JSON' if p.suffix.lower() == '.json' else 'TOML'}: {e}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{p}: top level must be a table")
+    return parse_config(data, str(p), env)
+
+
+def config_for_scenario(scenario: Scenario, base_port: int, **overrides: Any) -> GcsConfig:
+    """The config ``antijam demo`` gives its GCS: one ``udpout`` endpoint per stub vehicle.
+
+    Only what a ground station may know comes from the scenario (home, target, formation,
+    thresholds); the jammers never do.
+    """
+    n = scenario.swarm.vehicles
+    data: dict[str, Any] = {
+        "endpoints": [{"url": f"udpout:127.0.0.1:{base_port + i}"} for i in range(n)],
+        "vehicles": n,
+        "home": scenario.home.model_dump(),
+        "target": scenario.target.model_dump(),
+        "formation": scenario.swarm.formation,
+        "spacing_m": scenario.swarm.spacing_m,
+        "comm_range_m": scenario.world.comm_range_m,
+        "p_tau": scenario.world.p_tau,
+        "k": scenario.world.k,
+        "speed_mps": scenario.swarm.speed_mps,
+        # positions at 5 Hz serve a 2 Hz control loop; at --speed 10 that is still 50 Hz
+        # of wall time per vehicle, and every message costs the GCS's one thread
+        "telemetry_hz": 5.0,
+    }
+    data.update(overrides)
+    return parse_config(data, "<demo>", env={})
+
+
+def link_signing(cfg: GcsConfig, env: Mapping[str, str] | None = None) -> LinkSigning | None:
+    """The links' signing setup: the swarm key (file, else environment) and where it is required.
+
+    None when no key is configured and none is required; raises ``ConfigError`` (naming the
+    file or variable, never the key) for a bad key or a requirement without one."""
+    env = os.environ if env is None else env
+    try:
+        key = load_swarm_key(cfg.signing_key_file, env)
+    except SigningKeyError as e:
+        raise ConfigError(f"signing_key_file: {e}") from None
+    required = {ep.label: ep.require_signing for ep in cfg.endpoints if ep.require_signing is not None}
+    if key is None:
+        if cfg.require_signing or any(required.values()):
+            raise ConfigError(f"require_signing: no key: set signing_key_file or ${KEY_ENV}")
+        return None
+    return LinkSigning(key, cfg.require_signing, required, cfg.signing_link_id)
+
+
+def config_schema() -> str:
+    """The JSON Schema of the GCS config file."""
+    return json.dumps(GcsConfig.model_json_schema(), indent=2)

@@ -1,0 +1,211 @@
+"""``antijam sweep --n N --seed S``: fly N seeded random scenarios and score them.
+
+Scenario ``i`` of seed ``S`` is drawn from its own generator ``default_rng([S, i])``, so
+a sweep is reproducible and ``--n 4`` flies the first four scenarios of ``--n 50``.
+
+The distribution (``random_scenario``), local metres:
+
+- start: the formation centre uniform in a 100 m square around home; the target 240-340 m
+  away in a uniform random direction; the paper's swarm (six vehicles, triangle, 10 m
+  spacing, 5 m/s) and world (``P_tau`` 0.5, k 1, comm range 20 m);
+- one jammer (70 %) or two (30 %), each with danger radius ``r_tau`` uniform in 8-40 m;
+- one jammer sits 35-65 % of the way along the straight route, two at 25-40 % and 60-75 %;
+  each is offset across the route uniformly within ``+-(r_tau + 10 m)``, so the danger
+  disc always meets the 20 m-wide swarm's straight corridor: avoidance matters in
+  every scenario (the vehicles on the far side may pass straight);
+- rejected and drawn again until: start and target are at least ``max(2.5 r_tau,
+  r_tau + 40 m)`` from every jammer (the vehicles start and end where P <= 0.18, well
+  outside every danger zone), and two jammers' danger discs are at least 60 m apart
+  edge to edge (a gap the swarm can use, where the combined P stays below ``P_tau``);
+  the target is then always reachable round either side.
+
+Flights run in ``--parallel`` worker processes (each loads the estimator once), each
+flight the stub as its own process and the GCS over real UDP (``gcs.app.run.fly``).
+Success: every vehicle reached its slot and none was jammed. ``mean_path_ratio``: the
+mean over vehicles of path length over the straight start-target distance.
+``--json``: the last line is ``{"n", "succeeded", "worst_clearance_m", "mean_path_ratio"}``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import multiprocessing
+import tempfile
+import time
+from collections.abc import Iterator
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from gcs.cli import CliError
+from models.world.scenario import Scenario, parse_scenario
+
+# Scenarios that fly too long count as failed through the run's own wall-clock guard.
+ROUTE_M = (240.0, 340.0)
+R_TAU_M = (8.0, 40.0)
+TWO_JAMMERS_SHARE = 0.3
+GAP_BETWEEN_ZONES_M = 60.0
+DRAW_TRIES = 1000
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--n", type=int, default=10, help="number of scenarios (default 10)")
+    parser.add_argument("--seed", type=int, default=1, help="seed of the scenario draws (default 1)")
+    parser.add_argument("--speed", type=float, default=10.0, help="stub clock speed (default 10)")
+    parser.add_argument("--parallel", type=int, default=2, help="scenarios flown at once (default 2)")
+    parser.add_argument("--out", metavar="DIR", help="keep each run's folder here (default: a temporary folder)")
+    parser.add_argument("--json", action="store_true", help="end with one JSON line of the totals")
+
+
+def scenario_for(seed: int, i: int) -> Scenario:
+    """Scenario ``i`` of a sweep seeded ``seed`` (independent of how many are flown)."""
+    return random_scenario(np.random.default_rng([seed, i]), seed * 1000 + i)
+
+
+def random_scenario(rng: np.random.Generator, seed: int) -> Scenario:
+    """One random scenario from the distribution in the module docstring."""
+    for _ in range(DRAW_TRIES):
+        doc = _draw(rng, seed)
+        if doc is not None:
+            return parse_scenario(doc, f"<sweep scenario {seed}>")
+    raise RuntimeError("no scenario met the constraints")  # pragma: no cover - needs ~0 luck
+
+
+def _draw(rng: np.random.Generator, seed: int) -> dict[str, Any] | None:
+    heading = rng.uniform(-math.pi, math.pi)
+    dist = rng.uniform(*ROUTE_M)
+    start = rng.uniform(-50.0, 50.0, size=2)
+    u = np.array([math.cos(heading), math.sin(heading)])
+    n_left = np.array([-u[1], u[0]])
+    target = start + dist * u
+    n_jam = 2 if rng.random() < TWO_JAMMERS_SHARE else 1
+    spans = [(0.35, 0.65)] if n_jam == 1 else [(0.25, 0.40), (0.60, 0.75)]
+    jams: list[tuple[np.ndarray, float]] = []
+    for lo, hi in spans:
+        r_tau = rng.uniform(*R_TAU_M)
+        pos = start + rng.uniform(lo, hi) * dist * u + rng.uniform(-1.0, 1.0) * (r_tau + 10.0) * n_left
+        jams.append((pos, r_tau))
+    for pos, r in jams:
+        keep_off = max(2.5 * r, r + 40.0)
+        if np.linalg.norm(pos - start) < keep_off or np.linalg.norm(pos - target) < keep_off:
+            return None
+    if n_jam == 2 and np.linalg.norm(jams[0][0] - jams[1][0]) - jams[0][1] - jams[1][1] < GAP_BETWEEN_ZONES_M:
+        return None
+    return {
+        "seed": seed,
+        "duration_s": 200.0,
+        "jammers": [{"x": round(float(p[0]), 1), "y": round(float(p[1]), 1), "r_tau_m": round(float(r), 1)} for p, r in jams],
+        "swarm": {"start": {"x": round(float(start[0]), 1), "y": round(float(start[1]), 1)}},
+        "target": {"x": round(float(target[0]), 1), "y": round(float(target[1]), 1)},
+    }
+
+
+# ---- flying, in worker processes ------------------------------------------------------
+_ESTIMATORS: dict[tuple[float, ...], Any] = {}
+
+
+def _estimator_for(sc: Scenario) -> Any:
+    """One tracker per world per worker process (torch and the GCN load once), reset per flight."""
+    from gcs.app.config import config_for_scenario
+    from gcs.app.service import make_estimator
+
+    key = (sc.world.p_tau, sc.world.k, sc.world.comm_range_m)
+    if key not in _ESTIMATORS:
+        _ESTIMATORS[key] = make_estimator(config_for_scenario(sc, 14540))
+    est = _ESTIMATORS[key]
+    est.reset()
+    return est
+
+
+def _fly_one(i: int, doc: str, base: str, speed: float) -> dict[str, Any]:
+    """Fly one scenario (JSON text) in this worker; the report, or the reason there is none."""
+    from gcs.app.run import RunError, fly
+
+    sc = Scenario.model_validate_json(doc)
+    d = Path(base) / f"run-{i:03d}"
+    t0 = time.monotonic()
+    out: dict[str, Any] = {"i": i, "error": None}
+    try:
+        res = fly(sc, d, speed, estimator_for=lambda _cfg: _estimator_for(sc))  # made while the stub boots
+        out["report"] = res.report
+    except (RunError, OSError) as e:
+        out["error"] = f"{type(e).__name__}: {e}"
+    out["wall_s"] = round(time.monotonic() - t0, 1)
+    return out
+
+
+def _flights(scenarios: list[Scenario], base: Path, speed: float, workers: int) -> Iterator[dict[str, Any]]:
+    """Each scenario's ``_fly_one`` result as it ends: in ``workers`` spawned processes, or
+    one after another in this process for one worker (no second interpreter to start)."""
+    if workers == 1:
+        for i, sc in enumerate(scenarios):
+            yield _fly_one(i, sc.model_dump_json(), str(base), speed)
+        return
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
+        futs = [pool.submit(_fly_one, i, sc.model_dump_json(), str(base), speed) for i, sc in enumerate(scenarios)]
+        for fut in as_completed(futs):
+            yield fut.result()
+
+
+def score(sc: Scenario, res: dict[str, Any]) -> dict[str, Any]:
+    """Success, clearance and path ratio of one flown scenario."""
+    rep = res.get("report")
+    if rep is None:
+        return {"ok": False, "clearance": None, "ratio": None, "why": res.get("error") or "no report"}
+    n = sc.swarm.vehicles
+    straight = math.dist((sc.swarm.start.x, sc.swarm.start.y), (sc.target.x, sc.target.y))
+    ratios = [float(v) / straight for v in rep["path_length_m"].values()] if straight > 0 else []
+    ok = len(rep["reached"]) == n and not rep["jammed"]
+    why = "" if ok else f"reached {len(rep['reached'])}/{n}, jammed {rep['jammed']}"
+    return {"ok": ok, "clearance": rep["min_clearance_m"], "ratio": float(np.mean(ratios)) if ratios else None, "why": why}
+
+
+def _check(args: argparse.Namespace) -> None:
+    if args.n < 1:
+        raise CliError(f"--n: must be at least 1, got {args.n}")
+    if not args.speed > 0:
+        raise CliError(f"--speed: must be > 0, got {args.speed}")
+    if args.parallel < 1:
+        raise CliError(f"--parallel: must be at least 1, got {args.parallel}")
+
+
+def _line(k: int, n: int, sc: Scenario, s: dict[str, Any], wall_s: float) -> str:
+    jams = ", ".join(f"r_tau {j.r_tau_m:.0f} m" for j in sc.jammers)
+    ratio = None if s["ratio"] is None else round(s["ratio"], 3)
+    return (f"[{k}/{n}] scenario {sc.seed}: {'ok  ' if s['ok'] else 'FAIL'} clearance {s['clearance']} m, "
+            f"path ratio {ratio}, {wall_s} s ({jams}) {s['why']}")
+
+
+def run(args: argparse.Namespace) -> int:
+    _check(args)
+    scenarios = [scenario_for(args.seed, i) for i in range(args.n)]
+    tmp = None if args.out else tempfile.TemporaryDirectory(prefix="antijam-sweep-")
+    base = Path(args.out) if args.out else Path(tmp.name)  # type: ignore[union-attr]
+    t0 = time.monotonic()
+    scores: list[dict[str, Any]] = [{} for _ in range(args.n)]
+    try:
+        for k, res in enumerate(_flights(scenarios, base, args.speed, min(args.parallel, args.n)), start=1):
+            i = res["i"]
+            scores[i] = s = score(scenarios[i], res)
+            print(_line(k, args.n, scenarios[i], s, res["wall_s"]), flush=True)
+    finally:
+        if tmp is not None:
+            tmp.cleanup()
+    clear = [s["clearance"] for s in scores if s["clearance"] is not None]
+    ratios = [s["ratio"] for s in scores if s["ratio"] is not None]
+    total = {
+        "n": args.n,
+        "succeeded": sum(1 for s in scores if s["ok"]),
+        "worst_clearance_m": min(clear) if clear else None,
+        "mean_path_ratio": round(float(np.mean(ratios)), 4) if ratios else None,
+    }
+    print(f"succeeded {total['succeeded']}/{args.n} ({100.0 * total['succeeded'] / args.n:.0f} %), "
+          f"worst clearance {total['worst_clearance_m']} m, mean path ratio {total['mean_path_ratio']}, "
+          f"{time.monotonic() - t0:.0f} s wall", flush=True)
+    if args.json:
+        print(json.dumps(total))
+    return 0

@@ -1,1 +1,0 @@
-"""One module per ``antijam`` command (see gcs/cli.py)."""

@@ -1,0 +1,131 @@
+"""Danger zones from the tracker's estimates, made robust to what the estimates get wrong.
+
+Pure numpy, local frame (x east, y north, metres), no clock: ``ZoneKeeper.update`` takes
+one tick's estimate and the vehicles' positions and measured P, and returns the discs the
+planner keeps out of. Three things the raw estimate does not give:
+
+1. *Memory.* Each jammer is a track: estimates are matched to tracks by nearest centre
+   (a new track only when the tracker reports more jammers than there are tracks), and
+   a track's zone is the median of its last ``history`` estimates (centre, r_tau and
+   std). One wild tick (early fits jump by 50-150 m) cannot move a zone, and the spread
+   of the recent centres (their median distance from the median centre, "jitter") is
+   uncertainty too. A track that goes unmatched for ``forget_ticks`` informative ticks
+   is dropped (the tracker merged two jammers); while the estimate is uninformative
+   every track is kept (jammers do not vanish).
+2. *Distance.* An estimate far from every vehicle is fitted from small P and its stated
+   std is optimistic; the std used is at least ``far_share`` of how much further than
+   two danger radii the nearest vehicle is from the centre.
+3. *The measured P bounds the zone.* ``radius = r_tau + margin_m + min(sigma_k * std,
+   max_extra_m)``; a vehicle whose measured P (plus two binomial standard errors of its
+   window) is below ``safe_share * P_tau`` is demonstrably outside the danger disc, so
+   the zone is clipped to leave it just outside (never below ``r_tau + floor_m``):
+   a safe vehicle is never "inside", and the planner never has to find it a way out.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.control.planner import Zone
+from models.estimator.snapshot import Estimate
+
+Array = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class ZoneParams:
+    """How estimates become zones (metres unless stated)."""
+
+    margin_m: float = 4.0  # fixed margin beyond the estimated r_tau
+    sigma_k: float = 2.0  # extra margin per metre of std
+    max_extra_m: float = 40.0  # cap of the uncertainty term
+    max_std_m: float = 60.0  # estimates less certain than this make no zone
+    far_share: float = 0.1  # std floor as a share of the distance to the nearest vehicle
+    floor_m: float = 2.0  # clipping never shrinks a zone below r_tau + this
+    safe_share: float = 0.8  # P below this share of P_tau (upper bound) proves a vehicle safe
+    clip_gap_m: float = 1.0  # a safe vehicle is left this far outside a clipped zone
+    history: int = 5  # estimates per track in the median
+    forget_ticks: int = 20  # unmatched informative ticks before a track is dropped
+
+
+@dataclass
+class _Track:
+    entries: deque[tuple[float, float, float, float]] = field(default_factory=lambda: deque(maxlen=5))
+    missed: int = 0
+
+    def centre(self) -> Array:
+        e = np.array(self.entries)
+        return np.median(e[:, :2], axis=0)
+
+
+class ZoneKeeper:
+    """Tracks jammers across ticks and turns them into zones (see module doc)."""
+
+    def __init__(self, params: ZoneParams = ZoneParams(), p_tau: float = 0.5, window_packets: int | None = None) -> None:
+        self.params = params
+        self.p_tau = p_tau
+        self.window_packets = window_packets
+        self.tracks: list[_Track] = []
+
+    def update(self, est: Estimate | None, positions: Array, p: Array, extra_m: float = 0.0) -> list[Zone]:
+        """Zones after this tick's estimate (None or uninformative: the tracks as they are),
+        each grown by ``extra_m`` (the reaction distance) before the clipping."""
+        if est is not None and est.informative:
+            good = [j for j in est.jammers if j.pos_std_m <= self.params.max_std_m and math.isfinite(j.r_tau_m)]
+            self._match([(j.x, j.y, max(j.r_tau_m, 0.0), math.hypot(j.pos_std_m, j.r_tau_std_m)) for j in good])
+        return self.zones(positions, p, extra_m)
+
+    def _match(self, entries: list[tuple[float, float, float, float]]) -> None:
+        """Each estimate joins its nearest track (pairs taken nearest first); an estimate
+        left over (the tracker reports more jammers than there are tracks) starts one."""
+        pairs = sorted((math.dist(t.centre(), e[:2]), k, i) for k, t in enumerate(self.tracks) for i, e in enumerate(entries))
+        used_t: set[int] = set()
+        used_e: set[int] = set()
+        for _, k, i in pairs:
+            if k not in used_t and i not in used_e:
+                self.tracks[k].entries.append(entries[i])
+                used_t.add(k)
+                used_e.add(i)
+        for i, e in enumerate(entries):
+            if i not in used_e:
+                t = _Track(deque(maxlen=self.params.history))
+                t.entries.append(e)
+                self.tracks.append(t)
+                used_t.add(len(self.tracks) - 1)
+        for k, t in enumerate(self.tracks):
+            t.missed = 0 if k in used_t else t.missed + 1
+        if entries:
+            self.tracks = [t for t in self.tracks if t.missed < self.params.forget_ticks]
+
+    def zones(self, positions: Array, p: Array, extra_m: float = 0.0) -> list[Zone]:
+        """One zone per track, grown by ``extra_m`` and clipped by the vehicles' measured P."""
+        pos = np.asarray(positions, dtype=float).reshape(-1, 2)
+        pm = np.asarray(p, dtype=float).reshape(-1)
+        return [self._zone(t, pos, pm, extra_m) for t in self.tracks]
+
+    def _zone(self, t: _Track, pos: Array, pm: Array, extra_m: float) -> Zone:
+        q = self.params
+        e = np.array(t.entries)
+        c = np.median(e[:, :2], axis=0)
+        r_tau = float(np.median(e[:, 2]))
+        jitter = float(np.median(np.linalg.norm(e[:, :2] - c, axis=1)))
+        dist = np.linalg.norm(pos - c, axis=1) if len(pos) else np.array([0.0])
+        far = q.far_share * max(float(dist.min()) - 2.0 * r_tau, 0.0)
+        std = math.hypot(float(np.median(e[:, 3])), jitter, far)
+        radius = r_tau + q.margin_m + min(q.sigma_k * std, q.max_extra_m) + max(extra_m, 0.0)
+        safe = self._safe(pm)
+        if len(pos) and np.any(safe):
+            tight = float(dist[safe].min()) - q.clip_gap_m
+            radius = min(radius, max(tight, r_tau + q.floor_m))
+        return Zone(float(c[0]), float(c[1]), float(radius))
+
+    def _safe(self, pm: Array) -> NDArray[np.bool_]:
+        """Vehicles whose measured P proves them outside the danger disc."""
+        w = float(self.window_packets or 100)
+        p = np.clip(np.nan_to_num(pm, nan=1.0), 0.0, 1.0)
+        upper = p + 2.0 * np.sqrt(p * (1.0 - p) / w) + 1.0 / w
+        return upper < self.params.safe_share * self.p_tau

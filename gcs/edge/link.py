@@ -1,0 +1,327 @@
+"""MAVLink links: one pymavlink connection per configured endpoint, read through one selector.
+
+A link is only a pipe of frames; it does not know which vehicles are behind it (the
+swarm routes by system id). ``Links.poll`` waits on every link's file descriptor at
+once and returns what arrived without blocking on any one of them; every raw frame in
+and out is handed to ``on_frame(raw, wall_time, outgoing)`` (the .tlog sink).
+
+Hostile input (issue 6): UDP links read their datagrams here, not through pymavlink's
+byte-by-byte parser: frames are cut by their header (``gcs.protocol.framing``), frames
+of unknown ids and bad CRCs are dropped before decoding (pymavlink would pass unknown
+ids unchecked), and decoded frames with absurd values or an impossible sender are
+refused (``gcs.protocol.hostile``). Every refusal is counted (``Links.counters``). A ``udpout``
+socket is connected to its peer, so the kernel drops datagrams from anyone else; a
+``udpin`` socket learns a client address only from a valid (and, where required,
+validly signed) frame, so junk cannot make the GCS send its stream elsewhere. At most
+``MAX_DATAGRAMS_PER_POLL`` datagrams are read per link per poll: a flooded link cannot
+starve the others.
+
+Signing (MAVLink 2): with a ``SigningConfig`` every frame sent is signed; a link that
+requires signing refuses unsigned, wrongly signed and replayed frames (counted). The
+key lives only in the pymavlink signing state; nothing here prints it.
+"""
+from __future__ import annotations
+
+import os
+import selectors
+import socket
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+# MAVLink 2 on the wire (MISSION_ITEM_INT's mission_type, signing): set before any
+# pymavlink connection is made; the parser still reads MAVLink 1 frames.
+os.environ["MAVLINK20"] = "1"
+from pymavlink import mavutil  # noqa: E402
+
+from gcs.protocol.hostile import HostileCounters, absurd  # noqa: E402
+from gcs.protocol import framing, signing  # noqa: E402
+
+mavutil.set_dialect("ardupilotmega")
+
+# MAV_COMP_ID_MISSIONPLANNER: the component id ground stations use.
+GCS_COMPONENT = 190
+# Datagrams (UDP) or messages (stream links) read from one link per poll.
+MAX_DATAGRAMS_PER_POLL = 256
+# Receive buffer asked for on UDP sockets (bytes; the kernel caps it at net.core.rmem_max):
+# the default ~200 KB overflows when the GCS's thread is descheduled for ~40 ms at 35,000 msg/s.
+UDP_RCVBUF_BYTES = 4 << 20
+
+FrameHook = Callable[[bytes, float, bool], None]
+
+
+class LinkError(RuntimeError):
+    """An endpoint that cannot be opened; one line naming it."""
+
+
+@dataclass
+class LinkStats:
+    """What one link carried (frames) and refused (``hostile``, by kind)."""
+
+    frames_in: int = 0
+    frames_out: int = 0
+    bad_frames: int = 0  # every frame or datagram refused, whatever the reason
+    send_errors: int = 0
+    datagrams: int = 0  # UDP datagrams read
+    capped_polls: int = 0  # polls that left datagrams waiting (the per-poll bound was hit)
+    hostile: HostileCounters = field(default_factory=HostileCounters)
+
+    def refuse(self, reason: str) -> None:
+        self.bad_frames += 1
+        self.hostile.count(reason)
+
+
+@dataclass(frozen=True)
+class LinkSigning:
+    """Signing for a set of links: one swarm key, required everywhere or on some links."""
+
+    key: bytes = field(repr=False)
+    require: bool = False
+    require_on: Mapping[str, bool] = field(default_factory=dict)  # link label -> require (overrides)
+    link_id: int = 0
+
+    def __repr__(self) -> str:
+        return f"LinkSigning(key=<hidden>, require={self.require}, require_on={dict(self.require_on)})"
+
+    def for_link(self, label: str) -> signing.SigningConfig:
+        return signing.SigningConfig(self.key, self.require_on.get(label, self.require), self.link_id)
+
+
+class Link:
+    """One pymavlink connection (UDP, TCP or serial), used without blocking."""
+
+    def __init__(self, label: str, url: str, source_system: int = 255, baud: int = 57600,
+                 sign: signing.SigningConfig | None = None) -> None:
+        self.label = label
+        self.url = url
+        self.stats = LinkStats()
+        try:
+            self.conn = mavutil.mavlink_connection(
+                url, baud=baud, source_system=source_system, source_component=GCS_COMPONENT,
+                autoreconnect=True, dialect="ardupilotmega",
+            )
+        except Exception as e:  # pymavlink raises many kinds here
+            raise LinkError(f"endpoint {label}: cannot open {url}: {e}") from None
+        self.conn.mav.robust_parsing = True
+        self.udp = isinstance(self.conn, mavutil.mavudp)
+        self.signing_stats: signing.SigningStats | None = None
+        self.require_signing = bool(sign and sign.require)
+        if sign is not None:
+            self.signing_stats = signing.configure(self.conn.mav, sign, time.time())
+        if self.udp:
+            self._prepare_udp()
+
+    def _prepare_udp(self) -> None:
+        sock = self.conn.port
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, UDP_RCVBUF_BYTES)
+        except OSError:
+            pass
+        if not self.conn.udp_server and not self.conn.broadcast:
+            try:  # only the peer's datagrams reach a connected UDP socket
+                host, port = self.conn.destination_addr
+                sock.connect((socket.gethostbyname(host), port))
+            except OSError:
+                pass  # not resolvable now: stays unconnected, frames are still screened
+
+    def fileno(self) -> int | None:
+        fd = getattr(self.conn, "fd", None)
+        return fd if isinstance(fd, int) and fd >= 0 else None
+
+    def read(self, wall_s: float | None = None) -> list[Any]:
+        """Messages waiting now (never blocks), at most ``MAX_DATAGRAMS_PER_POLL`` datagrams' worth."""
+        if self.signing_stats is not None:
+            signing.advance(self.conn.mav, time.time() if wall_s is None else wall_s)
+        return self._read_udp() if self.udp else self._read_stream()
+
+    def _read_stream(self) -> list[Any]:
+        out = []
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                msg = self.conn.recv_msg()
+            except (OSError, ValueError):
+                break
+            if msg is None:
+                break
+            m = self._accept(msg)
+            if m is not None:
+                out.append(m)
+        else:
+            self.stats.capped_polls += 1
+        return out
+
+    def _read_udp(self) -> list[Any]:
+        out: list[Any] = []
+        sock = self.conn.port
+        for _ in range(MAX_DATAGRAMS_PER_POLL):
+            try:
+                data, addr = sock.recvfrom(65535)
+            except OSError:  # nothing left (BlockingIOError), or the peer's port is closed (ICMP)
+                return out
+            self.stats.datagrams += 1
+            good, reasons = framing.split(data, self._screen)
+            if reasons:
+                for r in (reasons if len(reasons) == 1 else _once_per_datagram(reasons)):
+                    self.stats.refuse(r)
+            msgs = [m for m in (self._decode(f) for f in good) if m is not None]
+            if msgs and self.conn.udp_server:
+                self.conn.clients.add(addr)
+                self.conn.clients_last_alive[addr] = time.time()
+            out += msgs
+        self.stats.capped_polls += 1
+        return out
+
+    @staticmethod
+    def _screen(frame: bytes) -> str | None:
+        return framing.screen(frame, _MAP, _crc)
+
+    def _decode(self, frame: bytes) -> Any:
+        """One whole, CRC-valid frame through pymavlink (signature check included)."""
+        mav = self.conn.mav
+        mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, mavutil.mavlink.HEADER_LEN_V1 + 2
+        try:
+            msgs = mav.parse_buffer(frame) or []
+        except Exception:  # whatever arrives, the GCS keeps running
+            msgs = []
+        if len(msgs) != 1:
+            self.stats.refuse("malformed")
+            return None
+        return self._accept(msgs[0])
+
+    def _accept(self, msg: Any) -> Any:
+        """The message, or None (counted) when it is junk, unsigned where required, or absurd."""
+        kind = msg.get_type()
+        if kind == "BAD_DATA":
+            reason = str(getattr(msg, "reason", ""))
+            if "signature" in reason:  # counted by kind in signing_stats (unsigned, bad, replayed)
+                self.stats.bad_frames += 1
+            else:
+                self.stats.refuse("bad_crc" if "CRC" in reason else "malformed")
+            return None
+        if kind.startswith("UNKNOWN_"):
+            self.stats.refuse("unknown_msgid")
+            return None
+        why = absurd(msg)
+        if why is not None:
+            self.stats.refuse(why)
+            return None
+        self.stats.frames_in += 1
+        return msg
+
+    def send(self, msg: Any) -> bytes | None:
+        """Pack and send one message; returns its bytes, or None when the OS refused it."""
+        try:
+            self.conn.mav.send(msg)
+        except (OSError, ValueError):
+            self.stats.send_errors += 1
+            return None
+        self.stats.frames_out += 1
+        return bytes(msg.get_msgbuf())
+
+    def close(self) -> None:
+        try:
+            self.conn.close()
+        except Exception:
+            pass
+
+
+def _once_per_datagram(reasons: list[str]) -> list[str]:
+    """Frame refusals as they are, but junk ("malformed", "truncated") once per datagram."""
+    junk = [r for r in ("malformed", "truncated") if r in reasons]
+    return junk + [r for r in reasons if r not in ("malformed", "truncated")]
+
+
+_MAP = mavutil.mavlink.mavlink_map
+
+
+def _crc(data: bytes) -> int:
+    return int(mavutil.mavlink.x25crc(data).crc)
+
+
+class Links:
+    """All links, one selector over them."""
+
+    def __init__(self, on_frame: FrameHook | None = None, signing: LinkSigning | None = None) -> None:
+        self.links: dict[str, Link] = {}
+        self.selector = selectors.DefaultSelector()
+        self.on_frame = on_frame
+        self.signing = signing
+        self._unselectable: list[Link] = []
+        self._turn = 0
+
+    def open(self, label: str, url: str, source_system: int = 255, baud: int = 57600) -> Link:
+        if label in self.links:
+            raise LinkError(f"endpoint {label}: listed twice")
+        sign = self.signing.for_link(label) if self.signing is not None else None
+        link = Link(label, url, source_system, baud, sign)
+        self.links[label] = link
+        fd = link.fileno()
+        if fd is None:
+            self._unselectable.append(link)
+        else:
+            self.selector.register(fd, selectors.EVENT_READ, link)
+        return link
+
+    def poll(self, timeout_s: float) -> list[tuple[Link, Any]]:
+        """Wait up to ``timeout_s`` (wall) for frames on any link; return (link, message) pairs."""
+        ready: list[Link] = list(self._unselectable)
+        if self.selector.get_map():
+            wait = 0.0 if ready else max(timeout_s, 0.0)
+            ready += [key.data for key, _ in self.selector.select(wait)]
+        elif not ready:
+            time.sleep(max(timeout_s, 0.0))
+        if len(ready) > 1:  # a rotating start: the bound does not always favour the same links
+            self._turn += 1
+            k = self._turn % len(ready)
+            ready = ready[k:] + ready[:k]
+        wall = time.time()
+        out = []
+        hook = self.on_frame
+        for link in ready:
+            for msg in link.read(wall):
+                if hook is not None:
+                    hook(bytes(msg.get_msgbuf()), wall, False)
+                out.append((link, msg))
+        return out
+
+    def send(self, label: str, msg: Any) -> None:
+        link = self.links.get(label)
+        if link is None:
+            return
+        raw = link.send(msg)
+        if raw is not None and self.on_frame is not None:
+            self.on_frame(raw, time.time(), True)
+
+    def broadcast(self, msg: Any) -> None:
+        """Send one message on every link (each packs its own copy: sequence numbers differ)."""
+        for label in self.links:
+            self.send(label, msg)
+
+    @property
+    def mav(self) -> Any:
+        """A MAVLink encoder to build messages with (any link's: they share the dialect)."""
+        return mavutil.mavlink
+
+    def counters(self) -> dict[str, int]:
+        """All links' counters summed, by name, for the status report (frames, refusals by kind)."""
+        out: dict[str, int] = {"frames_in": 0, "frames_out": 0, "bad_frames": 0, "send_errors": 0,
+                               "datagrams": 0, "capped_polls": 0}
+        for link in self.links.values():
+            s = link.stats
+            for k in ("frames_in", "frames_out", "bad_frames", "send_errors", "datagrams", "capped_polls"):
+                out[k] += getattr(s, k)
+            for k, v in s.hostile.as_dict().items():
+                out[k] = out.get(k, 0) + v
+            if link.signing_stats is not None:
+                sig = link.signing_stats
+                for k, v in (("good_signature", sig.good), ("unsigned", sig.unsigned),
+                             ("bad_signature", sig.bad_signature), ("replayed", sig.replayed),
+                             ("unsigned_allowed", sig.unsigned_allowed)):
+                    out[k] = out.get(k, 0) + v
+        return out
+
+    def close(self) -> None:
+        for link in self.links.values():
+            link.close()
+        self.selector.close()

@@ -1,0 +1,173 @@
+"""The telemetry log: every MAVLink frame the GCS sends and receives, as a ``.tlog``.
+
+Format (what MAVProxy, QGroundControl and MAVExplorer read): a sequence of records,
+each an 8-byte big-endian count of microseconds since the Unix epoch (the wall time
+the frame was sent or received) followed by the raw MAVLink frame.
+
+The GCS's own jammer estimate is written into the same log as MAVLink frames from
+system 255 (the GCS), component 190, so ``antijam plot`` recovers it afterwards (see
+docs/MAVLINK.md, "The estimate in the .tlog"):
+
+- ``NAMED_VALUE_INT`` ``EST_N``: number of jammers in the estimate (sent first),
+  ``EST_INF``: 1 if the estimate is informative, else 0; ``time_boot_ms`` = vehicle ms.
+- per jammer ``i`` (most confident first, at most ``MAX_JAMMERS``): ``DEBUG_VECT``
+  ``EST<i>`` x, y = local east/north (m), z = r_tau (m); ``DEBUG_VECT`` ``EST<i>S``
+  x = position 1-sigma (m), y = r_tau 1-sigma (m), z = strength A; ``time_usec`` =
+  vehicle microseconds.
+
+The control thread only appends to a bounded deque; a background thread encodes,
+writes and flushes periodically.
+"""
+from __future__ import annotations
+
+import struct
+import sys
+import threading
+import time
+from collections import deque
+from pathlib import Path
+from typing import Any, BinaryIO
+
+from pymavlink.dialects.v20 import common as mavlink2
+
+from gcs.edge.sink import PlanReport, StatusReport, VehicleReport
+from models.estimator.snapshot import Estimate
+
+GCS_SYSID = 255
+GCS_COMPID = 190  # MAV_COMP_ID_MISSIONPLANNER
+MAX_JAMMERS = 10  # "EST9S" is the longest name that fits DEBUG_VECT's char[10]
+_STAMP = struct.Struct(">Q")
+_V2_MAGIC, _V1_MAGIC = 0xFD, 0xFE
+_V2_SIGNED = 0x01  # incompat_flags bit: 13-byte signature follows the checksum
+
+
+class TlogError(OSError):
+    """The log file cannot be opened; one line."""
+
+
+def split_frames(raw: bytes) -> list[bytes]:
+    """Cut a datagram that may hold several MAVLink 1/2 frames into frames.
+
+    Bytes that do not start a frame (or a truncated tail) are kept as one chunk, so
+    nothing received is lost from the log.
+    """
+    out: list[bytes] = []
+    i = 0
+    while i < len(raw):
+        magic = raw[i]
+        if magic == _V2_MAGIC and i + 3 <= len(raw):
+            n = 12 + raw[i + 1] + (13 if raw[i + 2] & _V2_SIGNED else 0)
+        elif magic == _V1_MAGIC and i + 2 <= len(raw):
+            n = 8 + raw[i + 1]
+        else:
+            n = len(raw) - i
+        n = min(n, len(raw) - i)
+        out.append(raw[i:i + n])
+        i += n
+    return out
+
+
+def estimate_frames(t: float, estimate: Estimate, mav: mavlink2.MAVLink) -> list[bytes]:
+    """The GCS's estimate at vehicle time ``t`` (s) as MAVLink 2 frames from sysid 255."""
+    ms = max(int(round(t * 1000.0)), 0) & 0xFFFFFFFF
+    us = max(int(round(t * 1e6)), 0)
+    jammers = estimate.jammers[:MAX_JAMMERS]
+    msgs: list[Any] = [
+        mav.named_value_int_encode(ms, b"EST_N", len(jammers)),
+        mav.named_value_int_encode(ms, b"EST_INF", 1 if estimate.informative else 0),
+    ]
+    for i, j in enumerate(jammers):
+        msgs.append(mav.debug_vect_encode(f"EST{i}".encode(), us, j.x, j.y, j.r_tau_m))
+        msgs.append(mav.debug_vect_encode(f"EST{i}S".encode(), us, _f32(j.pos_std_m), _f32(j.r_tau_std_m), j.A))
+    return [bytes(m.pack(mav)) for m in msgs]
+
+
+def _f32(v: float) -> float:
+    """Clamp to what a float32 holds (an unbounded std is written as 3e38)."""
+    return max(min(float(v), 3.0e38), -3.0e38) if v == v else 3.0e38
+
+
+class TlogSink:
+    """Records MAVLink frames (and the GCS's estimates) to one ``.tlog`` without blocking."""
+
+    def __init__(self, path: str | Path, flush_s: float = 0.5, max_pending: int = 200_000) -> None:
+        self.path = Path(path)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._file: BinaryIO = open(self.path, "wb")
+        except OSError as e:
+            raise TlogError(f"{self.path}: cannot write the telemetry log: {e.strerror}") from None
+        self._flush_s = flush_s
+        self._max_pending = max_pending
+        self._pending: deque[tuple[str, float, Any]] = deque()
+        self._mav = mavlink2.MAVLink(None, srcSystem=GCS_SYSID, srcComponent=GCS_COMPID)
+        self.frames_written = 0
+        self.dropped = 0
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="tlog-writer", daemon=True)
+        self._thread.start()
+
+    def _push(self, item: tuple[str, float, Any]) -> None:
+        if len(self._pending) >= self._max_pending:
+            self.dropped += 1  # the writer cannot keep up (disk stalled): drop, never block
+            return
+        self._pending.append(item)
+
+    def on_mavlink(self, raw: bytes, wall_time: float, outgoing: bool) -> None:
+        self._push(("frame", wall_time, bytes(raw)))
+
+    def on_estimate(self, t: float, estimate: Estimate) -> None:
+        self._push(("estimate", time.time(), (t, estimate)))
+
+    def on_telemetry(self, report: VehicleReport) -> None:
+        """The vehicles' own frames are already in the log."""
+
+    def on_plan(self, plan: PlanReport) -> None:
+        """The mission upload frames are already in the log."""
+
+    def on_status(self, status: StatusReport) -> None:
+        """Nothing to log."""
+
+    def _run(self) -> None:
+        while not self._stop.wait(self._flush_s):
+            self._drain()
+        self._drain()
+
+    def _drain(self) -> None:
+        chunks: list[bytes] = []
+        while self._pending:
+            kind, wall_time, value = self._pending.popleft()
+            stamp = _STAMP.pack(max(int(wall_time * 1e6), 0))
+            frames = split_frames(value) if kind == "frame" else self._encode_estimate(*value)
+            for frame in frames:
+                chunks.append(stamp + frame)
+        if not chunks:
+            return
+        try:
+            self._file.write(b"".join(chunks))
+            self._file.flush()
+            self.frames_written += len(chunks)
+        except OSError as e:
+            self.dropped += len(chunks)
+            print(f"antijam tlog: {self.path}: write failed: {e.strerror}", file=sys.stderr)
+
+    def _encode_estimate(self, t: float, estimate: Estimate) -> list[bytes]:
+        try:
+            return estimate_frames(t, estimate, self._mav)
+        except (ValueError, TypeError, struct.error) as e:
+            print(f"antijam tlog: estimate at t={t}: cannot encode: {e}", file=sys.stderr)
+            return []
+
+    def close(self) -> None:
+        """Write everything pending and close the file."""
+        if self._stop.is_set():
+            return
+        self._stop.set()
+        self._thread.join(timeout=10.0)
+        self._file.close()
+
+    def __enter__(self) -> "TlogSink":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,79 @@
+"""The swarm: every vehicle the GCS has heard, by system id, and its snapshot for the estimator.
+
+Messages from any link are routed here by their source system id (component 1, the
+autopilot; other components such as radios or cameras are ignored as vehicles). The
+snapshot is what ``models.estimator.snapshot.Snapshot`` needs: live vehicles with a position,
+in sysid order.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from gcs.fleet.vehicle import Vehicle
+from models.world.geo import Home
+from models.estimator.snapshot import Snapshot
+
+# Messages from these components describe a vehicle (MAV_COMP_ID_AUTOPILOT1).
+AUTOPILOT_COMPONENTS = {1}
+# Sysids a ground station or router uses for itself, never vehicles.
+GCS_SYSIDS = {0, 255}
+
+
+class Swarm:
+    """All vehicles by sysid, plus the swarm's clock (vehicle seconds)."""
+
+    def __init__(self, home: Home, comm_range_m: float = 20.0, p_tau: float = 0.5, k: float = 1.0) -> None:
+        self.home = home
+        self.comm_range_m = comm_range_m
+        self.p_tau = p_tau
+        self.k = k
+        self.vehicles: dict[int, Vehicle] = {}
+        self.ignored_frames = 0
+
+    def handle(self, msg: Any, link: str, wall_s: float) -> Vehicle | None:
+        """Route one decoded message to its vehicle (created on first sight); None if not a vehicle's."""
+        sysid, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if sysid in GCS_SYSIDS or comp not in AUTOPILOT_COMPONENTS or msg.get_type() == "BAD_DATA":
+            self.ignored_frames += 1
+            return None
+        v = self.vehicles.get(sysid)
+        if v is None:
+            if msg.get_type() != "HEARTBEAT":
+                return None  # a vehicle exists once it has said what it is
+            if getattr(msg, "type", None) == 6:  # MAV_TYPE_GCS: another ground station
+                return None
+            v = self.vehicles[sysid] = Vehicle(sysid, self.home, comp)
+        v.handle(msg, link, wall_s)
+        return v
+
+    @property
+    def t_s(self) -> float:
+        """The swarm clock: the newest vehicle time heard (s)."""
+        return max((v.t_s for v in self.vehicles.values()), default=0.0)
+
+    def live(self) -> list[Vehicle]:
+        """Vehicles that are heard, have a position and no sysid conflict, by sysid."""
+        return [v for _, v in sorted(self.vehicles.items()) if not v.lost and v.fix is not None and v.conflict is None]
+
+    def snapshot(self) -> Snapshot:
+        """The estimator's input for the live vehicles now."""
+        live = self.live()
+        pos = np.array([[v.fix.x, v.fix.y] for v in live], dtype=float).reshape(-1, 2)  # type: ignore[union-attr]
+        vel = np.array([[v.fix.vx, v.fix.vy] for v in live], dtype=float).reshape(-1, 2)  # type: ignore[union-attr]
+        windows = {v.window_packets for v in live if v.p_source == "reported"}
+        return Snapshot(
+            positions=pos,
+            velocities=vel,
+            p=np.array([v.p for v in live], dtype=float),
+            dpdt=np.array([v.dpdt for v in live], dtype=float),
+            comm_range_m=self.comm_range_m,
+            p_tau=self.p_tau,
+            k=self.k,
+            window_packets=windows.pop() if len(windows) == 1 else None,
+            t=self.t_s,
+        )
+
+    def alerts(self) -> list[str]:
+        return [a for v in self.vehicles.values() for a in v.alerts]

@@ -1,0 +1,371 @@
+"""Mission uploads per vehicle, sans-IO, on the shared ``MissionUpload`` machine.
+
+Each vehicle has one queue of jobs run one after another; vehicles' queues run
+concurrently. A mission is a job chain: upload (timeouts from the vehicle's measured
+RTT and loss), then either mode AUTO + MAV_CMD_MISSION_START (first mission) or
+MISSION_SET_CURRENT to item 1 (a mission replaced in flight). Every reply is fed to the
+job of the vehicle it came from (by its source sysid), and each job matches it further
+to its own transfer (MissionUpload checks sender, addressee and mission type; the
+command sender checks sysid, compid and command), so one vehicle's ACK never satisfies
+another's wait. A failed upload is retried by the loop after a back-off while it is
+still the mission wanted; a newer mission supersedes an older one at once (a new
+MISSION_COUNT restarts the vehicle's side).
+
+Urgent missions (the one being flown runs into a danger zone) start with one
+MAV_CMD_DO_REPOSITION (GUIDED) to the new path's first waypoint: a single command with
+retries sized from the link, where an upload near a jammer costs the vehicle's 1 s
+re-request per lost frame. While the upload runs, ``step_guided`` sends the vehicle on
+waypoint by waypoint (one side command at a time, dropped before the AUTO so none can
+arrive after it); once the mission is on board it is made current from the waypoint
+reached and the vehicle resumes in AUTO.
+
+Job objects follow the protocol package's shape: ``start(now)``, ``handle_message(msg,
+now)``, ``handle_timer(now)`` return messages; ``next_timer()``; ``poll_events()``.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from gcs.fleet.takeoff import COPTER_AUTO, OneCommand, command_timeouts, set_mode_params
+from gcs.protocol.mission import (
+    MissionItem,
+    MissionSetCurrent,
+    MissionUpload,
+    TransferTimeouts,
+    UploadCompleted,
+    UploadFailed,
+)
+from gcs.protocol.mission_types import DIALECT
+
+# ArduCopter custom modes (ArduPilot Copter mode numbers).
+# Back-off before the loop retries a failed upload (s, wall), doubling up to the max.
+RETRY_BACKOFF_S = 0.5
+RETRY_BACKOFF_MAX_S = 4.0
+# A mode/start/set-current command that failed is tried again after this pause (s, wall),
+# doubling, at most COMMAND_TRIES times in all; then the chain is given up ("gave up" event).
+COMMAND_RETRY_S = 0.5
+COMMAND_TRIES = 3
+
+Out = list[tuple[int, Any]]  # (sysid to send to, message)
+
+
+def upload_backoff_s(attempts: int) -> float:
+    """Wall seconds before a failed upload is tried again, after ``attempts`` transfers."""
+    return min(RETRY_BACKOFF_S * 2 ** (attempts - 1), RETRY_BACKOFF_MAX_S)
+
+
+@dataclass
+class MissionState:
+    """What the uploader knows of one vehicle's mission."""
+
+    wanted_version: int = 0
+    wanted_items: list[MissionItem] = field(default_factory=list)
+    in_flight: bool = False  # replacing a mission the vehicle is already flying
+    onboard_version: int = 0  # last version the vehicle accepted
+    active_version: int = 0  # last version the vehicle was told to fly (AUTO/start or set-current done)
+    attempts: int = 0
+    retry_at: float | None = None
+    failures: int = 0
+    needs_auto: bool = False  # repositioned (GUIDED): the new mission must be resumed in AUTO
+    guided: list[tuple[int, int, float]] = field(default_factory=list)  # its waypoints (lat_e7, lon_e7, alt_m)
+    guided_index: int = -1  # the waypoint it was last sent to by reposition (-1: none)
+    command_tries: int = 0  # failed tries of the current chain's command step
+    command_retry: tuple[float, Any] | None = None  # (wall s, job) of a command step to try again
+
+
+@dataclass
+class _Job:
+    kind: str  # "upload" | "command" | "set_current" | "reposition"
+    machine: Any
+    version: int
+
+
+class Uploader:
+    """Runs mission uploads for many vehicles at once. Counters: see ``counters``."""
+
+    def __init__(self, own_system: int = 255, own_component: int = 190,
+                 link_quality: Callable[[int], tuple[float, float]] | None = None) -> None:
+        self.own = (own_system, own_component)
+        self.link_quality = link_quality or (lambda sysid: (0.1, 0.0))
+        self.missions: dict[int, MissionState] = {}
+        self.queues: dict[int, deque[_Job]] = {}
+        self.running: dict[int, _Job] = {}
+        self.comp: dict[int, int] = {}
+        self.done = 0
+        self.retries = 0
+        self.failures = 0
+        self.repositions = 0
+        self.resumes = 0
+        self.side: dict[int, OneCommand] = {}  # a reposition sent beside a running upload
+        self.held = False  # operator hold: no mode commands, repositions or MISSION_START (see ``hold``)
+        self.events: list[tuple[int, str, int]] = []  # (sysid, "uploaded"|"failed"|"started", version)
+
+    # ---- commands -----------------------------------------------------------------
+    def upload(self, sysid: int, items: list[MissionItem], version: int, in_flight: bool, now: float, comp: int = 1,
+               guided: list[tuple[int, int, float]] | None = None) -> Out:
+        """Make ``items`` (item 0 = home) the vehicle's mission; supersedes any older one.
+
+        ``guided``: the mission's waypoints (lat_e7, lon_e7, alt_m). First send one
+        MAV_CMD_DO_REPOSITION to the first (GUIDED; one fast-retried command, so the
+        vehicle stops following a mission that runs into a zone at once), then upload;
+        while the upload runs ``step_guided`` sends it on waypoint by waypoint; once the
+        mission is on board it is made current from the waypoint reached and resumed in AUTO."""
+        st = self.missions.setdefault(sysid, MissionState())
+        self.comp[sysid] = comp
+        st.wanted_version, st.wanted_items, st.in_flight = version, list(items), in_flight
+        st.attempts, st.retry_at = 0, None
+        self.queues[sysid] = deque()
+        self.running.pop(sysid, None)
+        self.side.pop(sysid, None)
+        st.guided, st.guided_index = ([] if self.held else list(guided or [])), -1
+        st.command_tries, st.command_retry = 0, None
+        if not st.guided:
+            return self._start_upload(sysid, now)
+        st.needs_auto, st.guided_index = True, 0
+        self.repositions += 1
+        return self._run(sysid, _Job("reposition", self._reposition(sysid, st.guided[0]), version), now)
+
+    def adopt(self, sysid: int, items: list[MissionItem], version: int, comp: int = 1) -> None:
+        """Take a mission the vehicle already flies (read back by a restarted GCS) as
+        ``version``: on board and active, so the next upload replaces it in flight."""
+        self.forget(sysid)
+        self.comp[sysid] = comp
+        self.missions[sysid] = MissionState(wanted_version=version, wanted_items=list(items), in_flight=True,
+                                            onboard_version=version, active_version=version)
+
+    def forget(self, sysid: int) -> None:
+        """Drop everything about a vehicle's missions (it restarted with none on board)."""
+        self.missions.pop(sysid, None)
+        self.queues.pop(sysid, None)
+        self.running.pop(sysid, None)
+        self.side.pop(sysid, None)
+
+    def hold(self, held: bool, now: float) -> Out:
+        """Operator hold on or off. While held no job may move a vehicle: queued, running or
+        retried mode commands (AUTO), MISSION_STARTs and repositions are dropped, no new ones
+        are made, and an upload that lands is only made current (the vehicle stays in LOITER
+        until the operator's resume sends AUTO)."""
+        self.held = held
+        out: Out = []
+        if not held:
+            return out
+        self.side.clear()
+        for sysid, st in self.missions.items():
+            self.queues[sysid] = deque(j for j in self.queues.get(sysid, ()) if j.kind in ("upload", "set_current"))
+            st.command_retry = None
+            job = self.running.get(sysid)
+            if job is not None and job.kind in ("command", "reposition"):
+                del self.running[sysid]
+                if job.kind == "reposition" and job.version == st.wanted_version:
+                    out += self._start_upload(sysid, now)  # the upload still goes, without the reposition
+            if not self.busy(sysid) and st.onboard_version == st.wanted_version and st.active_version != st.wanted_version:
+                st.active_version, st.needs_auto, st.guided_index = st.onboard_version, False, -1  # on board, no AUTO
+        return out
+
+    def step_guided(self, sysid: int, now: float) -> Out:
+        """The vehicle reached its reposition point while its upload still runs (or waits
+        to be retried): send it on to the next waypoint of the new mission."""
+        st = self.missions.get(sysid)
+        job = self.running.get(sysid)
+        uploading = (job is not None and job.kind == "upload") or (job is None and st is not None and st.retry_at is not None)
+        if self.held or st is None or not uploading or st.guided_index < 0 or st.guided_index + 1 >= len(st.guided) or sysid in self.side:
+            return []
+        st.guided_index += 1
+        self.repositions += 1
+        cmd = self.side[sysid] = self._reposition(sysid, st.guided[st.guided_index])
+        return [(sysid, m) for m in cmd.start(now)] + self._collect_side(sysid)
+
+    def guided_index(self, sysid: int) -> int | None:
+        """The waypoint (0-based) a repositioned vehicle was last sent to, while its mission uploads."""
+        st = self.missions.get(sysid)
+        return st.guided_index if st is not None and st.needs_auto and st.guided_index >= 0 else None
+
+    def resume_auto(self, sysid: int, now: float) -> Out:
+        """Tell an idle vehicle that has our mission on board to fly it (mode AUTO): for one
+        left in GUIDED, say by a reposition that arrived late."""
+        st = self.missions.get(sysid)
+        if self.held or st is None or self.busy(sysid) or st.active_version == 0:
+            return []
+        self.resumes += 1
+        mode = self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, set_mode_params(COPTER_AUTO))
+        return self._run(sysid, _Job("command", mode, st.wanted_version), now)
+
+    def _reposition(self, sysid: int, where: tuple[int, int, float]) -> OneCommand:
+        return self._command(sysid, DIALECT.MAV_CMD_DO_REPOSITION, (-1.0, 1.0, 0.0, math.nan), where)
+
+    def _start_upload(self, sysid: int, now: float) -> Out:
+        st = self.missions[sysid]
+        up = MissionUpload(sysid, self.comp.get(sysid, 1), st.wanted_items, *self.own,
+                           timeouts=TransferTimeouts.from_link(*self.link_quality(sysid)))
+        st.attempts += 1
+        if st.attempts > 1:
+            self.retries += 1
+        return self._run(sysid, _Job("upload", up, st.wanted_version), now)
+
+    def _after_upload(self, sysid: int, version: int, now: float) -> Out:
+        st = self.missions[sysid]
+        comp = self.comp.get(sysid, 1)
+        q = self.queues.setdefault(sysid, deque())
+        fast = TransferTimeouts.from_link(*self.link_quality(sysid))
+        self.side.pop(sysid, None)  # no reposition may arrive after the AUTO below
+        auto = set_mode_params(COPTER_AUTO)
+        if self.held:  # on board and current, no AUTO: the operator's resume sends that
+            seq = max(st.guided_index, 0) + 1 if st.needs_auto else 1
+            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
+        elif st.needs_auto:  # repositioned: go on from the waypoint it was sent to, in AUTO
+            seq = max(st.guided_index, 0) + 1
+            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
+            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, auto), version))
+        elif st.in_flight:
+            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own, timeouts=fast), version))
+        else:
+            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, auto), version))
+            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_MISSION_START, (0, 0)), version))
+        return self._next(sysid, now)
+
+    def _command(self, sysid: int, command: int, params: tuple[float, ...],
+                 position: tuple[int, int, float] | None = None) -> Any:
+        p = list(params) + [0.0] * (7 - len(params))
+        return OneCommand(sysid, self.comp.get(sysid, 1), command, p, *self.own,
+                          timeouts=command_timeouts(*self.link_quality(sysid)), position=position)
+
+    # ---- I/O entry points ---------------------------------------------------------
+    def handle_message(self, sysid: int, msg: Any, now: float) -> Out:
+        """A message heard from ``sysid``: only that vehicle's running job sees it."""
+        out: Out = []
+        side = self.side.get(sysid)
+        if side is not None:
+            out += [(sysid, m) for m in side.handle_message(msg, now)] + self._collect_side(sysid)
+        job = self.running.get(sysid)
+        if job is None:
+            return out
+        out += [(sysid, m) for m in job.machine.handle_message(msg, now)]
+        return out + self._collect(sysid, now)
+
+    def handle_timer(self, now: float) -> Out:
+        out: Out = []
+        for sysid, side in list(self.side.items()):
+            due = side.next_timer()
+            if due is not None and now >= due:
+                out += [(sysid, m) for m in side.handle_timer(now)] + self._collect_side(sysid)
+        for sysid, job in list(self.running.items()):
+            due = job.machine.next_timer()
+            if due is not None and now >= due:
+                out += [(sysid, m) for m in job.machine.handle_timer(now)]
+                out += self._collect(sysid, now)
+        for sysid, st in self.missions.items():
+            if st.retry_at is not None and now >= st.retry_at and sysid not in self.running:
+                st.retry_at = None
+                out += self._start_upload(sysid, now)
+            if st.command_retry is not None and now >= st.command_retry[0] and sysid not in self.running:
+                job, st.command_retry = st.command_retry[1], None
+                out += self._run(sysid, job, now)
+        return out
+
+    def next_timer(self) -> float | None:
+        times = [t for job in self.running.values() if (t := job.machine.next_timer()) is not None]
+        times += [st.retry_at for st in self.missions.values() if st.retry_at is not None]
+        times += [st.command_retry[0] for st in self.missions.values() if st.command_retry is not None]
+        times += [t for side in self.side.values() if (t := side.next_timer()) is not None]
+        return min(times, default=None)
+
+    # ---- internals ----------------------------------------------------------------
+    def _collect_side(self, sysid: int) -> Out:
+        """A side reposition ends with its ACK or its last retry; either way it is done."""
+        side = self.side.get(sysid)
+        if side is not None and side.poll_events():
+            del self.side[sysid]
+        return []
+
+    def _run(self, sysid: int, job: _Job, now: float) -> Out:
+        self.running[sysid] = job
+        out = [(sysid, m) for m in job.machine.start(now)]
+        return out + self._collect(sysid, now)
+
+    def _next(self, sysid: int, now: float) -> Out:
+        q = self.queues.get(sysid)
+        if not q:
+            return []
+        return self._run(sysid, q.popleft(), now)
+
+    def _collect(self, sysid: int, now: float) -> Out:
+        job = self.running.get(sysid)
+        if job is None:
+            return []
+        out: Out = []
+        for ev in job.machine.poll_events():
+            out += self._on_event(sysid, job, ev, now)
+        return out
+
+    def _on_event(self, sysid: int, job: _Job, ev: Any, now: float) -> Out:
+        st = self.missions[sysid]
+        self.retries += int(getattr(ev, "retries", 0) or 0)
+        if self.running.get(sysid) is job:
+            del self.running[sysid]
+        if job.version != st.wanted_version:
+            return self._next(sysid, now)  # superseded meanwhile
+        if job.kind == "reposition":  # done or not, the upload goes next (it is what matters)
+            self.events.append((sysid, "repositioned" if _succeeded(ev) else "reposition failed", job.version))
+            return self._start_upload(sysid, now)
+        if isinstance(ev, UploadCompleted):
+            self.done += 1
+            st.onboard_version = job.version
+            self.events.append((sysid, "uploaded", job.version))
+            return self._after_upload(sysid, job.version, now)
+        if isinstance(ev, UploadFailed):
+            return self._upload_failed(sysid, st, ev, now)
+        if _succeeded(ev):
+            st.command_tries = 0
+            if not self.queues.get(sysid):
+                st.active_version = job.version
+                st.needs_auto, st.guided_index = False, -1
+                self.events.append((sysid, "started", job.version))
+            return self._next(sysid, now)
+        # a mode/start/set-current command failed: try that step again after a pause, a few times
+        self.failures += 1
+        st.command_tries += 1
+        if st.command_tries >= COMMAND_TRIES:
+            st.command_tries = 0
+            self.queues[sysid] = deque()
+            self.events.append((sysid, "gave up", job.version))
+            return []
+        pause = COMMAND_RETRY_S * 2 ** (st.command_tries - 1)
+        st.command_retry = (now + pause, _Job(job.kind, _fresh(job.machine), job.version))
+        return []
+
+    def _upload_failed(self, sysid: int, st: MissionState, ev: UploadFailed, now: float) -> Out:
+        self.failures += 1
+        st.failures += 1
+        self.events.append((sysid, "failed", st.wanted_version))
+        st.retry_at = now + upload_backoff_s(st.attempts)
+        return []
+
+    @property
+    def counters(self) -> dict[str, int]:
+        """missions accepted, retries (resends + loop re-attempts), failures, in flight."""
+        return {"done": self.done, "retries": self.retries, "failed": self.failures, "in_flight": len(self.running),
+                "repositions": self.repositions}
+
+    def active_version(self, sysid: int) -> int:
+        st = self.missions.get(sysid)
+        return st.active_version if st else 0
+
+    def busy(self, sysid: int) -> bool:
+        st = self.missions.get(sysid)
+        return sysid in self.running or bool(st and (st.retry_at is not None or st.command_retry is not None))
+
+
+def _succeeded(ev: Any) -> bool:
+    name = type(ev).__name__
+    return name.endswith("Completed") or name.endswith("Accepted") or name.endswith("Succeeded")
+
+
+def _fresh(machine: Any) -> Any:
+    """A new copy of a finished command/set-current machine, to run again."""
+    if isinstance(machine, MissionSetCurrent):
+        return MissionSetCurrent(machine.target[0], machine.target[1], machine.seq, *machine.own)
+    return machine.clone() if hasattr(machine, "clone") else machine

@@ -1,0 +1,282 @@
+"""What the GCS knows of one vehicle, built from the MAVLink messages it hears.
+
+A vehicle is identified by its system id, whatever link it is heard on: one link may
+carry several vehicles (a router, a radio) and several links may lead to one vehicle
+(redundant radios). Two *different* vehicles claiming one system id (different
+``AUTOPILOT_VERSION`` uids, or telemetry from two links that cannot be the same
+airframe: positions far apart or boot clocks that disagree) are a conflict: reported,
+never merged. No I/O here: ``handle`` takes a decoded message, the link's label and the
+wall time; positions go into the local frame of ``models.world.geo.Home``.
+
+A vehicle that restarts (its process or autopilot rebooted) comes back with its boot
+clock near 0. Two reports in a row behind the newest one by more than
+``REBOOT_BACK_S`` are a restart (one stale or forged frame is not): ``reboots`` counts
+them, and the vehicle's time goes on from where it was (``t_s`` = boot time + an offset),
+so the swarm's clock, which the control loop follows, never runs backwards.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink import mavutil
+
+from gcs.protocol.linkstats import SequenceLossCounter
+from models.world.geo import Home
+from models.world.measurement import RATE_DT_S, rate_from_history
+
+ARMED_FLAG = mavutil.mavlink.MAV_MODE_FLAG_SAFETY_ARMED
+# Two sources of one sysid further apart than this at once are two airframes (m).
+CONFLICT_DISTANCE_M = 30.0
+# ... or whose boot clocks differ by more than this (s).
+CONFLICT_CLOCK_S = 5.0
+# A boot clock this far behind the newest report (s) is a restart, once confirmed.
+REBOOT_BACK_S = 1.0
+
+
+@dataclass
+class Fix:
+    """One position report in the local frame. t_s is vehicle time (time_boot_ms / 1000)."""
+
+    t_s: float
+    x: float
+    y: float
+    alt_m: float
+    lat: float
+    lon: float
+    vx: float
+    vy: float
+
+
+@dataclass
+class Source:
+    """One link on which a sysid is heard."""
+
+    link: str
+    last_wall_s: float
+    uid: int | None = None
+    boot_offset_s: float | None = None  # wall - vehicle clock at the last report
+    last_xy: tuple[float, float] | None = None
+    loss: Any = field(default_factory=SequenceLossCounter)
+
+
+def dpdt_from_history(history: deque[tuple[float, float]], span_s: float = RATE_DT_S) -> float:
+    """dP/dt (1/s): ``models.world.measurement.rate_from_history`` of the newest measurement and
+    the one closest to ``span_s`` vehicle seconds before it (0 until there are two)."""
+    if len(history) < 2:
+        return 0.0
+    t1, p1 = history[-1]
+    best = min(list(history)[:-1], key=lambda h: abs((t1 - h[0]) - span_s))
+    dt = t1 - best[0]
+    return 0.0 if dt <= 1e-6 else float(rate_from_history(p1, best[1], dt))
+
+
+class Vehicle:
+    """The latest state of one system id. ``alerts`` collects conflict reports (strings)."""
+
+    def __init__(self, sysid: int, home: Home, comp_id: int = 1) -> None:
+        self.sysid = sysid
+        self.comp_id = comp_id
+        self.home = home
+        self.sources: dict[str, Source] = {}
+        self.primary: str | None = None
+        self.fix: Fix | None = None
+        self.t_s = 0.0  # latest vehicle time seen (s)
+        self.p = 0.0
+        self.p_source = "link-loss"
+        self.reported_p_t_s: float | None = None
+        self.window_packets: int | None = None
+        self.p_history: deque[tuple[float, float]] = deque(maxlen=64)
+        self.custom_mode = -1
+        self.mode = "UNKNOWN"
+        self.armed = False
+        self.mission_seq = -1
+        self.mission_total = 0
+        self.reached_seq = -1
+        self.rtt_s: float | None = None
+        self.lost = False
+        self.conflict: str | None = None
+        self.alerts: list[str] = []
+        self.heartbeats = 0
+        self.reboots = 0  # restarts seen (boot clock went back)
+        self._clock_offset_s = 0.0  # added to the boot clock: vehicle time across restarts (s)
+        self._last_boot_s: float | None = None  # newest boot-clock reading (s)
+        self._back_boot_s: float | None = None  # a reading behind it, waiting for confirmation (s)
+
+    # ---- ingest -------------------------------------------------------------------
+    def handle(self, msg: Any, link: str, wall_s: float) -> None:
+        """Update from one decoded message heard on ``link`` at wall time ``wall_s`` (s)."""
+        src = self._source(link, wall_s)
+        src.loss.observe(msg.get_seq())
+        kind = msg.get_type()
+        handler = _HANDLERS.get(kind)  # one dict lookup, not a getattr on a built name per message
+        if handler is not None and (link == self.primary or kind == "AUTOPILOT_VERSION"):
+            handler(self, msg, src, wall_s)
+        elif kind == "GLOBAL_POSITION_INT":
+            self._check_second_source(msg, src, wall_s)
+
+    def _source(self, link: str, wall_s: float) -> Source:
+        src = self.sources.get(link)
+        if src is None:
+            src = self.sources[link] = Source(link, wall_s)
+            if self.primary is None:
+                self.primary = link
+        src.last_wall_s = wall_s
+        return src
+
+    def failover(self, wall_s: float, quiet_s: float) -> None:
+        """Use another link when the primary has been quiet for ``quiet_s`` wall seconds."""
+        if self.primary is None or self.conflict:
+            return
+        cur = self.sources[self.primary]
+        if wall_s - cur.last_wall_s < quiet_s:
+            return
+        best = max(self.sources.values(), key=lambda s: s.last_wall_s)
+        if best.link != self.primary and wall_s - best.last_wall_s < quiet_s:
+            self.primary = best.link
+
+    def _on_heartbeat(self, msg: Any, src: Source, wall_s: float) -> None:
+        self.heartbeats += 1
+        self.custom_mode = int(msg.custom_mode)
+        self.armed = bool(msg.base_mode & ARMED_FLAG)
+        try:
+            self.mode = mavutil.mode_string_v10(msg)
+        except Exception:  # an autopilot pymavlink has no mode table for
+            self.mode = str(msg.custom_mode)
+
+    def _clock(self, boot_s: float) -> float:
+        """Vehicle time (s) of a boot-clock reading; notices a restart (module docstring)."""
+        last = self._last_boot_s
+        if last is None or boot_s >= last - REBOOT_BACK_S:
+            self._last_boot_s = boot_s if last is None else max(last, boot_s)
+            self._back_boot_s = None
+            return boot_s + self._clock_offset_s
+        back = self._back_boot_s
+        if back is None or not back - REBOOT_BACK_S <= boot_s:
+            self._back_boot_s = boot_s  # one frame behind: stale or forged until another follows
+            return boot_s + self._clock_offset_s
+        self.reboots += 1
+        self._clock_offset_s = self.t_s - back + 1e-3
+        self._last_boot_s, self._back_boot_s = boot_s, None
+        self.mission_seq, self.mission_total, self.reached_seq = -1, 0, -1
+        self.p_history.clear()
+        return boot_s + self._clock_offset_s
+
+    def _on_global_position_int(self, msg: Any, src: Source, wall_s: float) -> None:
+        t_s = self._clock(msg.time_boot_ms / 1000.0)
+        lat, lon = msg.lat / 1e7, msg.lon / 1e7
+        x, y = self.home.to_local(lat, lon)
+        # MAVLink: vx is north, vy is east (cm/s); the local frame is x east, y north.
+        self.fix = Fix(t_s, x, y, msg.relative_alt / 1000.0, lat, lon, msg.vy / 100.0, msg.vx / 100.0)
+        self.t_s = max(self.t_s, t_s)
+        src.last_xy = (x, y)
+        src.boot_offset_s = wall_s - t_s
+        if self.reported_p_t_s is None or t_s - self.reported_p_t_s > 5.0:
+            self._use_link_loss(src, t_s)
+
+    def _on_named_value_float(self, msg: Any, src: Source, wall_s: float) -> None:
+        name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode(errors="replace").rstrip("\x00")
+        t_s = self._clock(msg.time_boot_ms / 1000.0)
+        if name == "JAM_P" and math.isfinite(msg.value):
+            self.p = min(max(float(msg.value), 0.0), 1.0)
+            self.p_source = "reported"
+            self.reported_p_t_s = t_s
+            self._push_p(t_s, self.p)
+        elif name == "JAM_N" and msg.value >= 1:
+            self.window_packets = int(msg.value)
+
+    def _use_link_loss(self, src: Source, t_s: float) -> None:
+        self.p = float(src.loss.loss or 0.0)
+        self.p_source = "link-loss"
+        if not self.p_history or t_s - self.p_history[-1][0] >= 0.25:
+            self._push_p(t_s, self.p)
+
+    def _push_p(self, t_s: float, p: float) -> None:
+        if self.p_history and t_s < self.p_history[-1][0]:
+            self.p_history.clear()  # the vehicle rebooted
+        self.p_history.append((t_s, p))
+
+    def _on_mission_current(self, msg: Any, src: Source, wall_s: float) -> None:
+        self.mission_seq = int(msg.seq)
+        self.mission_total = int(getattr(msg, "total", 0) or 0)
+
+    def _on_mission_item_reached(self, msg: Any, src: Source, wall_s: float) -> None:
+        self.reached_seq = max(self.reached_seq, int(msg.seq))
+
+    def _on_autopilot_version(self, msg: Any, src: Source, wall_s: float) -> None:
+        uid = int(msg.uid) or None
+        src.uid = uid
+        uids = {s.uid for s in self.sources.values() if s.uid is not None}
+        if len(uids) > 1:
+            self._flag_conflict(f"sysid {self.sysid}: two AUTOPILOT_VERSION uids {sorted(uids)} on links {sorted(self.sources)}")
+
+    def _check_second_source(self, msg: Any, src: Source, wall_s: float) -> None:
+        """Telemetry for this sysid on a non-primary link: same airframe, or a second vehicle?"""
+        lat, lon = msg.lat / 1e7, msg.lon / 1e7
+        src.last_xy = self.home.to_local(lat, lon)
+        src.boot_offset_s = wall_s - msg.time_boot_ms / 1000.0
+        prim = self.sources.get(self.primary or "")
+        if prim is None or prim.last_xy is None or prim.boot_offset_s is None:
+            return
+        if wall_s - prim.last_wall_s > 1.0:
+            return  # not simultaneous: cannot compare
+        same_uid = prim.uid is not None and prim.uid == src.uid
+        far = math.dist(prim.last_xy, src.last_xy) > CONFLICT_DISTANCE_M
+        clock = abs(prim.boot_offset_s - src.boot_offset_s) > CONFLICT_CLOCK_S
+        if not same_uid and (far or clock):
+            why = f"{math.dist(prim.last_xy, src.last_xy):.0f} m apart" if far else "boot clocks disagree"
+            self._flag_conflict(f"sysid {self.sysid}: two vehicles on links {self.primary} and {src.link} ({why})")
+
+    def alert(self, text: str) -> None:
+        """Report ``text`` once (``alerts``, which the service publishes)."""
+        if text not in self.alerts:
+            self.alerts.append(text)
+
+    def _flag_conflict(self, text: str) -> None:
+        if self.conflict is None:
+            self.conflict = text
+            self.alerts.append(text)
+
+    # ---- views --------------------------------------------------------------------
+    @property
+    def dpdt(self) -> float:
+        """dP/dt (1/s) over about one second of vehicle time."""
+        return dpdt_from_history(self.p_history)
+
+    @property
+    def link_loss(self) -> float:
+        src = self.sources.get(self.primary or "")
+        return float(src.loss.loss or 0.0) if src is not None else 0.0
+
+    @property
+    def link_state(self) -> str:
+        if self.lost:
+            return "lost"
+        return "degraded" if max(self.p, self.link_loss) > 0.1 else "ok"
+
+    @property
+    def clock_in_doubt(self) -> bool:
+        """A boot-clock reading behind the newest one waits for confirmation (a restart,
+        or one stale frame): what the last frames say of the vehicle may be either."""
+        return self._back_boot_s is not None
+
+    @property
+    def airborne_alt_m(self) -> float:
+        return self.fix.alt_m if self.fix is not None else 0.0
+
+    def position(self) -> tuple[float, float] | None:
+        return (self.fix.x, self.fix.y) if self.fix is not None else None
+
+    def note_rtt(self, sample_s: float) -> None:
+        """Fold one round-trip sample (wall seconds) into a smoothed RTT."""
+        if sample_s <= 0:
+            return
+        self.rtt_s = sample_s if self.rtt_s is None else 0.8 * self.rtt_s + 0.2 * sample_s
+
+
+# message type -> Vehicle handler (the ``_on_<type>`` methods)
+_HANDLERS: dict[str, Any] = {
+    name[4:].upper(): fn for name, fn in vars(Vehicle).items() if name.startswith("_on_") and callable(fn)
+}

@@ -1,0 +1,241 @@
+"""The best estimate of one jammer from one snapshot: the estimator behind ``antijam estimate``.
+
+How: the GCN's answer (when its shipped weights load) seeds a maximum-likelihood fit that
+matches the measurement noise (binomial windows, or log-normal), together with a small
+grid of starts around the swarm so a bad seed never traps it in a local minimum; the
+answer with the best likelihood wins. Its uncertainty is the inverse Fisher information
+at the answer (position covariance, and the danger radius's by the delta method).
+
+Where no vehicle measured any loss, nothing can locate the jammer: the estimate lists
+no jammer and has ``informative=False``; ``distance_bound_ratio`` then says how far the
+jammer must be at least, in units of its own danger radius (95% confidence).
+
+One snapshot (``estimate``, ``antijam estimate``'s path) takes a path without a batch axis:
+the numpy copy of the network (``GcnEstimator.estimate_one``) and ``models.estimator.single_fit``,
+the same algorithm as the batch fit on Python floats; its answer is the batch path's
+(tested), in a sixth to a tenth of the time (docs/ESTIMATOR.md "Speed").
+
+Seeds: the GCN is imported lazily (``models.estimator.gcn_estimator``); if it or its weights are
+missing, the fit runs from the grid alone and is still the maximum-likelihood answer.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from models.estimator.baselines import informative, maximum_likelihood, to_estimate, weighted_centroid
+from models.estimator.likelihood import NoiseModel, deviance, noise_for, s_from_r_tau
+from models.estimator.single_fit import covariance_one, deviance_one, fit_one
+from models.estimator.snapshot import Estimate, Snapshot
+
+# Confidence of the distance bound when no loss was seen.
+BOUND_CONFIDENCE = 0.95
+# Seeded fits start close: this many Fisher-scoring iterations suffice.
+SEEDED_ITERS = 6
+# A seeded fit whose deviance exceeds this chi-square quantile is redone from every start.
+DEVIANCE_QUANTILE = 0.99
+# Farthest a seed is put along the GCN's uncertainty axis (m).
+SEED_SPREAD_MAX_M = 60.0
+
+
+def distance_bound_ratio(noise: NoiseModel, p_tau: float = 0.5, k: float = 1.0) -> float:
+    """With no loss in a window, the jammer is at least this many danger radii away.
+
+    A window of n packets with none lost says P < 1 - (1 - c)^(1/n) (about 3/n at
+    c = 95%); ``P = k (P_tau/k)^(r / r_tau)`` then gives ``r / r_tau > ln(P_max/k) / ln(P_tau/k)``.
+    Log-normal and exact measurements never read 0, so for them the ratio is 0 (no bound).
+    """
+    if noise.kind != "window":
+        return 0.0
+    p_max = 1.0 - (1.0 - BOUND_CONFIDENCE) ** (1.0 / noise.window_packets)
+    return float(max(np.log(p_max / k) / np.log(p_tau / k), 0.0))
+
+
+def _deviance_limit(n: int) -> float:
+    """Chi-square quantile for n - 3 degrees of freedom (Wilson-Hilferty), at least 1 dof."""
+    dof = max(n - 3, 1)
+    z = 2.326  # standard normal 99% quantile
+    return float(dof * (1 - 2 / (9 * dof) + z * np.sqrt(2 / (9 * dof))) ** 3)
+
+
+def _load_gcn(weights: str | None = None) -> Any | None:
+    try:
+        from models.estimator.gcn_estimator import GcnEstimator  # lazy: torch is slow to import
+        return GcnEstimator.load(weights)
+    except Exception:  # no module, no weights, weights that do not fit: run without seeds
+        return None
+
+
+def _wider_position(cov: NDArray, gcn_cov_xy: NDArray) -> NDArray:
+    """The fit's covariance (B, 3, 3) with its position block replaced by the GCN's calibrated
+    one wherever that is the wider (larger determinant).
+
+    The likelihood's Laplace covariance from one snapshot is too narrow where the fit is
+    weakly constrained (its 90% region held the truth only 62-85% of the time with packet
+    windows); the GCN's is calibrated on validation. The larger of the two keeps the fit's
+    honest precision where the data are strong and the GCN's caution where they are not.
+    """
+    out = cov.copy()
+    wider = np.linalg.det(gcn_cov_xy) > np.linalg.det(cov[:, :2, :2])
+    out[wider, :2, :2] = gcn_cov_xy[wider]
+    out[wider, :2, 2] = 0.0
+    out[wider, 2, :2] = 0.0
+    return out
+
+
+class SnapshotEstimator:
+    """One-jammer estimates per snapshot; ``use_gcn=False`` skips the GCN seed; ``weights``
+    names other GCN weights than the shipped ones (a folder or .pt file)."""
+
+    def __init__(self, use_gcn: bool = True, lognormal_sigma: float = 0.1, weights: str | None = None) -> None:
+        self.lognormal_sigma = lognormal_sigma
+        self._gcn = _load_gcn(weights) if use_gcn else None
+
+    @property
+    def has_gcn(self) -> bool:
+        """True when the GCN's weights loaded and seed every fit."""
+        return self._gcn is not None
+
+    def gcn_seeds(self, snapshots: list[Snapshot]) -> NDArray[np.float64] | None:
+        """GCN-based seeds (B, S, 3) for snapshots of one size and noise, or None without a GCN."""
+        if self._gcn is None or not snapshots:
+            return None
+        s0 = snapshots[0]
+        if len(snapshots) == 1:  # the tracker's case: the numpy network, no torch
+            g = self._gcn_one(s0)
+            return spread_seeds(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), s0.p_tau, s0.k)
+        return self._gcn_answer(
+            np.stack([s.positions for s in snapshots]), np.stack([s.velocities for s in snapshots]),
+            np.stack([s.p for s in snapshots]), np.stack([s.dpdt for s in snapshots]),
+            s0.window_packets, s0.comm_range_m, s0.p_tau, s0.k,
+        )[0]
+
+    def _gcn_one(self, s: Snapshot) -> Any:
+        """The GCN's ``OneOutput`` for one snapshot (numpy network)."""
+        assert self._gcn is not None
+        return self._gcn.estimate_one(np.asarray(s.positions, dtype=float), np.asarray(s.velocities, dtype=float),
+                                      np.asarray(s.p, dtype=float), np.asarray(s.dpdt, dtype=float),
+                                      s.window_packets, s.comm_range_m, s.p_tau, s.k)
+
+    def _gcn_answer(self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, window_packets: int | None,
+                    comm_range_m: float, p_tau: float, k: float) -> tuple[NDArray | None, NDArray | None]:
+        """Seeds (B, 3, 3) (``spread_seeds``) and the GCN's calibrated position covariance
+        (B, 2, 2); (None, None) without a GCN."""
+        if self._gcn is None:
+            return None, None
+        out = self._gcn.estimate_arrays(pos, vel, pm, dpdt, window_packets, comm_range_m, p_tau, k)
+        return spread_seeds(out.xy, out.cov_xy, out.r_tau_m, p_tau, k), out.cov_xy
+
+    def estimate_arrays(
+        self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, noise: NoiseModel,
+        p_tau: float = 0.5, k: float = 1.0, comm_range_m: float = 20.0,
+    ) -> tuple[NDArray, NDArray]:
+        """The fast path on arrays (pos (B,N,2), pm (B,N), ...): theta (B, 3) and covariance (B, 3, 3).
+
+        With the GCN: its seeds, refined (few iterations: they start close). Without: the grid."""
+        packets = noise.window_packets if noise.kind == "window" else None
+        seeds, gcn_cov_xy = self._gcn_answer(pos, vel, pm, dpdt, packets, comm_range_m, p_tau, k)
+        theta, cov = self.fit_arrays(pos, pm, noise, p_tau, k, seeds)
+        if gcn_cov_xy is not None:
+            cov = _wider_position(cov, gcn_cov_xy)
+        return theta, cov
+
+    def estimate(self, snapshot: Snapshot) -> Estimate:
+        """The estimate for one snapshot: ``estimate_batch([snapshot])[0]``, by the one-snapshot
+        fast path (numpy network, ``fit_one``) when the GCN is loaded."""
+        if self._gcn is None or snapshot.n == 0 or not snapshot.k > snapshot.p_tau:  # P_tau >= k: no danger radius
+            return self.estimate_batch([snapshot])[0]
+        return self._estimate_one(snapshot)
+
+    def _estimate_one(self, s: Snapshot) -> Estimate:
+        """``estimate_arrays`` for one snapshot, without a batch axis (``_fit_seeded_one``)."""
+        pm = np.asarray(s.p, dtype=float)
+        g = self._gcn_one(s)
+        seed = np.array([g.xy[0], g.xy[1], math.log(math.log(s.k / s.p_tau) / max(g.r_tau_m, 0.5))])
+        more = lambda: spread_seeds(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), s.p_tau, s.k)  # noqa: E731
+        noise = noise_for(s.window_packets, self.lognormal_sigma)
+        theta, cov = _fit_seeded_one(np.asarray(s.positions, dtype=float), pm, noise, s.p_tau, s.k, seed, more)
+        (a, b), (_, c) = g.cov_xy.tolist()
+        if a * c - b * b > cov[0, 0] * cov[1, 1] - cov[0, 1] * cov[1, 0]:  # _wider_position
+            cov[:2, :2] = g.cov_xy
+            cov[:2, 2] = cov[2, :2] = 0.0
+        return to_estimate(theta, cov, bool(np.any(pm > 0)), s.p_tau, s.k)
+
+    def estimate_batch(self, snapshots: list[Snapshot]) -> list[Estimate]:
+        """Estimates for many snapshots; those sharing size and noise are fitted as one batch."""
+        out: list[Estimate | None] = [None] * len(snapshots)
+        groups: dict[tuple, list[int]] = {}
+        for i, s in enumerate(snapshots):
+            groups.setdefault((s.n, s.window_packets, s.p_tau, s.k), []).append(i)
+        for (_, packets, p_tau, k), idx in groups.items():
+            snaps = [snapshots[i] for i in idx]
+            pos = np.stack([s.positions for s in snaps]).astype(float)
+            pm = np.stack([s.p for s in snaps]).astype(float)
+            vel = np.stack([s.velocities for s in snaps]).astype(float)
+            dpdt = np.stack([s.dpdt for s in snaps]).astype(float)
+            noise = noise_for(packets, self.lognormal_sigma)
+            theta, cov = self.estimate_arrays(pos, vel, pm, dpdt, noise, p_tau, k, snaps[0].comm_range_m)
+            inf = informative(pm)
+            for row, i in enumerate(idx):
+                out[i] = to_estimate(theta[row], cov[row], bool(inf[row]), p_tau, k)
+        return [e for e in out if e is not None]
+
+    @staticmethod
+    def fit_arrays(
+        pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: float, seeds: NDArray | None = None
+    ) -> tuple[NDArray, NDArray]:
+        """The likelihood fit from ``seeds`` (B, S, 3) plus the weighted centroid, or from the
+        whole grid without seeds: theta (B, 3) and covariance (B, 3, 3)."""
+        if seeds is None:
+            theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, grid=True)
+            return theta, cov
+        if pos.shape[0] == 1:
+            th, cv = _fit_seeded_one(pos[0], pm[0], noise, p_tau, k, seeds[0, 0], lambda: seeds)
+            return th[None], cv[None]
+        theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=seeds[:, :1], grid=False, iters=SEEDED_ITERS)
+        # A fit that explains the data badly may sit in a local minimum: redo those from
+        # every start (the GCN's spread seeds, the weighted centroid and the grid).
+        dev = deviance(theta[:, None, :], pos, pm, noise.weights(pm), noise.objective, k)
+        bad = dev > _deviance_limit(pos.shape[1])
+        if np.any(bad):
+            theta[bad], cov[bad] = _refit_from_every_start(theta[bad], seeds[bad], pos[bad], pm[bad], noise, p_tau, k)
+        return theta, cov
+
+
+def spread_seeds(xy: NDArray, cov_xy: NDArray, r_tau_m: NDArray, p_tau: float, k: float) -> NDArray[np.float64]:
+    """Seeds (B, 3, 3) from the GCN's answers: xy (B, 2), cov_xy (B, 2, 2), r_tau (B,): the
+    answer, and two points along its main uncertainty axis (1.5 sigma each side, at most
+    ``SEED_SPREAD_MAX_M``), all with the answer's strength."""
+    s = s_from_r_tau(np.maximum(r_tau_m, 0.5), p_tau, k)
+    val, vec = np.linalg.eigh(cov_xy)  # ascending: last column is the main axis
+    axis = vec[:, :, -1] * np.minimum(1.5 * np.sqrt(np.maximum(val[:, -1:], 0.0)), SEED_SPREAD_MAX_M)
+    pts = np.stack([xy, xy + axis, xy - axis], axis=1)  # (B, 3, 2)
+    return np.concatenate([pts, np.repeat(s[:, None, None], 3, axis=1)], axis=-1)
+
+
+def _refit_from_every_start(theta: NDArray, seeds: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel,
+                            p_tau: float, k: float) -> tuple[NDArray, NDArray]:
+    """The full multi-start fit of B problems (theta (B, 3) so far, seeds (B, S, 3)): from the
+    answer so far, the seeds, the weighted centroid and the grid. (theta, cov)."""
+    wc, _ = weighted_centroid(pos, pm, noise, p_tau, k)
+    starts = np.concatenate([theta[:, None, :], seeds, wc[:, None, :]], axis=1)
+    th, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=starts, grid=True)
+    return th, cov
+
+
+def _fit_seeded_one(pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: float, seed: NDArray,
+                    more_seeds: Callable[[], NDArray]) -> tuple[NDArray, NDArray]:
+    """``fit_arrays`` for one problem (pos (N, 2), pm (N,)) from ``seed`` (3,): theta (3,), cov (3, 3).
+
+    ``more_seeds()`` gives the (1, S, 3) seeds of the rare refit from every start (a fit whose
+    deviance says it explains the data badly), so they are only made when needed."""
+    w = noise.weights(pm)
+    theta, nll, fisher = fit_one(seed, pos, pm, w, noise.objective, k, iters=SEEDED_ITERS)
+    if deviance_one(nll, pm, w, noise.objective) <= _deviance_limit(pos.shape[0]):
+        return theta, covariance_one(fisher)
+    th, cov = _refit_from_every_start(theta[None], more_seeds(), pos[None], pm[None], noise, p_tau, k)
+    return th[0], cov[0]

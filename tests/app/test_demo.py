@@ -1,0 +1,92 @@
+"""``antijam demo`` on the paper scenario: stub and GCS in separate processes over real UDP.
+
+One demo run (a module fixture) serves the checks on each thing it writes: the report,
+the ``run.tlog`` (issue 5: it opens with pymavlink and replays every vehicle's
+positions, which match the stub's ground truth) and ``snapshots.png``.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+from pymavlink import mavutil
+
+from models.world.geo import Home
+from models.world.scenario import Scenario
+
+ROOT = Path(__file__).resolve().parents[2]
+KEYS = {"reached", "jammed", "regrouped", "min_clearance_m", "mission_time_s", "path_length_m", "estimate_error_m", "uploads"}
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
+    out = tmp_path_factory.mktemp("demo") / "run"
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "demo", "--out", str(out), "--speed", "10"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=90)
+    return {"proc": r, "wall_s": time.monotonic() - t0, "out": out}
+
+
+def test_demo_paper_scenario_reaches_the_target_unjammed_in_under_a_minute(demo: dict[str, Any]) -> None:
+    r, out = demo["proc"], demo["out"]
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert demo["wall_s"] < 60, f"demo took {demo['wall_s']:.0f} s"
+    assert f"wrote {out / 'report.json'}" in r.stdout
+    rep = json.loads((out / "report.json").read_text())
+    assert KEYS <= set(rep)
+    assert rep["jammed"] == [], rep
+    assert rep["reached"] == [1, 2, 3, 4, 5, 6], rep
+    assert rep["regrouped"] is True
+    assert rep["min_clearance_m"] > 0
+    assert rep["uploads"]["missions"] >= 6
+    assert set(rep["path_length_m"]) == {str(i) for i in range(1, 7)}
+
+
+def test_the_demos_tlog_replays_every_vehicles_positions(demo: dict[str, Any]) -> None:
+    assert demo["proc"].returncode == 0, demo["proc"].stderr[-2000:]
+    sc = Scenario()
+    home = Home(sc.home.lat, sc.home.lon)
+    conn = mavutil.mavlink_connection(str(demo["out"] / "run.tlog"))
+    seen: dict[int, list[tuple[float, float, float]]] = {}
+    while (msg := conn.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        x, y = home.to_local(msg.lat / 1e7, msg.lon / 1e7)
+        seen.setdefault(msg.get_srcSystem(), []).append((msg.time_boot_ms / 1000.0, x, y))
+    conn.close()
+    assert sorted(seen) == [1, 2, 3, 4, 5, 6]
+    truth = json.loads((demo["out"] / "truth.json").read_text())
+    for s, samples in seen.items():
+        arr = np.array(samples)
+        assert len(arr) > 20 and arr[-1, 0] - arr[0, 0] > 15.0
+        track = np.array(truth["vehicles"][str(s)]["track"])  # [t, x, y] at 1 Hz, simulated seconds
+        checked = 0
+        for t, x, y in track[track[:, 0] <= arr[-1, 0]]:
+            i = int(np.argmin(np.abs(arr[:, 0] - t)))
+            if abs(arr[i, 0] - t) < 0.3:
+                # within what the vehicle flies between the two samples, plus lat/lon rounding
+                assert np.hypot(arr[i, 1] - x, arr[i, 2] - y) < 6.0 * abs(arr[i, 0] - t) + 0.5, (s, t)
+                checked += 1
+        assert checked > 20, (s, checked)
+
+
+def test_the_demo_draws_snapshots_png(demo: dict[str, Any]) -> None:
+    assert f"wrote {demo['out'] / 'snapshots.png'}" in demo["proc"].stdout, demo["proc"].stdout[-2000:]
+    img = mpimg.imread(demo["out"] / "snapshots.png")
+    assert img.shape[0] > 200 and img.shape[1] > 1000
+    assert (demo["out"] / "error-vs-distance.png").exists()
+
+
+def test_demo_bad_scenario_is_one_line_exit_2(tmp_path: Path) -> None:
+    f = tmp_path / "bad.toml"
+    f.write_text("[swarm]\nvehicles = 0\n")
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "demo", "--scenario", str(f), "--out", str(tmp_path / "o")],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "swarm.vehicles" in lines[0]

@@ -1,0 +1,55 @@
+"""``antijam sweep``: a small seeded sweep end to end, and its bad input."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from gcs.cli.sweep import scenario_for
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def test_random_scenarios_are_seeded_per_index_and_follow_the_documented_distribution() -> None:
+    assert scenario_for(1, 3) == scenario_for(1, 3)  # reproducible
+    assert scenario_for(1, 3) != scenario_for(2, 3)
+    counts = {1: 0, 2: 0}
+    for i in range(60):
+        sc = scenario_for(7, i)
+        start = np.array([sc.swarm.start.x, sc.swarm.start.y])
+        target = np.array([sc.target.x, sc.target.y])
+        assert 240.0 <= np.linalg.norm(target - start) <= 340.0
+        counts[len(sc.jammers)] += 1
+        u = (target - start) / np.linalg.norm(target - start)
+        for j in sc.jammers:
+            r = j.r_tau_m
+            assert 8.0 <= r <= 40.0
+            c = np.array([j.x, j.y])
+            keep_off = max(2.5 * r, r + 40.0) - 0.2  # coordinates are rounded to 0.1 m
+            assert np.linalg.norm(c - start) > keep_off and np.linalg.norm(c - target) > keep_off
+            across = abs(u[0] * (c - start)[1] - u[1] * (c - start)[0])
+            assert across <= r + 10.0 + 0.2  # the danger disc meets the swarm's straight corridor
+    assert counts[1] > counts[2] > 5
+
+
+def test_small_sweep_prints_totals_as_json(tmp_path: Path) -> None:
+    # x20 (the sweep of 50 runs at the default x10): the control loop runs in vehicle time,
+    # so the flight is the same; clearances at x20 were 28-41 m over 6 runs
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", "--seed", "1", "--speed", "20", "--parallel", "1", "--json"],
+                       cwd=ROOT, capture_output=True, text=True, timeout=200)
+    assert r.returncode == 0, r.stderr[-2000:]
+    lines = r.stdout.strip().splitlines()
+    last = json.loads(lines[-1])
+    assert set(last) == {"n", "succeeded", "worst_clearance_m", "mean_path_ratio"}
+    assert last["n"] == 1 and last["succeeded"] == 1, r.stdout  # scenario 0 of seed 1: one 22 m jammer
+    assert last["worst_clearance_m"] > 0
+    assert 1.0 < last["mean_path_ratio"] < 2.0  # a detour, not a wander
+    assert lines[-2].startswith("succeeded 1/1")
+
+
+def test_sweep_bad_n_is_exit_2() -> None:
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "0"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and "--n" in r.stderr

@@ -1,0 +1,58 @@
+"""Danger zones from estimates: robust to a wild tick, widened far away, clipped by measured P."""
+from __future__ import annotations
+
+import numpy as np
+
+from gcs.control.zones import ZoneKeeper, ZoneParams
+from models.estimator.snapshot import Estimate, JammerEstimate
+
+
+def _est(x: float, y: float, r_tau: float = 20.0, std: float = 2.0) -> Estimate:
+    return Estimate(jammers=[JammerEstimate(x, y, 0.966, r_tau, np.eye(2) * std**2, 0.5)], informative=True)
+
+
+FAR = np.array([[-500.0, 0.0]])  # one vehicle far away: no clipping, a large distance floor
+SAFE_P = np.array([0.0])
+
+
+def test_one_wild_estimate_does_not_move_the_zone():
+    k = ZoneKeeper(ZoneParams(far_share=0.0))
+    for _ in range(4):
+        z = k.update(_est(150.0, 4.0), FAR, SAFE_P)
+    wild = k.update(_est(60.0, 100.0), FAR, SAFE_P)  # 130 m off, same stated std
+    assert len(wild) == 1
+    assert abs(wild[0].x - z[0].x) < 1.0 and abs(wild[0].y - z[0].y) < 1.0
+
+
+def test_zone_is_r_tau_plus_margin_plus_uncertainty_and_grows_with_the_reaction_distance():
+    k = ZoneKeeper(ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0))
+    z = k.update(_est(150.0, 4.0, 20.0, 3.0), FAR, SAFE_P)[0]
+    spread = np.hypot(3.0, 0.5)
+    assert abs(z.radius_m - (20.0 + 4.0 + 2.0 * spread)) < 1e-6
+    grown = k.update(None, FAR, SAFE_P, extra_m=7.0)[0]
+    assert abs(grown.radius_m - z.radius_m - 7.0) < 1e-6
+
+
+def test_far_estimates_are_treated_as_less_certain():
+    near, far = ZoneKeeper(), ZoneKeeper()
+    zn = near.update(_est(150.0, 4.0), np.array([[100.0, 4.0]]), np.array([0.2]))[0]
+    zf = far.update(_est(150.0, 4.0), np.array([[-150.0, 4.0]]), np.array([0.0]))[0]
+    assert zf.radius_m > zn.radius_m + 20.0
+
+
+def test_a_vehicle_whose_p_proves_it_safe_is_left_outside_the_zone():
+    k = ZoneKeeper(ZoneParams(far_share=0.0), window_packets=100)
+    pos = np.array([[150.0, 40.0], [150.0, -30.0]])  # 36 m and 34 m from the estimate
+    wide = _est(150.0, 4.0, 20.0, 10.0)  # radius 20 + 4 + 20 = 44 m: both vehicles inside
+    z = k.update(wide, pos, np.array([0.6, 0.05]))[0]  # the first measures danger, the second is safe
+    assert np.hypot(150.0 - z.x, -30.0 - z.y) > z.radius_m  # the safe one is outside
+    assert z.radius_m >= 20.0 + 2.0  # never below r_tau + floor
+    unsafe = ZoneKeeper(ZoneParams(far_share=0.0), window_packets=100).update(wide, pos, np.array([0.6, 0.45]))[0]
+    assert unsafe.radius_m > 40.0  # a vehicle near P_tau proves nothing: no clipping
+
+
+def test_two_jammers_are_two_tracks_and_uninformative_ticks_keep_them():
+    k = ZoneKeeper()
+    two = Estimate(jammers=[_est(100.0, 0.0).jammers[0], _est(250.0, 50.0).jammers[0]], informative=True)
+    assert len(k.update(two, FAR, SAFE_P)) == 2
+    assert len(k.update(Estimate(jammers=[], informative=False), FAR, SAFE_P)) == 2

@@ -1,0 +1,123 @@
+"""Per-vehicle state and the swarm: frames, P and dP/dt, link loss, sysids across links."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from gcs.fleet.swarm import Swarm
+from models.world.geo import Home
+from models.world.measurement import rate_from_history
+from tests.fleet.helpers import M, Radio, heartbeat, named, position, version
+
+HOME = Home(36.3725, 127.3604, 30.0)
+
+
+def _latlon(x: float, y: float) -> tuple[float, float]:
+    return HOME.to_global(x, y)
+
+
+def _feed(swarm: Swarm, radio: Radio, msg, link: str = "a", wall: float = 0.0):
+    return swarm.handle(radio.frame(msg), link, wall)
+
+
+def test_position_and_velocity_in_the_local_frame() -> None:
+    sw, r = Swarm(HOME), Radio(3)
+    _feed(sw, r, heartbeat(4, armed=True))
+    lat, lon = _latlon(120.0, -40.0)
+    v = _feed(sw, r, position(12.5, lat, lon, 30.0, vn=-1.5, ve=4.0))
+    assert v is not None and v.sysid == 3 and v.armed and v.mode == "GUIDED"
+    assert v.fix.x == pytest.approx(120.0, abs=0.05) and v.fix.y == pytest.approx(-40.0, abs=0.05)
+    # MAVLink's vx is north and vy east; the local frame is x east, y north.
+    assert (v.fix.vx, v.fix.vy) == pytest.approx((4.0, -1.5))
+    assert sw.t_s == pytest.approx(12.5)
+
+
+def test_reported_p_and_its_rate_over_one_second() -> None:
+    sw, r = Swarm(HOME), Radio(1)
+    _feed(sw, r, heartbeat())
+    for t, p in [(10.0, 0.10), (10.5, 0.12), (11.0, 0.16)]:
+        v = _feed(sw, r, named(t, "JAM_P", p))
+    _feed(sw, r, named(11.0, "JAM_N", 100))
+    assert v.p == pytest.approx(0.16) and v.p_source == "reported" and v.window_packets == 100
+    assert v.dpdt == pytest.approx(float(rate_from_history(0.16, 0.10, 1.0)), rel=1e-6)
+
+
+def test_p_falls_back_to_sequence_loss_without_jam_p() -> None:
+    sw, r = Swarm(HOME), Radio(2)
+    _feed(sw, r, heartbeat())
+    lat, lon = _latlon(0, 0)
+    for i in range(120):
+        if i % 4 == 3:
+            r.skip()  # one frame lost before every fourth delivered: 1 in 5 lost
+        v = _feed(sw, r, position(i * 0.1, lat, lon))
+    assert v.p_source == "link-loss"
+    assert v.p == pytest.approx(0.2, abs=0.02) and v.link_loss == pytest.approx(0.2, abs=0.02)
+
+
+def test_one_link_carries_several_vehicles_and_ignores_ground_stations() -> None:
+    sw = Swarm(HOME)
+    for sysid in (1, 2, 7):
+        _feed(sw, Radio(sysid), heartbeat(), link="router")
+    gcs = Radio(255, 190)
+    _feed(sw, gcs, M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3), link="router")
+    camera = Radio(1, 100)
+    _feed(sw, camera, heartbeat(), link="router")
+    assert sorted(sw.vehicles) == [1, 2, 7]
+    assert sw.vehicles[1].comp_id == 1
+
+
+def test_one_vehicle_on_two_links_is_one_vehicle() -> None:
+    sw = Swarm(HOME)
+    r = Radio(4)
+    lat, lon = _latlon(50, 5)
+    for i in range(5):
+        for link in ("radio-a", "radio-b"):
+            _feed(sw, r, heartbeat(), link=link, wall=i * 0.1)
+            _feed(sw, r, position(i * 0.1, lat, lon), link=link, wall=i * 0.1)
+    assert list(sw.vehicles) == [4]
+    v = sw.vehicles[4]
+    assert v.conflict is None and set(v.sources) == {"radio-a", "radio-b"}
+    assert [x.sysid for x in sw.live()] == [4]
+
+
+def test_two_vehicles_claiming_one_sysid_far_apart_are_reported_not_merged() -> None:
+    sw = Swarm(HOME)
+    a, b = Radio(5), Radio(5)
+    for i in range(3):
+        w = 1.0 + i * 0.1
+        _feed(sw, a, heartbeat(), "link-a", w)
+        _feed(sw, a, position(20 + i * 0.1, *_latlon(0, 0)), "link-a", w)
+        _feed(sw, b, heartbeat(), "link-b", w)
+        _feed(sw, b, position(20 + i * 0.1, *_latlon(400, 0)), "link-b", w)
+    v = sw.vehicles[5]
+    assert v.conflict is not None and "link-a" in v.conflict and "link-b" in v.conflict
+    assert v.fix.x == pytest.approx(0.0, abs=0.1)  # the second one's telemetry never overwrote the first
+    assert sw.live() == [] and sw.alerts() == [v.conflict]
+
+
+def test_two_autopilot_uids_for_one_sysid_are_a_conflict() -> None:
+    sw = Swarm(HOME)
+    a, b = Radio(6), Radio(6)
+    _feed(sw, a, heartbeat(), "link-a")
+    _feed(sw, a, version(0xA1), "link-a")
+    _feed(sw, b, heartbeat(), "link-b")
+    assert sw.vehicles[6].conflict is None
+    _feed(sw, b, version(0xB2), "link-b")
+    assert "uids" in sw.vehicles[6].conflict
+
+
+def test_snapshot_has_live_vehicles_in_sysid_order() -> None:
+    sw = Swarm(HOME, comm_range_m=20.0)
+    for sysid, (x, y) in [(3, (10.0, 0.0)), (1, (0.0, 0.0)), (2, (5.0, 5.0))]:
+        r = Radio(sysid)
+        _feed(sw, r, heartbeat())
+        _feed(sw, r, position(5.0, *_latlon(x, y), ve=5.0))
+        _feed(sw, r, named(5.0, "JAM_P", 0.01 * sysid))
+    sw.vehicles[2].lost = True
+    snap = sw.snapshot()
+    assert snap.n == 2
+    assert np.allclose(snap.positions, [[0, 0], [10, 0]], atol=0.05)
+    assert np.allclose(snap.p, [0.01, 0.03]) and np.allclose(snap.velocities[:, 0], 5.0)
+    assert snap.t == pytest.approx(5.0) and math.isclose(snap.comm_range_m, 20.0)
