@@ -23,7 +23,8 @@ from typing import Any
 
 from gcs.app.config import GcsConfig, config_for_scenario
 from gcs.app.report import build_report, write_report
-from gcs.app.service import Service, make_estimator
+from gcs.app.assembly import make_estimator
+from gcs.app.service import Service
 from gcs.edge.sink import Sink
 from models.world.scenario import Scenario
 

@@ -4,7 +4,7 @@ A synthetic flight, no sockets: N vehicles in a grid formation fly toward a targ
 one jammer (``models.world.jamming``), each tick measuring P over a window of 100 packets
 (binomial noise, as the stub's radios) and dP/dt; every tick calls the very code
 ``gcs.app.service.Service.tick`` calls, ``Controller.tick`` with the tracker the GCS flies
-with (``models.estimator.tracker.Tracker``, warmed up as ``gcs.app.service.make_estimator`` does),
+with (``models.estimator.tracker.Tracker``, warmed up as ``gcs.app.assembly.make_estimator`` does),
 so the time covers the estimator (sliding-window fit, reseeds, splits; the GCN seeds
 on reseed ticks), the zones, the re-plan test for every vehicle and the re-plans
 themselves. Missions are "uploaded" at once and the vehicles follow them at cruise
@@ -58,7 +58,7 @@ def make_tracker() -> Any:
     from types import SimpleNamespace
 
     from gcs.app.config import GcsConfig
-    from gcs.app.service import make_estimator
+    from gcs.app.assembly import make_estimator
 
     d = {k: GcsConfig.model_fields[k].default for k in ("p_tau", "k", "comm_range_m", "max_jammers")}
     return make_estimator(SimpleNamespace(**d))

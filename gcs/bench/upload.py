@@ -2,7 +2,7 @@
 
 The stub runs in its own process; the GCS side is the real ``gcs.edge.link.Link`` and the
 real sans-IO machines (``gcs.protocol.mission_client.MissionUpload`` with timeouts from
-``TransferTimeouts.from_link``, ``gcs.fleet.takeoff.OneCommand`` with ``command_timeouts``), as
+``TransferTimeouts.from_link``, ``gcs.fleet.one_command.OneCommand`` with ``command_timeouts``), as
 the GCS's uploader and flight sequence size them. ``drive`` runs any number of them at
 once, each on its own link, in one loop (a vehicle each, so trials run side by side);
 ``Retrying`` tries a failed upload again after the uploader's back-off. The relay
@@ -23,13 +23,26 @@ from typing import Any
 
 from gcs.bench.relay import LossyRelay
 from gcs.bench.stubproc import stub
-from gcs.fleet.takeoff import COPTER_GUIDED, OneCommand, command_timeouts, set_mode_params
+from gcs.fleet.autopilot import ARDUCOPTER
+from gcs.fleet.one_command import OneCommand, command_timeouts
 from gcs.edge.link import Link
-from gcs.protocol.mission_client import MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed
+from gcs.protocol.command import CommandAccepted
+from gcs.protocol.mission_client import (
+    ClearCompleted,
+    DownloadCompleted,
+    MissionUpload,
+    SetCurrentCompleted,
+    TransferTimeouts,
+    UploadCompleted,
+    UploadFailed,
+)
 from gcs.protocol.mission_types import DIALECT as M
 from gcs.protocol.mission_types import MissionItem, waypoint
 from gcs.fleet.uploader import upload_backoff_s
 from models.world.geo import Home
+
+# The final events that mean a machine succeeded.
+SUCCESSES = (UploadCompleted, DownloadCompleted, ClearCompleted, SetCurrentCompleted, CommandAccepted)
 
 HOME = Home(36.3725, 127.3604, 0.0)
 STUB_UP_S = 30.0
@@ -57,8 +70,8 @@ class Outcome:
 
     @property
     def ok(self) -> bool:
-        """Ended with a ``...Completed``/``...Accepted`` event."""
-        return bool(self.events) and type(self.events[-1]).__name__.endswith(("Completed", "Accepted"))
+        """Ended with a success event (a transfer completed, a command accepted)."""
+        return bool(self.events) and isinstance(self.events[-1], SUCCESSES)
 
 
 def drive(jobs: Sequence[tuple[Link, Any]], limit_s: float) -> list[Outcome]:
@@ -66,7 +79,7 @@ def drive(jobs: Sequence[tuple[Link, Any]], limit_s: float) -> list[Outcome]:
 
     Machines have the protocol package's shape (``start``, ``handle_message``,
     ``handle_timer``, ``next_timer``, ``poll_events``; ``done``, or done at their first
-    event, as ``gcs.fleet.takeoff.OneCommand``); each sees only its own link's messages. Returns one ``Outcome`` per job, in order.
+    event, as ``gcs.fleet.one_command.OneCommand``); each sees only its own link's messages. Returns one ``Outcome`` per job, in order.
     """
     sel = selectors.DefaultSelector()
     t0 = time.monotonic()
@@ -165,9 +178,9 @@ class Retrying:
         return []
 
 
-def set_mode(sysid: int, rtt_s: float, loss: float, mode: int = COPTER_GUIDED) -> OneCommand:
+def set_mode(sysid: int, rtt_s: float, loss: float, mode: int = ARDUCOPTER.guided) -> OneCommand:
     """COMMAND_LONG MAV_CMD_DO_SET_MODE (custom ``mode``), timeouts as the GCS sizes them."""
-    return OneCommand(sysid, 1, M.MAV_CMD_DO_SET_MODE, list(set_mode_params(mode)),
+    return OneCommand(sysid, 1, M.MAV_CMD_DO_SET_MODE, list(ARDUCOPTER.set_mode_params(mode)),
                       timeouts=command_timeouts(rtt_s, loss))
 
 

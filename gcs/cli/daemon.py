@@ -23,6 +23,6 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(e)) from None
     if not cfg.endpoints:
         raise CliError(f"{args.config or '<defaults>'}: endpoints: no MAVLink endpoint configured")
-    from gcs.app.service import run_daemon
+    from gcs.app.assembly import run_daemon
 
     return run_daemon(cfg, quiet=args.quiet)

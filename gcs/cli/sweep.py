@@ -110,7 +110,7 @@ _ESTIMATORS: dict[tuple[float, ...], Any] = {}
 def _estimator_for(sc: Scenario) -> Any:
     """One tracker per world per worker process (torch and the GCN load once), reset per flight."""
     from gcs.app.config import config_for_scenario
-    from gcs.app.service import make_estimator
+    from gcs.app.assembly import make_estimator
 
     key = (sc.world.p_tau, sc.world.k, sc.world.comm_range_m)
     if key not in _ESTIMATORS:

@@ -15,11 +15,16 @@ approaching while the mission uploads), or when its path ends short of its slot 
 the slot was inside a zone that has since shrunk. A mission being uploaded is never
 replaced unless it is itself threatened. Zones that merely move or shrink change nothing.
 
-Operator orders (``gcs.app.orders``, from the I/O thread while a tick may be running on
-the worker): ``retarget`` queues a new formation target that the next tick applies
-(new slots for every vehicle not lost, every one re-planned and sent urgently, reason
-``"operator"`` or ``"abort"``); ``hold`` stops all new missions until ``resume`` (zones
-are still tracked, and the first tick after it re-plans what the zones now threaten).
+Operator orders (``gcs.app.orders``) are handed over by the service between ticks, never
+while one runs, so the controller needs no lock: ``retarget`` queues a new formation
+target that the next tick applies (new slots for every vehicle not lost, every one
+re-planned and sent urgently, reason ``"operator"`` or ``"abort"``). The hold is not the
+controller's: it reads the mode keeper's flag (``held``, ``gcs.fleet.modes``) and sends
+no new missions while it is up (zones are still tracked, and the first tick after it
+re-plans what the zones now threaten).
+
+A restarted GCS's takeover (``gcs.fleet.takeover``) tells the controller what it found
+through ``adopt``, ``forget``, ``give_slots`` and ``new_path``, between ticks.
 
 Safety (``gcs.control.safety.check_plan``, issue 6): a plan that fails the checks is never
 sent. Its reasons go into ``Decision.alerts`` as ``"plan for sysid N not sent: ..."``
@@ -30,23 +35,23 @@ the zone it is in, or a stop where it is.
 from __future__ import annotations
 
 import math
-import threading
-from collections.abc import Sequence
-from dataclasses import dataclass, field, replace
-from typing import Any, Protocol
+from collections.abc import Callable, Sequence
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
 from gcs.control import parts, planner, safety
-from gcs.control.geometry import segment_point_distance
+from gcs.control.decision import ControlParams, Decision, Estimator, MissionRequest, VehicleView
+from gcs.control.threats import safe_fallback, same_path, threatened
 from gcs.control.zones import ZoneKeeper, ZoneParams
 from models.world import formation
 from models.estimator.snapshot import Estimate, Snapshot
 
+__all__ = ["ControlParams", "Controller", "Decision", "Estimator", "MissionRequest", "VehicleView", "formation_goals"]
+
 Array = NDArray[np.float64]
-# A re-planned path that stays within this of the old one everywhere is not re-uploaded (m).
-SAME_PATH_TOL_M = 2.0
 # Wall seconds an upload in flight is left alone before a newer threat may replace it.
 URGENT_WALL_S = 0.5
 # A path ending this far from its slot was cut short by a zone over the slot (m).
@@ -55,83 +60,13 @@ GOAL_MOVED_M = 1.0
 OPERATOR_REASONS = ("operator", "abort")
 
 
-class Estimator(Protocol):
-    def update(self, snapshot: Snapshot) -> Estimate: ...
-
-
-@dataclass(frozen=True)
-class ControlParams:
-    """What the control logic needs from the config, as plain values (metres, seconds)."""
-
-    target: tuple[float, float]
-    formation: str = "triangle"
-    spacing_m: float = 10.0
-    comm_range_m: float = 20.0
-    avoidance: bool = True
-    margin_m: float = 4.0
-    sigma_margin: float = 2.0
-    # Estimates less certain than this are not turned into zones (m, position std).
-    max_zone_std_m: float = 60.0
-    geofence: Any = None
-    arrive_radius_m: float = 3.0
-    # Paths keep this far outside the zones, so a zone may grow or move this much before
-    # it threatens them (the re-planning hysteresis, m).
-    plan_pad_m: float = 6.0
-    # Arcs round a zone turn at most this much between waypoints (deg): fewer items.
-    arc_step_deg: float = 40.0
-    # A vehicle is re-planned at most this often (vehicle s), and the whole swarm's
-    # non-urgent re-plans (goal freed) at most every ``min_replan_interval_s``.
-    min_urgent_interval_s: float = 1.0
-    min_replan_interval_s: float = 2.0
-    p_tau: float = 0.5
-    # Vehicles in the whole formation when this GCS flies one part of the swarm (gcs.edge.peers).
-    swarm_size: int | None = None
-
-
-@dataclass
-class VehicleView:
-    """One vehicle as the controller sees it."""
-
-    sysid: int
-    x: float
-    y: float
-    ready: bool  # airborne and able to take a mission
-    mission_seq: int = -1  # the vehicle's current mission item (item 0 = home)
-    lost: bool = False
-    mission_version: int = 0  # which of our missions it is flying (0: none yet)
-    p: float = 0.0  # measured disruption
-    busy: bool = False  # an upload to it is in flight
-    guided_index: int | None = None  # repositioned to this waypoint of its newest path while it uploads
-
-
-@dataclass
-class MissionRequest:
-    """Upload these waypoints (local metres, excluding the current position) to one vehicle."""
-
-    sysid: int
-    waypoints: list[tuple[float, float]]
-    reason: str  # "initial" | "replan" | "operator" | "abort" | "safe-stop"
-    version: int
-    urgent: bool = False  # its mission runs into a zone: reposition it first
-
-
-@dataclass
-class Decision:
-    """What one tick decided."""
-
-    t: float
-    estimate: Estimate | None = None
-    zones: list[Any] = field(default_factory=list)
-    uploads: list[MissionRequest] = field(default_factory=list)
-    alerts: list[str] = field(default_factory=list)
-    replanned: bool = False
-
-
 class Controller:
     """Plans the swarm's missions; remembers what each vehicle was told."""
 
-    def __init__(self, params: ControlParams, estimator: Estimator | None) -> None:
+    def __init__(self, params: ControlParams, estimator: Estimator | None,
+                 held: Callable[[], bool] | None = None) -> None:
         self.params = params
+        self._held = held or (lambda: False)  # the mode keeper's hold flag (gcs.fleet.modes)
         self.estimator = estimator
         zp = ZoneParams(margin_m=params.margin_m, sigma_k=params.sigma_margin, max_std_m=params.max_zone_std_m)
         self.keeper = ZoneKeeper(zp, params.p_tau)
@@ -148,28 +83,21 @@ class Controller:
         self.reaction_m = 0.0
         self.clock_rate = 1.0
         self.last_estimate: Estimate | None = None
-        self.held = False  # operator hold: no new missions (set from the I/O thread)
         # sysid -> plan reason: given a slot but no mission yet (not ready at a retarget, or its
         # request was dropped by the service during a hold); planned once ready, not busy, not held
         self.unsent: dict[int, str] = {}
-        self._orders_lock = threading.Lock()
         self._retarget: tuple[tuple[float, float], str] | None = None
 
-    # ---- operator orders (any thread; applied by the next tick) --------------------
+    @property
+    def held(self) -> bool:
+        """Operator hold: no new missions (the mode keeper's flag)."""
+        return self._held()
+
+    # ---- operator orders (between ticks; applied by the next tick) -----------------
     def retarget(self, target: tuple[float, float], reason: str = "operator") -> None:
-        """Move the formation target (local m) and lift any hold: the next tick gives every
-        vehicle not lost a slot there and a new mission with ``reason``."""
-        with self._orders_lock:
-            self._retarget = ((float(target[0]), float(target[1])), reason)
-            self.held = False
-
-    def hold(self) -> None:
-        """Send no new missions until ``resume`` or ``retarget`` (zones are still tracked)."""
-        self.held = True
-
-    def resume(self) -> None:
-        """Missions may go out again; the next tick re-plans what the zones threaten now."""
-        self.held = False
+        """Move the formation target (local m): the next tick gives every vehicle not lost a
+        slot there and a new mission with ``reason``. Call between ticks."""
+        self._retarget = ((float(target[0]), float(target[1])), reason)
 
     def mark_unsent(self, sysid: int, reason: str) -> None:
         """The mission planned for ``sysid`` was not sent (call between ticks): it gets a fresh
@@ -181,12 +109,43 @@ class Controller:
     @property
     def target(self) -> tuple[float, float]:
         """The formation target now, a queued retarget included (local m)."""
-        with self._orders_lock:
-            return self._retarget[0] if self._retarget is not None else self.params.target
+        return self._retarget[0] if self._retarget is not None else self.params.target
+
+    # ---- what a restarted GCS found (gcs.fleet.takeover; between ticks) ------------
+    def adopt(self, missions: dict[int, tuple[tuple[float, float], Array]],
+              target: tuple[float, float] | None = None) -> dict[int, int]:
+        """Fly on missions read back (sysid -> (slot, path), m) as this controller's own,
+        the formation ``target`` moved to where they fly when given; their versions."""
+        if target is not None:
+            self.params = replace(self.params, target=target)
+        out = {}
+        for sysid, (goal, path) in missions.items():
+            self.goals[sysid] = goal
+            out[sysid] = self.new_path(sysid, path)
+        return out
+
+    def forget(self, sysids: set[int]) -> set[int]:
+        """Forget what restarted vehicles were flying (arrival, path, re-plan times); returns
+        those with a slot, which need a fresh path once airborne again."""
+        for s in sysids:
+            self.arrived.discard(s)
+            self.paths.pop(s, None)
+            self.replanned_at.pop(s, None)
+        return {s for s in sysids if s in self.goals}
+
+    def give_slots(self, goals: dict[int, tuple[float, float]]) -> None:
+        """Slots (m) for vehicles that had none (found late, or their download failed)."""
+        self.goals.update(goals)
+
+    def new_path(self, sysid: int, path: Array) -> int:
+        """``path`` (M, 2) is what ``sysid`` is sent now (a fresh path after a restart, or one
+        read back); its mission version."""
+        self.paths[sysid] = np.array(path, dtype=float).reshape(-1, 2)
+        self.versions[sysid] = self.versions.get(sysid, 0) + 1
+        return self.versions[sysid]
 
     def _take_retarget(self) -> tuple[tuple[float, float], str] | None:
-        with self._orders_lock:
-            order, self._retarget = self._retarget, None
+        order, self._retarget = self._retarget, None
         if order is not None:
             self.params = replace(self.params, target=order[0])
         return order
@@ -306,30 +265,8 @@ class Controller:
         return list(self.zones)
 
     def threatened(self, vehicles: list[VehicleView]) -> list[bool]:
-        """Per vehicle: does its remaining path enter a threat zone? (vectorised over all legs)"""
-        zones = self.threat_zones()
-        if not zones or not vehicles:
-            return [False] * len(vehicles)
-        a, b, owner = [], [], []
-        for i, v in enumerate(vehicles):
-            rest = self.remaining(v)
-            if rest is None or not len(rest):
-                continue
-            pts = np.vstack([[v.x, v.y], rest])
-            a.append(pts[:-1])
-            b.append(pts[1:])
-            owner += [i] * (len(pts) - 1)
-        if not owner:
-            return [False] * len(vehicles)
-        centres = np.array([[z.x, z.y] for z in zones])
-        radii = np.array([z.radius_m for z in zones])
-        a_, b_ = np.vstack(a), np.vstack(b)
-        dist = segment_point_distance(a_, b_, centres)  # (legs, zones)
-        bad = np.any((dist < radii[None, :]) & ~_leads_out(a_, b_, centres, radii, np.asarray(owner)), axis=1)
-        out = [False] * len(vehicles)
-        for i in np.asarray(owner)[bad]:
-            out[int(i)] = True
-        return out
+        """Per vehicle: does its remaining path enter a threat zone? (``gcs.control.threats``)"""
+        return threatened([(v.x, v.y) for v in vehicles], [self.remaining(v) for v in vehicles], self.threat_zones())
 
     def _goal_freed(self, v: VehicleView) -> bool:
         """Its path stops short of its slot (a zone covered it) and the slot is clear now."""
@@ -403,35 +340,15 @@ class Controller:
             alerts.append(f"plan for sysid {v.sysid} not sent: {'; '.join(problems)}")
             if old is None or not planner.path_threatened(here, old, zones):
                 return None  # it keeps the mission it has (safe), or none yet
-            path, reason = self._fallback(v, zones, alerts)
+            path, reason = safe_fallback(v.sysid, (v.x, v.y), zones, self.params.plan_pad_m, self.params.geofence,
+                                         alerts)
             if path is None:
                 return None
-        elif reason not in OPERATOR_REASONS and reason != "initial" and old is not None and _same_path(old, path):
+        elif reason not in OPERATOR_REASONS and reason != "initial" and old is not None and same_path(old, path):
             return None
         self.paths[v.sysid] = path
         self.versions[v.sysid] = self.versions.get(v.sysid, 0) + 1
         return MissionRequest(v.sysid, [(float(x), float(y)) for x, y in path], reason, self.versions[v.sysid])
-
-    def _fallback(self, v: VehicleView, zones: list[Any], alerts: list[str]) -> tuple[Array | None, str]:
-        """Instead of a mission into a zone: straight out of the zone it is deepest in
-        (``plan_pad_m`` past its edge), or a stop where it is; only if that passes the checks."""
-        here = np.array([v.x, v.y])
-        depth = [(z.radius_m - math.dist((v.x, v.y), (z.x, z.y)), z) for z in zones]
-        inside = max((dz for dz in depth if dz[0] > 0), key=lambda dz: dz[0], default=None)
-        if inside is None:
-            path = here.reshape(1, 2)
-        else:
-            z = inside[1]
-            away = here - np.array([z.x, z.y])
-            n = float(np.linalg.norm(away))
-            unit = away / n if n > 1e-6 else np.array([-1.0, 0.0])
-            path = (np.array([z.x, z.y]) + unit * (z.radius_m + self.params.plan_pad_m)).reshape(1, 2)
-        problems = safety.check_plan(np.vstack([here, path]), zones, self.params.geofence)
-        if problems:
-            alerts.append(f"plan for sysid {v.sysid} not sent: no safe fallback either: {'; '.join(problems)}")
-            return None, "safe-stop"
-        alerts.append(f"sysid {v.sysid}: flies the safe fallback to ({path[0, 0]:.1f}, {path[0, 1]:.1f}) instead")
-        return path, "safe-stop"
 
     def _note_arrivals(self, vehicles: list[VehicleView]) -> None:
         for v in vehicles:
@@ -453,18 +370,3 @@ def formation_goals(positions: Sequence[tuple[float, float]], target: tuple[floa
     slots = np.array([tx, ty]) + formation.slots(len(pos), kind, spacing_m, heading)
     perm = planner.assign_slots(pos, np.array([tx, ty]), slots)
     return [(float(slots[perm[i]][0]), float(slots[perm[i]][1])) for i in range(len(pos))]
-
-
-def _leads_out(a: Array, b: Array, centres: Array, radii: Array, owner: NDArray[np.int64]) -> NDArray[np.bool_]:
-    """(legs, zones): a vehicle's first leg that starts inside a zone and leads straight out
-    of it (the planner's way out) is no threat from that zone."""
-    first = np.r_[True, owner[1:] != owner[:-1]]
-    da = np.linalg.norm(a[:, None, :] - centres[None], axis=-1)
-    db = np.linalg.norm(b[:, None, :] - centres[None], axis=-1)
-    outward = np.einsum("ld,lzd->lz", b - a, a[:, None, :] - centres[None]) >= 0.0
-    return first[:, None] & (da < radii[None]) & (db >= radii[None]) & outward
-
-
-def _same_path(a: Array, b: Array) -> bool:
-    """Same number of waypoints, each within ``SAME_PATH_TOL_M``."""
-    return a.shape == b.shape and bool(np.all(np.linalg.norm(a - b, axis=1) <= SAME_PATH_TOL_M))

@@ -8,7 +8,9 @@ when it is nearly at altitude. Every command goes through the protocol package's
 ``CommandSender`` (ACK matched on sysid, compid and command) with timeouts sized from
 the vehicle's link (``command_timeouts``: a vehicle starting near a jammer loses frames,
 and fast resends get a one-frame command through where patience does not); the
-required steps are retried after a pause when they fail, the optional ones are not. A
+required steps are retried after a pause when they fail, the optional ones are not (the
+GUIDED step is a mode command: the mode keeper, ``gcs.fleet.modes``, makes it and owns
+its tries, ``TAKEOFF_RETRY``, the same five a second apart). A
 vehicle that is already flying (the GCS restarted) is ready at once. Whether it flies is
 decided from what the vehicle says, not from what the GCS has not heard yet: a sequence
 starts ``waiting`` (only the stream request goes out, again each second) until a
@@ -24,23 +26,16 @@ from dataclasses import dataclass, field
 from collections.abc import Callable
 from typing import Any
 
-from gcs.protocol.command import CommandAccepted, CommandFailed, CommandSender, CommandTimeouts
+from gcs.fleet.events import ModeNotSet, ModeSet
+from gcs.fleet.modes import TAKEOFF_RETRY, ModeKeeper
+from gcs.fleet.one_command import OneCommand, command_timeouts
+from gcs.protocol.command import CommandAccepted
 from gcs.protocol.mission_types import DIALECT as M
 
-# ArduCopter custom modes (HEARTBEAT.custom_mode, MAV_CMD_DO_SET_MODE param 2) the GCS uses;
-# PX4 numbers its modes otherwise and is not mapped.
-COPTER_AUTO, COPTER_GUIDED, COPTER_LOITER = 3, 4, 5
-
-
-def set_mode_params(mode: int) -> tuple[float, float]:
-    """Params 1-2 of MAV_CMD_DO_SET_MODE for a custom (ArduCopter) ``mode``."""
-    return float(M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED), float(mode)
-
-# A required step that failed is tried again after this pause (s, wall), this many times.
+# A required step that failed is tried again after this pause (s, wall), this many times
+# (the GUIDED step's tries: gcs.fleet.modes.TAKEOFF_RETRY).
 STEP_RETRY_S = 1.0
 STEP_ATTEMPTS = 5
-# A command's resends last at least this long (s, wall) before it counts as failed.
-COMMAND_PATIENCE_S = 2.0
 # Ready once this share of the flight altitude is reached.
 READY_ALT_SHARE = 0.9
 # A vehicle whose state is not known yet gets the stream request again this often (s, wall).
@@ -66,60 +61,6 @@ UNUSED_STREAMS: tuple[int, ...] = (
 Out = list[tuple[int, Any]]
 
 
-class OneCommand:
-    """One COMMAND_LONG on its own ``CommandSender``, in the shape of a mission transfer
-    (``start``, ``handle_message``, ``handle_timer``, ``next_timer``, ``poll_events``), so
-    the flight sequence and the uploader run commands and transfers alike. Its final
-    event is ``CommandAccepted`` or ``CommandFailed`` (progress events are dropped)."""
-
-    def __init__(self, target_system: int, target_component: int, command: int, params: list[float],
-                 own_system: int = 255, own_component: int = 190, timeouts: CommandTimeouts = CommandTimeouts(),
-                 position: tuple[int, int, float] | None = None) -> None:
-        self.sender = CommandSender(own_system, own_component, timeouts)
-        self.args = (target_system, target_component, command, list(params))
-        self.own = (own_system, own_component)
-        self.timeouts = timeouts
-        self.position = position  # (lat_e7, lon_e7, alt_m): sent as COMMAND_INT (no float32 rounding)
-
-    def start(self, now: float) -> list[Any]:
-        if self.position is not None:
-            sysid, comp, command, params = self.args
-            lat_e7, lon_e7, alt_m = self.position
-            return self.sender.send_int(sysid, comp, command, now, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
-                                        params=params[:4], x=lat_e7, y=lon_e7, z=alt_m)
-        return self.sender.send_long(*self.args, now)
-
-    def handle_message(self, msg: Any, now: float) -> list[Any]:
-        return self.sender.handle_message(msg, now)
-
-    def handle_timer(self, now: float) -> list[Any]:
-        return self.sender.handle_timer(now)
-
-    def next_timer(self) -> float | None:
-        return self.sender.next_timer()
-
-    def poll_events(self) -> list[Any]:
-        return [e for e in self.sender.poll_events() if isinstance(e, (CommandAccepted, CommandFailed))]
-
-    def clone(self) -> OneCommand:
-        return OneCommand(*self.args, *self.own, timeouts=self.timeouts, position=self.position)
-
-
-def command_timeouts(rtt_s: float, loss: float) -> CommandTimeouts:
-    """ACK timeout and retries sized from the link (RTT in s, one-way loss share): three
-    round trips plus 50 ms (0.1-1 s), and enough resends that all of them failing is
-    below 1e-3, and that they last at least ``COMMAND_PATIENCE_S`` (3-20). A command is
-    one frame each way, so on a jammed link a fast resend is what gets it through; the
-    patience floor rides out a vehicle (or a loaded machine) that stalls for a moment."""
-    rtt = rtt_s if math.isfinite(rtt_s) and rtt_s >= 0 else 1.0
-    p = min(max(loss if math.isfinite(loss) else 1.0, 0.0), 0.99)
-    fail = 1.0 - (1.0 - p) ** 2
-    ack = min(max(3.0 * rtt + 0.05, 0.1), 1.0)
-    needed = 3 if fail <= 0 else math.ceil(math.log(1e-3) / math.log(fail)) - 1
-    patience = math.ceil(COMMAND_PATIENCE_S / ack) - 1
-    return CommandTimeouts(ack_timeout_s=ack, max_retries=min(max(needed, patience, 3), 20))
-
-
 @dataclass
 class _Step:
     name: str
@@ -127,6 +68,7 @@ class _Step:
     params: tuple[float, ...]
     required: bool
     attempts: int = 0
+    mode: int | None = None  # a mode change: made and retried by the mode keeper
 
 
 @dataclass
@@ -149,12 +91,15 @@ class Flight:
     """The take-off sequence of every vehicle."""
 
     def __init__(self, alt_m: float, telemetry_hz: float = 10.0, own_system: int = 255, own_component: int = 190,
-                 link_quality: Callable[[int], tuple[float, float]] | None = None) -> None:
+                 link_quality: Callable[[int], tuple[float, float]] | None = None,
+                 modes: ModeKeeper | None = None) -> None:
         self.alt_m = alt_m
         self.telemetry_hz = telemetry_hz
         self.own = (own_system, own_component)
         # (RTT s, loss share) of a vehicle's link: command timeouts are sized from it
         self.link_quality = link_quality or (lambda sysid: (0.1, 0.0))
+        self.modes = modes or ModeKeeper(own_system=own_system, own_component=own_component,
+                                         link_quality=self.link_quality)
         self.seqs: dict[int, _Sequence] = {}
         self.alerts: list[str] = []
 
@@ -198,7 +143,7 @@ class Flight:
         steps: list[_Step] = []
         if not airborne:
             steps += [
-                _Step("guided", M.MAV_CMD_DO_SET_MODE, set_mode_params(COPTER_GUIDED), True),
+                _Step("guided", M.MAV_CMD_DO_SET_MODE, (), True, mode=self.modes.autopilot.guided),
                 _Step("arm", M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), True),
                 _Step("takeoff", M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, self.alt_m), True),
             ]
@@ -279,8 +224,11 @@ class Flight:
         step.attempts += 1
         p = list(step.params) + [0.0] * (7 - len(step.params))
         seq.step = step
-        seq.running = OneCommand(seq.sysid, seq.comp, step.command, p, *self.own,
-                                 timeouts=command_timeouts(*self.link_quality(seq.sysid)))
+        if step.mode is not None:
+            seq.running = self.modes.command(seq.sysid, seq.comp, step.mode, TAKEOFF_RETRY)
+        else:
+            seq.running = OneCommand(seq.sysid, seq.comp, step.command, p, *self.own,
+                                     timeouts=command_timeouts(*self.link_quality(seq.sysid)))
         seq.sent_at = now
         return [(seq.sysid, m) for m in seq.running.start(now)] + self._collect(seq, now)
 
@@ -295,16 +243,17 @@ class Flight:
     def _on_event(self, seq: _Sequence, ev: Any, now: float) -> Out:
         step = seq.step
         seq.running = None
-        ok = isinstance(ev, CommandAccepted)
+        ok = isinstance(ev, (CommandAccepted, ModeSet))
         if ok and step is not None and step.name == "takeoff" and seq.phase == "starting":
             seq.phase = "climbing"  # the optional requests that follow need not hold it up
         if ok and ev.retries == 0:
             seq.rtt_samples.append(ev.elapsed_s)
         if ok or step is None or not step.required:
             return self._next(seq, now)
-        if step.attempts >= STEP_ATTEMPTS:
+        attempts = ev.attempts if isinstance(ev, ModeNotSet) else step.attempts
+        if isinstance(ev, ModeNotSet) or step.attempts >= STEP_ATTEMPTS:  # a mode step's tries are the keeper's
             seq.phase = "failed"
-            self.alerts.append(f"sysid {seq.sysid}: {step.name} failed {step.attempts} times: {getattr(ev, 'reason', ev)}")
+            self.alerts.append(f"sysid {seq.sysid}: {step.name} failed {attempts} times: {getattr(ev, 'reason', ev)}")
             return []
         seq.steps.appendleft(step)
         seq.wait_until = now + STEP_RETRY_S

@@ -30,25 +30,40 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from gcs.fleet.takeoff import COPTER_AUTO, OneCommand, command_timeouts, set_mode_params
+from gcs.fleet.events import (
+    MissionStarted,
+    MissionUploaded,
+    ModeNotSet,
+    ModeSet,
+    RepositionFailed,
+    Repositioned,
+    UploadAttemptFailed,
+    UploadGaveUp,
+)
+from gcs.fleet.modes import MISSION_RETRY, ModeKeeper
+from gcs.fleet.one_command import OneCommand, command_timeouts
+from gcs.fleet.plan import MissionPlan
+from gcs.protocol.command import CommandAccepted
 from gcs.protocol.mission import (
     MissionItem,
     MissionSetCurrent,
     MissionUpload,
+    SetCurrentCompleted,
     TransferTimeouts,
     UploadCompleted,
     UploadFailed,
 )
 from gcs.protocol.mission_types import DIALECT
 
-# ArduCopter custom modes (ArduPilot Copter mode numbers).
 # Back-off before the loop retries a failed upload (s, wall), doubling up to the max.
 RETRY_BACKOFF_S = 0.5
 RETRY_BACKOFF_MAX_S = 4.0
-# A mode/start/set-current command that failed is tried again after this pause (s, wall),
-# doubling, at most COMMAND_TRIES times in all; then the chain is given up ("gave up" event).
+# A start/set-current command that failed is tried again after this pause (s, wall),
+# doubling, at most COMMAND_TRIES times in all; then the chain is given up (``UploadGaveUp``).
+# The AUTO steps are mode commands: the mode keeper tries them (gcs.fleet.modes.MISSION_RETRY,
+# the same three tries and pauses).
 COMMAND_RETRY_S = 0.5
-COMMAND_TRIES = 3
+COMMAND_TRIES = MISSION_RETRY.attempts
 
 Out = list[tuple[int, Any]]  # (sysid to send to, message)
 
@@ -64,6 +79,8 @@ class MissionState:
 
     wanted_version: int = 0
     wanted_items: list[MissionItem] = field(default_factory=list)
+    plan: MissionPlan | None = None  # what the wanted mission was made from (None: read back)
+    urgent: bool = False  # repositioned to the plan's waypoints while it uploads
     in_flight: bool = False  # replacing a mission the vehicle is already flying
     onboard_version: int = 0  # last version the vehicle accepted
     active_version: int = 0  # last version the vehicle was told to fly (AUTO/start or set-current done)
@@ -71,15 +88,14 @@ class MissionState:
     retry_at: float | None = None
     failures: int = 0
     needs_auto: bool = False  # repositioned (GUIDED): the new mission must be resumed in AUTO
-    guided: list[tuple[int, int, float]] = field(default_factory=list)  # its waypoints (lat_e7, lon_e7, alt_m)
     guided_index: int = -1  # the waypoint it was last sent to by reposition (-1: none)
-    command_tries: int = 0  # failed tries of the current chain's command step
+    command_tries: int = 0  # failed tries of the current chain's start/set-current step
     command_retry: tuple[float, Any] | None = None  # (wall s, job) of a command step to try again
 
 
 @dataclass
 class _Job:
-    kind: str  # "upload" | "command" | "set_current" | "reposition"
+    kind: str  # "upload" | "mode" | "command" | "set_current" | "reposition"
     machine: Any
     version: int
 
@@ -88,9 +104,13 @@ class Uploader:
     """Runs mission uploads for many vehicles at once. Counters: see ``counters``."""
 
     def __init__(self, own_system: int = 255, own_component: int = 190,
-                 link_quality: Callable[[int], tuple[float, float]] | None = None) -> None:
+                 link_quality: Callable[[int], tuple[float, float]] | None = None,
+                 modes: ModeKeeper | None = None) -> None:
         self.own = (own_system, own_component)
         self.link_quality = link_quality or (lambda sysid: (0.1, 0.0))
+        # the hold flag and the AUTO commands are the mode keeper's
+        self.modes = modes or ModeKeeper(own_system=own_system, own_component=own_component,
+                                         link_quality=self.link_quality)
         self.missions: dict[int, MissionState] = {}
         self.queues: dict[int, deque[_Job]] = {}
         self.running: dict[int, _Job] = {}
@@ -101,33 +121,50 @@ class Uploader:
         self.repositions = 0
         self.resumes = 0
         self.side: dict[int, OneCommand] = {}  # a reposition sent beside a running upload
-        self.held = False  # operator hold: no mode commands, repositions or MISSION_START (see ``hold``)
-        self.events: list[tuple[int, str, int]] = []  # (sysid, "uploaded"|"failed"|"started", version)
+        self._events: list[Any] = []  # gcs.fleet.events, for ``poll_events``
+
+    @property
+    def held(self) -> bool:
+        """Operator hold (the mode keeper's flag): no AUTO, repositions or MISSION_START (``on_hold``)."""
+        return self.modes.held
+
+    def poll_events(self) -> list[Any]:
+        """What happened since the last call (``gcs.fleet.events``: uploaded, started, gave up, ...)."""
+        out, self._events = self._events, []
+        return out
+
+    def plan(self, sysid: int) -> MissionPlan | None:
+        """The plan of the newest mission wanted on ``sysid`` (None: none, or one read back)."""
+        st = self.missions.get(sysid)
+        return st.plan if st is not None else None
 
     # ---- commands -----------------------------------------------------------------
-    def upload(self, sysid: int, items: list[MissionItem], version: int, in_flight: bool, now: float, comp: int = 1,
-               guided: list[tuple[int, int, float]] | None = None) -> Out:
-        """Make ``items`` (item 0 = home) the vehicle's mission; supersedes any older one.
+    def upload(self, sysid: int, plan: MissionPlan, in_flight: bool, now: float, comp: int = 1,
+               urgent: bool = False) -> Out:
+        """Make ``plan`` (its items: item 0 = home) the vehicle's mission as ``plan.version``;
+        supersedes any older one.
 
-        ``guided``: the mission's waypoints (lat_e7, lon_e7, alt_m). First send one
-        MAV_CMD_DO_REPOSITION to the first (GUIDED; one fast-retried command, so the
+        ``urgent``: first send one MAV_CMD_DO_REPOSITION to the plan's first waypoint
+        (``MissionPlan.targets``; GUIDED; one fast-retried command, so the
         vehicle stops following a mission that runs into a zone at once), then upload;
         while the upload runs ``step_guided`` sends it on waypoint by waypoint; once the
         mission is on board it is made current from the waypoint reached and resumed in AUTO."""
         st = self.missions.setdefault(sysid, MissionState())
         self.comp[sysid] = comp
-        st.wanted_version, st.wanted_items, st.in_flight = version, list(items), in_flight
+        version = plan.version
+        st.wanted_version, st.wanted_items, st.in_flight = version, plan.items(in_flight), in_flight
+        st.plan = plan
         st.attempts, st.retry_at = 0, None
         self.queues[sysid] = deque()
         self.running.pop(sysid, None)
         self.side.pop(sysid, None)
-        st.guided, st.guided_index = ([] if self.held else list(guided or [])), -1
+        st.urgent, st.guided_index = bool(urgent and plan.waypoints and not self.held), -1
         st.command_tries, st.command_retry = 0, None
-        if not st.guided:
+        if not st.urgent:
             return self._start_upload(sysid, now)
         st.needs_auto, st.guided_index = True, 0
         self.repositions += 1
-        return self._run(sysid, _Job("reposition", self._reposition(sysid, st.guided[0]), version), now)
+        return self._run(sysid, _Job("reposition", self._reposition(sysid, plan.targets()[0]), version), now)
 
     def adopt(self, sysid: int, items: list[MissionItem], version: int, comp: int = 1) -> None:
         """Take a mission the vehicle already flies (read back by a restarted GCS) as
@@ -144,21 +181,18 @@ class Uploader:
         self.running.pop(sysid, None)
         self.side.pop(sysid, None)
 
-    def hold(self, held: bool, now: float) -> Out:
-        """Operator hold on or off. While held no job may move a vehicle: queued, running or
-        retried mode commands (AUTO), MISSION_STARTs and repositions are dropped, no new ones
-        are made, and an upload that lands is only made current (the vehicle stays in LOITER
-        until the operator's resume sends AUTO)."""
-        self.held = held
+    def on_hold(self, now: float) -> Out:
+        """The swarm was just held (``ModeKeeper.hold``). While held no job may move a vehicle:
+        queued, running or retried mode commands (AUTO), MISSION_STARTs and repositions are
+        dropped, no new ones are made, and an upload that lands is only made current (the
+        vehicle stays in LOITER until the operator's resume sends AUTO)."""
         out: Out = []
-        if not held:
-            return out
         self.side.clear()
         for sysid, st in self.missions.items():
             self.queues[sysid] = deque(j for j in self.queues.get(sysid, ()) if j.kind in ("upload", "set_current"))
             st.command_retry = None
             job = self.running.get(sysid)
-            if job is not None and job.kind in ("command", "reposition"):
+            if job is not None and job.kind in ("mode", "command", "reposition"):
                 del self.running[sysid]
                 if job.kind == "reposition" and job.version == st.wanted_version:
                     out += self._start_upload(sysid, now)  # the upload still goes, without the reposition
@@ -172,11 +206,12 @@ class Uploader:
         st = self.missions.get(sysid)
         job = self.running.get(sysid)
         uploading = (job is not None and job.kind == "upload") or (job is None and st is not None and st.retry_at is not None)
-        if self.held or st is None or not uploading or st.guided_index < 0 or st.guided_index + 1 >= len(st.guided) or sysid in self.side:
+        targets = st.plan.targets() if st is not None and st.urgent and st.plan is not None else []
+        if self.held or st is None or not uploading or st.guided_index < 0 or st.guided_index + 1 >= len(targets) or sysid in self.side:
             return []
         st.guided_index += 1
         self.repositions += 1
-        cmd = self.side[sysid] = self._reposition(sysid, st.guided[st.guided_index])
+        cmd = self.side[sysid] = self._reposition(sysid, targets[st.guided_index])
         return [(sysid, m) for m in cmd.start(now)] + self._collect_side(sysid)
 
     def guided_index(self, sysid: int) -> int | None:
@@ -191,8 +226,17 @@ class Uploader:
         if self.held or st is None or self.busy(sysid) or st.active_version == 0:
             return []
         self.resumes += 1
-        mode = self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, set_mode_params(COPTER_AUTO))
-        return self._run(sysid, _Job("command", mode, st.wanted_version), now)
+        return self._run(sysid, self._auto(sysid, st.wanted_version), now)
+
+    def guided_waypoint(self, sysid: int) -> tuple[float, float] | None:
+        """The waypoint (local m) a repositioned vehicle was last sent to, while its mission uploads."""
+        k, plan = self.guided_index(sysid), self.plan(sysid)
+        return plan.waypoints[k] if k is not None and plan is not None and k < len(plan.waypoints) else None
+
+    def _auto(self, sysid: int, version: int) -> _Job:
+        """Mode AUTO as a step of the chain: the mode keeper makes the command and owns its tries."""
+        return _Job("mode", self.modes.command(sysid, self.comp.get(sysid, 1), self.modes.autopilot.auto,
+                                               MISSION_RETRY), version)
 
     def _reposition(self, sysid: int, where: tuple[int, int, float]) -> OneCommand:
         return self._command(sysid, DIALECT.MAV_CMD_DO_REPOSITION, (-1.0, 1.0, 0.0, math.nan), where)
@@ -212,18 +256,17 @@ class Uploader:
         q = self.queues.setdefault(sysid, deque())
         fast = TransferTimeouts.from_link(*self.link_quality(sysid))
         self.side.pop(sysid, None)  # no reposition may arrive after the AUTO below
-        auto = set_mode_params(COPTER_AUTO)
         if self.held:  # on board and current, no AUTO: the operator's resume sends that
             seq = max(st.guided_index, 0) + 1 if st.needs_auto else 1
             q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
         elif st.needs_auto:  # repositioned: go on from the waypoint it was sent to, in AUTO
             seq = max(st.guided_index, 0) + 1
             q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
-            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, auto), version))
+            q.append(self._auto(sysid, version))
         elif st.in_flight:
             q.append(_Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own, timeouts=fast), version))
         else:
-            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, auto), version))
+            q.append(self._auto(sysid, version))
             q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_MISSION_START, (0, 0)), version))
         return self._next(sysid, now)
 
@@ -309,12 +352,12 @@ class Uploader:
         if job.version != st.wanted_version:
             return self._next(sysid, now)  # superseded meanwhile
         if job.kind == "reposition":  # done or not, the upload goes next (it is what matters)
-            self.events.append((sysid, "repositioned" if _succeeded(ev) else "reposition failed", job.version))
+            self._events.append((Repositioned if _succeeded(ev) else RepositionFailed)(sysid, job.version))
             return self._start_upload(sysid, now)
         if isinstance(ev, UploadCompleted):
             self.done += 1
             st.onboard_version = job.version
-            self.events.append((sysid, "uploaded", job.version))
+            self._events.append(MissionUploaded(sysid, job.version))
             return self._after_upload(sysid, job.version, now)
         if isinstance(ev, UploadFailed):
             return self._upload_failed(sysid, st, ev, now)
@@ -323,24 +366,30 @@ class Uploader:
             if not self.queues.get(sysid):
                 st.active_version = job.version
                 st.needs_auto, st.guided_index = False, -1
-                self.events.append((sysid, "started", job.version))
+                self._events.append(MissionStarted(sysid, job.version))
             return self._next(sysid, now)
+        if isinstance(ev, ModeNotSet):  # AUTO failed every try the mode keeper gave it
+            self.failures += ev.attempts
+            return self._give_up(sysid, st, job)
         # a mode/start/set-current command failed: try that step again after a pause, a few times
         self.failures += 1
         st.command_tries += 1
         if st.command_tries >= COMMAND_TRIES:
-            st.command_tries = 0
-            self.queues[sysid] = deque()
-            self.events.append((sysid, "gave up", job.version))
-            return []
+            return self._give_up(sysid, st, job)
         pause = COMMAND_RETRY_S * 2 ** (st.command_tries - 1)
         st.command_retry = (now + pause, _Job(job.kind, _fresh(job.machine), job.version))
+        return []
+
+    def _give_up(self, sysid: int, st: MissionState, job: _Job) -> Out:
+        st.command_tries = 0
+        self.queues[sysid] = deque()
+        self._events.append(UploadGaveUp(sysid, job.version))
         return []
 
     def _upload_failed(self, sysid: int, st: MissionState, ev: UploadFailed, now: float) -> Out:
         self.failures += 1
         st.failures += 1
-        self.events.append((sysid, "failed", st.wanted_version))
+        self._events.append(UploadAttemptFailed(sysid, st.wanted_version))
         st.retry_at = now + upload_backoff_s(st.attempts)
         return []
 
@@ -360,8 +409,7 @@ class Uploader:
 
 
 def _succeeded(ev: Any) -> bool:
-    name = type(ev).__name__
-    return name.endswith("Completed") or name.endswith("Accepted") or name.endswith("Succeeded")
+    return isinstance(ev, (UploadCompleted, SetCurrentCompleted, CommandAccepted, ModeSet))
 
 
 def _fresh(machine: Any) -> Any:

@@ -23,6 +23,7 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from gcs.fleet.plan import from_e7
 from gcs.protocol.linkstats import SequenceLossCounter
 from models.world.geo import Home
 from models.world.measurement import RATE_DT_S, rate_from_history
@@ -166,7 +167,7 @@ class Vehicle:
 
     def _on_global_position_int(self, msg: Any, src: Source, wall_s: float) -> None:
         t_s = self._clock(msg.time_boot_ms / 1000.0)
-        lat, lon = msg.lat / 1e7, msg.lon / 1e7
+        lat, lon = from_e7(msg.lat, msg.lon)
         x, y = self.home.to_local(lat, lon)
         # MAVLink: vx is north, vy is east (cm/s); the local frame is x east, y north.
         self.fix = Fix(t_s, x, y, msg.relative_alt / 1000.0, lat, lon, msg.vy / 100.0, msg.vx / 100.0)
@@ -214,7 +215,7 @@ class Vehicle:
 
     def _check_second_source(self, msg: Any, src: Source, wall_s: float) -> None:
         """Telemetry for this sysid on a non-primary link: same airframe, or a second vehicle?"""
-        lat, lon = msg.lat / 1e7, msg.lon / 1e7
+        lat, lon = from_e7(msg.lat, msg.lon)
         src.last_xy = self.home.to_local(lat, lon)
         src.boot_offset_s = wall_s - msg.time_boot_ms / 1000.0
         prim = self.sources.get(self.primary or "")

@@ -245,27 +245,32 @@ def test_operator_commands_drive_the_flying_swarm(flight: Flight) -> None:
     assert not any("mac" in e for e in entries) and KEY_HEX not in f.log_file.read_text()
 
 
-# ---- in process: the mode commands' ACKs (Service feeds them to operator.handle_message), and a hold kept against a late AUTO
+# ---- in process: the mode commands' ACKs (the station feeds them to the mode keeper), and a hold kept against a late AUTO
 
 def test_mode_commands_end_on_their_acks_and_a_hold_outlasts_a_late_auto(tmp_path: Path) -> None:
+    from gcs.app.assembly import make_station, operations_for
     from gcs.app.config import config_for_scenario
-    from gcs.app.orders import COPTER_AUTO, COPTER_LOITER, Operations
-    from gcs.edge.operator_channel import OperatorCommand
     from gcs.app.service import Service
+    from gcs.edge.operator_channel import OperatorCommand
+    from gcs.fleet.autopilot import ARDUCOPTER
     from tests.reliability.helpers import small_scenario, step_until, stub_process, uploaded
 
     sc = small_scenario(n=2, target_x=400.0)
     with stub_process(sc, tmp_path, speed=10.0) as stub:
-        svc = Service(config_for_scenario(sc, stub.base, zenoh={"enabled": False}), (), None)
-        ops = svc.operator = Operations(svc)
+        cfg = config_for_scenario(sc, stub.base, zenoh={"enabled": False})
+        station = make_station(cfg)
+        ops = operations_for(station, cfg)
+        svc = Service(cfg, station=station, operator=ops)
+        keeper = station.modes
+        COPTER_AUTO, COPTER_LOITER = ARDUCOPTER.auto, ARDUCOPTER.loiter
         svc.open()
         try:
             assert step_until(svc, lambda: uploaded(svc, 2), 30.0), svc.uploader.counters
             ok, reason = ops.apply(OperatorCommand("hold", "t", "n1", 0.0))
             assert ok, reason
             modes = lambda m: all(v.custom_mode == m for v in svc.swarm.vehicles.values())  # noqa: E731
-            assert step_until(svc, lambda: modes(COPTER_LOITER) and not ops.modes, 10.0)
-            assert ops.counters["mode_acked"] == 2, ops.counters  # ended by the ACKs, not by the heartbeat
+            assert step_until(svc, lambda: modes(COPTER_LOITER) and not keeper.commands, 10.0)
+            assert keeper.counters["mode_acked"] == 2, keeper.counters  # ended by the ACKs, not by the heartbeat
             assert svc.uploader.resume_auto(1, time.monotonic()) == []  # the GCS itself sends no AUTO while held
             # an AUTO from elsewhere meanwhile (another ground station, a script)
             from gcs.protocol.mission_types import DIALECT as M
@@ -274,31 +279,32 @@ def test_mode_commands_end_on_their_acks_and_a_hold_outlasts_a_late_auto(tmp_pat
                                                               0, 0, 0, 0, 0))])
             assert step_until(svc, lambda: svc.swarm.vehicles[1].custom_mode == COPTER_AUTO, 10.0)
             assert step_until(svc, lambda: modes(COPTER_LOITER), 10.0)
-            assert ops.counters["mode_reasserted"] >= 1
+            assert keeper.counters["mode_reasserted"] >= 1
             ok, reason = ops.apply(OperatorCommand("resume", "t", "n2", 0.0))
             assert ok, reason
-            assert step_until(svc, lambda: modes(COPTER_AUTO) and not ops.modes, 10.0)
-            assert ops.counters["mode_failed"] == 0 and not ops.mode_failures
+            assert step_until(svc, lambda: modes(COPTER_AUTO) and not keeper.commands, 10.0)
+            assert keeper.counters["mode_failed"] == 0 and not keeper.failures
         finally:
             svc.close()
 
 
 # ---- replies without a flight ---------------------------------------------------------------
 
-def _idle_service(**overrides: Any) -> Any:
+def _idle_station(**overrides: Any) -> Any:
+    """A station that has heard no vehicle, and its config."""
+    from gcs.app.assembly import make_station
     from gcs.app.config import parse_config
-    from gcs.app.service import Service
 
-    return Service(parse_config({"endpoints": [{"url": "udpout:127.0.0.1:9"}], **overrides}, env={}), (), None,
-                   threaded=False)
+    cfg = parse_config({"endpoints": [{"url": "udpout:127.0.0.1:9"}], **overrides}, env={})
+    return make_station(cfg), cfg
 
 
 def test_replies_name_why_a_command_cannot_apply_now() -> None:
-    from gcs.app.orders import Operations
+    from gcs.app.assembly import operations_for
     from gcs.edge.operator_channel import OperatorCommand
 
-    svc = _idle_service(geofence=FENCE)
-    ops = Operations(svc)
+    svc, cfg = _idle_station(geofence=FENCE)
+    ops = operations_for(svc, cfg)
     cmd = lambda c, target=None: ops.apply(OperatorCommand(c, "t", "nonce-1", 0.0, target))  # noqa: E731
     assert cmd("hold") == (False, "hold: the swarm has no mission yet")
     assert cmd("resume") == (False, "resume: not held")
@@ -308,10 +314,12 @@ def test_replies_name_why_a_command_cannot_apply_now() -> None:
     assert ok and "(50.0, 20.0)" in reason and svc.controller.target == (50.0, 20.0)
     ok, reason = cmd("abort")
     assert ok and svc.controller.target == (0.0, 0.0)
-    assert ops.poll(0.0) == [] and not ops.modes  # no vehicle heard: no mode command made or sent
+    assert ops.poll(0.0) == [] and not svc.modes.commands  # no vehicle heard: no mode command made or sent
 
 
 def test_operator_commands_can_be_switched_off() -> None:
+    from gcs.app.assembly import operations_for
     from gcs.app.orders import attach_operator
 
-    assert attach_operator(_idle_service(operator={"enabled": False}), session=None) is None
+    station, cfg = _idle_station(operator={"enabled": False})
+    assert attach_operator(operations_for(station, cfg), None, cfg, print) is None

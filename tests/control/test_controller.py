@@ -32,9 +32,11 @@ def _snap(pos: np.ndarray, t: float) -> Snapshot:
     return Snapshot(pos, np.zeros_like(pos), np.zeros(len(pos)), np.zeros(len(pos)), 20.0, 0.5, 1.0, 100, t)
 
 
-def _start() -> tuple[Controller, Fixed, np.ndarray]:
+def _start(held: list[bool] | None = None) -> tuple[Controller, Fixed, np.ndarray]:
+    """A controller that made its first plan; ``held``: the hold flag it reads (the mode keeper's)."""
     est = Fixed()
-    ctl = Controller(ControlParams(target=(300.0, 0.0)), est)
+    flag = held if held is not None else [False]
+    ctl = Controller(ControlParams(target=(300.0, 0.0)), est, held=lambda: flag[0])
     pos = np.array([[0.0, -10.0], [0.0, 0.0], [0.0, 10.0]])
     d = ctl.tick(0.0, _snap(pos, 0.0), _views(pos, ctl), start=True)
     assert [len(r.waypoints) for r in d.uploads] == [1, 1, 1]  # no zone yet: straight to the slots
@@ -148,14 +150,16 @@ def test_abort_to_the_same_target_still_sends_everyone_a_mission():
 
 
 def test_hold_sends_nothing_even_under_threat_and_resume_re_plans_what_the_zones_threaten():
-    ctl, est, pos = _start()
-    ctl.hold()
+    held = [False]
+    ctl, est, pos = _start(held)
+    held[0] = True  # the mode keeper holds the swarm (gcs.fleet.modes)
+    assert ctl.held
     pos = pos + [100.0, 0.0]
     est.set(150.0, 30.0)  # a new zone across the northern vehicle's line
     for t in (20.0, 21.0, 22.0):
         d = ctl.tick(t, _snap(pos, t), _views(pos, ctl), start=False)
         assert d.uploads == [] and d.zones  # still tracked
-    ctl.resume()
+    held[0] = False  # resumed
     d = ctl.tick(23.0, _snap(pos, 23.0), _views(pos, ctl), start=False)
     assert [r.sysid for r in d.uploads] == [3] and d.uploads[0].urgent
 

@@ -12,7 +12,9 @@ from gcs.control.controller import ControlParams, Controller, VehicleView
 from gcs.fleet.takeoff import Flight
 from gcs.protocol.mission import MissionItem, waypoint
 from gcs.protocol.mission_server import MissionServer
-from gcs.fleet.takeover import Downloads, adopt, free_goals, fresh_path, items_to_path
+from gcs.fleet.plan import items_to_path
+from gcs.fleet.readback import Downloads, adopt
+from gcs.fleet.takeover import free_goals, fresh_path
 from gcs.fleet.uploader import Uploader
 from gcs.fleet.vehicle import Vehicle
 from models.world import formation

@@ -11,6 +11,8 @@ from typing import Any
 import numpy as np
 
 from gcs.control.controller import ControlParams, Controller, VehicleView
+from gcs.fleet.autopilot import ARDUCOPTER
+from gcs.fleet.modes import ModeKeeper
 from gcs.fleet.takeoff import Flight
 from gcs.protocol.mission import MissionItem, waypoint
 from gcs.protocol.mission_server import MissionServer
@@ -23,7 +25,7 @@ from models.world.geo import Home
 from tests.fleet.helpers import M, Radio, heartbeat, position
 
 HOME = Home(36.3725, 127.3604, 30.0)
-AUTO, GUIDED, LOITER = 3, 4, 5
+AUTO, GUIDED, LOITER = ARDUCOPTER.auto, ARDUCOPTER.guided, ARDUCOPTER.loiter
 
 
 def mission(path: list[tuple[float, float]]) -> tuple[MissionItem, ...]:
@@ -37,10 +39,11 @@ class Bench:
     ``Service._ingest`` does and lets the vehicle side answer what goes out."""
 
     def __init__(self, target: tuple[float, float] = (300.0, 0.0), n: int = 1, **params: Any) -> None:
-        self.swarm, self.fl, self.up = Swarm(HOME), Flight(30.0), Uploader()
-        self.ctl = Controller(ControlParams(target=target, **params), None)
+        self.modes = ModeKeeper()
+        self.swarm, self.fl, self.up = Swarm(HOME), Flight(30.0, modes=self.modes), Uploader(modes=self.modes)
+        self.ctl = Controller(ControlParams(target=target, **params), None, held=self.modes.is_held)
         self.logs: list[str] = []
-        self.tk = Takeover(HOME, self.swarm, self.fl, self.up, self.ctl, self.logs.append)
+        self.tk = Takeover(HOME, self.swarm, self.fl, self.up, self.ctl, self.logs.append, modes=self.modes)
         self.radios = {s: Radio(s) for s in range(1, n + 1)}
         self.servers = {s: MissionServer(s, 1) for s in range(1, n + 1)}
         self.gcs = Radio(255, 190)
@@ -156,12 +159,12 @@ def test_a_gcs_restarted_during_a_hold_keeps_the_swarm_held() -> None:
         b.flying(s, (100.0, 10.0 * s), 0.0, 50.0, mode=LOITER)
     assert sorted(b.tk.downloads.results) == [1, 2], "missions of vehicles found in LOITER are read back"
     assert b.takeover(1.0) and sorted(b.tk.recovered) == [1, 2]
-    assert b.ctl.held and any("found in LOITER" in s for s in b.logs), b.logs
+    assert b.ctl.held and b.modes.held and any("found in LOITER" in s for s in b.logs), b.logs
     assert not b.tk.may_resume(1, 100.0), "no AUTO while held"
     views = [VehicleView(s, 100.0, 10.0 * s, True, 2, False, 1) for s in (1, 2)]
     assert b.ctl.tick(10.0, None, views, start=False).uploads == []
     assert not any(c == M.MAV_CMD_DO_SET_MODE for _, c in b.commands)
-    b.ctl.resume()
+    b.modes.release()  # an operator's resume
     assert b.tk.may_resume(1, 100.0)
 
 

@@ -7,7 +7,9 @@ from pathlib import Path
 import pytest
 
 from gcs.edge.link import Links
-from gcs.protocol.mission import DownloadCompleted, MissionDownload, TransferTimeouts, waypoint
+from gcs.fleet.events import MissionUploaded
+from gcs.fleet.plan import MissionPlan
+from gcs.protocol.mission import DownloadCompleted, MissionDownload, TransferTimeouts
 from gcs.app.run import free_port_block, start_stub, stop_stub
 from gcs.fleet.uploader import Uploader
 from models.world.geo import Home
@@ -17,13 +19,14 @@ from gcs.bench.relay import LossyRelay
 HOME = Home(36.3725, 127.3604, 30.0)
 
 
+def _plan(sysid: int, n: int = 10) -> MissionPlan:
+    """n - 1 waypoints distinct per vehicle (item 0 = home makes n items)."""
+    return MissionPlan.of(HOME, 30.0, [(10.0 * i, 3.0 * sysid) for i in range(1, n)], version=1)
+
+
 def _items(sysid: int, n: int = 10) -> list:
-    """Item 0 = home, then n - 1 waypoints distinct per vehicle."""
-    out = [waypoint(0, HOME.lat, HOME.lon, 0.0)]
-    for i in range(1, n):
-        lat, lon = HOME.to_global(10.0 * i, 3.0 * sysid)
-        out.append(waypoint(i, lat, lon, 30.0))
-    return out
+    """What the uploader sends for ``_plan(sysid)`` (replacing a mission in flight)."""
+    return _plan(sysid, n).items(in_flight=True)
 
 
 def _pump(links: Links, labels: dict[int, str], machine_of, until, timeout_s: float) -> None:
@@ -51,7 +54,8 @@ def stub(tmp_path: Path):
         stop_stub(proc, timeout_s=5)
 
 
-def _upload_all(base: int, loss: float, n: int = 6) -> tuple[Uploader, Links, dict[int, str], list[LossyRelay]]:
+def _upload_all(base: int, loss: float, n: int = 6) -> tuple[Uploader, Links, dict[int, str], list[LossyRelay],
+                                                            list[MissionUploaded]]:
     """Upload a 10-item mission to vehicles 1..n at once through relays losing ``loss`` each way."""
     relays = [LossyRelay(("127.0.0.1", base + i), loss, seed=100 + i) for i in range(n)]
     links = Links()
@@ -67,16 +71,19 @@ def _upload_all(base: int, loss: float, n: int = 6) -> tuple[Uploader, Links, di
         seen |= {m.get_srcSystem() for _, m in links.poll(0.1)}
     assert seen == set(range(1, n + 1))
     up = Uploader(link_quality=lambda sysid: (0.01, loss))
+    uploaded: list[MissionUploaded] = []
     now = time.monotonic()
     for sysid in range(1, n + 1):
-        for s, m in up.upload(sysid, _items(sysid), version=1, in_flight=True, now=now):
+        for s, m in up.upload(sysid, _plan(sysid), in_flight=True, now=now):
             links.send(labels[s], m)
 
     def machine(kind, sysid, msg, now):
-        return up.handle_message(sysid, msg, now) if kind == "msg" else up.handle_timer(now)
+        out = up.handle_message(sysid, msg, now) if kind == "msg" else up.handle_timer(now)
+        uploaded.extend(e for e in up.poll_events() if isinstance(e, MissionUploaded))
+        return out
 
     _pump(links, labels, machine, lambda: up.done >= n, timeout_s=75)
-    return up, links, labels, relays
+    return up, links, labels, relays, uploaded
 
 
 def _download(links: Links, labels: dict[int, str], sysid: int, loss: float = 0.0) -> list:
@@ -97,10 +104,10 @@ def _download(links: Links, labels: dict[int, str], sysid: int, loss: float = 0.
 
 def test_ten_item_missions_upload_to_six_vehicles_at_once(stub: int) -> None:
     t0 = time.monotonic()
-    up, links, labels, relays = _upload_all(stub, loss=0.0)
+    up, links, labels, relays, uploaded = _upload_all(stub, loss=0.0)
     try:
         assert up.done == 6 and up.failures == 0
-        assert {s for s, kind, _ in up.events if kind == "uploaded"} == set(range(1, 7))
+        assert {e.sysid for e in uploaded} == set(range(1, 7))
         assert time.monotonic() - t0 < 20
         for sysid in (1, 6):  # each vehicle holds its own mission, not a neighbour's
             got = _download(links, labels, sysid)
@@ -113,7 +120,7 @@ def test_ten_item_missions_upload_to_six_vehicles_at_once(stub: int) -> None:
 
 def test_uploads_complete_through_30_percent_loss_each_way_with_retries_counted(stub: int) -> None:
     # two vehicles at once (each lost frame costs the vehicle's 1 s re-request; six take ~35 s)
-    up, links, labels, relays = _upload_all(stub, loss=0.3, n=2)
+    up, links, labels, relays, _ = _upload_all(stub, loss=0.3, n=2)
     try:
         assert sum(r.dropped for r in relays) > 0
         assert up.done == 2, up.counters

@@ -1,0 +1,85 @@
+"""The controller's vocabulary: its parameters, what it sees of a vehicle, what it decides.
+
+Plain dataclasses shared by the controller (``gcs.control.controller``), the station that
+feeds it (``gcs.fleet.station``) and the benchmarks: ``ControlParams`` (the config as
+plain values), ``VehicleView`` (one vehicle as a tick sees it), ``MissionRequest`` (a
+mission to upload) and ``Decision`` (what one tick decided).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+from models.estimator.snapshot import Estimate, Snapshot
+
+
+class Estimator(Protocol):
+    def update(self, snapshot: Snapshot) -> Estimate: ...
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """What the control logic needs from the config, as plain values (metres, seconds)."""
+
+    target: tuple[float, float]
+    formation: str = "triangle"
+    spacing_m: float = 10.0
+    comm_range_m: float = 20.0
+    avoidance: bool = True
+    margin_m: float = 4.0
+    sigma_margin: float = 2.0
+    # Estimates less certain than this are not turned into zones (m, position std).
+    max_zone_std_m: float = 60.0
+    geofence: Any = None
+    arrive_radius_m: float = 3.0
+    # Paths keep this far outside the zones, so a zone may grow or move this much before
+    # it threatens them (the re-planning hysteresis, m).
+    plan_pad_m: float = 6.0
+    # Arcs round a zone turn at most this much between waypoints (deg): fewer items.
+    arc_step_deg: float = 40.0
+    # A vehicle is re-planned at most this often (vehicle s), and the whole swarm's
+    # non-urgent re-plans (goal freed) at most every ``min_replan_interval_s``.
+    min_urgent_interval_s: float = 1.0
+    min_replan_interval_s: float = 2.0
+    p_tau: float = 0.5
+    # Vehicles in the whole formation when this GCS flies one part of the swarm (gcs.edge.peers).
+    swarm_size: int | None = None
+
+
+@dataclass
+class VehicleView:
+    """One vehicle as the controller sees it."""
+
+    sysid: int
+    x: float
+    y: float
+    ready: bool  # airborne and able to take a mission
+    mission_seq: int = -1  # the vehicle's current mission item (item 0 = home)
+    lost: bool = False
+    mission_version: int = 0  # which of our missions it is flying (0: none yet)
+    p: float = 0.0  # measured disruption
+    busy: bool = False  # an upload to it is in flight
+    guided_index: int | None = None  # repositioned to this waypoint of its newest path while it uploads
+
+
+@dataclass
+class MissionRequest:
+    """Upload these waypoints (local metres, excluding the current position) to one vehicle."""
+
+    sysid: int
+    waypoints: list[tuple[float, float]]
+    reason: str  # "initial" | "replan" | "operator" | "abort" | "safe-stop"
+    version: int
+    urgent: bool = False  # its mission runs into a zone: reposition it first
+
+
+@dataclass
+class Decision:
+    """What one tick decided."""
+
+    t: float
+    estimate: Estimate | None = None
+    zones: list[Any] = field(default_factory=list)
+    uploads: list[MissionRequest] = field(default_factory=list)
+    alerts: list[str] = field(default_factory=list)
+    replanned: bool = False

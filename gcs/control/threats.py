@@ -1,0 +1,87 @@
+"""Which vehicles' paths the danger zones threaten, and the safe way out when no plan passes.
+
+Pure numpy (no state): the controller (``gcs.control.controller``) asks ``threatened``
+each tick for every vehicle still flying, with the part of its path still ahead, and
+falls back on ``safe_fallback`` for a vehicle whose own mission runs into a zone when
+the new plan for it fails the safety checks (issue 6). ``same_path`` is its hysteresis:
+a re-planned path this close to the old one is not re-uploaded.
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from gcs.control import safety
+from gcs.control.geometry import segment_point_distance
+
+Array = NDArray[np.float64]
+# A re-planned path that stays within this of the old one everywhere is not re-uploaded (m).
+SAME_PATH_TOL_M = 2.0
+
+
+def threatened(here: Sequence[tuple[float, float]], ahead: Sequence[Array | None], zones: list[Any]) -> list[bool]:
+    """Per vehicle (at ``here``, m, with the path ``ahead`` of it): does that path enter a
+    zone? Vectorised over every leg of every vehicle."""
+    if not zones or not here:
+        return [False] * len(here)
+    a, b, owner = [], [], []
+    for i, (xy, rest) in enumerate(zip(here, ahead)):
+        if rest is None or not len(rest):
+            continue
+        pts = np.vstack([xy, rest])
+        a.append(pts[:-1])
+        b.append(pts[1:])
+        owner += [i] * (len(pts) - 1)
+    if not owner:
+        return [False] * len(here)
+    centres = np.array([[z.x, z.y] for z in zones])
+    radii = np.array([z.radius_m for z in zones])
+    a_, b_ = np.vstack(a), np.vstack(b)
+    dist = segment_point_distance(a_, b_, centres)  # (legs, zones)
+    bad = np.any((dist < radii[None, :]) & ~_leads_out(a_, b_, centres, radii, np.asarray(owner)), axis=1)
+    out = [False] * len(here)
+    for i in np.asarray(owner)[bad]:
+        out[int(i)] = True
+    return out
+
+
+def safe_fallback(sysid: int, here: tuple[float, float], zones: list[Any], pad_m: float, geofence: Any,
+                  alerts: list[str]) -> tuple[Array | None, str]:
+    """Instead of a mission into a zone: straight out of the zone it is deepest in
+    (``pad_m`` past its edge), or a stop where it is; only if that passes the checks."""
+    xy = np.array(here, dtype=float)
+    depth = [(z.radius_m - math.dist(here, (z.x, z.y)), z) for z in zones]
+    inside = max((dz for dz in depth if dz[0] > 0), key=lambda dz: dz[0], default=None)
+    if inside is None:
+        path = xy.reshape(1, 2)
+    else:
+        z = inside[1]
+        away = xy - np.array([z.x, z.y])
+        n = float(np.linalg.norm(away))
+        unit = away / n if n > 1e-6 else np.array([-1.0, 0.0])
+        path = (np.array([z.x, z.y]) + unit * (z.radius_m + pad_m)).reshape(1, 2)
+    problems = safety.check_plan(np.vstack([xy, path]), zones, geofence)
+    if problems:
+        alerts.append(f"plan for sysid {sysid} not sent: no safe fallback either: {'; '.join(problems)}")
+        return None, "safe-stop"
+    alerts.append(f"sysid {sysid}: flies the safe fallback to ({path[0, 0]:.1f}, {path[0, 1]:.1f}) instead")
+    return path, "safe-stop"
+
+
+def same_path(a: Array, b: Array) -> bool:
+    """Same number of waypoints, each within ``SAME_PATH_TOL_M``."""
+    return a.shape == b.shape and bool(np.all(np.linalg.norm(a - b, axis=1) <= SAME_PATH_TOL_M))
+
+
+def _leads_out(a: Array, b: Array, centres: Array, radii: Array, owner: NDArray[np.int64]) -> NDArray[np.bool_]:
+    """(legs, zones): a vehicle's first leg that starts inside a zone and leads straight out
+    of it (the planner's way out) is no threat from that zone."""
+    first = np.r_[True, owner[1:] != owner[:-1]]
+    da = np.linalg.norm(a[:, None, :] - centres[None], axis=-1)
+    db = np.linalg.norm(b[:, None, :] - centres[None], axis=-1)
+    outward = np.einsum("ld,lzd->lz", b - a, a[:, None, :] - centres[None]) >= 0.0
+    return first[:, None] & (da < radii[None]) & (db >= radii[None]) & outward

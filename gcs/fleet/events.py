@@ -1,0 +1,88 @@
+"""What the fleet's machines report: past-tense facts, as dataclasses, through ``poll_events()``.
+
+Every per-vehicle machine (``gcs.fleet.uploader``, ``gcs.fleet.modes``, the station in
+``gcs.fleet.station``) hands its news to the service as one of these, so the service and
+the tests match on the class (``isinstance``), never on a string or a class name. All
+carry the vehicle's ``sysid``; mission events the mission ``version`` they are about.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class MissionEvent:
+    """Something that happened to one version of one vehicle's mission."""
+
+    sysid: int
+    version: int
+
+
+@dataclass(frozen=True)
+class MissionUploaded(MissionEvent):
+    """The vehicle accepted the whole mission (MISSION_ACK accepted)."""
+
+
+@dataclass(frozen=True)
+class UploadAttemptFailed(MissionEvent):
+    """One upload failed; the uploader tries again after a back-off while it is still wanted."""
+
+
+@dataclass(frozen=True)
+class MissionStarted(MissionEvent):
+    """The vehicle was told to fly the mission (AUTO/start or set-current done)."""
+
+
+@dataclass(frozen=True)
+class UploadGaveUp(MissionEvent):
+    """A mode, start or set-current step after the upload failed every try: the chain ends."""
+
+
+@dataclass(frozen=True)
+class Repositioned(MissionEvent):
+    """An urgent mission's first DO_REPOSITION was accepted."""
+
+
+@dataclass(frozen=True)
+class RepositionFailed(MissionEvent):
+    """An urgent mission's first DO_REPOSITION went unanswered or was refused (the upload goes on)."""
+
+
+@dataclass(frozen=True)
+class ModeSet:
+    """A DO_SET_MODE took: ACKed, or (for the keeper's own) seen in the vehicle's heartbeat."""
+
+    sysid: int
+    mode: int
+    retries: int = 0  # resends of the last try
+    elapsed_s: float = 0.0  # wall s from the last try's first send
+    seen: bool = False  # ended by the heartbeat showing the mode, not by the ACK
+
+
+@dataclass(frozen=True)
+class ModeNotSet:
+    """A DO_SET_MODE failed every try (DENIED, no answer)."""
+
+    sysid: int
+    mode: int
+    reason: str
+    result: int | None
+    attempts: int
+
+
+@dataclass(frozen=True)
+class PlanSent:
+    """A mission upload to ``sysid`` began (vehicle time ``t``, waypoints in local metres)."""
+
+    sysid: int
+    t: float
+    waypoints: tuple[tuple[float, float], ...]
+    reason: str
+
+
+@dataclass(frozen=True)
+class SwarmStarted:
+    """The first plan went out, or missions read back are flown on (vehicle time ``t``); the slots (m)."""
+
+    t: float
+    goals: dict[int, tuple[float, float]]
