@@ -3,7 +3,12 @@
 Each vehicle has one queue of jobs run one after another; vehicles' queues run
 concurrently. A mission is a job chain: upload (timeouts from the vehicle's measured
 RTT and loss), then either mode AUTO + MAV_CMD_MISSION_START (first mission) or
-MISSION_SET_CURRENT to item 1 (a mission replaced in flight). Every reply is fed to the
+MISSION_SET_CURRENT to item 1 (a mission replaced in flight). Each mission is a
+``gcs.fleet.plan.MissionPlan`` (its items and reposition targets derive from it); the
+AUTO steps are the mode keeper's commands (``gcs.fleet.modes``: it makes them and owns
+their tries, and its hold flag is the one ``held`` reads). What happened is reported as
+``gcs.fleet.events`` through ``poll_events``; the per-vehicle state and the chain's steps
+are in ``gcs.fleet.mission_state``. Every reply is fed to the
 job of the vehicle it came from (by its source sysid), and each job matches it further
 to its own transfer (MissionUpload checks sender, addressee and mission type; the
 command sender checks sysid, compid and command), so one vehicle's ACK never satisfies
@@ -27,77 +32,33 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
 from gcs.fleet.events import (
     MissionStarted,
     MissionUploaded,
     ModeNotSet,
-    ModeSet,
     RepositionFailed,
     Repositioned,
     UploadAttemptFailed,
     UploadGaveUp,
 )
+from gcs.fleet.mission_state import (  # COMMAND_TRIES, upload_backoff_s: read from here too
+    COMMAND_RETRY_S,
+    COMMAND_TRIES,
+    Job,
+    MissionState,
+    fresh,
+    succeeded,
+    upload_backoff_s,
+)
 from gcs.fleet.modes import MISSION_RETRY, ModeKeeper
 from gcs.fleet.one_command import OneCommand, command_timeouts
 from gcs.fleet.plan import MissionPlan
-from gcs.protocol.command import CommandAccepted
-from gcs.protocol.mission import (
-    MissionItem,
-    MissionSetCurrent,
-    MissionUpload,
-    SetCurrentCompleted,
-    TransferTimeouts,
-    UploadCompleted,
-    UploadFailed,
-)
+from gcs.protocol.mission import MissionSetCurrent, MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed
 from gcs.protocol.mission_types import DIALECT
 
-# Back-off before the loop retries a failed upload (s, wall), doubling up to the max.
-RETRY_BACKOFF_S = 0.5
-RETRY_BACKOFF_MAX_S = 4.0
-# A start/set-current command that failed is tried again after this pause (s, wall),
-# doubling, at most COMMAND_TRIES times in all; then the chain is given up (``UploadGaveUp``).
-# The AUTO steps are mode commands: the mode keeper tries them (gcs.fleet.modes.MISSION_RETRY,
-# the same three tries and pauses).
-COMMAND_RETRY_S = 0.5
-COMMAND_TRIES = MISSION_RETRY.attempts
-
 Out = list[tuple[int, Any]]  # (sysid to send to, message)
-
-
-def upload_backoff_s(attempts: int) -> float:
-    """Wall seconds before a failed upload is tried again, after ``attempts`` transfers."""
-    return min(RETRY_BACKOFF_S * 2 ** (attempts - 1), RETRY_BACKOFF_MAX_S)
-
-
-@dataclass
-class MissionState:
-    """What the uploader knows of one vehicle's mission."""
-
-    wanted_version: int = 0
-    wanted_items: list[MissionItem] = field(default_factory=list)
-    plan: MissionPlan | None = None  # what the wanted mission was made from (None: read back)
-    urgent: bool = False  # repositioned to the plan's waypoints while it uploads
-    in_flight: bool = False  # replacing a mission the vehicle is already flying
-    onboard_version: int = 0  # last version the vehicle accepted
-    active_version: int = 0  # last version the vehicle was told to fly (AUTO/start or set-current done)
-    attempts: int = 0
-    retry_at: float | None = None
-    failures: int = 0
-    needs_auto: bool = False  # repositioned (GUIDED): the new mission must be resumed in AUTO
-    guided_index: int = -1  # the waypoint it was last sent to by reposition (-1: none)
-    command_tries: int = 0  # failed tries of the current chain's start/set-current step
-    command_retry: tuple[float, Any] | None = None  # (wall s, job) of a command step to try again
-
-
-@dataclass
-class _Job:
-    kind: str  # "upload" | "mode" | "command" | "set_current" | "reposition"
-    machine: Any
-    version: int
 
 
 class Uploader:
@@ -112,7 +73,7 @@ class Uploader:
         self.modes = modes or ModeKeeper(own_system=own_system, own_component=own_component,
                                          link_quality=self.link_quality)
         self.missions: dict[int, MissionState] = {}
-        self.queues: dict[int, deque[_Job]] = {}
+        self.queues: dict[int, deque[Job]] = {}
         self.running: dict[int, _Job] = {}
         self.comp: dict[int, int] = {}
         self.done = 0
@@ -164,7 +125,7 @@ class Uploader:
             return self._start_upload(sysid, now)
         st.needs_auto, st.guided_index = True, 0
         self.repositions += 1
-        return self._run(sysid, _Job("reposition", self._reposition(sysid, plan.targets()[0]), version), now)
+        return self._run(sysid, Job("reposition", self._reposition(sysid, plan.targets()[0]), version), now)
 
     def adopt(self, sysid: int, items: list[MissionItem], version: int, comp: int = 1) -> None:
         """Take a mission the vehicle already flies (read back by a restarted GCS) as
@@ -233,9 +194,9 @@ class Uploader:
         k, plan = self.guided_index(sysid), self.plan(sysid)
         return plan.waypoints[k] if k is not None and plan is not None and k < len(plan.waypoints) else None
 
-    def _auto(self, sysid: int, version: int) -> _Job:
+    def _auto(self, sysid: int, version: int) -> Job:
         """Mode AUTO as a step of the chain: the mode keeper makes the command and owns its tries."""
-        return _Job("mode", self.modes.command(sysid, self.comp.get(sysid, 1), self.modes.autopilot.auto,
+        return Job("mode", self.modes.command(sysid, self.comp.get(sysid, 1), self.modes.autopilot.auto,
                                                MISSION_RETRY), version)
 
     def _reposition(self, sysid: int, where: tuple[int, int, float]) -> OneCommand:
@@ -248,7 +209,7 @@ class Uploader:
         st.attempts += 1
         if st.attempts > 1:
             self.retries += 1
-        return self._run(sysid, _Job("upload", up, st.wanted_version), now)
+        return self._run(sysid, Job("upload", up, st.wanted_version), now)
 
     def _after_upload(self, sysid: int, version: int, now: float) -> Out:
         st = self.missions[sysid]
@@ -258,16 +219,16 @@ class Uploader:
         self.side.pop(sysid, None)  # no reposition may arrive after the AUTO below
         if self.held:  # on board and current, no AUTO: the operator's resume sends that
             seq = max(st.guided_index, 0) + 1 if st.needs_auto else 1
-            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
+            q.append(Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
         elif st.needs_auto:  # repositioned: go on from the waypoint it was sent to, in AUTO
             seq = max(st.guided_index, 0) + 1
-            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
+            q.append(Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
             q.append(self._auto(sysid, version))
         elif st.in_flight:
-            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own, timeouts=fast), version))
+            q.append(Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own, timeouts=fast), version))
         else:
             q.append(self._auto(sysid, version))
-            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_MISSION_START, (0, 0)), version))
+            q.append(Job("command", self._command(sysid, DIALECT.MAV_CMD_MISSION_START, (0, 0)), version))
         return self._next(sysid, now)
 
     def _command(self, sysid: int, command: int, params: tuple[float, ...],
@@ -324,7 +285,7 @@ class Uploader:
             del self.side[sysid]
         return []
 
-    def _run(self, sysid: int, job: _Job, now: float) -> Out:
+    def _run(self, sysid: int, job: Job, now: float) -> Out:
         self.running[sysid] = job
         out = [(sysid, m) for m in job.machine.start(now)]
         return out + self._collect(sysid, now)
@@ -344,7 +305,7 @@ class Uploader:
             out += self._on_event(sysid, job, ev, now)
         return out
 
-    def _on_event(self, sysid: int, job: _Job, ev: Any, now: float) -> Out:
+    def _on_event(self, sysid: int, job: Job, ev: Any, now: float) -> Out:
         st = self.missions[sysid]
         self.retries += int(getattr(ev, "retries", 0) or 0)
         if self.running.get(sysid) is job:
@@ -352,7 +313,7 @@ class Uploader:
         if job.version != st.wanted_version:
             return self._next(sysid, now)  # superseded meanwhile
         if job.kind == "reposition":  # done or not, the upload goes next (it is what matters)
-            self._events.append((Repositioned if _succeeded(ev) else RepositionFailed)(sysid, job.version))
+            self._events.append((Repositioned if succeeded(ev) else RepositionFailed)(sysid, job.version))
             return self._start_upload(sysid, now)
         if isinstance(ev, UploadCompleted):
             self.done += 1
@@ -361,7 +322,7 @@ class Uploader:
             return self._after_upload(sysid, job.version, now)
         if isinstance(ev, UploadFailed):
             return self._upload_failed(sysid, st, ev, now)
-        if _succeeded(ev):
+        if succeeded(ev):
             st.command_tries = 0
             if not self.queues.get(sysid):
                 st.active_version = job.version
@@ -371,16 +332,16 @@ class Uploader:
         if isinstance(ev, ModeNotSet):  # AUTO failed every try the mode keeper gave it
             self.failures += ev.attempts
             return self._give_up(sysid, st, job)
-        # a mode/start/set-current command failed: try that step again after a pause, a few times
+        # a start/set-current command failed: try that step again after a pause, a few times
         self.failures += 1
         st.command_tries += 1
         if st.command_tries >= COMMAND_TRIES:
             return self._give_up(sysid, st, job)
         pause = COMMAND_RETRY_S * 2 ** (st.command_tries - 1)
-        st.command_retry = (now + pause, _Job(job.kind, _fresh(job.machine), job.version))
+        st.command_retry = (now + pause, Job(job.kind, fresh(job.machine), job.version))
         return []
 
-    def _give_up(self, sysid: int, st: MissionState, job: _Job) -> Out:
+    def _give_up(self, sysid: int, st: MissionState, job: Job) -> Out:
         st.command_tries = 0
         self.queues[sysid] = deque()
         self._events.append(UploadGaveUp(sysid, job.version))
@@ -406,14 +367,3 @@ class Uploader:
     def busy(self, sysid: int) -> bool:
         st = self.missions.get(sysid)
         return sysid in self.running or bool(st and (st.retry_at is not None or st.command_retry is not None))
-
-
-def _succeeded(ev: Any) -> bool:
-    return isinstance(ev, (UploadCompleted, SetCurrentCompleted, CommandAccepted, ModeSet))
-
-
-def _fresh(machine: Any) -> Any:
-    """A new copy of a finished command/set-current machine, to run again."""
-    if isinstance(machine, MissionSetCurrent):
-        return MissionSetCurrent(machine.target[0], machine.target[1], machine.seq, *machine.own)
-    return machine.clone() if hasattr(machine, "clone") else machine
