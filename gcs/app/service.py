@@ -130,7 +130,8 @@ class Service:
         """One pass: wait for frames (at most until the one timer), hand them on, run timers and the tick."""
         st = self.station
         now = self.clock()
-        due = min(t for t in (st.next_timer(), self.next_heartbeat, now + max_wait_s) if t is not None)
+        due = min(t for t in (st.next_timer(), self.next_heartbeat, self._tick_due(now), now + max_wait_s)
+                  if t is not None)
         for link, msg in self.links.poll(max(due - now, 0.0)):
             self._ingest(link, msg, self.clock())
         now = self.clock()
@@ -154,6 +155,12 @@ class Service:
         self._take_events()
         if st.swarm.vehicles and self._pending is None and (self.next_tick_t is None or t >= self.next_tick_t):
             self._schedule_tick(t, now)
+
+    def _tick_due(self, now: float) -> float | None:
+        """Wall time the next tick is due, from the vehicles' clock rate (None: not scheduled)."""
+        if self._pending is not None or self.next_tick_t is None:
+            return None
+        return now + max(self.next_tick_t - self.station.swarm.t_s, 0.0) / max(self.clock_rate, 1e-3)
 
     def _schedule_tick(self, t: float, now: float) -> None:
         period = 1.0 / self.cfg.loop_hz

@@ -86,3 +86,29 @@ class SwarmStarted:
 
     t: float
     goals: dict[int, tuple[float, float]]
+
+
+@dataclass(frozen=True)
+class TakeoffFailed:
+    """A required take-off step (GUIDED, arm, takeoff) failed every try: the vehicle is not flown."""
+
+    sysid: int
+    step: str
+    attempts: int
+    reason: str
+
+
+@dataclass(frozen=True)
+class MissionReadBack:
+    """A restarted GCS read a flying vehicle's mission back (``items`` items, home included)."""
+
+    sysid: int
+    items: int
+
+
+@dataclass(frozen=True)
+class ReadBackFailed:
+    """Reading a flying vehicle's mission back failed (it is planned from scratch)."""
+
+    sysid: int
+    reason: str

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.fleet.events import MissionReadBack, ReadBackFailed
 from gcs.fleet.plan import items_to_path
 from gcs.protocol.mission import DownloadCompleted, DownloadFailed, MissionDownload, MissionItem, TransferTimeouts
 from models.world.geo import Home
@@ -51,6 +52,7 @@ class Downloads:
         self.results: dict[int, tuple[MissionItem, ...] | None] = {}  # None: failed
         self.reasons: dict[int, str] = {}  # why a download failed
         self.tried: set[int] = set()
+        self._events: list[MissionReadBack | ReadBackFailed] = []
 
     def start(self, sysid: int, now: float, comp: int = 1) -> Out:
         """Read ``sysid``'s mission (once per vehicle); returns the messages to send."""
@@ -87,10 +89,17 @@ class Downloads:
             del self.running[sysid]
             if isinstance(ev, DownloadCompleted):
                 self.results[sysid] = tuple(ev.items)
+                self._events.append(MissionReadBack(sysid, len(ev.items)))
             elif isinstance(ev, DownloadFailed):
                 self.results[sysid], self.reasons[sysid] = None, ev.reason
+                self._events.append(ReadBackFailed(sysid, ev.reason))
             break
         return []
+
+    def poll_events(self) -> list[MissionReadBack | ReadBackFailed]:
+        """Downloads that ended since the last call (their results stay in ``results``)."""
+        out, self._events = self._events, []
+        return out
 
     def adoptable(self, home: Home) -> tuple[dict[int, Adopted], dict[int, str]]:
         """The missions that can be flown on (by sysid), and why each other one cannot."""

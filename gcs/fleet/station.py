@@ -143,9 +143,10 @@ class Station:
         return min((t for t in times if t is not None), default=None)
 
     def poll_events(self) -> list[Any]:
-        """``gcs.fleet.events`` since the last call: the station's, the uploader's, the keeper's."""
+        """``gcs.fleet.events`` since the last call: the station's and every machine's."""
         out, self._events = self._events, []
-        return out + self.uploader.poll_events() + self.modes.poll_events()
+        return (out + self.flight.poll_events() + self.uploader.poll_events() + self.modes.poll_events()
+                + self.downloads.poll_events())
 
     # ---- around the tick ----------------------------------------------------------------
     def tick_input(self, t: float, now: float) -> tuple[list[VehicleView], bool, bool]:

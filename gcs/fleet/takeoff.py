@@ -26,7 +26,7 @@ from dataclasses import dataclass, field
 from collections.abc import Callable
 from typing import Any
 
-from gcs.fleet.events import ModeNotSet, ModeSet
+from gcs.fleet.events import ModeNotSet, ModeSet, TakeoffFailed
 from gcs.fleet.modes import TAKEOFF_RETRY, ModeKeeper
 from gcs.fleet.one_command import OneCommand, command_timeouts
 from gcs.protocol.command import CommandAccepted
@@ -102,6 +102,7 @@ class Flight:
                                          link_quality=self.link_quality)
         self.seqs: dict[int, _Sequence] = {}
         self.alerts: list[str] = []
+        self._events: list[TakeoffFailed] = []
 
     def add(self, sysid: int, now: float, comp: int = 1) -> Out:
         """Take on a newly found vehicle; returns the messages to send (the stream request).
@@ -192,6 +193,11 @@ class Flight:
                 times.append(t)
         return min(times, default=None)
 
+    def poll_events(self) -> list[TakeoffFailed]:
+        """Take-offs given up since the last call (each is also an alert)."""
+        out, self._events = self._events, []
+        return out
+
     def update(self, sysid: int, alt_m: float, armed: bool) -> None:
         """Telemetry: a climbing vehicle near the flight altitude is ready."""
         seq = self.seqs.get(sysid)
@@ -253,7 +259,9 @@ class Flight:
         attempts = ev.attempts if isinstance(ev, ModeNotSet) else step.attempts
         if isinstance(ev, ModeNotSet) or step.attempts >= STEP_ATTEMPTS:  # a mode step's tries are the keeper's
             seq.phase = "failed"
-            self.alerts.append(f"sysid {seq.sysid}: {step.name} failed {attempts} times: {getattr(ev, 'reason', ev)}")
+            reason = str(getattr(ev, "reason", ev))
+            self.alerts.append(f"sysid {seq.sysid}: {step.name} failed {attempts} times: {reason}")
+            self._events.append(TakeoffFailed(seq.sysid, step.name, attempts, reason))
             return []
         seq.steps.appendleft(step)
         seq.wait_until = now + STEP_RETRY_S

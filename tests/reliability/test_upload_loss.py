@@ -23,7 +23,7 @@ from gcs.bench.stubproc import stub
 from gcs.bench.upload import Outcome, Retrying, drive, hello, mission_items, set_mode
 from gcs.edge.link import Link
 from gcs.protocol.mission import DownloadCompleted, MissionDownload, MissionUpload, TransferTimeouts, UploadFailed
-from gcs.fleet.uploader import RETRY_BACKOFF_MAX_S
+from gcs.fleet.mission_state import RETRY_BACKOFF_MAX_S
 from tests.reliability.helpers import record
 
 ITEMS = 10
