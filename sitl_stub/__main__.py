@@ -16,8 +16,9 @@ import os
 import signal
 import sys
 from collections.abc import Sequence
+from pathlib import Path
 
-from gcs.protocol.signing import SigningConfig, SigningKeyError, load_swarm_key
+from gcs.protocol.signing import SigningConfig, SigningKeyError, swarm_key, unreadable_key_file
 from models.world.scenario import Scenario, ScenarioError, load_scenario, scenario_schema
 
 PROG = "antijam sitl"
@@ -60,9 +61,17 @@ def _check(args: argparse.Namespace) -> str | None:
     return None
 
 
+def _key_file(path: str) -> tuple[str, bytes]:
+    """The key file's name and bytes: the stub reads it here, the protocol's ``swarm_key`` parses it."""
+    try:
+        return path, Path(path).read_bytes()
+    except OSError as e:
+        raise unreadable_key_file(path, e) from None
+
+
 def _signing(args: argparse.Namespace) -> SigningConfig | None:
     """The signing configuration from the key file or environment; raises SigningKeyError."""
-    key = load_swarm_key(args.signing_key_file, os.environ)
+    key = swarm_key(_key_file(args.signing_key_file) if args.signing_key_file else None, os.environ)
     if key is None:
         if args.require_signing:
             raise SigningKeyError("--require-signing: no key: give --signing-key-file or set $ANTIJAM_SWARM_KEY")

@@ -19,8 +19,9 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
+from gcs.edge.keys import SigningKeyError, load_swarm_key
 from gcs.edge.link import LinkSigning
-from gcs.protocol.signing import KEY_ENV, SigningKeyError, load_swarm_key
+from gcs.protocol.signing import KEY_ENV
 from models.world.formation import FORMATIONS
 from models.world.scenario import HomeModel, PointModel, Scenario
 

@@ -47,7 +47,8 @@ from typing import Any
 
 from gcs.control.controller import formation_goals
 from gcs.fleet.takeoff import COPTER_AUTO, COPTER_LOITER, OneCommand, command_timeouts, set_mode_params
-from gcs.edge.operator_channel import OperatorChannel, OperatorCommand, OperatorError, load_swarm_key
+from gcs.edge.keys import SigningKeyError, load_swarm_key
+from gcs.edge.operator_channel import OperatorChannel, OperatorCommand
 from gcs.protocol.command import CommandAccepted, CommandFailed, result_name
 from gcs.protocol.mission_types import DIALECT as M
 from gcs.control.safety import Geofence
@@ -267,7 +268,7 @@ def attach_operator(svc: Any, session: Any) -> Operations | None:
         return None
     try:
         key = load_swarm_key(cfg.signing_key_file, os.environ)
-    except OperatorError:
+    except SigningKeyError:
         key = None  # parse_config already refused a bad key; never here in practice
     ops = Operations(svc)
     ops.channel = OperatorChannel(session, cfg.swarm, key, ops.apply, op.log_file)

@@ -4,7 +4,8 @@
     antijam command hold | resume | abort   # loiter / continue / return home
 
 The request is signed with the swarm key (``--key-file``, else ``$ANTIJAM_SWARM_KEY``,
-hex) and sent as a zenoh query on ``antijam/<swarm>/command`` (``gcs.edge.operator_channel``). The
+hex; read by ``gcs.edge.keys``) as ``gcs.edge.operator_request`` describes, and sent as a
+zenoh query on ``antijam/<swarm>/command`` (``gcs.edge.operator_channel``). The
 answer goes to stdout: ``accepted: <reason>`` or ``refused: <reason>`` (``--json``: the
 reply document). Exit status: 0 accepted, 1 refused, 2 bad input, 3 no answer.
 """
@@ -24,7 +25,7 @@ EXIT_NO_ANSWER = 3
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from gcs.edge.fanout import DEFAULT_CONNECT
-    from gcs.edge.operator_channel import COMMANDS
+    from gcs.edge.operator_request import COMMANDS
 
     parser.epilog = "exit status: 0 accepted, 1 refused, 2 bad input, 3 no answer"
     parser.add_argument("action", choices=COMMANDS, help="what the swarm should do")
@@ -59,7 +60,9 @@ def _operator_name(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from gcs.edge.fanout import FanoutError, check_swarm, open_session, session_config
-    from gcs.edge.operator_channel import OperatorError, check_args, check_operator, load_swarm_key, send_command
+    from gcs.edge.keys import SigningKeyError, load_swarm_key
+    from gcs.edge.operator_channel import send_command
+    from gcs.edge.operator_request import OperatorError, check_args, check_operator
 
     if not args.timeout > 0:
         raise CliError(f"--timeout: must be > 0 seconds, got {args.timeout}")
@@ -69,7 +72,7 @@ def run(args: argparse.Namespace) -> int:
         check_args(args.action, cmd_args)
         operator = check_operator(_operator_name(args))
         key = load_swarm_key(args.key_file, os.environ)
-    except (FanoutError, OperatorError) as e:
+    except (FanoutError, OperatorError, SigningKeyError) as e:
         raise CliError(str(e)) from None
     if key is None:
         raise CliError("no swarm key: give --key-file F or set ANTIJAM_SWARM_KEY (hex) or ANTIJAM_SWARM_PASSPHRASE")

@@ -1,8 +1,9 @@
 """MAVLink 2 message signing: the swarm key, and applying it to a pymavlink ``MAVLink``.
 
 Rules for this module: no sockets, no clocks (callers pass ``now_unix_s``), and the key
-never leaves it in text: not in a log line, a repr, or an exception message. Reading a
-key file is the only I/O, and it happens where a program starts (``load_swarm_key``).
+never leaves it in text: not in a log line, a repr, or an exception message. No file is
+read here either: a program's edge reads the key file and hands its bytes to ``swarm_key``
+(the GCS: ``gcs.edge.keys.load_swarm_key``; the stub: ``sitl_stub.__main__``).
 
 The signing spec (mavlink.io "Message Signing"): a signed frame carries a link id, a
 48-bit timestamp in 10 us units since 2015-01-01 00:00 UTC and the first 6 bytes of
@@ -21,7 +22,6 @@ import hashlib
 import hmac
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any
 
 KEY_ENV = "ANTIJAM_SWARM_KEY"  # 64 hex digits
@@ -106,18 +106,18 @@ def parse_key(data: bytes, where: str) -> bytes:
     return key
 
 
-def load_swarm_key(path: str | None, env: Mapping[str, str], passphrase: str | None = None) -> bytes | None:
+def swarm_key(key_file: tuple[str, bytes] | None, env: Mapping[str, str],
+              passphrase: str | None = None) -> bytes | None:
     """The swarm's 32-byte signing key, or None when none is configured.
 
-    In order: the file at ``path`` (64 hex digits, or 32 raw bytes); ``passphrase``
-    (hashed as MAVProxy does); ``$ANTIJAM_SWARM_KEY`` (64 hex digits);
-    ``$ANTIJAM_SWARM_PASSPHRASE``. Raises ``SigningKeyError`` naming the source.
+    In order: ``key_file``, the file's name and the bytes its reader read (64 hex digits,
+    or 32 raw bytes); ``passphrase`` (hashed as MAVProxy does); ``$ANTIJAM_SWARM_KEY``
+    (64 hex digits); ``$ANTIJAM_SWARM_PASSPHRASE``. Raises ``SigningKeyError`` naming the
+    source. Pure, so that the GCS and the stub, which read the file each at its own edge,
+    choose the key by one rule.
     """
-    if path:
-        try:
-            data = Path(path).read_bytes()
-        except OSError as e:
-            raise SigningKeyError(f"key file {path}: {e.strerror or type(e).__name__}") from None
+    if key_file is not None:
+        path, data = key_file
         return parse_key(data, f"key file {path}")
     if passphrase is not None:
         if not passphrase:
@@ -128,6 +128,11 @@ def load_swarm_key(path: str | None, env: Mapping[str, str], passphrase: str | N
     if env.get(PASSPHRASE_ENV):
         return key_from_passphrase(env[PASSPHRASE_ENV])
     return None
+
+
+def unreadable_key_file(path: str, error: OSError) -> SigningKeyError:
+    """The one-line error for a key file its reader could not read: the reason, never a byte of it."""
+    return SigningKeyError(f"key file {path}: {error.strerror or type(error).__name__}")
 
 
 # --- timestamps ---------------------------------------------------------------------------

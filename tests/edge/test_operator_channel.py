@@ -14,10 +14,8 @@ import pytest
 import zenoh
 
 from gcs.edge.fanout import open_session, session_config
-from gcs.edge.operator_channel import (
-    Authenticator, OperatorChannel, OperatorCommand, OperatorError, load_swarm_key, mac_of, make_request,
-    send_command,
-)
+from gcs.edge.operator_channel import OperatorChannel, send_command
+from gcs.edge.operator_request import Authenticator, OperatorCommand, mac_of, make_request
 from tests.edge.helpers import ROOT, free_endpoint
 
 KEY = bytes(range(32))
@@ -111,23 +109,6 @@ def test_malformed_requests_are_refused_with_the_field(payload, reason: str) -> 
 def test_without_a_key_every_command_is_refused() -> None:
     v = _check(Authenticator(None), make_request("hold", {}, KEY, "alice", NOW))
     assert not v.accepted and "no swarm key" in v.reason
-
-
-def test_load_swarm_key_from_file_env_and_errors_never_show_it(tmp_path: Path) -> None:
-    hexfile, rawfile, short = tmp_path / "k.hex", tmp_path / "k.bin", tmp_path / "short.hex"
-    hexfile.write_text(KEY.hex() + "\n")
-    rawfile.write_bytes(KEY)
-    short.write_text("ab" * 16)
-    assert load_swarm_key(str(hexfile), {}) == KEY
-    assert load_swarm_key(str(rawfile), {}) == KEY
-    assert load_swarm_key(None, {"ANTIJAM_SWARM_KEY": KEY.hex()}) == KEY
-    assert load_swarm_key(str(hexfile), {"ANTIJAM_SWARM_KEY": OTHER_KEY.hex()}) == KEY  # the file wins
-    assert load_swarm_key(None, {}) is None
-    for path, env in ((str(short), {}), (None, {"ANTIJAM_SWARM_KEY": "ab" * 16}), (None, {"ANTIJAM_SWARM_KEY": "secret!"}),
-                      (str(tmp_path / "missing"), {})):
-        with pytest.raises(OperatorError) as e:
-            load_swarm_key(path, env)
-        assert "ab" * 16 not in str(e.value) and "secret" not in str(e.value) and "\n" not in str(e.value)
 
 
 # --- over real zenoh sessions ----------------------------------------------------------

@@ -1,12 +1,11 @@
-"""The swarm key (``gcs.protocol.signing.load_swarm_key``) and ``antijam sitl``'s signing options.
+"""The swarm key as the stub takes it (its own file read, ``gcs.protocol.signing.swarm_key``'s
+rule) and ``antijam sitl``'s signing options. The GCS's loader is tested in
+tests/edge/test_keys.py.
 
-Key material comes from a file (64 hex digits or 32 raw bytes), a passphrase hashed as
-MAVProxy's ``signing setup`` does, or the environment; every error is one line naming
-the file or the variable, and never the key.
+Every error is one line naming the file or the variable, and never the key.
 """
 from __future__ import annotations
 
-import hashlib
 import os
 import subprocess
 import sys
@@ -20,54 +19,39 @@ from gcs.protocol.signing import (
     SigningConfig,
     SigningKeyError,
     key_from_passphrase,
-    load_swarm_key,
+    swarm_key,
     timestamp_ticks,
 )
+from sitl_stub.__main__ import _signing, build_parser
 
 ROOT = Path(__file__).resolve().parents[2]
 KEY = bytes(range(100, 132))
 
 
-def test_key_from_a_hex_file_a_raw_file_the_environment_or_a_passphrase(tmp_path: Path) -> None:
-    hex_file, raw_file = tmp_path / "swarm.key", tmp_path / "swarm.bin"
-    hex_file.write_text(KEY.hex().upper() + "\n")
-    raw_file.write_bytes(KEY)
-    assert load_swarm_key(str(hex_file), {}) == KEY
-    assert load_swarm_key(str(raw_file), {}) == KEY
-    assert load_swarm_key(None, {KEY_ENV: KEY.hex()}) == KEY
-    assert load_swarm_key(str(hex_file), {KEY_ENV: "00" * 32}) == KEY  # the file wins
-    assert load_swarm_key(None, {}) is None
-    assert load_swarm_key(None, {KEY_ENV: ""}) is None
-    # MAVProxy: signing setup PASSPHRASE -> key = sha256(passphrase)
-    assert key_from_passphrase("correct horse") == hashlib.sha256(b"correct horse").digest()
-    assert load_swarm_key(None, {}, passphrase="correct horse") == hashlib.sha256(b"correct horse").digest()
-    assert load_swarm_key(None, {PASSPHRASE_ENV: "correct horse"}) == hashlib.sha256(b"correct horse").digest()
-
-
-@pytest.mark.parametrize("content, expect", [
-    (b"abc", "not a swarm key"),
-    (b"00" * 16, "swarm key is 16 bytes, expected 32"),
-    (bytes(31), "not a swarm key"),
-    (b"zz" * 32, "not a swarm key"),
-])
-def test_bad_key_files_get_one_line_naming_the_file_and_not_the_key(tmp_path: Path, content: bytes, expect: str) -> None:
-    f = tmp_path / "k"
-    f.write_bytes(content)
-    with pytest.raises(SigningKeyError) as e:
-        load_swarm_key(str(f), {})
-    msg = str(e.value)
-    assert str(f) in msg and expect in msg and "\n" not in msg
-    if len(content) >= 8:
-        assert content.decode("latin-1") not in msg
-
-
-def test_missing_file_and_bad_variable_are_named_but_the_value_is_not(tmp_path: Path) -> None:
+def test_the_stub_reads_its_key_file_itself_and_the_protocol_parses_it(tmp_path: Path,
+                                                                       monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.delenv(KEY_ENV, raising=False)
+    monkeypatch.delenv(PASSPHRASE_ENV, raising=False)
+    hex_file = tmp_path / "swarm.key"
+    hex_file.write_text(KEY.hex() + "\n")
+    args = build_parser().parse_args(["--signing-key-file", str(hex_file), "--signing-link-id", "7"])
+    cfg = _signing(args)
+    assert cfg is not None and (cfg.key, cfg.require, cfg.link_id) == (KEY, False, 7)
+    assert _signing(build_parser().parse_args([])) is None
     with pytest.raises(SigningKeyError, match=r"key file .*nope: No such file"):
-        load_swarm_key(str(tmp_path / "nope"), {})
-    secret_ish = "ab" * 31 + "x!"
-    with pytest.raises(SigningKeyError) as e:
-        load_swarm_key(None, {KEY_ENV: secret_ish})
-    assert f"${KEY_ENV}" in str(e.value) and secret_ish not in str(e.value)
+        _signing(build_parser().parse_args(["--signing-key-file", str(tmp_path / "nope")]))
+
+
+def test_swarm_key_is_chosen_from_bytes_with_no_file_read() -> None:
+    assert swarm_key(("swarm.key", KEY.hex().encode() + b"\n"), {KEY_ENV: "00" * 32}) == KEY  # the file wins
+    assert swarm_key(("swarm.bin", KEY), {}) == KEY
+    assert swarm_key(None, {KEY_ENV: KEY.hex()}) == KEY
+    assert swarm_key(None, {}, passphrase="correct horse") == key_from_passphrase("correct horse")
+    assert swarm_key(None, {}) is None
+    with pytest.raises(SigningKeyError, match=r"^key file swarm\.key: swarm key is 16 bytes, expected 32$"):
+        swarm_key(("swarm.key", b"00" * 16), {})
+    with pytest.raises(SigningKeyError, match="passphrase is empty"):
+        swarm_key(None, {}, passphrase="")
 
 
 def test_config_checks_its_key_and_never_shows_it() -> None:
