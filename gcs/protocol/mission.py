@@ -2,27 +2,16 @@
 
 ``MissionServer`` is the vehicle side (the SITL stub runs one per vehicle);
 ``MissionUpload``, ``MissionDownload``, ``MissionClear`` and ``MissionSetCurrent`` are
-ground-station transfers (``mission_client``; their timeouts and events in
-``mission_transfer``). Items, the QGC WPL 110 format and the dialect live in
+ground-station transfers (``mission_client``; their timeouts, events and shared base
+machine in ``mission_transfer``). Items, the QGC WPL 110 format and the dialect live in
 ``mission_types``. See each module's header for its rules.
 """
 from __future__ import annotations
 
-from gcs.protocol.mission_client import (
-    ClearCompleted,
-    ClearFailed,
-    DownloadCompleted,
-    DownloadFailed,
-    MissionClear,
-    MissionDownload,
-    MissionSetCurrent,
-    MissionUpload,
-    SetCurrentCompleted,
-    SetCurrentFailed,
-    TransferEvent,
-    TransferTimeouts,
-    UploadCompleted,
-    UploadFailed,
+from gcs.protocol.mission_client import MissionClear, MissionDownload, MissionSetCurrent, MissionUpload
+from gcs.protocol.mission_transfer import (
+    ClearCompleted, ClearFailed, DownloadCompleted, DownloadFailed, SetCurrentCompleted, SetCurrentFailed,
+    TransferEvent, TransferTimeouts, UploadCompleted, UploadFailed,
 )
 from gcs.protocol.mission_server import (
     REREQUEST_S,

@@ -11,167 +11,30 @@ not addressed to us, of another mission type or not expected now is counted in
 """
 from __future__ import annotations
 
-from collections import Counter
 from typing import Any, Sequence
 
-from gcs.protocol.mission_transfer import (  # noqa: F401  (re-exported)
+from gcs.protocol.mission_transfer import (
     ClearCompleted,
     ClearFailed,
     DownloadCompleted,
     DownloadFailed,
     SetCurrentCompleted,
     SetCurrentFailed,
-    TransferEvent,
+    Transfer,
     TransferTimeouts,
     UploadCompleted,
     UploadFailed,
 )
 from gcs.protocol.mission_types import (
     DIALECT,
-    MAV_COMP_ID_ALL,
     MAV_MISSION_ACCEPTED,
     MAV_MISSION_ERROR,
     MAV_MISSION_INVALID_SEQUENCE,
     MAV_MISSION_OPERATION_CANCELLED,
     MAV_MISSION_TYPE_MISSION,
     MissionItem,
-    addressed_to,
-    mission_ack,
-    mission_type_of,
     result_name,
-    src_of,
 )
-
-
-class _Transfer:
-    """What every GCS-side transfer shares: addressing, retry timer, events."""
-
-    def __init__(
-        self, target_system: int, target_component: int, own_system: int, own_component: int,
-        timeouts: TransferTimeouts, mission_type: int,
-    ) -> None:
-        self.target = (target_system, target_component)
-        self.own = (own_system, own_component)
-        self.timeouts = timeouts
-        self.mission_type = mission_type
-        self.retries = 0  # resends, silent waits and re-requests over the whole transfer
-        self.ignored = 0
-        self.ignored_reasons: Counter[str] = Counter()
-        self.done = False
-        self._misses = 0  # retries in a row without progress
-        self._progress_at = 0.0  # when the vehicle last moved the transfer on
-        self._started_at: float | None = None
-        self._deadline: float | None = None
-        self._events: list[TransferEvent] = []
-
-    # --- public entry points
-
-    def start(self, now: float) -> list[Any]:
-        """Begin the transfer; returns its first message(s)."""
-        if self._started_at is not None:
-            return []
-        self._started_at = now
-        self._progress(now)
-        return self._first_messages()
-
-    def next_timer(self) -> float | None:
-        """Absolute time at which ``handle_timer`` wants to be called, or None."""
-        if self.done or self._deadline is None or self._started_at is None:
-            return None
-        return min(self._deadline, self._started_at + self.timeouts.max_duration_s)
-
-    def handle_timer(self, now: float) -> list[Any]:
-        """Retry what is outstanding, or fail once retries are exhausted."""
-        due = self.next_timer()
-        if due is None or now < due:
-            return []
-        if self._started_at is not None and now >= self._started_at + self.timeouts.max_duration_s:
-            self._fail("transfer took longer than %.0f s" % self.timeouts.max_duration_s, None)
-            return []
-        if self._out_of_patience(now):
-            return self._exhausted(now)
-        self._misses += 1
-        self.retries += 1
-        self._deadline = now + self._wait_s()
-        return self._retry_messages()
-
-    def handle_message(self, msg: Any, now: float) -> list[Any]:
-        """Feed one decoded message from the link; returns the messages to send."""
-        if self.done or self._started_at is None:
-            return self._ignore("transfer not running") if self._is_mission_msg(msg) else []
-        if not self._is_mission_msg(msg):
-            return []
-        if not self._from_target(msg):
-            return self._ignore("not from the target or not addressed to us")
-        try:
-            return self._on_message(msg, now)
-        except (AttributeError, TypeError, ValueError, OverflowError):
-            return self._ignore("malformed message")
-
-    def poll_events(self) -> list[TransferEvent]:
-        """The events since the last call (at most one final event in all)."""
-        events, self._events = self._events, []
-        return events
-
-    # --- for subclasses
-
-    _MESSAGE_TYPES: frozenset[str] = frozenset()
-
-    def _first_messages(self) -> list[Any]:
-        raise NotImplementedError
-
-    def _retry_messages(self) -> list[Any]:
-        raise NotImplementedError
-
-    def _on_message(self, msg: Any, now: float) -> list[Any]:
-        raise NotImplementedError
-
-    def _wait_s(self) -> float:
-        return self.timeouts.item_timeout_s
-
-    def _out_of_patience(self, now: float) -> bool:
-        """Whether the timer at ``now`` ends the waiting (else it retries once more)."""
-        return self._misses >= self.timeouts.max_retries
-
-    def _exhausted(self, now: float) -> list[Any]:
-        """Patience ran out: fail (an upload may start over instead)."""
-        self._fail(f"no answer from the vehicle after {self._misses} retries", None)
-        return []
-
-    def _progress(self, now: float) -> None:
-        """The vehicle moved the transfer on: restart the wait and the miss count."""
-        self._misses = 0
-        self._progress_at = now
-        self._deadline = now + self._wait_s()
-
-    def _elapsed(self, now: float) -> float:
-        return now - (self._started_at if self._started_at is not None else now)
-
-    def _finish(self, event: TransferEvent) -> None:
-        self.done = True
-        self._events.append(event)
-
-    def _fail(self, reason: str, result: int | None) -> None:
-        raise NotImplementedError
-
-    def _ignore(self, reason: str) -> list[Any]:
-        self.ignored += 1
-        self.ignored_reasons[reason] += 1
-        return []
-
-    def _is_mission_msg(self, msg: Any) -> bool:
-        return msg.get_type() in self._MESSAGE_TYPES
-
-    def _from_target(self, msg: Any) -> bool:
-        sysid, compid = src_of(msg)
-        if sysid != self.target[0] or self.target[1] not in (compid, MAV_COMP_ID_ALL):
-            return False
-        if msg.get_type() == "MISSION_CURRENT":  # broadcast, carries no target
-            return True
-        return addressed_to(msg, *self.own) and mission_type_of(msg) == self.mission_type
-
-    def _ack(self, result: int) -> Any:
-        return mission_ack(self.target, result, self.mission_type)
 
 
 def _check_items(items: Sequence[MissionItem], mission_type: int) -> tuple[MissionItem, ...]:
@@ -184,7 +47,7 @@ def _check_items(items: Sequence[MissionItem], mission_type: int) -> tuple[Missi
     return out
 
 
-class MissionUpload(_Transfer):
+class MissionUpload(Transfer):
     """Upload ``items`` to one vehicle (MISSION_COUNT, then answer its requests).
 
     Every MISSION_REQUEST(_INT) is answered with the item it names, a repeated request
@@ -294,7 +157,7 @@ class MissionUpload(_Transfer):
         self._finish(UploadFailed(reason=reason, result=result))
 
 
-class MissionDownload(_Transfer):
+class MissionDownload(Transfer):
     """Read one vehicle's mission (REQUEST_LIST, COUNT, REQUEST_INT each, final ACK)."""
 
     _MESSAGE_TYPES = frozenset({"MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_ACK"})
@@ -355,23 +218,13 @@ class MissionDownload(_Transfer):
         self._finish(DownloadFailed(reason=reason, result=result))
 
 
-class MissionClear(_Transfer):
+class MissionClear(Transfer):
     """Clear one vehicle's mission (MISSION_CLEAR_ALL, expect MISSION_ACK)."""
 
     _MESSAGE_TYPES = frozenset({"MISSION_ACK"})
 
-    def __init__(
-        self, target_system: int, target_component: int, own_system: int = 255,
-        own_component: int = 190, timeouts: TransferTimeouts = TransferTimeouts(),
-        mission_type: int = MAV_MISSION_TYPE_MISSION,
-    ) -> None:
-        super().__init__(target_system, target_component, own_system, own_component, timeouts, mission_type)
-
     def _first_messages(self) -> list[Any]:
         return [DIALECT.MAVLink_mission_clear_all_message(*self.target, self.mission_type)]
-
-    def _retry_messages(self) -> list[Any]:
-        return self._first_messages()
 
     def _on_message(self, msg: Any, now: float) -> list[Any]:
         result = int(msg.type)
@@ -385,7 +238,7 @@ class MissionClear(_Transfer):
         self._finish(ClearFailed(reason=reason, result=result))
 
 
-class MissionSetCurrent(_Transfer):
+class MissionSetCurrent(Transfer):
     """Make item ``seq`` current (MISSION_SET_CURRENT, expect MISSION_CURRENT == seq)."""
 
     _MESSAGE_TYPES = frozenset({"MISSION_CURRENT"})
@@ -399,9 +252,6 @@ class MissionSetCurrent(_Transfer):
 
     def _first_messages(self) -> list[Any]:
         return [DIALECT.MAVLink_mission_set_current_message(*self.target, self.seq)]
-
-    def _retry_messages(self) -> list[Any]:
-        return self._first_messages()
 
     def _on_message(self, msg: Any, now: float) -> list[Any]:
         if int(msg.seq) != self.seq:
