@@ -48,23 +48,22 @@ class JammedLink:
 
     def passes_out(self, p: float) -> bool:
         """Whether a packet the vehicle sends now survives the link (disruption ``p``)."""
-        if self.dead:
-            return False
-        self.tx_packets += 1
-        if self._loss_rng.random() < p:
-            self.tx_lost += 1
-            return False
-        return True
+        survived, self.tx_packets, self.tx_lost = self._draw(p, self.tx_packets, self.tx_lost)
+        return survived
 
     def passes_in(self, p: float) -> bool:
         """Whether a datagram arriving now survives the link (disruption ``p``)."""
+        survived, self.rx_packets, self.rx_lost = self._draw(p, self.rx_packets, self.rx_lost)
+        return survived
+
+    def _draw(self, p: float, packets: int, lost: int) -> tuple[bool, int, int]:
+        """Whether one packet survives, and a direction's counters after it: a dead radio
+        passes and counts nothing; both directions draw from one stream, so a seed
+        replays a run's losses."""
         if self.dead:
-            return False
-        self.rx_packets += 1
-        if self._loss_rng.random() < p:
-            self.rx_lost += 1
-            return False
-        return True
+            return False, packets, lost
+        gone = bool(self._loss_rng.random() < p)
+        return not gone, packets + 1, lost + gone
 
     def measure(self, p_true: float) -> float:
         """One measurement of P as the vehicle's radio makes it."""

@@ -71,15 +71,17 @@ def encode(vehicles: int, seconds: float, rate_scale: float = 1.0) -> list[tuple
     return [(t, bytes(_message(kind, s, t).pack(mavs[s]))) for t, s, kind in events]
 
 
+def _sent(sock: socket.socket, addr: tuple[str, int], buf: bytes) -> int:
+    """1 if the datagram went out, 0 if the socket's buffer was full (a flood drops, it does not wait)."""
+    try:
+        sock.sendto(buf, addr)
+    except BlockingIOError:
+        return 0
+    return 1
+
+
 def blast(sock: socket.socket, addr: tuple[str, int], frames: list[tuple[float, bytes]]) -> int:
-    sent = 0
-    for _, buf in frames:
-        try:
-            sock.sendto(buf, addr)
-            sent += 1
-        except BlockingIOError:
-            pass
-    return sent
+    return sum(_sent(sock, addr, buf) for _, buf in frames)
 
 
 def paced(sock: socket.socket, addr: tuple[str, int], frames: list[tuple[float, bytes]]) -> int:
@@ -88,11 +90,7 @@ def paced(sock: socket.socket, addr: tuple[str, int], frames: list[tuple[float, 
         ahead = t - (time.monotonic() - t0)
         if ahead > 0.002:
             time.sleep(ahead)
-        try:
-            sock.sendto(buf, addr)
-            sent += 1
-        except BlockingIOError:
-            pass
+        sent += _sent(sock, addr, buf)
     return sent
 
 

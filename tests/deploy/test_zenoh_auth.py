@@ -12,7 +12,6 @@ import signal
 import socket
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
@@ -22,8 +21,9 @@ import pytest
 import zenoh
 
 from gcs.edge.fanout import ZenohSink
-from gcs.edge.operator_channel import OperatorChannel, OperatorCommand, OperatorError, send_command
-from tests.edge.helpers import status_report
+from gcs.edge.operator_channel import send_command
+from gcs.edge.operator_request import OperatorError
+from tests.edge.helpers import PolledChannel, status_report
 
 ROOT = Path(__file__).resolve().parents[2]
 ZDIR = ROOT / "deploy" / "zenoh"
@@ -92,30 +92,15 @@ def test_usrpwd_right_password_exchanges_data_wrong_one_gets_nothing_through() -
     assert [p for _, p in got] == [f"m{i}" for i in range(5)]
 
 
-class _Gcs:
+class _Gcs(PolledChannel):
     """The GCS's zenoh side as a user of the router: its fan-out and its command channel."""
 
     def __init__(self, config: Path, log: Path) -> None:
         self.sink = ZenohSink(swarm="t", config_path=config)
-        self.applied: list[OperatorCommand] = []
-        self.channel = OperatorChannel(self.sink.session, "t", KEY, self._apply, str(log), log_stream=open(os.devnull, "w"))
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._loop, daemon=True)
-        self.thread.start()
-
-    def _apply(self, cmd: OperatorCommand) -> tuple[bool, str]:
-        self.applied.append(cmd)
-        return True, f"{cmd.command} applied"
-
-    def _loop(self) -> None:
-        while not self.stop.is_set():
-            self.channel.poll()
-            time.sleep(0.01)
+        super().__init__(self.sink.session, "t", KEY, log)
 
     def close(self) -> None:
-        self.stop.set()
-        self.thread.join(timeout=5)
-        self.channel.close()
+        super().close()
         self.sink.close()
 
 

@@ -1,4 +1,4 @@
-"""Shared helpers of the fan-out tests: free loopback endpoints, reports, watch subprocesses."""
+"""Shared helpers of the fan-out tests: free loopback endpoints, reports, watch subprocesses, a polled command channel."""
 from __future__ import annotations
 
 import json
@@ -13,6 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from gcs.app.run import stop_process
+from gcs.edge.operator_channel import OperatorChannel
+from gcs.edge.operator_request import OperatorCommand
 from gcs.edge.sink import PlanReport, StatusReport, VehicleReport
 from models.estimator.snapshot import Estimate, JammerEstimate
 
@@ -96,3 +98,29 @@ class WatchProcess:
         self._reader.join(timeout=5)
         assert self.proc.stderr is not None
         return self.proc.stderr.read()
+
+
+class PolledChannel:
+    """An ``OperatorChannel`` on ``session`` with a control thread that polls it every 10 ms, as
+    the GCS's loop does; ``handle`` applies a command (records it in ``applied``)."""
+
+    def __init__(self, session, swarm: str, key: bytes | None, log_path: Path) -> None:
+        self.applied: list[OperatorCommand] = []
+        self.channel = OperatorChannel(session, swarm, key, self.handle, str(log_path), log_stream=open(os.devnull, "w"))
+        self.stop = threading.Event()
+        self.thread = threading.Thread(target=self._loop, daemon=True)
+        self.thread.start()
+
+    def handle(self, cmd: OperatorCommand) -> tuple[bool, str]:
+        self.applied.append(cmd)
+        return True, f"{cmd.command} applied"
+
+    def _loop(self) -> None:
+        while not self.stop.is_set():
+            self.channel.poll()
+            time.sleep(0.01)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(timeout=5)
+        self.channel.close()

@@ -5,7 +5,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -14,9 +13,9 @@ import pytest
 import zenoh
 
 from gcs.edge.fanout import open_session, session_config
-from gcs.edge.operator_channel import OperatorChannel, send_command
+from gcs.edge.operator_channel import send_command
 from gcs.edge.operator_request import Authenticator, OperatorCommand, mac_of, make_request
-from tests.edge.helpers import ROOT, free_endpoint
+from tests.edge.helpers import ROOT, PolledChannel, free_endpoint
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
@@ -113,32 +112,20 @@ def test_without_a_key_every_command_is_refused() -> None:
 
 # --- over real zenoh sessions ----------------------------------------------------------
 
-class Gcs:
+class Gcs(PolledChannel):
     """A channel on its own peer session, with a control thread that polls it."""
 
     def __init__(self, endpoint: str, log_path: Path, key: bytes | None = KEY, swarm: str = "t") -> None:
         self.session = open_session(session_config(listen=endpoint), "test gcs")
-        self.applied: list[OperatorCommand] = []
-        self.channel = OperatorChannel(self.session, swarm, key, self.handle, str(log_path), log_stream=open(os.devnull, "w"))
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._loop, daemon=True)
-        self.thread.start()
+        super().__init__(self.session, swarm, key, log_path)
 
     def handle(self, cmd: OperatorCommand) -> tuple[bool, str]:
         if cmd.target == (666.0, 666.0):
             raise RuntimeError("boom")
-        self.applied.append(cmd)
-        return True, f"{cmd.command} applied"
-
-    def _loop(self) -> None:
-        while not self.stop.is_set():
-            self.channel.poll()
-            time.sleep(0.01)
+        return super().handle(cmd)
 
     def close(self) -> None:
-        self.stop.set()
-        self.thread.join(timeout=5)
-        self.channel.close()
+        super().close()
         self.session.close()
 
 

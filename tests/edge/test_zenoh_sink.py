@@ -68,6 +68,16 @@ def _client(ep: str) -> zenoh.Session:
     return open_session(session_config(connect=ep), "test client")
 
 
+def _keys_held(ep: str) -> list[str]:
+    """The keys a late client at ``ep`` gets from one get of everything, after 0.3 s to connect."""
+    session = _client(ep)
+    try:
+        time.sleep(0.3)
+        return [str(r.ok.key_expr) for r in session.get(Keys().all, timeout=2.0) if r.ok]
+    finally:
+        session.close()
+
+
 def test_a_late_joiner_gets_the_latest_of_every_key_at_once() -> None:
     ep = free_endpoint()
     keys = Keys("late")
@@ -160,12 +170,7 @@ def test_a_zenoh_config_file_replaces_the_embedded_default(tmp_path: Path) -> No
     with ZenohSink(config_path=conf, listen=None) as sink:
         sink.on_telemetry(vehicle_report(1, 1.0))
         time.sleep(0.3)
-        session = _client(ep)
-        try:
-            time.sleep(0.3)
-            keys = [str(r.ok.key_expr) for r in session.get(Keys().all, timeout=2.0) if r.ok]
-        finally:
-            session.close()
+        keys = _keys_held(ep)
     assert keys == [Keys().telemetry(1)]
 
 
@@ -192,12 +197,7 @@ def test_several_listen_endpoints_as_the_gcs_config_gives_them() -> None:
         time.sleep(0.2)
         got = {}
         for ep in (ep1, ep2):
-            session = _client(ep)
-            try:
-                time.sleep(0.3)
-                got[ep] = [str(r.ok.key_expr) for r in session.get(Keys().all, timeout=2.0) if r.ok]
-            finally:
-                session.close()
+            got[ep] = _keys_held(ep)
     assert got == {ep1: [Keys().telemetry(2)], ep2: [Keys().telemetry(2)]}
 
 
@@ -208,11 +208,6 @@ def test_a_value_that_cannot_be_encoded_is_counted_and_the_rest_goes_on(capfd) -
         sink.on_telemetry(vehicle_report(2, 1.0))
         time.sleep(0.3)
         assert sink.errors == 1
-        session = _client(ep)
-        try:
-            time.sleep(0.3)
-            keys = [str(r.ok.key_expr) for r in session.get(Keys().all, timeout=2.0) if r.ok]
-        finally:
-            session.close()
+        keys = _keys_held(ep)
     assert keys == [Keys().telemetry(2)]
     assert "vehicle/1/telemetry: cannot encode" in capfd.readouterr().err
