@@ -1,4 +1,4 @@
-"""MAVLink commands (COMMAND_LONG and COMMAND_INT) as ArduCopter answers them.
+"""The vehicle's side of MAVLink commands (COMMAND_LONG and COMMAND_INT), answered as ArduCopter does.
 
 Each handler takes the vehicle, the normalised ``Command`` and the simulated time and
 returns a MAV_RESULT plus any messages the command asks for (a requested message goes
