@@ -5,7 +5,6 @@ import json
 import os
 import subprocess
 import sys
-import threading
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -14,11 +13,9 @@ import pytest
 import zenoh
 
 from gcs.edge.fanout import open_session, session_config
-from gcs.edge.operator_channel import (
-    Authenticator, OperatorChannel, OperatorCommand, OperatorError, load_swarm_key, mac_of, make_request,
-    send_command,
-)
-from tests.edge.helpers import ROOT, free_endpoint
+from gcs.edge.operator_channel import send_command
+from gcs.edge.operator_request import Authenticator, OperatorCommand, mac_of, make_request
+from tests.edge.helpers import ROOT, PolledChannel, free_endpoint
 
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(1, 33))
@@ -113,51 +110,22 @@ def test_without_a_key_every_command_is_refused() -> None:
     assert not v.accepted and "no swarm key" in v.reason
 
 
-def test_load_swarm_key_from_file_env_and_errors_never_show_it(tmp_path: Path) -> None:
-    hexfile, rawfile, short = tmp_path / "k.hex", tmp_path / "k.bin", tmp_path / "short.hex"
-    hexfile.write_text(KEY.hex() + "\n")
-    rawfile.write_bytes(KEY)
-    short.write_text("ab" * 16)
-    assert load_swarm_key(str(hexfile), {}) == KEY
-    assert load_swarm_key(str(rawfile), {}) == KEY
-    assert load_swarm_key(None, {"ANTIJAM_SWARM_KEY": KEY.hex()}) == KEY
-    assert load_swarm_key(str(hexfile), {"ANTIJAM_SWARM_KEY": OTHER_KEY.hex()}) == KEY  # the file wins
-    assert load_swarm_key(None, {}) is None
-    for path, env in ((str(short), {}), (None, {"ANTIJAM_SWARM_KEY": "ab" * 16}), (None, {"ANTIJAM_SWARM_KEY": "secret!"}),
-                      (str(tmp_path / "missing"), {})):
-        with pytest.raises(OperatorError) as e:
-            load_swarm_key(path, env)
-        assert "ab" * 16 not in str(e.value) and "secret" not in str(e.value) and "\n" not in str(e.value)
-
-
 # --- over real zenoh sessions ----------------------------------------------------------
 
-class Gcs:
+class Gcs(PolledChannel):
     """A channel on its own peer session, with a control thread that polls it."""
 
     def __init__(self, endpoint: str, log_path: Path, key: bytes | None = KEY, swarm: str = "t") -> None:
         self.session = open_session(session_config(listen=endpoint), "test gcs")
-        self.applied: list[OperatorCommand] = []
-        self.channel = OperatorChannel(self.session, swarm, key, self.handle, str(log_path), log_stream=open(os.devnull, "w"))
-        self.stop = threading.Event()
-        self.thread = threading.Thread(target=self._loop, daemon=True)
-        self.thread.start()
+        super().__init__(self.session, swarm, key, log_path)
 
     def handle(self, cmd: OperatorCommand) -> tuple[bool, str]:
         if cmd.target == (666.0, 666.0):
             raise RuntimeError("boom")
-        self.applied.append(cmd)
-        return True, f"{cmd.command} applied"
-
-    def _loop(self) -> None:
-        while not self.stop.is_set():
-            self.channel.poll()
-            time.sleep(0.01)
+        return super().handle(cmd)
 
     def close(self) -> None:
-        self.stop.set()
-        self.thread.join(timeout=5)
-        self.channel.close()
+        super().close()
         self.session.close()
 
 
