@@ -45,7 +45,7 @@ from collections import deque
 from dataclasses import dataclass
 from typing import Any
 
-from gcs.control.controller import formation_goals
+from gcs.control.slots import formation_goals
 from gcs.fleet.takeoff import COPTER_AUTO, COPTER_LOITER, OneCommand, command_timeouts, set_mode_params
 from gcs.edge.operator_channel import OperatorChannel, OperatorCommand, OperatorError, load_swarm_key
 from gcs.protocol.command import CommandAccepted, CommandFailed, result_name

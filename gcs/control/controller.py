@@ -38,10 +38,9 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.control import parts, planner, safety
+from gcs.control import planner, safety, slots
 from gcs.control.geometry import segment_point_distance
 from gcs.control.zones import ZoneKeeper, ZoneParams
-from models.world import formation
 from models.estimator.snapshot import Estimate, Snapshot
 
 Array = NDArray[np.float64]
@@ -353,13 +352,13 @@ class Controller:
     def _assign_goals(self, vehicles: list[VehicleView], remote: Sequence[tuple[int, float, float]] = ()) -> bool:
         """Formation slots for every vehicle; False while the rest of a larger swarm is unheard."""
         size = self.params.swarm_size
-        if size is not None and size > len(vehicles):  # one part of a larger swarm: gcs.control.parts
-            goals = parts.part_goals([(v.sysid, v.x, v.y) for v in vehicles], remote, size, self.params.target,
+        if size is not None and size > len(vehicles):  # one part of a larger swarm: gcs.control.slots
+            goals = slots.part_goals([(v.sysid, v.x, v.y) for v in vehicles], remote, size, self.params.target,
                                      self.params.formation, self.params.spacing_m)
             self.goals.update(goals or {})
             return goals is not None
         pos = [(v.x, v.y) for v in vehicles]
-        for v, slot in zip(vehicles, formation_goals(pos, self.params.target, self.params.formation, self.params.spacing_m)):
+        for v, slot in zip(vehicles, slots.formation_goals(pos, self.params.target, self.params.formation, self.params.spacing_m)):
             self.goals[v.sysid] = slot
         return True
 
@@ -438,21 +437,6 @@ class Controller:
             g = self.goals.get(v.sysid)
             if g is not None and not v.lost and math.dist((v.x, v.y), g) <= self.params.arrive_radius_m:
                 self.arrived.add(v.sysid)
-
-
-def formation_goals(positions: Sequence[tuple[float, float]], target: tuple[float, float], kind: str,
-                    spacing_m: float) -> list[tuple[float, float]]:
-    """Each vehicle's slot (local m, in the order of ``positions``) in formation ``kind`` at
-    ``target``, heading from the vehicles' centroid to the target (pure)."""
-    pos = np.asarray(positions, dtype=float).reshape(-1, 2)
-    if not len(pos):
-        return []
-    tx, ty = target
-    c = pos.mean(axis=0)
-    heading = math.atan2(ty - c[1], tx - c[0])
-    slots = np.array([tx, ty]) + formation.slots(len(pos), kind, spacing_m, heading)
-    perm = planner.assign_slots(pos, np.array([tx, ty]), slots)
-    return [(float(slots[perm[i]][0]), float(slots[perm[i]][1])) for i in range(len(pos))]
 
 
 def _leads_out(a: Array, b: Array, centres: Array, radii: Array, owner: NDArray[np.int64]) -> NDArray[np.bool_]:

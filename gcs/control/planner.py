@@ -1,23 +1,18 @@
 """The avoidance planner: paths for a swarm that keep out of danger discs and regroup.
 
 Pure numpy, local frame (x east, y north, metres); no I/O, no clock. The control loop
-calls ``assign_slots`` once (which slot at the target each vehicle takes), ``plan``
+takes each vehicle's slot at the target from ``gcs.control.slots``, calls ``plan``
 whenever ``needs_replan`` says so, and ``path_threatened`` / ``path_length`` to judge.
 
 How ``plan`` works
 ------------------
 1. *Shortest way out.* A vehicle inside a zone first flies radially out of it (to
    ``clearance_m`` beyond its edge); overlapping zones are left one after another.
-2. *Sides.* Overlapping zones form a cluster. For each cluster a vehicle passes on the
-   side it is already on: if the cluster's centre lies left of its straight line to the
-   goal it keeps the cluster on its left (goes round it counter-clockwise, i.e. passes
-   right), and the other way round. Vehicles left of the line through the zone centre
-   along the travel direction therefore go left, the others right: the swarm splits.
-3. *Lanes.* On each side the threatened vehicles are ranked from the inside out (by how
-   far their straight path misses the centre; a leading vehicle counts as slightly
-   further in), and the k-th one keeps ``k * lane_m`` further out. Nested detours do not
-   cross, which the shared shortest path round one disc would (every vehicle would
-   hug the same arc).
+2. *Sides.* Overlapping zones form a cluster; each vehicle passes a cluster on the side
+   it is already on, so the swarm splits (``gcs.control.lanes``).
+3. *Lanes.* On each side the threatened vehicles are ranked from the inside out and the
+   k-th one keeps ``k * lane_m`` further out, so nested detours do not cross
+   (``gcs.control.lanes``).
 4. *Shortest path round the discs.* For one disc the optimum is tangent line, arc,
    tangent line. For several discs we search the tangent graph: nodes are the tangent
    points of the start, the goal and every disc (with the orientation the vehicle goes
@@ -43,16 +38,13 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcs.control.assignment import min_cost_assignment, order_assignment
 from gcs.control.geometry import crossing_pairs, polyline_clearance, segment_point_distance
+from gcs.control.lanes import MIN_STANDOFF_M, Scene, clusters, sides_and_lanes
 from gcs.control.tangent_graph import route
 from models.estimator.snapshot import JammerEstimate
 
 Array = NDArray[np.float64]
 
-# Distances kept between a start/goal and its planning circle (m), so tangents exist.
-MIN_STANDOFF_M = 0.1
-HUNGARIAN_MAX_N = 300
 # ``plan`` looks for crossing paths and untangles them for swarms up to this size,
 # trying at most this many repairs.
 UNTANGLE_MAX_N = 24
@@ -106,35 +98,6 @@ def zone_from_estimate(
     return Zone(float(jammer.x), float(jammer.y), float(radius))
 
 
-# ---- slots ---------------------------------------------------------------------------
-def assign_slots(positions: ArrayLike, target_center: ArrayLike, slots: ArrayLike) -> NDArray[np.int64]:
-    """Which slot each vehicle takes: ``perm[i]`` is vehicle i's row of ``slots``.
-
-    ``slots`` (N, 2) are absolute positions at the target, or offsets from
-    ``target_center`` (taken as offsets when their centroid is nearer the origin than
-    the target). The assignment minimises the total straight-line distance (Hungarian
-    algorithm, N <= 300); such an assignment never has two straight paths crossing
-    (uncrossing two would shorten the sum), so the swarm keeps its lateral order; of
-    equal sums the one with the most even distances wins (a translated formation maps
-    onto itself).
-    Larger swarms are matched by their order across and along the travel direction.
-    """
-    p = _as_points(positions, "positions")
-    s = _as_points(slots, "slots")
-    t = np.asarray(target_center, dtype=float).reshape(2)
-    if s.shape != p.shape:
-        raise ValueError(f"slots {s.shape} do not match positions {p.shape}")
-    if np.linalg.norm(s.mean(axis=0)) < np.linalg.norm(s.mean(axis=0) - t):
-        s = s + t
-    if len(p) <= HUNGARIAN_MAX_N:
-        d = np.linalg.norm(p[:, None, :] - s[None, :, :], axis=-1)
-        # Ties (vehicles in file behind one another) go to the most even distances, i.e.
-        # a translated formation keeps its shape and a follower never flies through the
-        # slot where its leader stops. The term moves the sum by < 1e-7 of the longest leg.
-        return min_cost_assignment(d + 1e-7 * d * d / max(float(d.max()), 1e-9))
-    return order_assignment(p, s)
-
-
 # ---- planning ------------------------------------------------------------------------
 def plan(
     positions: ArrayLike,
@@ -159,8 +122,8 @@ def plan(
     with ``move_unsafe_goals`` such a goal is replaced by ``nearest_safe_point`` instead
     (the path then ends there, not at the goal: the caller sees it in ``path[-1]``).
     """
-    p = _as_points(positions, "positions")
-    g = _as_points(goals, "goals")
+    p = as_points(positions, "positions")
+    g = as_points(goals, "goals")
     if g.shape != p.shape:
         raise PlanError(f"goals {g.shape} do not match positions {p.shape}")
     centres, radii = _zone_arrays(zones)
@@ -170,35 +133,19 @@ def plan(
         g = np.array([nearest_safe_point(gi, zones, clearance_m) for gi in g])
     _check_goals(g, centres, radii)
     exits = [_way_out(pi, gi, centres, radii, clearance_m) for pi, gi in zip(p, g)]
-    scene = _Scene(
+    scene = Scene(
         positions=p,
         starts=np.array([e[-1] if len(e) else pi for e, pi in zip(exits, p)]),
         goals=g,
         exits=exits,
         centres=centres,
         radii=radii,
-        clusters=_clusters(centres, radii),
+        clusters=clusters(centres, radii),
         clearance_m=clearance_m,
         lane_m=comm_range_m / 5.0 if lane_m is None else float(lane_m),
         step_rad=math.radians(arc_step_deg),
     )
     return _untangle(scene)
-
-
-@dataclass
-class _Scene:
-    """Everything ``plan`` fixed before choosing sides and lanes."""
-
-    positions: Array
-    starts: Array  # where the search starts: the position, or the last exit point
-    goals: Array
-    exits: list[list[Array]]
-    centres: Array
-    radii: Array
-    clusters: list[list[int]]
-    clearance_m: float
-    lane_m: float
-    step_rad: float
 
 
 @dataclass
@@ -213,7 +160,7 @@ class _Choice:
     length_m: float = 0.0
 
 
-def _untangle(scene: _Scene) -> list[Array]:
+def _untangle(scene: Scene) -> list[Array]:
     """Plan with the default sides and lanes; while two paths cross, try flipping one of
     the pair to the other side of a zone they share, or swapping their lanes (a local
     search of at most ``UNTANGLE_MAX_TRIES`` steps), and keep the best plan seen (fewest
@@ -256,9 +203,9 @@ def _repairs(c: _Choice) -> list[_Choice]:
     return out
 
 
-def _solve(scene: _Scene, choice: _Choice) -> _Choice:
+def _solve(scene: Scene, choice: _Choice) -> _Choice:
     """Paths for one choice of sides and lanes, with their crossings and total length."""
-    orient, plan_r, detours = _sides_and_lanes(scene, choice)
+    orient, plan_r, detours = sides_and_lanes(scene, choice.flips, choice.swaps)
     straight = np.all(segment_point_distance(scene.starts, scene.goals, scene.centres) >= plan_r, axis=1)
     paths = []
     for i, (s, g) in enumerate(zip(scene.starts, scene.goals)):
@@ -274,7 +221,8 @@ def _solve(scene: _Scene, choice: _Choice) -> _Choice:
     return choice
 
 
-def _as_points(a: ArrayLike, name: str) -> Array:
+def as_points(a: ArrayLike, name: str) -> Array:
+    """``a`` as an (N, 2) array of finite metres (one point may come as (2,)); else a ``PlanError`` naming it."""
     arr = np.asarray(a, dtype=float)
     if arr.ndim == 1 and arr.shape == (2,):
         arr = arr[None, :]
@@ -321,131 +269,6 @@ def _way_out(p: Array, goal: Array, centres: Array, radii: Array, clearance_m: f
         cur = centres[z] + away / np.linalg.norm(away) * (radii[z] + clearance_m + MIN_STANDOFF_M)
         out.append(cur)
     raise PlanError(f"no way out of the zones from ({p[0]:.1f}, {p[1]:.1f})")
-
-
-def _clusters(centres: Array, radii: Array) -> list[list[int]]:
-    """Zones that overlap (transitively) form one cluster."""
-    parent = list(range(len(radii)))
-
-    def root(a: int) -> int:
-        while parent[a] != a:
-            parent[a] = parent[parent[a]]
-            a = parent[a]
-        return a
-
-    for a in range(len(radii)):
-        for b in range(a + 1, len(radii)):
-            if np.linalg.norm(centres[a] - centres[b]) < radii[a] + radii[b]:
-                parent[root(a)] = root(b)
-    groups: dict[int, list[int]] = {}
-    for a in range(len(radii)):
-        groups.setdefault(root(a), []).append(a)
-    return list(groups.values())
-
-
-def _sides_and_lanes(scene: _Scene, choice: _Choice) -> tuple[NDArray[np.int64], Array, dict[int, set[int]]]:
-    """Per vehicle and zone: the orientation to go round it (+1 ccw) and the planning
-    radius (m); and per cluster the vehicles whose straight path it pushes out."""
-    s, g, centres, radii = scene.starts, scene.goals, scene.centres, scene.radii
-    orient = np.ones((len(s), len(radii)), dtype=np.int64)
-    plan_r = np.tile(radii + scene.clearance_m, (len(s), 1))
-    seg = g - s
-    length = np.linalg.norm(seg, axis=1)
-    u = seg / np.where(length > 0, length, 1.0)[:, None]
-    line_d = segment_point_distance(s, g, centres)  # (n, nz): how close each straight path comes
-    detours: dict[int, set[int]] = {}
-    for ci, cl in enumerate(scene.clusters):
-        ref = np.average(centres[cl], axis=0, weights=radii[cl] + 1e-9)
-        rel = ref - s
-        miss = u[:, 0] * rel[:, 1] - u[:, 1] * rel[:, 0]  # > 0: centre on the left
-        along = -np.einsum("nd,nd->n", u, rel)  # ahead of the others: larger
-        side = np.where(miss >= 0, 1, -1)
-        ahead_g = -np.einsum("nd,nd->n", u, ref - g)
-        _split_files(side, miss, along, ahead_g, np.any(line_d[:, cl] < radii[cl] + scene.clearance_m, axis=1), scene.lane_m)
-        for i, cj in choice.flips:
-            if cj == ci:
-                side[i] = -side[i]
-        orient[:, cl] = side[:, None]
-        pushed: set[int] = set()
-        for sgn in (1, -1):
-            lanes = _lane_groups(np.flatnonzero(side == sgn), sgn * miss, along, scene.lane_m)
-            _apply_swaps(lanes, [(i, j) for i, j, cj in choice.swaps if cj == ci])
-            rank = 0
-            for group in lanes:
-                r_lane = radii[cl] + scene.clearance_m + rank * scene.lane_m
-                plan_r[np.ix_(group, cl)] = r_lane
-                hit = [int(i) for i in group if np.any(line_d[i, cl] < r_lane)]
-                pushed.update(hit)
-                rank += 1 if hit else 0
-        detours[ci] = pushed
-    _standoff(plan_r, s, g, centres, radii, scene.clearance_m)
-    return orient, plan_r, detours
-
-
-def _lane_groups(members: NDArray[np.int64], depth: Array, along: Array, lane_m: float) -> list[list[int]]:
-    """Vehicles of one side, inside out, grouped into lanes.
-
-    ``depth``: how far each straight path passes from the centre on this side (m; a
-    vehicle sent to the far side of the centre line has a negative one and goes
-    innermost). Vehicles within half a lane of each other are one file: a file of one or
-    two gets a lane each (the leader inside), a longer file shares one lane, the
-    followers flying in the leader's wake (their paths touch where they join it).
-    """
-    order = [int(i) for i in members[np.argsort(depth[members], kind="stable")]]
-    files: list[list[int]] = []
-    for i in order:
-        if files and depth[i] - depth[files[-1][-1]] < lane_m / 2:
-            files[-1].append(i)
-        else:
-            files.append([i])
-    lanes: list[list[int]] = []
-    for f in files:
-        f.sort(key=lambda i: -along[i])
-        lanes += [[i] for i in f] if len(f) <= 2 else [f]
-    return lanes
-
-
-def _apply_swaps(lanes: list[list[int]], swaps: list[tuple[int, int]]) -> None:
-    """Exchange the lanes of each pair (in place)."""
-    for i, j in swaps:
-        where = {v: (k, m) for k, group in enumerate(lanes) for m, v in enumerate(group)}
-        if i in where and j in where:
-            (ki, mi), (kj, mj) = where[i], where[j]
-            lanes[ki][mi], lanes[kj][mj] = j, i
-
-
-def _split_files(side: NDArray[np.int64], miss: Array, ahead_s: Array, ahead_g: Array, pushed: NDArray[np.bool_], lane_m: float) -> None:
-    """Send the follower of a pair in file to the other side (in place).
-
-    Two vehicles in file (straight paths less than half a lane apart) whose starts and
-    goals come in the same order along the track cannot both go round one side in
-    nested lanes without crossing: the leader must take the inner lane to get in and the
-    outer one to get out. So the follower goes round the other side. Longer files (big
-    swarms) stay together and share one lane, the followers flying in the leader's wake.
-    """
-    for sgn in (1, -1):
-        members = np.flatnonzero((side == sgn) & pushed)
-        if len(members) < 2:
-            continue
-        depth = np.abs(miss[members])
-        mates = members[depth - depth.min() < lane_m / 2]
-        if len(mates) != 2:
-            continue  # not a pair, or longer files: they fly in file, sharing a lane
-        a, b = mates
-        if (ahead_s[a] - ahead_s[b]) * (ahead_g[a] - ahead_g[b]) > 0:
-            # the one nearer the centre line crosses it (the follower on a tie)
-            da, db = abs(miss[a]), abs(miss[b])
-            nearer = a if (da, ahead_s[b]) < (db, ahead_s[a]) else b
-            side[nearer] = -sgn
-
-
-def _standoff(plan_r: Array, s: Array, g: Array, centres: Array, radii: Array, clearance_m: float) -> None:
-    """Shrink planning radii (in place) that would hold a start or goal inside."""
-    ds = np.linalg.norm(s[:, None, :] - centres[None, :, :], axis=-1)
-    dg = np.linalg.norm(g[:, None, :] - centres[None, :, :], axis=-1)
-    near = np.minimum(ds, dg)
-    floor = radii[None, :] + np.minimum(clearance_m, 0.5 * (near - radii[None, :]))
-    plan_r[:] = np.maximum(np.minimum(plan_r, near - MIN_STANDOFF_M), floor)
 
 
 # ---- judging plans -------------------------------------------------------------------

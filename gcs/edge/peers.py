@@ -18,7 +18,7 @@ part flies its vehicles to their own slots of one formation.
   ``max_age_s`` vehicle seconds, or whose link the other part calls lost, is left out
   (its part stopped hearing it, or the part itself is gone).
 - ``PeerVehicles`` is the zenoh adapter: one subscriber on the sink's session.
-- ``gcs.control.parts.part_goals`` is the formation rule shared by every part.
+- ``gcs.control.slots.part_goals`` is the formation rule shared by every part.
 
 Danger zones: each part plans around its own tracker's estimate, which sees every
 part's measurements; the estimates other parts publish are not used (the estimate key

@@ -26,12 +26,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.control import planner, safety, slotfit
+from gcs.control import planner, slots
 from gcs.fleet.takeoff import COPTER_AUTO, COPTER_GUIDED, COPTER_LOITER
 from gcs.protocol.mission import DownloadCompleted, DownloadFailed, MissionDownload, MissionItem, TransferTimeouts
 from gcs.protocol.mission_types import DIALECT as M
 from gcs.protocol.mission_types import GLOBAL_FRAMES
-from models.world import formation
 from models.world.geo import Home
 
 if TYPE_CHECKING:
@@ -161,73 +160,6 @@ def adopt(controller: Controller, uploader: Uploader, missions: dict[int, Adopte
         uploader.adopt(sysid, list(a.items), version, comp.get(sysid, 1))
 
 
-def settle_slots(missions: dict[int, Adopted], where: dict[int, tuple[tuple[float, float], int]], n: int,
-                 params: ControlParams, zones: list[Any]) -> tuple[dict[int, Adopted], dict[int, str], tuple[float, float] | None]:
-    """Read-back missions with their formation slots as goals. Their ends are fitted to one
-    formation of ``n`` (``gcs.control.slotfit``: at the configured target, or where an operator
-    moved it), each end snapped to its slot and the read-back path kept (a path cut short
-    of its slot is re-planned to it once the slot is clear, as in flight). Refused, with
-    why: a mission ending far from every slot (not ours), or whose path ahead fails
-    ``safety.check_plan`` from where the vehicle is (``where``: sysid -> (position m,
-    mission item)). Returns the kept missions, the refused, and the target the missions
-    fit when it is not the configured one (None when it is)."""
-    if not missions:
-        return {}, {}, None
-    sysids = sorted(missions)
-    ends = np.array([missions[s].path[-1] for s in sysids], dtype=float)
-    fit = slotfit.fit_formation(ends, n, params.formation, params.spacing_m, params.target)
-    kept: dict[int, Adopted] = {}
-    refused: dict[int, str] = {}
-    for s, j in zip(sysids, slotfit.snap(ends, fit.slots)):
-        a = missions[s]
-        end = (float(a.path[-1, 0]), float(a.path[-1, 1]))
-        if j is None:
-            refused[s] = f"its mission ends at ({end[0]:.1f}, {end[1]:.1f}), no slot of the formation: not ours"
-            continue
-        here, seq = where.get(s, (end, len(a.path)))
-        ahead = a.path[min(max(seq, 1) - 1, len(a.path) - 1):]
-        problems = safety.check_plan(np.vstack([here, ahead]), zones, params.geofence)
-        if problems:
-            refused[s] = f"its mission fails the safety checks: {'; '.join(problems)}"
-            continue
-        kept[s] = replace(a, goal=(float(fit.slots[j][0]), float(fit.slots[j][1])))
-    return kept, refused, (None if fit.configured else fit.target)
-
-
-def free_goals(taken: dict[int, tuple[float, float]], others: dict[int, tuple[float, float]],
-               params: ControlParams) -> dict[int, tuple[float, float]]:
-    """Slots for ``others`` (sysid -> position, m) in the formation whose slots ``taken``
-    already holds: its heading is the one that fits the taken slots best; the free slots
-    go to the others by the least total distance. Without taken slots: the formation
-    facing the target from the others' centroid (as a first plan does)."""
-    if not others:
-        return {}
-    n = len(taken) + len(others)
-    target = np.array(params.target, dtype=float)
-    pos = np.array(list(others.values()), dtype=float)
-    if taken:
-        held = np.array(list(taken.values()), dtype=float)
-        headings, offs = slotfit.offsets(n, params.formation, params.spacing_m)
-        # per heading: each held slot's distance to its nearest slot of that formation, summed (m)
-        fits = np.linalg.norm(held[None, :, None, :] - (target + offs)[:, None, :, :], axis=-1).min(axis=2).sum(axis=1)
-        heading = float(headings[int(np.argmin(fits))])
-    else:
-        c = pos.mean(axis=0)
-        heading = math.atan2(target[1] - c[1], target[0] - c[0])
-    slots = target + formation.slots(n, params.formation, params.spacing_m, heading)
-    free = np.ones(len(slots), dtype=bool)
-    for g in (np.array(list(taken.values()), dtype=float) if taken else np.zeros((0, 2))):
-        d = np.where(free, np.linalg.norm(slots - g, axis=1), np.inf)
-        free[int(np.argmin(d))] = False
-    open_slots = slots[free]
-    perm = planner.assign_slots(pos, target, open_slots) if len(open_slots) == len(pos) else None
-    out: dict[int, tuple[float, float]] = {}
-    for i, sysid in enumerate(others):
-        j = int(perm[i]) if perm is not None else int(np.argmin(np.linalg.norm(open_slots - pos[i], axis=1)))
-        out[sysid] = (float(open_slots[j][0]), float(open_slots[j][1]))
-    return out
-
-
 def fresh_path(here: tuple[float, float], goal: tuple[float, float], zones: list[Any],
                params: ControlParams) -> Array:
     """A path (M, 2) from ``here`` to ``goal`` around the controller's current zones (a
@@ -349,8 +281,9 @@ class Takeover:
         self.downloads.results.clear()
         self.downloads.reasons.clear()
         ctl = self.controller
-        good, refused, target = settle_slots(good, self._where(good), self._formation_size(len(good)), ctl.params,
-                                             ctl.threat_zones())
+        slot_of, refused, target = slots.settle_slots({s: a.path for s, a in good.items()}, self._where(good),
+                                                      self._formation_size(len(good)), ctl.params, ctl.threat_zones())
+        good = {s: replace(good[s], goal=g) for s, g in slot_of.items()}
         bad.update(refused)
         for s, why in sorted(bad.items()):
             self.log(f"vehicle {s}: {why}: planned from scratch")
@@ -413,7 +346,7 @@ class Takeover:
         self._restarted.clear()
         orphans = {s: self.swarm.vehicles[s].position() for s in self._orphans(started)}
         if orphans:
-            goals = free_goals(dict(ctl.goals), orphans, ctl.params)
+            goals = slots.free_goals(dict(ctl.goals), orphans, ctl.params)
             ctl.goals.update(goals)
             self._fresh.update(goals)
             self.log(f"t={t:.1f}s: free slots for vehicles {sorted(goals)}, which had none")

@@ -9,10 +9,11 @@ import pytest
 from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
-from gcs.control import planner
+from gcs.control import planner, slots
 from gcs.control.planner import PlanError, Zone
 from models.world import formation
 from models.estimator.snapshot import JammerEstimate
+from tests.control.helpers import crossing_pairs
 
 TARGET = np.array([300.0, 0.0])
 PAPER_ZONE = Zone(150.0, 4.0, 25.0)
@@ -21,9 +22,9 @@ PAPER_ZONE = Zone(150.0, 4.0, 25.0)
 def paper_swarm(n: int = 6, kind: str = "triangle") -> tuple[np.ndarray, np.ndarray]:
     """Positions at (0, 0) and their goals at the target, assigned by the planner."""
     pos = formation.slots(n, kind, 10.0)
-    slots = TARGET + formation.slots(n, kind, 10.0)
-    perm = planner.assign_slots(pos, TARGET, slots)
-    return pos, slots[perm]
+    goals = TARGET + formation.slots(n, kind, 10.0)
+    perm = slots.assign_slots(pos, TARGET, goals)
+    return pos, goals[perm]
 
 
 def dense(start: np.ndarray, path: np.ndarray, step_m: float = 0.25) -> np.ndarray:
@@ -39,31 +40,6 @@ def dense(start: np.ndarray, path: np.ndarray, step_m: float = 0.25) -> np.ndarr
 def min_clearance(start: np.ndarray, path: np.ndarray, zones: list[Zone]) -> float:
     pts = dense(start, path)
     return min(float(np.min(np.linalg.norm(pts - z.centre, axis=1))) - z.radius_m for z in zones)
-
-
-def seg_cross(p1, p2, q1, q2) -> bool:
-    """Independent segment test (the test does not trust gcs.control.geometry): any shared point."""
-    def orient(a, b, c):
-        return (b[0] - a[0]) * (c[1] - a[1]) - (b[1] - a[1]) * (c[0] - a[0])
-
-    def on(a, b, c):
-        return min(a[0], b[0]) - 1e-9 <= c[0] <= max(a[0], b[0]) + 1e-9 and min(a[1], b[1]) - 1e-9 <= c[1] <= max(a[1], b[1]) + 1e-9
-
-    d1, d2, d3, d4 = orient(q1, q2, p1), orient(q1, q2, p2), orient(p1, p2, q1), orient(p1, p2, q2)
-    if ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and 0 not in (d1, d2, d3, d4):
-        return True
-    return any(abs(d) < 1e-9 and on(a, b, c) for d, a, b, c in ((d1, q1, q2, p1), (d2, q1, q2, p2), (d3, p1, p2, q1), (d4, p1, p2, q2)))
-
-
-def crossing_pairs(starts: np.ndarray, paths: list[np.ndarray]) -> list[tuple[int, int]]:
-    polys = [np.vstack([s, p]) for s, p in zip(starts, paths)]
-    out = []
-    for i in range(len(polys)):
-        for j in range(i + 1, len(polys)):
-            a, b = polys[i], polys[j]
-            if any(seg_cross(a[k], a[k + 1], b[m], b[m + 1]) for k in range(len(a) - 1) for m in range(len(b) - 1)):
-                out.append((i, j))
-    return out
 
 
 def tangent_arc_optimum(s: np.ndarray, g: np.ndarray, c: np.ndarray, r: float, side: int) -> float:
@@ -230,32 +206,6 @@ def test_fifty_vehicles_clear_and_arrive():
     for s, path, g in zip(pos, paths, goals):
         assert min_clearance(s, path, [PAPER_ZONE]) > 0.0
         assert np.allclose(path[-1], g)
-
-
-# ---- slots ------------------------------------------------------------------------------
-def test_assign_slots_straight_paths_never_cross_even_when_shuffled():
-    rng = np.random.default_rng(3)
-    pos = rng.uniform(-40, 40, size=(12, 2))
-    slots = TARGET + formation.slots(12, "grid", 10.0)
-    perm = planner.assign_slots(pos, TARGET, slots)
-    assert sorted(perm.tolist()) == list(range(12))
-    goals = slots[perm]
-    straight = [g[None] for g in goals]
-    assert crossing_pairs(pos, straight) == []
-    # and it is the cheapest: no swap of two vehicles shortens the total
-    cost = lambda gs: float(np.sum(np.linalg.norm(gs - pos, axis=1)))  # noqa: E731
-    base = cost(goals)
-    for i in range(12):
-        for j in range(i + 1, 12):
-            sw = goals.copy()
-            sw[[i, j]] = sw[[j, i]]
-            assert cost(sw) >= base - 1e-9
-
-
-def test_assign_slots_accepts_offsets_and_keeps_a_translated_formation():
-    pos = formation.slots(6, "triangle", 10.0)
-    perm = planner.assign_slots(pos, TARGET, formation.slots(6, "triangle", 10.0))
-    assert perm.tolist() == list(range(6))
 
 
 # ---- zones from estimates ---------------------------------------------------------------

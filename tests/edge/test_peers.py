@@ -1,5 +1,6 @@
-"""Swarm parts: other GCS parts' vehicles from zenoh telemetry (gcs.edge.peers) and the one
-formation every part computes alike (gcs.control.parts)."""
+"""Swarm parts: other GCS parts' vehicles from zenoh telemetry (gcs.edge.peers) and a
+controller of one part waiting for the rest (the formation rule every part applies alike,
+``gcs.control.slots.part_goals``, is tested in tests/control/test_slots.py)."""
 from __future__ import annotations
 
 import json
@@ -10,7 +11,6 @@ import numpy as np
 import pytest
 import zenoh
 
-from gcs.control import parts
 from gcs.control.controller import ControlParams, Controller, VehicleView
 from gcs.edge.fanout import session_config
 from gcs.edge.payloads import telemetry_from
@@ -66,20 +66,6 @@ def test_merged_snapshot_has_every_part_measurement() -> None:
     snap = merge_snapshot(own, t.rows(0.0, {1}))
     assert snap.n == 2 and snap.positions.tolist() == [[0.0, 0.0], [5.0, 2.0]]
     assert snap.p.tolist() == [0.2, 0.3] and snap.t == 7.0 and snap.window_packets == 20
-
-
-def test_parts_claim_distinct_slots_of_one_formation() -> None:
-    start = {s: (float(-10 * (s - 1)), float(3 * s)) for s in range(1, 7)}
-    a = [(s, *start[s]) for s in (1, 2, 3)]
-    b = [(s, *start[s]) for s in (4, 5, 6)]
-    assert parts.part_goals(a, [], 6, (300.0, 0.0)) is None  # the other part is not heard yet
-    ga = parts.part_goals(a, b, 6, (300.0, 0.0))
-    gb = parts.part_goals(b, a, 6, (300.0, 0.0))
-    assert ga is not None and gb is not None and sorted(ga) == [1, 2, 3] and sorted(gb) == [4, 5, 6]
-    slots = np.array(list(ga.values()) + list(gb.values()))
-    d = np.linalg.norm(slots[:, None] - slots[None], axis=-1)
-    assert d[~np.eye(6, dtype=bool)].min() > 9.0  # six distinct slots, spacing 10 m
-    assert np.allclose(slots.mean(axis=0), (300.0, 0.0))
 
 
 def test_controller_of_one_part_waits_for_the_rest_of_the_swarm() -> None:

@@ -1,4 +1,4 @@
-"""Restarts, fast: missions read back into paths, adoption, free slots, the take-off
+"""Restarts, fast: missions read back into paths, adoption, the take-off
 decision waiting for the vehicle's state, a restart seen in the boot clock, and one GCS
 restarted over real UDP against the stub (it reads the mission back instead of planning)."""
 from __future__ import annotations
@@ -12,10 +12,9 @@ from gcs.control.controller import ControlParams, Controller, VehicleView
 from gcs.fleet.takeoff import Flight
 from gcs.protocol.mission import MissionItem, waypoint
 from gcs.protocol.mission_server import MissionServer
-from gcs.fleet.takeover import Downloads, adopt, free_goals, fresh_path, items_to_path
+from gcs.fleet.takeover import Downloads, adopt, fresh_path, items_to_path
 from gcs.fleet.uploader import Uploader
 from gcs.fleet.vehicle import Vehicle
-from models.world import formation
 from models.world.geo import Home
 from tests.fleet.helpers import M, Radio, heartbeat, position
 from tests.reliability.helpers import StubProc, service, small_scenario, step_until, uploaded
@@ -79,14 +78,6 @@ def test_downloads_collect_completed_and_failed_transfers() -> None:
         t = dl.next_timer() or t + 1.0
         dl.handle_timer(t)
     assert dl.results[4] == srv.items and dl.results[5] is None and 5 in dl.reasons and 4 not in dl.reasons
-
-
-def test_free_goals_fill_the_formation_the_others_fly_to() -> None:
-    params = ControlParams(target=(300.0, 20.0), formation="triangle", spacing_m=10.0)
-    slots = np.array(params.target) + formation.slots(6, "triangle", 10.0, 0.37)
-    taken = {s: (float(slots[s - 1][0]), float(slots[s - 1][1])) for s in (1, 2, 4, 5, 6)}
-    got = free_goals(taken, {3: (0.0, 0.0)}, params)
-    assert math.dist(got[3], tuple(slots[2])) < 0.5, (got, slots[2])
 
 
 def test_a_fresh_path_goes_round_a_zone_in_the_way() -> None:
