@@ -35,7 +35,7 @@ WALL_LIMIT_S = 50.0
 
 
 def _expected_slots(sc: Scenario) -> dict[int, tuple[float, float]]:
-    """The paper formation at the target; slot r for sysid r + 1 (gcs.control.parts' rule)."""
+    """The paper formation at the target; slot r for sysid r + 1 (gcs.control.slots.part_goals' rule)."""
     heading = math.atan2(sc.target.y - sc.swarm.start.y, sc.target.x - sc.swarm.start.x)
     offs = formation.slots(sc.swarm.vehicles, sc.swarm.formation, sc.swarm.spacing_m, heading)
     return {i + 1: (sc.target.x + float(x), sc.target.y + float(y)) for i, (x, y) in enumerate(offs)}
