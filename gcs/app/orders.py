@@ -47,9 +47,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from gcs.control.controller import formation_goals
+from gcs.control.slots import formation_goals
 from gcs.control.safety import Geofence
-from gcs.edge.operator_channel import OperatorChannel, OperatorCommand, OperatorError, load_swarm_key
+from gcs.edge.keys import SigningKeyError, load_swarm_key
+from gcs.edge.operator_channel import OperatorChannel, OperatorCommand
 from gcs.fleet.modes import ModeKeeper
 from gcs.fleet.swarm import Swarm
 from gcs.fleet.uploader import Uploader
@@ -198,7 +199,7 @@ def attach_operator(ops: Operations, session: Any, cfg: Any, log: Callable[[str]
         return None
     try:
         key = load_swarm_key(cfg.signing_key_file, os.environ)
-    except OperatorError:
+    except SigningKeyError:
         key = None  # parse_config already refused a bad key; never here in practice
     ops.channel = OperatorChannel(session, cfg.swarm, key, ops.apply, op.log_file)
     log(f"operator commands on {ops.channel.key_expr}" + ("" if key else " (no swarm key: every one is refused)"))
