@@ -32,11 +32,11 @@ from typing import Any
 
 from gcs.fleet.autopilot import ARDUCOPTER, Autopilot
 from gcs.fleet.events import ModeNotSet, ModeSet
+from gcs.fleet.machine import Out, earliest, fire_due
 from gcs.fleet.one_command import OneCommand, command_timeouts
 from gcs.protocol.command import CommandAccepted, CommandFailed, result_name
 from gcs.protocol.mission_types import DIALECT as M
 
-Out = list[tuple[int, Any]]
 # A held vehicle seen out of LOITER this long after its last mode command is told again (s, wall).
 REASSERT_S = 1.0
 REASSERT_MAX_S = 8.0  # ... doubling per reassert that did not take, up to this
@@ -214,14 +214,12 @@ class ModeKeeper:
 
     def handle_timer(self, now: float) -> Out:
         out: Out = []
-        for sysid, cmd in list(self.commands.items()):
-            due = cmd.next_timer()
-            if due is not None and now >= due:
-                out += [(sysid, m) for m in cmd.handle_timer(now)] + self._settle(sysid, cmd)
+        for sysid, sent in fire_due(self.commands, now):
+            out += sent + self._settle(sysid, self.commands[sysid])
         return out
 
     def next_timer(self) -> float | None:
-        return min((t for c in self.commands.values() if (t := c.next_timer()) is not None), default=None)
+        return earliest(self.commands.values())
 
     def poll_events(self) -> list[ModeSet | ModeNotSet]:
         out, self._events = self._events, []

@@ -19,6 +19,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.fleet.events import MissionReadBack, ReadBackFailed
+from gcs.fleet.machine import Out, earliest, fire_due
 from gcs.fleet.plan import items_to_path
 from gcs.protocol.mission import DownloadCompleted, DownloadFailed, MissionDownload, MissionItem, TransferTimeouts
 from models.world.geo import Home
@@ -28,7 +29,6 @@ if TYPE_CHECKING:
     from gcs.fleet.uploader import Uploader
 
 Array = NDArray[np.float64]
-Out = list[tuple[int, Any]]
 
 
 @dataclass(frozen=True)
@@ -75,14 +75,12 @@ class Downloads:
 
     def handle_timer(self, now: float) -> Out:
         out: Out = []
-        for sysid, dl in list(self.running.items()):
-            due = dl.next_timer()
-            if due is not None and now >= due:
-                out += [(sysid, m) for m in dl.handle_timer(now)] + self._collect(sysid)
+        for sysid, sent in fire_due(self.running, now):
+            out += sent + self._collect(sysid)
         return out
 
     def next_timer(self) -> float | None:
-        return min((t for dl in self.running.values() if (t := dl.next_timer()) is not None), default=None)
+        return earliest(self.running.values())
 
     def _collect(self, sysid: int) -> Out:
         for ev in self.running[sysid].poll_events():

@@ -28,6 +28,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from gcs.fleet.machine import Out
 from gcs.control.controller import ControlParams, Controller, Decision, VehicleView
 from gcs.fleet.autopilot import ARDUCOPTER, Autopilot
 from gcs.fleet.events import PlanSent, SwarmStarted
@@ -40,7 +41,6 @@ from gcs.fleet.uploader import Uploader
 from gcs.protocol.heartbeat import HeartbeatSupervisor, VehicleFound, VehicleLost
 from models.world.geo import Home
 
-Out = list[tuple[int, Any]]
 # A repositioned vehicle this near its waypoint is sent on to the next (m).
 GUIDED_NEXT_M = 3.0
 # Wall seconds a vehicle may idle in GUIDED with our mission on board before it is told AUTO.

@@ -26,6 +26,7 @@ from dataclasses import dataclass, field
 from collections.abc import Callable
 from typing import Any
 
+from gcs.fleet.machine import Out
 from gcs.fleet.events import ModeNotSet, ModeSet, TakeoffFailed
 from gcs.fleet.modes import TAKEOFF_RETRY, ModeKeeper
 from gcs.fleet.one_command import OneCommand, command_timeouts
@@ -58,7 +59,6 @@ UNUSED_STREAMS: tuple[int, ...] = (
     M.MAVLINK_MSG_ID_GPS_RAW_INT,
 )
 
-Out = list[tuple[int, Any]]
 
 
 @dataclass

@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.fleet.machine import Out
 from gcs.control import planner, slots
 from gcs.fleet.modes import ModeKeeper
 from gcs.fleet.readback import Adopted, Downloads, adopt
@@ -39,7 +40,6 @@ if TYPE_CHECKING:
     from gcs.fleet.uploader import Uploader
 
 Array = NDArray[np.float64]
-Out = list[tuple[int, Any]]
 
 
 def fresh_path(here: tuple[float, float], goal: tuple[float, float], zones: list[Any],

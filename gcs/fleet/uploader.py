@@ -43,6 +43,7 @@ from gcs.fleet.events import (
     UploadAttemptFailed,
     UploadGaveUp,
 )
+from gcs.fleet.machine import Out, fire_due
 from gcs.fleet.mission_state import (  # COMMAND_TRIES, upload_backoff_s: read from here too
     COMMAND_RETRY_S,
     COMMAND_TRIES,
@@ -58,7 +59,6 @@ from gcs.fleet.plan import MissionPlan
 from gcs.protocol.mission import MissionSetCurrent, MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed
 from gcs.protocol.mission_types import DIALECT
 
-Out = list[tuple[int, Any]]  # (sysid to send to, message)
 
 
 class Uploader:
@@ -252,15 +252,10 @@ class Uploader:
 
     def handle_timer(self, now: float) -> Out:
         out: Out = []
-        for sysid, side in list(self.side.items()):
-            due = side.next_timer()
-            if due is not None and now >= due:
-                out += [(sysid, m) for m in side.handle_timer(now)] + self._collect_side(sysid)
-        for sysid, job in list(self.running.items()):
-            due = job.machine.next_timer()
-            if due is not None and now >= due:
-                out += [(sysid, m) for m in job.machine.handle_timer(now)]
-                out += self._collect(sysid, now)
+        for sysid, sent in fire_due(self.side, now):
+            out += sent + self._collect_side(sysid)
+        for sysid, sent in fire_due({s: job.machine for s, job in self.running.items()}, now):
+            out += sent + self._collect(sysid, now)
         for sysid, st in self.missions.items():
             if st.retry_at is not None and now >= st.retry_at and sysid not in self.running:
                 st.retry_at = None
