@@ -50,21 +50,29 @@ def _check_items(items: Sequence[MissionItem], mission_type: int) -> tuple[Missi
 class MissionUpload(Transfer):
     """Upload ``items`` to one vehicle (MISSION_COUNT, then answer its requests).
 
-    Every MISSION_REQUEST(_INT) is answered with the item it names, a repeated request
-    again (the item was lost). Items are never pushed ahead of a request, but, as the
-    mavlink.io spec's "Timeouts and retries" has it, what expects an answer is resent
-    when ``item_timeout_s`` expires: the COUNT until the first request, then the item
-    last sent (a lost item costs one timeout, not the vehicle's 1 s re-request; a
-    vehicle that already has it answers MAV_MISSION_INVALID_SEQUENCE and re-requests
-    the next one itself). While items are outstanding the GCS waits at least
-    ``vehicle_cancel_s`` without progress, as long as the vehicle would.
+    The vehicle's requests lead: each first MISSION_REQUEST(_INT) is answered with the
+    item it names. A repeat of a request is answered again only when it can be a
+    reaction to our answer (it arrives at least ``duplicate_window_s`` after the item
+    went out): a repeat the vehicle sent before our answer could reach it is a
+    duplicate, answered already. What expects an answer is resent, one message per
+    timeout (mavlink.io "Timeouts and retries"): the COUNT until the first request,
+    then the item last sent. So at most one resend is ever in flight.
+
+    The two autopilots differ in what such a resend meets (docs/sources/mission-protocol.md):
+    ArduPilot answers an item it already has with MAV_MISSION_INVALID_SEQUENCE, which
+    after our resend of item s can only mean it awaits s + 1 and its request was lost:
+    item s + 1 is sent at once, not after ArduPilot's own 1 s re-request. PX4 ignores the
+    duplicate and re-requests on its 250 ms timer. The COUNT is never resent once a
+    request came (ArduPilot would restart the upload, PX4 answer MAV_MISSION_ERROR).
 
     Success is only MAV_MISSION_ACCEPTED from the target, for this mission type, after
     every item has been sent since the last COUNT. A vehicle that has left the upload
     (MAV_MISSION_ERROR: ArduPilot's answer to an item when it is not receiving, e.g.
     after its ACCEPTED was lost; OPERATION_CANCELLED; or silence after the last item)
     is sent a new COUNT and the upload runs again, at most ``max_restarts`` times: an
-    ACCEPTED that never arrived is never assumed. Other refusals end the transfer.
+    ACCEPTED that never arrived is never assumed. An ERROR before the first request
+    (PX4 busy, or a stale answer) is waited out by the COUNT's timer instead. Other
+    refusals end the transfer.
     """
 
     _MESSAGE_TYPES = frozenset({"MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"})
@@ -80,30 +88,40 @@ class MissionUpload(Transfer):
         self.sent: set[int] = set()  # seqs sent since the last COUNT
         self.last_sent: int | None = None  # the highest seq requested since the last COUNT
         self.restarts = 0  # COUNTs sent again after the vehicle left the upload
+        self.pushes = 0  # items sent on an INVALID_SEQUENCE (their request was lost)
         self.last_result: int | None = None
+        self._pushable = False  # the timer resent the last item and no request came since
+        self._after_restart = False  # until the new COUNT's request 0, older requests may arrive
 
     @property
     def _all_sent(self) -> bool:
         return len(self.sent) == len(self.items)
 
-    def _count_msg(self) -> Any:
-        return DIALECT.MAVLink_mission_count_message(*self.target, len(self.items), self.mission_type)
+    def _count_msg(self, now: float) -> Any:
+        msg = DIALECT.MAVLink_mission_count_message(*self.target, len(self.items), self.mission_type)
+        return self._sent("count", msg, now)
 
-    def _first_messages(self) -> list[Any]:
-        return [self._count_msg()]
+    def _item_msg(self, seq: int, now: float) -> Any:
+        self.sent.add(seq)
+        return self._sent(("item", seq), self.items[seq].to_msg(*self.target), now)
 
-    def _retry_messages(self) -> list[Any]:
+    def _first_messages(self, now: float) -> list[Any]:
+        return [self._count_msg(now)]
+
+    def _retry_messages(self, now: float) -> list[Any]:
         if self.last_sent is None:
-            return [self._count_msg()]  # no request yet: the COUNT or its answer was lost
-        return [self.items[self.last_sent].to_msg(*self.target)]
+            return [self._count_msg(now)]  # no request yet: the COUNT or its answer was lost
+        self._pushable = True
+        return [self._item_msg(self.last_sent, now)]
 
     def _out_of_patience(self, now: float) -> bool:
         if self._misses < self.timeouts.max_retries:
             return False
+        quiet_s = now - self._progress_at
         if self.last_sent is None or self._all_sent:
-            return True
+            return quiet_s >= self.timeouts.patience_s
         # Items outstanding: the vehicle re-requests on its own until it cancels.
-        return now - self._progress_at >= self.timeouts.vehicle_cancel_s
+        return quiet_s >= max(self.timeouts.vehicle_cancel_s, self.timeouts.patience_s)
 
     def _exhausted(self, now: float) -> list[Any]:
         if self.last_sent is None:
@@ -119,8 +137,10 @@ class MissionUpload(Transfer):
         self.retries += 1
         self.sent.clear()
         self.last_sent = None
+        self._forget_sends()
+        self._pushable, self._after_restart = False, True
         self._progress(now)
-        return [self._count_msg()]
+        return [self._count_msg(now)]
 
     def _on_message(self, msg: Any, now: float) -> list[Any]:
         if msg.get_type() == "MISSION_ACK":
@@ -128,30 +148,55 @@ class MissionUpload(Transfer):
         seq = int(msg.seq)
         if not 0 <= seq < len(self.items):
             return self._ignore("request for an item we do not have")
+        if self._after_restart and seq != 0:
+            return self._ignore("request from before the restart")
+        self._pushable = False
         if seq in self.sent:
-            self.retries += 1  # the vehicle re-requested: the item or the next request was lost
-            self._deadline = now + self._wait_s()  # answered now: no resend right after
-        else:
-            self.sent.add(seq)
-            self._progress(now)
+            return self._on_repeat(seq, now)
+        self._after_restart = False
+        self._answered("count" if seq == 0 else ("item", seq - 1), now)
+        self._progress(now)
         self.last_sent = seq if self.last_sent is None else max(self.last_sent, seq)
-        return [self.items[seq].to_msg(*self.target)]
+        return [self._item_msg(seq, now)]
+
+    def _on_repeat(self, seq: int, now: float) -> list[Any]:
+        """A request for an item already sent: the item was lost, or this is a duplicate."""
+        last = self._last_sent_at(("item", seq))
+        if last is not None and now - last < self.rtt.duplicate_window_s:
+            return self._ignore("duplicate request")  # sent before our answer could arrive
+        self.retries += 1  # the vehicle re-requested: the item or the next request was lost
+        self._deadline = now + self._wait_s()  # answered now: no resend right after
+        return [self._item_msg(seq, now)]
 
     def _on_ack(self, result: int, now: float) -> list[Any]:
         self.last_result = result
         if result == MAV_MISSION_ACCEPTED:
             if not self._all_sent:
                 return self._ignore("ACCEPTED before every item was sent")
+            self._answered(("item", len(self.items) - 1), now)
             self._finish(UploadCompleted(retries=self.retries, elapsed_s=self._elapsed(now)))
             return []
         if result == MAV_MISSION_INVALID_SEQUENCE:
-            # Recoverable (mavlink.io): the vehicle has the item we resent and asks for
-            # the one it awaits by itself. Not progress: the timer keeps running.
-            return []
+            return self._on_invalid_sequence(now)
         if result in self._RESTART_RESULTS:
+            if self.last_sent is None:
+                return self._ignore("ERROR before the first request (busy, or about an older COUNT)")
             return self._restart(now, f"vehicle left the upload: {result_name(result)}", result)
         self._fail(f"vehicle refused the mission: {result_name(result)}", result)
         return []
+
+    def _on_invalid_sequence(self, now: float) -> list[Any]:
+        """Recoverable (mavlink.io). Right after our resend of item s it means the vehicle
+        has s and awaits s + 1 (ArduPilot asks in order and only our COUNT restarts it):
+        its request for s + 1 was lost, so s + 1 goes now. Otherwise nothing changes."""
+        nxt = None if self.last_sent is None else self.last_sent + 1
+        if not self._pushable or nxt is None or nxt >= len(self.items) or nxt in self.sent:
+            return []
+        self._pushable = False
+        self.pushes += 1
+        self._progress(now)
+        self.last_sent = nxt
+        return [self._item_msg(nxt, now)]
 
     def _fail(self, reason: str, result: int | None) -> None:
         self._finish(UploadFailed(reason=reason, result=result))
@@ -171,14 +216,16 @@ class MissionDownload(Transfer):
         self.count: int | None = None
         self.received: list[MissionItem] = []
 
-    def _first_messages(self) -> list[Any]:
-        return [DIALECT.MAVLink_mission_request_list_message(*self.target, self.mission_type)]
+    def _first_messages(self, now: float) -> list[Any]:
+        return [self._sent("list", DIALECT.MAVLink_mission_request_list_message(*self.target, self.mission_type), now)]
 
-    def _request_next(self) -> Any:
-        return DIALECT.MAVLink_mission_request_int_message(*self.target, len(self.received), self.mission_type)
+    def _request_next(self, now: float) -> Any:
+        seq = len(self.received)
+        return self._sent(("request", seq), DIALECT.MAVLink_mission_request_int_message(
+            *self.target, seq, self.mission_type), now)
 
-    def _retry_messages(self) -> list[Any]:
-        return self._first_messages() if self.count is None else [self._request_next()]
+    def _retry_messages(self, now: float) -> list[Any]:
+        return self._first_messages(now) if self.count is None else [self._request_next(now)]
 
     def _on_message(self, msg: Any, now: float) -> list[Any]:
         kind = msg.get_type()
@@ -192,19 +239,21 @@ class MissionDownload(Transfer):
         if self.count is not None:
             return self._ignore("repeated MISSION_COUNT")
         self.count = count
+        self._answered("list", now)
         self._progress(now)
         return self._next_or_finish(now)
 
     def _on_item(self, msg: Any, now: float) -> list[Any]:
         if self.count is None or int(msg.seq) != len(self.received):
             return self._ignore("item not the one requested")
+        self._answered(("request", len(self.received)), now)
         self.received.append(MissionItem.from_msg(msg))
         self._progress(now)
         return self._next_or_finish(now)
 
     def _next_or_finish(self, now: float) -> list[Any]:
         if len(self.received) < (self.count or 0):
-            return [self._request_next()]
+            return [self._request_next(now)]
         self._finish(DownloadCompleted(tuple(self.received), self.retries, self._elapsed(now)))
         return [self._ack(MAV_MISSION_ACCEPTED)]
 
@@ -223,10 +272,11 @@ class MissionClear(Transfer):
 
     _MESSAGE_TYPES = frozenset({"MISSION_ACK"})
 
-    def _first_messages(self) -> list[Any]:
-        return [DIALECT.MAVLink_mission_clear_all_message(*self.target, self.mission_type)]
+    def _first_messages(self, now: float) -> list[Any]:
+        return [self._sent("clear", DIALECT.MAVLink_mission_clear_all_message(*self.target, self.mission_type), now)]
 
     def _on_message(self, msg: Any, now: float) -> list[Any]:
+        self._answered("clear", now)
         result = int(msg.type)
         if result == MAV_MISSION_ACCEPTED:
             self._finish(ClearCompleted(retries=self.retries))
@@ -250,12 +300,13 @@ class MissionSetCurrent(Transfer):
         super().__init__(target_system, target_component, own_system, own_component, timeouts, MAV_MISSION_TYPE_MISSION)
         self.seq = seq
 
-    def _first_messages(self) -> list[Any]:
-        return [DIALECT.MAVLink_mission_set_current_message(*self.target, self.seq)]
+    def _first_messages(self, now: float) -> list[Any]:
+        return [self._sent("set", DIALECT.MAVLink_mission_set_current_message(*self.target, self.seq), now)]
 
     def _on_message(self, msg: Any, now: float) -> list[Any]:
         if int(msg.seq) != self.seq:
             return self._ignore("MISSION_CURRENT for another item")
+        self._answered("set", now)
         self._finish(SetCurrentCompleted(seq=self.seq, retries=self.retries))
         return []
 

@@ -8,10 +8,12 @@ from __future__ import annotations
 
 import math
 from collections import Counter
-from dataclasses import dataclass
+from collections.abc import Hashable
+from dataclasses import dataclass, field
 from typing import Any
 
 from gcs.protocol.mission_server import REREQUEST_S, UPLOAD_CANCEL_S
+from gcs.protocol.rtt import RttEstimator
 from gcs.protocol.mission_types import (
     MAV_COMP_ID_ALL,
     MAV_MISSION_TYPE_MISSION,
@@ -29,6 +31,10 @@ ITEM_TIMEOUT_MIN_S = 0.25
 ITEM_TIMEOUT_MAX_S = 1.5
 DEFAULT_RETRIES = 5
 MAX_RETRIES_CAP = 20  # our bound, so a dead link fails within seconds, not minutes
+# A paced transfer (``TransferTimeouts.paced``) gives up only after this long (s) without
+# progress as well: the longest a vehicle itself waits in an upload (ArduPilot's 8 s
+# upload_timeout_ms; PX4's is 5 s), so a jammed link is ridden out as long as the vehicle would.
+PACED_PATIENCE_S = UPLOAD_CANCEL_S
 DEFAULT_RESTARTS = 3
 MAX_RESTARTS_CAP = 20
 # from_link() sizes retries and restarts so that all of them failing is this unlikely.
@@ -61,6 +67,11 @@ class TransferTimeouts:
     ``max_restarts``: new MISSION_COUNTs an upload may send after the vehicle left it
     (MAV_MISSION_ERROR / OPERATION_CANCELLED, or silence after the last item).
     ``max_duration_s``: hard limit (s) on the whole transfer.
+    ``rtt``: the vehicle's round-trip estimator (``gcs.protocol.rtt``); when given, the
+    wait before a resend is its RTO (backed off on timeouts in a row) instead of
+    ``item_timeout_s``, and every unambiguous request/answer pair feeds it a sample.
+    ``patience_s``: time (s) without progress the transfer also waits out before
+    ``max_retries`` ends it (0: the retries alone decide).
     """
 
     item_timeout_s: float = ITEM_TIMEOUT_MAX_S
@@ -69,6 +80,21 @@ class TransferTimeouts:
     vehicle_cancel_s: float = UPLOAD_CANCEL_S
     max_restarts: int = DEFAULT_RESTARTS
     max_duration_s: float = 120.0
+    rtt: RttEstimator | None = field(default=None, compare=False)
+    patience_s: float = 0.0
+
+    @classmethod
+    def paced(cls, rtt: RttEstimator, loss: float, max_duration_s: float = 120.0) -> TransferTimeouts:
+        """Timeouts paced by the vehicle's estimator ``rtt`` (shared with its other
+        transfers and commands) on a link losing ``loss`` of the frames each way.
+
+        Resends come one RTO apart; the transfer gives up after ``max_retries`` of them in
+        a row (sized from ``loss`` as in ``from_link``) *and* ``PACED_PATIENCE_S`` without
+        progress, so a short RTO never makes it give up sooner than the vehicle would.
+        """
+        base = cls.from_link(rtt.srtt_s if rtt.srtt_s is not None else ITEM_TIMEOUT_MAX_S, loss)
+        return cls(item_timeout_s=rtt.rto_s, max_retries=base.max_retries, max_restarts=base.max_restarts,
+                   max_duration_s=max_duration_s, rtt=rtt, patience_s=PACED_PATIENCE_S)
 
     @classmethod
     def from_link(cls, rtt_s: float, loss: float) -> TransferTimeouts:
@@ -163,11 +189,14 @@ TransferEvent = (
 # --- the machine every transfer shares
 
 class Transfer:
-    """What every GCS-side transfer shares: addressing, retry timer, events.
+    """What every GCS-side transfer shares: addressing, retry timer, events, and the
+    bookkeeping of sends that feeds the round-trip estimator.
 
     A subclass names the messages it takes (``_MESSAGE_TYPES``), what it sends first
     (``_first_messages``; resent on each timer unless it says otherwise in
     ``_retry_messages``), how it answers (``_on_message``) and its failure event (``_fail``).
+    Every message it sends goes through ``_sent(key, now)``, so that an answer can be
+    timed (``_answered``) when, and only when, its request went out once (Karn's rule).
     """
 
     def __init__(
@@ -178,7 +207,10 @@ class Transfer:
         self.own = (own_system, own_component)
         self.timeouts = timeouts
         self.mission_type = mission_type
+        # Fixed timers still learn the round trip, to tell a duplicate request from a repeat.
+        self.rtt = timeouts.rtt if timeouts.rtt is not None else RttEstimator()
         self.retries = 0  # resends, silent waits and re-requests over the whole transfer
+        self.resends = 0  # messages sent again (the timer's, and answers to repeated requests)
         self.ignored = 0
         self.ignored_reasons: Counter[str] = Counter()
         self.done = False
@@ -187,6 +219,7 @@ class Transfer:
         self._started_at: float | None = None
         self._deadline: float | None = None
         self._events: list[TransferEvent] = []
+        self._sends: dict[Hashable, list[float]] = {}  # what was sent -> when, each time
 
     # --- public entry points
 
@@ -196,7 +229,7 @@ class Transfer:
             return []
         self._started_at = now
         self._progress(now)
-        return self._first_messages()
+        return self._first_messages(now)
 
     def next_timer(self) -> float | None:
         """Absolute time at which ``handle_timer`` wants to be called, or None."""
@@ -216,8 +249,10 @@ class Transfer:
             return self._exhausted(now)
         self._misses += 1
         self.retries += 1
+        if self.timeouts.rtt is not None:
+            self.rtt.timed_out()
         self._deadline = now + self._wait_s()
-        return self._retry_messages()
+        return self._retry_messages(now)
 
     def handle_message(self, msg: Any, now: float) -> list[Any]:
         """Feed one decoded message from the link; returns the messages to send."""
@@ -241,21 +276,21 @@ class Transfer:
 
     _MESSAGE_TYPES: frozenset[str] = frozenset()
 
-    def _first_messages(self) -> list[Any]:
+    def _first_messages(self, now: float) -> list[Any]:
         raise NotImplementedError
 
-    def _retry_messages(self) -> list[Any]:
-        return self._first_messages()  # a one-message transfer says it again
+    def _retry_messages(self, now: float) -> list[Any]:
+        return self._first_messages(now)  # a one-message transfer says it again
 
     def _on_message(self, msg: Any, now: float) -> list[Any]:
         raise NotImplementedError
 
     def _wait_s(self) -> float:
-        return self.timeouts.item_timeout_s
+        return self.rtt.rto_s if self.timeouts.rtt is not None else self.timeouts.item_timeout_s
 
     def _out_of_patience(self, now: float) -> bool:
         """Whether the timer at ``now`` ends the waiting (else it retries once more)."""
-        return self._misses >= self.timeouts.max_retries
+        return self._misses >= self.timeouts.max_retries and now - self._progress_at >= self.timeouts.patience_s
 
     def _exhausted(self, now: float) -> list[Any]:
         """Patience ran out: fail (an upload may start over instead)."""
@@ -263,10 +298,32 @@ class Transfer:
         return []
 
     def _progress(self, now: float) -> None:
-        """The vehicle moved the transfer on: restart the wait and the miss count."""
+        """The vehicle moved the transfer on: restart the wait, the miss count and the back-off."""
         self._misses = 0
         self._progress_at = now
+        self.rtt.progressed()
         self._deadline = now + self._wait_s()
+
+    def _sent(self, key: Hashable, msg: Any, now: float) -> Any:
+        """Note that ``msg`` (what ``key`` names) goes out at ``now``; returns it."""
+        times = self._sends.setdefault(key, [])
+        if times:
+            self.resends += 1
+        times.append(now)
+        return msg
+
+    def _last_sent_at(self, key: Hashable) -> float | None:
+        times = self._sends.get(key)
+        return times[-1] if times else None
+
+    def _answered(self, key: Hashable, now: float) -> None:
+        """The answer to ``key`` arrived: one round-trip sample if it was sent once (Karn)."""
+        times = self._sends.get(key)
+        if times is not None and len(times) == 1:
+            self.rtt.sample(now - times[0])
+
+    def _forget_sends(self) -> None:
+        self._sends.clear()
 
     def _elapsed(self, now: float) -> float:
         return now - (self._started_at if self._started_at is not None else now)
