@@ -10,11 +10,13 @@ for is counted in ``ignored`` and changes nothing; nothing here raises into the 
 """
 from __future__ import annotations
 
+import math
 from collections import Counter
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 from gcs.protocol.mission_types import DIALECT, MAV_COMP_ID_ALL, src_of
+from gcs.protocol.rtt import RttEstimator
 
 MAV_RESULT_ACCEPTED = DIALECT.MAV_RESULT_ACCEPTED
 MAV_RESULT_IN_PROGRESS = DIALECT.MAV_RESULT_IN_PROGRESS
@@ -26,17 +28,43 @@ DEFAULT_ACK_TIMEOUT_S = 1.0
 DEFAULT_RETRIES = 3
 DEFAULT_IN_PROGRESS_TIMEOUT_S = 10.0
 MAX_CONFIRMATION = 255  # a uint8 field
+# A paced command (``CommandTimeouts.paced``) gives up only after this long (s) unanswered as
+# well, so a short RTO does not give up on a vehicle that stalls for a moment.
+PACED_PATIENCE_S = 2.0
+PACED_RETRIES_CAP = 100  # resends at most, however lossy the link
+TARGET_FAILURE_P = 1e-3  # paced retries: all of them failing is this unlikely
 
 
 @dataclass(frozen=True)
 class CommandTimeouts:
     """``ack_timeout_s``: wait (s) for COMMAND_ACK before resending. ``max_retries``:
     resends before giving up. ``in_progress_timeout_s``: wait (s) for the final ACK
-    after the last MAV_RESULT_IN_PROGRESS."""
+    after the last MAV_RESULT_IN_PROGRESS. ``rtt``: the vehicle's round-trip estimator;
+    when given, the wait is its RTO (backed off on timeouts in a row) and every ACK to
+    a command sent once feeds it a sample. ``patience_s``: time (s) since the first send
+    the command also waits out before ``max_retries`` ends it (0: the retries alone)."""
 
     ack_timeout_s: float = DEFAULT_ACK_TIMEOUT_S
     max_retries: int = DEFAULT_RETRIES
     in_progress_timeout_s: float = DEFAULT_IN_PROGRESS_TIMEOUT_S
+    rtt: RttEstimator | None = field(default=None, compare=False)
+    patience_s: float = 0.0
+
+    @classmethod
+    def paced(cls, rtt: RttEstimator, loss: float) -> CommandTimeouts:
+        """Timeouts paced by the vehicle's estimator on a link losing ``loss`` each way:
+        enough resends that all failing is below ``TARGET_FAILURE_P`` (a command is one
+        frame each way), and at least ``PACED_PATIENCE_S`` of them. Tells ``rtt`` the loss."""
+        rtt.expect_loss(loss)
+        p = min(max(loss if math.isfinite(loss) else 1.0, 0.0), 0.99)
+        fail = 1.0 - (1.0 - p) ** 2
+        needed = DEFAULT_RETRIES if fail <= 0 else math.ceil(math.log(TARGET_FAILURE_P) / math.log(fail)) - 1
+        retries = min(max(needed, DEFAULT_RETRIES), PACED_RETRIES_CAP)
+        return cls(ack_timeout_s=rtt.rto_s, max_retries=retries, rtt=rtt, patience_s=PACED_PATIENCE_S)
+
+    def wait_s(self) -> float:
+        """The wait (s) before the next resend: the estimator's RTO, else ``ack_timeout_s``."""
+        return self.rtt.rto_s if self.rtt is not None else self.ack_timeout_s
 
 
 @dataclass(frozen=True)
@@ -133,7 +161,7 @@ class CommandSender:
     ) -> list[Any]:
         """Send COMMAND_INT (``x``/``y`` lat/lon deg * 1e7, ``z`` m; params 1-4)."""
         p = [float(v) for v in params][:4] + [0.0] * max(0, 4 - len(params))
-        def build(confirmation: int) -> Any:  # COMMAND_INT has no confirmation field
+        def build(confirmation: int) -> Any:  # COMMAND_INT has no confirmation field: resent as is
             return DIALECT.MAVLink_command_int_message(
                 target_system, target_component, frame, command, 0, 0, *p, x, y, z
             )
@@ -146,7 +174,7 @@ class CommandSender:
             # could not be told apart from the first by its ACK.
             self._events.append(CommandFailed(key, None, "the same command is already in flight"))
             return []
-        self._pending[key] = _Pending(build, now, now + self.timeouts.ack_timeout_s)
+        self._pending[key] = _Pending(build, now, now + self.timeouts.wait_s())
         return [build(0)]
 
     def next_timer(self) -> float | None:
@@ -159,15 +187,20 @@ class CommandSender:
         for key, p in list(self._pending.items()):
             if now < p.deadline:
                 continue
-            if p.in_progress or p.retries >= self.timeouts.max_retries:
+            if p.in_progress or self._out_of_patience(p, now):
                 del self._pending[key]
                 why = "no final ACK after IN_PROGRESS" if p.in_progress else f"no ACK after {p.retries} retries"
                 self._events.append(CommandFailed(key, None, why))
                 continue
             p.retries += 1
-            p.deadline = now + self.timeouts.ack_timeout_s
-            out.append(p.build(p.retries))
+            if self.timeouts.rtt is not None:
+                self.timeouts.rtt.timed_out()
+            p.deadline = now + self.timeouts.wait_s()
+            out.append(p.build(p.retries))  # COMMAND_LONG: confirmation = resends so far
         return out
+
+    def _out_of_patience(self, p: _Pending, now: float) -> bool:
+        return p.retries >= self.timeouts.max_retries and now - p.sent_at >= self.timeouts.patience_s
 
     def handle_message(self, msg: Any, now: float) -> list[Any]:
         """Feed one decoded message; only COMMAND_ACKs matter here. Returns []."""
@@ -198,6 +231,11 @@ class CommandSender:
 
     def _on_ack(self, key: CommandKey, result: int, progress: int, now: float) -> None:
         p = self._pending[key]
+        rtt = self.timeouts.rtt
+        if rtt is not None and not p.in_progress:
+            if p.retries == 0:
+                rtt.sample(now - p.sent_at)  # Karn: only a command sent once is timed
+            rtt.progressed()
         if result == MAV_RESULT_IN_PROGRESS:
             p.in_progress = True
             p.deadline = now + self.timeouts.in_progress_timeout_s

@@ -86,9 +86,11 @@ class MissionUpload(Transfer):
         super().__init__(target_system, target_component, own_system, own_component, timeouts, mission_type)
         self.items = _check_items(items, mission_type)
         self.sent: set[int] = set()  # seqs sent since the last COUNT
+        self.requested: set[int] = set()  # seqs the vehicle asked for since the last COUNT
         self.last_sent: int | None = None  # the highest seq requested since the last COUNT
         self.restarts = 0  # COUNTs sent again after the vehicle left the upload
         self.pushes = 0  # items sent on an INVALID_SEQUENCE (their request was lost)
+        self.answers_duplicates = False  # the vehicle said INVALID_SEQUENCE (ArduPilot does; PX4 never)
         self.last_result: int | None = None
         self._pushable = False  # the timer resent the last item and no request came since
         self._after_restart = False  # until the new COUNT's request 0, older requests may arrive
@@ -111,6 +113,13 @@ class MissionUpload(Transfer):
     def _retry_messages(self, now: float) -> list[Any]:
         if self.last_sent is None:
             return [self._count_msg(now)]  # no request yet: the COUNT or its answer was lost
+        nxt = self.last_sent + 1
+        if self._misses % 2 == 0 and nxt < len(self.items) and not self.answers_duplicates:
+            # Our resend of the last item met silence too, from a vehicle that ignores a
+            # duplicate without a word (PX4): it may have the item and its request for the
+            # next be lost, so every other timeout offers the next item instead.
+            self._pushable = False
+            return [self._item_msg(nxt, now)]
         self._pushable = True
         return [self._item_msg(self.last_sent, now)]
 
@@ -136,6 +145,7 @@ class MissionUpload(Transfer):
         self.restarts += 1
         self.retries += 1
         self.sent.clear()
+        self.requested.clear()
         self.last_sent = None
         self._forget_sends()
         self._pushable, self._after_restart = False, True
@@ -151,18 +161,24 @@ class MissionUpload(Transfer):
         if self._after_restart and seq != 0:
             return self._ignore("request from before the restart")
         self._pushable = False
-        if seq in self.sent:
+        if seq in self.requested:
             return self._on_repeat(seq, now)
+        self.requested.add(seq)  # the vehicle has everything before seq
         self._after_restart = False
         self._answered("count" if seq == 0 else ("item", seq - 1), now)
         self._progress(now)
         self.last_sent = seq if self.last_sent is None else max(self.last_sent, seq)
+        if self._is_duplicate(seq, now):
+            return []  # pushed a moment ago: that answers this request
         return [self._item_msg(seq, now)]
+
+    def _is_duplicate(self, seq: int, now: float) -> bool:
+        last = self._last_sent_at(("item", seq))
+        return last is not None and now - last < self.rtt.duplicate_window_s
 
     def _on_repeat(self, seq: int, now: float) -> list[Any]:
         """A request for an item already sent: the item was lost, or this is a duplicate."""
-        last = self._last_sent_at(("item", seq))
-        if last is not None and now - last < self.rtt.duplicate_window_s:
+        if self._is_duplicate(seq, now):
             return self._ignore("duplicate request")  # sent before our answer could arrive
         self.retries += 1  # the vehicle re-requested: the item or the next request was lost
         self._deadline = now + self._wait_s()  # answered now: no resend right after
@@ -186,17 +202,19 @@ class MissionUpload(Transfer):
         return []
 
     def _on_invalid_sequence(self, now: float) -> list[Any]:
-        """Recoverable (mavlink.io). Right after our resend of item s it means the vehicle
-        has s and awaits s + 1 (ArduPilot asks in order and only our COUNT restarts it):
-        its request for s + 1 was lost, so s + 1 goes now. Otherwise nothing changes."""
+        """Recoverable (mavlink.io). In answer to our resend of item s (one message in
+        flight, so it answers that one) it means the vehicle has s and awaits a later
+        item (ArduPilot asks in order, and only our COUNT restarts it): its request was
+        lost, so s + 1 goes now, and if it has that too, the next INVALID_SEQUENCE moves
+        on again. Otherwise (an answer to an offered next item) nothing changes."""
+        self.answers_duplicates = True
         nxt = None if self.last_sent is None else self.last_sent + 1
-        if not self._pushable or nxt is None or nxt >= len(self.items) or nxt in self.sent:
+        if not self._pushable or nxt is None or nxt >= len(self.items):
             return []
-        self._pushable = False
         self.pushes += 1
         self._progress(now)
         self.last_sent = nxt
-        return [self._item_msg(nxt, now)]
+        return [self._item_msg(nxt, now)]  # still pushable: its INVALID_SEQUENCE moves on
 
     def _fail(self, reason: str, result: int | None) -> None:
         self._finish(UploadFailed(reason=reason, result=result))

@@ -5,7 +5,8 @@ the caller's wall clock) and returns the messages to send; the caller re-arms on
 at ``next_timer()`` and drains events with ``poll_events()``. A message that is not for
 this vehicle, or that the protocol does not allow in the current state, is ignored,
 counted in ``ignored`` and leaves the state unchanged: nothing here raises into the
-caller. Behaviour follows ArduPilot's ``libraries/GCS_MAVLink/MissionItemProtocol.cpp``.
+caller. Behaviour follows ArduPilot's ``libraries/GCS_MAVLink/MissionItemProtocol.cpp``
+(``autopilot = "ardupilot"``); ``mission_server_px4.Px4MissionServer`` keeps PX4's rules.
 """
 from __future__ import annotations
 
@@ -95,6 +96,8 @@ class MissionServer:
     ``items`` is the accepted mission (a partial upload never changes it) and
     ``current_seq`` the item being flown. Replies go to the sender's sysid/compid.
     """
+
+    autopilot = "ardupilot"  # whose rules these are (docs/sources/mission-protocol.md)
 
     def __init__(self, system_id: int, component_id: int, max_items: int = DEFAULT_MAX_ITEMS) -> None:
         self.system_id = system_id
@@ -189,11 +192,16 @@ class MissionServer:
         if up is not None and up.sender != sender:
             # ArduPilot: one upload at a time; a second uploader is DENIED.
             return [mission_ack(sender, MAV_MISSION_DENIED, mtype)]
+        # The same GCS again (e.g. a resent COUNT): ArduPilot starts over, whatever the count.
+        return self._begin_upload(sender, mtype, count, now)
+
+    def _begin_upload(self, sender: tuple[int, int], mtype: int, count: int, now: float) -> list[Any]:
+        """A COUNT that may start an upload: refused, an empty mission, or request 0."""
         if mtype != MAV_MISSION_TYPE_MISSION:
             return [mission_ack(sender, MAV_MISSION_UNSUPPORTED, mtype)]
         if count > self.max_items:
             return [mission_ack(sender, MAV_MISSION_NO_SPACE, mtype)]
-        self._upload = None  # the same GCS restarting (e.g. a resent COUNT) starts over
+        self._upload = None
         if count == 0:
             self._clear()
             return [mission_ack(sender, MAV_MISSION_ACCEPTED, mtype)]
@@ -214,6 +222,10 @@ class MissionServer:
             # ArduPilot answers out-of-order items with INVALID_SEQUENCE and keeps going.
             self._count_ignored("item out of sequence")
             return [mission_ack(up.sender, MAV_MISSION_INVALID_SEQUENCE, up.mission_type)]
+        return self._take_item(up, item, now)
+
+    def _take_item(self, up: _Receiving, item: MissionItem, now: float) -> list[Any]:
+        """The awaited item: refused (the upload ends), or kept and the next one requested."""
         refusal = self._refusal(item)
         if refusal is not None:
             self._cancel("item %d refused" % item.seq)

@@ -91,7 +91,9 @@ class TransferTimeouts:
         Resends come one RTO apart; the transfer gives up after ``max_retries`` of them in
         a row (sized from ``loss`` as in ``from_link``) *and* ``PACED_PATIENCE_S`` without
         progress, so a short RTO never makes it give up sooner than the vehicle would.
+        Tells ``rtt`` the loss, so that its back-off waits out what the loss explains.
         """
+        rtt.expect_loss(loss)
         base = cls.from_link(rtt.srtt_s if rtt.srtt_s is not None else ITEM_TIMEOUT_MAX_S, loss)
         return cls(item_timeout_s=rtt.rto_s, max_retries=base.max_retries, max_restarts=base.max_restarts,
                    max_duration_s=max_duration_s, rtt=rtt, patience_s=PACED_PATIENCE_S)

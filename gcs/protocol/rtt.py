@@ -15,9 +15,13 @@ The rules (RFC 6298 section 2, with TCP's numbers replaced by a radio link's):
 - Karn's rule: a request that was sent more than once gives no sample (its answer cannot
   be told apart from the answer to the resend); the caller keeps to it, ``sample`` trusts it;
 - each timeout in a row doubles the RTO (``timed_out``), at most ``max_backoff`` times;
-  progress (``progressed``, or any sample) resets the back-off. On a jammed link a lost
-  frame says nothing about the round trip, so the back-off is short: it only keeps a
-  timer that is too eager from resending faster than the link answers.
+  progress (``progressed``, or any sample) resets the back-off.
+
+Where we part from TCP: TCP's timeouts mean congestion, a jammed link's mean loss, and a
+lost frame says nothing about the round trip. So the first ``grace`` timeouts in a row
+keep the base RTO, as many as the link's loss explains (``expect_loss``: all of them
+failing is less likely than ``GRACE_P``); only past those, when the silence is more than
+loss (an outage, or a round trip grown past the RTO), does the back-off double it.
 """
 from __future__ import annotations
 
@@ -35,7 +39,9 @@ MIN_RTO_S = 0.02
 GRANULARITY_S = 0.005  # G: the scheduling jitter of a ground station and a vehicle loop
 MAX_RTO_S = 3.0  # the slowest link we plan for (a satellite hop and a busy vehicle)
 INITIAL_RTO_S = 1.0  # RFC 6298 2.1: before any sample
-MAX_BACKOFF = 2  # doublings in a row at most: RTO x 4
+MAX_BACKOFF = 3  # doublings at most: RTO x 8
+GRACE_P = 0.05  # expect_loss: timeouts in a row past which loss alone is this unlikely
+GRACE_MAX = 50
 
 
 @dataclass
@@ -52,9 +58,10 @@ class RttEstimator:
     granularity_s: float = GRANULARITY_S
     initial_rto_s: float = INITIAL_RTO_S
     max_backoff: int = MAX_BACKOFF
+    grace: int = 0
     srtt_s: float | None = None
     rttvar_s: float | None = None
-    backoff: int = 0  # timeouts in a row since the last progress (capped at max_backoff)
+    in_row: int = 0  # timeouts in a row since the last progress
     samples: int = 0
     timeouts: int = 0
 
@@ -76,9 +83,21 @@ class RttEstimator:
         return min(max(raw, self.min_rto_s), self.max_rto_s)
 
     @property
+    def backoff(self) -> int:
+        """Doublings in force: timeouts in a row past ``grace``, at most ``max_backoff``."""
+        return min(max(self.in_row - self.grace, 0), self.max_backoff)
+
+    @property
     def rto_s(self) -> float:
-        """The timeout to arm now (s): the base one doubled once per timeout in a row."""
+        """The timeout to arm now (s): the base one doubled ``backoff`` times."""
         return min(self.base_rto_s * 2.0 ** self.backoff, self.max_rto_s)
+
+    def expect_loss(self, loss: float) -> None:
+        """The link loses ``loss`` of the frames each way: a round trip fails with
+        f = 1 - (1 - loss)^2, so ``grace`` = the timeouts in a row with f^grace >= GRACE_P."""
+        p = min(max(loss if math.isfinite(loss) else 0.0, 0.0), 0.99)
+        fail = 1.0 - (1.0 - p) ** 2
+        self.grace = 0 if fail <= 0 else min(math.ceil(math.log(GRACE_P) / math.log(fail)), GRACE_MAX)
 
     @property
     def duplicate_window_s(self) -> float:
@@ -99,14 +118,14 @@ class RttEstimator:
             self.rttvar_s = (1.0 - BETA) * self.rttvar_s + BETA * abs(self.srtt_s - rtt_s)
             self.srtt_s = (1.0 - ALPHA) * self.srtt_s + ALPHA * rtt_s
         self.samples += 1
-        self.backoff = 0
+        self.in_row = 0
 
     def timed_out(self) -> None:
-        """A timer of this RTO expired without an answer: back off once more."""
+        """A timer of this RTO expired without an answer: one more in a row."""
         self.timeouts += 1
-        self.backoff = min(self.backoff + 1, self.max_backoff)
+        self.in_row += 1
 
     def progressed(self) -> None:
         """The vehicle answered (even a resent request, which gives no sample): the
         link carries frames again, so the back-off starts over."""
-        self.backoff = 0
+        self.in_row = 0

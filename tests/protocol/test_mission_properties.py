@@ -217,9 +217,9 @@ def test_resent_items_and_repeated_requests_never_corrupt_a_mission(script: list
     """The GCS resends its last item on a timeout and answers repeated requests again;
     whatever the network does with those copies, the vehicle keeps its old mission or
     takes the whole new one, the GCS only ever sends an item the vehicle asked for since
-    its last COUNT (or, answering ArduPilot's INVALID_SEQUENCE to its resend, the one
-    after the last asked for), and it reports success only when the vehicle has the new
-    mission."""
+    its last COUNT or the one right after the last asked for (sent when ArduPilot's
+    INVALID_SEQUENCE or a second silent timeout says its request may be lost), and it
+    reports success only when the vehicle has the new mission."""
     server = MissionServer(1, 1)
     old = tuple(marked_item(i, (9, 9)) for i in range(3))
     server.items = old
@@ -228,13 +228,13 @@ def test_resent_items_and_repeated_requests_never_corrupt_a_mission(script: list
     now, to_vehicle, to_gcs, asked = 0.0, [stamp(msg, *GCS_IDS) for msg in up.start(0.0)], [], set()
     finals: list = []
 
-    def from_gcs(msgs: list, pushed: int | None = None) -> None:
+    def from_gcs(msgs: list) -> None:
         for msg in msgs:
             if msg.get_type() == "MISSION_COUNT":
                 asked.clear()
             elif msg.get_type() == "MISSION_ITEM_INT":
-                # asked for, or (in answer to INVALID_SEQUENCE only) the one after the last asked
-                assert msg.seq in asked or msg.seq == pushed, (msg.seq, asked, pushed)
+                # asked for, or the one right after the last asked for (pushed), never further
+                assert msg.seq in asked or (asked and msg.seq == max(asked) + 1), (msg.seq, asked)
             to_vehicle.append(stamp(msg, *GCS_IDS))
 
     # The script, then a clean link (every message delivered, timers when it is quiet).
@@ -256,8 +256,7 @@ def test_resent_items_and_repeated_requests_never_corrupt_a_mission(script: list
             for msg in _take(to_gcs, op):
                 if msg.get_type().startswith("MISSION_REQUEST"):
                     asked.add(msg.seq)
-                invalid = msg.get_type() == "MISSION_ACK" and msg.type == m.MAV_MISSION_INVALID_SEQUENCE
-                from_gcs(up.handle_message(msg, now), max(asked) + 1 if invalid and asked else None)
+                from_gcs(up.handle_message(msg, now))
         elif op == "gcs_timer" and (t := up.next_timer()) is not None:
             now = max(now, t)
             from_gcs(up.handle_timer(now))
