@@ -41,6 +41,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--require-signing", action="store_true",
                    help="ignore unsigned, wrongly signed and replayed frames (needs a key)")
     p.add_argument("--signing-link-id", type=int, default=0, metavar="N", help="link id in signatures (0..255)")
+    p.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
+                   help="whose mission protocol rules the vehicles keep (default ardupilot; docs/MAVLINK.md)")
     return p
 
 
@@ -100,7 +102,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     progress = None if args.quiet else (lambda line: print(line, file=sys.stderr, flush=True))
     try:
-        stub = Stub(scenario, args.base_port, args.speed, truth_out=args.truth_out, progress=progress, signing=signing)
+        stub = Stub(scenario, args.base_port, args.speed, truth_out=args.truth_out, progress=progress, signing=signing,
+                    autopilot=args.autopilot)
     except PortInUseError as e:
         return _fail(e.strerror or str(e))
     except OSError as e:

@@ -1,5 +1,8 @@
 """The stub's mission server: the shared protocol, plus the item checks an autopilot makes.
 
+Each vehicle keeps the mission protocol rules of one autopilot (``AUTOPILOTS``; ArduPilot
+by default, PX4 with ``antijam sitl --autopilot px4``): ``mission_server`` builds it.
+
 ArduPilot refuses a mission item whose location cannot be flown (``AP_Mission``'s
 ``check_lat``/``check_lng``: ``MAV_MISSION_INVALID_PARAM5_X`` / ``PARAM6_Y``) and one with
 a non-finite altitude (``MAV_MISSION_INVALID_PARAM7``). A refused item cancels the
@@ -11,6 +14,7 @@ import math
 
 from gcs.protocol.mission import DIALECT as M
 from gcs.protocol.mission import MissionItem, MissionServer
+from gcs.protocol.mission_server_px4 import Px4MissionServer
 from gcs.protocol.mission_types import GLOBAL_FRAMES
 from sitl_stub.command_server import ALT_MAX_M
 
@@ -29,6 +33,21 @@ class CheckedMissionServer(MissionServer):
         if refusal is not None:
             self.refused_items += 1
         return refusal
+
+
+class CheckedPx4MissionServer(Px4MissionServer, CheckedMissionServer):
+    """PX4's rules (``Px4MissionServer``) with the same item checks."""
+
+
+AUTOPILOTS = {"ardupilot": CheckedMissionServer, "px4": CheckedPx4MissionServer}
+
+
+def mission_server(system_id: int, component_id: int, autopilot: str = "ardupilot") -> MissionServer:
+    """The mission server of one vehicle with ``autopilot``'s rules (a key of ``AUTOPILOTS``)."""
+    try:
+        return AUTOPILOTS[autopilot](system_id, component_id)
+    except KeyError:
+        raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}") from None
 
 
 def location_refusal(item: MissionItem) -> int | None:

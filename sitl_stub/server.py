@@ -62,7 +62,7 @@ class Stub:
 
     def __init__(self, scenario: Scenario, base_port: int = 14540, speed: float = 1.0, host: str = "127.0.0.1",
                  truth_out: str | Path | None = None, progress: Callable[[str], None] | None = None,
-                 signing: SigningConfig | None = None) -> None:
+                 signing: SigningConfig | None = None, autopilot: str = "ardupilot") -> None:
         self.scenario = scenario
         self.speed = float(speed)
         self.truth_out = Path(truth_out) if truth_out is not None else None
@@ -74,7 +74,8 @@ class Stub:
         r = scenario.radio
         radio = RadioSettings(r.measurement, r.window_packets, r.lognormal_sigma)
         self.vehicles = [
-            Vehicle(i, self.world, home, self.streams, JammedLink(scenario.seed, i + 1, radio), scenario.home.alt_m)
+            Vehicle(i, self.world, home, self.streams, JammedLink(scenario.seed, i + 1, radio), scenario.home.alt_m,
+                    autopilot)
             for i in range(self.world.n)
         ]
         self.signing = signing
@@ -90,7 +91,7 @@ class Stub:
         self._t = 0.0
         self._clock: SimClock | None = None
         self._timed: set[int] = set()  # vehicles holding at a waypoint for a while
-        self._uploading: set[int] = set()  # vehicles with a mission upload in progress
+        self._uploading: set[int] = set()  # vehicles with a mission transfer (and its timer) running
         self._turns = 0
 
     # --- public ----------------------------------------------------------------------
@@ -237,7 +238,7 @@ class Stub:
             for m in msgs:
                 for out in v.handle(m, now, wall):
                     self._send(v, out)
-            if v.mission.receiving:
+            if v.mission.next_timer() is not None:
                 self._uploading.add(i)
         return True
 
@@ -329,16 +330,18 @@ def _bind_all(host: str, base_port: int, n: int) -> list[socket.socket]:
 @contextmanager
 def run(scenario: Scenario | None = None, base_port: int = 14540, speed: float = 1.0, host: str = "127.0.0.1",
         truth_out: str | Path | None = None, duration_s: float | None = None,
-        progress: Callable[[str], None] | None = None, signing: SigningConfig | None = None) -> Iterator[Stub]:
+        progress: Callable[[str], None] | None = None, signing: SigningConfig | None = None,
+        autopilot: str = "ardupilot") -> Iterator[Stub]:
     """Serve the stub in a background thread: ``with run(scenario, base_port=..., speed=...) as stub:``.
 
     ``stub.ports`` are the vehicles' UDP ports, ``stub.truth()`` the ground truth,
     ``stub.now()`` the simulated time, ``stub.counters()`` the dropped input. With
     ``signing`` every vehicle signs what it sends (and may require signatures).
+    ``autopilot`` picks the vehicles' mission protocol rules (``sitl_stub.mission.AUTOPILOTS``).
     Raises ``PortInUseError`` if a port is taken.
     """
     stub = Stub(scenario if scenario is not None else Scenario(), base_port, speed, host, truth_out, progress,
-                signing)
+                signing, autopilot)
     thread = threading.Thread(target=_serve_quietly, args=(stub, duration_s), name="sitl-stub", daemon=True)
     thread.start()
     try:

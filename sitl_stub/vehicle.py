@@ -25,7 +25,7 @@ from models.world.geo import Home
 from sitl_stub import command_server
 from sitl_stub.autopilot import GUIDED, Autopilot
 from sitl_stub.link import JammedLink
-from sitl_stub.mission import CheckedMissionServer
+from sitl_stub.mission import mission_server
 from sitl_stub.telemetry import StreamTable
 from sitl_stub.world import World
 
@@ -50,7 +50,7 @@ class Vehicle:
     """System ``sysid`` (= index + 1): autopilot, mission server, radio and MAVLink codec."""
 
     def __init__(self, index: int, world: World, home: Home, streams: StreamTable, link: JammedLink,
-                 flight_alt_m: float) -> None:
+                 flight_alt_m: float, autopilot: str = "ardupilot") -> None:
         self.i = index
         self.sysid = index + 1
         self.world = world
@@ -58,7 +58,7 @@ class Vehicle:
         self.streams = streams
         self.link = link
         self.ap = Autopilot(world, index, home, flight_alt_m)
-        self.mission = CheckedMissionServer(self.sysid, COMPONENT_ID)
+        self.mission = mission_server(self.sysid, COMPONENT_ID, autopilot)  # whose mission protocol rules
         self.peer: tuple[str, int] | None = None  # where the last valid frame came from
         self.last_yaw = 0.0
         self.rx_invalid = 0  # datagrams with no valid MAVLink frame

@@ -5,7 +5,7 @@ from __future__ import annotations
 import json
 import subprocess
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -27,13 +27,14 @@ def scenario(vehicles: int) -> Scenario:
 
 
 @contextmanager
-def stub(vehicles: int, speed: float) -> Iterator[tuple[subprocess.Popen, int]]:
-    """A running stub of ``vehicles`` at ``speed``: (process, base port); killed on exit."""
+def stub(vehicles: int, speed: float, extra: Sequence[str] = ()) -> Iterator[tuple[subprocess.Popen, int]]:
+    """A running stub of ``vehicles`` at ``speed`` (``extra``: more ``antijam sitl`` options):
+    (process, base port); killed on exit."""
     with tempfile.TemporaryDirectory() as tmp:
         scen = Path(tmp) / "scenario.json"
         scen.write_text(scenario(vehicles).model_dump_json(), encoding="utf-8")
         base = free_port_block(vehicles)
-        proc = start_stub(scen, base, speed, Path(tmp) / "truth.json")
+        proc = start_stub(scen, base, speed, Path(tmp) / "truth.json", extra)
         try:
             yield proc, base
         finally:

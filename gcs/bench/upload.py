@@ -8,12 +8,16 @@ once, each on its own link, in one loop (a vehicle each, so trials run side by s
 ``Retrying`` tries a failed upload again after the uploader's back-off. The relay
 (``gcs.bench.relay``) drops a share of datagrams each way.
 
-``run_uploads`` is the ``antijam bench`` section: the floor is (items + 1) x RTT
-(MISSION_COUNT, then one request/item round trip per item, the ACK riding on the last
-one); RTT is the median COMMAND_LONG -> COMMAND_ACK round trip through a clean relay.
+``run_uploads`` is the ``antijam bench`` section: each row runs its uploads side by side
+(one stub vehicle and one relay each, with the row's loss and one-way delay) and
+compares their median with the ideal (items + 1) x RTT / (1 - loss)^2 (MISSION_COUNT,
+then one request/item round trip per item, the ACK riding on the last one, each tried
+until it got through both ways); RTT is the median COMMAND_LONG -> COMMAND_ACK round
+trip through a clean relay with the same delay.
 """
 from __future__ import annotations
 
+import math
 import selectors
 import statistics
 import time
@@ -28,6 +32,7 @@ from gcs.edge.link import Link
 from gcs.protocol.mission_client import MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed
 from gcs.protocol.mission_types import DIALECT as M
 from gcs.protocol.mission_types import MissionItem, waypoint
+from gcs.protocol.rtt import RttEstimator
 from gcs.fleet.uploader import upload_backoff_s
 from models.world.geo import Home
 
@@ -205,53 +210,94 @@ def measure_rtt(link: Link, samples: int, target: int = 1) -> float:
     return statistics.median(out)
 
 
-def upload_once(link: Link, n: int, rtt_s: float, loss: float, target: int = 1) -> tuple[bool, float, int]:
-    """One upload of ``n`` items: (succeeded, wall s, retries)."""
-    up = MissionUpload(target, 1, mission_items(n), timeouts=TransferTimeouts.from_link(rtt_s, loss))
-    out = drive([(link, up)], up.timeouts.max_duration_s + 5.0)[0]
-    return out.ok, out.wall_s, up.retries
+@dataclass(frozen=True)
+class Case:
+    """One row of the upload benchmark: ``runs`` uploads of ``items`` side by side, each to
+    its own stub vehicle through its own relay losing ``loss`` each way and holding every
+    datagram ``delay_s`` one way; ``timers`` "rto" (paced by ``gcs.protocol.rtt``) or
+    "fixed" (the spec's, ``TransferTimeouts.from_link``: the baseline)."""
+
+    items: int
+    loss: float
+    delay_s: float = 0.0
+    timers: str = "rto"
 
 
-def run_uploads(quick: bool, say: Callable[[str], None] = lambda s: None) -> list[dict[str, Any]]:
-    """The ``antijam bench`` upload section: one row per (items, loss)."""
-    cases = [(10, 0.0), (100, 0.0), (10, 0.1)] + ([] if quick else [(100, 0.1), (10, 0.3), (100, 0.3)])
-    runs = 1 if quick else 3
+FULL_CASES = ([Case(10, 0.0), Case(100, 0.0)] + [Case(10, p) for p in (0.1, 0.3, 0.5, 0.7)]
+              + [Case(10, 0.1, 0.05), Case(10, 0.1, 0.2), Case(10, 0.1, timers="fixed"), Case(10, 0.3, timers="fixed")])
+CASES = {
+    "full": (FULL_CASES, 20),
+    "quick": ([Case(10, 0.0), Case(100, 0.0), Case(10, 0.1), Case(10, 0.3), Case(10, 0.1, 0.05),
+               Case(10, 0.1, timers="fixed")], 10),
+    "smoke": ([Case(10, 0.0), Case(100, 0.0), Case(10, 0.1)], 2),
+}
+ROW_LIMIT_S = 60.0  # an upload not done by then counts as failed (issue 15: 70 % within 60 s)
+
+
+def ideal_s(items: int, rtt_s: float, loss: float) -> float:
+    """The upload time a perfect client gets on this link (issue 15): one round trip per
+    item plus the COUNT's, each tried until both ways got through: (items + 1) x RTT / (1 - loss)^2."""
+    return (items + 1) * rtt_s / (1.0 - loss) ** 2
+
+
+def uploader(case: Case, sysid: int, rtt_s: float, variant: float) -> MissionUpload:
+    """The transfer a row runs: paced by an estimator that knows the link's round trip
+    (seeded with ``rtt_s``, as a GCS that has timed the vehicle before), or fixed timers."""
+    items = mission_items(case.items, variant)
+    if case.timers == "fixed":
+        return MissionUpload(sysid, 1, items, timeouts=TransferTimeouts.from_link(rtt_s, case.loss))
+    return MissionUpload(sysid, 1, items, timeouts=TransferTimeouts.paced(RttEstimator.seeded(rtt_s), case.loss))
+
+
+def run_uploads(preset: str, say: Callable[[str], None] = lambda s: None,
+                autopilot: str = "ardupilot") -> list[dict[str, Any]]:
+    """The ``antijam bench`` upload section (``preset`` a key of ``CASES``): one row per case."""
+    cases, runs = CASES[preset]
     out = []
-    with stub(1, 1.0) as (proc, base):
-        clean = LossyRelay(("127.0.0.1", base), 0.0)
-        link = Link("bench", f"udpout:127.0.0.1:{clean.port}")
-        try:
-            if not hello([link])[0]:
-                raise RuntimeError("the stub vehicle did not answer")
-            rtt = measure_rtt(link, 10 if quick else 30)
-        finally:
-            link.close()
-            clean.close()
-        say(f"upload: RTT {rtt * 1e3:.2f} ms through the relay")
-        for k, (n, loss) in enumerate(cases):
-            row = _bench_row(base, n, loss, runs, rtt, seed=100 * k)
-            say(f"upload: {n} items at {loss:.0%} loss: {row['median_s']} s ({row['over_floor']}x floor), "
-                f"{row['ok']}/{runs} ok")
+    with stub(runs, 1.0, ("--autopilot", autopilot)) as (_proc, base):
+        rtts: dict[float, float] = {}
+        for k, case in enumerate(cases):
+            if case.delay_s not in rtts:
+                rtts[case.delay_s] = link_rtt(base, case.delay_s, 5 if preset == "smoke" else 20)
+                say(f"upload: RTT {rtts[case.delay_s] * 1e3:.2f} ms through the relay ({case.delay_s * 1e3:.0f} ms each way)")
+            row = _bench_row(base, case, runs, rtts[case.delay_s], seed=100 * k)
+            row["autopilot"] = autopilot
+            say(f"upload: {case.items} items at {case.loss:.0%} loss, {row['delay_ms']} ms delay, {case.timers} timers: "
+                f"median {row['median_s']} s ({row['over_ideal']}x ideal), {row['ok']}/{runs} ok")
             out.append(row)
     return out
 
 
-def _bench_row(base: int, n: int, loss: float, runs: int, rtt: float, seed: int) -> dict[str, Any]:
-    times, retries, ok = [], [], 0
-    for r in range(runs):
-        relay = LossyRelay(("127.0.0.1", base), loss, seed=seed + r)
-        link = Link("bench", f"udpout:127.0.0.1:{relay.port}")
-        try:
-            hello([link])
-            good, wall, tries = upload_once(link, n, rtt, loss)
-        finally:
+def link_rtt(base: int, delay_s: float, samples: int) -> float:
+    """Median COMMAND_LONG round trip (s) to vehicle 1 through a clean relay with ``delay_s``."""
+    relay = LossyRelay(("127.0.0.1", base), 0.0, delay_s=delay_s)
+    link = Link("bench", f"udpout:127.0.0.1:{relay.port}")
+    try:
+        if not hello([link])[0]:
+            raise RuntimeError("the stub vehicle did not answer")
+        return measure_rtt(link, samples)
+    finally:
+        link.close()
+        relay.close()
+
+
+def _bench_row(base: int, case: Case, runs: int, rtt: float, seed: int) -> dict[str, Any]:
+    relays = [LossyRelay(("127.0.0.1", base + r), case.loss, seed=seed + r, delay_s=case.delay_s) for r in range(runs)]
+    links = [Link(f"bench{r}", f"udpout:127.0.0.1:{relay.port}") for r, relay in enumerate(relays)]
+    try:
+        hello(links, 120.0)
+        machines = [uploader(case, r + 1, rtt, variant=seed + r) for r in range(runs)]
+        outs = drive(list(zip(links, machines)), ROW_LIMIT_S)
+    finally:
+        for link, relay in zip(links, relays):
             link.close()
             relay.close()
-        ok += good
-        times.append(wall)
-        retries.append(tries)
-    floor = (n + 1) * rtt
-    return {"items": n, "loss": loss, "runs": runs, "ok": ok, "median_s": round(statistics.median(times), 4),
-            "max_s": round(max(times), 4), "retries_mean": round(statistics.mean(retries), 1),
-            "rtt_ms": round(rtt * 1e3, 3), "floor_s": round(floor, 4),
-            "over_floor": round(statistics.median(times) / floor, 1)}
+    times = [o.wall_s if o.ok else ROW_LIMIT_S for o in outs]
+    ideal = ideal_s(case.items, rtt, case.loss)
+    median = statistics.median(times)
+    return {"items": case.items, "loss": case.loss, "delay_ms": round(case.delay_s * 1e3), "timers": case.timers,
+            "runs": runs, "ok": sum(o.ok for o in outs), "median_s": round(median, 4),
+            "p90_s": round(sorted(times)[math.ceil(0.9 * runs) - 1], 4), "max_s": round(max(times), 4),
+            "retries_mean": round(statistics.mean(m.retries for m in machines), 1),
+            "restarts_mean": round(statistics.mean(m.restarts for m in machines), 2),
+            "rtt_ms": round(rtt * 1e3, 3), "ideal_s": round(ideal, 4), "over_ideal": round(median / ideal, 1)}

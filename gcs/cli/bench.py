@@ -36,16 +36,16 @@ class Preset:
     ingest_s: float  # seconds of 1,000-vehicle traffic per round
     ingest_rounds: int
     ingest_idle_s: float  # a receiver stops after this long without a frame
-    upload_quick: bool  # gcs.bench.upload's quick case list
+    upload: str  # gcs.bench.upload.CASES: which rows, how many runs each
     fanout_s: float  # seconds each fan-out sender drives
     fanout_settle_s: float  # for the tail of each drive to arrive, and the second session's routes
     simspeed_s: float  # wall seconds the stub is clocked, per swarm size
 
 
 PRESETS = {
-    "full": Preset({6: 200, 50: 160, 200: 100, 1000: 60}, 10, 3.0, 3, 0.4, False, 5.0, 0.5, 10.0),
-    "quick": Preset({6: 30, 50: 16, 200: 8, 1000: 4}, 3, 1.0, 1, 0.4, True, 2.0, 0.5, 3.0),
-    "smoke": Preset({6: 4, 50: 3, 200: 2, 1000: 2}, 1, 0.25, 1, 0.15, True, 0.5, 0.25, 0.5),
+    "full": Preset({6: 200, 50: 160, 200: 100, 1000: 60}, 10, 3.0, 3, 0.4, "full", 5.0, 0.5, 10.0),
+    "quick": Preset({6: 30, 50: 16, 200: 8, 1000: 4}, 3, 1.0, 1, 0.4, "quick", 2.0, 0.5, 3.0),
+    "smoke": Preset({6: 4, 50: 3, 200: 2, 1000: 2}, 1, 0.25, 1, 0.15, "smoke", 0.5, 0.25, 0.5),
 }
 
 
@@ -95,7 +95,7 @@ def _ingest(res: dict[str, Any], pre: Preset) -> None:
 def _upload(res: dict[str, Any], pre: Preset) -> None:
     from gcs.bench import upload
 
-    res["upload"] = upload.run_uploads(pre.upload_quick, _say)
+    res["upload"] = upload.run_uploads(pre.upload, _say)
 
 
 def _fanout(res: dict[str, Any], pre: Preset) -> None:
