@@ -118,11 +118,13 @@ def _ingest(res: dict[str, Any]) -> list[str]:
 def _upload(res: dict[str, Any]) -> list[str]:
     head = ["### 3. Mission upload through a lossy relay (against the stub; uploads of a row side by side)", ""]
     rows = [[u["items"], f"{u['loss']:.0%}", u["delay_ms"], u["timers"], u["median_s"], u["p90_s"], u["max_s"],
-             u["retries_mean"], u["restarts_mean"], u["rtt_ms"], u["ideal_s"], u["over_ideal"],
+             u["retries_mean"], u["restarts_mean"], u["rtt_ms"], u.get("srtt_ms"), u["ideal_s"], u["over_ideal"],
              f"{u['ok']}/{u['runs']}"] for u in res.get("upload", [])]
     return head + (_error(res, "upload") or _table(
         ["items", "loss each way", "delay ms (one way)", "timers", "median s", "p90 s", "max s", "retries (mean)",
-         "restarts (mean)", "RTT ms", "ideal s", "median / ideal", "succeeded"], rows))
+         "restarts (mean)", "RTT ms (idle link)", "SRTT ms (learned in the row)", "ideal s", "median / ideal",
+         "succeeded"], rows) + ["", "ideal = (items + 1) x RTT / (1 - loss)^2 with the idle link's RTT; timers: rto = "
+                                "paced by gcs.protocol.rtt, fixed = the spec's (TransferTimeouts.from_link), the baseline."])
 
 
 def _fanout(res: dict[str, Any]) -> list[str]:

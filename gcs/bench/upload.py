@@ -300,4 +300,12 @@ def _bench_row(base: int, case: Case, runs: int, rtt: float, seed: int) -> dict[
             "p90_s": round(sorted(times)[math.ceil(0.9 * runs) - 1], 4), "max_s": round(max(times), 4),
             "retries_mean": round(statistics.mean(m.retries for m in machines), 1),
             "restarts_mean": round(statistics.mean(m.restarts for m in machines), 2),
-            "rtt_ms": round(rtt * 1e3, 3), "ideal_s": round(ideal, 4), "over_ideal": round(median / ideal, 1)}
+            "rtt_ms": round(rtt * 1e3, 3), "srtt_ms": _learned_ms(machines), "ideal_s": round(ideal, 4),
+            "over_ideal": round(median / ideal, 1)}
+
+
+def _learned_ms(machines: list[MissionUpload]) -> float | None:
+    """Median SRTT (ms) the row's estimators ended with: the round trip under the row's own
+    load (all its uploads at once), where ``rtt_ms`` is one idle link's."""
+    srtts = [m.rtt.srtt_s for m in machines if m.rtt.srtt_s is not None]
+    return round(statistics.median(srtts) * 1e3, 3) if srtts else None

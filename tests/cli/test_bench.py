@@ -43,6 +43,8 @@ def test_smoke_bench_prints_every_row(tmp_path: Path) -> None:
     assert ing["ratio"] == pytest.approx(ing["gcs_msgs_per_s"] / ing["pymavlink_msgs_per_s"], rel=0.01)
     assert {(u["items"], u["loss"]) for u in res["upload"]} >= {(10, 0.0), (100, 0.0), (10, 0.1)}
     assert all(u["ok"] == u["runs"] and u["median_s"] > 0 for u in res["upload"])
+    assert all(u["ideal_s"] > 0 and u["over_ideal"] > 0 and u["delay_ms"] == 0 and u["timers"] == "rto"
+               for u in res["upload"])
     assert res["fanout"]["received_per_s"] > 0 and res["fanout"]["latency_ms"]["n"] > 0
     assert [s["vehicles"] for s in res["simspeed"]] == [6, 100] and all(s["sim_per_wall"] > 0 for s in res["simspeed"])
     for title in ("1. Tick latency", "Graph", "2. Telemetry ingest", "3. Mission upload", "4. Fan-out",
