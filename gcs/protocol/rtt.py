@@ -26,7 +26,7 @@ loss (an outage, or a round trip grown past the RTO), does the back-off double i
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 # RFC 6298 section 2: the gains and the variance factor.
 ALPHA = 1.0 / 8.0
@@ -58,12 +58,13 @@ class RttEstimator:
     granularity_s: float = GRANULARITY_S
     initial_rto_s: float = INITIAL_RTO_S
     max_backoff: int = MAX_BACKOFF
-    grace: int = 0
-    srtt_s: float | None = None
-    rttvar_s: float | None = None
-    in_row: int = 0  # timeouts in a row since the last progress
-    samples: int = 0
-    timeouts: int = 0
+    # what it has learned (state, not settings)
+    grace: int = field(default=0, init=False)
+    srtt_s: float | None = field(default=None, init=False)
+    rttvar_s: float | None = field(default=None, init=False)
+    in_row: int = field(default=0, init=False)  # timeouts in a row since the last progress
+    samples: int = field(default=0, init=False)
+    timeouts: int = field(default=0, init=False)
 
     @classmethod
     def seeded(cls, rtt_s: float, **bounds: float) -> RttEstimator:
