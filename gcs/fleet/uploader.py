@@ -3,7 +3,12 @@
 Each vehicle has one queue of jobs run one after another; vehicles' queues run
 concurrently. A mission is a job chain: upload (timeouts from the vehicle's measured
 RTT and loss), then either mode AUTO + MAV_CMD_MISSION_START (first mission) or
-MISSION_SET_CURRENT to item 1 (a mission replaced in flight). Every reply is fed to the
+MISSION_SET_CURRENT to item 1 (a mission replaced in flight). Each mission is a
+``gcs.fleet.plan.MissionPlan`` (its items and reposition targets derive from it); the
+AUTO steps are the mode keeper's commands (``gcs.fleet.modes``: it makes them and owns
+their tries, and its hold flag is the one ``held`` reads). What happened is reported as
+``gcs.fleet.events`` through ``poll_events``; the per-vehicle state and the chain's steps
+are in ``gcs.fleet.mission_state``. Every reply is fed to the
 job of the vehicle it came from (by its source sysid), and each job matches it further
 to its own transfer (MissionUpload checks sender, addressee and mission type; the
 command sender checks sysid, compid and command), so one vehicle's ACK never satisfies
@@ -27,72 +32,48 @@ from __future__ import annotations
 import math
 from collections import deque
 from collections.abc import Callable
-from dataclasses import dataclass, field
 from typing import Any
 
-from gcs.fleet.takeoff import COPTER_AUTO, OneCommand, command_timeouts, set_mode_params
-from gcs.protocol.mission import (
-    MissionItem,
-    MissionSetCurrent,
-    MissionUpload,
-    TransferTimeouts,
-    UploadCompleted,
-    UploadFailed,
+from gcs.fleet.events import (
+    MissionStarted,
+    MissionUploaded,
+    ModeNotSet,
+    RepositionFailed,
+    Repositioned,
+    UploadAttemptFailed,
+    UploadGaveUp,
 )
+from gcs.fleet.mission_state import (  # COMMAND_TRIES, upload_backoff_s: read from here too
+    COMMAND_RETRY_S,
+    COMMAND_TRIES,
+    Job,
+    MissionState,
+    fresh,
+    succeeded,
+    upload_backoff_s,
+)
+from gcs.fleet.modes import MISSION_RETRY, ModeKeeper
+from gcs.fleet.one_command import OneCommand, command_timeouts
+from gcs.fleet.plan import MissionPlan
+from gcs.protocol.mission import MissionSetCurrent, MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed
 from gcs.protocol.mission_types import DIALECT
 
-# ArduCopter custom modes (ArduPilot Copter mode numbers).
-# Back-off before the loop retries a failed upload (s, wall), doubling up to the max.
-RETRY_BACKOFF_S = 0.5
-RETRY_BACKOFF_MAX_S = 4.0
-# A mode/start/set-current command that failed is tried again after this pause (s, wall),
-# doubling, at most COMMAND_TRIES times in all; then the chain is given up ("gave up" event).
-COMMAND_RETRY_S = 0.5
-COMMAND_TRIES = 3
-
 Out = list[tuple[int, Any]]  # (sysid to send to, message)
-
-
-def upload_backoff_s(attempts: int) -> float:
-    """Wall seconds before a failed upload is tried again, after ``attempts`` transfers."""
-    return min(RETRY_BACKOFF_S * 2 ** (attempts - 1), RETRY_BACKOFF_MAX_S)
-
-
-@dataclass
-class MissionState:
-    """What the uploader knows of one vehicle's mission."""
-
-    wanted_version: int = 0
-    wanted_items: list[MissionItem] = field(default_factory=list)
-    in_flight: bool = False  # replacing a mission the vehicle is already flying
-    onboard_version: int = 0  # last version the vehicle accepted
-    active_version: int = 0  # last version the vehicle was told to fly (AUTO/start or set-current done)
-    attempts: int = 0
-    retry_at: float | None = None
-    failures: int = 0
-    needs_auto: bool = False  # repositioned (GUIDED): the new mission must be resumed in AUTO
-    guided: list[tuple[int, int, float]] = field(default_factory=list)  # its waypoints (lat_e7, lon_e7, alt_m)
-    guided_index: int = -1  # the waypoint it was last sent to by reposition (-1: none)
-    command_tries: int = 0  # failed tries of the current chain's command step
-    command_retry: tuple[float, Any] | None = None  # (wall s, job) of a command step to try again
-
-
-@dataclass
-class _Job:
-    kind: str  # "upload" | "command" | "set_current" | "reposition"
-    machine: Any
-    version: int
 
 
 class Uploader:
     """Runs mission uploads for many vehicles at once. Counters: see ``counters``."""
 
     def __init__(self, own_system: int = 255, own_component: int = 190,
-                 link_quality: Callable[[int], tuple[float, float]] | None = None) -> None:
+                 link_quality: Callable[[int], tuple[float, float]] | None = None,
+                 modes: ModeKeeper | None = None) -> None:
         self.own = (own_system, own_component)
         self.link_quality = link_quality or (lambda sysid: (0.1, 0.0))
+        # the hold flag and the AUTO commands are the mode keeper's
+        self.modes = modes or ModeKeeper(own_system=own_system, own_component=own_component,
+                                         link_quality=self.link_quality)
         self.missions: dict[int, MissionState] = {}
-        self.queues: dict[int, deque[_Job]] = {}
+        self.queues: dict[int, deque[Job]] = {}
         self.running: dict[int, _Job] = {}
         self.comp: dict[int, int] = {}
         self.done = 0
@@ -101,33 +82,50 @@ class Uploader:
         self.repositions = 0
         self.resumes = 0
         self.side: dict[int, OneCommand] = {}  # a reposition sent beside a running upload
-        self.held = False  # operator hold: no mode commands, repositions or MISSION_START (see ``hold``)
-        self.events: list[tuple[int, str, int]] = []  # (sysid, "uploaded"|"failed"|"started", version)
+        self._events: list[Any] = []  # gcs.fleet.events, for ``poll_events``
+
+    @property
+    def held(self) -> bool:
+        """Operator hold (the mode keeper's flag): no AUTO, repositions or MISSION_START (``on_hold``)."""
+        return self.modes.held
+
+    def poll_events(self) -> list[Any]:
+        """What happened since the last call (``gcs.fleet.events``: uploaded, started, gave up, ...)."""
+        out, self._events = self._events, []
+        return out
+
+    def plan(self, sysid: int) -> MissionPlan | None:
+        """The plan of the newest mission wanted on ``sysid`` (None: none, or one read back)."""
+        st = self.missions.get(sysid)
+        return st.plan if st is not None else None
 
     # ---- commands -----------------------------------------------------------------
-    def upload(self, sysid: int, items: list[MissionItem], version: int, in_flight: bool, now: float, comp: int = 1,
-               guided: list[tuple[int, int, float]] | None = None) -> Out:
-        """Make ``items`` (item 0 = home) the vehicle's mission; supersedes any older one.
+    def upload(self, sysid: int, plan: MissionPlan, in_flight: bool, now: float, comp: int = 1,
+               urgent: bool = False) -> Out:
+        """Make ``plan`` (its items: item 0 = home) the vehicle's mission as ``plan.version``;
+        supersedes any older one.
 
-        ``guided``: the mission's waypoints (lat_e7, lon_e7, alt_m). First send one
-        MAV_CMD_DO_REPOSITION to the first (GUIDED; one fast-retried command, so the
+        ``urgent``: first send one MAV_CMD_DO_REPOSITION to the plan's first waypoint
+        (``MissionPlan.targets``; GUIDED; one fast-retried command, so the
         vehicle stops following a mission that runs into a zone at once), then upload;
         while the upload runs ``step_guided`` sends it on waypoint by waypoint; once the
         mission is on board it is made current from the waypoint reached and resumed in AUTO."""
         st = self.missions.setdefault(sysid, MissionState())
         self.comp[sysid] = comp
-        st.wanted_version, st.wanted_items, st.in_flight = version, list(items), in_flight
+        version = plan.version
+        st.wanted_version, st.wanted_items, st.in_flight = version, plan.items(in_flight), in_flight
+        st.plan = plan
         st.attempts, st.retry_at = 0, None
         self.queues[sysid] = deque()
         self.running.pop(sysid, None)
         self.side.pop(sysid, None)
-        st.guided, st.guided_index = ([] if self.held else list(guided or [])), -1
+        st.urgent, st.guided_index = bool(urgent and plan.waypoints and not self.held), -1
         st.command_tries, st.command_retry = 0, None
-        if not st.guided:
+        if not st.urgent:
             return self._start_upload(sysid, now)
         st.needs_auto, st.guided_index = True, 0
         self.repositions += 1
-        return self._run(sysid, _Job("reposition", self._reposition(sysid, st.guided[0]), version), now)
+        return self._run(sysid, Job("reposition", self._reposition(sysid, plan.targets()[0]), version), now)
 
     def adopt(self, sysid: int, items: list[MissionItem], version: int, comp: int = 1) -> None:
         """Take a mission the vehicle already flies (read back by a restarted GCS) as
@@ -144,21 +142,18 @@ class Uploader:
         self.running.pop(sysid, None)
         self.side.pop(sysid, None)
 
-    def hold(self, held: bool, now: float) -> Out:
-        """Operator hold on or off. While held no job may move a vehicle: queued, running or
-        retried mode commands (AUTO), MISSION_STARTs and repositions are dropped, no new ones
-        are made, and an upload that lands is only made current (the vehicle stays in LOITER
-        until the operator's resume sends AUTO)."""
-        self.held = held
+    def on_hold(self, now: float) -> Out:
+        """The swarm was just held (``ModeKeeper.hold``). While held no job may move a vehicle:
+        queued, running or retried mode commands (AUTO), MISSION_STARTs and repositions are
+        dropped, no new ones are made, and an upload that lands is only made current (the
+        vehicle stays in LOITER until the operator's resume sends AUTO)."""
         out: Out = []
-        if not held:
-            return out
         self.side.clear()
         for sysid, st in self.missions.items():
             self.queues[sysid] = deque(j for j in self.queues.get(sysid, ()) if j.kind in ("upload", "set_current"))
             st.command_retry = None
             job = self.running.get(sysid)
-            if job is not None and job.kind in ("command", "reposition"):
+            if job is not None and job.kind in ("mode", "command", "reposition"):
                 del self.running[sysid]
                 if job.kind == "reposition" and job.version == st.wanted_version:
                     out += self._start_upload(sysid, now)  # the upload still goes, without the reposition
@@ -172,11 +167,12 @@ class Uploader:
         st = self.missions.get(sysid)
         job = self.running.get(sysid)
         uploading = (job is not None and job.kind == "upload") or (job is None and st is not None and st.retry_at is not None)
-        if self.held or st is None or not uploading or st.guided_index < 0 or st.guided_index + 1 >= len(st.guided) or sysid in self.side:
+        targets = st.plan.targets() if st is not None and st.urgent and st.plan is not None else []
+        if self.held or st is None or not uploading or st.guided_index < 0 or st.guided_index + 1 >= len(targets) or sysid in self.side:
             return []
         st.guided_index += 1
         self.repositions += 1
-        cmd = self.side[sysid] = self._reposition(sysid, st.guided[st.guided_index])
+        cmd = self.side[sysid] = self._reposition(sysid, targets[st.guided_index])
         return [(sysid, m) for m in cmd.start(now)] + self._collect_side(sysid)
 
     def guided_index(self, sysid: int) -> int | None:
@@ -191,8 +187,17 @@ class Uploader:
         if self.held or st is None or self.busy(sysid) or st.active_version == 0:
             return []
         self.resumes += 1
-        mode = self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, set_mode_params(COPTER_AUTO))
-        return self._run(sysid, _Job("command", mode, st.wanted_version), now)
+        return self._run(sysid, self._auto(sysid, st.wanted_version), now)
+
+    def guided_waypoint(self, sysid: int) -> tuple[float, float] | None:
+        """The waypoint (local m) a repositioned vehicle was last sent to, while its mission uploads."""
+        k, plan = self.guided_index(sysid), self.plan(sysid)
+        return plan.waypoints[k] if k is not None and plan is not None and k < len(plan.waypoints) else None
+
+    def _auto(self, sysid: int, version: int) -> Job:
+        """Mode AUTO as a step of the chain: the mode keeper makes the command and owns its tries."""
+        return Job("mode", self.modes.command(sysid, self.comp.get(sysid, 1), self.modes.autopilot.auto,
+                                               MISSION_RETRY), version)
 
     def _reposition(self, sysid: int, where: tuple[int, int, float]) -> OneCommand:
         return self._command(sysid, DIALECT.MAV_CMD_DO_REPOSITION, (-1.0, 1.0, 0.0, math.nan), where)
@@ -204,7 +209,7 @@ class Uploader:
         st.attempts += 1
         if st.attempts > 1:
             self.retries += 1
-        return self._run(sysid, _Job("upload", up, st.wanted_version), now)
+        return self._run(sysid, Job("upload", up, st.wanted_version), now)
 
     def _after_upload(self, sysid: int, version: int, now: float) -> Out:
         st = self.missions[sysid]
@@ -212,19 +217,18 @@ class Uploader:
         q = self.queues.setdefault(sysid, deque())
         fast = TransferTimeouts.from_link(*self.link_quality(sysid))
         self.side.pop(sysid, None)  # no reposition may arrive after the AUTO below
-        auto = set_mode_params(COPTER_AUTO)
         if self.held:  # on board and current, no AUTO: the operator's resume sends that
             seq = max(st.guided_index, 0) + 1 if st.needs_auto else 1
-            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
+            q.append(Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
         elif st.needs_auto:  # repositioned: go on from the waypoint it was sent to, in AUTO
             seq = max(st.guided_index, 0) + 1
-            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
-            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, auto), version))
+            q.append(Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
+            q.append(self._auto(sysid, version))
         elif st.in_flight:
-            q.append(_Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own, timeouts=fast), version))
+            q.append(Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own, timeouts=fast), version))
         else:
-            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_DO_SET_MODE, auto), version))
-            q.append(_Job("command", self._command(sysid, DIALECT.MAV_CMD_MISSION_START, (0, 0)), version))
+            q.append(self._auto(sysid, version))
+            q.append(Job("command", self._command(sysid, DIALECT.MAV_CMD_MISSION_START, (0, 0)), version))
         return self._next(sysid, now)
 
     def _command(self, sysid: int, command: int, params: tuple[float, ...],
@@ -281,7 +285,7 @@ class Uploader:
             del self.side[sysid]
         return []
 
-    def _run(self, sysid: int, job: _Job, now: float) -> Out:
+    def _run(self, sysid: int, job: Job, now: float) -> Out:
         self.running[sysid] = job
         out = [(sysid, m) for m in job.machine.start(now)]
         return out + self._collect(sysid, now)
@@ -301,7 +305,7 @@ class Uploader:
             out += self._on_event(sysid, job, ev, now)
         return out
 
-    def _on_event(self, sysid: int, job: _Job, ev: Any, now: float) -> Out:
+    def _on_event(self, sysid: int, job: Job, ev: Any, now: float) -> Out:
         st = self.missions[sysid]
         self.retries += int(getattr(ev, "retries", 0) or 0)
         if self.running.get(sysid) is job:
@@ -309,38 +313,44 @@ class Uploader:
         if job.version != st.wanted_version:
             return self._next(sysid, now)  # superseded meanwhile
         if job.kind == "reposition":  # done or not, the upload goes next (it is what matters)
-            self.events.append((sysid, "repositioned" if _succeeded(ev) else "reposition failed", job.version))
+            self._events.append((Repositioned if succeeded(ev) else RepositionFailed)(sysid, job.version))
             return self._start_upload(sysid, now)
         if isinstance(ev, UploadCompleted):
             self.done += 1
             st.onboard_version = job.version
-            self.events.append((sysid, "uploaded", job.version))
+            self._events.append(MissionUploaded(sysid, job.version))
             return self._after_upload(sysid, job.version, now)
         if isinstance(ev, UploadFailed):
             return self._upload_failed(sysid, st, ev, now)
-        if _succeeded(ev):
+        if succeeded(ev):
             st.command_tries = 0
             if not self.queues.get(sysid):
                 st.active_version = job.version
                 st.needs_auto, st.guided_index = False, -1
-                self.events.append((sysid, "started", job.version))
+                self._events.append(MissionStarted(sysid, job.version))
             return self._next(sysid, now)
-        # a mode/start/set-current command failed: try that step again after a pause, a few times
+        if isinstance(ev, ModeNotSet):  # AUTO failed every try the mode keeper gave it
+            self.failures += ev.attempts
+            return self._give_up(sysid, st, job)
+        # a start/set-current command failed: try that step again after a pause, a few times
         self.failures += 1
         st.command_tries += 1
         if st.command_tries >= COMMAND_TRIES:
-            st.command_tries = 0
-            self.queues[sysid] = deque()
-            self.events.append((sysid, "gave up", job.version))
-            return []
+            return self._give_up(sysid, st, job)
         pause = COMMAND_RETRY_S * 2 ** (st.command_tries - 1)
-        st.command_retry = (now + pause, _Job(job.kind, _fresh(job.machine), job.version))
+        st.command_retry = (now + pause, Job(job.kind, fresh(job.machine), job.version))
+        return []
+
+    def _give_up(self, sysid: int, st: MissionState, job: Job) -> Out:
+        st.command_tries = 0
+        self.queues[sysid] = deque()
+        self._events.append(UploadGaveUp(sysid, job.version))
         return []
 
     def _upload_failed(self, sysid: int, st: MissionState, ev: UploadFailed, now: float) -> Out:
         self.failures += 1
         st.failures += 1
-        self.events.append((sysid, "failed", st.wanted_version))
+        self._events.append(UploadAttemptFailed(sysid, st.wanted_version))
         st.retry_at = now + upload_backoff_s(st.attempts)
         return []
 
@@ -357,15 +367,3 @@ class Uploader:
     def busy(self, sysid: int) -> bool:
         st = self.missions.get(sysid)
         return sysid in self.running or bool(st and (st.retry_at is not None or st.command_retry is not None))
-
-
-def _succeeded(ev: Any) -> bool:
-    name = type(ev).__name__
-    return name.endswith("Completed") or name.endswith("Accepted") or name.endswith("Succeeded")
-
-
-def _fresh(machine: Any) -> Any:
-    """A new copy of a finished command/set-current machine, to run again."""
-    if isinstance(machine, MissionSetCurrent):
-        return MissionSetCurrent(machine.target[0], machine.target[1], machine.seq, *machine.own)
-    return machine.clone() if hasattr(machine, "clone") else machine

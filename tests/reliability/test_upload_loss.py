@@ -27,7 +27,7 @@ from gcs.bench.upload import Outcome, Retrying, drive, hello, ideal_s, link_rtt,
 from gcs.edge.link import Link
 from gcs.protocol.mission import DownloadCompleted, MissionDownload, MissionUpload, TransferTimeouts, UploadFailed
 from gcs.protocol.rtt import RttEstimator
-from gcs.fleet.uploader import RETRY_BACKOFF_MAX_S
+from gcs.fleet.mission_state import RETRY_BACKOFF_MAX_S
 from tests.reliability.helpers import record
 
 ITEMS = 10
