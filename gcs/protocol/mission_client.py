@@ -205,16 +205,20 @@ class MissionUpload(Transfer):
         """Recoverable (mavlink.io). In answer to our resend of item s (one message in
         flight, so it answers that one) it means the vehicle has s and awaits a later
         item (ArduPilot asks in order, and only our COUNT restarts it): its request was
-        lost, so s + 1 goes now, and if it has that too, the next INVALID_SEQUENCE moves
-        on again. Otherwise (an answer to an offered next item) nothing changes."""
+        lost, so s + 1 goes now, and the timer resends that one from now on (if the vehicle
+        has it too, its INVALID_SEQUENCE to that resend moves on again). Otherwise (an
+        answer to an offered next item, or an older copy) nothing changes."""
         self.answers_duplicates = True
         nxt = None if self.last_sent is None else self.last_sent + 1
         if not self._pushable or nxt is None or nxt >= len(self.items):
             return []
+        # Only a timer's resend makes the next INVALID_SEQUENCE ours to read: a later one
+        # may answer an older copy, so one push per resend, and the resends go on from nxt.
+        self._pushable = False
         self.pushes += 1
         self._progress(now)
         self.last_sent = nxt
-        return [self._item_msg(nxt, now)]  # still pushable: its INVALID_SEQUENCE moves on
+        return [self._item_msg(nxt, now)]
 
     def _fail(self, reason: str, result: int | None) -> None:
         self._finish(UploadFailed(reason=reason, result=result))

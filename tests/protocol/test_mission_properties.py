@@ -134,8 +134,11 @@ def test_upload_completes_only_after_accepted_for_every_item(script: list[tuple]
         if kind == "wait":
             now += n / 1000.0
             if (t := up.next_timer()) is not None and t <= now:
-                if any(o.get_type() == "MISSION_COUNT" for o in up.handle_timer(now)):
+                sent = up.handle_timer(now)
+                if any(o.get_type() == "MISSION_COUNT" for o in sent):
                     asked.clear()
+                # a timer may offer the next item to a vehicle whose request was lost: sent too
+                asked |= {o.seq for o in sent if o.get_type() == "MISSION_ITEM_INT"}
         else:
             if kind == "request":
                 msg = m.MAVLink_mission_request_int_message(*GCS_IDS, max(n, 0), mtype)
@@ -217,9 +220,10 @@ def test_resent_items_and_repeated_requests_never_corrupt_a_mission(script: list
     """The GCS resends its last item on a timeout and answers repeated requests again;
     whatever the network does with those copies, the vehicle keeps its old mission or
     takes the whole new one, the GCS only ever sends an item the vehicle asked for since
-    its last COUNT or the one right after the last asked for (sent when ArduPilot's
-    INVALID_SEQUENCE or a second silent timeout says its request may be lost), and it
-    reports success only when the vehicle has the new mission."""
+    its last COUNT, the one right after the last asked for (offered when a second silent
+    timeout says its request may be lost), or one right after an item the vehicle holds
+    (pushed on ArduPilot's INVALID_SEQUENCE), and it reports success only when the vehicle
+    has the new mission."""
     server = MissionServer(1, 1)
     old = tuple(marked_item(i, (9, 9)) for i in range(3))
     server.items = old
@@ -228,13 +232,21 @@ def test_resent_items_and_repeated_requests_never_corrupt_a_mission(script: list
     now, to_vehicle, to_gcs, asked = 0.0, [stamp(msg, *GCS_IDS) for msg in up.start(0.0)], [], set()
     finals: list = []
 
+    def held() -> int:
+        """The highest item of the new mission the vehicle holds now (-1: none)."""
+        if server.receiving and server._upload is not None and server._upload.count == n:
+            return server._upload.next_seq - 1
+        return n - 1 if server.items == tuple(new) else -1
+
     def from_gcs(msgs: list) -> None:
         for msg in msgs:
             if msg.get_type() == "MISSION_COUNT":
                 asked.clear()
             elif msg.get_type() == "MISSION_ITEM_INT":
-                # asked for, or the one right after the last asked for (pushed), never further
-                assert msg.seq in asked or (asked and msg.seq == max(asked) + 1), (msg.seq, asked)
+                # asked for; or offered as the one after the last asked for; or pushed
+                # after an item the vehicle holds: never an item further ahead
+                ok = msg.seq in asked or (asked and msg.seq == max(asked) + 1) or msg.seq <= held() + 1
+                assert ok, (msg.seq, asked, held())
             to_vehicle.append(stamp(msg, *GCS_IDS))
 
     # The script, then a clean link (every message delivered, timers when it is quiet).
