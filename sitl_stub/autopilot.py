@@ -19,8 +19,13 @@ from sitl_stub.world import World
 
 # ArduCopter custom modes (ArduCopter/mode.h)
 STABILIZE, ALT_HOLD, AUTO, GUIDED, LOITER, RTL, LAND, POSHOLD, BRAKE = 0, 2, 3, 4, 5, 6, 9, 16, 17
-MODE_NAMES = {STABILIZE: "STABILIZE", ALT_HOLD: "ALT_HOLD", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER",
-              RTL: "RTL", LAND: "LAND", POSHOLD: "POSHOLD", BRAKE: "BRAKE"}
+COPTER_MODES = {STABILIZE: "STABILIZE", ALT_HOLD: "ALT_HOLD", AUTO: "AUTO", GUIDED: "GUIDED", LOITER: "LOITER",
+                RTL: "RTL", LAND: "LAND", POSHOLD: "POSHOLD", BRAKE: "BRAKE"}
+# PX4's custom modes, main << 16 | sub << 24 (px4_custom_mode.h): none is an ArduCopter number
+PX4_MODES = {3 << 16: "POSCTL", 1 << 16: "MANUAL", 2 << 16: "ALTCTL", 6 << 16: "OFFBOARD",
+             4 << 16 | 2 << 24: "AUTO.TAKEOFF", 4 << 16 | 3 << 24: "AUTO.LOITER", 4 << 16 | 4 << 24: "AUTO.MISSION",
+             4 << 16 | 5 << 24: "AUTO.RTL", 4 << 16 | 6 << 24: "AUTO.LAND"}
+MODE_NAMES = {**COPTER_MODES, **PX4_MODES}  # what the truth file and the progress lines name
 HOLDING_MODES = frozenset({STABILIZE, ALT_HOLD, GUIDED, LOITER, POSHOLD, BRAKE})
 TAKEOFF_MODES = frozenset({GUIDED, LOITER, POSHOLD, ALT_HOLD})
 WP_RADIUS_M = 2.0  # ArduCopter WPNAV_RADIUS default (2 m)
@@ -31,7 +36,17 @@ NAV_RTL, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = 20, 21, 22, 178
 
 
 class Autopilot:
-    """Mode, arming and mission execution of vehicle ``index`` in ``world``."""
+    """Mode, arming and mission execution of vehicle ``index`` in ``world`` (ArduCopter's;
+    ``sitl_stub.px4.Px4Autopilot`` is PX4's, with its own mode numbers and rules)."""
+
+    MAV_AUTOPILOT = M.MAV_AUTOPILOT_ARDUPILOTMEGA  # HEARTBEAT.autopilot
+    AUTO, GUIDED, RTL, LAND = AUTO, GUIDED, RTL, LAND
+    MODES = COPTER_MODES
+    TAKEOFF_MODES = TAKEOFF_MODES
+    FIRST = 1  # the first mission item flown (item 0 is home)
+    REFUSED = M.MAV_RESULT_FAILED  # what ArduPilot answers a command it cannot run
+    GROUND_AMSL_M = 0.0  # home's altitude above sea level (m)
+    START_WITHOUT_MISSION = True  # MISSION_START with none: ArduCopter holds (PX4 denies)
 
     def __init__(self, world: World, index: int, home: Home, flight_alt_m: float) -> None:
         self.world = world
@@ -69,14 +84,14 @@ class Autopilot:
             return M.MISSION_STATE_NO_MISSION
         if self.mission_done:
             return M.MISSION_STATE_COMPLETE
-        if self.mode == AUTO and self.running:
+        if self.mode == self.AUTO and self.running:
             return M.MISSION_STATE_ACTIVE
-        return M.MISSION_STATE_NOT_STARTED if self.seq <= 1 else M.MISSION_STATE_PAUSED
+        return M.MISSION_STATE_NOT_STARTED if self.seq <= self.FIRST else M.MISSION_STATE_PAUSED
 
     # --- arming and modes --------------------------------------------------------------
     def arm(self, now: float) -> bool:
         """Arm (ArduCopter refuses in RTL and LAND); True if armed afterwards."""
-        if self.world.jammed[self.i] or self.mode in (RTL, LAND):
+        if self.world.jammed[self.i] or self.mode in (self.RTL, self.LAND):
             return False
         self.armed = True
         self.world.powered[self.i] = True
@@ -98,27 +113,39 @@ class Autopilot:
 
     def set_mode(self, mode: int, now: float) -> bool:
         """Enter ArduCopter custom mode ``mode``; False (unchanged) for an unknown one."""
-        if mode not in MODE_NAMES:
+        if mode not in self.MODES:
             return False
         self.mode = mode
         self.running = False
         self.wait_until = None
-        if mode == AUTO:
+        if mode == self.AUTO:
             if self.armed and self.airborne:
                 self.start_mission(now, None)
             elif self.airborne:
                 self.world.hold(self.i)
-        elif mode == RTL:
+        elif mode == self.RTL:
             self._rtl()
-        elif mode == LAND:
+        elif mode == self.LAND:
             self._land_here()
         elif self.armed:
             self.world.hold(self.i)
         return True
 
+    def command_mode(self, p2: float, p3: float) -> int:
+        """The custom mode DO_SET_MODE asks for: ArduPilot's is param 2."""
+        return int(p2)
+
+    def reposition_flags(self, flags: float) -> int | None:
+        """DO_REPOSITION's param 2: ArduCopter flies to the point in GUIDED whatever it says."""
+        return None
+
+    def relative_alt(self, alt_m: float, frame: int) -> float:
+        """A command's altitude above home (the stub's ArduCopter reads every frame so)."""
+        return alt_m
+
     def takeoff(self, alt_m: float) -> bool:
         """MAV_CMD_NAV_TAKEOFF: climb straight up to ``alt_m`` (0: the scenario's flight altitude)."""
-        if not self.armed or self.mode not in TAKEOFF_MODES or self.airborne or self.world.jammed[self.i]:
+        if not self.armed or self.mode not in self.TAKEOFF_MODES or self.airborne or self.world.jammed[self.i]:
             return False
         alt = alt_m if alt_m > 0 and math.isfinite(alt_m) else self.flight_alt_m
         self.world.set_goal(self.i, *self.world.pos[self.i], alt)
@@ -137,8 +164,8 @@ class Autopilot:
         """Fly to a point in GUIDED (DO_REPOSITION / SET_POSITION_TARGET_GLOBAL_INT)."""
         if not self.armed or not self.airborne or not (math.isfinite(lat) and math.isfinite(lon)):
             return False
-        if self.mode != GUIDED:
-            self.set_mode(GUIDED, now)
+        if self.mode != self.GUIDED:
+            self.set_mode(self.GUIDED, now)
         x, y = self.home.to_local(lat, lon)
         alt = alt_m if math.isfinite(alt_m) and alt_m > 0 else float(self.world.alt[self.i])
         self.world.set_goal(self.i, x, y, alt)
@@ -149,15 +176,15 @@ class Autopilot:
         """A new mission was accepted; in AUTO in flight it is flown from item 1 at once."""
         self.items = items
         self.mission_done = False
-        self.seq = 1 if len(items) > 1 else 0
-        if self.mode == AUTO and self.running:
+        self.seq = self.FIRST if len(items) > self.FIRST else 0
+        if self.mode == self.AUTO and self.running:
             self._start_item(self.seq, now)
         self._announce_current()
 
     def clear_mission(self) -> None:
         """The mission was cleared: hold position."""
         self.items, self.seq, self.running, self.mission_done = (), 0, False, False
-        if self.mode == AUTO and self.airborne:
+        if self.mode == self.AUTO and self.airborne:
             self.world.hold(self.i)
         self._announce_current()
 
@@ -166,8 +193,8 @@ class Autopilot:
         if not 0 <= seq < len(self.items):
             return False
         self.mission_done = False
-        if self.mode == AUTO and self.running:
-            self._start_item(max(seq, 1), now)
+        if self.mode == self.AUTO and self.running:
+            self._start_item(max(seq, self.FIRST), now)
         else:
             self.seq = seq
         self._announce_current()
@@ -177,13 +204,13 @@ class Autopilot:
         """MAV_CMD_MISSION_START (or AUTO in flight): fly from ``first`` or the current item."""
         if not self.armed or self.world.jammed[self.i]:
             return False
-        self.mode = AUTO
+        self.mode = self.AUTO
         self.running = True
         self.mission_done = False
         if not self.items:
             self.world.hold(self.i)
             return True
-        start = first if first is not None and 0 < first < len(self.items) else max(self.seq, 1)
+        start = first if first is not None and self.FIRST <= first < len(self.items) else max(self.seq, self.FIRST)
         self._start_item(start, now)
         self._announce_current()
         return True
@@ -236,10 +263,10 @@ class Autopilot:
     # --- events from the world ---------------------------------------------------------
     def on_arrived(self, now: float) -> None:
         """The world says the goal was reached."""
-        if self.mode in (RTL,) or (self.mode == AUTO and self._current_cmd() == NAV_RTL):
+        if self.mode in (self.RTL,) or (self.mode == self.AUTO and self._current_cmd() == NAV_RTL):
             self._land_here()
             return
-        if not (self.mode == AUTO and self.running and self.seq < len(self.items)):
+        if not (self.mode == self.AUTO and self.running and self.seq < len(self.items)):
             return
         it = self.items[self.seq]
         if it.command == NAV_LAND:
@@ -259,13 +286,13 @@ class Autopilot:
         """Timed holds at waypoints (the caller calls this when ``wait_until`` has passed)."""
         if self.wait_until is not None and now >= self.wait_until:
             self.wait_until = None
-            if self.mode == AUTO and self.running:
+            if self.mode == self.AUTO and self.running:
                 self._start_item(self.seq + 1, now)
 
     def on_landed(self, now: float) -> None:
         """Touchdown: ArduCopter disarms after landing in LAND, RTL or a mission's NAV_LAND."""
-        if self.mode in (LAND, RTL) or self.mode == AUTO:
-            if self.mode == AUTO and self.running and self._current_cmd() in (NAV_LAND, NAV_RTL):
+        if self.mode in (self.LAND, self.RTL) or self.mode == self.AUTO:
+            if self.mode == self.AUTO and self.running and self._current_cmd() in (NAV_LAND, NAV_RTL):
                 self.outbox.append(M.MAVLink_mission_item_reached_message(self.seq))
                 self.mission_done = True
             self.disarm(force=False)

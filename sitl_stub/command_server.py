@@ -1,4 +1,8 @@
-"""The vehicle's side of MAVLink commands (COMMAND_LONG and COMMAND_INT), answered as ArduCopter does.
+"""The vehicle's side of MAVLink commands (COMMAND_LONG and COMMAND_INT), answered as its autopilot does.
+
+ArduCopter refuses with MAV_RESULT_FAILED, PX4 with TEMPORARILY_REJECTED (``Autopilot.REFUSED``);
+the mode numbers, the DO_REPOSITION flags and the altitudes' frames are the autopilot's
+(``sitl_stub.autopilot``, ``sitl_stub.px4``).
 
 Each handler takes the vehicle, the normalised ``Command`` and the simulated time and
 returns a MAV_RESULT plus any messages the command asks for (a requested message goes
@@ -75,14 +79,14 @@ def _flag(x: float) -> bool:
 def arm_disarm(v: Vehicle, c: Command, now: float) -> Result:
     force = math.isfinite(c.params[1]) and round(c.params[1]) == FORCE_MAGIC
     if _flag(c.params[0]):
-        return (ACCEPTED if v.ap.arm(now) else FAILED), []
-    return (ACCEPTED if v.ap.disarm(force) else FAILED), []
+        return (ACCEPTED if v.ap.arm(now) else v.ap.REFUSED), []
+    return (ACCEPTED if v.ap.disarm(force) else v.ap.REFUSED), []
 
 
 def takeoff(v: Vehicle, c: Command, now: float) -> Result:
     if math.isfinite(c.params[6]) and abs(c.params[6]) > ALT_MAX_M:
         return _absurd(v)
-    return (ACCEPTED if v.ap.takeoff(c.params[6]) else FAILED), []
+    return (ACCEPTED if v.ap.takeoff(c.params[6]) else v.ap.REFUSED), []
 
 
 def do_set_mode(v: Vehicle, c: Command, now: float) -> Result:
@@ -91,27 +95,34 @@ def do_set_mode(v: Vehicle, c: Command, now: float) -> Result:
         return _absurd(v)
     if not base & M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
         return UNSUPPORTED, []
-    return (ACCEPTED if v.ap.set_mode(custom, now) else FAILED), []
+    mode = v.ap.command_mode(custom, c.params[2])  # PX4: main mode in param 2, sub mode in param 3
+    return (ACCEPTED if v.ap.set_mode(mode, now) else v.ap.REFUSED), []
 
 
 def mission_start(v: Vehicle, c: Command, now: float) -> Result:
+    if not v.ap.items and not v.ap.START_WITHOUT_MISSION:
+        return DENIED, []
     first = int(c.params[0]) if math.isfinite(c.params[0]) and c.params[0] > 0 else None
-    return (ACCEPTED if v.ap.start_mission(now, first) else FAILED), []
+    return (ACCEPTED if v.ap.start_mission(now, first) else v.ap.REFUSED), []
 
 
 def rtl(v: Vehicle, c: Command, now: float) -> Result:
-    return (ACCEPTED if v.ap.set_mode(6, now) else FAILED), []
+    return (ACCEPTED if v.ap.set_mode(v.ap.RTL, now) else v.ap.REFUSED), []
 
 
 def land(v: Vehicle, c: Command, now: float) -> Result:
-    return (ACCEPTED if v.ap.set_mode(9, now) else FAILED), []
+    return (ACCEPTED if v.ap.set_mode(v.ap.LAND, now) else v.ap.REFUSED), []
 
 
 def reposition(v: Vehicle, c: Command, now: float) -> Result:
-    lat, lon, alt = c.params[4], c.params[5], c.params[6]
+    lat, lon = c.params[4], c.params[5]
+    alt = v.ap.relative_alt(c.params[6], c.frame) if c.is_int else c.params[6]
     if not plausible_location(lat, lon, alt):
         return _absurd(v)
-    return (ACCEPTED if v.ap.reposition(lat, lon, alt, now) else FAILED), []
+    refused = v.ap.reposition_flags(c.params[1])  # PX4: only with the change-mode flag
+    if refused is not None:
+        return refused, []
+    return (ACCEPTED if v.ap.reposition(lat, lon, alt, now) else v.ap.REFUSED), []
 
 
 def change_speed(v: Vehicle, c: Command, now: float) -> Result:

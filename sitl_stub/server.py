@@ -74,7 +74,8 @@ class Stub:
         r = scenario.radio
         radio = RadioSettings(r.measurement, r.window_packets, r.lognormal_sigma)
         self.vehicles = [
-            Vehicle(i, self.world, home, self.streams, JammedLink(scenario.seed, i + 1, radio), scenario.home.alt_m)
+            Vehicle(i, self.world, home, self.streams, JammedLink(scenario.seed, i + 1, radio), scenario.home.alt_m,
+                    scenario.swarm.autopilot_of(i))
             for i in range(self.world.n)
         ]
         self.signing = signing
@@ -237,6 +238,8 @@ class Stub:
             for m in msgs:
                 for out in v.handle(m, now, wall):
                     self._send(v, out)
+            if v.ap.wait_until is not None:  # a command set a timer (PX4: the auto-disarm)
+                self._timed.add(i)
             if v.mission.receiving:
                 self._uploading.add(i)
         return True

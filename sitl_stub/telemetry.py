@@ -111,25 +111,29 @@ def _ms(now: float) -> int:
 
 
 def heartbeat(v: Vehicle, now: float) -> Any:
-    """HEARTBEAT as ArduCopter sends it."""
+    """HEARTBEAT as ArduCopter sends it, or PX4 (autopilot 12; HEARTBEAT.hpp: every AUTO
+    mode sets AUTO, STABILIZE and GUIDED_ENABLED)."""
     ap = v.ap
     base = M.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | M.MAV_MODE_FLAG_STABILIZE_ENABLED
-    if ap.mode in (3, 4, 6, 9):  # AUTO, GUIDED, RTL, LAND
+    if ap.MAV_AUTOPILOT == M.MAV_AUTOPILOT_PX4 and (ap.mode >> 16) & 0xFF == 4:
+        base |= M.MAV_MODE_FLAG_AUTO_ENABLED | M.MAV_MODE_FLAG_GUIDED_ENABLED
+    elif ap.mode in (3, 4, 6, 9):  # AUTO, GUIDED, RTL, LAND
         base |= M.MAV_MODE_FLAG_GUIDED_ENABLED
     if ap.armed:
         base |= M.MAV_MODE_FLAG_SAFETY_ARMED
     status = M.MAV_STATE_ACTIVE if ap.armed else M.MAV_STATE_STANDBY
-    return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, M.MAV_AUTOPILOT_ARDUPILOTMEGA, base, ap.mode, status, 3)
+    return M.MAVLink_heartbeat_message(M.MAV_TYPE_QUADROTOR, ap.MAV_AUTOPILOT, base, ap.mode, status, 3)
 
 
 def global_position_int(v: Vehicle, now: float) -> Any:
-    """GLOBAL_POSITION_INT: lat/lon 1e7 deg, alt mm (home is at 0 m AMSL), velocities cm/s NED."""
+    """GLOBAL_POSITION_INT: lat/lon 1e7 deg, alt mm (home at the autopilot's GROUND_AMSL_M), velocities cm/s NED."""
     w, i = v.world, v.i
     lat, lon = v.home.to_global(float(w.pos[i, 0]), float(w.pos[i, 1]))
     alt_mm = int(round(w.alt[i] * 1000.0))
+    amsl_mm = alt_mm + int(round(v.ap.GROUND_AMSL_M * 1000.0))
     vx, vy = float(w.vel[i, 1]), float(w.vel[i, 0])  # north, east
     return M.MAVLink_global_position_int_message(
-        _ms(now), int(round(lat * 1e7)), int(round(lon * 1e7)), alt_mm, alt_mm,
+        _ms(now), int(round(lat * 1e7)), int(round(lon * 1e7)), amsl_mm, alt_mm,
         int(round(vx * 100)), int(round(vy * 100)), int(round(-w.vz[i] * 100)), _heading_cdeg(v),
     )
 
@@ -247,7 +251,8 @@ def home_position(v: Vehicle, now: float) -> Any:
     """HOME_POSITION: the vehicle's launch point (ground level, 0 m AMSL)."""
     x, y = v.ap.launch
     lat, lon = v.home.to_global(x, y)
-    return M.MAVLink_home_position_message(int(round(lat * 1e7)), int(round(lon * 1e7)), 0, y, x, 0.0,
+    amsl_mm = int(round(v.ap.GROUND_AMSL_M * 1000.0))
+    return M.MAVLink_home_position_message(int(round(lat * 1e7)), int(round(lon * 1e7)), amsl_mm, y, x, 0.0,
                                            [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0, int(now * 1e6))
 
 

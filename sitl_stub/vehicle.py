@@ -23,13 +23,16 @@ from gcs.protocol.mission import CurrentSet, MissionCleared, MissionUploaded
 from gcs.protocol.signing import SigningConfig, SigningStats, advance, configure
 from models.world.geo import Home
 from sitl_stub import command_server
-from sitl_stub.autopilot import GUIDED, Autopilot
+from sitl_stub.autopilot import Autopilot
 from sitl_stub.link import JammedLink
 from sitl_stub.mission import CheckedMissionServer
+from sitl_stub.px4 import Px4Autopilot
 from sitl_stub.telemetry import StreamTable
 from sitl_stub.world import World
 
 COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1
+# The scenario's ``swarm.autopilot`` names: which flight logic a vehicle shows
+PERSONALITIES: dict[str, type[Autopilot]] = {"ardupilot": Autopilot, "px4": Px4Autopilot}
 # SET_POSITION_TARGET_*: type_mask bits that ignore x, y, z (common.xml POSITION_TARGET_TYPEMASK)
 _IGNORE_POSITION = 0b111
 # A few ArduCopter parameters, so ground stations that fetch parameters get an answer.
@@ -50,14 +53,14 @@ class Vehicle:
     """System ``sysid`` (= index + 1): autopilot, mission server, radio and MAVLink codec."""
 
     def __init__(self, index: int, world: World, home: Home, streams: StreamTable, link: JammedLink,
-                 flight_alt_m: float) -> None:
+                 flight_alt_m: float, autopilot: str = "ardupilot") -> None:
         self.i = index
         self.sysid = index + 1
         self.world = world
         self.home = home
         self.streams = streams
         self.link = link
-        self.ap = Autopilot(world, index, home, flight_alt_m)
+        self.ap = PERSONALITIES[autopilot](world, index, home, flight_alt_m)
         self.mission = CheckedMissionServer(self.sysid, COMPONENT_ID)
         self.peer: tuple[str, int] | None = None  # where the last valid frame came from
         self.last_yaw = 0.0
@@ -227,7 +230,7 @@ class Vehicle:
                                               msg.get_srcSystem(), msg.get_srcComponent())]
 
     def _on_position_target(self, msg: Any, now: float) -> list[Any]:
-        if self.ap.mode == GUIDED and (msg.type_mask & _IGNORE_POSITION) != _IGNORE_POSITION:
+        if self.ap.mode == self.ap.GUIDED and (msg.type_mask & _IGNORE_POSITION) != _IGNORE_POSITION:
             lat, lon, alt = msg.lat_int / 1e7, msg.lon_int / 1e7, float(msg.alt)
             if not command_server.plausible_location(lat, lon, alt):
                 self.counts["absurd_values"] += 1

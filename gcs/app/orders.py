@@ -155,7 +155,7 @@ class Operations:
         p.modes.hold()
         self._out += p.uploader.on_hold(self._now)  # no AUTO, reposition or start may follow
         for sysid in flying:
-            self._set_mode(sysid, p.modes.autopilot.loiter)
+            self._set_mode(sysid, p.modes.autopilot_of(sysid).loiter)
         return True, f"LOITER sent to {len(flying)} vehicle(s) {flying}; no new missions until resume"
 
     def _resume(self, cmd: OperatorCommand) -> tuple[bool, str]:
@@ -166,7 +166,7 @@ class Operations:
         reached = p.reached()
         ready = [s for s in p.flying() if p.uploader.active_version(s) > 0 and s not in reached]
         for sysid in ready:
-            self._set_mode(sysid, p.modes.autopilot.auto)
+            self._set_mode(sysid, p.modes.autopilot_of(sysid).auto)
         return True, f"AUTO sent to {len(ready)} vehicle(s) {ready}; paths the zones threaten now are re-planned"
 
     # ---- helpers -------------------------------------------------------------------------

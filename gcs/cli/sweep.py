@@ -58,11 +58,20 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--parallel", type=int, default=2, help="scenarios flown at once (default 2)")
     parser.add_argument("--out", metavar="DIR", help="keep each run's folder here (default: a temporary folder)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of the totals")
+    parser.add_argument("--autopilot", choices=("ardupilot", "px4", "mixed"), default="ardupilot",
+                        help="the stub's vehicles behave as ArduCopter, PX4, or alternate (default ardupilot)")
 
 
 def scenario_for(seed: int, i: int) -> Scenario:
     """Scenario ``i`` of a sweep seeded ``seed`` (independent of how many are flown)."""
     return random_scenario(np.random.default_rng([seed, i]), seed * 1000 + i)
+
+
+def with_autopilot(sc: Scenario, autopilot: str) -> Scenario:
+    """``sc`` flown by ArduCopter, PX4 or (``mixed``) both, alternating by sysid."""
+    kinds = ["ardupilot", "px4"]
+    ap: Any = [kinds[i % 2] for i in range(sc.swarm.vehicles)] if autopilot == "mixed" else autopilot
+    return sc.model_copy(update={"swarm": sc.swarm.model_copy(update={"autopilot": ap})})
 
 
 def random_scenario(rng: np.random.Generator, seed: int) -> Scenario:
@@ -182,7 +191,7 @@ def _line(k: int, n: int, sc: Scenario, s: dict[str, Any], wall_s: float) -> str
 
 def run(args: argparse.Namespace) -> int:
     _check(args)
-    scenarios = [scenario_for(args.seed, i) for i in range(args.n)]
+    scenarios = [with_autopilot(scenario_for(args.seed, i), args.autopilot) for i in range(args.n)]
     tmp = None if args.out else tempfile.TemporaryDirectory(prefix="antijam-sweep-")
     base = Path(args.out) if args.out else Path(tmp.name)  # type: ignore[union-attr]
     t0 = time.monotonic()

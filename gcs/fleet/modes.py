@@ -1,8 +1,9 @@
 """The mode keeper: the one owner of the hold flag and of every mode command, sans-IO.
 
 Every MAV_CMD_DO_SET_MODE the GCS sends is made here (``ModeKeeper.command`` or
-``ModeKeeper.set_mode``), with the autopilot's mode numbers (``gcs.fleet.autopilot``)
-and its retries (``ModeRetry``): the take-off's GUIDED step (five tries a second apart),
+``ModeKeeper.set_mode``), with each vehicle's own autopilot's mode numbers
+(``autopilot_of``: the personality its HEARTBEAT names, ``gcs.fleet.autopilot``; a mixed
+swarm's PX4 and ArduPilot vehicles are each told in their own numbers) and its retries (``ModeRetry``): the take-off's GUIDED step (five tries a second apart),
 the uploader's AUTO after an upload or for a vehicle left idle (three tries, pauses
 doubling from 0.5 s), and the operator's LOITER (hold) and AUTO (resume). Before, each of
 the take-off, the uploader and the operator commands kept its own tries and times.
@@ -30,7 +31,7 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from gcs.fleet.autopilot import ARDUCOPTER, Autopilot
+from gcs.fleet.autopilot import ARDUCOPTER, Autopilot, for_heartbeat
 from gcs.fleet.events import ModeNotSet, ModeSet
 from gcs.fleet.machine import Out, earliest, fire_due
 from gcs.fleet.one_command import OneCommand, command_timeouts
@@ -137,8 +138,10 @@ class ModeKeeper:
     """Every vehicle's mode commands and the swarm's hold flag."""
 
     def __init__(self, autopilot: Autopilot = ARDUCOPTER, own_system: int = 255, own_component: int = 190,
-                 link_quality: Callable[[int], tuple[float, float]] | None = None) -> None:
-        self.autopilot = autopilot
+                 link_quality: Callable[[int], tuple[float, float]] | None = None,
+                 kind_of: Callable[[int], int | None] | None = None) -> None:
+        self.autopilot = autopilot  # for a vehicle whose autopilot is not known (``kind_of`` None)
+        self.kind_of = kind_of  # sysid -> its HEARTBEAT.autopilot (MAV_AUTOPILOT_*), None: not heard
         self.own = (own_system, own_component)
         self.link_quality = link_quality or (lambda sysid: (0.1, 0.0))
         self.held = False
@@ -153,10 +156,20 @@ class ModeKeeper:
     def is_held(self) -> bool:
         return self.held
 
+    def autopilot_of(self, sysid: int) -> Autopilot:
+        """The personality vehicle ``sysid`` is told its modes in (its HEARTBEAT's autopilot)."""
+        kind = self.kind_of(sysid) if self.kind_of is not None else None
+        return for_heartbeat(kind) or self.autopilot
+
+    def flown(self, sysid: int) -> bool:
+        """Is ``sysid``'s autopilot one the GCS flies (ArduPilot, PX4)? True while unknown."""
+        kind = self.kind_of(sysid) if self.kind_of is not None else None
+        return kind is None or for_heartbeat(kind) is not None
+
     # ---- mode commands ----------------------------------------------------------------
     def command(self, sysid: int, comp: int, mode: int, retry: ModeRetry, seen_ends: bool = False) -> ModeCommand:
         """A mode command for a sequence that runs it as one of its steps (take-off, uploader)."""
-        params = [*self.autopilot.set_mode_params(mode), 0.0, 0.0, 0.0, 0.0, 0.0]
+        params = [*self.autopilot_of(sysid).set_mode_params(mode), 0.0, 0.0, 0.0, 0.0]
         return ModeCommand(sysid, comp, mode, params, self.own,
                            lambda: command_timeouts(*self.link_quality(sysid)), retry, seen_ends)
 
@@ -193,7 +206,8 @@ class ModeKeeper:
         again, less and less often while it does not take."""
         out: Out = []
         for sysid, comp, mode in flying if self.held else ():
-            if self.autopilot.holds(mode):
+            ap = self.autopilot_of(sysid)
+            if ap.holds(mode):
                 self._reasserts.pop(sysid, None)
                 continue
             if sysid in self.commands:
@@ -202,7 +216,7 @@ class ModeKeeper:
             if now - self.last_mode_at.get(sysid, -math.inf) >= min(REASSERT_S * 2 ** n, REASSERT_MAX_S):
                 self.counters["mode_reasserted"] += 1
                 self._reasserts[sysid] = n + 1
-                out += self.set_mode(sysid, comp, self.autopilot.loiter, now)
+                out += self.set_mode(sysid, comp, ap.loiter, now)
         return out
 
     # ---- the machine ------------------------------------------------------------------
@@ -235,7 +249,7 @@ class ModeKeeper:
                 self.counters["mode_seen" if ev.seen else "mode_acked"] += 1
             else:
                 self.counters["mode_failed"] += 1
-                name = self.autopilot.mode_name(ev.mode)
+                name = self.autopilot_of(sysid).mode_name(ev.mode)
                 self.failures.append(f"sysid {sysid}: mode {name} not set: {result_name(ev.result)}")
             self._events.append(ev)
             if self.commands.get(sysid) is cmd:

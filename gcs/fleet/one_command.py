@@ -27,18 +27,19 @@ class OneCommand:
 
     def __init__(self, target_system: int, target_component: int, command: int, params: list[float],
                  own_system: int = 255, own_component: int = 190, timeouts: CommandTimeouts = CommandTimeouts(),
-                 position: tuple[int, int, float] | None = None) -> None:
+                 position: tuple[int, int, float] | None = None, frame: int | None = None) -> None:
         self.sender = CommandSender(own_system, own_component, timeouts)
         self.args = (target_system, target_component, command, list(params))
         self.own = (own_system, own_component)
         self.timeouts = timeouts
         self.position = position  # (lat_e7, lon_e7, alt_m): sent as COMMAND_INT (no float32 rounding)
+        self.frame = M.MAV_FRAME_GLOBAL_RELATIVE_ALT if frame is None else frame  # PX4 AMSL: GLOBAL_INT
 
     def start(self, now: float) -> list[Any]:
         if self.position is not None:
             sysid, comp, command, params = self.args
             lat_e7, lon_e7, alt_m = self.position
-            return self.sender.send_int(sysid, comp, command, now, frame=M.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+            return self.sender.send_int(sysid, comp, command, now, frame=self.frame,
                                         params=params[:4], x=lat_e7, y=lon_e7, z=alt_m)
         return self.sender.send_long(*self.args, now)
 
@@ -55,7 +56,7 @@ class OneCommand:
         return [e for e in self.sender.poll_events() if isinstance(e, (CommandAccepted, CommandFailed))]
 
     def clone(self) -> OneCommand:
-        return OneCommand(*self.args, *self.own, timeouts=self.timeouts, position=self.position)
+        return OneCommand(*self.args, *self.own, timeouts=self.timeouts, position=self.position, frame=self.frame)
 
 
 def command_timeouts(rtt_s: float, loss: float) -> CommandTimeouts:

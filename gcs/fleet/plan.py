@@ -71,16 +71,19 @@ class MissionPlan:
         """Where it ends (m): the vehicle's formation slot, or where a zone cut it short."""
         return self.waypoints[-1] if self.waypoints else None
 
-    def items(self, in_flight: bool = False) -> list[MissionItem]:
+    def items(self, in_flight: bool = False, first_waypoint: int = 1) -> list[MissionItem]:
         """Item 0 = home, then the waypoints at the flight altitude; the last one is the slot.
-        ``in_flight``: it replaces a mission flown already, so item 1 is made current."""
-        items = [waypoint(0, self.home.lat, self.home.lon, 0.0)]
-        n = len(self.waypoints)
-        for i, (x, y) in enumerate(self.waypoints, start=1):
+        ``in_flight``: it replaces a mission flown already, so item 1 is made current.
+        ``first_waypoint`` 0 (PX4, which flies every item from 0: an item 0 at home would be
+        flown there first): no home item, the waypoints from item 0, item 0 current."""
+        items = [waypoint(0, self.home.lat, self.home.lon, 0.0)] if first_waypoint else []
+        n = len(self.waypoints) + first_waypoint - 1
+        for i, (x, y) in enumerate(self.waypoints, start=first_waypoint):
             lat, lon = self.home.to_global(x, y)
             items.append(waypoint(i, lat, lon, self.alt_m, accept_radius_m=SLOT_ACCEPT_M if i == n else 0.0))
-        if in_flight and len(items) > 1:
-            items[1] = replace(items[1], current=1)  # the vehicle goes on with item 1 at once
+        if (in_flight or not first_waypoint) and len(items) > first_waypoint:
+            k = first_waypoint  # the vehicle goes on with the first waypoint at once
+            items[k] = replace(items[k], current=1)
         return items
 
     def targets(self) -> list[tuple[int, int, float]]:
@@ -88,13 +91,15 @@ class MissionPlan:
         return [(*to_e7(*self.home.to_global(x, y)), self.alt_m) for x, y in self.waypoints]
 
     @classmethod
-    def from_items(cls, items: Sequence[MissionItem], home: Home, version: int = 0) -> MissionPlan | None:
-        """The plan a mission as the GCS uploads it stands for: item 0 is home and skipped,
+    def from_items(cls, items: Sequence[MissionItem], home: Home, version: int = 0,
+                   first_waypoint: int = 1) -> MissionPlan | None:
+        """The plan a mission as the GCS uploads it stands for: item 0 is home and skipped
+        (``first_waypoint`` 0, PX4's numbering: none is),
         every global NAV_WAYPOINT after it a waypoint, the last one the slot. None when there
         is none, or an item is no waypoint of ours (another GCS's mission, or a waypoint at
         lat/lon 0, 0: an unset position)."""
         pts = []
-        for it in items[1:]:
+        for it in items[first_waypoint:]:
             if it.command != M.MAV_CMD_NAV_WAYPOINT or it.frame not in GLOBAL_FRAMES or (it.x == 0 and it.y == 0):
                 return None
             x, y = home.to_local(*from_e7(it.x, it.y))
@@ -106,7 +111,7 @@ class MissionPlan:
         return cls.of(home, items[-1].z, pts, version)
 
 
-def items_to_path(items: Sequence[MissionItem], home: Home) -> Array | None:
+def items_to_path(items: Sequence[MissionItem], home: Home, first_waypoint: int = 1) -> Array | None:
     """The local-frame path (M, 2) of a mission as the GCS uploads it (``MissionPlan.from_items``)."""
-    plan = MissionPlan.from_items(items, home)
+    plan = MissionPlan.from_items(items, home, first_waypoint=first_waypoint)
     return plan.path if plan is not None else None

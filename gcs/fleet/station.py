@@ -74,9 +74,9 @@ class Station:
         self.home = s.home
         lq = self.link_quality
         self.swarm = Swarm(s.home, s.comm_range_m, s.p_tau, s.k)
-        self.modes = ModeKeeper(autopilot, s.source_system, link_quality=lq)
+        self.modes = ModeKeeper(autopilot, s.source_system, link_quality=lq, kind_of=self.autopilot_kind)
         self.flight = Flight(s.alt_m, s.telemetry_hz, s.source_system, link_quality=lq, modes=self.modes)
-        self.uploader = Uploader(s.source_system, link_quality=lq, modes=self.modes)
+        self.uploader = Uploader(s.source_system, link_quality=lq, modes=self.modes, ground_amsl=self.ground_amsl)
         self.supervisor = HeartbeatSupervisor(timeout_s=s.heartbeat_timeout_s, own_system=s.source_system)
         self.controller = Controller(params, estimator, held=self.modes.is_held)
         self.takeover = Takeover(s.home, self.swarm, self.flight, self.uploader, self.controller,
@@ -217,7 +217,8 @@ class Station:
             if v.fix is None or v.conflict is not None:
                 continue
             up = self.uploader
-            out.append(VehicleView(sysid, v.fix.x, v.fix.y, self.flight.ready(sysid), v.mission_seq, v.lost,
+            seq = self.modes.autopilot_of(sysid).as_home_first(v.mission_seq)  # the controller's numbering
+            out.append(VehicleView(sysid, v.fix.x, v.fix.y, self.flight.ready(sysid), seq, v.lost,
                                    up.active_version(sysid), v.p, up.busy(sysid), up.guided_index(sysid)))
         return out
 
@@ -229,6 +230,16 @@ class Station:
     def alerts(self) -> list[str]:
         """Vehicles' conflicts and landings, failed take-offs, failed mode commands."""
         return self.swarm.alerts() + self.flight.alerts + self.modes.alerts()
+
+    def autopilot_kind(self, sysid: int) -> int | None:
+        """The MAV_AUTOPILOT_* a vehicle's HEARTBEAT names (None: not heard): its personality."""
+        v = self.swarm.vehicles.get(sysid)
+        return v.autopilot_kind if v is not None else None
+
+    def ground_amsl(self, sysid: int) -> float:
+        """Home's AMSL altitude under a vehicle (m; its position reports' alt - relative_alt)."""
+        v = self.swarm.vehicles.get(sysid)
+        return v.ground_amsl_m if v is not None and v.ground_amsl_m is not None else 0.0
 
     def link_quality(self, sysid: int) -> tuple[float, float]:
         """(RTT s, loss share) of a vehicle's link: command and transfer timeouts are sized from it."""
@@ -271,10 +282,11 @@ class Station:
             self._idle_since.clear()
             return []
         out: Out = []
-        up, ap = self.uploader, self.modes.autopilot
+        up = self.uploader
         for sysid, v in self.swarm.vehicles.items():
             if v.fix is None or v.lost:
                 continue
+            ap = self.modes.autopilot_of(sysid)
             wp = up.guided_waypoint(sysid)
             if wp is not None and math.dist((v.fix.x, v.fix.y), wp) <= GUIDED_NEXT_M:
                 out += up.step_guided(sysid, now)

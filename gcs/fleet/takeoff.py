@@ -15,8 +15,13 @@ vehicle that is already flying (the GCS restarted) is ready at once. Whether it 
 decided from what the vehicle says, not from what the GCS has not heard yet: a sequence
 starts ``waiting`` (only the stream request goes out, again each second) until a
 HEARTBEAT says disarmed (on the ground), or a HEARTBEAT and a position report are both
-in (armed: airborne once near the flight altitude). Times are wall seconds (``now``);
-the altitude check uses the telemetry.
+in (armed: airborne once near the flight altitude). Which modes and altitudes it is told
+are its autopilot's (``ModeKeeper.autopilot_of``): ArduPilot GUIDED, then NAV_TAKEOFF to
+the altitude above home; PX4 AUTO.LOITER (Hold: a mode it may arm in, where AUTO.MISSION
+without a mission refuses), then NAV_TAKEOFF with param 7 AMSL (home's AMSL from the
+position report, so a PX4 sequence waits for one) and NaN yaw and position (here). A
+vehicle whose autopilot is neither is not taken off: the sequence fails with an alert.
+Times are wall seconds (``now``); the altitude check uses the telemetry.
 """
 from __future__ import annotations
 
@@ -84,6 +89,7 @@ class _Sequence:
     rtt_samples: list[float] = field(default_factory=list)
     armed: bool | None = None  # from its first HEARTBEAT (None: none heard yet)
     alt_m: float | None = None  # from its first position report (m above home)
+    ground_amsl_m: float = 0.0  # home's AMSL altitude, from its position reports (m)
     airborne: bool | None = None  # what it was found doing: decided once, when the sequence starts
 
 
@@ -131,22 +137,38 @@ class Flight:
         elif kind == "GLOBAL_POSITION_INT" and seq.alt_m is None:
             alt = msg.relative_alt / 1000.0
             seq.alt_m = alt if math.isfinite(alt) else 0.0
-        if seq.armed is None or (seq.armed and seq.alt_m is None):
+            seq.ground_amsl_m = (msg.alt - msg.relative_alt) / 1000.0
+        ap = self.modes.autopilot_of(seq.sysid)
+        if seq.armed is None or ((seq.armed or ap.amsl) and seq.alt_m is None):
             return []
+        if not self.modes.flown(seq.sysid):
+            return self._refuse(seq)
         seq.airborne = bool(seq.armed and (seq.alt_m or 0.0) >= READY_ALT_SHARE * self.alt_m)
-        seq.steps = deque(self._steps(airborne=seq.airborne))
+        seq.steps = deque(self._steps(seq))
         # flying already: the optional requests need not hold it up (as after a take-off)
         seq.phase, seq.wait_until = ("climbing" if seq.airborne else "starting"), None
         return self._next(seq, now)
 
-    def _steps(self, airborne: bool) -> list[_Step]:
+    def _refuse(self, seq: _Sequence) -> Out:
+        """A vehicle of an autopilot the GCS has no personality for: not flown, said once."""
+        seq.phase, seq.wait_until = "failed", None
+        kind = self.modes.kind_of(seq.sysid) if self.modes.kind_of is not None else None
+        reason = f"autopilot {kind} (MAV_AUTOPILOT_*) is neither ArduPilot (3) nor PX4 (12): not flown"
+        self.alerts.append(f"sysid {seq.sysid}: {reason}")
+        self._events.append(TakeoffFailed(seq.sysid, "autopilot", 0, reason))
+        return []
+
+    def _steps(self, seq: _Sequence) -> list[_Step]:
         """Take-off first (the climb takes seconds, the optional requests go meanwhile)."""
         steps: list[_Step] = []
-        if not airborne:
+        ap = self.modes.autopilot_of(seq.sysid)
+        if not seq.airborne:
+            alt = ap.command_alt(self.alt_m, seq.ground_amsl_m)
+            where = (math.nan, math.nan, math.nan) if ap.amsl else (0.0, 0.0, 0.0)  # PX4: yaw, here
             steps += [
-                _Step("guided", M.MAV_CMD_DO_SET_MODE, (), True, mode=self.modes.autopilot.guided),
+                _Step("guided", M.MAV_CMD_DO_SET_MODE, (), True, mode=ap.guided),
                 _Step("arm", M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), True),
-                _Step("takeoff", M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, 0, 0, 0, self.alt_m), True),
+                _Step("takeoff", M.MAV_CMD_NAV_TAKEOFF, (0, 0, 0, *where, alt), True),
             ]
         steps += [
             _Step("rate", M.MAV_CMD_SET_MESSAGE_INTERVAL, (float(mid), 1e6 / (hz or self.telemetry_hz)), False)

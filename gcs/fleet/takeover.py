@@ -93,7 +93,7 @@ class Takeover:
         out = self.downloads.handle_message(v.sysid, msg, now)
         if msg.get_type() == "GLOBAL_POSITION_INT":
             out += self._check_restart(v, now)
-        ap = self.modes.autopilot
+        ap = self.modes.autopilot_of(v.sysid)
         if not started and v.sysid not in self.downloads.tried and self.flight.found_airborne(v.sysid) \
                 and (ap.flies_a_mission(v.custom_mode) or ap.holds(v.custom_mode)):
             self.log(f"vehicle {v.sysid} found flying ({v.mode}): reading its mission back")
@@ -175,7 +175,7 @@ class Takeover:
     def _where(self, sysids: Any) -> dict[int, tuple[tuple[float, float], int]]:
         """Where each vehicle is (m) and which mission item it flies."""
         vs = self.swarm.vehicles
-        return {s: (vs[s].position(), vs[s].mission_seq) for s in sysids if s in vs and vs[s].fix is not None}
+        return {s: (vs[s].position(), self.modes.autopilot_of(s).as_home_first(vs[s].mission_seq)) for s in sysids if s in vs and vs[s].fix is not None}
 
     def _formation_size(self, adopted: int) -> int:
         """Slots in the formation the old GCS made: the whole swarm's."""

@@ -66,8 +66,10 @@ class Uploader:
 
     def __init__(self, own_system: int = 255, own_component: int = 190,
                  link_quality: Callable[[int], tuple[float, float]] | None = None,
-                 modes: ModeKeeper | None = None) -> None:
+                 modes: ModeKeeper | None = None, ground_amsl: Callable[[int], float] | None = None) -> None:
         self.own = (own_system, own_component)
+        # home's AMSL altitude under a vehicle (m): PX4 is told reposition altitudes AMSL
+        self.ground_amsl = ground_amsl or (lambda sysid: 0.0)
         self.link_quality = link_quality or (lambda sysid: (0.1, 0.0))
         # the hold flag and the AUTO commands are the mode keeper's
         self.modes = modes or ModeKeeper(own_system=own_system, own_component=own_component,
@@ -113,7 +115,8 @@ class Uploader:
         st = self.missions.setdefault(sysid, MissionState())
         self.comp[sysid] = comp
         version = plan.version
-        st.wanted_version, st.wanted_items, st.in_flight = version, plan.items(in_flight), in_flight
+        first = self.modes.autopilot_of(sysid).first_waypoint  # PX4 flies item 0: no home item
+        st.wanted_version, st.wanted_items, st.in_flight = version, plan.items(in_flight, first), in_flight
         st.plan = plan
         st.attempts, st.retry_at = 0, None
         self.queues[sysid] = deque()
@@ -196,11 +199,17 @@ class Uploader:
 
     def _auto(self, sysid: int, version: int) -> Job:
         """Mode AUTO as a step of the chain: the mode keeper makes the command and owns its tries."""
-        return Job("mode", self.modes.command(sysid, self.comp.get(sysid, 1), self.modes.autopilot.auto,
+        return Job("mode", self.modes.command(sysid, self.comp.get(sysid, 1), self.modes.autopilot_of(sysid).auto,
                                                MISSION_RETRY), version)
 
     def _reposition(self, sysid: int, where: tuple[int, int, float]) -> OneCommand:
-        return self._command(sysid, DIALECT.MAV_CMD_DO_REPOSITION, (-1.0, 1.0, 0.0, math.nan), where)
+        """DO_REPOSITION, param 2 MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (PX4 switches to Hold only
+        with it, Commander.cpp); the altitude in the autopilot's frame (PX4: AMSL, GLOBAL_INT)."""
+        ap = self.modes.autopilot_of(sysid)
+        lat_e7, lon_e7, alt_m = where
+        at = (lat_e7, lon_e7, ap.command_alt(alt_m, self.ground_amsl(sysid)))
+        return self._command(sysid, DIALECT.MAV_CMD_DO_REPOSITION, (-1.0, 1.0, 0.0, math.nan), at,
+                             ap.reposition_frame())
 
     def _start_upload(self, sysid: int, now: float) -> Out:
         st = self.missions[sysid]
@@ -217,25 +226,26 @@ class Uploader:
         q = self.queues.setdefault(sysid, deque())
         fast = TransferTimeouts.from_link(*self.link_quality(sysid))
         self.side.pop(sysid, None)  # no reposition may arrive after the AUTO below
+        wp_seq = self.modes.autopilot_of(sysid).waypoint_seq  # waypoint k's item (ArduPilot k + 1, PX4 k)
         if self.held:  # on board and current, no AUTO: the operator's resume sends that
-            seq = max(st.guided_index, 0) + 1 if st.needs_auto else 1
+            seq = wp_seq(max(st.guided_index, 0) if st.needs_auto else 0)
             q.append(Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
         elif st.needs_auto:  # repositioned: go on from the waypoint it was sent to, in AUTO
-            seq = max(st.guided_index, 0) + 1
+            seq = wp_seq(max(st.guided_index, 0))
             q.append(Job("set_current", MissionSetCurrent(sysid, comp, seq, *self.own, timeouts=fast), version))
             q.append(self._auto(sysid, version))
         elif st.in_flight:
-            q.append(Job("set_current", MissionSetCurrent(sysid, comp, 1, *self.own, timeouts=fast), version))
+            q.append(Job("set_current", MissionSetCurrent(sysid, comp, wp_seq(0), *self.own, timeouts=fast), version))
         else:
             q.append(self._auto(sysid, version))
             q.append(Job("command", self._command(sysid, DIALECT.MAV_CMD_MISSION_START, (0, 0)), version))
         return self._next(sysid, now)
 
     def _command(self, sysid: int, command: int, params: tuple[float, ...],
-                 position: tuple[int, int, float] | None = None) -> Any:
+                 position: tuple[int, int, float] | None = None, frame: int | None = None) -> Any:
         p = list(params) + [0.0] * (7 - len(params))
         return OneCommand(sysid, self.comp.get(sysid, 1), command, p, *self.own,
-                          timeouts=command_timeouts(*self.link_quality(sysid)), position=position)
+                          timeouts=command_timeouts(*self.link_quality(sysid)), position=position, frame=frame)
 
     # ---- I/O entry points ---------------------------------------------------------
     def handle_message(self, sysid: int, msg: Any, now: float) -> Out:

@@ -92,6 +92,8 @@ class Vehicle:
         self.p_history: deque[tuple[float, float]] = deque(maxlen=64)
         self.custom_mode = -1
         self.mode = "UNKNOWN"
+        self.autopilot_kind: int | None = None  # HEARTBEAT.autopilot (MAV_AUTOPILOT_*): its personality
+        self.ground_amsl_m: float | None = None  # home's altitude above sea level, from GLOBAL_POSITION_INT (m)
         self.armed = False
         self.mission_seq = -1
         self.mission_total = 0
@@ -141,6 +143,7 @@ class Vehicle:
     def _on_heartbeat(self, msg: Any, src: Source, wall_s: float) -> None:
         self.heartbeats += 1
         self.custom_mode = int(msg.custom_mode)
+        self.autopilot_kind = int(msg.autopilot)
         self.armed = bool(msg.base_mode & ARMED_FLAG)
         try:
             self.mode = mavutil.mode_string_v10(msg)
@@ -171,6 +174,7 @@ class Vehicle:
         x, y = self.home.to_local(lat, lon)
         # MAVLink: vx is north, vy is east (cm/s); the local frame is x east, y north.
         self.fix = Fix(t_s, x, y, msg.relative_alt / 1000.0, lat, lon, msg.vy / 100.0, msg.vx / 100.0)
+        self.ground_amsl_m = (msg.alt - msg.relative_alt) / 1000.0  # PX4 is told AMSL altitudes
         self.t_s = max(self.t_s, t_s)
         src.last_xy = (x, y)
         src.boot_offset_s = wall_s - t_s

@@ -55,12 +55,28 @@ class PointModel(_Strict):
     y: float = Field(0.0, description="y, north (m)")
 
 
+AutopilotName = Literal["ardupilot", "px4"]
+
+
 class SwarmModel(_Strict):
     vehicles: int = Field(6, ge=1, le=250, description="number of vehicles (sysids 1..N)")
     formation: Literal[FORMATIONS] = Field("triangle", description="formation shape")  # type: ignore[valid-type]
     spacing_m: float = Field(10.0, gt=0, description="distance between neighbours in formation (m)")
     start: PointModel = Field(default_factory=PointModel, description="formation centre at start (m)")
     speed_mps: float = Field(5.0, gt=0, le=50, description="cruise speed (m/s)")
+    autopilot: AutopilotName | list[AutopilotName] = Field(
+        "ardupilot", description="the stub's vehicles behave as ArduCopter or PX4: one for the swarm, or a list, one per vehicle"
+    )
+
+    @model_validator(mode="after")
+    def _one_autopilot_each(self) -> "SwarmModel":
+        if isinstance(self.autopilot, list) and len(self.autopilot) != self.vehicles:
+            raise ValueError(f"autopilot lists {len(self.autopilot)} vehicles, the swarm has {self.vehicles}")
+        return self
+
+    def autopilot_of(self, index: int) -> str:
+        """The autopilot vehicle ``index`` (sysid index + 1) behaves as."""
+        return self.autopilot[index] if isinstance(self.autopilot, list) else self.autopilot
 
 
 class RadioModel(_Strict):
