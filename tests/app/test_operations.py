@@ -14,6 +14,9 @@ swarm, which is what an operator sees):
    nothing (still LOITER, still still, no new plan);
 4. resume: AUTO, and they go on to their slots;
 5. abort: everyone comes home.
+
+The flight runs twice: vehicles that behave as ArduCopter, and as PX4 (issue 16: hold is
+AUTO.LOITER, resume AUTO.MISSION; pymavlink names PX4's modes LOITER and MISSION).
 """
 from __future__ import annotations
 
@@ -84,8 +87,10 @@ class Heard:
 class Flight:
     """The stub and ``antijam gcs`` as processes, and the operator's zenoh session."""
 
-    def __init__(self, tmp: Path) -> None:
-        sc = parse_scenario({"duration_s": 900.0, "swarm": {"vehicles": N, "formation": "line", "spacing_m": 10.0},
+    def __init__(self, tmp: Path, autopilot: str = "ardupilot") -> None:
+        self.auto_name = {"ardupilot": "AUTO", "px4": "MISSION"}[autopilot]  # what telemetry calls the mission mode
+        sc = parse_scenario({"duration_s": 900.0, "swarm": {"vehicles": N, "formation": "line", "spacing_m": 10.0,
+                                                            "autopilot": autopilot},
                              "target": {"x": CONFIG_TARGET[0], "y": CONFIG_TARGET[1]},
                              "jammers": [{"x": 0.0, "y": 400.0, "r_tau_m": 10.0}]}, "<operations>")
         self.tmp = tmp
@@ -153,9 +158,9 @@ log_file = "{self.log_file}"
         stop_stub(self.stub)
 
 
-@pytest.fixture
-def flight(tmp_path: Path) -> Iterator[Flight]:
-    f = Flight(tmp_path)
+@pytest.fixture(params=["ardupilot", "px4"])
+def flight(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[Flight]:
+    f = Flight(tmp_path, request.param)
     try:
         yield f
     finally:
@@ -205,7 +210,7 @@ def test_operator_commands_drive_the_flying_swarm(flight: Flight) -> None:
     f.wait("an operator plan for every vehicle", lambda: len(f.heard.last_plans("operator")) == N, 20.0)
     goals = _ends(f.heard.last_plans("operator"))
     assert math.dist(_centre(list(goals.values())), NEW_TARGET) < 1.0, goals
-    f.wait("all in AUTO and on their way", lambda: _modes(f) == {"AUTO"} and all(x > 15.0 for x, _ in _xy(f).values()), 20.0)
+    f.wait("all in AUTO and on their way", lambda: _modes(f) == {f.auto_name} and all(x > 15.0 for x, _ in _xy(f).values()), 20.0)
 
     # 3. hold: LOITER, and they stop; a resume signed with another key changes nothing
     assert f.command("hold")["accepted"]
