@@ -40,7 +40,7 @@ def _regrouped_at_the_target(rep: dict) -> None:
 
 
 def test_the_paper_swarm_behaving_as_px4_reaches_the_target(tmp_path: Path) -> None:
-    res = fly(_paper("px4"), tmp_path, speed=20.0)
+    res = fly(_paper("px4"), tmp_path, speed=15.0)
     _regrouped_at_the_target(res.report)
 
 
@@ -63,7 +63,7 @@ def test_a_mixed_swarm_is_flown_as_one_each_vehicle_told_only_its_own_mode_numbe
     kinds = ["ardupilot", "px4"] * 3  # sysids 1, 3, 5 ArduCopter; 2, 4, 6 PX4
     sent: dict[int, list[tuple[float, float, float]]] = {}
     monkeypatch.setattr(Service, "_send_all", _mode_commands(sent))
-    res = fly(_paper(kinds), tmp_path, speed=20.0)
+    res = fly(_paper(kinds), tmp_path, speed=15.0)
     _regrouped_at_the_target(res.report)
     copter = {float(m) for m in (ARDUCOPTER.auto, ARDUCOPTER.guided, ARDUCOPTER.loiter)}
     px4 = {PX4.set_mode_params(m)[1:] for m in (PX4.auto, PX4.guided, PX4.loiter)}
