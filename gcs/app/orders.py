@@ -35,8 +35,8 @@ and is not the end of it: a held vehicle out of LOITER is told again (backing of
 left in LOITER or GUIDED on its mission, not arrived, AUTO again. The reply names what was
 done, or why not ("resume: not held").
 
-Mode numbers are the autopilot personality's (``gcs.fleet.autopilot``; ArduCopter only,
-like the rest of the GCS's mode handling).
+Mode numbers are each vehicle's autopilot personality's (``ModeKeeper.autopilot_of``:
+ArduCopter LOITER/AUTO, PX4 AUTO.LOITER/AUTO.MISSION).
 """
 from __future__ import annotations
 
