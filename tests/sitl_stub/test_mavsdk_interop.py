@@ -18,11 +18,11 @@ from tests.sitl_stub.helpers import home_of, scenario, stub_running
 
 pytest.importorskip("mavsdk")
 
-CLIENT = r"""
+# Both clients' start: connect as a ground station, find the autopilot, wait for its position.
+PREAMBLE = r"""
 import json, math, sys, time
 from mavsdk import ComponentType, Configuration, Mavsdk
 from mavsdk.plugins.action import Action
-from mavsdk.plugins.mission_raw import MissionItem, MissionRaw
 from mavsdk.plugins.telemetry import Telemetry
 
 port, lat, lon = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
@@ -30,11 +30,15 @@ out = {}
 m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
 m.add_any_connection(f"udpout://127.0.0.1:{port}")
 s = m.first_autopilot(15.0)
-out["sysid"] = s.get_system_id() if s is not None else None
 t = Telemetry(s)
 deadline = time.monotonic() + 10.0
 while time.monotonic() < deadline and not (math.isfinite(t.position().latitude_deg) and t.position().latitude_deg != 0):
     time.sleep(0.1)
+"""
+
+CLIENT = PREAMBLE + r"""
+from mavsdk.plugins.mission_raw import MissionItem, MissionRaw
+out["sysid"] = s.get_system_id() if s is not None else None
 pos = t.position()
 out["lat"], out["lon"] = pos.latitude_deg, pos.longitude_deg
 items = [MissionItem(seq=i, frame=6, command=16, current=1 if i == 0 else 0, autocontinue=1,
@@ -61,17 +65,7 @@ def test_mavsdk_discovers_the_stub_round_trips_a_mission_and_takes_off() -> None
     sc = scenario(swarm={"vehicles": 1})
     home = home_of(sc)
     with stub_running(sc, speed=2.0) as stub:
-        proc = subprocess.Popen([sys.executable, "-c", CLIENT, str(stub.ports[0]), str(home.lat), str(home.lon)],
-                                stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
-        try:
-            out, _ = proc.communicate(timeout=60)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait(5)
-    lines = [line for line in out.splitlines() if line.startswith("RESULT ")]
-    assert lines, out[-2000:]
-    r = json.loads(lines[-1][len("RESULT "):])
+        r = _run_client(CLIENT, stub.ports[0], home.lat, home.lon, timeout_s=60.0)
     assert r["sysid"] == 1
     assert abs(r["lat"] - home.lat) < 1e-3 and abs(r["lon"] - home.lon) < 1e-3, r
     assert r["back"] == r["sent"], r
@@ -80,22 +74,9 @@ def test_mavsdk_discovers_the_stub_round_trips_a_mission_and_takes_off() -> None
 
 # ---- issue 16: PX4's own SDK flies the PX4 stub; the GCS uploads to a vehicle side it did not write
 
-PX4_CLIENT = r"""
-import json, math, sys, time
-from mavsdk import ComponentType, Configuration, Mavsdk
-from mavsdk.plugins.action import Action
+PX4_CLIENT = PREAMBLE + r"""
 from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
-from mavsdk.plugins.telemetry import Telemetry
 
-port, lat, lon = int(sys.argv[1]), float(sys.argv[2]), float(sys.argv[3])
-out = {}
-m = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-m.add_any_connection(f"udpout://127.0.0.1:{port}")
-s = m.first_autopilot(15.0)
-t = Telemetry(s)
-deadline = time.monotonic() + 10.0
-while time.monotonic() < deadline and not (math.isfinite(t.position().latitude_deg) and t.position().latitude_deg != 0):
-    time.sleep(0.1)
 out["amsl_m"] = t.position().absolute_altitude_m
 # speed NaN: a finite one adds DO_CHANGE_SPEED items (frame MISSION), which the stub's mission server refuses
 items = [MissionItem(lat + 1e-4 * i, lon + 1e-4 * i, 10.0, math.nan, True, math.nan, math.nan,
