@@ -286,6 +286,8 @@ class Flight:
             self._events.append(TakeoffFailed(seq.sysid, step.name, attempts, reason))
             return []
         seq.steps.appendleft(step)
+        if step.name == "takeoff":  # PX4 disarms 10 s after arming without a take-off: arm again first
+            seq.steps.appendleft(_Step("arm", M.MAV_CMD_COMPONENT_ARM_DISARM, (1.0,), True))
         seq.wait_until = now + STEP_RETRY_S
         return []
 
