@@ -41,8 +41,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--require-signing", action="store_true",
                    help="ignore unsigned, wrongly signed and replayed frames (needs a key)")
     p.add_argument("--signing-link-id", type=int, default=0, metavar="N", help="link id in signatures (0..255)")
-    p.add_argument("--autopilot", choices=("ardupilot", "px4"), default="ardupilot",
-                   help="whose mission protocol rules the vehicles keep (default ardupilot; docs/MAVLINK.md)")
+    p.add_argument("--autopilot", choices=("ardupilot", "px4"), default=None,
+                   help="make every vehicle this autopilot (modes, take-off, mission protocol rules), whatever the "
+                        "scenario's swarm.autopilot says (default: the scenario's; docs/MAVLINK.md)")
     return p
 
 

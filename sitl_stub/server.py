@@ -62,7 +62,7 @@ class Stub:
 
     def __init__(self, scenario: Scenario, base_port: int = 14540, speed: float = 1.0, host: str = "127.0.0.1",
                  truth_out: str | Path | None = None, progress: Callable[[str], None] | None = None,
-                 signing: SigningConfig | None = None, autopilot: str = "ardupilot") -> None:
+                 signing: SigningConfig | None = None, autopilot: str | None = None) -> None:
         self.scenario = scenario
         self.speed = float(speed)
         self.truth_out = Path(truth_out) if truth_out is not None else None
@@ -75,7 +75,7 @@ class Stub:
         radio = RadioSettings(r.measurement, r.window_packets, r.lognormal_sigma)
         self.vehicles = [
             Vehicle(i, self.world, home, self.streams, JammedLink(scenario.seed, i + 1, radio), scenario.home.alt_m,
-                    autopilot)
+                    autopilot or scenario.swarm.autopilot_of(i))
             for i in range(self.world.n)
         ]
         self.signing = signing
@@ -238,6 +238,8 @@ class Stub:
             for m in msgs:
                 for out in v.handle(m, now, wall):
                     self._send(v, out)
+            if v.ap.wait_until is not None:  # a command set a timer (PX4: the auto-disarm)
+                self._timed.add(i)
             if v.mission.next_timer() is not None:
                 self._uploading.add(i)
         return True
@@ -331,13 +333,14 @@ def _bind_all(host: str, base_port: int, n: int) -> list[socket.socket]:
 def run(scenario: Scenario | None = None, base_port: int = 14540, speed: float = 1.0, host: str = "127.0.0.1",
         truth_out: str | Path | None = None, duration_s: float | None = None,
         progress: Callable[[str], None] | None = None, signing: SigningConfig | None = None,
-        autopilot: str = "ardupilot") -> Iterator[Stub]:
+        autopilot: str | None = None) -> Iterator[Stub]:
     """Serve the stub in a background thread: ``with run(scenario, base_port=..., speed=...) as stub:``.
 
     ``stub.ports`` are the vehicles' UDP ports, ``stub.truth()`` the ground truth,
     ``stub.now()`` the simulated time, ``stub.counters()`` the dropped input. With
     ``signing`` every vehicle signs what it sends (and may require signatures).
-    ``autopilot`` picks the vehicles' mission protocol rules (``sitl_stub.mission.AUTOPILOTS``).
+    ``autopilot`` ("ardupilot" or "px4") makes every vehicle that autopilot (its modes, take-off
+    and mission protocol rules) whatever the scenario's ``swarm.autopilot`` says; None keeps the scenario's.
     Raises ``PortInUseError`` if a port is taken.
     """
     stub = Stub(scenario if scenario is not None else Scenario(), base_port, speed, host, truth_out, progress,

@@ -23,13 +23,16 @@ from gcs.protocol.mission import CurrentSet, MissionCleared, MissionUploaded
 from gcs.protocol.signing import SigningConfig, SigningStats, advance, configure
 from models.world.geo import Home
 from sitl_stub import command_server
-from sitl_stub.autopilot import GUIDED, Autopilot
+from sitl_stub.autopilot import Autopilot
 from sitl_stub.link import JammedLink
 from sitl_stub.mission import mission_server
+from sitl_stub.px4 import Px4Autopilot
 from sitl_stub.telemetry import StreamTable
 from sitl_stub.world import World
 
 COMPONENT_ID = 1  # MAV_COMP_ID_AUTOPILOT1
+# The scenario's ``swarm.autopilot`` names: which flight logic a vehicle shows
+PERSONALITIES: dict[str, type[Autopilot]] = {"ardupilot": Autopilot, "px4": Px4Autopilot}
 # SET_POSITION_TARGET_*: type_mask bits that ignore x, y, z (common.xml POSITION_TARGET_TYPEMASK)
 _IGNORE_POSITION = 0b111
 # A few ArduCopter parameters, so ground stations that fetch parameters get an answer.
@@ -57,8 +60,8 @@ class Vehicle:
         self.home = home
         self.streams = streams
         self.link = link
-        self.ap = Autopilot(world, index, home, flight_alt_m)
-        self.mission = mission_server(self.sysid, COMPONENT_ID, autopilot)  # whose mission protocol rules
+        self.ap = PERSONALITIES[autopilot](world, index, home, flight_alt_m)  # modes, arming, take-off
+        self.mission = mission_server(self.sysid, COMPONENT_ID, autopilot)  # its mission protocol rules
         self.peer: tuple[str, int] | None = None  # where the last valid frame came from
         self.last_yaw = 0.0
         self.rx_invalid = 0  # datagrams with no valid MAVLink frame
@@ -227,7 +230,7 @@ class Vehicle:
                                               msg.get_srcSystem(), msg.get_srcComponent())]
 
     def _on_position_target(self, msg: Any, now: float) -> list[Any]:
-        if self.ap.mode == GUIDED and (msg.type_mask & _IGNORE_POSITION) != _IGNORE_POSITION:
+        if self.ap.mode == self.ap.GUIDED and (msg.type_mask & _IGNORE_POSITION) != _IGNORE_POSITION:
             lat, lon, alt = msg.lat_int / 1e7, msg.lon_int / 1e7, float(msg.alt)
             if not command_server.plausible_location(lat, lon, alt):
                 self.counts["absurd_values"] += 1

@@ -14,6 +14,7 @@ from gcs.bench.upload import drive, hello, mission_items
 from gcs.edge.link import Link
 from gcs.protocol.mission import DownloadCompleted, MissionDownload, MissionUpload, TransferTimeouts
 from gcs.protocol.rtt import RttEstimator
+from models.world.scenario import Scenario
 from sitl_stub.__main__ import build_parser
 from tests.sitl_stub.helpers import scenario, stub_running
 
@@ -58,8 +59,9 @@ def test_paced_uploads_through_loss_and_delay_never_assume_accepted(autopilot: s
     assert all(up.rtt.samples > 0 for up in ups)  # the estimators learned the slow link
 
 
-def test_autopilot_option_defaults_to_ardupilot() -> None:
-    assert build_parser().parse_args([]).autopilot == "ardupilot"
+def test_autopilot_option_defaults_to_the_scenarios_which_defaults_to_ardupilot() -> None:
+    assert build_parser().parse_args([]).autopilot is None  # the scenario's swarm.autopilot
+    assert all(Scenario().swarm.autopilot_of(i) == "ardupilot" for i in range(Scenario().swarm.vehicles))
     assert build_parser().parse_args(["--autopilot", "px4"]).autopilot == "px4"
     with pytest.raises(SystemExit):
         build_parser().parse_args(["--autopilot", "inav"])
