@@ -34,7 +34,7 @@ from typing import Any
 from gcs.fleet.autopilot import ARDUCOPTER, Autopilot, for_heartbeat
 from gcs.fleet.events import ModeNotSet, ModeSet
 from gcs.fleet.machine import Out, earliest, fire_due
-from gcs.fleet.one_command import OneCommand, command_timeouts
+from gcs.fleet.one_command import LinkQuality, OneCommand, command_timeouts
 from gcs.protocol.command import CommandAccepted, CommandFailed, result_name
 from gcs.protocol.mission_types import DIALECT as M
 
@@ -138,7 +138,7 @@ class ModeKeeper:
     """Every vehicle's mode commands and the swarm's hold flag."""
 
     def __init__(self, autopilot: Autopilot = ARDUCOPTER, own_system: int = 255, own_component: int = 190,
-                 link_quality: Callable[[int], tuple[float, float]] | None = None,
+                 link_quality: LinkQuality | None = None,
                  kind_of: Callable[[int], int | None] | None = None) -> None:
         self.autopilot = autopilot  # for a vehicle whose autopilot is not known (``kind_of`` None)
         self.kind_of = kind_of  # sysid -> its HEARTBEAT.autopilot (MAV_AUTOPILOT_*), None: not heard

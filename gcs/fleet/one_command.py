@@ -4,16 +4,25 @@
 compid and command, so one vehicle's ACK never ends another's wait) in the shape of a
 mission transfer (``start``, ``handle_message``, ``handle_timer``, ``next_timer``,
 ``poll_events``), so the take-off sequence, the uploader and the mode keeper run
-commands and transfers alike. ``command_timeouts`` sizes its resends from the
-vehicle's link. It used to live in the take-off module and was imported sideways.
+commands and transfers alike. ``command_timeouts`` and ``transfer_timeouts`` size
+resends from the vehicle's link: paced by its round-trip estimator (``gcs.protocol.rtt``,
+RFC 6298, fed by every request the vehicle answered) when one is given, else fixed from a
+round-trip time in seconds (the bench's baseline, tests). It used to live in the take-off
+module and was imported sideways.
 """
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from typing import Any
 
 from gcs.protocol.command import CommandAccepted, CommandFailed, CommandSender, CommandTimeouts
+from gcs.protocol.mission import TransferTimeouts
 from gcs.protocol.mission_types import DIALECT as M
+from gcs.protocol.rtt import RttEstimator
+
+# sysid -> (its round-trip estimator, or a fixed RTT in s; its link's loss share each way)
+LinkQuality = Callable[[int], "tuple[RttEstimator | float, float]"]
 
 # A command's resends last at least this long (s, wall) before it counts as failed.
 COMMAND_PATIENCE_S = 2.0
@@ -59,13 +68,26 @@ class OneCommand:
         return OneCommand(*self.args, *self.own, timeouts=self.timeouts, position=self.position, frame=self.frame)
 
 
-def command_timeouts(rtt_s: float, loss: float) -> CommandTimeouts:
-    """ACK timeout and retries sized from the link (RTT in s, one-way loss share): three
+def transfer_timeouts(rtt: RttEstimator | float, loss: float) -> TransferTimeouts:
+    """A mission transfer's timeouts on a link losing ``loss`` each way: paced by the
+    vehicle's estimator ``rtt``, or fixed from a round-trip time ``rtt`` (s)."""
+    if isinstance(rtt, RttEstimator):
+        return TransferTimeouts.paced(rtt, loss)
+    return TransferTimeouts.from_link(rtt, loss)
+
+
+def command_timeouts(rtt: RttEstimator | float, loss: float) -> CommandTimeouts:
+    """A command's timeouts on a link losing ``loss`` each way: paced by the vehicle's
+    estimator ``rtt`` (``CommandTimeouts.paced``), or fixed from a round-trip time (s):
+
+    ACK timeout and retries sized from the link (RTT in s, one-way loss share): three
     round trips plus 50 ms (0.1-1 s), and enough resends that all of them failing is
     below 1e-3, and that they last at least ``COMMAND_PATIENCE_S`` (3-20). A command is
     one frame each way, so on a jammed link a fast resend is what gets it through; the
     patience floor rides out a vehicle (or a loaded machine) that stalls for a moment."""
-    rtt = rtt_s if math.isfinite(rtt_s) and rtt_s >= 0 else 1.0
+    if isinstance(rtt, RttEstimator):
+        return CommandTimeouts.paced(rtt, loss)
+    rtt = rtt if math.isfinite(rtt) and rtt >= 0 else 1.0
     p = min(max(loss if math.isfinite(loss) else 1.0, 0.0), 0.99)
     fail = 1.0 - (1.0 - p) ** 2
     ack = min(max(3.0 * rtt + 0.05, 0.1), 1.0)

@@ -11,7 +11,6 @@ No I/O here; times are wall seconds (``now``), positions local metres.
 """
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
@@ -20,8 +19,9 @@ from numpy.typing import NDArray
 
 from gcs.fleet.events import MissionReadBack, ReadBackFailed
 from gcs.fleet.machine import Out, earliest, fire_due
+from gcs.fleet.one_command import LinkQuality, transfer_timeouts
 from gcs.fleet.plan import items_to_path
-from gcs.protocol.mission import DownloadCompleted, DownloadFailed, MissionDownload, MissionItem, TransferTimeouts
+from gcs.protocol.mission import DownloadCompleted, DownloadFailed, MissionDownload, MissionItem
 from models.world.geo import Home
 
 if TYPE_CHECKING:
@@ -45,7 +45,7 @@ class Downloads:
     """Mission downloads from many vehicles at once (the shape of ``gcs.fleet.uploader``)."""
 
     def __init__(self, own_system: int = 255, own_component: int = 190,
-                 link_quality: Callable[[int], tuple[float, float]] | None = None) -> None:
+                 link_quality: LinkQuality | None = None) -> None:
         self.own = (own_system, own_component)
         self.link_quality = link_quality or (lambda sysid: (0.1, 0.0))
         self.running: dict[int, MissionDownload] = {}
@@ -60,7 +60,7 @@ class Downloads:
             return []
         self.tried.add(sysid)
         dl = self.running[sysid] = MissionDownload(sysid, comp, *self.own,
-                                                   timeouts=TransferTimeouts.from_link(*self.link_quality(sysid)))
+                                                   timeouts=transfer_timeouts(*self.link_quality(sysid)))
         return [(sysid, m) for m in dl.start(now)] + self._collect(sysid)
 
     @property

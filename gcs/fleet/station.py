@@ -28,10 +28,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from gcs.fleet.machine import Out
 from gcs.control.controller import ControlParams, Controller, Decision, VehicleView
 from gcs.fleet.autopilot import ARDUCOPTER, Autopilot
 from gcs.fleet.events import PlanSent, SwarmStarted
+from gcs.fleet.machine import Out
 from gcs.fleet.modes import ModeKeeper
 from gcs.fleet.plan import MissionPlan
 from gcs.fleet.swarm import Swarm
@@ -39,6 +39,7 @@ from gcs.fleet.takeoff import Flight
 from gcs.fleet.takeover import Takeover
 from gcs.fleet.uploader import Uploader
 from gcs.protocol.heartbeat import HeartbeatSupervisor, VehicleFound, VehicleLost
+from gcs.protocol.rtt import RttEstimator
 from models.world.geo import Home
 
 # A repositioned vehicle this near its waypoint is sent on to the next (m).
@@ -115,8 +116,6 @@ class Station:
             self._on_supervisor(self.supervisor.poll_events())
         out = self.flight.handle_message(sysid, msg, now) + self.uploader.handle_message(sysid, msg, now)
         out += self.modes.handle_message(sysid, msg, now)  # ACKs of the operator's mode commands
-        for rtt_s in self.flight.take_rtt_samples(sysid):
-            v.note_rtt(rtt_s)
         out += self.takeover.on_message(v, msg, now, self.started)
         if kind == "GLOBAL_POSITION_INT":
             self.flight.update(sysid, v.airborne_alt_m, v.armed)
@@ -241,12 +240,13 @@ class Station:
         v = self.swarm.vehicles.get(sysid)
         return v.ground_amsl_m if v is not None and v.ground_amsl_m is not None else 0.0
 
-    def link_quality(self, sysid: int) -> tuple[float, float]:
-        """(RTT s, loss share) of a vehicle's link: command and transfer timeouts are sized from it."""
+    def link_quality(self, sysid: int) -> tuple[RttEstimator | float, float]:
+        """(round-trip estimator, loss share) of a vehicle's link: every command and transfer
+        to it is paced by the estimator, which those requests' answers feed."""
         v = self.swarm.vehicles.get(sysid)
         if v is None:
             return 0.1, 0.0
-        return (v.rtt_s if v.rtt_s is not None else 0.1), max(v.link_loss, v.p)
+        return v.rtt, max(v.link_loss, v.p)
 
     # ---- internals ----------------------------------------------------------------------
     def _started(self, t: float) -> None:

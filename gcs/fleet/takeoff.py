@@ -27,14 +27,13 @@ from __future__ import annotations
 
 import math
 from collections import deque
-from dataclasses import dataclass, field
-from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
-from gcs.fleet.machine import Out
 from gcs.fleet.events import ModeNotSet, ModeSet, TakeoffFailed
+from gcs.fleet.machine import Out
 from gcs.fleet.modes import TAKEOFF_RETRY, ModeKeeper
-from gcs.fleet.one_command import OneCommand, command_timeouts
+from gcs.fleet.one_command import LinkQuality, OneCommand, command_timeouts
 from gcs.protocol.command import CommandAccepted
 from gcs.protocol.mission_types import DIALECT as M
 
@@ -86,7 +85,6 @@ class _Sequence:
     wait_until: float | None = None
     phase: str = "waiting"  # waiting | starting | climbing | ready | failed
     sent_at: float | None = None
-    rtt_samples: list[float] = field(default_factory=list)
     armed: bool | None = None  # from its first HEARTBEAT (None: none heard yet)
     alt_m: float | None = None  # from its first position report (m above home)
     ground_amsl_m: float = 0.0  # home's AMSL altitude, from its position reports (m)
@@ -97,7 +95,7 @@ class Flight:
     """The take-off sequence of every vehicle."""
 
     def __init__(self, alt_m: float, telemetry_hz: float = 10.0, own_system: int = 255, own_component: int = 190,
-                 link_quality: Callable[[int], tuple[float, float]] | None = None,
+                 link_quality: LinkQuality | None = None,
                  modes: ModeKeeper | None = None) -> None:
         self.alt_m = alt_m
         self.telemetry_hz = telemetry_hz
@@ -234,13 +232,6 @@ class Flight:
         seq = self.seqs.get(sysid)
         return seq.phase if seq is not None else "unknown"
 
-    def take_rtt_samples(self, sysid: int) -> list[float]:
-        seq = self.seqs.get(sysid)
-        if seq is None:
-            return []
-        out, seq.rtt_samples = seq.rtt_samples, []
-        return out
-
     # ---- internals ----------------------------------------------------------------
     def _next(self, seq: _Sequence, now: float) -> Out:
         if not seq.steps:
@@ -274,8 +265,6 @@ class Flight:
         ok = isinstance(ev, (CommandAccepted, ModeSet))
         if ok and step is not None and step.name == "takeoff" and seq.phase == "starting":
             seq.phase = "climbing"  # the optional requests that follow need not hold it up
-        if ok and ev.retries == 0:
-            seq.rtt_samples.append(ev.elapsed_s)
         if ok or step is None or not step.required:
             return self._next(seq, now)
         attempts = ev.attempts if isinstance(ev, ModeNotSet) else step.attempts

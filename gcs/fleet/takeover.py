@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from gcs.fleet.one_command import LinkQuality
 from gcs.fleet.machine import Out
 from gcs.control import planner, slots
 from gcs.fleet.modes import ModeKeeper
@@ -72,7 +73,7 @@ class Takeover:
     in ``adopt`` and ``between_ticks`` (which the station calls while no tick runs)."""
 
     def __init__(self, home: Home, swarm: Any, flight: Any, uploader: Uploader, controller: Controller,
-                 log: Callable[[str], None], own_system: int = 255, link_quality: Callable[[int], tuple[float, float]]
+                 log: Callable[[str], None], own_system: int = 255, link_quality: LinkQuality
                  | None = None, swarm_size: int | None = None, modes: ModeKeeper | None = None) -> None:
         self.home, self.swarm, self.flight, self.uploader, self.controller = home, swarm, flight, uploader, controller
         self.modes = modes or uploader.modes

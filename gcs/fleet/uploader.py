@@ -54,18 +54,17 @@ from gcs.fleet.mission_state import (  # COMMAND_TRIES, upload_backoff_s: read f
     upload_backoff_s,
 )
 from gcs.fleet.modes import MISSION_RETRY, ModeKeeper
-from gcs.fleet.one_command import OneCommand, command_timeouts
+from gcs.fleet.one_command import LinkQuality, OneCommand, command_timeouts, transfer_timeouts
 from gcs.fleet.plan import MissionPlan
-from gcs.protocol.mission import MissionSetCurrent, MissionUpload, TransferTimeouts, UploadCompleted, UploadFailed
+from gcs.protocol.mission import MissionItem, MissionSetCurrent, MissionUpload, UploadCompleted, UploadFailed
 from gcs.protocol.mission_types import DIALECT
-
 
 
 class Uploader:
     """Runs mission uploads for many vehicles at once. Counters: see ``counters``."""
 
     def __init__(self, own_system: int = 255, own_component: int = 190,
-                 link_quality: Callable[[int], tuple[float, float]] | None = None,
+                 link_quality: LinkQuality | None = None,
                  modes: ModeKeeper | None = None, ground_amsl: Callable[[int], float] | None = None) -> None:
         self.own = (own_system, own_component)
         # home's AMSL altitude under a vehicle (m): PX4 is told reposition altitudes AMSL
@@ -76,7 +75,7 @@ class Uploader:
                                          link_quality=self.link_quality)
         self.missions: dict[int, MissionState] = {}
         self.queues: dict[int, deque[Job]] = {}
-        self.running: dict[int, _Job] = {}
+        self.running: dict[int, Job] = {}
         self.comp: dict[int, int] = {}
         self.done = 0
         self.retries = 0
@@ -214,7 +213,7 @@ class Uploader:
     def _start_upload(self, sysid: int, now: float) -> Out:
         st = self.missions[sysid]
         up = MissionUpload(sysid, self.comp.get(sysid, 1), st.wanted_items, *self.own,
-                           timeouts=TransferTimeouts.from_link(*self.link_quality(sysid)))
+                           timeouts=transfer_timeouts(*self.link_quality(sysid)))
         st.attempts += 1
         if st.attempts > 1:
             self.retries += 1
@@ -224,7 +223,7 @@ class Uploader:
         st = self.missions[sysid]
         comp = self.comp.get(sysid, 1)
         q = self.queues.setdefault(sysid, deque())
-        fast = TransferTimeouts.from_link(*self.link_quality(sysid))
+        fast = transfer_timeouts(*self.link_quality(sysid))
         self.side.pop(sysid, None)  # no reposition may arrive after the AUTO below
         wp_seq = self.modes.autopilot_of(sysid).waypoint_seq  # waypoint k's item (ArduPilot k + 1, PX4 k)
         if self.held:  # on board and current, no AUTO: the operator's resume sends that

@@ -25,6 +25,7 @@ from pymavlink import mavutil
 
 from gcs.fleet.plan import from_e7
 from gcs.protocol.linkstats import SequenceLossCounter
+from gcs.protocol.rtt import RttEstimator
 from models.world.geo import Home
 from models.world.measurement import RATE_DT_S, rate_from_history
 
@@ -35,6 +36,10 @@ CONFLICT_DISTANCE_M = 30.0
 CONFLICT_CLOCK_S = 5.0
 # A boot clock this far behind the newest report (s) is a restart, once confirmed.
 REBOOT_BACK_S = 1.0
+# The timeout before a vehicle has answered anything (s, wall): RFC 6298 says 1 s for the
+# Internet; a telemetry radio answers in tens of ms, and the estimator backs off on its own
+# where the link is slower (a satellite hop), so the first commands need not wait so long.
+INITIAL_RTO_S = 0.5
 
 
 @dataclass
@@ -98,7 +103,9 @@ class Vehicle:
         self.mission_seq = -1
         self.mission_total = 0
         self.reached_seq = -1
-        self.rtt_s: float | None = None
+        # round trips of the requests it answered (every command and transfer feeds it): the
+        # timeouts of everything sent to it are paced by this (RFC 6298, gcs.protocol.rtt)
+        self.rtt = RttEstimator(initial_rto_s=INITIAL_RTO_S)
         self.lost = False
         self.conflict: str | None = None
         self.alerts: list[str] = []
@@ -274,11 +281,10 @@ class Vehicle:
     def position(self) -> tuple[float, float] | None:
         return (self.fix.x, self.fix.y) if self.fix is not None else None
 
-    def note_rtt(self, sample_s: float) -> None:
-        """Fold one round-trip sample (wall seconds) into a smoothed RTT."""
-        if sample_s <= 0:
-            return
-        self.rtt_s = sample_s if self.rtt_s is None else 0.8 * self.rtt_s + 0.2 * sample_s
+    @property
+    def rtt_s(self) -> float | None:
+        """The smoothed round-trip time (s), None before the first answer."""
+        return self.rtt.srtt_s
 
 
 # message type -> Vehicle handler (the ``_on_<type>`` methods)
