@@ -164,20 +164,43 @@ def covariance_one(fisher: NDArray) -> NDArray[np.float64]:
     return _full(c) / det
 
 
+class PriorOne:
+    """A Gaussian prior on (x, y, s) for ``fit_one``: ``likelihood.Prior`` of one problem
+    (mean (3,), precision (3, 3)) on Python floats."""
+
+    __slots__ = ("mean", "prec")
+
+    def __init__(self, mean: NDArray, precision: NDArray) -> None:
+        self.mean = tuple(float(v) for v in mean)
+        p = precision
+        self.prec = (float(p[0, 0]), float(p[0, 1]), float(p[0, 2]), float(p[1, 1]), float(p[1, 2]), float(p[2, 2]))
+
+    def add(self, x: float, y: float, s: float, nll: float, g: Grad, f: Sym3) -> tuple[float, Grad, Sym3]:
+        """The objective's terms plus the prior's (``Prior.terms``)."""
+        d0, d1, d2 = x - self.mean[0], y - self.mean[1], s - self.mean[2]
+        p00, p01, p02, p11, p12, p22 = self.prec
+        q0, q1, q2 = p00 * d0 + p01 * d1 + p02 * d2, p01 * d0 + p11 * d1 + p12 * d2, p02 * d0 + p12 * d1 + p22 * d2
+        nll += 0.5 * (d0 * q0 + d1 * q1 + d2 * q2)
+        return nll, (g[0] + q0, g[1] + q1, g[2] + q2), tuple(a + b for a, b in zip(f, self.prec))  # type: ignore[return-value]
+
+
 def fit_one(theta0: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float = 1.0,
-            iters: int = 20, lam0: float = 1e-2, tol: float = 1e-7) -> tuple[NDArray, float, NDArray]:
+            iters: int = 20, lam0: float = 1e-2, tol: float = 1e-7,
+            prior: PriorOne | None = None) -> tuple[NDArray, float, NDArray]:
     """``likelihood.fit`` for one problem and one jammer: theta0 (3,) as (x, y, s) ->
-    theta (3,), nll, Fisher information (3, 3)."""
+    theta (3,), nll, Fisher information (3, 3); with ``prior`` the posterior's (MAP), as
+    ``fit`` with a ``likelihood.Prior``."""
     prob = OneProblem(pos, pm, w, kind, k)
     x, y, s = prob.clamp(float(theta0[0]), float(theta0[1]), float(theta0[2]))
-    nll, g, f = prob.evaluate(x, y, s)
+    evaluate = prob.evaluate if prior is None else (lambda a, b, c: prior.add(a, b, c, *prob.evaluate(a, b, c)))
+    nll, g, f = evaluate(x, y, s)
     lam = lam0
     for _ in range(iters):
         f00, f01, f02, f11, f12, f22 = f
         d0, d1, d2 = _solve((f00 + lam * (f00 + 1e-9), f01, f02, f11 + lam * (f11 + 1e-9), f12,
                              f22 + lam * (f22 + 1e-9)), g)
         cx, cy, cs = prob.clamp(x - d0, y - d1, s - d2)
-        n2, g2, f2 = prob.evaluate(cx, cy, cs)
+        n2, g2, f2 = evaluate(cx, cy, cs)
         ok = n2 < nll
         gain = nll - n2 if ok else 0.0
         if ok:

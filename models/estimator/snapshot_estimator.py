@@ -28,8 +28,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.estimator.baselines import informative, maximum_likelihood, to_estimate, weighted_centroid
+from models.estimator.gcn_posterior import MAP_ITERS, Parts, conflict_d2, gcn_prior, map_start, parts_batch
 from models.estimator.likelihood import NoiseModel, deviance, noise_for, s_from_r_tau
-from models.estimator.single_fit import covariance_one, deviance_one, fit_one
+from models.estimator.single_fit import PriorOne, covariance_one, deviance_one, fit_one
 from models.estimator.snapshot import Estimate, Snapshot
 
 # Confidence of the distance bound when no loss was seen.
@@ -70,23 +71,6 @@ def _load_gcn(weights: str | None = None) -> Any | None:
         return None
 
 
-def _wider_position(cov: NDArray, gcn_cov_xy: NDArray) -> NDArray:
-    """The fit's covariance (B, 3, 3) with its position block replaced by the GCN's calibrated
-    one wherever that is the wider (larger determinant).
-
-    The likelihood's Laplace covariance from one snapshot is too narrow where the fit is
-    weakly constrained (its 90% region held the truth only 62-85% of the time with packet
-    windows); the GCN's is calibrated on validation. The larger of the two keeps the fit's
-    honest precision where the data are strong and the GCN's caution where they are not.
-    """
-    out = cov.copy()
-    wider = np.linalg.det(gcn_cov_xy) > np.linalg.det(cov[:, :2, :2])
-    out[wider, :2, :2] = gcn_cov_xy[wider]
-    out[wider, :2, 2] = 0.0
-    out[wider, 2, :2] = 0.0
-    return out
-
-
 class SnapshotEstimator:
     """One-jammer estimates per snapshot; ``use_gcn=False`` skips the GCN seed; ``weights``
     names other GCN weights than the shipped ones (a folder or .pt file)."""
@@ -122,13 +106,26 @@ class SnapshotEstimator:
                                       s.window_packets, s.comm_range_m, s.p_tau, s.k)
 
     def _gcn_answer(self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, window_packets: int | None,
-                    comm_range_m: float, p_tau: float, k: float) -> tuple[NDArray | None, NDArray | None]:
-        """Seeds (B, 3, 3) (``spread_seeds``) and the GCN's calibrated position covariance
-        (B, 2, 2); (None, None) without a GCN."""
+                    comm_range_m: float, p_tau: float, k: float) -> tuple[NDArray | None, Any]:
+        """Seeds (B, 3, 3) (``spread_seeds``) and the GCN's ``BatchOutput``; (None, None) without a GCN."""
         if self._gcn is None:
             return None, None
         out = self._gcn.estimate_arrays(pos, vel, pm, dpdt, window_packets, comm_range_m, p_tau, k)
-        return spread_seeds(out.xy, out.cov_xy, out.r_tau_m, p_tau, k), out.cov_xy
+        return spread_seeds(out.xy, out.cov_xy, out.r_tau_m, p_tau, k), out
+
+    def posterior_parts(
+        self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, noise: NoiseModel,
+        p_tau: float = 0.5, k: float = 1.0, comm_range_m: float = 20.0,
+    ) -> Parts | None:
+        """The posterior's two parts before calibration (``models.estimator.gcn_posterior``);
+        None without a GCN."""
+        packets = noise.window_packets if noise.kind == "window" else None
+        seeds, out = self._gcn_answer(pos, vel, pm, dpdt, packets, comm_range_m, p_tau, k)
+        if out is None:
+            return None
+        theta, cov = self.fit_arrays(pos, pm, noise, p_tau, k, seeds)
+        mean, prior_cov = gcn_prior(out.xy, out.cov_xy, out.r_tau_m, out.r_tau_std_m, p_tau, k)
+        return parts_batch(mean, prior_cov, theta, cov, pos, pm, noise, k)
 
     def estimate_arrays(
         self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, noise: NoiseModel,
@@ -136,34 +133,37 @@ class SnapshotEstimator:
     ) -> tuple[NDArray, NDArray]:
         """The fast path on arrays (pos (B,N,2), pm (B,N), ...): theta (B, 3) and covariance (B, 3, 3).
 
-        With the GCN: its seeds, refined (few iterations: they start close). Without: the grid."""
-        packets = noise.window_packets if noise.kind == "window" else None
-        seeds, gcn_cov_xy = self._gcn_answer(pos, vel, pm, dpdt, packets, comm_range_m, p_tau, k)
-        theta, cov = self.fit_arrays(pos, pm, noise, p_tau, k, seeds)
-        if gcn_cov_xy is not None:
-            cov = _wider_position(cov, gcn_cov_xy)
-        return theta, cov
+        With the GCN: the posterior (its answer as the prior, the likelihood fit from its
+        seeds). Without: the likelihood fit from the grid."""
+        parts = self.posterior_parts(pos, vel, pm, dpdt, noise, p_tau, k, comm_range_m)
+        if parts is None:
+            return self.fit_arrays(pos, pm, noise, p_tau, k, None)
+        return parts.combine(noise)
 
     def estimate(self, snapshot: Snapshot) -> Estimate:
         """The estimate for one snapshot: ``estimate_batch([snapshot])[0]``, by the one-snapshot
         fast path (numpy network, ``fit_one``) when the GCN is loaded."""
         if self._gcn is None or snapshot.n == 0 or not snapshot.k > snapshot.p_tau:  # P_tau >= k: no danger radius
             return self.estimate_batch([snapshot])[0]
-        return self._estimate_one(snapshot)
+        theta, cov = self.posterior_one(snapshot)
+        return to_estimate(theta, cov, bool(np.any(np.asarray(snapshot.p) > 0)), snapshot.p_tau, snapshot.k)
 
-    def _estimate_one(self, s: Snapshot) -> Estimate:
-        """``estimate_arrays`` for one snapshot, without a batch axis (``_fit_seeded_one``)."""
-        pm = np.asarray(s.p, dtype=float)
+    def posterior_one(self, s: Snapshot) -> tuple[NDArray, NDArray]:
+        """``estimate_arrays`` for one snapshot without a batch axis in the fits: theta (3,), cov (3, 3)."""
+        pos, pm = np.asarray(s.positions, dtype=float), np.asarray(s.p, dtype=float)
         g = self._gcn_one(s)
         seed = np.array([g.xy[0], g.xy[1], math.log(math.log(s.k / s.p_tau) / max(g.r_tau_m, 0.5))])
         more = lambda: spread_seeds(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), s.p_tau, s.k)  # noqa: E731
         noise = noise_for(s.window_packets, self.lognormal_sigma)
-        theta, cov = _fit_seeded_one(np.asarray(s.positions, dtype=float), pm, noise, s.p_tau, s.k, seed, more)
-        (a, b), (_, c) = g.cov_xy.tolist()
-        if a * c - b * b > cov[0, 0] * cov[1, 1] - cov[0, 1] * cov[1, 0]:  # _wider_position
-            cov[:2, :2] = g.cov_xy
-            cov[:2, 2] = cov[2, :2] = 0.0
-        return to_estimate(theta, cov, bool(np.any(pm > 0)), s.p_tau, s.k)
+        th_ml, cov_ml = _fit_seeded_one(pos, pm, noise, s.p_tau, s.k, seed, more)
+        mean, prior_cov = gcn_prior(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), np.array([g.r_tau_std_m]), s.p_tau, s.k)
+        prior = PriorOne(mean[0], np.linalg.inv(prior_cov[0]))
+        start = map_start(mean, prior_cov, th_ml[None], cov_ml[None])[0]
+        th, _, fisher = fit_one(start, pos, pm, noise.weights(pm), noise.objective, s.k, iters=MAP_ITERS, prior=prior)
+        parts = Parts(th[None], covariance_one(fisher)[None], th_ml[None], cov_ml[None],
+                      conflict_d2(th_ml[None], cov_ml[None], mean, prior_cov), pos.mean(axis=0)[None])
+        theta, cov = parts.combine(noise)
+        return theta[0], cov[0]
 
     def estimate_batch(self, snapshots: list[Snapshot]) -> list[Estimate]:
         """Estimates for many snapshots; those sharing size and noise are fitted as one batch."""
