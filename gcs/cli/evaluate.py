@@ -21,7 +21,7 @@ from gcs.cli import CliError
 from models.lab import evaluation as ev
 from models.estimator.baselines import informative, least_squares, weighted_centroid
 from models.lab.crb import inside_region, snapshot_bound, track_bound
-from models.lab.dataset import FlightConfig, sample_flights, sample_snapshots
+from models.lab.dataset import OOD_SETS, FlightConfig, sample_flights, sample_snapshots
 from models.estimator.likelihood import NoiseModel
 from models.estimator.snapshot_estimator import SnapshotEstimator
 from models.estimator.tracker import Tracker
@@ -31,7 +31,8 @@ NOISES: tuple[tuple[str, NoiseModel], ...] = (
     ("window 100", NoiseModel("window", 100)),
     ("log-normal 10%", NoiseModel("lognormal", 100, 0.1)),
 )
-SNAPSHOT_NAME = "GCN + ML (antijam estimate)"
+SNAPSHOT_NAME = "GCN posterior (antijam estimate)"
+LS_NAME = "LS on ln P, multi-start"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,17 +50,20 @@ def _progress(msg: str) -> None:
     print(f"[eval] {msg}", file=sys.stderr, flush=True)
 
 
-def _config(noise: NoiseModel) -> FlightConfig:
-    return FlightConfig(noise_kind=noise.kind, window_packets=noise.window_packets, lognormal_sigma=noise.lognormal_sigma)
+def _config(noise: NoiseModel, **changes: object) -> FlightConfig:
+    return FlightConfig(noise_kind=noise.kind, window_packets=noise.window_packets, lognormal_sigma=noise.lognormal_sigma,
+                        **changes)  # type: ignore[arg-type]
 
 
-def snapshot_results(label: str, noise: NoiseModel, cases: int, seed: int, est: SnapshotEstimator) -> list[ev.Result]:
-    """Every snapshot estimator and the CRB on one noise model's snapshots."""
-    ss = sample_snapshots(cases, seed, _config(noise))
+def snapshot_results(label: str, noise: NoiseModel, cases: int, seed: int, est: SnapshotEstimator,
+                     changes: dict | None = None) -> list[ev.Result]:
+    """Every snapshot estimator and the CRB on one noise model's snapshots (``changes``: to the
+    data set's ``FlightConfig``, for the out-of-distribution sets)."""
+    ss = sample_snapshots(cases, seed, _config(noise, **(changes or {})))
     pos, pm, xy, rt, dist = ss.positions, ss.p, ss.jammer[:, :2], ss.r_tau, ss.distance_m
     inf, args = informative(pm), (ss.p_tau, ss.k)
     out = []
-    for name, fn in (("weighted centroid", weighted_centroid), ("LS on ln P, multi-start", least_squares)):
+    for name, fn in (("weighted centroid", weighted_centroid), (LS_NAME, least_squares)):
         theta, cov = fn(pos, pm, noise, *args)
         out.append(ev.theta_result(label, name, dist, theta, cov, xy, rt, inf, *args))
     cov_b, r_std = snapshot_bound(xy, rt, pos, noise, *args)
@@ -135,18 +139,51 @@ def timings(est: SnapshotEstimator, seed: int, singles: int = 200, batches: int 
 
 
 def checks(results: list[ev.Result], snapshot_name: str) -> list[dict]:
-    """The issue's must-show checks, from the per-case results."""
+    """The issue's must-show checks within 60 m, from the per-case results."""
     out = []
     by = {(r.noise, r.estimator): r for r in results}
     for label, _ in NOISES:
-        mine, ls = by.get((label, snapshot_name)), by.get((label, "LS on ln P, multi-start"))
+        mine, ls = by.get((label, snapshot_name)), by.get((label, LS_NAME))
         if mine and ls:
             for what, a, b, ok in ev.ratio_check(mine, ls):
-                out.append({"check": f"{label}: within 60 m, {what} median <= 1.10x LS", "value": a, "reference": b, "ok": ok})
+                out.append({"check": f"{label}: within 60 m, {what} median <= 0.90x LS", "value": a, "reference": b, "ok": ok})
         tr, tb = by.get((label, "tracker (flights)")), by.get((label, "track Cramér-Rao bound"))
         if tr and tb:
             a, b = ev.near_median(tr), ev.near_median(tb)
             out.append({"check": f"{label}: within 60 m, tracker pos median <= 2x track CRB", "value": a, "reference": b, "ok": bool(a <= 2 * b)})
+    return out
+
+
+def posterior_checks(results: list[ev.Result], ood: list[ev.Result], snapshot_name: str) -> list[dict]:
+    """The rest of the must-show: 30-60 m at most 0.75x LS, the stated 90% region holding
+    85-95% in every band (in distribution and out of it), and 1.10x LS out of distribution."""
+    out = []
+    by = {(r.noise, r.estimator): r for r in results + ood}
+    for label, _ in NOISES:
+        mine, ls = by.get((label, snapshot_name)), by.get((label, LS_NAME))
+        if mine and ls:
+            for what, a, b, ok in ev.ratio_check(mine, ls, 0.75, 30.0, 60.0):
+                out.append({"check": f"{label}: 30-60 m, {what} median <= 0.75x LS", "value": a, "reference": b, "ok": ok})
+    for res, bands in [(r, ev.BANDS) for r in results] + [(r, ev.OOD_BANDS) for r in ood]:
+        if res.estimator == snapshot_name:
+            for band, share, ok in ev.calibration_checks(res, bands):
+                out.append({"check": f"{res.noise}: {band} m, in 90% region 85-95%", "value": 100 * share, "reference": 90.0, "ok": ok})
+    for res in ood:
+        ls = by.get((res.noise, LS_NAME))
+        if res.estimator == snapshot_name and ls:
+            for what, a, b, ok in ev.ratio_check(res, ls, 1.10, 0.0, np.inf):
+                out.append({"check": f"{res.noise}: {what} median <= 1.10x LS", "value": a, "reference": b, "ok": ok})
+    return out
+
+
+def ood_results(cases: int, seed: int, est: SnapshotEstimator) -> list[ev.Result]:
+    """The out-of-distribution sets (``models.lab.dataset.OOD_SETS``) under each noise model:
+    the GCN, the posterior and least squares (and the rest) on the same snapshots."""
+    out = []
+    for j, (name, changes) in enumerate(OOD_SETS):
+        for i, (label, noise) in enumerate(NOISES):
+            _progress(f"out of distribution: {name}, {label}")
+            out += snapshot_results(f"{name}, {label}", noise, cases, seed + 200 + 3 * j + i, est, changes)
     return out
 
 
@@ -179,6 +216,7 @@ def run(args: argparse.Namespace) -> int:
         res, t = tracker_results(label, noise, flights, args.seed + 100 + i, est.has_gcn, args.weights)
         results += res
         ticks += t
+    ood = ood_results(max(cases // 3, 10), args.seed, est)
     _progress("timing")
     times = timings(est, args.seed, 40 if args.quick else 200)
     times["tracker_tick_ms_median"] = 1e3 * float(np.median(ticks))
@@ -186,15 +224,22 @@ def run(args: argparse.Namespace) -> int:
     table = ev.rows(results)
     snap_name = SNAPSHOT_NAME if est.has_gcn else "ML, multi-start (antijam estimate, no GCN)"
     found = checks(results, snap_name)
-    text = json.dumps({"rows": ev.to_json(table), "timing_ms": times, "checks": found}, indent=1) if args.json else _markdown(table, times, found)
+    ood_table = ev.rows(ood, ev.OOD_BANDS)
+    more = posterior_checks(results, ood, snap_name)
+    if args.json:
+        text = json.dumps({"rows": ev.to_json(table), "ood_rows": ev.to_json(ood_table), "timing_ms": times,
+                           "checks": found, "posterior_checks": more}, indent=1)
+    else:
+        text = _markdown(table, ood_table, times, found + more)
     print(text)
     if args.out:
         args.out.write_text(text + "\n", encoding="utf-8")
     return 0
 
 
-def _markdown(table: list[ev.Row], times: dict[str, float], found: list[dict]) -> str:
-    lines = [ev.markdown(table), "", "| inference | ms |", "|---|---|"]
+def _markdown(table: list[ev.Row], ood_table: list[ev.Row], times: dict[str, float], found: list[dict]) -> str:
+    lines = [ev.markdown(table), "", "Out of distribution (never in training):", "", ev.markdown(ood_table)]
+    lines += ["", "| inference | ms |", "|---|---|"]
     lines += [f"| {k} | {v:.2f} |" for k, v in times.items()]
     lines += ["", "| check | value | reference | holds |", "|---|---|---|---|"]
     lines += [f"| {c['check']} | {c['value']:.2f} | {c['reference']:.2f} | {'yes' if c['ok'] else 'NO'} |" for c in found]

@@ -38,8 +38,8 @@ from models.estimator.likelihood import NoiseModel, Prior, covariance, fit, s_fr
 
 # d2 at which the GCN's part of the prior has weight 1/2 (chi-square, 3 dof: 99.9% is 16.3).
 CONFLICT_D2 = 16.0
-# Levenberg-Marquardt iterations of the MAP fit at most (it starts close: ``map_start``;
-# enough to converge, so the batch and the one-snapshot fit agree).
+# Levenberg-Marquardt iterations of the MAP fit at most (it starts close: ``map_start``);
+# with 8 the batch and the one-snapshot fits agree to 1e-3 of a standard deviation (tested).
 MAP_ITERS = 8
 # Estimated range bins (m, from the swarm centroid) of the calibration factors.
 CAL_RANGES_M = (30.0, 60.0, 100.0)

@@ -58,6 +58,9 @@ class FlightConfig:
     comm_range_m: float = 20.0  # paper's d (m)
     p_tau: float = 0.5  # loss threshold (paper)
     k: float = 1.0  # jamming constant (paper: 1, known)
+    # Shadowing no estimator models: each vehicle's true P times exp(N(0, this)), the same
+    # factor for both measurements behind dP/dt (0: none, as in training).
+    shadowing_log_std: float = 0.0
 
 
 @dataclass
@@ -214,8 +217,9 @@ def sample_snapshots(n: int, seed: int, cfg: FlightConfig | None = None) -> Snap
     pos = centre[:, None, :] + offsets
     jam = centre + jam_rel
     kinds, packets = _noise_draw(n, rng, cfg)
-    p_true = _p_of(pos, jam, A, cfg.k)
-    p_then_true = _p_of(pos - vel * cfg.rate_dt_s, jam, A, cfg.k)
+    shade = np.exp(rng.normal(0.0, cfg.shadowing_log_std, size=pos.shape[:2])) if cfg.shadowing_log_std > 0 else 1.0
+    p_true = np.clip(_p_of(pos, jam, A, cfg.k) * shade, P_EPS, 1.0 - P_EPS)
+    p_then_true = np.clip(_p_of(pos - vel * cfg.rate_dt_s, jam, A, cfg.k) * shade, P_EPS, 1.0 - P_EPS)
     p = _measure(p_true, kinds, packets, rng, cfg.lognormal_sigma)
     p_then = _measure(p_then_true, kinds, packets, rng, cfg.lognormal_sigma)
     return SnapshotSet(
@@ -274,6 +278,16 @@ def sample_flights(n_flights: int, seed: int, cfg: FlightConfig | None = None, d
         raise ValueError("dt_s must be > 0")
     rng = np.random.default_rng(seed)
     return [_one_flight(rng, cfg, dt_s) for _ in range(n_flights)]
+
+
+# The out-of-distribution sets of ``antijam eval`` (never used in training): name, changes to
+# ``FlightConfig``. Training drew r_tau 8-40 m, swarms of 3-16 in triangles and grids 10-15 m
+# apart, and no shadowing.
+OOD_SETS: tuple[tuple[str, dict], ...] = (
+    ("strong jammers (r_tau 40-80 m)", {"r_tau_m": (40.0, 80.0)}),
+    ("8 in a line, 18-26 m apart", {"n_vehicles": 8, "formation": "line", "spacing_m": (18.0, 26.0)}),
+    ("shadowing (ln P sd 0.3)", {"shadowing_log_std": 0.3}),
+)
 
 
 def with_vehicles(cfg: FlightConfig, n_vehicles: int, formation: str | None = None) -> FlightConfig:

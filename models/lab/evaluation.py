@@ -20,6 +20,8 @@ from models.estimator.likelihood import r_tau_from_s
 
 # Distance bands (centroid to jammer, m): label, lower, upper.
 BANDS: tuple[tuple[str, float, float], ...] = (("> 100", 100.0, np.inf), ("60-100", 60.0, 100.0), ("30-60", 30.0, 60.0), ("< 30", 0.0, 30.0))
+# The out-of-distribution table's coarser bands (fewer cases per set).
+OOD_BANDS: tuple[tuple[str, float, float], ...] = (("> 60", 60.0, np.inf), ("< 60", 0.0, 60.0))
 NEAR_M = 60.0  # "within 60 m" of the must-show checks
 
 
@@ -74,12 +76,12 @@ def _stats(res: Result, sel: NDArray) -> Row | None:
     return Row(res.noise, "", res.estimator, n, med(pos), med(pos, 90), med(rr), float(1.0 - res.informative[sel].mean()), cal)
 
 
-def rows(results: list[Result]) -> list[Row]:
+def rows(results: list[Result], bands: tuple[tuple[str, float, float], ...] = BANDS) -> list[Row]:
     """The table: for each noise model, band and estimator (in the order given)."""
     out: list[Row] = []
     noises = list(dict.fromkeys(r.noise for r in results))
     for noise in noises:
-        for label, lo, hi in BANDS:
+        for label, lo, hi in bands:
             for res in (r for r in results if r.noise == noise):
                 row = _stats(res, (res.distance_m >= lo) & (res.distance_m < hi))
                 if row is not None:
@@ -88,9 +90,9 @@ def rows(results: list[Result]) -> list[Row]:
     return out
 
 
-def near_median(res: Result, what: str = "pos") -> float:
-    """Median error within ``NEAR_M`` of the jammer (informative cases)."""
-    sel = (res.distance_m < NEAR_M) & res.informative
+def near_median(res: Result, what: str = "pos", lo: float = 0.0, hi: float = NEAR_M) -> float:
+    """Median error from ``lo`` to ``hi`` m of the jammer (default: within ``NEAR_M``; informative cases)."""
+    sel = (res.distance_m >= lo) & (res.distance_m < hi) & res.informative
     arr = res.err_pos_m if what == "pos" else res.err_r_tau_m
     return float(np.median(arr[sel])) if sel.any() else float("nan")
 
@@ -123,12 +125,29 @@ def to_json(table: list[Row]) -> list[dict]:
     return out
 
 
-def ratio_check(mine: Result, ref: Result, limit: float = 1.10) -> list[tuple[str, float, float, bool]]:
-    """Within 60 m: (what, mine, reference, ok) for median position and r_tau errors."""
+def ratio_check(mine: Result, ref: Result, limit: float = 0.90, lo: float = 0.0,
+                hi: float = NEAR_M) -> list[tuple[str, float, float, bool]]:
+    """From ``lo`` to ``hi`` m (default: within 60 m): (what, mine, reference, ok) for median
+    position and r_tau errors, ok where mine <= ``limit`` x the reference's."""
     out = []
     for what in ("pos", "r_tau"):
-        a, b = near_median(mine, what), near_median(ref, what)
+        a, b = near_median(mine, what, lo, hi), near_median(ref, what, lo, hi)
         out.append((what, a, b, bool(a <= limit * b)))
+    return out
+
+
+def calibration_checks(res: Result, bands: tuple[tuple[str, float, float], ...] = BANDS,
+                       lo: float = 0.85, hi: float = 0.95) -> list[tuple[str, float, bool]]:
+    """(band, share of truths inside the stated 90% region, ok where it is in [lo, hi]) per band
+    with informative cases."""
+    out = []
+    if res.inside90 is None:
+        return out
+    for label, b_lo, b_hi in bands:
+        sel = (res.distance_m >= b_lo) & (res.distance_m < b_hi) & res.informative
+        if sel.any():
+            share = float(np.mean(res.inside90[sel]))
+            out.append((label, share, bool(lo <= share <= hi)))
     return out
 
 
