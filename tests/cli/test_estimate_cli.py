@@ -42,8 +42,10 @@ def _line(jammer: Jammer, window_packets: int | None = None, p_scale: float = 1.
 
 
 def test_round_trips_a_snapshot_of_the_jamming_model() -> None:
+    # Noise-free P: the likelihood alone returns the truth; the GCN posterior (the default)
+    # is pulled by its prior by a metre or so (test_the_posterior_round_trips_a_snapshot).
     jam = Jammer(70.0, 5.0, 0.966)
-    rc, out, _ = _estimate([_line(jam)])
+    rc, out, _ = _estimate([_line(jam)], "--no-gcn")
     assert rc == 0 and len(out) == 1
     got = out[0]
     assert got["informative"] is True
@@ -52,6 +54,25 @@ def test_round_trips_a_snapshot_of_the_jamming_model() -> None:
     assert got["r_tau_m"] == pytest.approx(jam.r_tau(0.5), abs=0.05)
     assert got["pos_std_m"] > 0 and got["r_tau_std_m"] > 0
     assert np.allclose(np.array(got["cov_xy"]), np.array(got["cov_xy"]).T)
+
+
+def test_the_posterior_round_trips_a_snapshot() -> None:
+    from gcs.cli.estimate import parse_line
+    from models.estimator.snapshot_estimator import SnapshotEstimator
+
+    jam = Jammer(70.0, 5.0, 0.966)
+    lines = [_line(jam), _line(jam, window_packets=100)]
+    rc, out, _ = _estimate(lines)
+    assert rc == 0 and len(out) == 2
+    est = SnapshotEstimator()
+    for text, got in zip(lines, out):
+        want = est.estimate(parse_line(text).to_snapshot()).jammers[0].to_dict()
+        assert got["informative"] is True
+        for key in ("x", "y", "A", "r_tau_m", "pos_std_m", "r_tau_std_m"):
+            assert got[key] == pytest.approx(want[key], rel=1e-9, abs=1e-9)
+        err = np.array([got["x"] - jam.x, got["y"] - jam.y])
+        assert err @ np.linalg.solve(np.array(got["cov_xy"]), err) <= 4.605  # the truth is inside the 90% region
+        assert abs(got["r_tau_m"] - jam.r_tau(0.5)) <= 1.645 * got["r_tau_std_m"]
 
 
 def test_bad_lines_are_reported_and_the_run_goes_on() -> None:

@@ -1,0 +1,70 @@
+"""The snapshot posterior (``models.estimator.gcn_posterior``): a badly wrong prior does not
+make it worse than the likelihood alone, and the vehicles' order does not matter."""
+from __future__ import annotations
+
+import numpy as np
+
+from models.estimator.gcn_posterior import conflict_d2, mixture, prior_weight
+from models.estimator.likelihood import NoiseModel, s_from_r_tau
+from models.estimator.snapshot import Snapshot
+from models.estimator.snapshot_estimator import SnapshotEstimator
+from models.estimator.single_fit import covariance_one, fit_one
+from models.lab.dataset import FlightConfig, sample_snapshots
+
+
+def _hand_made(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Six vehicles 35 m from a jammer of r_tau 20 m, log-normal 10% P."""
+    pos = np.array([[0, 0], [12, 0], [6, 10], [0, 20], [12, 20], [24, 10]], float)
+    truth = np.array([50.0, 30.0, float(s_from_r_tau(20.0, 0.5, 1.0))])
+    r = np.linalg.norm(pos - truth[:2], axis=1)
+    pm = np.exp(-np.exp(truth[2]) * r) * np.exp(rng.normal(0, 0.1, 6))
+    return pos, pm, truth
+
+
+def test_a_badly_wrong_prior_is_never_worse_than_the_likelihood_alone() -> None:
+    noise = NoiseModel("lognormal", 100, 0.1)
+    rng = np.random.default_rng(4)
+    for _ in range(20):
+        pos, pm, truth = _hand_made(rng)
+        th_ml, _, fisher = fit_one(truth, pos, pm, noise.weights(pm), noise.objective, iters=30)
+        cov_ml = covariance_one(fisher)
+        wrong = np.array([-300.0, 250.0, float(s_from_r_tau(8.0, 0.5, 1.0))])  # far off, a weak jammer
+        cov_p = np.diag([25.0, 25.0, 0.01])  # and sure of it
+        d2 = conflict_d2(th_ml[None], cov_ml[None], wrong[None], cov_p[None])
+        w = prior_weight(d2)
+        assert w[0] < 1e-6  # the conflict is seen
+        theta, cov = mixture(w, wrong[None], cov_p[None], th_ml[None], cov_ml[None])
+        err_post = np.linalg.norm(theta[0, :2] - truth[:2])
+        err_ml = np.linalg.norm(th_ml[:2] - truth[:2])
+        assert err_post <= err_ml + 1e-6
+        assert np.linalg.det(cov[0, :2, :2]) >= np.linalg.det(cov_ml[:2, :2]) * (1 - 1e-9)
+
+
+def test_the_estimator_falls_back_on_the_likelihood_when_its_prior_is_wrong() -> None:
+    est = SnapshotEstimator()
+    assert est.has_gcn
+    noise = NoiseModel("lognormal", 100, 0.1)
+    ss = sample_snapshots(200, 91, FlightConfig(noise_kind="lognormal", n_vehicles=8, formation="line", spacing_m=(18.0, 26.0)))
+    parts = est.posterior_parts(ss.positions, ss.velocities, ss.p, ss.dpdt, noise)
+    theta, _ = parts.combine(noise)
+    near = ss.distance_m < 60
+    err = lambda th: np.median(np.linalg.norm(th[near, :2] - ss.jammer[near, :2], axis=1))  # noqa: E731
+    assert err(theta) <= 1.5 * err(parts.th_ml)  # the GCN alone is ~10x worse on these swarms
+
+
+def test_shuffling_the_vehicles_leaves_the_estimate_unchanged() -> None:
+    est = SnapshotEstimator()
+    ss = sample_snapshots(30, 17, FlightConfig(noise_kind="window", window_packets=100))
+    rng = np.random.default_rng(2)
+    for i in range(len(ss)):
+        s = ss.snapshot(i)
+        if not np.any(s.p > 0):
+            continue
+        perm = rng.permutation(s.n)
+        t = Snapshot(s.positions[perm], s.velocities[perm], s.p[perm], s.dpdt[perm], s.comm_range_m, s.p_tau, s.k,
+                     s.window_packets)
+        a, b = est.estimate(s).jammers[0], est.estimate(t).jammers[0]
+        sd = np.sqrt(np.diag(a.cov_xy))
+        assert np.all(np.abs([a.x - b.x, a.y - b.y]) <= 1e-4 * sd + 1e-6)
+        assert abs(a.r_tau_m - b.r_tau_m) <= 1e-4 * a.r_tau_std_m + 1e-6
+        np.testing.assert_allclose(a.cov_xy, b.cov_xy, rtol=1e-4, atol=1e-8 * np.abs(a.cov_xy).max())
