@@ -3,9 +3,10 @@
 For each noise model (windows of 20 and of 100 packets; 10% log-normal) it draws seeded
 snapshots and flights from ``models.lab.dataset``, runs the weighted centroid, least squares
 on ln P (multi-start), the snapshot CRB, the GCN (when its weights load), the snapshot
-estimator behind ``antijam estimate`` (GCN refined by maximum likelihood), and the
+estimator behind ``antijam estimate`` (the GCN's answer as a prior times the likelihood), and the
 tracker over whole flights against the track CRB of its window. It prints the table as
-Markdown (``--json``: JSON), the inference times, and the issue's checks. Progress on stderr.
+Markdown (``--json``: JSON), the out-of-distribution sets as their own table, the inference
+times, and the issues' checks. Progress on stderr.
 """
 from __future__ import annotations
 

@@ -2,9 +2,11 @@
 
 How: the GCN's answer (when its shipped weights load) seeds a maximum-likelihood fit that
 matches the measurement noise (binomial windows, or log-normal), together with a small
-grid of starts around the swarm so a bad seed never traps it in a local minimum; the
-answer with the best likelihood wins. Its uncertainty is the inverse Fisher information
-at the answer (position covariance, and the danger radius's by the delta method).
+grid of starts around the swarm so a bad seed never traps it in a local minimum. The
+answer is then the posterior of ``models.estimator.gcn_posterior``: the GCN's calibrated
+answer as a prior times that likelihood (MAP), falling back on the likelihood fit where
+the two conflict, with a calibrated covariance. Without the GCN it is the likelihood fit
+and its inverse Fisher information.
 
 Where no vehicle measured any loss, nothing can locate the jammer: the estimate lists
 no jammer and has ``informative=False``; ``distance_bound_ratio`` then says how far the
