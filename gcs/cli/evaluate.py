@@ -17,15 +17,17 @@ import time
 from pathlib import Path
 
 import numpy as np
+from numpy.typing import NDArray
 
 from gcs.cli import CliError
 from models.lab import evaluation as ev
 from models.estimator.baselines import informative, least_squares, weighted_centroid
 from models.lab.crb import inside_region, snapshot_bound, track_bound
 from models.lab.dataset import OOD_SETS, FlightConfig, sample_flights, sample_snapshots
-from models.estimator.likelihood import NoiseModel
+from models.estimator.likelihood import NoiseModel, r_tau_from_s
 from models.estimator.snapshot_estimator import SnapshotEstimator
 from models.estimator.tracker import Tracker
+from models.lab.track_baseline import TrackLeastSquares
 
 NOISES: tuple[tuple[str, NoiseModel], ...] = (
     ("window 20", NoiseModel("window", 20)),
@@ -34,6 +36,7 @@ NOISES: tuple[tuple[str, NoiseModel], ...] = (
 )
 SNAPSHOT_NAME = "GCN posterior (antijam estimate)"
 LS_NAME = "LS on ln P, multi-start"
+TRACK_LS_NAME = "LS on ln P, track window"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -81,30 +84,46 @@ def snapshot_results(label: str, noise: NoiseModel, cases: int, seed: int, est: 
 
 
 def tracker_results(label: str, noise: NoiseModel, flights: int, seed: int, use_gcn: bool, weights: str | None = None) -> tuple[list[ev.Result], list[float]]:
-    """The tracker over whole flights, and the track CRB of its window; tick times (s)."""
-    cols: dict[str, list] = {k: [] for k in ("d", "e", "r", "inf", "in", "bd", "bc", "br")}
+    """The tracker over whole flights, least squares on the same window of the same track,
+    and the track CRB of that window; tick times (s)."""
+    cols: dict[str, list] = {k: [] for k in ("d", "tr", "ls", "truth", "bc", "br")}
     ticks: list[float] = []
     for f in sample_flights(flights, seed, _config(noise)):
-        tr = Tracker(f.snapshots[0].p_tau, f.snapshots[0].k, f.snapshots[0].comm_range_m, use_gcn=use_gcn, gcn_weights=weights)
-        for snap, d in zip(f.snapshots, f.distance_m):
+        p_tau, k = f.snapshots[0].p_tau, f.snapshots[0].k
+        tr = Tracker(p_tau, k, f.snapshots[0].comm_range_m, use_gcn=use_gcn, gcn_weights=weights)
+        ls = TrackLeastSquares(noise, p_tau, k, tr.window_s)
+        for snap in f.snapshots:
             t0 = time.perf_counter()
             e = tr.update(snap)
             ticks.append(time.perf_counter() - t0)
-            ok = e.informative and bool(e.jammers)
-            j = e.jammers[0] if ok else None
-            err = np.array([j.x, j.y]) - f.jammer[:2] if j else np.zeros(2)
-            cols["d"].append(d), cols["inf"].append(ok), cols["e"].append(float(np.linalg.norm(err)))
-            cols["r"].append(abs(j.r_tau_m - f.r_tau) if j else 0.0)
-            cols["in"].append(bool(inside_region(err[None], j.cov_xy[None])[0]) if j else False)
+            j = e.jammers[0] if e.informative and e.jammers else None
+            cols["tr"].append(None if j is None else (np.array([j.x, j.y]), j.r_tau_m, j.cov_xy))
+            fit_ls = ls.update(snap)
+            cols["ls"].append(None if fit_ls is None else (fit_ls[0][:2], float(r_tau_from_s(fit_ls[0][2], p_tau, k)), fit_ls[1][:2, :2]))
         track = np.stack([s.positions for s in f.snapshots])
         times = np.array([s.t for s in f.snapshots])
-        cb, rb = track_bound(f.jammer[:2], f.r_tau, track, noise, times, tr.window_s, f.snapshots[0].p_tau, f.snapshots[0].k)
-        cols["bd"].extend(f.distance_m), cols["bc"].append(cb), cols["br"].extend(rb)
-    a = {k: np.asarray(v) for k, v in cols.items() if k != "bc"}
-    res = ev.Result(label, "tracker (flights)", a["d"], a["e"], a["r"], a["inf"].astype(bool), a["in"].astype(bool))
-    bound = ev.bound_errors(a["bd"], np.concatenate(cols["bc"]), a["br"], np.random.default_rng(seed), label,
-                            informative=a["inf"].astype(bool), name="track Cramér-Rao bound")
-    return [res, bound], ticks
+        cb, rb = track_bound(f.jammer[:2], f.r_tau, track, noise, times, tr.window_s, p_tau, k)
+        cols["d"].extend(f.distance_m), cols["bc"].append(cb), cols["br"].extend(rb)
+        cols["truth"].extend([(f.jammer[:2], f.r_tau)] * len(f.snapshots))
+    d = np.asarray(cols["d"])
+    res = [_track_result(label, name, d, cols[key], cols["truth"]) for name, key in (("tracker (flights)", "tr"), (TRACK_LS_NAME, "ls"))]
+    inf = res[0].informative
+    res[1].informative &= inf  # scored on the ticks the tracker is scored on
+    bound = ev.bound_errors(d, np.concatenate(cols["bc"]), np.asarray(cols["br"]), np.random.default_rng(seed), label,
+                            informative=inf, name="track Cramér-Rao bound")
+    return [res[0], bound, res[1]], ticks
+
+
+def _track_result(label: str, name: str, d: NDArray, answers: list, truth: list) -> ev.Result:
+    """Errors and the 90% region's hits of per-tick answers ((xy, r_tau, cov_xy) or None)."""
+    n = len(answers)
+    err, r_err, inside, ok = np.zeros(n), np.zeros(n), np.zeros(n, bool), np.zeros(n, bool)
+    for i, (a, (xy, rt)) in enumerate(zip(answers, truth)):
+        if a is not None:
+            e = a[0] - xy
+            ok[i], err[i], r_err[i] = True, float(np.linalg.norm(e)), abs(a[1] - rt)
+            inside[i] = bool(inside_region(e[None], np.asarray(a[2])[None])[0])
+    return ev.Result(label, name, d, err, r_err, ok, inside)
 
 
 def timings(est: SnapshotEstimator, seed: int, singles: int = 200, batches: int = 3) -> dict[str, float]:

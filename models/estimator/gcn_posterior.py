@@ -29,37 +29,91 @@ functions with B = 1):
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
 
-from models.estimator.likelihood import NoiseModel, Prior, covariance, fit, s_from_r_tau
+from models.estimator.likelihood import NoiseModel, Prior, covariance, deviance, fit, s_from_r_tau
 
 # d2 at which the GCN's part of the prior has weight 1/2 (chi-square, 3 dof: 99.9% is 16.3).
 CONFLICT_D2 = 16.0
+# Degrees of freedom of the prior's Student-t tail: the GCN's covariance is widened by
+# (nu + d2) / (nu + 3) where the likelihood fit lies d2 from it (the t distribution's
+# scale-mixture weight; 1 at the typical d2 of 3), so a prior the data contradict pulls less.
+PRIOR_T_NU = 4.0
+# The GCN saw danger radii up to R_TAU_TRAINED_M (``models.lab.dataset.FlightConfig.r_tau_m``);
+# its answers saturate below that, and an answer past SUPPORT_EDGE_M (m) loses its weight
+# as a prior over SUPPORT_SOFTNESS_M (m): stronger jammers than training's read as ~35-40 m.
+R_TAU_TRAINED_M = 40.0
+SUPPORT_EDGE_M = 34.0
+SUPPORT_SOFTNESS_M = 1.0
+# Chi-square quantile for 2 degrees of freedom at 90% (``models.lab.crb.CHI2_2_90``).
+CHI2_2_90 = 4.605170185988091
+# Largest quasi-likelihood dispersion (deviance / dof) the covariance is widened by.
+DISPERSION_MAX = 100.0
 # Levenberg-Marquardt iterations of the MAP fit at most (it starts close: ``map_start``);
 # with 8 the batch and the one-snapshot fits agree to 1e-3 of a standard deviation (tested).
 MAP_ITERS = 8
-# Estimated range bins (m, from the swarm centroid) of the calibration factors.
+# Estimated range bins (m, from the swarm centroid) of the calibration factors, and bins of
+# the largest measured P: how much the data say. The estimated range alone mixes truly far
+# jammers estimated too near (the region too narrow) with near ones (too wide); the
+# loudest measurement tells them apart (median 0.1 beyond 100 m, 0.45 within 60 m).
 CAL_RANGES_M = (30.0, 60.0, 100.0)
+CAL_LOUDEST_P = (0.15, 0.35)
 # Factors on the covariance, per noise key, part ("map": the posterior's Laplace covariance;
-# "ml": the likelihood fit's) and range bin (< 30, 30-60, 60-100, > 100 m): (position, s).
-# Measured by ``python -m models.lab.posterior_calibration`` (seed 50, 3,000 snapshots a noise).
-CALIBRATION: dict[str, dict[str, tuple[tuple[float, float], ...]]] = {
+# "ml": the likelihood fit's), range bin (< 30, 30-60, 60-100, > 100 m) and bin of the
+# largest measured P (< 0.15, 0.15-0.35, > 0.35): (position, s). Measured by ``python -m models.lab.posterior_calibration``
+# (seed 50, 3,000 snapshots a noise).
+CALIBRATION: dict[str, dict[str, tuple[tuple[tuple[float, float], ...], ...]]] = {
     'window 20': {
-        'map': ((3.43, 2.28), (3.27, 1.84), (5.25, 1.27), (4.97, 1.27)),
-        'ml': ((23.34, 4.52), (2.87, 1.0), (1.0, 1.0), (1.0, 1.0)),
+        'map': (
+            ((3.99, 2.53), (3.99, 2.53), (3.19, 2.18)),
+            ((1.97, 1.42), (2.31, 1.77), (1.87, 1.34)),
+            ((2.38, 1.04), (1.86, 0.98), (2.03, 1.01)),
+            ((1.74, 0.86), (1.74, 0.87), (1.74, 0.87)),
+        ),
+        'ml': (
+            ((83.33, 3.42), (40.96, 4.41), (8.46, 2.95)),
+            ((4.99, 1.01), (2.06, 1.0), (1.0, 1.0)),
+            ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
+            ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
+        ),
     },
     'window 100': {
-        'map': ((2.41, 2.25), (2.27, 2.35), (2.28, 2.02), (6.76, 1.39)),
-        'ml': ((4.3, 2.42), (2.78, 1.23), (1.59, 1.0), (1.0, 1.0)),
+        'map': (
+            ((1.97, 2.08), (3.66, 4.05), (1.86, 1.79)),
+            ((1.77, 2.49), (1.86, 1.91), (1.78, 2.06)),
+            ((2.17, 1.75), (1.82, 1.6), (1.91, 1.63)),
+            ((2.34, 1.06), (2.34, 1.05), (2.34, 1.05)),
+        ),
+        'ml': (
+            ((4.02, 2.14), (4.97, 2.4), (2.76, 1.78)),
+            ((8.83, 2.24), (2.11, 1.0), (1.05, 1.0)),
+            ((1.54, 1.0), (1.0, 1.0), (1.0, 1.0)),
+            ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
+        ),
     },
     'lognormal': {
-        'map': ((2.1, 2.28), (2.1, 2.55), (1.95, 2.23), (2.11, 2.24)),
-        'ml': ((2.01, 1.56), (1.18, 1.0), (1.0, 1.0), (1.0, 1.0)),
+        'map': (
+            ((1.73, 1.94), (2.64, 2.52), (1.6, 1.89)),
+            ((1.77, 1.9), (2.07, 2.25), (1.7, 2.02)),
+            ((1.9, 1.91), (1.71, 2.15), (1.78, 2.0)),
+            ((1.7, 1.96), (1.7, 1.96), (1.7, 1.96)),
+        ),
+        'ml': (
+            ((1.29, 1.14), (1.06, 1.06), (1.33, 1.15)),
+            ((1.0, 1.0), (1.22, 1.03), (1.0, 1.0)),
+            ((1.08, 1.0), (1.0, 1.0), (1.0, 1.0)),
+            ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
+        ),
     },
 }
+# The 90% region of a covariance estimated from d dof (the dispersion) is the F(2, d)
+# quantile's, not chi-square's: the dispersion's excess over 1 is widened by
+# 2 F(2, d; 0.9) / chi2(2; 0.9) (2.4 at d = 3, 1.2 at d = 13).
+DISPERSION_F_CORRECTION = True
 
 
 def noise_key(noise: NoiseModel) -> str:
@@ -81,6 +135,25 @@ def gcn_prior(xy: NDArray, cov_xy: NDArray, r_tau_m: NDArray, r_tau_std_m: NDArr
     return mean, cov
 
 
+def dispersion(dev: NDArray, dof: NDArray | int) -> NDArray:
+    """Quasi-likelihood scale (B,): the likelihood fit's deviance per degree of freedom, at
+    least 1. Shadowing, a mis-specified strength law or correlated windows scatter the
+    measurements beyond the noise model; every covariance from that likelihood is too
+    narrow by this factor (its expected value is 1 where the model holds). Where it is above
+    1 it is an estimate from ``dof`` degrees of freedom, and ``DISPERSION_F_CORRECTION``
+    widens it to the F distribution's region."""
+    d = np.maximum(np.asarray(dof, dtype=float), 1.0)
+    excess = np.maximum(np.asarray(dev, dtype=float) / d - 1.0, 0.0)
+    if DISPERSION_F_CORRECTION:
+        excess = excess * d * (0.1 ** (-2.0 / d) - 1.0) / CHI2_2_90  # 2 F(2, d; 0.9) / chi2, closed form
+    return np.minimum(1.0 + excess, DISPERSION_MAX)
+
+
+def heavy_tail(cov: NDArray, d2: NDArray) -> NDArray:
+    """The prior's covariance (B, 3, 3) widened by its Student-t weight at conflict ``d2`` (B,)."""
+    return cov * np.maximum((PRIOR_T_NU + d2) / (PRIOR_T_NU + 3.0), 1.0)[:, None, None]
+
+
 def conflict_d2(theta_ml: NDArray, cov_ml: NDArray, mean: NDArray, cov: NDArray) -> NDArray:
     """Prior-data conflict (B,): the likelihood fit's Mahalanobis distance from the prior."""
     d = theta_ml - mean
@@ -92,11 +165,19 @@ def prior_weight(d2: NDArray) -> NDArray:
     return 1.0 / (1.0 + np.exp(np.clip(0.5 * (d2 - CONFLICT_D2), -50.0, 50.0)))
 
 
-def calibrate(cov: NDArray, theta: NDArray, centre: NDArray, noise: NoiseModel, part: str) -> NDArray:
-    """``cov`` (B, 3, 3) scaled by ``CALIBRATION`` for the range of ``theta`` (B, 3) from ``centre`` (B, 2)."""
-    table = np.asarray(CALIBRATION[noise_key(noise)][part])  # (bins, 2)
+def calibration_bins(theta: NDArray, centre: NDArray, pm: NDArray) -> tuple[NDArray, NDArray]:
+    """(range bin, loudest-P bin) (B,) of answers ``theta`` (B, 3) for measurements ``pm`` (B, N)."""
     rng_m = np.linalg.norm(theta[:, :2] - centre, axis=1)
-    f = table[np.digitize(rng_m, CAL_RANGES_M)]  # (B, 2)
+    return np.digitize(rng_m, CAL_RANGES_M), np.digitize(np.max(pm, axis=1), CAL_LOUDEST_P)
+
+
+def calibrate(cov: NDArray, theta: NDArray, centre: NDArray, pm: NDArray, noise: NoiseModel, part: str) -> NDArray:
+    """``cov`` (B, 3, 3) scaled by ``CALIBRATION`` for the bins of ``theta`` (B, 3) (``calibration_bins``)."""
+    table = CALIBRATION.get(noise_key(noise), {}).get(part)
+    if table is None:
+        return cov
+    r_bin, p_bin = calibration_bins(theta, centre, pm)
+    f = np.asarray(table)[r_bin, p_bin]  # (B, 2)
     root = np.sqrt(np.stack([f[:, 0], f[:, 0], f[:, 1]], axis=1))
     return cov * root[:, :, None] * root[:, None, :]
 
@@ -110,29 +191,75 @@ def mixture(w: NDArray, th_a: NDArray, cov_a: NDArray, th_b: NDArray, cov_b: NDA
     return mean, wa[..., None] * cov_a + (1.0 - wa[..., None]) * cov_b + spread
 
 
-def combine(th_map: NDArray, cov_map: NDArray, th_ml: NDArray, cov_ml: NDArray, d2: NDArray, centre: NDArray,
-            noise: NoiseModel) -> tuple[NDArray, NDArray]:
-    """The posterior's answer (B, 3) and calibrated covariance (B, 3, 3) from its two parts."""
-    a = calibrate(cov_map, th_map, centre, noise, "map")
-    b = calibrate(cov_ml, th_ml, centre, noise, "ml")
-    return mixture(prior_weight(d2), th_map, a, th_ml, b)
-
-
 @dataclass
 class Parts:
-    """The posterior's two parts for B snapshots, before calibration: the MAP fit and its
-    Laplace covariance, the likelihood fit and its covariance, the conflict d2, the centroids."""
+    """The posterior's parts for B snapshots, before calibration: the MAP fit and its Laplace
+    covariance, the likelihood fit and its covariance (both widened by ``phi``), the GCN part's
+    weight ``w``, the dispersion ``phi``, the centroids, the mirror image of the answer
+    (its displacement (B, 3) and probability (B,), ``mirror_image``) and the loudest P."""
 
     th_map: NDArray
     cov_map: NDArray
     th_ml: NDArray
     cov_ml: NDArray
-    d2: NDArray
+    w: NDArray
+    phi: NDArray
     centre: NDArray
+    mirror: NDArray
+    p_mirror: NDArray
+    loudest: NDArray  # (B, 1): the largest measured P (``calibration_bins``)
 
     def combine(self, noise: NoiseModel) -> tuple[NDArray, NDArray]:
-        """The answer (B, 3) and its calibrated covariance (B, 3, 3)."""
-        return combine(self.th_map, self.cov_map, self.th_ml, self.cov_ml, self.d2, self.centre, noise)
+        """The answer (B, 3) and its calibrated covariance (B, 3, 3): the two parts' mixture,
+        widened by the dispersion, plus the mirror image's share of the second moment."""
+        a = calibrate(self.cov_map, self.th_map, self.centre, self.loudest, noise, "map")
+        b = calibrate(self.cov_ml, self.th_ml, self.centre, self.loudest, noise, "ml")
+        mean, cov = mixture(self.w, self.th_map, a, self.th_ml, b)
+        d = self.mirror
+        return mean, cov + self.p_mirror[:, None, None] * d[:, :, None] * d[:, None, :]
+
+
+def support_weight(r_tau_gcn_m: NDArray) -> NDArray:
+    """Trust (B,) in a GCN answer by where its danger radius lies in the training range:
+    near the top (``R_TAU_TRAINED_M``) the network saturates (a jammer of 40 m and one of
+    80 m get the same answer), so there its prior says nothing it can be trusted for."""
+    return 1.0 / (1.0 + np.exp(np.clip((np.asarray(r_tau_gcn_m) - SUPPORT_EDGE_M) / SUPPORT_SOFTNESS_M, -50.0, 50.0)))
+
+
+def mirror_image(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float, phi: NDArray,
+                 prior_gap: Callable[[NDArray, NDArray], NDArray]) -> tuple[NDArray, NDArray]:
+    """The answer's reflection across the swarm's main axis: (displacement (B, 3), its
+    probability (B,)). A swarm in a line cannot tell its two sides apart; where the
+    reflection explains the measurements about as well as the answer (the deviance gap plus
+    ``prior_gap(answer, image)``, the prior's, over phi) it is about as likely, and the
+    covariance about the answer must hold it too (its second moment about the answer)."""
+    c = pos.mean(axis=1)
+    x = pos - c[:, None, :]
+    _, vec = np.linalg.eigh(np.einsum("bni,bnj->bij", x, x))
+    u = vec[:, :, -1]  # the main axis (largest eigenvalue)
+    r = theta[:, :2] - c
+    img = theta.copy()
+    img[:, :2] = c + 2.0 * np.sum(r * u, axis=1, keepdims=True) * u - r
+    both = np.stack([theta, img], axis=1)  # (B, 2, 3): one problem per point
+    dev = deviance(both.reshape(-1, 1, 3), np.repeat(pos, 2, axis=0), np.repeat(pm, 2, axis=0),
+                   np.repeat(noise.weights(pm), 2, axis=0), noise.objective, k).reshape(-1, 2)
+    gap = (dev[:, 1] - dev[:, 0] + prior_gap(theta, img)) / phi
+    return img - theta, 1.0 / (1.0 + np.exp(np.clip(0.5 * gap, -50.0, 50.0)))
+
+
+def make_parts(th_map: NDArray, cov_map: NDArray, th_ml: NDArray, cov_q: NDArray, d2: NDArray, phi: NDArray,
+               prior: Prior, r_tau_gcn_m: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float) -> Parts:
+    """``Parts`` from the fits: the GCN part's weight (conflict and training support) and the
+    mirror image of the mixture's answer under the mixture (``prior``: the GCN's, heavy-tailed)."""
+    w = prior_weight(d2) * support_weight(r_tau_gcn_m)
+    mean = w[:, None] * th_map + (1.0 - w[:, None]) * th_ml
+
+    def prior_gap(a: NDArray, b: NDArray) -> NDArray:
+        return w * 2.0 * (prior.terms(b[:, None, :])[0] - prior.terms(a[:, None, :])[0])
+
+    mirror, p_mirror = mirror_image(mean, pos, pm, noise, k, phi, prior_gap)
+    return Parts(th_map, cov_map * phi[:, None, None], th_ml, cov_q, w, phi, pos.mean(axis=1), mirror, p_mirror,
+                 np.max(pm, axis=1, keepdims=True))
 
 
 def map_start(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray) -> NDArray:
@@ -143,23 +270,37 @@ def map_start(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray) -
     return np.linalg.solve(p_a + p_b, rhs[..., None])[..., 0]
 
 
-def map_batch(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray, pos: NDArray, pm: NDArray,
+def map_batch(prior: Prior, theta_ml: NDArray, cov_ml: NDArray, pos: NDArray, pm: NDArray,
               noise: NoiseModel, k: float) -> tuple[NDArray, NDArray]:
-    """The MAP fit (B, 3) under the prior (mean (B, 3), cov (B, 3, 3)) and its Laplace covariance."""
-    start = map_start(mean, cov, theta_ml, cov_ml)
+    """The MAP fit (B, 3) under ``prior`` and its Laplace covariance."""
+    start = map_start(prior.mean, np.linalg.inv(prior.precision), theta_ml, cov_ml)
     th, _, fisher = fit(start[:, None, :], pos, pm, noise.weights(pm), noise.objective, k, iters=MAP_ITERS,
-                        prior=Prior(mean, np.linalg.inv(cov)))
+                        prior=prior)
     return th[:, 0, :], covariance(fisher)
 
 
-def parts_batch(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray, pos: NDArray, pm: NDArray,
-                noise: NoiseModel, k: float) -> Parts:
-    """Both parts of the posterior of B snapshots, before calibration."""
-    th_map, cov_map = map_batch(mean, cov, theta_ml, cov_ml, pos, pm, noise, k)
-    return Parts(th_map, cov_map, theta_ml, cov_ml, conflict_d2(theta_ml, cov_ml, mean, cov), pos.mean(axis=1))
+def prepared(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray, dev: NDArray,
+             dof: NDArray | int) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """(phi (B,), the likelihood fit's covariance widened by phi, the conflict d2 (B,), the
+    heavy-tailed prior covariance): what the MAP fit needs, batch and one-snapshot paths alike.
+    Dispersion is not conflict: d2 is measured with both covariances widened by phi."""
+    phi = dispersion(dev, dof)
+    cov_q = cov_ml * phi[:, None, None]
+    d2 = conflict_d2(theta_ml, cov_q, mean, cov * phi[:, None, None])
+    return phi, cov_q, d2, heavy_tail(cov, d2)
 
 
-def posterior_batch(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray, pos: NDArray, pm: NDArray,
-                    noise: NoiseModel, k: float) -> tuple[NDArray, NDArray]:
-    """The posterior's answer (B, 3) and calibrated covariance (B, 3, 3) of B snapshots."""
-    return parts_batch(mean, cov, theta_ml, cov_ml, pos, pm, noise, k).combine(noise)
+def parts_batch(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray, dev: NDArray, pos: NDArray,
+                pm: NDArray, noise: NoiseModel, k: float, r_tau_gcn_m: NDArray) -> Parts:
+    """Every part of the posterior of B snapshots, before calibration (``dev``: the likelihood
+    fit's deviance (B,); ``r_tau_gcn_m``: the GCN's danger radii (B,))."""
+    phi, cov_q, d2, cov_t = prepared(mean, cov, theta_ml, cov_ml, dev, degrees_of_freedom(pm, noise))
+    prior = Prior(mean, np.linalg.inv(cov_t))
+    th_map, cov_map = map_batch(prior, theta_ml, cov_q, pos, pm, noise, k)
+    return make_parts(th_map, cov_map, theta_ml, cov_q, d2, phi, prior, r_tau_gcn_m, pos, pm, noise, k)
+
+
+def degrees_of_freedom(pm: NDArray, noise: NoiseModel) -> NDArray:
+    """Measurements the likelihood uses (B,), less the three parameters (at least 1)."""
+    used = np.sum(noise.weights(pm) > 0, axis=-1)
+    return np.maximum(used - 3, 1)

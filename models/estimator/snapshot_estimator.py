@@ -30,8 +30,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.estimator.baselines import informative, maximum_likelihood, to_estimate, weighted_centroid
-from models.estimator.gcn_posterior import MAP_ITERS, Parts, conflict_d2, gcn_prior, map_start, parts_batch
-from models.estimator.likelihood import NoiseModel, deviance, noise_for, s_from_r_tau
+from models.estimator.gcn_posterior import MAP_ITERS, Parts, degrees_of_freedom, gcn_prior, make_parts, map_start, parts_batch, prepared
+from models.estimator.likelihood import NoiseModel, Prior, deviance, noise_for, s_from_r_tau
 from models.estimator.single_fit import PriorOne, covariance_one, deviance_one, fit_one
 from models.estimator.snapshot import Estimate, Snapshot
 
@@ -125,9 +125,9 @@ class SnapshotEstimator:
         seeds, out = self._gcn_answer(pos, vel, pm, dpdt, packets, comm_range_m, p_tau, k)
         if out is None:
             return None
-        theta, cov = self.fit_arrays(pos, pm, noise, p_tau, k, seeds)
+        theta, cov, dev = _fit_arrays(pos, pm, noise, p_tau, k, seeds)
         mean, prior_cov = gcn_prior(out.xy, out.cov_xy, out.r_tau_m, out.r_tau_std_m, p_tau, k)
-        return parts_batch(mean, prior_cov, theta, cov, pos, pm, noise, k)
+        return parts_batch(mean, prior_cov, theta, cov, dev, pos, pm, noise, k, out.r_tau_m)
 
     def estimate_arrays(
         self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, noise: NoiseModel,
@@ -157,13 +157,16 @@ class SnapshotEstimator:
         seed = np.array([g.xy[0], g.xy[1], math.log(math.log(s.k / s.p_tau) / max(g.r_tau_m, 0.5))])
         more = lambda: spread_seeds(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), s.p_tau, s.k)  # noqa: E731
         noise = noise_for(s.window_packets, self.lognormal_sigma)
-        th_ml, cov_ml = _fit_seeded_one(pos, pm, noise, s.p_tau, s.k, seed, more)
+        th_ml, cov_ml, dev = _fit_seeded_one(pos, pm, noise, s.p_tau, s.k, seed, more)
         mean, prior_cov = gcn_prior(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), np.array([g.r_tau_std_m]), s.p_tau, s.k)
-        prior = PriorOne(mean[0], np.linalg.inv(prior_cov[0]))
-        start = map_start(mean, prior_cov, th_ml[None], cov_ml[None])[0]
-        th, _, fisher = fit_one(start, pos, pm, noise.weights(pm), noise.objective, s.k, iters=MAP_ITERS, prior=prior)
-        parts = Parts(th[None], covariance_one(fisher)[None], th_ml[None], cov_ml[None],
-                      conflict_d2(th_ml[None], cov_ml[None], mean, prior_cov), pos.mean(axis=0)[None])
+        phi, cov_q, d2, cov_t = prepared(mean, prior_cov, th_ml[None], cov_ml[None], np.array([dev]),
+                                         degrees_of_freedom(pm[None], noise))
+        start = map_start(mean, cov_t, th_ml[None], cov_q)[0]
+        prior = Prior(mean, np.linalg.inv(cov_t))
+        th, _, fisher = fit_one(start, pos, pm, noise.weights(pm), noise.objective, s.k, iters=MAP_ITERS,
+                                prior=PriorOne(mean[0], prior.precision[0]))
+        parts = make_parts(th[None], covariance_one(fisher)[None], th_ml[None], cov_q, d2, phi, prior,
+                           np.array([g.r_tau_m]), pos[None], pm[None], noise, s.k)
         theta, cov = parts.combine(noise)
         return theta[0], cov[0]
 
@@ -192,20 +195,29 @@ class SnapshotEstimator:
     ) -> tuple[NDArray, NDArray]:
         """The likelihood fit from ``seeds`` (B, S, 3) plus the weighted centroid, or from the
         whole grid without seeds: theta (B, 3) and covariance (B, 3, 3)."""
-        if seeds is None:
-            theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, grid=True)
-            return theta, cov
-        if pos.shape[0] == 1:
-            th, cv = _fit_seeded_one(pos[0], pm[0], noise, p_tau, k, seeds[0, 0], lambda: seeds)
-            return th[None], cv[None]
-        theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=seeds[:, :1], grid=False, iters=SEEDED_ITERS)
-        # A fit that explains the data badly may sit in a local minimum: redo those from
-        # every start (the GCN's spread seeds, the weighted centroid and the grid).
-        dev = deviance(theta[:, None, :], pos, pm, noise.weights(pm), noise.objective, k)
-        bad = dev > _deviance_limit(pos.shape[1])
-        if np.any(bad):
-            theta[bad], cov[bad] = _refit_from_every_start(theta[bad], seeds[bad], pos[bad], pm[bad], noise, p_tau, k)
+        theta, cov, _ = _fit_arrays(pos, pm, noise, p_tau, k, seeds)
         return theta, cov
+
+
+def _fit_arrays(pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: float,
+                seeds: NDArray | None) -> tuple[NDArray, NDArray, NDArray]:
+    """``SnapshotEstimator.fit_arrays`` and the fit's deviance (B,)."""
+    w = noise.weights(pm)
+    if seeds is None:
+        theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, grid=True)
+        return theta, cov, deviance(theta[:, None, :], pos, pm, w, noise.objective, k)
+    if pos.shape[0] == 1:
+        th, cv, dev = _fit_seeded_one(pos[0], pm[0], noise, p_tau, k, seeds[0, 0], lambda: seeds)
+        return th[None], cv[None], np.array([dev])
+    theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=seeds[:, :1], grid=False, iters=SEEDED_ITERS)
+    # A fit that explains the data badly may sit in a local minimum: redo those from
+    # every start (the GCN's spread seeds, the weighted centroid and the grid).
+    dev = deviance(theta[:, None, :], pos, pm, w, noise.objective, k)
+    bad = dev > _deviance_limit(pos.shape[1])
+    if np.any(bad):
+        theta[bad], cov[bad] = _refit_from_every_start(theta[bad], seeds[bad], pos[bad], pm[bad], noise, p_tau, k)
+        dev[bad] = deviance(theta[bad][:, None, :], pos[bad], pm[bad], w[bad], noise.objective, k)
+    return theta, cov, dev
 
 
 def spread_seeds(xy: NDArray, cov_xy: NDArray, r_tau_m: NDArray, p_tau: float, k: float) -> NDArray[np.float64]:
@@ -230,14 +242,16 @@ def _refit_from_every_start(theta: NDArray, seeds: NDArray, pos: NDArray, pm: ND
 
 
 def _fit_seeded_one(pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: float, seed: NDArray,
-                    more_seeds: Callable[[], NDArray]) -> tuple[NDArray, NDArray]:
-    """``fit_arrays`` for one problem (pos (N, 2), pm (N,)) from ``seed`` (3,): theta (3,), cov (3, 3).
+                    more_seeds: Callable[[], NDArray]) -> tuple[NDArray, NDArray, float]:
+    """``fit_arrays`` for one problem (pos (N, 2), pm (N,)) from ``seed`` (3,): theta (3,), cov (3, 3)
+    and the fit's deviance.
 
     ``more_seeds()`` gives the (1, S, 3) seeds of the rare refit from every start (a fit whose
     deviance says it explains the data badly), so they are only made when needed."""
     w = noise.weights(pm)
     theta, nll, fisher = fit_one(seed, pos, pm, w, noise.objective, k, iters=SEEDED_ITERS)
-    if deviance_one(nll, pm, w, noise.objective) <= _deviance_limit(pos.shape[0]):
-        return theta, covariance_one(fisher)
+    dev = deviance_one(nll, pm, w, noise.objective)
+    if dev <= _deviance_limit(pos.shape[0]):
+        return theta, covariance_one(fisher), dev
     th, cov = _refit_from_every_start(theta[None], more_seeds(), pos[None], pm[None], noise, p_tau, k)
-    return th[0], cov[0]
+    return th[0], cov[0], float(deviance(th[:, None, :], pos[None], pm[None], w[None], noise.objective, k)[0])

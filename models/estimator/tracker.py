@@ -16,6 +16,14 @@ Strength prior: a danger radius is log-normal around ``r_tau_prior_m`` (median, 
 best by a tiny jammer sitting on the vehicle that lost it, with a tiny stated
 uncertainty: the early-flight phantom. With it, weak data give a weak, wide answer.
 
+The snapshot posterior as the first jammer's prior (with the GCN loaded): when a track
+starts, the snapshot estimator's posterior for the starting snapshot (the GCN's calibrated
+answer times that snapshot's likelihood, ``models.estimator.gcn_posterior``) becomes a
+Gaussian prior on (x, y, s) of the first jammer in place of the strength prior, and the
+window's measurements are fused with it every tick. It is dropped for good (back to the
+strength prior) once the tracked answer sits beyond ``SEED_PRIOR_CONFLICT_D2`` of it
+(the prior's Mahalanobis distance of the fit): the flight's data say it was wrong.
+
 More than one jammer: every ``split_every`` ticks, while fewer than ``max_jammers`` are
 tracked, it fits one more (seeded where the current model explains the newest
 measurements worst) and keeps it when the likelihood gain passes a BIC test; it drops a
@@ -65,6 +73,14 @@ POSTERIOR_SAMPLES, POSTERIOR_ROUNDS, POSTERIOR_EVERY = 192, 3, 4
 # (seeds 300-400, not the eval's), the stated 90% region held the truth 83-86% of the
 # time with the plain inverse information (finite windows, a slightly lagging warm start).
 LAPLACE_INFLATION = 1.3
+# The snapshot posterior stops being the first jammer's prior once the fit lies beyond
+# this Mahalanobis d2 from it (chi-square, 3 dof: 99.9% is 16.3; the fit is pulled toward
+# the prior, so d2 understates the conflict and this only fires on a clear one).
+SEED_PRIOR_CONFLICT_D2 = 16.0
+# The snapshot posterior's precision as the track's prior is scaled by this: the starting
+# snapshot's measurements are also in the window for its first ``window_s``, so the
+# posterior would count them twice.
+SEED_PRIOR_WEIGHT = 0.5
 
 
 def sub_swarm(snap: Snapshot, n: int = SEED_VEHICLES) -> Snapshot:
@@ -120,6 +136,8 @@ class Tracker:
         self._rng = np.random.default_rng(0)
         # (J, covariance about the fit) of the last posterior sampled: kept for POSTERIOR_EVERY ticks
         self._correction: tuple[int, NDArray] | None = None
+        # the snapshot posterior as jammer 0's prior: (mean (3,), precision (3, 3)), or None
+        self._seed_prior: tuple[NDArray, NDArray] | None = None
         self.distance_bound_ratio = 0.0
 
     @property
@@ -139,7 +157,7 @@ class Tracker:
         self._m = pm.shape[-1]
         self.distance_bound_ratio = distance_bound_ratio(noise, self.p_tau, self.k)
         if pm.size == 0 or not np.any(pm > 0):
-            self._theta = None
+            self._theta, self._seed_prior = None, None
             return Estimate(jammers=[], informative=False)
         self._count += 1
         self._step(snapshot, pos, pm, w)
@@ -153,14 +171,38 @@ class Tracker:
         self._window.push(float(snap.t), pos[ok], pm[ok], noise.weights(pm[ok]) * self.info_scale)
 
     def _prior(self, j: int) -> Prior:
-        """The strength prior for ``j`` jammers (positions free), shaped to broadcast over a batch."""
+        """The prior for ``j`` jammers, shaped to broadcast over a batch: the snapshot
+        posterior on jammer 0 while it holds, the strength prior (positions free) on the rest."""
         mean = np.zeros((1, 3 * j))
         prec = np.zeros((1, 3 * j, 3 * j))
         s0 = float(s_from_r_tau(self.r_tau_prior_m, self.p_tau, self.k))
         for i in range(j):
             mean[0, 3 * i + 2] = s0
             prec[0, 3 * i + 2, 3 * i + 2] = 1.0 / self.r_tau_prior_log_std**2
+        if self._seed_prior is not None:
+            mean[0, :3], prec[0, :3, :3] = self._seed_prior
         return Prior(mean, prec)
+
+    def _start_prior(self, snap: Snapshot) -> NDArray | None:
+        """Set jammer 0's prior to the snapshot posterior of the newest snapshot's compact
+        sub-swarm (vehicles that measured); its answer (3,), or None without the GCN."""
+        assert self._snap_est is not None
+        ok = np.isfinite(np.asarray(snap.p, dtype=float))
+        sub = sub_swarm(replace(snap, positions=snap.positions[ok], velocities=snap.velocities[ok], p=snap.p[ok],
+                                dpdt=snap.dpdt[ok]))
+        if not self._snap_est.has_gcn or sub.n == 0 or not np.any(sub.p > 0) or not self.k > self.p_tau:
+            return None
+        theta, cov = self._snap_est.posterior_one(sub)
+        self._seed_prior = (theta, SEED_PRIOR_WEIGHT * np.linalg.inv(cov))
+        return theta
+
+    def _check_prior(self, theta0: NDArray) -> None:
+        """Drop jammer 0's snapshot prior once the fit ``theta0`` (3,) conflicts with it."""
+        if self._seed_prior is not None:
+            mean, prec = self._seed_prior
+            d = theta0 - mean
+            if float(d @ prec @ d) > SEED_PRIOR_CONFLICT_D2:
+                self._seed_prior = None
 
     # -- fitting ------------------------------------------------------------------------
     def _fit(self, theta: NDArray, pos: NDArray, pm: NDArray, w: NDArray, iters: int) -> tuple[NDArray, float]:
@@ -183,11 +225,10 @@ class Tracker:
 
     def _snapshot_seeds(self, snap: Snapshot) -> NDArray:
         """Single-jammer seeds (S, 3) from a compact sub-swarm of the newest snapshot."""
+        assert self._snap_est is not None
         sub = sub_swarm(snap)
         pos = np.asarray(sub.positions, dtype=float)[None]
         pm = np.nan_to_num(np.asarray(sub.p, dtype=float))[None]
-        if self._snap_est is None:
-            self._snap_est = SnapshotEstimator(self._use_gcn, self.lognormal_sigma, self._gcn_weights)
         gcn = self._snap_est.gcn_seeds([sub]) if self._snap_est.has_gcn else None
         theta, _ = SnapshotEstimator.fit_arrays(pos, pm, self._noise, self.p_tau, self.k, gcn)
         grid = start_grid(pos, pm, self._noise.weights(pm), self.p_tau, self.k)[0, :9]
@@ -195,9 +236,14 @@ class Tracker:
         return np.concatenate(parts, axis=0)
 
     def _step(self, snap: Snapshot, pos: NDArray, pm: NDArray, w: NDArray) -> None:
+        if self._snap_est is None:
+            self._snap_est = SnapshotEstimator(self._use_gcn, self.lognormal_sigma, self._gcn_weights)
         if self._theta is None:
-            seeds = self._snapshot_seeds(snap)[:, None, :]
-            self._theta, _ = self._fit(self._screen(seeds, pos, pm, w), pos, pm, w, iters=15)
+            seeds = self._snapshot_seeds(snap)
+            post = self._start_prior(snap)
+            if post is not None:
+                seeds = np.concatenate([post[None], seeds])
+            self._theta, _ = self._fit(self._screen(seeds[:, None, :], pos, pm, w), pos, pm, w, iters=15)
             return
         theta, nll = self._fit(self._theta[None], pos, pm, w, self.iters_per_tick)
         if self._count % self.reseed_every == 0:
@@ -248,6 +294,7 @@ class Tracker:
     # -- output -------------------------------------------------------------------------
     def _estimate(self, pos: NDArray, pm: NDArray, w: NDArray) -> Estimate:
         assert self._theta is not None
+        self._check_prior(self._theta[0])
         prior = self._prior(self._theta.shape[0])
         _, _, fisher = objective(self._theta[None], pos, pm, w, self._noise.objective, self.k, prior)
         mean, cov = self._honest(self._theta, covariance(fisher)[0] * LAPLACE_INFLATION, pos, pm, w, prior)

@@ -21,36 +21,63 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.estimator.baselines import informative
-from models.estimator.gcn_posterior import CAL_RANGES_M, Parts, noise_key
+from models.estimator.gcn_posterior import CAL_LOUDEST_P, CAL_RANGES_M, Parts, calibration_bins, noise_key
 from models.estimator.likelihood import NoiseModel, s_from_r_tau
 from models.estimator.snapshot_estimator import SnapshotEstimator
-from models.lab.crb import CHI2_2_90
+from models.lab.crb import inside_region
 from models.lab.dataset import FlightConfig, sample_snapshots
 
 TUNING_SEED = 50
 NOISES = (NoiseModel("window", 20), NoiseModel("window", 100), NoiseModel("lognormal", 100, 0.1))
 Z90 = 1.6448536269514722
+# Cases a bin needs for its own factor; the factors' range per part. The MAP part's may
+# narrow (the conflict, dispersion and mirror terms widen where they must, and can
+# overshoot); the likelihood fit's never does: its inverse Fisher information is already
+# the narrowest honest region, and it is the answer exactly where the GCN does not apply.
+MIN_CASES, FACTOR_MAX = 60, 100.0
+FACTOR_MIN = {"map": 0.3, "ml": 1.0}
 
 
-def factors(theta: NDArray, cov: NDArray, centre: NDArray, truth: NDArray) -> tuple[tuple[float, float], ...]:
-    """(position, s) factors per range bin that put 90% of ``truth`` (B, 3) inside the region."""
+def factors(theta: NDArray, cov: NDArray, centre: NDArray, loudest: NDArray, truth: NDArray,
+            extra: NDArray, least: float) -> tuple[tuple[tuple[float, float], ...], ...]:
+    """(position, s) factors per (range bin, precision bin) (``calibration_bins``; ``loudest``: the
+    largest measured P (B, 1)) that put 90% of
+    ``truth`` (B, 3) inside the stated region ``factor * cov + extra`` (``extra``: the mirror
+    image's term, (B, 3, 3)); a bin with too few cases takes its range bin's, and a range
+    bin with too few no factor."""
     e = theta - truth
-    d2 = np.einsum("bi,bi->b", e[:, :2], np.linalg.solve(cov[:, :2, :2], e[:, :2, None])[..., 0])
     z = np.abs(e[:, 2]) / np.sqrt(np.maximum(cov[:, 2, 2], 1e-300))
-    bins = np.digitize(np.linalg.norm(theta[:, :2] - centre, axis=1), CAL_RANGES_M)
+    r_bin, p_bin = calibration_bins(theta, centre, loudest)
     out = []
-    for b in range(len(CAL_RANGES_M) + 1):
-        sel = bins == b
-        if sel.sum() < 30:  # too few to measure: no correction
-            out.append((1.0, 1.0))
-            continue
-        pos_f = float(np.quantile(d2[sel], 0.9) / CHI2_2_90)
-        s_f = float((np.quantile(z[sel], 0.9) / Z90) ** 2)
-        out.append((round(max(pos_f, 1.0), 2), round(max(s_f, 1.0), 2)))  # only ever widen
+    for r in range(len(CAL_RANGES_M) + 1):
+        sel = r_bin == r
+        pooled = _factor(e[sel], cov[sel], extra[sel], z[sel], (1.0, 1.0), least)
+        row = []
+        for p in range(len(CAL_LOUDEST_P) + 1):
+            both = sel & (p_bin == p)
+            row.append(_factor(e[both], cov[both], extra[both], z[both], pooled, least))
+        out.append(tuple(row))
     return tuple(out)
 
 
-def table(cases: int = 3000, seed: int = TUNING_SEED) -> dict[str, dict[str, tuple[tuple[float, float], ...]]]:
+def _factor(e: NDArray, cov: NDArray, extra: NDArray, z: NDArray, fallback: tuple[float, float],
+            least: float) -> tuple[float, float]:
+    """The (position, s) factors that put 90% of these cases inside, or ``fallback`` with too few.
+    Position: bisection on the factor (coverage grows with it); s: the quantile of |z|."""
+    if e.shape[0] < MIN_CASES:
+        return fallback
+    lo, hi = np.log(least), np.log(FACTOR_MAX)
+    for _ in range(30):
+        mid = 0.5 * (lo + hi)
+        if np.mean(inside_region(e[:, :2], np.exp(mid) * cov[:, :2, :2] + extra[:, :2, :2])) < 0.9:
+            lo = mid
+        else:
+            hi = mid
+    s_f = float(np.clip((np.quantile(z, 0.9) / Z90) ** 2, least, FACTOR_MAX))
+    return round(float(np.exp(hi)), 2), round(s_f, 2)
+
+
+def table(cases: int = 3000, seed: int = TUNING_SEED) -> dict[str, dict[str, tuple[tuple[tuple[float, float], ...], ...]]]:
     """The calibration table measured on ``cases`` snapshots a noise model from ``seed``."""
     est = SnapshotEstimator()
     if not est.has_gcn:
@@ -63,9 +90,12 @@ def table(cases: int = 3000, seed: int = TUNING_SEED) -> dict[str, dict[str, tup
         assert parts is not None
         inf = informative(ss.p)
         truth = np.concatenate([ss.jammer[:, :2], s_from_r_tau(ss.r_tau, ss.p_tau, ss.k)[:, None]], axis=1)[inf]
-        c = parts.centre[inf]
-        out[noise_key(noise)] = {"map": factors(parts.th_map[inf], parts.cov_map[inf], c, truth),
-                                 "ml": factors(parts.th_ml[inf], parts.cov_ml[inf], c, truth)}
+        c, use = parts.centre[inf], parts.w[inf] > 0.5  # the MAP part where it is the answer
+        d, top = parts.mirror[inf], parts.loudest[inf]
+        extra = parts.p_mirror[inf][:, None, None] * d[:, :, None] * d[:, None, :]
+        out[noise_key(noise)] = {"map": factors(parts.th_map[inf][use], parts.cov_map[inf][use], c[use], top[use], truth[use], extra[use],
+                                          FACTOR_MIN["map"]),
+                                 "ml": factors(parts.th_ml[inf], parts.cov_ml[inf], c, top, truth, extra, FACTOR_MIN["ml"])}
     return out
 
 
@@ -80,7 +110,10 @@ def main() -> None:
     for key, parts in table(args.cases, args.seed).items():
         print(f"    {key!r}: {{")
         for part, rows in parts.items():
-            print(f"        {part!r}: {rows!r},")
+            print(f"        {part!r}: (")
+            for row in rows:
+                print(f"            {row!r},")
+            print("        ),")
         print("    },")
 
 

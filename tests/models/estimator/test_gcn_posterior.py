@@ -68,3 +68,49 @@ def test_shuffling_the_vehicles_leaves_the_estimate_unchanged() -> None:
         assert np.all(np.abs([a.x - b.x, a.y - b.y]) <= 1e-4 * sd + 1e-6)
         assert abs(a.r_tau_m - b.r_tau_m) <= 1e-4 * a.r_tau_std_m + 1e-6
         np.testing.assert_allclose(a.cov_xy, b.cov_xy, rtol=1e-4, atol=1e-8 * np.abs(a.cov_xy).max())
+
+
+def test_the_dispersion_widens_by_the_excess_scatter_only() -> None:
+    from models.estimator.gcn_posterior import dispersion
+
+    assert dispersion(np.array([2.0, 3.0]), 3).tolist() == [1.0, 1.0]  # the model holds: no widening
+    phi = dispersion(np.array([30.0]), 3)[0]  # ten times the scatter the noise model allows
+    assert phi > 10.0  # and more: three degrees of freedom estimate it loosely (F, not chi-square)
+    assert dispersion(np.array([3000.0]), 300)[0] < phi
+
+
+def test_shadowing_widens_the_stated_region() -> None:
+    est = SnapshotEstimator()
+    noise = NoiseModel("lognormal", 100, 0.1)
+    plain = sample_snapshots(150, 93, FlightConfig(noise_kind="lognormal"))
+    shadowed = sample_snapshots(150, 93, FlightConfig(noise_kind="lognormal", shadowing_log_std=0.3))
+    area = []
+    for ss in (plain, shadowed):
+        parts = est.posterior_parts(ss.positions, ss.velocities, ss.p, ss.dpdt, noise)
+        _, cov = parts.combine(noise)
+        area.append(np.median(np.sqrt(np.linalg.det(cov[:, :2, :2]))))
+        assert np.median(parts.phi) >= 1.0
+    assert area[1] > 3.0 * area[0]
+
+
+def test_a_line_of_vehicles_cannot_tell_its_two_sides_apart() -> None:
+    from models.estimator.gcn_posterior import mirror_image
+
+    noise = NoiseModel("lognormal", 100, 0.1)
+    pos = np.array([[[x, 0.0] for x in (0.0, 20.0, 40.0, 60.0, 80.0, 100.0, 120.0, 140.0)]])
+    truth = np.array([[60.0, 35.0, float(s_from_r_tau(25.0, 0.5, 1.0))]])
+    r = np.linalg.norm(pos[0] - truth[0, :2], axis=1)
+    pm = np.exp(-np.exp(truth[0, 2]) * r)[None]
+    d, p = mirror_image(truth, pos, pm, noise, 1.0, np.ones(1), lambda a, b: np.zeros(1))
+    assert abs(p[0] - 0.5) < 1e-6 and np.allclose(truth[0, :2] + d[0, :2], [60.0, -35.0], atol=1e-6)
+    tri = np.array([[[0, 0], [12, 0], [6, 10], [0, 20], [12, 20], [24, 10]]], float)
+    r = np.linalg.norm(tri[0] - truth[0, :2], axis=1)
+    _, p = mirror_image(truth, tri, np.exp(-np.exp(truth[0, 2]) * r)[None], noise, 1.0, np.ones(1), lambda a, b: np.zeros(1))
+    assert p[0] < 1e-3  # a two-dimensional swarm can
+
+
+def test_a_gcn_answer_at_the_top_of_its_training_range_is_not_trusted() -> None:
+    from models.estimator.gcn_posterior import R_TAU_TRAINED_M, support_weight
+
+    w = support_weight(np.array([15.0, 25.0, R_TAU_TRAINED_M - 1.0]))
+    assert w[0] > 0.999 and w[1] > 0.99 and w[2] < 0.01
