@@ -70,13 +70,13 @@ CALIBRATION: dict[str, dict[str, tuple[tuple[tuple[float, float], ...], ...]]] =
     'window 20': {
         'map': (
             ((3.99, 2.53), (3.99, 2.53), (3.19, 2.18)),
-            ((1.97, 1.42), (2.31, 1.77), (1.87, 1.34)),
-            ((2.38, 1.04), (1.86, 0.98), (2.03, 1.01)),
-            ((1.74, 0.86), (1.74, 0.87), (1.74, 0.87)),
+            ((2.06, 1.42), (2.52, 1.77), (1.95, 1.34)),
+            ((2.92, 1.04), (2.48, 0.98), (2.67, 1.01)),
+            ((2.57, 0.86), (2.57, 0.87), (2.57, 0.87)),
         ),
         'ml': (
-            ((83.33, 3.42), (40.96, 4.41), (8.46, 2.95)),
-            ((4.99, 1.01), (2.06, 1.0), (1.0, 1.0)),
+            ((84.84, 3.42), (41.58, 4.41), (8.69, 2.95)),
+            ((6.36, 1.01), (2.27, 1.0), (1.0, 1.0)),
             ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
             ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
         ),
@@ -84,28 +84,28 @@ CALIBRATION: dict[str, dict[str, tuple[tuple[tuple[float, float], ...], ...]]] =
     'window 100': {
         'map': (
             ((1.97, 2.08), (3.66, 4.05), (1.86, 1.79)),
-            ((1.77, 2.49), (1.86, 1.91), (1.78, 2.06)),
-            ((2.17, 1.75), (1.82, 1.6), (1.91, 1.63)),
-            ((2.34, 1.06), (2.34, 1.05), (2.34, 1.05)),
+            ((1.77, 2.49), (1.86, 1.91), (1.79, 2.06)),
+            ((2.22, 1.75), (1.87, 1.6), (2.02, 1.63)),
+            ((2.92, 1.06), (2.92, 1.05), (2.92, 1.05)),
         ),
         'ml': (
-            ((4.02, 2.14), (4.97, 2.4), (2.76, 1.78)),
-            ((8.83, 2.24), (2.11, 1.0), (1.05, 1.0)),
-            ((1.54, 1.0), (1.0, 1.0), (1.0, 1.0)),
+            ((4.13, 2.14), (4.98, 2.4), (2.76, 1.78)),
+            ((10.58, 2.24), (2.12, 1.0), (1.09, 1.0)),
+            ((1.84, 1.0), (1.0, 1.0), (1.0, 1.0)),
             ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
         ),
     },
     'lognormal': {
         'map': (
-            ((1.73, 1.94), (2.64, 2.52), (1.6, 1.89)),
-            ((1.77, 1.9), (2.07, 2.25), (1.7, 2.02)),
-            ((1.9, 1.91), (1.71, 2.15), (1.78, 2.0)),
-            ((1.7, 1.96), (1.7, 1.96), (1.7, 1.96)),
+            ((1.75, 1.94), (2.64, 2.52), (1.61, 1.89)),
+            ((1.79, 1.9), (2.07, 2.25), (1.7, 2.02)),
+            ((1.9, 1.91), (1.73, 2.15), (1.8, 2.0)),
+            ((1.72, 1.96), (1.72, 1.96), (1.72, 1.96)),
         ),
         'ml': (
             ((1.29, 1.14), (1.06, 1.06), (1.33, 1.15)),
             ((1.0, 1.0), (1.22, 1.03), (1.0, 1.0)),
-            ((1.08, 1.0), (1.0, 1.0), (1.0, 1.0)),
+            ((1.09, 1.0), (1.0, 1.0), (1.0, 1.0)),
             ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
         ),
     },
@@ -232,11 +232,15 @@ def mirror_image(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
     probability (B,)). A swarm in a line cannot tell its two sides apart; where the
     reflection explains the measurements about as well as the answer (the deviance gap plus
     ``prior_gap(answer, image)``, the prior's, over phi) it is about as likely, and the
-    covariance about the answer must hold it too (its second moment about the answer)."""
+    covariance about the answer must hold it too (its second moment about the answer). The
+    reflection is a symmetry only as far as the swarm is a line: the probability is scaled
+    by 1 - lambda_min / lambda_max of the swarm's scatter (0 for a round swarm, whose main
+    axis means nothing)."""
     c = pos.mean(axis=1)
     x = pos - c[:, None, :]
-    _, vec = np.linalg.eigh(np.einsum("bni,bnj->bij", x, x))
+    val, vec = np.linalg.eigh(np.einsum("bni,bnj->bij", x, x))
     u = vec[:, :, -1]  # the main axis (largest eigenvalue)
+    line = 1.0 - val[:, 0] / np.maximum(val[:, 1], 1e-300)  # 1 for a line, 0 for a round swarm
     r = theta[:, :2] - c
     img = theta.copy()
     img[:, :2] = c + 2.0 * np.sum(r * u, axis=1, keepdims=True) * u - r
@@ -244,7 +248,7 @@ def mirror_image(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
     dev = deviance(both.reshape(-1, 1, 3), np.repeat(pos, 2, axis=0), np.repeat(pm, 2, axis=0),
                    np.repeat(noise.weights(pm), 2, axis=0), noise.objective, k).reshape(-1, 2)
     gap = (dev[:, 1] - dev[:, 0] + prior_gap(theta, img)) / phi
-    return img - theta, 1.0 / (1.0 + np.exp(np.clip(0.5 * gap, -50.0, 50.0)))
+    return img - theta, line / (1.0 + np.exp(np.clip(0.5 * gap, -50.0, 50.0)))
 
 
 def make_parts(th_map: NDArray, cov_map: NDArray, th_ml: NDArray, cov_q: NDArray, d2: NDArray, phi: NDArray,

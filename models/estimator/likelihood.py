@@ -201,8 +201,10 @@ def fit(
     """Levenberg-Marquardt from ``theta0`` (B, J, 3): returns theta, nll (B,), Fisher (B, 3J, 3J).
 
     Each problem keeps its own damping; a step is taken only where it lowers the nll, so
-    the returned nll never exceeds the start's. Stops early once no problem improves by
-    more than ``tol`` (relative). ``prior``: fit the posterior mode instead (see ``Prior``).
+    the returned nll never exceeds the start's. Each problem stops once it improves by no
+    more than ``tol`` (relative), as ``single_fit.fit_one`` does, and the rest go on alone
+    (most problems of a batch converge in a few steps: only the slow ones cost more).
+    ``prior``: fit the posterior mode instead (see ``Prior``).
     """
     b, j, _ = theta0.shape
     wsum = np.maximum(np.sum(w, axis=-1, keepdims=True), 1e-300)
@@ -211,21 +213,30 @@ def fit(
     nll, grad, fisher = objective(theta, pos, pm, w, kind, k, prior)
     lam = np.full(b, lam0)
     eye = np.eye(3 * j)
+    act = np.arange(b)  # problems still improving: each stops by fit_one's rule
     for _ in range(iters):
-        diag = np.einsum("bii->bi", fisher) + 1e-9
-        a = fisher + (lam[:, None] * diag)[:, :, None] * eye
-        step = -np.linalg.solve(a, grad[..., None])[..., 0]
-        cand = _clamp(theta + step.reshape(b, j, 3), center)
-        n2, g2, f2 = objective(cand, pos, pm, w, kind, k, prior)
-        ok = n2 < nll
-        gain = np.where(ok, nll - n2, 0.0)
-        theta = np.where(ok[:, None, None], cand, theta)
-        nll, grad = np.where(ok, n2, nll), np.where(ok[:, None], g2, grad)
-        fisher = np.where(ok[:, None, None], f2, fisher)
-        lam = np.clip(np.where(ok, lam * 0.3, lam * 10.0), 1e-7, 1e7)
-        if np.all(gain <= tol * (np.abs(nll) + 1e-9)) and np.all(ok | (lam > 1e3)):
+        if act.size == 0:
             break
+        f_a, g_a, l_a = fisher[act], grad[act], lam[act]
+        diag = np.einsum("bii->bi", f_a) + 1e-9
+        step = -np.linalg.solve(f_a + (l_a[:, None] * diag)[:, :, None] * eye, g_a[..., None])[..., 0]
+        cand = _clamp(theta[act] + step.reshape(-1, j, 3), center[act])
+        n2, g2, f2 = objective(cand, pos[act], pm[act], w[act], kind, k, _subset(prior, act, b))
+        ok = n2 < nll[act]
+        gain = np.where(ok, nll[act] - n2, 0.0)
+        upd = act[ok]
+        theta[upd], nll[upd], grad[upd], fisher[upd] = cand[ok], n2[ok], g2[ok], f2[ok]
+        lam[act] = np.clip(np.where(ok, l_a * 0.3, l_a * 10.0), 1e-7, 1e7)
+        done = (gain <= tol * (np.abs(nll[act]) + 1e-9)) & (ok | (lam[act] > 1e3))
+        act = act[~done]
     return theta, nll, fisher
+
+
+def _subset(prior: Prior | None, idx: NDArray, b: int) -> Prior | None:
+    """``prior`` for the problems ``idx`` of a batch of ``b`` (a prior of one broadcasts)."""
+    if prior is None or prior.mean.shape[0] != b or b == 1:
+        return prior
+    return Prior(prior.mean[idx], prior.precision[idx])
 
 
 def covariance(fisher: NDArray) -> NDArray:

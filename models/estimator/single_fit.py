@@ -186,11 +186,11 @@ class PriorOne:
 
 def fit_one(theta0: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float = 1.0,
             iters: int = 20, lam0: float = 1e-2, tol: float = 1e-7,
-            prior: PriorOne | None = None) -> tuple[NDArray, float, NDArray]:
+            prior: PriorOne | None = None, problem: OneProblem | None = None) -> tuple[NDArray, float, NDArray]:
     """``likelihood.fit`` for one problem and one jammer: theta0 (3,) as (x, y, s) ->
     theta (3,), nll, Fisher information (3, 3); with ``prior`` the posterior's (MAP), as
-    ``fit`` with a ``likelihood.Prior``."""
-    prob = OneProblem(pos, pm, w, kind, k)
+    ``fit`` with a ``likelihood.Prior``. ``problem``: the same data already prepared."""
+    prob = problem if problem is not None else OneProblem(pos, pm, w, kind, k)
     x, y, s = prob.clamp(float(theta0[0]), float(theta0[1]), float(theta0[2]))
     evaluate = prob.evaluate if prior is None else (lambda a, b, c: prior.add(a, b, c, *prob.evaluate(a, b, c)))
     nll, g, f = evaluate(x, y, s)

@@ -30,9 +30,10 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.estimator.baselines import informative, maximum_likelihood, to_estimate, weighted_centroid
-from models.estimator.gcn_posterior import MAP_ITERS, Parts, degrees_of_freedom, gcn_prior, make_parts, map_start, parts_batch, prepared
-from models.estimator.likelihood import NoiseModel, Prior, deviance, noise_for, s_from_r_tau
-from models.estimator.single_fit import PriorOne, covariance_one, deviance_one, fit_one
+from models.estimator.gcn_posterior import Parts, gcn_prior, parts_batch
+from models.estimator.posterior_one import posterior_one
+from models.estimator.likelihood import NoiseModel, deviance, noise_for, s_from_r_tau
+from models.estimator.single_fit import covariance_one, deviance_one, fit_one
 from models.estimator.snapshot import Estimate, Snapshot
 
 # Confidence of the distance bound when no loss was seen.
@@ -158,17 +159,12 @@ class SnapshotEstimator:
         more = lambda: spread_seeds(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), s.p_tau, s.k)  # noqa: E731
         noise = noise_for(s.window_packets, self.lognormal_sigma)
         th_ml, cov_ml, dev = _fit_seeded_one(pos, pm, noise, s.p_tau, s.k, seed, more)
-        mean, prior_cov = gcn_prior(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), np.array([g.r_tau_std_m]), s.p_tau, s.k)
-        phi, cov_q, d2, cov_t = prepared(mean, prior_cov, th_ml[None], cov_ml[None], np.array([dev]),
-                                         degrees_of_freedom(pm[None], noise))
-        start = map_start(mean, cov_t, th_ml[None], cov_q)[0]
-        prior = Prior(mean, np.linalg.inv(cov_t))
-        th, _, fisher = fit_one(start, pos, pm, noise.weights(pm), noise.objective, s.k, iters=MAP_ITERS,
-                                prior=PriorOne(mean[0], prior.precision[0]))
-        parts = make_parts(th[None], covariance_one(fisher)[None], th_ml[None], cov_q, d2, phi, prior,
-                           np.array([g.r_tau_m]), pos[None], pm[None], noise, s.k)
-        theta, cov = parts.combine(noise)
-        return theta[0], cov[0]
+        r = max(g.r_tau_m, 0.5)
+        mean = np.array([g.xy[0], g.xy[1], math.log(math.log(s.k / s.p_tau) / r)])
+        prior_cov = np.zeros((3, 3))
+        prior_cov[:2, :2] = g.cov_xy
+        prior_cov[2, 2] = max(g.r_tau_std_m / r, 1e-3) ** 2
+        return posterior_one(mean, prior_cov, g.r_tau_m, th_ml, cov_ml, dev, pos, pm, noise, s.k)
 
     def estimate_batch(self, snapshots: list[Snapshot]) -> list[Estimate]:
         """Estimates for many snapshots; those sharing size and noise are fitted as one batch."""

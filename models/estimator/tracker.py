@@ -17,12 +17,15 @@ best by a tiny jammer sitting on the vehicle that lost it, with a tiny stated
 uncertainty: the early-flight phantom. With it, weak data give a weak, wide answer.
 
 The snapshot posterior as the first jammer's prior (with the GCN loaded): when a track
-starts, the snapshot estimator's posterior for the starting snapshot (the GCN's calibrated
-answer times that snapshot's likelihood, ``models.estimator.gcn_posterior``) becomes a
-Gaussian prior on (x, y, s) of the first jammer in place of the strength prior, and the
-window's measurements are fused with it every tick. It is dropped for good (back to the
-strength prior) once the tracked answer sits beyond ``SEED_PRIOR_CONFLICT_D2`` of it
-(the prior's Mahalanobis distance of the fit): the flight's data say it was wrong.
+starts, and every ``reseed_every`` ticks until it is taken, the snapshot estimator's
+posterior for the newest snapshot (the GCN's calibrated answer times that snapshot's
+likelihood, ``models.estimator.gcn_posterior``) is computed; once it is in its Gaussian
+regime (``SEED_PRIOR_MAX_STD_RANGE``) it becomes a Gaussian prior on (x, y, s) of the first
+jammer in place of the strength prior (its precision halved: that snapshot is also in the
+window), and the window's measurements are fused with it every tick. It is dropped for
+good (back to the strength prior) once the tracked answer sits beyond
+``SEED_PRIOR_CONFLICT_D2`` of it (the prior's Mahalanobis distance of the fit): the
+flight's data say it was wrong.
 
 More than one jammer: every ``split_every`` ticks, while fewer than ``max_jammers`` are
 tracked, it fits one more (seeded where the current model explains the newest
@@ -73,14 +76,19 @@ POSTERIOR_SAMPLES, POSTERIOR_ROUNDS, POSTERIOR_EVERY = 192, 3, 4
 # (seeds 300-400, not the eval's), the stated 90% region held the truth 83-86% of the
 # time with the plain inverse information (finite windows, a slightly lagging warm start).
 LAPLACE_INFLATION = 1.3
-# The snapshot posterior stops being the first jammer's prior once the fit lies beyond
-# this Mahalanobis d2 from it (chi-square, 3 dof: 99.9% is 16.3; the fit is pulled toward
-# the prior, so d2 understates the conflict and this only fires on a clear one).
+# The snapshot posterior stops being the first jammer's prior once the window's
+# likelihood-only answer lies beyond this Mahalanobis d2 from it (prior and data
+# covariances together; chi-square, 3 dof: 99.9% is 16.3).
 SEED_PRIOR_CONFLICT_D2 = 16.0
 # The snapshot posterior's precision as the track's prior is scaled by this: the starting
 # snapshot's measurements are also in the window for its first ``window_s``, so the
 # posterior would count them twice.
 SEED_PRIOR_WEIGHT = 0.5
+# The snapshot posterior becomes the prior only once its position std is at most this share
+# of its range (its Gaussian regime; measured on flights of seeds 300-302, not the
+# evaluation's: taken at the first lost packet, far out, it was too sure of itself and the
+# tracker's 90% region beyond 100 m held the truth 57% of the time instead of 83-86%).
+SEED_PRIOR_MAX_STD_RANGE = 0.25
 
 
 def sub_swarm(snap: Snapshot, n: int = SEED_VEHICLES) -> Snapshot:
@@ -136,8 +144,10 @@ class Tracker:
         self._rng = np.random.default_rng(0)
         # (J, covariance about the fit) of the last posterior sampled: kept for POSTERIOR_EVERY ticks
         self._correction: tuple[int, NDArray] | None = None
-        # the snapshot posterior as jammer 0's prior: (mean (3,), precision (3, 3)), or None
+        # the snapshot posterior as jammer 0's prior: (mean (3,), precision (3, 3)), or None;
+        # taken once per track (a dropped one is not taken again)
         self._seed_prior: tuple[NDArray, NDArray] | None = None
+        self._seed_prior_taken = False
         self.distance_bound_ratio = 0.0
 
     @property
@@ -157,7 +167,7 @@ class Tracker:
         self._m = pm.shape[-1]
         self.distance_bound_ratio = distance_bound_ratio(noise, self.p_tau, self.k)
         if pm.size == 0 or not np.any(pm > 0):
-            self._theta, self._seed_prior = None, None
+            self._theta, self._seed_prior, self._seed_prior_taken = None, None, False
             return Estimate(jammers=[], informative=False)
         self._count += 1
         self._step(snapshot, pos, pm, w)
@@ -184,8 +194,9 @@ class Tracker:
         return Prior(mean, prec)
 
     def _start_prior(self, snap: Snapshot) -> NDArray | None:
-        """Set jammer 0's prior to the snapshot posterior of the newest snapshot's compact
-        sub-swarm (vehicles that measured); its answer (3,), or None without the GCN."""
+        """The snapshot posterior of the newest snapshot's compact sub-swarm (vehicles that
+        measured): its answer (3,), or None without the GCN. It becomes jammer 0's prior
+        when it is in its Gaussian regime (``SEED_PRIOR_MAX_STD_RANGE``)."""
         assert self._snap_est is not None
         ok = np.isfinite(np.asarray(snap.p, dtype=float))
         sub = sub_swarm(replace(snap, positions=snap.positions[ok], velocities=snap.velocities[ok], p=snap.p[ok],
@@ -193,16 +204,28 @@ class Tracker:
         if not self._snap_est.has_gcn or sub.n == 0 or not np.any(sub.p > 0) or not self.k > self.p_tau:
             return None
         theta, cov = self._snap_est.posterior_one(sub)
-        self._seed_prior = (theta, SEED_PRIOR_WEIGHT * np.linalg.inv(cov))
+        rng_m = float(np.linalg.norm(theta[:2] - sub.positions.mean(axis=0)))
+        if np.sqrt(np.max(np.linalg.eigvalsh(cov[:2, :2]))) <= SEED_PRIOR_MAX_STD_RANGE * rng_m:
+            self._seed_prior, self._seed_prior_taken = (theta, SEED_PRIOR_WEIGHT * np.linalg.inv(cov)), True
         return theta
 
-    def _check_prior(self, theta0: NDArray) -> None:
-        """Drop jammer 0's snapshot prior once the fit ``theta0`` (3,) conflicts with it."""
-        if self._seed_prior is not None:
-            mean, prec = self._seed_prior
-            d = theta0 - mean
-            if float(d @ prec @ d) > SEED_PRIOR_CONFLICT_D2:
-                self._seed_prior = None
+    def _check_prior(self, theta0: NDArray, fisher: NDArray) -> bool:
+        """Drop jammer 0's snapshot prior once the window's data conflict with it: the
+        likelihood-only answer (one Newton step from the fit ``theta0`` (3,) without the prior,
+        from ``fisher`` (3J, 3J), the posterior's information) lies beyond
+        ``SEED_PRIOR_CONFLICT_D2`` of the prior (d2 = e'Pe + (Pe)' C_data (Pe), e the fit's
+        offset from the prior's mean, P its precision). True when it was dropped."""
+        if self._seed_prior is None:
+            return False
+        mean, prec = self._seed_prior
+        f_data = fisher[:3, :3] - prec
+        f_data[2, 2] += 1.0 / self.r_tau_prior_log_std**2  # keep what the strength prior says
+        pe = prec @ (theta0 - mean)
+        d2 = float((theta0 - mean) @ pe + pe @ covariance(f_data[None])[0] @ pe)
+        if d2 <= SEED_PRIOR_CONFLICT_D2:
+            return False
+        self._seed_prior = None
+        return True
 
     # -- fitting ------------------------------------------------------------------------
     def _fit(self, theta: NDArray, pos: NDArray, pm: NDArray, w: NDArray, iters: int) -> tuple[NDArray, float]:
@@ -245,6 +268,8 @@ class Tracker:
                 seeds = np.concatenate([post[None], seeds])
             self._theta, _ = self._fit(self._screen(seeds[:, None, :], pos, pm, w), pos, pm, w, iters=15)
             return
+        if not self._seed_prior_taken and self._count % self.reseed_every == 0:
+            self._start_prior(snap)
         theta, nll = self._fit(self._theta[None], pos, pm, w, self.iters_per_tick)
         if self._count % self.reseed_every == 0:
             theta, nll = self._reseed(snap, theta, nll, pos, pm, w)
@@ -294,9 +319,11 @@ class Tracker:
     # -- output -------------------------------------------------------------------------
     def _estimate(self, pos: NDArray, pm: NDArray, w: NDArray) -> Estimate:
         assert self._theta is not None
-        self._check_prior(self._theta[0])
         prior = self._prior(self._theta.shape[0])
         _, _, fisher = objective(self._theta[None], pos, pm, w, self._noise.objective, self.k, prior)
+        if self._check_prior(self._theta[0], fisher[0]):
+            prior = self._prior(self._theta.shape[0])
+            _, _, fisher = objective(self._theta[None], pos, pm, w, self._noise.objective, self.k, prior)
         mean, cov = self._honest(self._theta, covariance(fisher)[0] * LAPLACE_INFLATION, pos, pm, w, prior)
         jams = []
         for j in range(self._theta.shape[0]):

@@ -23,7 +23,9 @@ def test_the_snapshot_posterior_is_the_first_jammers_prior() -> None:
     tr = Tracker()
     assert tr._snap_est is None or tr._snap_est.has_gcn
     i = _first_informative(tr, snaps)
-    assert tr._seed_prior is not None
+    while tr._seed_prior is None:  # taken once the snapshot posterior is sure enough
+        i += 1
+        tr.update(snaps[i])
     theta, cov = SnapshotEstimator().posterior_one(sub_swarm(snaps[i]))
     mean, prec = tr._seed_prior
     np.testing.assert_allclose(mean, theta, rtol=1e-9, atol=1e-9)
@@ -39,7 +41,7 @@ def test_a_wrong_prior_is_dropped_and_the_track_still_converges() -> None:
     tr = Tracker()
     i = _first_informative(tr, snaps)
     wrong = np.array([40.0, -120.0, float(s_from_r_tau(8.0, 0.5, 1.0))])  # far off, a weak jammer, and sure
-    tr._seed_prior = (wrong, np.diag([1.0 / 400.0, 1.0 / 400.0, 100.0]))
+    tr._seed_prior, tr._seed_prior_taken = (wrong, np.diag([1.0 / 400.0, 1.0 / 400.0, 100.0])), True
     ests = [tr.update(s) for s in snaps[i + 1:]]
     assert tr._seed_prior is None  # the flight's data said it was wrong
     last = ests[-1].jammers[0]
