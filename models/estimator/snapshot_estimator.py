@@ -29,10 +29,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from models.estimator.baselines import informative, maximum_likelihood, to_estimate, weighted_centroid
+from models.estimator.baselines import informative, log_weights, maximum_likelihood, start_grid, to_estimate, weighted_centroid
 from models.estimator.gcn_posterior import Parts, gcn_prior, parts_batch
 from models.estimator.posterior_one import posterior_one
-from models.estimator.likelihood import NoiseModel, deviance, noise_for, s_from_r_tau
+from models.estimator.likelihood import NoiseModel, deviance, noise_for, objective, s_from_r_tau
 from models.estimator.single_fit import covariance_one, deviance_one, fit_one
 from models.estimator.snapshot import Estimate, Snapshot
 
@@ -42,6 +42,11 @@ BOUND_CONFIDENCE = 0.95
 SEEDED_ITERS = 6
 # A seeded fit whose deviance exceeds this chi-square quantile is redone from every start.
 DEVIANCE_QUANTILE = 0.99
+# Starts (of ~45: the answer so far, the seeds, the weighted centroid, the grid) a refit
+# fits, those with the lowest nll where they start.
+REFIT_STARTS = 6
+# Up to this many (problem, start) pairs the refit runs one by one on floats.
+REFIT_ONE_BY_ONE = 64
 # Farthest a seed is put along the GCN's uncertainty axis (m).
 SEED_SPREAD_MAX_M = 60.0
 
@@ -229,11 +234,28 @@ def spread_seeds(xy: NDArray, cov_xy: NDArray, r_tau_m: NDArray, p_tau: float, k
 
 def _refit_from_every_start(theta: NDArray, seeds: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel,
                             p_tau: float, k: float) -> tuple[NDArray, NDArray]:
-    """The full multi-start fit of B problems (theta (B, 3) so far, seeds (B, S, 3)): from the
-    answer so far, the seeds, the weighted centroid and the grid. (theta, cov)."""
+    """The multi-start fit of B problems (theta (B, 3) so far, seeds (B, S, 3)) from the answer
+    so far, the seeds, the weighted centroid and the grid, screened: only the
+    ``REFIT_STARTS`` starts with the lowest nll where they start are fitted (fitting all
+    ~45 cost a sixth of a batch of 1,000 for the few bad fits in it). (theta, cov)."""
     wc, _ = weighted_centroid(pos, pm, noise, p_tau, k)
-    starts = np.concatenate([theta[:, None, :], seeds, wc[:, None, :]], axis=1)
-    th, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=starts, grid=True)
+    starts = np.concatenate([theta[:, None, :], seeds, wc[:, None, :],
+                             start_grid(pos, pm, log_weights(pm, noise), p_tau, k)], axis=1)
+    b, n_s, _ = starts.shape
+    w = noise.weights(pm)
+    rep = lambda a: np.repeat(a, n_s, axis=0)  # noqa: E731
+    nll, _, _ = objective(starts.reshape(b * n_s, 1, 3), rep(pos), rep(pm), rep(w), noise.objective, k)
+    keep = np.argsort(nll.reshape(b, n_s), axis=1)[:, :REFIT_STARTS]
+    best = np.take_along_axis(starts, keep[..., None], axis=1)
+    if b * REFIT_STARTS > REFIT_ONE_BY_ONE:
+        th, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=best, grid=False)
+        return th, cov
+    # a handful of problems: the float path is faster than numpy's per-call overhead
+    th, cov = np.empty((b, 3)), np.empty((b, 3, 3))
+    for i in range(b):
+        fits = [fit_one(x, pos[i], pm[i], w[i], noise.objective, k, iters=25) for x in best[i]]
+        t_i, _, f_i = min(fits, key=lambda f: f[1])
+        th[i], cov[i] = t_i, covariance_one(f_i)
     return th, cov
 
 
