@@ -112,5 +112,5 @@ def test_a_line_of_vehicles_cannot_tell_its_two_sides_apart() -> None:
 def test_a_gcn_answer_at_the_top_of_its_training_range_is_not_trusted() -> None:
     from models.estimator.gcn_posterior import R_TAU_TRAINED_M, support_weight
 
-    w = support_weight(np.array([15.0, 25.0, R_TAU_TRAINED_M - 1.0]))
+    w = support_weight(np.array([15.0, 25.0, R_TAU_TRAINED_M]))
     assert w[0] > 0.999 and w[1] > 0.99 and w[2] < 0.01
