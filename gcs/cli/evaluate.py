@@ -4,7 +4,8 @@ For each noise model (windows of 20 and of 100 packets; 10% log-normal) it draws
 snapshots and flights from ``models.lab.dataset``, runs the weighted centroid, least squares
 on ln P (multi-start), the snapshot CRB, the GCN (when its weights load), the snapshot
 estimator behind ``antijam estimate`` (the GCN's answer as a prior times the likelihood), and the
-tracker over whole flights against the track CRB of its window. It prints the table as
+tracker over whole flights against the track CRB of its window and against least squares
+on the same window of the same track (``models.lab.track_baseline``). It prints the table as
 Markdown (``--json``: JSON), the out-of-distribution sets as their own table, the inference
 times, and the issues' checks. Progress on stderr.
 """
@@ -175,8 +176,9 @@ def checks(results: list[ev.Result], snapshot_name: str) -> list[dict]:
 
 
 def posterior_checks(results: list[ev.Result], ood: list[ev.Result], snapshot_name: str) -> list[dict]:
-    """The rest of the must-show: 30-60 m at most 0.75x LS, the stated 90% region holding
-    85-95% in every band (in distribution and out of it), and 1.10x LS out of distribution."""
+    """The rest of the must-show: 30-60 m at most 0.75x LS, the tracker against least squares
+    on the same track, the stated 90% region holding 85-95% in every band (in distribution
+    and out of it), and 1.10x LS out of distribution."""
     out = []
     by = {(r.noise, r.estimator): r for r in results + ood}
     for label, _ in NOISES:
@@ -188,6 +190,12 @@ def posterior_checks(results: list[ev.Result], ood: list[ev.Result], snapshot_na
         if res.estimator == snapshot_name:
             for band, share, ok in ev.calibration_checks(res, bands):
                 out.append({"check": f"{res.noise}: {band} m, in 90% region 85-95%", "value": 100 * share, "reference": 90.0, "ok": ok})
+    for label, _ in NOISES:
+        tr, ls = by.get((label, "tracker (flights)")), by.get((label, TRACK_LS_NAME))
+        if tr and ls:
+            for what, a, b, ok in ev.ratio_check(tr, ls, 1.0):
+                out.append({"check": f"{label}: within 60 m, tracker {what} median <= LS on the same track", "value": a,
+                            "reference": b, "ok": ok})
     for res in ood:
         ls = by.get((res.noise, LS_NAME))
         if res.estimator == snapshot_name and ls:

@@ -31,6 +31,8 @@ def test_quick_eval_prints_every_row(tmp_path: Path) -> None:
     estimators = {r["estimator"] for r in got["rows"]}
     assert {"weighted centroid", "LS on ln P, multi-start", "Cramér-Rao bound", "tracker (flights)", "track Cramér-Rao bound"} <= estimators
     assert any("antijam estimate" in e for e in estimators)
+    assert {"GCN", "LS on ln P, track window"} <= estimators  # the GCN alone; LS on the tracker's own track
+    assert got["ood_rows"] and any("on the same track" in c["check"] for c in got["posterior_checks"])
     for noise in noises:
         for band in ("> 100", "60-100", "30-60", "< 30"):
             assert (noise, band, "LS on ln P, multi-start") in seen
