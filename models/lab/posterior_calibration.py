@@ -3,11 +3,12 @@
 Why: the GCN's answer and the likelihood come from the same measurements, so their product
 counts the data twice and its Laplace covariance is too narrow; the likelihood fit's own
 inverse Fisher information is too narrow where a snapshot constrains it weakly. Each part's
-covariance gets a factor per noise model and per estimated range (the range is what the
-estimator knows; the evaluation's bands are by the true one), chosen so that 90% of the
-truths of a tuning set fall inside the stated 90% region (never below 1: a factor only
-widens) (position: Mahalanobis d2 <=
-4.605; s = ln beta: |z| <= 1.645).
+covariance gets a factor per noise model, per estimated range and per loudest measured P
+(``gcn_posterior.calibration_bins``: what the estimator knows; the evaluation's bands are by
+the true range), chosen by bisection so that 90% of the truths of a tuning set fall inside
+the stated 90% region with the mirror image's term included (position: Mahalanobis
+d2 <= 4.605; s = ln beta: |z| <= 1.645). The MAP part's factor may narrow (0.3-100), the
+likelihood fit's only widens (``FACTOR_MIN``).
 
 The tuning set is seed 50 (``antijam eval`` uses seeds 1-3, its tracker 101-103, its
 out-of-distribution set 201-209): ``python -m models.lab.posterior_calibration`` prints the
