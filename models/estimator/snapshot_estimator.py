@@ -2,9 +2,11 @@
 
 How: the GCN's answer (when its shipped weights load) seeds a maximum-likelihood fit that
 matches the measurement noise (binomial windows, or log-normal), together with a small
-grid of starts around the swarm so a bad seed never traps it in a local minimum; the
-answer with the best likelihood wins. Its uncertainty is the inverse Fisher information
-at the answer (position covariance, and the danger radius's by the delta method).
+grid of starts around the swarm so a bad seed never traps it in a local minimum. The
+answer is then the posterior of ``models.estimator.gcn_posterior``: the GCN's calibrated
+answer as a prior times that likelihood (MAP), falling back on the likelihood fit where
+the two conflict, with a calibrated covariance. Without the GCN it is the likelihood fit
+and its inverse Fisher information.
 
 Where no vehicle measured any loss, nothing can locate the jammer: the estimate lists
 no jammer and has ``informative=False``; ``distance_bound_ratio`` then says how far the
@@ -27,8 +29,10 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from models.estimator.baselines import informative, maximum_likelihood, to_estimate, weighted_centroid
-from models.estimator.likelihood import NoiseModel, deviance, noise_for, s_from_r_tau
+from models.estimator.baselines import informative, log_weights, maximum_likelihood, start_grid, to_estimate, weighted_centroid
+from models.estimator.gcn_posterior import Parts, gcn_prior, parts_batch
+from models.estimator.posterior_one import posterior_one
+from models.estimator.likelihood import NoiseModel, deviance, noise_for, objective, s_from_r_tau
 from models.estimator.single_fit import covariance_one, deviance_one, fit_one
 from models.estimator.snapshot import Estimate, Snapshot
 
@@ -38,6 +42,11 @@ BOUND_CONFIDENCE = 0.95
 SEEDED_ITERS = 6
 # A seeded fit whose deviance exceeds this chi-square quantile is redone from every start.
 DEVIANCE_QUANTILE = 0.99
+# Starts (of ~45: the answer so far, the seeds, the weighted centroid, the grid) a refit
+# fits, those with the lowest nll where they start.
+REFIT_STARTS = 6
+# Up to this many (problem, start) pairs the refit runs one by one on floats.
+REFIT_ONE_BY_ONE = 64
 # Farthest a seed is put along the GCN's uncertainty axis (m).
 SEED_SPREAD_MAX_M = 60.0
 
@@ -68,23 +77,6 @@ def _load_gcn(weights: str | None = None) -> Any | None:
         return GcnEstimator.load(weights)
     except Exception:  # no module, no weights, weights that do not fit: run without seeds
         return None
-
-
-def _wider_position(cov: NDArray, gcn_cov_xy: NDArray) -> NDArray:
-    """The fit's covariance (B, 3, 3) with its position block replaced by the GCN's calibrated
-    one wherever that is the wider (larger determinant).
-
-    The likelihood's Laplace covariance from one snapshot is too narrow where the fit is
-    weakly constrained (its 90% region held the truth only 62-85% of the time with packet
-    windows); the GCN's is calibrated on validation. The larger of the two keeps the fit's
-    honest precision where the data are strong and the GCN's caution where they are not.
-    """
-    out = cov.copy()
-    wider = np.linalg.det(gcn_cov_xy) > np.linalg.det(cov[:, :2, :2])
-    out[wider, :2, :2] = gcn_cov_xy[wider]
-    out[wider, :2, 2] = 0.0
-    out[wider, 2, :2] = 0.0
-    return out
 
 
 class SnapshotEstimator:
@@ -122,13 +114,26 @@ class SnapshotEstimator:
                                       s.window_packets, s.comm_range_m, s.p_tau, s.k)
 
     def _gcn_answer(self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, window_packets: int | None,
-                    comm_range_m: float, p_tau: float, k: float) -> tuple[NDArray | None, NDArray | None]:
-        """Seeds (B, 3, 3) (``spread_seeds``) and the GCN's calibrated position covariance
-        (B, 2, 2); (None, None) without a GCN."""
+                    comm_range_m: float, p_tau: float, k: float) -> tuple[NDArray | None, Any]:
+        """Seeds (B, 3, 3) (``spread_seeds``) and the GCN's ``BatchOutput``; (None, None) without a GCN."""
         if self._gcn is None:
             return None, None
         out = self._gcn.estimate_arrays(pos, vel, pm, dpdt, window_packets, comm_range_m, p_tau, k)
-        return spread_seeds(out.xy, out.cov_xy, out.r_tau_m, p_tau, k), out.cov_xy
+        return spread_seeds(out.xy, out.cov_xy, out.r_tau_m, p_tau, k), out
+
+    def posterior_parts(
+        self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, noise: NoiseModel,
+        p_tau: float = 0.5, k: float = 1.0, comm_range_m: float = 20.0,
+    ) -> Parts | None:
+        """The posterior's two parts before calibration (``models.estimator.gcn_posterior``);
+        None without a GCN."""
+        packets = noise.window_packets if noise.kind == "window" else None
+        seeds, out = self._gcn_answer(pos, vel, pm, dpdt, packets, comm_range_m, p_tau, k)
+        if out is None:
+            return None
+        theta, cov, dev = _fit_arrays(pos, pm, noise, p_tau, k, seeds)
+        mean, prior_cov = gcn_prior(out.xy, out.cov_xy, out.r_tau_m, out.r_tau_std_m, p_tau, k)
+        return parts_batch(mean, prior_cov, theta, cov, dev, pos, pm, noise, k, out.r_tau_m)
 
     def estimate_arrays(
         self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, noise: NoiseModel,
@@ -136,34 +141,35 @@ class SnapshotEstimator:
     ) -> tuple[NDArray, NDArray]:
         """The fast path on arrays (pos (B,N,2), pm (B,N), ...): theta (B, 3) and covariance (B, 3, 3).
 
-        With the GCN: its seeds, refined (few iterations: they start close). Without: the grid."""
-        packets = noise.window_packets if noise.kind == "window" else None
-        seeds, gcn_cov_xy = self._gcn_answer(pos, vel, pm, dpdt, packets, comm_range_m, p_tau, k)
-        theta, cov = self.fit_arrays(pos, pm, noise, p_tau, k, seeds)
-        if gcn_cov_xy is not None:
-            cov = _wider_position(cov, gcn_cov_xy)
-        return theta, cov
+        With the GCN: the posterior (its answer as the prior, the likelihood fit from its
+        seeds). Without: the likelihood fit from the grid."""
+        parts = self.posterior_parts(pos, vel, pm, dpdt, noise, p_tau, k, comm_range_m)
+        if parts is None:
+            return self.fit_arrays(pos, pm, noise, p_tau, k, None)
+        return parts.combine(noise)
 
     def estimate(self, snapshot: Snapshot) -> Estimate:
         """The estimate for one snapshot: ``estimate_batch([snapshot])[0]``, by the one-snapshot
         fast path (numpy network, ``fit_one``) when the GCN is loaded."""
         if self._gcn is None or snapshot.n == 0 or not snapshot.k > snapshot.p_tau:  # P_tau >= k: no danger radius
             return self.estimate_batch([snapshot])[0]
-        return self._estimate_one(snapshot)
+        theta, cov = self.posterior_one(snapshot)
+        return to_estimate(theta, cov, bool(np.any(np.asarray(snapshot.p) > 0)), snapshot.p_tau, snapshot.k)
 
-    def _estimate_one(self, s: Snapshot) -> Estimate:
-        """``estimate_arrays`` for one snapshot, without a batch axis (``_fit_seeded_one``)."""
-        pm = np.asarray(s.p, dtype=float)
+    def posterior_one(self, s: Snapshot) -> tuple[NDArray, NDArray]:
+        """``estimate_arrays`` for one snapshot without a batch axis in the fits: theta (3,), cov (3, 3)."""
+        pos, pm = np.asarray(s.positions, dtype=float), np.asarray(s.p, dtype=float)
         g = self._gcn_one(s)
         seed = np.array([g.xy[0], g.xy[1], math.log(math.log(s.k / s.p_tau) / max(g.r_tau_m, 0.5))])
         more = lambda: spread_seeds(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), s.p_tau, s.k)  # noqa: E731
         noise = noise_for(s.window_packets, self.lognormal_sigma)
-        theta, cov = _fit_seeded_one(np.asarray(s.positions, dtype=float), pm, noise, s.p_tau, s.k, seed, more)
-        (a, b), (_, c) = g.cov_xy.tolist()
-        if a * c - b * b > cov[0, 0] * cov[1, 1] - cov[0, 1] * cov[1, 0]:  # _wider_position
-            cov[:2, :2] = g.cov_xy
-            cov[:2, 2] = cov[2, :2] = 0.0
-        return to_estimate(theta, cov, bool(np.any(pm > 0)), s.p_tau, s.k)
+        th_ml, cov_ml, dev = _fit_seeded_one(pos, pm, noise, s.p_tau, s.k, seed, more)
+        r = max(g.r_tau_m, 0.5)
+        mean = np.array([g.xy[0], g.xy[1], math.log(math.log(s.k / s.p_tau) / r)])
+        prior_cov = np.zeros((3, 3))
+        prior_cov[:2, :2] = g.cov_xy
+        prior_cov[2, 2] = max(g.r_tau_std_m / r, 1e-3) ** 2
+        return posterior_one(mean, prior_cov, g.r_tau_m, th_ml, cov_ml, dev, pos, pm, noise, s.k)
 
     def estimate_batch(self, snapshots: list[Snapshot]) -> list[Estimate]:
         """Estimates for many snapshots; those sharing size and noise are fitted as one batch."""
@@ -190,20 +196,29 @@ class SnapshotEstimator:
     ) -> tuple[NDArray, NDArray]:
         """The likelihood fit from ``seeds`` (B, S, 3) plus the weighted centroid, or from the
         whole grid without seeds: theta (B, 3) and covariance (B, 3, 3)."""
-        if seeds is None:
-            theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, grid=True)
-            return theta, cov
-        if pos.shape[0] == 1:
-            th, cv = _fit_seeded_one(pos[0], pm[0], noise, p_tau, k, seeds[0, 0], lambda: seeds)
-            return th[None], cv[None]
-        theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=seeds[:, :1], grid=False, iters=SEEDED_ITERS)
-        # A fit that explains the data badly may sit in a local minimum: redo those from
-        # every start (the GCN's spread seeds, the weighted centroid and the grid).
-        dev = deviance(theta[:, None, :], pos, pm, noise.weights(pm), noise.objective, k)
-        bad = dev > _deviance_limit(pos.shape[1])
-        if np.any(bad):
-            theta[bad], cov[bad] = _refit_from_every_start(theta[bad], seeds[bad], pos[bad], pm[bad], noise, p_tau, k)
+        theta, cov, _ = _fit_arrays(pos, pm, noise, p_tau, k, seeds)
         return theta, cov
+
+
+def _fit_arrays(pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: float,
+                seeds: NDArray | None) -> tuple[NDArray, NDArray, NDArray]:
+    """``SnapshotEstimator.fit_arrays`` and the fit's deviance (B,)."""
+    w = noise.weights(pm)
+    if seeds is None:
+        theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, grid=True)
+        return theta, cov, deviance(theta[:, None, :], pos, pm, w, noise.objective, k)
+    if pos.shape[0] == 1:
+        th, cv, dev = _fit_seeded_one(pos[0], pm[0], noise, p_tau, k, seeds[0, 0], lambda: seeds)
+        return th[None], cv[None], np.array([dev])
+    theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=seeds[:, :1], grid=False, iters=SEEDED_ITERS)
+    # A fit that explains the data badly may sit in a local minimum: redo those from
+    # every start (the GCN's spread seeds, the weighted centroid and the grid).
+    dev = deviance(theta[:, None, :], pos, pm, w, noise.objective, k)
+    bad = dev > _deviance_limit(pos.shape[1])
+    if np.any(bad):
+        theta[bad], cov[bad] = _refit_from_every_start(theta[bad], seeds[bad], pos[bad], pm[bad], noise, p_tau, k)
+        dev[bad] = deviance(theta[bad][:, None, :], pos[bad], pm[bad], w[bad], noise.objective, k)
+    return theta, cov, dev
 
 
 def spread_seeds(xy: NDArray, cov_xy: NDArray, r_tau_m: NDArray, p_tau: float, k: float) -> NDArray[np.float64]:
@@ -219,23 +234,42 @@ def spread_seeds(xy: NDArray, cov_xy: NDArray, r_tau_m: NDArray, p_tau: float, k
 
 def _refit_from_every_start(theta: NDArray, seeds: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel,
                             p_tau: float, k: float) -> tuple[NDArray, NDArray]:
-    """The full multi-start fit of B problems (theta (B, 3) so far, seeds (B, S, 3)): from the
-    answer so far, the seeds, the weighted centroid and the grid. (theta, cov)."""
+    """The multi-start fit of B problems (theta (B, 3) so far, seeds (B, S, 3)) from the answer
+    so far, the seeds, the weighted centroid and the grid, screened: only the
+    ``REFIT_STARTS`` starts with the lowest nll where they start are fitted (fitting all
+    ~45 cost a sixth of a batch of 1,000 for the few bad fits in it). (theta, cov)."""
     wc, _ = weighted_centroid(pos, pm, noise, p_tau, k)
-    starts = np.concatenate([theta[:, None, :], seeds, wc[:, None, :]], axis=1)
-    th, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=starts, grid=True)
+    starts = np.concatenate([theta[:, None, :], seeds, wc[:, None, :],
+                             start_grid(pos, pm, log_weights(pm, noise), p_tau, k)], axis=1)
+    b, n_s, _ = starts.shape
+    w = noise.weights(pm)
+    rep = lambda a: np.repeat(a, n_s, axis=0)  # noqa: E731
+    nll, _, _ = objective(starts.reshape(b * n_s, 1, 3), rep(pos), rep(pm), rep(w), noise.objective, k)
+    keep = np.argsort(nll.reshape(b, n_s), axis=1)[:, :REFIT_STARTS]
+    best = np.take_along_axis(starts, keep[..., None], axis=1)
+    if b * REFIT_STARTS > REFIT_ONE_BY_ONE:
+        th, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=best, grid=False)
+        return th, cov
+    # a handful of problems: the float path is faster than numpy's per-call overhead
+    th, cov = np.empty((b, 3)), np.empty((b, 3, 3))
+    for i in range(b):
+        fits = [fit_one(x, pos[i], pm[i], w[i], noise.objective, k, iters=25) for x in best[i]]
+        t_i, _, f_i = min(fits, key=lambda f: f[1])
+        th[i], cov[i] = t_i, covariance_one(f_i)
     return th, cov
 
 
 def _fit_seeded_one(pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: float, seed: NDArray,
-                    more_seeds: Callable[[], NDArray]) -> tuple[NDArray, NDArray]:
-    """``fit_arrays`` for one problem (pos (N, 2), pm (N,)) from ``seed`` (3,): theta (3,), cov (3, 3).
+                    more_seeds: Callable[[], NDArray]) -> tuple[NDArray, NDArray, float]:
+    """``fit_arrays`` for one problem (pos (N, 2), pm (N,)) from ``seed`` (3,): theta (3,), cov (3, 3)
+    and the fit's deviance.
 
     ``more_seeds()`` gives the (1, S, 3) seeds of the rare refit from every start (a fit whose
     deviance says it explains the data badly), so they are only made when needed."""
     w = noise.weights(pm)
     theta, nll, fisher = fit_one(seed, pos, pm, w, noise.objective, k, iters=SEEDED_ITERS)
-    if deviance_one(nll, pm, w, noise.objective) <= _deviance_limit(pos.shape[0]):
-        return theta, covariance_one(fisher)
+    dev = deviance_one(nll, pm, w, noise.objective)
+    if dev <= _deviance_limit(pos.shape[0]):
+        return theta, covariance_one(fisher), dev
     th, cov = _refit_from_every_start(theta[None], more_seeds(), pos[None], pm[None], noise, p_tau, k)
-    return th[0], cov[0]
+    return th[0], cov[0], float(deviance(th[:, None, :], pos[None], pm[None], w[None], noise.objective, k)[0])
