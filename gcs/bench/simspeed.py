@@ -37,6 +37,11 @@ def _sim_time_s(d: bytes) -> float | None:
     return None
 
 
+def _moved(first: tuple[float, float] | None, last: tuple[float, float] | None) -> bool:
+    """Whether the vehicles' clock was seen at two different simulated times."""
+    return first is not None and last is not None and last[0] > first[0]
+
+
 def measure(vehicles: int, speed: float, wall_s: float) -> dict[str, Any]:
     """Run the stub ``wall_s`` wall seconds after its first telemetry; what it achieved."""
     with stub(vehicles, speed) as (proc, base):
@@ -50,8 +55,10 @@ def measure(vehicles: int, speed: float, wall_s: float) -> dict[str, Any]:
         first: tuple[float, float] | None = None
         last: tuple[float, float] | None = None
         msgs, next_hb, end = 0, 0.0, time.monotonic() + START_WAIT_S
+        deadline = end + wall_s + START_WAIT_S  # on a loaded machine: until the clock was seen to move
         try:
-            while time.monotonic() < end and proc.poll() is None:
+            while proc.poll() is None and (time.monotonic() < end or not _moved(first, last)) \
+                    and time.monotonic() < deadline:
                 now = time.monotonic()
                 if now >= next_hb:
                     for i in range(vehicles):
@@ -75,7 +82,7 @@ def measure(vehicles: int, speed: float, wall_s: float) -> dict[str, Any]:
         finally:
             sel.close()
             sock.close()
-    if first is None or last is None or last[1] <= first[1]:
+    if first is None or last is None or not _moved(first, last) or last[1] <= first[1]:
         raise RuntimeError(f"no telemetry from the stub of {vehicles} vehicles")
     dw = last[1] - first[1]
     return {"vehicles": vehicles, "asked_speed": speed, "sim_per_wall": round((last[0] - first[0]) / dw, 2),
