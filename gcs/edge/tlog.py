@@ -1,8 +1,12 @@
 """The telemetry log: every MAVLink frame the GCS sends and receives, as a ``.tlog``.
 
 Format (what MAVProxy, QGroundControl and MAVExplorer read): a sequence of records,
-each an 8-byte big-endian count of microseconds since the Unix epoch (the wall time
-the frame was sent or received) followed by the raw MAVLink frame.
+each an 8-byte big-endian count of microseconds since the Unix epoch followed by the
+raw MAVLink frame. The stamps run in *vehicle* time (``VehicleClock``): the first
+record is stamped with the wall time it arrived, every later one that plus the
+vehicle seconds flown since, so a flight against a stub at ``--speed 10`` replays at
+flight speed, not ten times fast. A log already at the path is kept (renamed
+``<name>.1.tlog``, ``.2``, ...): a GCS restarted after a crash never truncates it.
 
 The GCS's own jammer estimate is written into the same log as MAVLink frames from
 system 255 (the GCS), component 190, so ``antijam plot`` recovers it afterwards (see
@@ -39,6 +43,14 @@ MAX_JAMMERS = 10  # "EST9S" is the longest name that fits DEBUG_VECT's char[10]
 _STAMP = struct.Struct(">Q")
 _V2_MAGIC, _V1_MAGIC = 0xFD, 0xFE
 _V2_SIGNED = 0x01  # incompat_flags bit: 13-byte signature follows the checksum
+# Messages whose payload starts with uint32 time_boot_ms (common.xml): ATTITUDE,
+# LOCAL_POSITION_NED, GLOBAL_POSITION_INT.
+_TIME_BOOT_MSGS = frozenset({30, 32, 33})
+# A vehicle clock step forward larger than this (s), beyond what the wall time since the
+# last step allows at this rate, is not taken (one spoofed far-future frame must not
+# push every later stamp years ahead).
+_MAX_STEP_S = 5.0
+_MAX_RATE = 100.0
 
 
 class TlogError(OSError):
@@ -67,6 +79,65 @@ def split_frames(raw: bytes) -> list[bytes]:
     return out
 
 
+def time_boot_s(frame: bytes) -> float | None:
+    """The vehicle time (s) a received frame carries, or None (no time_boot_ms in it)."""
+    if len(frame) >= 10 and frame[0] == _V2_MAGIC:
+        msgid, start = frame[7] | frame[8] << 8 | frame[9] << 16, 10
+    elif len(frame) >= 6 and frame[0] == _V1_MAGIC:
+        msgid, start = frame[5], 6
+    else:
+        return None
+    if msgid not in _TIME_BOOT_MSGS:
+        return None
+    head = frame[start:start + min(frame[1], 4)].ljust(4, b"\0")  # MAVLink 2 trims trailing zeros
+    return struct.unpack("<I", head)[0] / 1000.0
+
+
+class VehicleClock:
+    """Record stamps in vehicle time: the first record's wall time, plus vehicle seconds since.
+
+    The vehicle time is the newest ``time_boot_ms`` heard (as the GCS's own clock,
+    DESIGN "Time"); a forward step the wall clock cannot explain is left out."""
+
+    def __init__(self) -> None:
+        self.base_us: int | None = None
+        self.first_s: float | None = None
+        self.now_s: float | None = None
+        self._wall_at = 0.0
+
+    def observe(self, t_s: float, wall: float) -> None:
+        """A vehicle time heard at wall time ``wall``."""
+        if self.now_s is None:
+            self.first_s = self.now_s = t_s
+        elif t_s > self.now_s:
+            if t_s - self.now_s > _MAX_STEP_S + _MAX_RATE * max(wall - self._wall_at, 0.0):
+                return
+            self.now_s = t_s
+        else:
+            return
+        self._wall_at = wall
+
+    def stamp_us(self, wall: float, t_s: float | None = None) -> int:
+        """The stamp of a record arriving at ``wall`` (for vehicle time ``t_s`` when it has one)."""
+        if self.base_us is None:
+            self.base_us = max(int(wall * 1e6), 0)
+        if self.first_s is None or self.now_s is None:
+            return self.base_us
+        t = self.now_s if t_s is None else min(max(t_s, self.first_s), self.now_s)
+        return self.base_us + int(round((t - self.first_s) * 1e6))
+
+
+def keep_old_log(path: Path) -> Path | None:
+    """Move a log already at ``path`` to the first free ``<stem>.<n><suffix>``; return it."""
+    if not path.exists() or path.stat().st_size == 0:
+        return None
+    n = 1
+    while (old := path.with_name(f"{path.stem}.{n}{path.suffix}")).exists():
+        n += 1
+    path.rename(old)
+    return old
+
+
 def estimate_frames(t: float, estimate: Estimate, mav: mavlink2.MAVLink) -> list[bytes]:
     """The GCS's estimate at vehicle time ``t`` (s) as MAVLink 2 frames from sysid 255."""
     ms = max(int(round(t * 1000.0)), 0) & 0xFFFFFFFF
@@ -92,11 +163,14 @@ class TlogSink:
 
     def __init__(self, path: str | Path, flush_s: float = 0.5, max_pending: int = 200_000) -> None:
         self.path = Path(path)
+        if not self.path.parent.is_dir():  # a typo in a path must not make folders
+            raise TlogError(f"{self.path}: cannot write the telemetry log: folder {self.path.parent} does not exist")
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file: BinaryIO = open(self.path, "wb")
+            self.kept = keep_old_log(self.path)
+            self._file: BinaryIO = open(self.path, "xb")
         except OSError as e:
             raise TlogError(f"{self.path}: cannot write the telemetry log: {e.strerror}") from None
+        self.clock = VehicleClock()
         self._flush_s = flush_s
         self._max_pending = max_pending
         self._pending: deque[tuple[str, float, Any]] = deque()
@@ -117,7 +191,7 @@ class TlogSink:
         self._push(("frame", wall_time, bytes(raw)))
 
     def on_estimate(self, t: float, estimate: Estimate) -> None:
-        self._push(("estimate", time.time(), (t, estimate)))
+        self._push(("estimate", time.time(), (t, estimate)))  # stamped at vehicle time t
 
     def on_telemetry(self, report: VehicleReport) -> None:
         """The vehicles' own frames are already in the log."""
@@ -137,10 +211,15 @@ class TlogSink:
         chunks: list[bytes] = []
         while self._pending:
             kind, wall_time, value = self._pending.popleft()
-            stamp = _STAMP.pack(max(int(wall_time * 1e6), 0))
-            frames = split_frames(value) if kind == "frame" else self._encode_estimate(*value)
-            for frame in frames:
-                chunks.append(stamp + frame)
+            if kind == "frame":
+                for frame in split_frames(value):
+                    t = time_boot_s(frame)
+                    if t is not None:
+                        self.clock.observe(t, wall_time)
+                    chunks.append(_STAMP.pack(self.clock.stamp_us(wall_time)) + frame)
+            else:
+                stamp = _STAMP.pack(self.clock.stamp_us(wall_time, value[0]))
+                chunks.extend(stamp + frame for frame in self._encode_estimate(*value))
         if not chunks:
             return
         try:

@@ -109,3 +109,59 @@ def test_logging_does_not_block_the_caller(tmp_path: Path) -> None:
         per_call_us = (time.perf_counter() - t0) / 20_000 * 1e6
     assert per_call_us < 50, per_call_us
     assert sink.frames_written + sink.dropped == 20_000
+
+
+def _stamps(path: Path, kind: str = "GLOBAL_POSITION_INT") -> list[float]:
+    conn = mavutil.mavlink_connection(str(path))
+    out = []
+    while (msg := conn.recv_match(type=kind)) is not None:
+        out.append(msg._timestamp)
+    conn.close()
+    return out
+
+
+def test_stamps_run_in_vehicle_time_so_a_replay_runs_at_flight_speed(tmp_path: Path) -> None:
+    """A stub at --speed 10: 20 vehicle seconds arrive in 2 wall seconds; the log spans 20 s."""
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    wall0 = time.time()
+    with TlogSink(tmp_path / "run.tlog", flush_s=0.05) as sink:
+        sink.on_mavlink(bytes(mav.heartbeat_encode(2, 12, 1, 0, 4).pack(mav)), wall0, outgoing=False)
+        for k in range(41):
+            t = 9.858 + 0.5 * k  # the vehicle booted before the GCS heard it
+            sink.on_mavlink(_position_frame(mav, t, 0.0, 0.0), wall0 + 0.05 * k, outgoing=False)
+    stamps = _stamps(tmp_path / "run.tlog")
+    assert abs(stamps[0] - wall0) < 1e-3  # the log starts at the wall time of its first frame
+    assert abs((stamps[-1] - stamps[0]) - 20.0) < 1e-3
+
+
+def test_one_far_future_frame_does_not_push_the_stamps_ahead(tmp_path: Path) -> None:
+    mav = mavlink2.MAVLink(None, srcSystem=1, srcComponent=1)
+    wall0 = time.time()
+    with TlogSink(tmp_path / "run.tlog", flush_s=0.05) as sink:
+        for k in range(10):
+            t = 4e6 if k == 5 else float(k)
+            sink.on_mavlink(_position_frame(mav, t, 0.0, 0.0), wall0 + k, outgoing=False)
+    stamps = _stamps(tmp_path / "run.tlog")
+    assert max(stamps) - stamps[0] < 10.0
+
+
+def test_a_restarted_gcs_keeps_the_old_log(tmp_path: Path) -> None:
+    """Issue 13 item 15: the second start used to truncate the first one's log ("wb")."""
+    path = tmp_path / "gcs.tlog"
+    _write_run(path, vehicles=1, steps=5)
+    first = path.read_bytes()
+    _write_run(path, vehicles=1, steps=3)
+    assert (tmp_path / "gcs.1.tlog").read_bytes() == first
+    _write_run(path, vehicles=1, steps=2)
+    assert (tmp_path / "gcs.2.tlog").exists() and len(_stamps(path)) == 2
+
+
+def test_a_missing_folder_is_an_error_not_made(tmp_path: Path) -> None:
+    """Issue 13 item 13: TlogSink used to create any missing parents, even /nonexistent/dir."""
+    import pytest
+
+    from gcs.edge.tlog import TlogError
+
+    with pytest.raises(TlogError, match="does not exist"):
+        TlogSink(tmp_path / "nope" / "deeper" / "run.tlog")
+    assert not (tmp_path / "nope").exists()
