@@ -100,6 +100,19 @@ class RunResult:
     report: dict[str, Any]
     wall_s: float
     out_dir: Path
+    interrupted: bool = False  # stopped by SIGINT/SIGTERM: the report holds what was known then
+
+    def failures(self) -> list[str]:
+        """Why the run failed, one line each (empty: every vehicle reached the target unjammed)."""
+        r, why = self.report, []
+        missing = sorted(set(range(1, int(r["vehicles"]) + 1)) - set(r["reached"]))
+        if missing:
+            why.append(f"vehicle(s) {missing} did not reach the target")
+        if r["jammed"]:
+            why.append(f"vehicle(s) {r['jammed']} were jammed")
+        if self.interrupted:
+            why.append("interrupted")
+        return why
 
 
 def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequence[Sink] = (),
@@ -117,19 +130,21 @@ def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequen
     scen_file.write_text(scenario.model_dump_json(indent=2), encoding="utf-8")
     truth_file = out_dir / "truth.json"
     t0 = time.monotonic()
+    interrupted = False
     for attempt in range(1, STUB_TRIES + 1):
         base = free_port_block(scenario.swarm.vehicles)
         cfg = config_for_scenario(scenario, base, **{**(config or {}), "avoidance": avoidance})
+        # torch and the GCN weights load (seconds) before the stub starts, so the GCS and
+        # its .tlog hear the vehicles from their first frame, not ten vehicle seconds in
+        estimator = estimator_for(cfg) if estimator is None else estimator
         proc = start_stub(scen_file, base, speed, truth_file, stub_args)
-        try:  # the stub boots while torch and the GCN weights load (seconds each)
-            estimator = estimator_for(cfg) if estimator is None else estimator
-        except BaseException:
-            stop_stub(proc)
-            raise
         svc = Service(cfg, sinks, estimator, log=progress)
         try:
             svc.open()
             _fly_until_done(svc, proc, scenario, speed, progress)
+            break
+        except KeyboardInterrupt:  # SIGINT, or SIGTERM made one (demo): stop the stub, report what is known
+            interrupted = True
             break
         except _StubDidNotStart as e:
             if attempt == STUB_TRIES:
@@ -146,8 +161,10 @@ def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequen
         raise RunError(f"the stub wrote no truth file {truth_file}: {lines[-1] if lines else 'no output'}")
     truth = json.loads(truth_file.read_text(encoding="utf-8"))
     report = build_report(truth, svc.record, cfg.comm_range_m)
+    if interrupted:
+        report["interrupted"] = True
     write_report(out_dir / "report.json", report)
-    return RunResult(report, time.monotonic() - t0, out_dir)
+    return RunResult(report, time.monotonic() - t0, out_dir, interrupted)
 
 
 def _fly_until_done(svc: Service, proc: subprocess.Popen, scenario: Scenario, speed: float,

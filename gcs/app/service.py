@@ -298,7 +298,8 @@ class Service:
             counters["peer_bad_payloads"] = self.peers.bad_payloads
         self._emit("on_status", StatusReport(t=t, tick=self.tick_count, vehicles=len(st.swarm.vehicles), lost=lost,
                                             reached=sorted(st.controller.arrived), uploads=st.uploader.counters,
-                                            tick_ms=tick_ms, alerts=list(self.record.alerts[-5:]), counters=counters))
+                                            tick_ms=tick_ms, alerts=list(self.record.alerts[-5:]), counters=counters,
+                                            held=st.modes.held, target=st.controller.target))
 
     def _on_frame(self, raw: bytes, wall: float, outgoing: bool) -> None:
         for s in self.sinks:

@@ -2,13 +2,20 @@
 
 Default scenario: the paper's (``models.world.scenario.Scenario()``, the same as
 scenarios/paper.toml); default output: a fresh folder ``runs/<timestamp>/``. Writes
-``report.json`` (DESIGN "Demo report"), ``run.tlog`` and ``snapshots.png`` when the
-fan-out modules are there, and exits by itself.
+``report.json`` (DESIGN "Demo report"), ``run.tlog`` (vehicle-time stamps: a replay runs
+at flight speed), ``snapshots.png`` and ``error-vs-distance.png``, plus the stub's
+``scenario.json`` and ``truth.json``; it publishes over zenoh on the default endpoint
+(``tcp/127.0.0.1:7447``), so ``antijam watch`` beside it shows the flight (a port in use
+is said in one line and the demo goes on without). Exit status: 0 when every vehicle
+reached the target unjammed, 1 when any did not (the reason on one line, also for a
+mission refused up front: a target slot inside a jammer's danger radius), 2 for bad
+input. SIGTERM is handled as SIGINT: the stub is stopped and what is known is written.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 import time
 from pathlib import Path
@@ -25,11 +32,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--no-avoidance", action="store_true", help="fly straight to the target (to see a vehicle jammed)")
     parser.add_argument("--print-schema", action="store_true", help="print the scenario file's JSON Schema and exit")
     parser.add_argument("--quiet", action="store_true", help="no progress lines")
+    parser.add_argument("--zenoh", metavar="ENDPOINT", default=None,
+                        help="zenoh endpoint the demo publishes on, for antijam watch (default tcp/127.0.0.1:7447)")
+    parser.add_argument("--no-zenoh", action="store_true", help="do not publish over zenoh")
 
 
 def _out_dir(arg: str | None) -> Path:
     if arg:
-        return Path(arg)
+        p = Path(arg)
+        if p.exists() and not p.is_dir():
+            raise CliError(f"--out: {p} is a file, not a folder")
+        return p
     stamp = time.strftime("%Y%m%d-%H%M%S")
     base = Path("runs") / stamp
     p, i = base, 1
@@ -38,13 +51,29 @@ def _out_dir(arg: str | None) -> Path:
     return p
 
 
-def _sinks(out: Path, cfg_swarm: str = "default") -> list[Any]:
-    """The .tlog sink when gcs.edge.tlog is there (zenoh is left to ``antijam gcs``)."""
+def _sinks(out: Path, args: argparse.Namespace, say: Any) -> list[Any]:
+    """The .tlog, and the zenoh fan-out on the default endpoint (one line and none when it cannot open)."""
+    from gcs.edge.tlog import TlogError, TlogSink
+
     try:
-        from gcs.edge.tlog import TlogSink
-    except ImportError:
-        return []
-    return [TlogSink(out / "run.tlog")]
+        sinks: list[Any] = [TlogSink(out / "run.tlog")]
+    except TlogError as e:
+        raise CliError(str(e)) from None
+    if args.no_zenoh:
+        return sinks
+    from gcs.edge.fanout import DEFAULT_LISTEN, FanoutError, ZenohSink
+
+    listen = args.zenoh or DEFAULT_LISTEN
+    try:
+        sinks.append(ZenohSink(listen=listen))
+        say(f"publishing on zenoh {listen}: watch with `antijam watch --connect {listen}`")
+    except FanoutError as e:
+        print(f"antijam demo: no zenoh fan-out, going on without: {e}", file=sys.stderr, flush=True)
+    return sinks
+
+
+def _sigterm(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt  # stopped as by Ctrl-C: the stub is stopped, the report written
 
 
 def _figures(out: Path, say: Any) -> None:
@@ -69,14 +98,23 @@ def run(args: argparse.Namespace) -> int:
         scenario = load_scenario(args.scenario) if args.scenario else Scenario()
     except ScenarioError as e:
         raise CliError(str(e)) from None
+    from gcs.app.preflight import refusal
     from gcs.app.run import RunError, fly
 
     out = _out_dir(args.out)
+    why = refusal(scenario, _margin_m())
+    if why is not None:
+        print(f"antijam demo: {why}", file=sys.stderr)
+        return 1
     say = (lambda s: None) if args.quiet else (lambda s: print(s, flush=True))
     say(f"antijam demo: {scenario.swarm.vehicles} vehicles, {len(scenario.jammers)} jammer(s), speed x{args.speed:g}, output {out}")
-    out.mkdir(parents=True, exist_ok=True)
     try:
-        res = fly(scenario, out, args.speed, sinks=_sinks(out), avoidance=not args.no_avoidance, progress=say)
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CliError(f"--out: cannot make {out}: {e.strerror}") from None
+    signal.signal(signal.SIGTERM, _sigterm)
+    try:
+        res = fly(scenario, out, args.speed, sinks=_sinks(out, args, say), avoidance=not args.no_avoidance, progress=say)
     except RunError as e:
         raise CliError(str(e)) from None
     _figures(out, say)
@@ -86,4 +124,15 @@ def run(args: argparse.Namespace) -> int:
           f"uploads {json.dumps(r['uploads'])}; wall {res.wall_s:.1f} s")
     print(f"wrote {out / 'report.json'}")
     sys.stdout.flush()
+    failed = res.failures()
+    if failed:
+        print(f"antijam demo: failed: {'; '.join(failed)}", file=sys.stderr)
+        return 130 if res.interrupted else 1
     return 0
+
+
+def _margin_m() -> float:
+    """The GCS's margin around a danger radius (the config's default)."""
+    from gcs.app.config import GcsConfig
+
+    return float(GcsConfig.model_fields["margin_m"].default)

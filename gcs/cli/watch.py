@@ -17,6 +17,7 @@ from __future__ import annotations
 import argparse
 import json
 import queue
+import shutil
 import sys
 import time
 from typing import Any
@@ -110,7 +111,8 @@ class _Watcher:
             except queue.Empty:
                 pass
             if not self.args.json and now >= next_draw:  # at most 4 redraws a second
-                sys.stdout.write(_CLEAR + render(self.state, now) + "\n")
+                size = shutil.get_terminal_size((80, 24))
+                sys.stdout.write(_CLEAR + render(self.state, now, size.columns, size.lines) + "\n")
                 sys.stdout.flush()
                 next_draw = now + REDRAW_S
 

@@ -127,6 +127,8 @@ class Status(_Payload):
                               '"plan for sysid 3 not sent: waypoint 1 (150.0, 0.0) is outside the geofence"')
     counters: dict[str, int]
     fanout: FanoutStats | None = None
+    held: bool = Field(False, description="the operator's hold is on")
+    target: tuple[float, float] | None = Field(None, description="formation target now, (x east, y north) local m")
 
 
 AnyPayload = Union[Telemetry, Plan, EstimatePayload, Status]
@@ -177,7 +179,7 @@ def status_from(s: StatusReport, fanout: FanoutStats | None = None) -> Status:
     return Status(
         t=s.t, tick=s.tick, vehicles=s.vehicles, lost=list(s.lost), reached=list(s.reached),
         uploads=dict(s.uploads), tick_ms=max(s.tick_ms, 0.0), alerts=list(s.alerts),
-        counters=dict(s.counters), fanout=fanout,
+        counters=dict(s.counters), fanout=fanout, held=s.held, target=s.target,
     )
 
 

@@ -61,6 +61,8 @@ class StatusReport:
     tick_ms: float
     alerts: list[str] = field(default_factory=list)
     counters: dict[str, int] = field(default_factory=dict)  # e.g. bad frames dropped
+    held: bool = False  # the operator's hold is on (every vehicle in LOITER)
+    target: tuple[float, float] | None = None  # the formation target now (local m)
 
 
 class Sink(Protocol):

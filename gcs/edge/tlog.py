@@ -18,6 +18,7 @@ docs/MAVLINK.md, "The estimate in the .tlog"):
   ``EST<i>`` x, y = local east/north (m), z = r_tau (m); ``DEBUG_VECT`` ``EST<i>S``
   x = position 1-sigma (m), y = r_tau 1-sigma (m), z = strength A; ``time_usec`` =
   vehicle microseconds.
+- ``STATUSTEXT`` "plan <reason> sysid <n>: <k> wp" at each plan's vehicle time.
 
 The control thread only appends to a bounded deque; a background thread encodes,
 writes and flushes periodically.
@@ -197,7 +198,10 @@ class TlogSink:
         """The vehicles' own frames are already in the log."""
 
     def on_plan(self, plan: PlanReport) -> None:
-        """The mission upload frames are already in the log."""
+        """A STATUSTEXT from the GCS at the plan's vehicle time (the upload frames follow):
+        a replay shows when and why each vehicle was given a path."""
+        text = f"plan {plan.reason} sysid {plan.sysid}: {len(plan.waypoints)} wp"
+        self._push(("text", time.time(), (plan.t, text)))
 
     def on_status(self, status: StatusReport) -> None:
         """Nothing to log."""
@@ -219,7 +223,8 @@ class TlogSink:
                     chunks.append(_STAMP.pack(self.clock.stamp_us(wall_time)) + frame)
             else:
                 stamp = _STAMP.pack(self.clock.stamp_us(wall_time, value[0]))
-                chunks.extend(stamp + frame for frame in self._encode_estimate(*value))
+                frames = self._encode_estimate(*value) if kind == "estimate" else [self._text_frame(value[1])]
+                chunks.extend(stamp + frame for frame in frames)
         if not chunks:
             return
         try:
@@ -236,6 +241,10 @@ class TlogSink:
         except (ValueError, TypeError, struct.error) as e:
             print(f"antijam tlog: estimate at t={t}: cannot encode: {e}", file=sys.stderr)
             return []
+
+    def _text_frame(self, text: str) -> bytes:
+        msg = self._mav.statustext_encode(mavlink2.MAV_SEVERITY_INFO, text.encode()[:50])
+        return bytes(msg.pack(self._mav))
 
     def close(self) -> None:
         """Write everything pending and close the file."""

@@ -48,15 +48,16 @@ STREAMS: tuple[tuple[int, float | None], ...] = (
     (M.MAVLINK_MSG_ID_HEARTBEAT, 1.0),
     (M.MAVLINK_MSG_ID_MISSION_CURRENT, 2.0),
     (M.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
+    # not read by the GCS, but a .tlog replay's HUD and GPS status need them (issue 18)
+    (M.MAVLINK_MSG_ID_GPS_RAW_INT, 2.0),
+    (M.MAVLINK_MSG_ID_ATTITUDE, 2.0),
+    (M.MAVLINK_MSG_ID_VFR_HUD, 1.0),
 )
 # Streams an autopilot sends by default that the GCS never reads: switched off
 # (interval -1), about half of the traffic at the stub's defaults, so the GCS's one
 # thread spends its time on what it uses (at --speed 10 every stream is 10x as dense).
 UNUSED_STREAMS: tuple[int, ...] = (
     M.MAVLINK_MSG_ID_LOCAL_POSITION_NED,
-    M.MAVLINK_MSG_ID_ATTITUDE,
-    M.MAVLINK_MSG_ID_VFR_HUD,
-    M.MAVLINK_MSG_ID_GPS_RAW_INT,
 )
 
 

@@ -1,8 +1,14 @@
 """What ``antijam watch`` knows and shows: a pure state fed with validated payloads.
 
 ``WatchState.apply`` takes one payload (or one liveliness change) and returns the
-alerts it raised; ``render`` draws the state as plain text (the command adds the
-ANSI redraw). No zenoh, no clock: times come in as arguments.
+alerts it raised; ``render`` draws the state as plain text that fits the terminal
+(80x24 by default: the header stays on the first line, no row wraps; the command adds
+the ANSI redraw). No zenoh, no clock: times come in as arguments.
+
+Link alerts have hysteresis, as an operator's alarm panel does: "degraded" and "lost"
+are said at once, "link back ok" only once the link has stayed ok for
+``LINK_OK_HOLD_S``; a link flickering between degraded and ok gives one alert, not one
+a second.
 """
 from __future__ import annotations
 
@@ -14,6 +20,8 @@ from gcs.edge.payloads import AnyPayload, EstimatePayload, Plan, Status, Telemet
 # A vehicle whose link is lost while it measured more than this was jammed (paper's P_tau).
 JAMMED_P = 0.5
 MAX_ALERTS = 8
+# A link must stay ok this long (watcher s) before "link back ok" is said.
+LINK_OK_HOLD_S = 5.0
 
 
 @dataclass
@@ -30,6 +38,8 @@ class WatchState:
     gcs_alive: bool = False
     alerts: deque[str] = field(default_factory=lambda: deque(maxlen=MAX_ALERTS))
     received: int = 0
+    shown_link: dict[int, str] = field(default_factory=dict)  # the link state last alerted
+    ok_since: dict[int, float] = field(default_factory=dict)  # watcher s the link has been ok since
 
     def apply(self, payload: AnyPayload, now: float) -> list[str]:
         """Take one payload received at watcher time ``now`` (s); return the new alerts."""
@@ -48,19 +58,24 @@ class WatchState:
         return new
 
     def _on_telemetry(self, p: Telemetry, now: float) -> list[str]:
-        old = self.telemetry.get(p.sysid)
+        first = p.sysid not in self.telemetry
         self.telemetry[p.sysid] = p
         self.heard_at[p.sysid] = now
-        if old is not None and old.link == p.link:
+        shown = self.shown_link.get(p.sysid, "ok")
+        if p.link == "ok":
+            since = self.ok_since.setdefault(p.sysid, now)
+            if shown == "ok" or now - since < LINK_OK_HOLD_S:
+                return []
+            self.shown_link[p.sysid] = "ok"
+            return [f"t={p.t:.1f}s vehicle {p.sysid} link back ok"]
+        self.ok_since.pop(p.sysid, None)
+        if p.link == shown or (p.link == "degraded" and shown == "lost" and not first):
             return []
+        self.shown_link[p.sysid] = p.link
         if p.link == "lost":
             jammed = p.p > JAMMED_P
             return [f"t={p.t:.1f}s vehicle {p.sysid} {'JAMMED' if jammed else 'LOST'} (P={p.p:.2f}, link lost)"]
-        if p.link == "degraded":
-            return [f"t={p.t:.1f}s vehicle {p.sysid} degraded (P={p.p:.2f}, loss {p.link_loss:.0%})"]
-        if old is not None:
-            return [f"t={p.t:.1f}s vehicle {p.sysid} link back ok"]
-        return []
+        return [f"t={p.t:.1f}s vehicle {p.sysid} degraded (P={p.p:.2f}, loss {p.link_loss:.0%})"]
 
     def presence(self, who: str, alive: bool) -> list[str]:
         """A liveliness change: ``who`` is ``"gcs"`` or ``"vehicle/<sysid>"``; return alerts."""
@@ -85,12 +100,20 @@ def _bar(fraction: float, width: int = 10) -> str:
     return "#" * n + "." * (width - n)
 
 
+def _age(age_s: float) -> str:
+    return f"{age_s:4.1f}s" if age_s < 100 else f"{min(age_s, 9999.0):4.0f}s"
+
+
 def _vehicle_line(p: Telemetry, alive: bool, age_s: float) -> str:
     state = "LOST" if p.link == "lost" else ("live" if alive else "gone")
     return (
-        f"{p.sysid:>5} {state:<5} {p.link:<8} {p.mode[:8]:<8} {p.x:>8.1f} {p.y:>8.1f} "
-        f"{p.p:>5.2f} {p.link_loss:>5.0%} {_bar(p.mission_progress)} {p.mission_seq:>3}/{p.mission_count:<3} {age_s:>5.1f}s"
+        f"{p.sysid:>5} {state:<4} {p.link:<8} {p.mode[:7]:<7} {p.x:>7.1f} {p.y:>7.1f} "
+        f"{p.p:>4.2f} {p.link_loss:>4.0%} {_bar(p.mission_progress)} {p.mission_seq:>2}/{p.mission_count:<2} {_age(age_s)}"
     )
+
+
+COLUMNS = (f"{'sysid':>5} {'':<4} {'link':<8} {'mode':<7} {'x(m)':>7} {'y(m)':>7} {'P':>4} {'loss':>4} "
+           f"{'progress':<10} {'item':<5} heard")
 
 
 def _estimate_lines(e: EstimatePayload | None) -> list[str]:
@@ -106,23 +129,39 @@ def _estimate_lines(e: EstimatePayload | None) -> list[str]:
     return lines
 
 
-def render(state: WatchState, now: float) -> str:
-    """The whole view as text, at watcher time ``now`` (s)."""
+def _header(state: WatchState) -> list[str]:
     s = state.status
-    head = f"antijam watch — swarm {state.swarm!r}   GCS {'up' if state.gcs_alive else 'DOWN'}"
-    if s is not None:
-        up = s.uploads
-        head += (f"   t={s.t:.1f}s tick {s.tick} ({s.tick_ms:.1f} ms)   lost {s.lost or '-'}   "
-                 f"reached {s.reached or '-'}   uploads done {up.get('done', 0)} failed {up.get('failed', 0)}")
-    lines = [head, "", "sysid state link     mode            x        y     P  loss progress    item    heard"]
-    for sysid in sorted(set(state.telemetry) | state.alive):
+    head = f"antijam watch  swarm {state.swarm!r}  GCS {'up' if state.gcs_alive else 'DOWN'}"
+    if s is None:
+        return [head, "waiting for the GCS's status"]
+    head += f"  t={s.t:.1f}s  tick {s.tick} ({s.tick_ms:.1f} ms)"
+    target = "target ?" if s.target is None else f"target ({s.target[0]:.0f}, {s.target[1]:.0f}) m"
+    up = s.uploads
+    line2 = (f"{'HOLD' if s.held else 'flying'}  {target}  reached {len(s.reached)}/{s.vehicles}  "
+             f"lost {len(s.lost)}  uploads {up.get('done', 0)} failed {up.get('failed', 0)}")
+    return [head, line2]
+
+
+def render(state: WatchState, now: float, cols: int = 80, rows: int = 24) -> str:
+    """The whole view as text at watcher time ``now`` (s), at most ``rows - 1`` lines of
+    fewer than ``cols`` characters (the last row is the cursor's: a full screen would scroll
+    the header away); vehicles beyond the space are counted, the newest alerts kept."""
+    vehicles = sorted(set(state.telemetry) | state.alive)
+    rows_v: list[str] = []
+    for sysid in vehicles:
         p = state.telemetry.get(sysid)
-        if p is None:
-            lines.append(f"{sysid:>5} live  (no telemetry yet)")
-        else:
-            lines.append(_vehicle_line(p, sysid in state.alive, now - state.heard_at.get(sysid, now)))
-    if not state.telemetry and not state.alive:
-        lines.append("  (no vehicles yet)")
-    lines += [""] + _estimate_lines(state.estimate) + ["", "alerts:"]
-    lines += [f"  {a}" for a in state.alerts] or ["  none"]
-    return "\n".join(lines)
+        rows_v.append(f"{sysid:>5} live  (no telemetry yet)" if p is None
+                      else _vehicle_line(p, sysid in state.alive, now - state.heard_at.get(sysid, now)))
+    if not vehicles:
+        rows_v.append("  (no vehicles yet)")
+    tail = [""] + _estimate_lines(state.estimate) + ["", "alerts:"]
+    top = _header(state) + ["", COLUMNS]
+    budget = max(rows - 1, 1)
+    room_v = max(budget - len(top) - len(tail) - 1, 1)  # at least one alert line
+    if len(rows_v) > room_v:
+        more = len(rows_v) - (room_v - 1)
+        rows_v = rows_v[:room_v - 1] + [f"  ... and {more} more vehicle(s)"]
+    room_a = max(budget - len(top) - len(rows_v) - len(tail), 0)
+    alerts = [f"  {a}" for a in state.alerts] or ["  none"]
+    lines = (top + rows_v + tail + (alerts[-room_a:] if room_a else []))[:budget]
+    return "\n".join(line[:cols - 1] for line in lines)

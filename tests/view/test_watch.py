@@ -134,3 +134,42 @@ def test_the_terminal_view_draws_what_the_gcs_publishes() -> None:
     assert "GCS up" in last and "jammer 1: x=   148.0" in last
     rows = [l for l in last.splitlines() if l[:5].strip().isdigit()]
     assert [int(l[:5]) for l in rows] == [1, 2, 3, 4, 5, 6] and all("live" in l for l in rows)
+
+
+def test_a_flickering_link_gives_one_alert_not_one_a_second() -> None:
+    """Issue 18: links flipped "degraded" / "link back ok" about every second."""
+    st = WatchState()
+    said = st.apply(telemetry_from(vehicle_report(4, 0.0)), now=0.0)
+    for k in range(1, 20):  # degraded and ok in turns, a second each
+        link = "degraded" if k % 2 else "ok"
+        said += st.apply(telemetry_from(vehicle_report(4, float(k), link=link, p=0.3)), now=float(k))
+    assert len(said) == 1 and "degraded" in said[0], said
+    for k in range(20, 30):  # ok for ten seconds: said once, after LINK_OK_HOLD_S
+        said += st.apply(telemetry_from(vehicle_report(4, float(k))), now=float(k))
+    assert len(said) == 2 and "link back ok" in said[1], said
+    assert "JAMMED" in st.apply(telemetry_from(vehicle_report(4, 31.0, link="lost", p=0.9)), now=31.0)[0]
+
+
+def test_the_view_fits_80x24_with_hold_target_and_the_header_on_top() -> None:
+    from dataclasses import replace
+
+    st = WatchState()
+    st.presence("gcs", True)
+    for s in range(1, 7):
+        st.presence(f"vehicle/{s}", True)
+        st.apply(telemetry_from(vehicle_report(s, 123.4, link="degraded", p=0.31)), now=1000.0)
+    st.apply(estimate_from(10.0, estimate(151.5, 3.5, 19.0, 4.0)), now=10.0)
+    report = replace(status_report(123.4, 4567), held=True, target=(312.0, -40.0), alerts=[f"alert {i} " + "x" * 90 for i in range(12)])
+    st.apply(status_from(report), now=1000.0)
+    text = render(st, now=1234.5)
+    lines = text.splitlines()
+    assert len(lines) <= 23 and all(len(l) < 80 for l in lines), [len(l) for l in lines]
+    assert lines[0].startswith("antijam watch") and "GCS up" in lines[0]
+    assert "HOLD" in lines[1] and "target (312, -40) m" in lines[1]
+    assert sum(1 for l in lines if l[:5].strip().isdigit()) == 6
+    assert "alert 11" in text  # the newest alerts are the ones kept
+    many = WatchState()
+    for s in range(1, 40):
+        many.apply(telemetry_from(vehicle_report(s, 1.0)), now=1.0)
+    small = render(many, now=2.0).splitlines()
+    assert len(small) <= 23 and any("more vehicle" in l for l in small)
