@@ -1,6 +1,6 @@
 """``antijam demo`` on the paper scenario: stub and GCS in separate processes over real UDP.
 
-One demo run (a module fixture) serves the checks on each thing it writes: the report,
+One demo run (the session fixture ``demo`` in conftest.py) serves the checks on each thing it writes: the report,
 the ``run.tlog`` (issue 5: it opens with pymavlink and replays every vehicle's
 positions, which match the stub's ground truth) and ``snapshots.png``.
 """
@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -23,15 +22,6 @@ from models.world.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 KEYS = {"reached", "jammed", "regrouped", "min_clearance_m", "mission_time_s", "path_length_m", "estimate_error_m", "uploads"}
-
-
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    out = tmp_path_factory.mktemp("demo") / "run"
-    t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "gcs.cli", "demo", "--out", str(out), "--speed", "10"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=90)
-    return {"proc": r, "wall_s": time.monotonic() - t0, "out": out}
 
 
 def test_demo_paper_scenario_reaches_the_target_unjammed_in_under_a_minute(demo: dict[str, Any]) -> None:
