@@ -23,7 +23,7 @@ from gcs.edge.keys import SigningKeyError, load_swarm_key
 from gcs.edge.link import LinkSigning
 from gcs.protocol.signing import KEY_ENV
 from models.world.formation import FORMATIONS
-from models.world.scenario import HomeModel, PointModel, Scenario
+from models.world.scenario import LOCAL_LIMIT_M, MAX_FLIGHT_ALT_M, MAX_RADIUS_M, HomeModel, PointModel, Scenario
 
 ENV_PREFIX = "ANTIJAM_GCS_"
 
@@ -37,7 +37,9 @@ class ConfigError(ValueError):
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    # NaN and infinity are refused everywhere (issue 13 item 14): "nan" compares false
+    # with every bound, and an infinite timeout or margin switches a safety off
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class EndpointModel(_Strict):
@@ -66,11 +68,11 @@ class EndpointModel(_Strict):
 class GeofenceModel(_Strict):
     """A box in the local frame no planned waypoint may leave (metres)."""
 
-    min_x: float = Field(-1000.0, description="west edge (m)")
-    max_x: float = Field(1000.0, description="east edge (m)")
-    min_y: float = Field(-1000.0, description="south edge (m)")
-    max_y: float = Field(1000.0, description="north edge (m)")
-    max_alt_m: float = Field(120.0, gt=0, description="ceiling above home (m)")
+    min_x: float = Field(-1000.0, ge=-LOCAL_LIMIT_M, le=LOCAL_LIMIT_M, description="west edge (m)")
+    max_x: float = Field(1000.0, ge=-LOCAL_LIMIT_M, le=LOCAL_LIMIT_M, description="east edge (m)")
+    min_y: float = Field(-1000.0, ge=-LOCAL_LIMIT_M, le=LOCAL_LIMIT_M, description="south edge (m)")
+    max_y: float = Field(1000.0, ge=-LOCAL_LIMIT_M, le=LOCAL_LIMIT_M, description="north edge (m)")
+    max_alt_m: float = Field(120.0, gt=0, le=MAX_FLIGHT_ALT_M, description="ceiling above home (m)")
 
     @model_validator(mode="after")
     def _not_inverted(self) -> GeofenceModel:
@@ -110,21 +112,21 @@ class GcsConfig(_Strict):
     vehicles: int | None = Field(None, ge=1, le=250, description="vehicles to wait for before the first plan (default: all seen after discovery_s)")
     swarm_size: int | None = Field(None, ge=1, le=250, description="vehicles in the whole formation when this GCS flies one part of a larger swarm whose other parts "
                                    "it hears over zenoh (gcs.edge.peers); slots go by global sysid order (default: the vehicles this GCS flies)")
-    discovery_s: float = Field(3.0, gt=0, description="wall seconds to wait for vehicles when `vehicles` is not given (s)")
+    discovery_s: float = Field(3.0, gt=0, le=600, description="wall seconds to wait for vehicles when `vehicles` is not given (s)")
     home: HomeModel = Field(default_factory=HomeModel, description="origin of the local frame; alt_m is the flight altitude")
     target: PointModel = Field(default_factory=lambda: PointModel(x=300.0, y=0.0), description="formation centre at the target (m)")
     formation: Literal[FORMATIONS] = Field("triangle", description="formation at the target")  # type: ignore[valid-type]
-    spacing_m: float = Field(10.0, gt=0, description="distance between neighbours in formation (m)")
-    comm_range_m: float = Field(20.0, gt=0, description="maximum inter-vehicle communication range d (m)")
+    spacing_m: float = Field(10.0, gt=0, le=1000, description="distance between neighbours in formation (m)")
+    comm_range_m: float = Field(20.0, gt=0, le=MAX_RADIUS_M, description="maximum inter-vehicle communication range d (m)")
     p_tau: float = Field(0.5, gt=0, lt=1, description="loss threshold P_tau")
     k: float = Field(1.0, gt=0, le=1, description="jamming model constant k")
     loop_hz: float = Field(2.0, gt=0, le=50, description="control loop rate in vehicle time (Hz)")
     avoidance: bool = Field(True, description="plan around the estimated danger zone (false: fly straight)")
-    margin_m: float = Field(4.0, ge=0, description="fixed margin added to the estimated danger radius (m)")
-    sigma_margin: float = Field(2.0, ge=0, description="extra margin per standard deviation of the estimate (m/m)")
+    margin_m: float = Field(4.0, ge=0, le=1000, description="fixed margin added to the estimated danger radius (m)")
+    sigma_margin: float = Field(2.0, ge=0, le=100, description="extra margin per standard deviation of the estimate (m/m)")
     max_jammers: int = Field(2, ge=1, le=8, description="jammers the tracker may report")
     speed_mps: float = Field(5.0, gt=0, le=50, description="cruise speed asked of the vehicles (m/s)")
-    heartbeat_timeout_s: float = Field(3.0, gt=0, description="wall seconds of silence before a vehicle is lost (s)")
+    heartbeat_timeout_s: float = Field(3.0, gt=0, le=600, description="wall seconds of silence before a vehicle is lost (s)")
     telemetry_hz: float = Field(10.0, gt=0, le=50, description="position stream rate requested (Hz)")
     geofence: GeofenceModel | None = Field(None, description="box the plans must stay inside (none: no fence)")
     zenoh: ZenohModel = Field(default_factory=ZenohModel)
@@ -135,6 +137,19 @@ class GcsConfig(_Strict):
                                          "default: $ANTIJAM_SWARM_KEY or $ANTIJAM_SWARM_PASSPHRASE; with a key all frames sent are signed")
     require_signing: bool = Field(False, description="refuse unsigned, wrongly signed and replayed MAVLink on every link (needs a key)")
     signing_link_id: int = Field(0, ge=0, le=255, description="link id stamped into outgoing signatures")
+
+    @model_validator(mode="after")
+    def _inside_the_fence(self) -> GcsConfig:
+        """The flight altitude and the target inside the geofence (the plans' checks see only x, y)."""
+        f = self.geofence
+        if f is None:
+            return self
+        if self.home.alt_m > f.max_alt_m:
+            raise ValueError(f"home.alt_m ({self.home.alt_m:g} m) is above geofence.max_alt_m ({f.max_alt_m:g} m)")
+        t = self.target
+        if not (f.min_x <= t.x <= f.max_x and f.min_y <= t.y <= f.max_y):
+            raise ValueError(f"target ({t.x:g}, {t.y:g}) m is outside the geofence")
+        return self
 
 
 def _format_error(where: str, err: ValidationError) -> str:

@@ -21,27 +21,36 @@ class ScenarioError(ValueError):
     """A scenario file that cannot be used; the message is one line naming where and why."""
 
 
+# Physical bounds (issue 13 item 14): every number is finite (allow_inf_nan=False) and
+# inside what the local flat-earth frame and the simulation can carry.
+LOCAL_LIMIT_M = 100_000.0  # the local frame's reach from home (m): flat-earth error ~0.1 %
+MAX_LAT_DEG = 85.0  # the local frame breaks down at the poles (metres per degree of longitude -> 0)
+MAX_FLIGHT_ALT_M = 500.0  # above home
+MAX_RADIUS_M = 10_000.0  # a danger radius or radio range
+SEED_MAX = 2**32 - 1  # numpy's SeedSequence takes non-negative integers
+
+
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class HomeModel(_Strict):
-    lat: float = Field(36.3725, ge=-90, le=90, description="home latitude (deg)")
+    lat: float = Field(36.3725, ge=-MAX_LAT_DEG, le=MAX_LAT_DEG, description="home latitude (deg)")
     lon: float = Field(127.3604, ge=-180, le=180, description="home longitude (deg)")
-    alt_m: float = Field(30.0, description="flight altitude above home (m)")
+    alt_m: float = Field(30.0, ge=2.0, le=MAX_FLIGHT_ALT_M, description="flight altitude above home (m)")
 
 
 class WorldModel(_Strict):
     k: float = Field(1.0, gt=0, le=1, description="jamming model constant k")
     p_tau: float = Field(0.5, gt=0, lt=1, description="loss threshold P_tau")
-    comm_range_m: float = Field(20.0, gt=0, description="maximum inter-vehicle communication range d (m)")
+    comm_range_m: float = Field(20.0, gt=0, le=MAX_RADIUS_M, description="maximum inter-vehicle communication range d (m)")
 
 
 class JammerModel(_Strict):
-    x: float = Field(description="jammer x, east (m)")
-    y: float = Field(description="jammer y, north (m)")
+    x: float = Field(ge=-LOCAL_LIMIT_M, le=LOCAL_LIMIT_M, description="jammer x, east (m)")
+    y: float = Field(ge=-LOCAL_LIMIT_M, le=LOCAL_LIMIT_M, description="jammer y, north (m)")
     A: float | None = Field(None, gt=0, lt=1, description="strength A in P = k*A**r")
-    r_tau_m: float | None = Field(None, gt=0, description="danger radius (m), instead of A")
+    r_tau_m: float | None = Field(None, gt=0, le=MAX_RADIUS_M, description="danger radius (m), instead of A")
 
     @model_validator(mode="after")
     def _one_strength(self) -> "JammerModel":
@@ -51,14 +60,14 @@ class JammerModel(_Strict):
 
 
 class PointModel(_Strict):
-    x: float = Field(0.0, description="x, east (m)")
-    y: float = Field(0.0, description="y, north (m)")
+    x: float = Field(0.0, ge=-LOCAL_LIMIT_M, le=LOCAL_LIMIT_M, description="x, east (m)")
+    y: float = Field(0.0, ge=-LOCAL_LIMIT_M, le=LOCAL_LIMIT_M, description="y, north (m)")
 
 
 class SwarmModel(_Strict):
     vehicles: int = Field(6, ge=1, le=250, description="number of vehicles (sysids 1..N)")
     formation: Literal[FORMATIONS] = Field("triangle", description="formation shape")  # type: ignore[valid-type]
-    spacing_m: float = Field(10.0, gt=0, description="distance between neighbours in formation (m)")
+    spacing_m: float = Field(10.0, gt=0, le=1000, description="distance between neighbours in formation (m)")
     start: PointModel = Field(default_factory=PointModel, description="formation centre at start (m)")
     speed_mps: float = Field(5.0, gt=0, le=50, description="cruise speed (m/s)")
 
@@ -74,8 +83,8 @@ class RadioModel(_Strict):
 
 
 class Scenario(_Strict):
-    seed: int = Field(7, description="seed of every random draw in the run")
-    duration_s: float = Field(240.0, gt=0, description="give up after this much simulated time (s)")
+    seed: int = Field(7, ge=0, le=SEED_MAX, description="seed of every random draw in the run")
+    duration_s: float = Field(240.0, gt=0, le=86_400.0, description="give up after this much simulated time (s, at most a day)")
     home: HomeModel = Field(default_factory=HomeModel)
     world: WorldModel = Field(default_factory=WorldModel)
     jammers: list[JammerModel] = Field(

@@ -102,3 +102,45 @@ def test_an_inverted_geofence_is_one_config_error_line() -> None:
     assert str(e.value) == "<config>: geofence: min_x (100) must be less than max_x (-100)"
     with pytest.raises(ConfigError, match="min_y"):
         parse_config({"geofence": {"min_y": 5.0, "max_y": 5.0}}, env={})
+
+
+# Issue 13 item 14: each of these was accepted (or gave a traceback) before the bounds.
+UNSAFE_CONFIG = [
+    ({"home": {"alt_m": float("nan")}}, "home.alt_m"),
+    ({"home": {"alt_m": -50.0}}, "home.alt_m"),
+    ({"home": {"alt_m": 1e6}}, "home.alt_m"),
+    ({"home": {"lat": 90.0}}, "home.lat"),
+    ({"target": {"x": float("nan"), "y": 0.0}}, "target.x"),
+    ({"target": {"x": float("inf"), "y": 0.0}}, "target.x"),
+    ({"margin_m": float("inf")}, "margin_m"),
+    ({"heartbeat_timeout_s": float("inf")}, "heartbeat_timeout_s"),
+    ({"home": {"alt_m": 150.0}, "geofence": {"max_alt_m": 120.0}}, "geofence.max_alt_m"),
+    ({"target": {"x": 5000.0, "y": 0.0}, "geofence": {}}, "outside the geofence"),
+]
+
+
+@pytest.mark.parametrize(("data", "named"), UNSAFE_CONFIG)
+def test_unsafe_config_values_are_one_line_errors(data: dict, named: str) -> None:
+    with pytest.raises(ConfigError) as e:
+        parse_config(data, "gcs.toml", env={})
+    msg = str(e.value)
+    assert msg.startswith("gcs.toml: ") and named in msg and "\n" not in msg, msg
+
+
+UNSAFE_SCENARIO = [
+    ({"seed": -1}, "seed"),
+    ({"jammers": [{"x": 150.0, "y": 4.0, "r_tau_m": 1e308}]}, "jammers.0.r_tau_m"),
+    ({"jammers": [{"x": float("nan"), "y": 4.0, "A": 0.9}]}, "jammers.0.x"),
+    ({"home": {"alt_m": float("nan")}}, "home.alt_m"),
+    ({"duration_s": float("inf")}, "duration_s"),
+    ({"target": {"x": float("inf"), "y": 0.0}}, "target.x"),
+]
+
+
+@pytest.mark.parametrize(("data", "named"), UNSAFE_SCENARIO)
+def test_unsafe_scenario_values_are_one_line_errors(data: dict, named: str) -> None:
+    from models.world.scenario import ScenarioError, parse_scenario
+
+    with pytest.raises(ScenarioError) as e:
+        parse_scenario(data, "s.toml")
+    assert str(e.value).startswith(f"s.toml: {named}: "), str(e.value)
