@@ -9,6 +9,7 @@ them all to the ``Service`` constructor, so nothing is attached to it afterwards
 """
 from __future__ import annotations
 
+import json
 import threading
 from collections.abc import Callable
 from typing import Any
@@ -66,8 +67,18 @@ def operations_for(station: Station, cfg: GcsConfig) -> Operations:
 
 
 def daemon_sinks(cfg: GcsConfig) -> list[Any]:
-    """Zenoh fan-out and the .tlog, as configured, when their modules are there."""
+    """Zenoh fan-out and the .tlog, as configured; one that fails to open closes the others."""
     sinks: list[Any] = []
+    try:
+        _open_sinks(cfg, sinks)
+    except BaseException:
+        for s in sinks:
+            s.close()
+        raise
+    return sinks
+
+
+def _open_sinks(cfg: GcsConfig, sinks: list[Any]) -> None:
     if cfg.zenoh.enabled:
         from gcs.edge.fanout import ZenohSink
 
@@ -80,24 +91,12 @@ def daemon_sinks(cfg: GcsConfig) -> list[Any]:
         from gcs.edge.tlog import TlogSink
 
         sinks.append(TlogSink(cfg.tlog))
-    return sinks
 
 
-def run_daemon(cfg: GcsConfig, quiet: bool = False) -> int:
-    """``antijam gcs``: run until SIGINT/SIGTERM, then close links and sinks cleanly."""
-    import signal
-
+def _service(cfg: GcsConfig, sinks: list[Any], say: Callable[[str], None]) -> Any:
+    """The daemon's service: station, peers and operator channel joined to ``sinks``."""
     from gcs.app.service import Service
 
-    stop = threading.Event()
-
-    def _stop(signum: int, frame: Any) -> None:
-        stop.set()
-
-    signal.signal(signal.SIGINT, _stop)
-    signal.signal(signal.SIGTERM, _stop)
-    say = (lambda s: None) if quiet else (lambda s: print(f"antijam gcs: {s}", flush=True))
-    sinks = daemon_sinks(cfg)
     station = make_station(cfg, make_estimator(cfg), say)
     session = getattr(sinks[0], "session", None) if sinks else None
     peers = operator = None
@@ -108,12 +107,52 @@ def run_daemon(cfg: GcsConfig, quiet: bool = False) -> int:
         say(f"one part of a swarm of {cfg.swarm_size}: other parts' vehicles heard on zenoh")
     if session is not None:
         operator = attach_operator(operations_for(station, cfg), session, cfg, say)  # None when switched off
-    svc = Service(cfg, sinks, log=say, station=station, peers=peers, operator=operator)
-    svc.open()
-    say(f"listening on {len(cfg.endpoints)} endpoint(s): {', '.join(e.label for e in cfg.endpoints)}")
+    return Service(cfg, sinks, log=say, station=station, peers=peers, operator=operator)
+
+
+# The daemon's status line comes this often (wall s).
+STATUS_PERIOD_S = 10.0
+
+
+def run_daemon(cfg: GcsConfig, quiet: bool = False, say: Callable[[str], None] | None = None,
+               summary: Callable[[dict[str, Any]], None] | None = None) -> int:
+    """``antijam gcs``: run until SIGINT/SIGTERM, then close links and sinks cleanly.
+
+    ``say`` takes each event line (alerts, plans, uploads, losses, recoveries) and a status
+    line every ``STATUS_PERIOD_S``; ``summary`` the exit summary."""
+    import signal
+    import time
+
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: Any) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGINT, _stop)
+    signal.signal(signal.SIGTERM, _stop)
+    if say is None:
+        say = (lambda s: None) if quiet else (lambda s: print(f"antijam gcs: {s}", flush=True))
+    sinks = daemon_sinks(cfg)
+    try:  # a start that fails closes what it opened (a zenoh session left open hangs the exit)
+        svc = _service(cfg, sinks, say)
+    except BaseException:
+        for s in sinks:
+            s.close()
+        raise
     try:
-        svc.run(stop)
+        svc.open()
+    except BaseException:
+        svc.close()
+        raise
+    say(f"listening on {len(cfg.endpoints)} endpoint(s): {', '.join(e.label for e in cfg.endpoints)}")
+    next_status = time.monotonic() + STATUS_PERIOD_S
+    try:
+        while not stop.is_set():
+            svc.step()
+            if time.monotonic() >= next_status:
+                next_status += STATUS_PERIOD_S
+                say(svc.status_line())
     finally:
         svc.close()
-        say(f"stopped after {svc.tick_count} ticks; uploads {svc.uploader.counters}")
+        (summary or (lambda d: print(json.dumps({"summary": d}), flush=True)))(svc.summary())
     return 0

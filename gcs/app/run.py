@@ -187,17 +187,4 @@ def _fly_until_done(svc: Service, proc: subprocess.Popen, scenario: Scenario, sp
             return
         if progress is not None and t >= next_note:
             next_note = t + 10.0
-            progress(_progress_line(svc, t))
-
-
-def _progress_line(svc: Service, t: float) -> str:
-    vs = svc.swarm.vehicles
-    lost = sum(1 for v in vs.values() if v.lost)
-    c = svc.uploader.counters
-    est = svc.controller.last_estimate
-    e = ""
-    if est is not None and est.informative and est.jammers:
-        j = est.jammers[0]
-        e = f", jammer est ({j.x:.0f}, {j.y:.0f}) r={j.r_tau_m:.0f} m"
-    return (f"t={t:5.1f}s vehicles={len(vs)} arrived={len(svc.controller.arrived)} lost={lost} "
-            f"missions={c['done']} retries={c['retries']} replans={svc.controller.replans}{e}")
+            progress(svc.status_line())

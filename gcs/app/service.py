@@ -41,7 +41,8 @@ from gcs.app.assembly import make_station
 from gcs.control.controller import Decision
 from gcs.edge.link import Link, Links
 from gcs.edge.sink import PlanReport, Sink, StatusReport, VehicleReport
-from gcs.fleet.events import PlanSent, SwarmStarted
+from gcs.fleet.events import (MissionReadBack, MissionUploaded, ModeNotSet, PlanSent, ReadBackFailed, SwarmStarted,
+                              TakeoffFailed, UploadAttemptFailed, UploadGaveUp)
 from gcs.fleet.station import Station
 from gcs.protocol.mission_types import DIALECT as M
 
@@ -86,6 +87,7 @@ class Service:
         self._pending: tuple[Future[Decision], float, float] | None = None
         self._alerted: set[str] = set()
         self._seen = (0, 0)  # vehicles in the last tick's snapshot: all, and from other parts
+        self._lost_said: set[int] = set()  # vehicles whose loss was logged (a recovery is logged too)
 
     # the station's parts, for callers that watch a flight (run, tests)
     swarm = property(lambda self: self.station.swarm)
@@ -237,6 +239,9 @@ class Service:
 
     def _take_events(self) -> None:
         for ev in self.station.poll_events():
+            line = event_line(ev)
+            if line is not None:
+                self.log(f"t={self.station.swarm.t_s:.1f}s: {line}")
             if isinstance(ev, PlanSent):
                 self._emit("on_plan", PlanReport(ev.sysid, ev.t, list(ev.waypoints), ev.reason, False))
             elif isinstance(ev, SwarmStarted):
@@ -290,6 +295,7 @@ class Service:
             self._emit("on_estimate", t, d.estimate)
         st = self.station
         lost = sorted(s for s, v in st.swarm.vehicles.items() if v.lost)
+        self._say_losses(t, set(lost))
         stats = [l.stats for l in self.links.links.values()]
         counters = {"bad_frames": sum(s.bad_frames for s in stats), "frames_in": sum(s.frames_in for s in stats),
                     "frames_out": sum(s.frames_out for s in stats), "replans": st.controller.replans,
@@ -300,6 +306,35 @@ class Service:
                                             reached=sorted(st.controller.arrived), uploads=st.uploader.counters,
                                             tick_ms=tick_ms, alerts=list(self.record.alerts[-5:]), counters=counters,
                                             held=st.modes.held, target=st.controller.target))
+
+    def _say_losses(self, t: float, lost: set[int]) -> None:
+        for sysid in sorted(lost - self._lost_said):
+            self.log(f"t={t:.1f}s: vehicle {sysid} lost (silent for {self.cfg.heartbeat_timeout_s:g} s)")
+        for sysid in sorted(self._lost_said - lost):
+            self.log(f"t={t:.1f}s: vehicle {sysid} heard again")
+        self._lost_said = lost
+
+    def status_line(self) -> str:
+        """One line on the swarm now (the daemon's every 10 s, the demo's progress)."""
+        vs = self.swarm.vehicles
+        lost = sum(1 for v in vs.values() if v.lost)
+        c = self.uploader.counters
+        est = self.controller.last_estimate
+        e = ""
+        if est is not None and est.informative and est.jammers:
+            j = est.jammers[0]
+            e = f", jammer est ({j.x:.0f}, {j.y:.0f}) r={j.r_tau_m:.0f} m"
+        held = " HOLD" if self.station.modes.held else ""
+        return (f"t={self.swarm.t_s:5.1f}s vehicles={len(vs)} arrived={len(self.controller.arrived)} lost={lost} "
+                f"missions={c['done']} retries={c['retries']} replans={self.controller.replans}{held}{e}")
+
+    def summary(self) -> dict[str, Any]:
+        """What the run did, for the exit line (JSON-able)."""
+        st = self.station
+        return {"t_s": round(st.swarm.t_s, 2), "ticks": self.tick_count, "vehicles": sorted(st.swarm.vehicles),
+                "reached": sorted(st.controller.arrived), "lost": sorted(s for s, v in st.swarm.vehicles.items() if v.lost),
+                "uploads": dict(st.uploader.counters), "alerts": len(self.record.alerts),
+                "tick_errors": self.tick_errors, "sink_errors": self.sink_errors}
 
     def _on_frame(self, raw: bytes, wall: float, outgoing: bool) -> None:
         for s in self.sinks:
@@ -316,3 +351,24 @@ class Service:
             self.sink_errors += 1
             if self.sink_errors <= 3:
                 print(f"antijam gcs: sink error: {type(e).__name__}: {e}", file=sys.stderr)
+
+
+def event_line(ev: Any) -> str | None:
+    """The log line of one station event (None: not worth a line, e.g. a reposition)."""
+    if isinstance(ev, PlanSent):
+        return f"plan ({ev.reason}) for vehicle {ev.sysid}: {len(ev.waypoints)} waypoint(s)"
+    if isinstance(ev, MissionUploaded):
+        return f"vehicle {ev.sysid}: mission v{ev.version} uploaded"
+    if isinstance(ev, UploadAttemptFailed):
+        return f"vehicle {ev.sysid}: upload of mission v{ev.version} failed, trying again"
+    if isinstance(ev, UploadGaveUp):
+        return f"vehicle {ev.sysid}: upload of mission v{ev.version} given up"
+    if isinstance(ev, TakeoffFailed):
+        return f"vehicle {ev.sysid}: take-off step {ev.step} failed after {ev.attempts} tries: {ev.reason}"
+    if isinstance(ev, ModeNotSet):
+        return f"vehicle {ev.sysid}: mode {ev.mode} not set after {ev.attempts} tries: {ev.reason}"
+    if isinstance(ev, MissionReadBack):
+        return f"vehicle {ev.sysid}: mission read back ({ev.items} items), flown on"
+    if isinstance(ev, ReadBackFailed):
+        return f"vehicle {ev.sysid}: mission read-back failed: {ev.reason}"
+    return None

@@ -23,6 +23,10 @@ EXIT_REFUSED = 1
 EXIT_NO_ANSWER = 3
 
 
+# The longest wait for an answer (s): an operator command's answer is due in seconds.
+MAX_TIMEOUT_S = 600.0
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from gcs.edge.fanout import DEFAULT_CONNECT
     from gcs.edge.operator_request import COMMANDS
@@ -64,8 +68,8 @@ def run(args: argparse.Namespace) -> int:
     from gcs.edge.operator_channel import send_command
     from gcs.edge.operator_request import OperatorError, check_args, check_operator
 
-    if not args.timeout > 0:
-        raise CliError(f"--timeout: must be > 0 seconds, got {args.timeout}")
+    if not 0 < args.timeout <= MAX_TIMEOUT_S:  # inf or 1e300 overflowed zenoh's timeout
+        raise CliError(f"--timeout: must be > 0 and at most {MAX_TIMEOUT_S:g} seconds, got {args.timeout}")
     cmd_args = _command_args(args)
     try:
         check_swarm(args.swarm)
