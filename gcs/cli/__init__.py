@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("gcs.cli.plot", "figures from a run's .tlog or folder"),
     "router": ("gcs.cli.router", "a zenoh router for multi-process deployments"),
     "command": ("gcs.cli.operator_command", "send one authenticated operator command (set-target, hold, resume, abort)"),
+    "keygen": ("gcs.cli.keygen", "make a swarm key file (operator commands; also turns on MAVLink signing)"),
 }
 
 
