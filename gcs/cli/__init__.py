@@ -54,7 +54,9 @@ def main(argv: list[str] | None = None) -> int:
         # gcs never imports sitl_stub: the stub is its own program.
         os.execv(sys.executable, [sys.executable, "-m", module, *rest])
     mod = importlib.import_module(module)
-    parser = argparse.ArgumentParser(prog=f"antijam {name}", description=help_text)
+    # a module's EPILOG (e.g. estimate's input format) is shown by --help as written
+    parser = argparse.ArgumentParser(prog=f"antijam {name}", description=help_text, epilog=getattr(mod, "EPILOG", None),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     mod.add_arguments(parser)
     args = parser.parse_args(rest)
     try:

@@ -34,6 +34,15 @@ from models.estimator.likelihood import noise_for
 from models.estimator.snapshot import Snapshot
 
 
+EPILOG = """input: one JSON snapshot a line on stdin, e.g.
+  {"comm_range_m": 20, "vehicles": [{"x": 140, "y": 0, "p": 0.3}, {"x": 160, "y": 10, "p": 0.2}, {"x": 150, "y": -12, "p": 0.25}]}
+  per vehicle x, y (m), p (measured loss P in [0, 1]); optional vx, vy (m/s), dpdt (1/s);
+  per line optional p_tau (0.5), k (1), window_packets (P counted over windows of N packets).
+output: one JSON line per snapshot:
+  {"x", "y", "A", "r_tau_m", "cov_xy", "pos_std_m", "r_tau_std_m", "informative"}
+  a bad line is answered by {"error": "line N: field: reason"} (exit status 2 at the end)."""
+
+
 class _Strict(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 

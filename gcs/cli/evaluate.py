@@ -161,6 +161,7 @@ def _one_thread() -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    _check_out(args.out)  # before minutes of work, not after
     cases = args.cases or (300 if args.quick else 3000)
     flights = args.flights or (3 if args.quick else 40)
     if cases < 10 or flights < 1:
@@ -191,6 +192,16 @@ def run(args: argparse.Namespace) -> int:
     if args.out:
         args.out.write_text(text + "\n", encoding="utf-8")
     return 0
+
+
+def _check_out(out: Path | None) -> None:
+    """``--out`` must be a file that can be written: its folder there, itself not a folder."""
+    if out is None:
+        return
+    if out.is_dir():
+        raise CliError(f"--out: {out} is a folder, not a file")
+    if not out.parent.is_dir():
+        raise CliError(f"--out: folder {out.parent} does not exist")
 
 
 def _markdown(table: list[ev.Row], times: dict[str, float], found: list[dict]) -> str:

@@ -24,6 +24,8 @@ flight the stub as its own process and the GCS over real UDP (``gcs.app.run.fly`
 Success: every vehicle reached its slot and none was jammed. ``mean_path_ratio``: the
 mean over vehicles of path length over the straight start-target distance.
 ``--json``: the last line is ``{"n", "succeeded", "worst_clearance_m", "mean_path_ratio"}``.
+Each run's folder (report, tlog, truth) is kept under ``--out`` (default: a fresh
+``runs/sweep-<timestamp>/``). Exit status 1 when any scenario failed, as ``antijam demo``.
 """
 from __future__ import annotations
 
@@ -31,7 +33,6 @@ import argparse
 import json
 import math
 import multiprocessing
-import tempfile
 import time
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -56,7 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="seed of the scenario draws (default 1)")
     parser.add_argument("--speed", type=float, default=10.0, help="stub clock speed (default 10)")
     parser.add_argument("--parallel", type=int, default=2, help="scenarios flown at once (default 2)")
-    parser.add_argument("--out", metavar="DIR", help="keep each run's folder here (default: a temporary folder)")
+    parser.add_argument("--out", metavar="DIR", help="keep each run's folder here (default: a fresh runs/sweep-<timestamp>/)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of the totals")
 
 
@@ -183,18 +184,14 @@ def _line(k: int, n: int, sc: Scenario, s: dict[str, Any], wall_s: float) -> str
 def run(args: argparse.Namespace) -> int:
     _check(args)
     scenarios = [scenario_for(args.seed, i) for i in range(args.n)]
-    tmp = None if args.out else tempfile.TemporaryDirectory(prefix="antijam-sweep-")
-    base = Path(args.out) if args.out else Path(tmp.name)  # type: ignore[union-attr]
+    base = _out_base(args.out)
+    print(f"runs kept in {base}", flush=True)
     t0 = time.monotonic()
     scores: list[dict[str, Any]] = [{} for _ in range(args.n)]
-    try:
-        for k, res in enumerate(_flights(scenarios, base, args.speed, min(args.parallel, args.n)), start=1):
-            i = res["i"]
-            scores[i] = s = score(scenarios[i], res)
-            print(_line(k, args.n, scenarios[i], s, res["wall_s"]), flush=True)
-    finally:
-        if tmp is not None:
-            tmp.cleanup()
+    for k, res in enumerate(_flights(scenarios, base, args.speed, min(args.parallel, args.n)), start=1):
+        i = res["i"]
+        scores[i] = s = score(scenarios[i], res)
+        print(_line(k, args.n, scenarios[i], s, res["wall_s"]), flush=True)
     clear = [s["clearance"] for s in scores if s["clearance"] is not None]
     ratios = [s["ratio"] for s in scores if s["ratio"] is not None]
     total = {
@@ -208,4 +205,16 @@ def run(args: argparse.Namespace) -> int:
           f"{time.monotonic() - t0:.0f} s wall", flush=True)
     if args.json:
         print(json.dumps(total))
-    return 0
+    return 0 if total["succeeded"] == args.n else 1
+
+
+def _out_base(arg: str | None) -> Path:
+    """The folder the runs are kept in, made now (a file there, or one that cannot be made, is one line)."""
+    base = Path(arg) if arg else Path("runs") / time.strftime("sweep-%Y%m%d-%H%M%S")
+    if base.exists() and not base.is_dir():
+        raise CliError(f"--out: {base} is a file, not a folder")
+    try:
+        base.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise CliError(f"--out: cannot make {base}: {e.strerror}") from None
+    return base

@@ -74,3 +74,8 @@ def test_no_measured_loss_says_so() -> None:
     assert rc == 0
     assert out[0]["informative"] is False and out[0]["x"] is None and out[0]["pos_std_m"] is None
     assert out[0]["min_distance_r_tau"] > 2.5
+
+
+def test_estimate_help_gives_the_input_format() -> None:
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "estimate", "--help"], cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and '"vehicles": [{"x"' in r.stdout and "window_packets" in r.stdout

@@ -47,3 +47,10 @@ def test_markdown_table_and_bad_option() -> None:
     assert "| check | value | reference | holds |" in proc.stdout
     bad = _eval("--cases", "3")
     assert bad.returncode == 2 and "--cases" in bad.stderr and len(bad.stderr.strip().splitlines()) == 1
+
+
+def test_eval_out_in_a_missing_folder_is_refused_before_the_work(tmp_path: Path) -> None:
+    """Issue 18: it gave a traceback after all the work was done."""
+    from gcs.cli import main
+
+    assert main(["eval", "--quick", "--out", str(tmp_path / "missing" / "table.md")]) == 2

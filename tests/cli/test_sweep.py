@@ -38,7 +38,8 @@ def test_random_scenarios_are_seeded_per_index_and_follow_the_documented_distrib
 def test_small_sweep_prints_totals_as_json(tmp_path: Path) -> None:
     # x20 (the sweep of 50 runs at the default x10): the control loop runs in vehicle time,
     # so the flight is the same; clearances at x20 were 28-41 m over 6 runs
-    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", "--seed", "1", "--speed", "20", "--parallel", "1", "--json"],
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", "--seed", "1", "--speed", "20", "--parallel", "1", "--json",
+                        "--out", str(tmp_path / "sweep")],
                        cwd=ROOT, capture_output=True, text=True, timeout=200)
     assert r.returncode == 0, r.stderr[-2000:]
     lines = r.stdout.strip().splitlines()
@@ -48,8 +49,18 @@ def test_small_sweep_prints_totals_as_json(tmp_path: Path) -> None:
     assert last["worst_clearance_m"] > 0
     assert 1.0 < last["mean_path_ratio"] < 2.0  # a detour, not a wander
     assert lines[-2].startswith("succeeded 1/1")
+    assert (tmp_path / "sweep").is_dir() and list((tmp_path / "sweep").rglob("report.json"))  # the runs are kept
 
 
 def test_sweep_bad_n_is_exit_2() -> None:
     r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "0"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--n" in r.stderr
+
+
+def test_sweep_out_pointing_at_a_file_is_one_line_exit_2(tmp_path: Path) -> None:
+    """Issue 18: it failed every run and exited 0."""
+    f = tmp_path / "a-file"
+    f.write_text("x")
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", "--out", str(f)],
+                       cwd=ROOT, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2 and r.stderr.strip().splitlines() == [f"antijam sweep: error: --out: {f} is a file, not a folder"]
