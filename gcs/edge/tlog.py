@@ -18,7 +18,8 @@ docs/MAVLINK.md, "The estimate in the .tlog"):
   ``EST<i>`` x, y = local east/north (m), z = r_tau (m); ``DEBUG_VECT`` ``EST<i>S``
   x = position 1-sigma (m), y = r_tau 1-sigma (m), z = strength A; ``time_usec`` =
   vehicle microseconds.
-- ``STATUSTEXT`` "plan <reason> sysid <n>: <k> wp" at each plan's vehicle time.
+- ``STATUSTEXT`` "plan <reason> sysid <n>: <k> wp" at each plan's vehicle time, and
+  "target <x> <y>" (local m) whenever the formation target is new (a ``set-target``).
 
 The control thread only appends to a bounded deque; a background thread encodes,
 writes and flushes periodically.
@@ -172,6 +173,7 @@ class TlogSink:
         except OSError as e:
             raise TlogError(f"{self.path}: cannot write the telemetry log: {e.strerror}") from None
         self.clock = VehicleClock()
+        self._target: tuple[float, float] | None = None
         self._flush_s = flush_s
         self._max_pending = max_pending
         self._pending: deque[tuple[str, float, Any]] = deque()
@@ -204,7 +206,10 @@ class TlogSink:
         self._push(("text", time.time(), (plan.t, text)))
 
     def on_status(self, status: StatusReport) -> None:
-        """Nothing to log."""
+        """A STATUSTEXT "target <x> <y>" (local m) when the formation target is new (``antijam plot``)."""
+        if status.target is not None and status.target != self._target:
+            self._target = status.target
+            self._push(("text", time.time(), (status.t, f"target {status.target[0]:.1f} {status.target[1]:.1f}")))
 
     def _run(self) -> None:
         while not self._stop.wait(self._flush_s):

@@ -50,7 +50,7 @@ STREAMS: tuple[tuple[int, float | None], ...] = (
     (M.MAVLINK_MSG_ID_SYS_STATUS, 1.0),
     # not read by the GCS, but a .tlog replay's HUD and GPS status need them (issue 18)
     (M.MAVLINK_MSG_ID_GPS_RAW_INT, 2.0),
-    (M.MAVLINK_MSG_ID_ATTITUDE, 2.0),
+    (M.MAVLINK_MSG_ID_ATTITUDE, 1.0),
     (M.MAVLINK_MSG_ID_VFR_HUD, 1.0),
 )
 # Streams an autopilot sends by default that the GCS never reads: switched off

@@ -3,9 +3,11 @@
 - ``snapshots.png`` in the style of the paper's Fig. 5: one panel every 10 s with the
   contours of P (black lines), the true danger disc filled black (P > P_tau, radius
   r_tau), the predicted jammer as a red circle of the predicted r_tau at the
-  predicted position, the vehicles as red dots (a jammed one crossed out), their
-  communication links as blue lines between vehicles within comm range, and the
-  target as a green circle.
+  predicted position, the vehicles as red dots with their sysids (a jammed one
+  crossed out and labelled), the tracks they flew so far (grey), the paths the GCS
+  last sent them (orange, dashed), their communication links as blue lines between
+  vehicles within comm range, and the target at that time (a ``set-target`` moves
+  it) as a green circle; axes in metres east and north of home.
 - ``error-vs-distance.png``: the GCS's jammer position error against the swarm's
   distance to the jammer (and both over time).
 
@@ -16,7 +18,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import matplotlib
@@ -49,6 +51,7 @@ class World:
     comm_range_m: float = 20.0
     target: tuple[float, float] = (300.0, 0.0)
     home: Home = Home(36.3725, 127.3604, 30.0)
+    jammed: frozenset[int] = frozenset()  # sysids the truth says were jammed
 
     @classmethod
     def from_scenario(cls, s: Scenario) -> "World":
@@ -109,12 +112,31 @@ def _draw_field(ax: Axes, world: World, field: Field | None) -> None:
     ax.contourf(xx, yy, p, levels=[world.p_tau, 1.0], colors="black")
 
 
-def _draw_vehicles(ax: Axes, pos: dict[int, tuple[float, float]], world: World) -> None:
+def _draw_paths(ax: Axes, track: Track, t: float) -> None:
+    """Each vehicle's track flown so far (grey) and the path last sent to it (orange, dashed)."""
+    for sysid in sorted(track.positions):
+        flown = track.track_until(sysid, t)
+        if len(flown) > 1:
+            ax.plot(flown[:, 0], flown[:, 1], color="0.55", linewidth=0.6, zorder=2)
+        plan = track.plan_at(sysid, t)
+        if plan and len(flown):
+            pts = np.vstack([flown[-1:], np.array(plan, dtype=float)])
+            ax.plot(pts[:, 0], pts[:, 1], color="tab:orange", linewidth=0.7, linestyle="--", zorder=2)
+
+
+def _draw_vehicles(ax: Axes, pos: dict[int, tuple[float, float]], world: World, ended: set[int]) -> None:
+    """Vehicles at their positions; jammed where P > P_tau there, or (``ended``: heard no more)
+    where the truth says it was jammed: the last position heard may be just outside."""
     if not pos:
         return
     ids = list(pos)
     xy = np.array([pos[i] for i in ids])
     jammed = disruption(xy, world.jammers) > world.p_tau if world.jammers else np.zeros(len(ids), bool)
+    jammed |= np.array([i in world.jammed and i in ended for i in ids])
+    for k, sysid in enumerate(ids):
+        label = f"{sysid} jammed" if jammed[k] else str(sysid)
+        ax.annotate(label, xy[k], xytext=(2, 2), textcoords="offset points", fontsize=5,
+                    color="darkred" if jammed[k] else "black", zorder=6)
     for a in range(len(ids)):
         for b in range(a + 1, len(ids)):
             if not (jammed[a] or jammed[b]) and np.linalg.norm(xy[a] - xy[b]) <= world.comm_range_m:
@@ -127,7 +149,9 @@ def _draw_vehicles(ax: Axes, pos: dict[int, tuple[float, float]], world: World) 
 def _draw_panel(ax: Axes, track: Track, world: World, t: float, ext: tuple[float, float, float, float],
                 field: Field | None) -> None:
     _draw_field(ax, world, field)
-    ax.add_patch(Circle(world.target, max(world.comm_range_m / 4, 3.0), fill=False, color="green", linewidth=1.5))
+    target = track.target_at(t) or world.target
+    ax.add_patch(Circle(target, max(world.comm_range_m / 4, 3.0), fill=False, color="green", linewidth=1.5))
+    _draw_paths(ax, track, t)
     est = track.estimate_at(t)
     if est is not None and est.jammers:
         style = "-" if est.informative else "--"  # dashed: a guess, no vehicle measures any loss yet
@@ -135,11 +159,14 @@ def _draw_panel(ax: Axes, track: Track, world: World, t: float, ext: tuple[float
             ax.add_patch(Circle((j.x, j.y), max(j.r_tau_m, 0.5), fill=False, color="red", linewidth=1.2,
                                 linestyle=style, zorder=5))
             ax.plot([j.x], [j.y], marker="+", color="red", markersize=6, zorder=5)
-    _draw_vehicles(ax, track.positions_at(t), world)
+    ended = {s for s, samples in track.positions.items() if samples and samples[-1][0] <= t}
+    _draw_vehicles(ax, track.positions_at(t), world, ended)
     ax.set_xlim(ext[0], ext[1])
     ax.set_ylim(ext[2], ext[3])
     ax.set_aspect("equal")
     ax.tick_params(labelsize=6)
+    ax.set_xlabel("x east (m)", fontsize=6, labelpad=1)
+    ax.set_ylabel("y north (m)", fontsize=6, labelpad=1)
 
 
 def draw_snapshots(track: Track, world: World, path: str | Path, every_s: float = SNAPSHOT_EVERY_S) -> Path:
@@ -160,7 +187,7 @@ def draw_snapshots(track: Track, world: World, path: str | Path, every_s: float 
         _draw_panel(ax, track, world, times[i], ext, field)
         ax.set_title(f"({_panel_letter(i)}) t = {times[i]:.0f} s", fontsize=8)
     fig.suptitle("jammer contours of P (black), danger zone P > P_tau (filled), predicted jammer (red circle), "
-                 "UAVs (red), links (blue), target (green)", fontsize=9)
+                 "UAVs (red, sysid; x: jammed), flown (grey), sent path (orange), links (blue), target (green)", fontsize=9)
     _grid_layout(fig, nrows, ncols)
     out = Path(path)
     fig.savefig(out, dpi=110)
@@ -171,7 +198,7 @@ def draw_snapshots(track: Track, world: World, path: str | Path, every_s: float 
 # Room (inches) the snapshot grid leaves round its panels: the 6-point tick labels left of
 # and below each panel, its 8-point title above it, the 9-point suptitle over the grid.
 # Fixed, where tight_layout measured every label (a second's drawing of a 16-panel grid).
-_ROOM_IN = {"left": 0.4, "right": 0.1, "bottom": 0.3, "top": 0.5, "wspace": 0.45, "hspace": 0.5}
+_ROOM_IN = {"left": 0.55, "right": 0.1, "bottom": 0.45, "top": 0.5, "wspace": 0.6, "hspace": 0.65}
 
 
 def _grid_layout(fig: Figure, nrows: int, ncols: int) -> None:
@@ -240,7 +267,20 @@ class FigureError(ValueError):
 
 
 def world_of_run(run_dir: str | Path, scenario_file: str | Path | None = None) -> World:
-    """The truth of a run: ``scenario_file``, else the folder's scenario.json, else truth.json."""
+    """The truth of a run: ``scenario_file``, else the folder's scenario.json, else truth.json;
+    the vehicles jammed from truth.json when it is there."""
+    world = _world_of_run(run_dir, scenario_file)
+    truth = Path(run_dir) / "truth.json"
+    try:
+        vehicles = json.loads(truth.read_text(encoding="utf-8")).get("vehicles", {}) if truth.exists() else {}
+        jammed = frozenset(int(s) for s, v in vehicles.items() if isinstance(v, dict) and v.get("jammed"))
+    except (OSError, ValueError, AttributeError):
+        jammed = frozenset()
+    return replace(world, jammed=jammed)
+
+
+def _world_of_run(run_dir: str | Path, scenario_file: str | Path | None = None) -> World:
+    """The jammers and world of a run: ``scenario_file``, else scenario.json, else truth.json."""
     run_dir = Path(run_dir)
     try:
         if scenario_file is not None:

@@ -1,8 +1,12 @@
-"""A run as the figures need it: each vehicle's positions over time, and the GCS's estimates.
+"""A run as the figures need it: each vehicle's positions over time, the GCS's estimates,
+the paths it sent and the formation target.
 
-Built from a ``.tlog`` afterwards (``read_tlog``: the vehicles' ``GLOBAL_POSITION_INT``
-and the estimate frames the GCS wrote from sysid 255, see ``gcs.edge.tlog``), or filled in
-live. Times are vehicle (simulated) seconds; positions are local metres around home.
+Built from a ``.tlog`` afterwards (``read_tlog``: the vehicles' ``GLOBAL_POSITION_INT``;
+the estimate frames and the ``target x y`` STATUSTEXTs the GCS wrote from sysid 255, see
+``gcs.edge.tlog``; the ``MISSION_COUNT`` / ``MISSION_ITEM_INT`` it sent, as plans), or
+filled in live. Times are vehicle (simulated) seconds; positions are local metres around
+home. A frame without a vehicle time of its own (a mission item, a STATUSTEXT) is placed
+by its record stamp, which the log keeps in vehicle time.
 """
 from __future__ import annotations
 
@@ -24,6 +28,8 @@ class Track:
 
     positions: dict[int, list[tuple[float, float, float]]] = field(default_factory=dict)
     estimates: list[tuple[float, Estimate]] = field(default_factory=list)
+    plans: dict[int, list[tuple[float, list[tuple[float, float]]]]] = field(default_factory=dict)  # sysid -> (t, waypoints)
+    targets: list[tuple[float, tuple[float, float]]] = field(default_factory=list)  # (t, formation target)
 
     def add_position(self, sysid: int, t: float, x: float, y: float) -> None:
         self.positions.setdefault(sysid, []).append((t, x, y))
@@ -55,6 +61,22 @@ class Track:
         """The latest estimate made at or before ``t``."""
         i = bisect.bisect_right([e[0] for e in self.estimates], t) - 1
         return self.estimates[i][1] if i >= 0 else None
+
+    def plan_at(self, sysid: int, t: float) -> list[tuple[float, float]]:
+        """The waypoints last sent to ``sysid`` at or before ``t`` (empty: none yet)."""
+        plans = self.plans.get(sysid, [])
+        i = bisect.bisect_right([p[0] for p in plans], t) - 1
+        return plans[i][1] if i >= 0 else []
+
+    def target_at(self, t: float) -> tuple[float, float] | None:
+        """The formation target at ``t`` (None: the log never said)."""
+        i = bisect.bisect_right([p[0] for p in self.targets], t) - 1
+        return self.targets[i][1] if i >= 0 else (self.targets[0][1] if self.targets else None)
+
+    def track_until(self, sysid: int, t: float) -> np.ndarray:
+        """(k, 2) positions of ``sysid`` flown up to ``t``."""
+        pts = [(x, y) for ts, x, y in self.positions.get(sysid, []) if ts <= t]
+        return np.array(pts, dtype=float).reshape(-1, 2)
 
     def centroid_at(self, t: float) -> tuple[float, float] | None:
         pos = self.positions_at(t)
@@ -103,8 +125,9 @@ def read_tlog(path: str | Path, home: Home | None = None) -> Track:
     conn = mavutil.mavlink_connection(str(path), dialect="common", robust_parsing=True)
     track = Track()
     est = _EstimateAssembler()
+    gcs = _GcsFrames(track)
     try:
-        while (msg := conn.recv_match(type=["GLOBAL_POSITION_INT", "NAMED_VALUE_INT", "DEBUG_VECT"])) is not None:
+        while (msg := conn.recv_match(type=_READ)) is not None:
             src = msg.get_srcSystem()
             kind = msg.get_type()
             if kind == "GLOBAL_POSITION_INT" and src != GCS_SYSID:
@@ -113,6 +136,9 @@ def read_tlog(path: str | Path, home: Home | None = None) -> Track:
                     home = Home(lat, lon)
                 x, y = home.to_local(lat, lon)
                 track.add_position(src, msg.time_boot_ms / 1000.0, x, y)
+                gcs.offset_s = msg.time_boot_ms / 1000.0 - msg._timestamp
+            elif kind in _GCS_SENT and home is not None:
+                gcs.take(msg, home)
             elif src == GCS_SYSID and kind == "NAMED_VALUE_INT":
                 _on_named_int(est, msg, track)
             elif src == GCS_SYSID and kind == "DEBUG_VECT":
@@ -122,7 +148,57 @@ def read_tlog(path: str | Path, home: Home | None = None) -> Track:
     finally:
         conn.close()
     track.sort()
+    for plans in track.plans.values():
+        plans.sort(key=lambda p: p[0])
+    track.targets.sort(key=lambda p: p[0])
     return track
+
+
+_GCS_SENT = ("MISSION_COUNT", "MISSION_ITEM_INT", "STATUSTEXT")
+_READ = ["GLOBAL_POSITION_INT", "NAMED_VALUE_INT", "DEBUG_VECT", *_GCS_SENT]
+NAV_WAYPOINT = 16  # MAV_CMD_NAV_WAYPOINT: the items that make a path
+
+
+class _GcsFrames:
+    """The plans (MISSION_COUNT then its items, as sent) and targets the GCS logged."""
+
+    def __init__(self, track: Track) -> None:
+        self.track = track
+        self.offset_s: float | None = None  # vehicle time minus record stamp (s)
+        self._items: dict[int, tuple[float, int, dict[int, tuple[float, float]]]] = {}
+
+    def take(self, msg: object, home: Home) -> None:
+        if self.offset_s is None:
+            return
+        t = msg._timestamp + self.offset_s  # type: ignore[attr-defined]
+        kind = msg.get_type()  # type: ignore[attr-defined]
+        if kind == "STATUSTEXT":
+            self._text(msg, t)
+        elif msg.get_srcSystem() != GCS_SYSID:  # type: ignore[attr-defined]
+            return
+        elif kind == "MISSION_COUNT":
+            self._items[msg.target_system] = (t, int(msg.count), {})  # type: ignore[attr-defined]
+        elif kind == "MISSION_ITEM_INT":
+            self._item(msg, home)
+
+    def _item(self, msg: object, home: Home) -> None:
+        sysid = msg.target_system  # type: ignore[attr-defined]
+        if sysid not in self._items:
+            return
+        t, count, items = self._items[sysid]
+        if msg.command == NAV_WAYPOINT:  # type: ignore[attr-defined]
+            items[msg.seq] = home.to_local(msg.x / 1e7, msg.y / 1e7)  # type: ignore[attr-defined]
+        if msg.seq == count - 1:  # type: ignore[attr-defined]
+            self.track.plans.setdefault(sysid, []).append((t, [items[k] for k in sorted(items)]))
+            del self._items[sysid]
+
+    def _text(self, msg: object, t: float) -> None:
+        parts = str(msg.text).split()  # type: ignore[attr-defined]
+        if msg.get_srcSystem() == GCS_SYSID and len(parts) == 3 and parts[0] == "target":  # type: ignore[attr-defined]
+            try:
+                self.track.targets.append((t, (float(parts[1]), float(parts[2]))))
+            except ValueError:
+                pass
 
 
 def _on_named_int(est: _EstimateAssembler, msg: object, track: Track) -> None:

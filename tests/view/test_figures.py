@@ -130,3 +130,40 @@ def test_plot_takes_the_truth_from_truth_json(tmp_path: Path, capsys) -> None:
     (tmp_path / "truth.json").write_text(json.dumps(truth), encoding="utf-8")
     assert main(["plot", str(tmp_path / "run.tlog"), "--out", str(tmp_path / "figs")]) == 0
     assert (tmp_path / "figs" / "snapshots.png").exists() and (tmp_path / "figs" / "error-vs-distance.png").exists()
+
+
+def test_the_log_gives_back_the_paths_sent_and_the_target_after_set_target(tmp_path: Path) -> None:
+    """Issue 18: snapshots.png drew no planned paths, and the old target after ``set-target``."""
+    from gcs.edge.sink import StatusReport
+    from gcs.view.track import read_tlog as read
+    from models.world.geo import Home
+
+    home = Home(36.3725, 127.3604)
+    veh = mavlink2.MAVLink(None, srcSystem=3, srcComponent=1)
+    gcs = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+    wps = [(50.0, 10.0), (120.0, -30.0)]
+
+    def pos(t: float) -> bytes:
+        lat, lon = home.to_global(2.0 * t, 0.0)
+        return bytes(veh.global_position_int_encode(int(t * 1000), int(lat * 1e7), int(lon * 1e7), 0, 30000, 0, 0, 0, 0).pack(veh))
+
+    def status(t: float, target: tuple[float, float]) -> StatusReport:
+        return StatusReport(t=t, tick=1, vehicles=1, lost=[], reached=[], uploads={}, tick_ms=1.0, target=target)
+
+    wall0 = time.time()
+    with TlogSink(tmp_path / "run.tlog", flush_s=0.05) as sink:
+        for k in range(10):
+            t = float(k)
+            sink.on_mavlink(pos(t), wall0 + 0.1 * k, outgoing=False)
+            sink.on_status(status(t, (300.0, 0.0) if k < 6 else (250.0, 40.0)))
+            if k == 4:
+                sink.on_mavlink(bytes(gcs.mission_count_encode(3, 1, len(wps), 0).pack(gcs)), wall0 + 0.1 * k, outgoing=True)
+                for seq, (x, y) in enumerate(wps):
+                    lat, lon = home.to_global(x, y)
+                    item = gcs.mission_item_int_encode(3, 1, seq, 6, 16, 0, 1, 0, 0, 0, 0, int(round(lat * 1e7)),
+                                                       int(round(lon * 1e7)), 30.0, 0)
+                    sink.on_mavlink(bytes(item.pack(gcs)), wall0 + 0.1 * k, outgoing=True)
+    track = read(tmp_path / "run.tlog", home)
+    assert track.plan_at(3, 3.5) == [] and np.allclose(track.plan_at(3, 4.5), wps, atol=0.05)
+    assert track.target_at(2.0) == (300.0, 0.0) and track.target_at(8.0) == (250.0, 40.0)
+    assert len(track.track_until(3, 5.0)) == 6
