@@ -353,22 +353,21 @@ class Service:
                 print(f"antijam gcs: sink error: {type(e).__name__}: {e}", file=sys.stderr)
 
 
+# The log line of each station event worth one (a reposition is not: dozens a flight).
+_EVENT_LINES: dict[type, str] = {
+    MissionUploaded: "vehicle {e.sysid}: mission v{e.version} uploaded",
+    UploadAttemptFailed: "vehicle {e.sysid}: upload of mission v{e.version} failed, trying again",
+    UploadGaveUp: "vehicle {e.sysid}: upload of mission v{e.version} given up",
+    TakeoffFailed: "vehicle {e.sysid}: take-off step {e.step} failed after {e.attempts} tries: {e.reason}",
+    ModeNotSet: "vehicle {e.sysid}: mode {e.mode} not set after {e.attempts} tries: {e.reason}",
+    MissionReadBack: "vehicle {e.sysid}: mission read back ({e.items} items), flown on",
+    ReadBackFailed: "vehicle {e.sysid}: mission read-back failed: {e.reason}",
+}
+
+
 def event_line(ev: Any) -> str | None:
-    """The log line of one station event (None: not worth a line, e.g. a reposition)."""
+    """The log line of one station event, or None."""
     if isinstance(ev, PlanSent):
         return f"plan ({ev.reason}) for vehicle {ev.sysid}: {len(ev.waypoints)} waypoint(s)"
-    if isinstance(ev, MissionUploaded):
-        return f"vehicle {ev.sysid}: mission v{ev.version} uploaded"
-    if isinstance(ev, UploadAttemptFailed):
-        return f"vehicle {ev.sysid}: upload of mission v{ev.version} failed, trying again"
-    if isinstance(ev, UploadGaveUp):
-        return f"vehicle {ev.sysid}: upload of mission v{ev.version} given up"
-    if isinstance(ev, TakeoffFailed):
-        return f"vehicle {ev.sysid}: take-off step {ev.step} failed after {ev.attempts} tries: {ev.reason}"
-    if isinstance(ev, ModeNotSet):
-        return f"vehicle {ev.sysid}: mode {ev.mode} not set after {ev.attempts} tries: {ev.reason}"
-    if isinstance(ev, MissionReadBack):
-        return f"vehicle {ev.sysid}: mission read back ({ev.items} items), flown on"
-    if isinstance(ev, ReadBackFailed):
-        return f"vehicle {ev.sysid}: mission read-back failed: {ev.reason}"
-    return None
+    fmt = _EVENT_LINES.get(type(ev))
+    return fmt.format(e=ev) if fmt is not None else None
