@@ -139,16 +139,12 @@ class GcsConfig(_Strict):
     signing_link_id: int = Field(0, ge=0, le=255, description="link id stamped into outgoing signatures")
 
     @model_validator(mode="after")
-    def _inside_the_fence(self) -> GcsConfig:
-        """The flight altitude and the target inside the geofence (the plans' checks see only x, y)."""
+    def _under_the_ceiling(self) -> GcsConfig:
+        """The flight altitude under the geofence's ceiling: the plans' checks see only x and y.
+        (A target outside the fence is left to them: its plans are refused with an alert.)"""
         f = self.geofence
-        if f is None:
-            return self
-        if self.home.alt_m > f.max_alt_m:
+        if f is not None and self.home.alt_m > f.max_alt_m:
             raise ValueError(f"home.alt_m ({self.home.alt_m:g} m) is above geofence.max_alt_m ({f.max_alt_m:g} m)")
-        t = self.target
-        if not (f.min_x <= t.x <= f.max_x and f.min_y <= t.y <= f.max_y):
-            raise ValueError(f"target ({t.x:g}, {t.y:g}) m is outside the geofence")
         return self
 
 

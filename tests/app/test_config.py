@@ -115,7 +115,6 @@ UNSAFE_CONFIG = [
     ({"margin_m": float("inf")}, "margin_m"),
     ({"heartbeat_timeout_s": float("inf")}, "heartbeat_timeout_s"),
     ({"home": {"alt_m": 150.0}, "geofence": {"max_alt_m": 120.0}}, "geofence.max_alt_m"),
-    ({"target": {"x": 5000.0, "y": 0.0}, "geofence": {}}, "outside the geofence"),
 ]
 
 
