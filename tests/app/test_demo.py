@@ -80,3 +80,24 @@ def test_demo_bad_scenario_is_one_line_exit_2(tmp_path: Path) -> None:
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "swarm.vehicles" in lines[0]
+
+
+def test_a_zenoh_port_in_use_is_one_line_and_the_demo_goes_on(tmp_path: Path, capsys) -> None:
+    """Issue 18: the demo publishes on zenoh; when the port is taken it says so and flies on."""
+    import argparse
+    import socket
+
+    from gcs.cli.demo import _sinks
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        ep = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
+        sinks = _sinks(tmp_path, argparse.Namespace(no_zenoh=False, zenoh=ep), print)
+    try:
+        assert [type(s).__name__ for s in sinks] == ["TlogSink"]
+    finally:
+        for s in sinks:
+            s.close()
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("antijam demo: no zenoh fan-out, going on without: ")
