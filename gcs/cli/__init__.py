@@ -25,6 +25,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "plot": ("gcs.cli.plot", "figures from a run's .tlog or folder"),
     "router": ("gcs.cli.router", "a zenoh router for multi-process deployments"),
     "command": ("gcs.cli.operator_command", "send one authenticated operator command (set-target, hold, resume, abort)"),
+    "keygen": ("gcs.cli.keygen", "make a swarm key file (operator commands; also turns on MAVLink signing)"),
 }
 
 
@@ -53,7 +54,9 @@ def main(argv: list[str] | None = None) -> int:
         # gcs never imports sitl_stub: the stub is its own program.
         os.execv(sys.executable, [sys.executable, "-m", module, *rest])
     mod = importlib.import_module(module)
-    parser = argparse.ArgumentParser(prog=f"antijam {name}", description=help_text)
+    # a module's EPILOG (e.g. estimate's input format) is shown by --help as written
+    parser = argparse.ArgumentParser(prog=f"antijam {name}", description=help_text, epilog=getattr(mod, "EPILOG", None),
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
     mod.add_arguments(parser)
     args = parser.parse_args(rest)
     try:

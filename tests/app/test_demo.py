@@ -1,6 +1,6 @@
 """``antijam demo`` on the paper scenario: stub and GCS in separate processes over real UDP.
 
-One demo run (a module fixture) serves the checks on each thing it writes: the report,
+One demo run (the session fixture ``demo`` in conftest.py) serves the checks on each thing it writes: the report,
 the ``run.tlog`` (issue 5: it opens with pymavlink and replays every vehicle's
 positions, which match the stub's ground truth) and ``snapshots.png``.
 """
@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -23,15 +22,6 @@ from models.world.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]
 KEYS = {"reached", "jammed", "regrouped", "min_clearance_m", "mission_time_s", "path_length_m", "estimate_error_m", "uploads"}
-
-
-@pytest.fixture(scope="module")
-def demo(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Any]:
-    out = tmp_path_factory.mktemp("demo") / "run"
-    t0 = time.monotonic()
-    r = subprocess.run([sys.executable, "-m", "gcs.cli", "demo", "--out", str(out), "--speed", "10"],
-                       cwd=ROOT, capture_output=True, text=True, timeout=90)
-    return {"proc": r, "wall_s": time.monotonic() - t0, "out": out}
 
 
 def test_demo_paper_scenario_reaches_the_target_unjammed_in_under_a_minute(demo: dict[str, Any]) -> None:
@@ -90,3 +80,24 @@ def test_demo_bad_scenario_is_one_line_exit_2(tmp_path: Path) -> None:
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and "swarm.vehicles" in lines[0]
+
+
+def test_a_zenoh_port_in_use_is_one_line_and_the_demo_goes_on(tmp_path: Path, capsys) -> None:
+    """Issue 18: the demo publishes on zenoh; when the port is taken it says so and flies on."""
+    import argparse
+    import socket
+
+    from gcs.cli.demo import _sinks
+
+    with socket.socket() as taken:
+        taken.bind(("127.0.0.1", 0))
+        taken.listen()
+        ep = f"tcp/127.0.0.1:{taken.getsockname()[1]}"
+        sinks = _sinks(tmp_path, argparse.Namespace(no_zenoh=False, zenoh=ep), print)
+    try:
+        assert [type(s).__name__ for s in sinks] == ["TlogSink"]
+    finally:
+        for s in sinks:
+            s.close()
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("antijam demo: no zenoh fan-out, going on without: ")
