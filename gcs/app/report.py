@@ -10,6 +10,14 @@ negative inside), ``mission_time_s`` (vehicle seconds from the first mission upl
 the last arrival, or to the end of the run), ``path_length_m`` (per sysid),
 ``estimate_error_m`` (jammer position error over time, with the swarm's distance to
 the jammer), ``uploads`` (missions uploaded, retries, failures).
+
+Against the known-jammer optimum (``gcs.control.optimum``; docs/PATHS.md): per sysid
+``path_optimum_m`` (the shortest path from where it started to where it ended outside
+every true danger disc; None for a vehicle that ended inside one) and ``clearance_m``
+(its own smallest distance to a true disc edge); for the swarm ``path_ratio`` (flown over
+optimum, pooled over vehicles), ``path_ratio_worst`` (the worst vehicle's),
+``optimum_time_s`` (the longest optimum at cruise speed: the last arrival of a swarm that
+knew the jammer) and ``time_ratio`` (``mission_time_s`` over it).
 """
 from __future__ import annotations
 
@@ -20,6 +28,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from gcs.control.optimum import optimum_length_m, pooled_ratio, worst_ratio
 
 # A vehicle within this of its formation slot at the end has reached the target (m).
 REACHED_RADIUS_M = 5.0
@@ -67,8 +77,32 @@ def _estimate_errors(truth_jammers: list[dict[str, Any]], rec: GcsRecord) -> lis
     return out
 
 
-def build_report(truth: dict[str, Any], rec: GcsRecord, comm_range_m: float) -> dict[str, Any]:
-    """The report as DESIGN's contract, from the stub's truth file and the GCS's record."""
+def _optimum(truth: dict[str, Any], vehicles: dict[int, dict[str, Any]], mission_time_s: float,
+             speed_mps: float | None) -> dict[str, Any]:
+    """The fields measured against the known-jammer optimum (module doc)."""
+    discs = [(float(j["x"]), float(j["y"]), float(j["r_tau_m"])) for j in truth.get("jammers", [])]
+    flown = {s: float(v.get("path_length_m", 0.0)) for s, v in vehicles.items()}
+    opt: dict[int, float | None] = {}
+    for s, v in vehicles.items():
+        track = v.get("track") or []
+        start = (float(track[0][1]), float(track[0][2])) if track else None
+        opt[s] = None if start is None else optimum_length_m(start, (float(v["x"]), float(v["y"])), discs)
+    longest = max((o for o in opt.values() if o is not None), default=None)
+    t_opt = longest / speed_mps if longest is not None and speed_mps else None
+    return {
+        "path_optimum_m": {str(s): None if o is None else round(o, 2) for s, o in sorted(opt.items())},
+        "clearance_m": {str(s): _finite(v.get("min_clearance_m")) for s, v in sorted(vehicles.items())},
+        "path_ratio": _rounded(pooled_ratio(flown, opt)),
+        "path_ratio_worst": _rounded(worst_ratio(flown, opt)),
+        "optimum_time_s": None if t_opt is None else round(t_opt, 2),
+        "time_ratio": _rounded(mission_time_s / t_opt if t_opt else None),
+    }
+
+
+def build_report(truth: dict[str, Any], rec: GcsRecord, comm_range_m: float,
+                 speed_mps: float | None = None) -> dict[str, Any]:
+    """The report as DESIGN's contract, from the stub's truth file and the GCS's record;
+    ``speed_mps``: the cruise speed the optimum's time is flown at."""
     vehicles = {int(k): v for k, v in truth.get("vehicles", {}).items()}
     jammed = sorted(s for s, v in vehicles.items() if v.get("jammed"))
     reached = []
@@ -84,13 +118,15 @@ def build_report(truth: dict[str, Any], rec: GcsRecord, comm_range_m: float) -> 
     start = rec.first_upload_t if rec.first_upload_t is not None else 0.0
     done = [rec.arrival_t[s] for s in reached if s in rec.arrival_t]
     end = max(done) if reached and len(done) == len(reached) and set(reached) == set(survivors) else rec.end_t
+    mission_time_s = round(max(end - start, 0.0), 2)
     return {
         "reached": reached,
         "jammed": jammed,
         "regrouped": regrouped,
         "min_clearance_m": _finite(truth.get("min_clearance_m")),
-        "mission_time_s": round(max(end - start, 0.0), 2),
+        "mission_time_s": mission_time_s,
         "path_length_m": {str(s): round(float(v.get("path_length_m", 0.0)), 2) for s, v in sorted(vehicles.items())},
+        **_optimum(truth, vehicles, mission_time_s, speed_mps),
         "estimate_error_m": _estimate_errors(truth.get("jammers", []), rec),
         "uploads": dict(rec.uploads),
         "replans": rec.replans,
@@ -102,6 +138,10 @@ def build_report(truth: dict[str, Any], rec: GcsRecord, comm_range_m: float) -> 
 
 def write_report(path: str | Path, report: dict[str, Any]) -> None:
     Path(path).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+
+
+def _rounded(v: float | None) -> float | None:
+    return None if v is None else round(v, 4)
 
 
 def _finite(v: Any) -> float | None:

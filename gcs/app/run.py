@@ -145,7 +145,7 @@ def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequen
         lines = err.strip().splitlines()
         raise RunError(f"the stub wrote no truth file {truth_file}: {lines[-1] if lines else 'no output'}")
     truth = json.loads(truth_file.read_text(encoding="utf-8"))
-    report = build_report(truth, svc.record, cfg.comm_range_m)
+    report = build_report(truth, svc.record, cfg.comm_range_m, cfg.speed_mps)
     write_report(out_dir / "report.json", report)
     return RunResult(report, time.monotonic() - t0, out_dir)
 

@@ -21,9 +21,13 @@ The distribution (``random_scenario``), local metres:
 
 Flights run in ``--parallel`` worker processes (each loads the estimator once), each
 flight the stub as its own process and the GCS over real UDP (``gcs.app.run.fly``).
-Success: every vehicle reached its slot and none was jammed. ``mean_path_ratio``: the
-mean over vehicles of path length over the straight start-target distance.
-``--json``: the last line is ``{"n", "succeeded", "worst_clearance_m", "mean_path_ratio"}``.
+Success: every vehicle reached its slot and none was jammed. Paths are measured against
+the known-jammer optimum (``gcs.control.optimum``, each report's ``path_optimum_m``):
+``path_ratio`` is flown over optimum pooled over every vehicle of every flight,
+``path_ratio_worst`` the worst single vehicle's, ``time_ratio`` the mission times over the
+optimum's times (pooled), ``worst_clearance_m`` the smallest distance any vehicle kept to a
+true danger-disc edge. ``--json``: the last line is ``{"n", "succeeded", "jammed",
+"worst_clearance_m", "path_ratio", "path_ratio_worst", "time_ratio"}``.
 """
 from __future__ import annotations
 
@@ -152,16 +156,36 @@ def _flights(scenarios: list[Scenario], base: Path, speed: float, workers: int) 
 
 
 def score(sc: Scenario, res: dict[str, Any]) -> dict[str, Any]:
-    """Success, clearance and path ratio of one flown scenario."""
+    """Success, clearance and path ratio (against the known-jammer optimum) of one flown scenario."""
     rep = res.get("report")
     if rep is None:
-        return {"ok": False, "clearance": None, "ratio": None, "why": res.get("error") or "no report"}
+        return {"ok": False, "clearance": None, "ratio": None, "worst": None, "jammed": 0, "flown_m": 0.0,
+                "optimum_m": 0.0, "time_s": 0.0, "optimum_s": 0.0, "why": res.get("error") or "no report"}
     n = sc.swarm.vehicles
-    straight = math.dist((sc.swarm.start.x, sc.swarm.start.y), (sc.target.x, sc.target.y))
-    ratios = [float(v) / straight for v in rep["path_length_m"].values()] if straight > 0 else []
+    opt = {k: v for k, v in rep["path_optimum_m"].items() if v is not None}
     ok = len(rep["reached"]) == n and not rep["jammed"]
     why = "" if ok else f"reached {len(rep['reached'])}/{n}, jammed {rep['jammed']}"
-    return {"ok": ok, "clearance": rep["min_clearance_m"], "ratio": float(np.mean(ratios)) if ratios else None, "why": why}
+    return {"ok": ok, "clearance": rep["min_clearance_m"], "ratio": rep["path_ratio"], "worst": rep["path_ratio_worst"],
+            "jammed": len(rep["jammed"]), "flown_m": sum(float(rep["path_length_m"][k]) for k in opt),
+            "optimum_m": sum(float(v) for v in opt.values()), "time_s": float(rep["mission_time_s"]),
+            "optimum_s": float(rep["optimum_time_s"] or 0.0), "why": why}
+
+
+def totals(n: int, scores: list[dict[str, Any]]) -> dict[str, Any]:
+    """The sweep's totals (module doc): pooled ratios, the worst vehicle, the worst clearance."""
+    clear = [s["clearance"] for s in scores if s.get("clearance") is not None]
+    worst = [s["worst"] for s in scores if s.get("worst") is not None]
+    flown, opt = sum(s.get("flown_m", 0.0) for s in scores), sum(s.get("optimum_m", 0.0) for s in scores)
+    t, t_opt = sum(s.get("time_s", 0.0) for s in scores if s.get("optimum_s")), sum(s.get("optimum_s", 0.0) for s in scores)
+    return {
+        "n": n,
+        "succeeded": sum(1 for s in scores if s.get("ok")),
+        "jammed": sum(s.get("jammed", 0) for s in scores),
+        "worst_clearance_m": min(clear) if clear else None,
+        "path_ratio": round(flown / opt, 4) if opt > 0 else None,
+        "path_ratio_worst": round(max(worst), 4) if worst else None,
+        "time_ratio": round(t / t_opt, 4) if t_opt > 0 else None,
+    }
 
 
 def _check(args: argparse.Namespace) -> None:
@@ -175,9 +199,9 @@ def _check(args: argparse.Namespace) -> None:
 
 def _line(k: int, n: int, sc: Scenario, s: dict[str, Any], wall_s: float) -> str:
     jams = ", ".join(f"r_tau {j.r_tau_m:.0f} m" for j in sc.jammers)
-    ratio = None if s["ratio"] is None else round(s["ratio"], 3)
+    time_ratio = round(s["time_s"] / s["optimum_s"], 3) if s["optimum_s"] else None
     return (f"[{k}/{n}] scenario {sc.seed}: {'ok  ' if s['ok'] else 'FAIL'} clearance {s['clearance']} m, "
-            f"path ratio {ratio}, {wall_s} s ({jams}) {s['why']}")
+            f"path ratio {s['ratio']} (worst vehicle {s['worst']}), time ratio {time_ratio}, {wall_s} s ({jams}) {s['why']}")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -195,17 +219,11 @@ def run(args: argparse.Namespace) -> int:
     finally:
         if tmp is not None:
             tmp.cleanup()
-    clear = [s["clearance"] for s in scores if s["clearance"] is not None]
-    ratios = [s["ratio"] for s in scores if s["ratio"] is not None]
-    total = {
-        "n": args.n,
-        "succeeded": sum(1 for s in scores if s["ok"]),
-        "worst_clearance_m": min(clear) if clear else None,
-        "mean_path_ratio": round(float(np.mean(ratios)), 4) if ratios else None,
-    }
+    total = totals(args.n, scores)
     print(f"succeeded {total['succeeded']}/{args.n} ({100.0 * total['succeeded'] / args.n:.0f} %), "
-          f"worst clearance {total['worst_clearance_m']} m, mean path ratio {total['mean_path_ratio']}, "
-          f"{time.monotonic() - t0:.0f} s wall", flush=True)
+          f"jammed {total['jammed']}, worst clearance {total['worst_clearance_m']} m, path ratio to the "
+          f"known-jammer optimum {total['path_ratio']} (worst vehicle {total['path_ratio_worst']}), "
+          f"time ratio {total['time_ratio']}, {time.monotonic() - t0:.0f} s wall", flush=True)
     if args.json:
         print(json.dumps(total))
     return 0

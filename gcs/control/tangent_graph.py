@@ -32,13 +32,24 @@ def route(s: Array, g: Array, centres: Array, radii: Array, orient: NDArray[np.i
     found = _tangent_graph_path(s, g, centres, radii, [(int(o),) for o in orient], step)
     if found is None:
         found = _tangent_graph_path(s, g, centres, radii, [(1, -1)] * len(radii), step)
-    return found
+    return None if found is None else found[1]
+
+
+def shortest_length(s: Array, g: Array, centres: Array, radii: Array) -> float:
+    """The exact length (m) of the shortest path from ``s`` to ``g`` outside every disc
+    (tangent lines and true arcs, either way round each disc); ``inf`` when walled in.
+    The arcs are checked against the other discs through a fine polygon (1 deg) only."""
+    if polyline_clear(np.stack([s, g]), _discs(centres, radii * (1 - TOUCH_TOL))):
+        return float(np.linalg.norm(g - s))
+    found = _tangent_graph_path(s, g, centres, radii, [(1, -1)] * len(radii), math.radians(1.0))
+    return math.inf if found is None else float(found[0])
 
 
 def _tangent_graph_path(
     s: Array, g: Array, centres: Array, radii: Array, allowed: list[tuple[int, ...]], step: float
-) -> list[Array] | None:
-    """Dijkstra over tangent points; returns the arc waypoints of the best path, or None."""
+) -> tuple[float, list[Array]] | None:
+    """Dijkstra over tangent points; the best path's exact length (m, true arcs) and its
+    arc waypoints, or None."""
     graph = _Graph(s, g, centres, radii * (1 - TOUCH_TOL))
     circles = [(z, o) for z in range(len(radii)) for o in allowed[z]]
     for z, o in circles:
@@ -107,8 +118,8 @@ def _angle(p: Array, c: Array) -> float:
     return math.atan2(p[1] - c[1], p[0] - c[0])
 
 
-def _dijkstra(edges: list[list[tuple[int, float, Array | None]]]) -> list[Array] | None:
-    """Shortest path from node 0 to node 1; the arc waypoints along it, or None."""
+def _dijkstra(edges: list[list[tuple[int, float, Array | None]]]) -> tuple[float, list[Array]] | None:
+    """Shortest path from node 0 to node 1: its length (m) and the arc waypoints along it, or None."""
     dist = {0: 0.0}
     prev: dict[int, tuple[int, Array | None]] = {}
     heap = [(0.0, 0)]
@@ -134,4 +145,4 @@ def _dijkstra(edges: list[list[tuple[int, float, Array | None]]]) -> list[Array]
         node, verts = prev[node]
         if verts is not None:
             out[:0] = list(verts)
-    return out
+    return dist[1], out

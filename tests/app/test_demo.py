@@ -22,7 +22,10 @@ from models.world.geo import Home
 from models.world.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]
-KEYS = {"reached", "jammed", "regrouped", "min_clearance_m", "mission_time_s", "path_length_m", "estimate_error_m", "uploads"}
+# The paper scenario's pooled path ratio to the known-jammer optimum must stay within this (issue 14).
+PAPER_PATH_RATIO = 1.25
+KEYS = {"reached", "jammed", "regrouped", "min_clearance_m", "mission_time_s", "path_length_m", "estimate_error_m", "uploads",
+        "path_optimum_m", "clearance_m", "path_ratio", "path_ratio_worst", "optimum_time_s", "time_ratio"}
 
 
 @pytest.fixture(scope="module")
@@ -47,6 +50,22 @@ def test_demo_paper_scenario_reaches_the_target_unjammed_in_under_a_minute(demo:
     assert rep["min_clearance_m"] > 0
     assert rep["uploads"]["missions"] >= 6
     assert set(rep["path_length_m"]) == {str(i) for i in range(1, 7)}
+
+
+def test_the_demo_report_measures_the_paths_against_the_known_jammer_optimum(demo: dict[str, Any]) -> None:
+    assert demo["proc"].returncode == 0, demo["proc"].stderr[-2000:]
+    rep = json.loads((demo["out"] / "report.json").read_text())
+    assert set(rep["path_optimum_m"]) == set(rep["clearance_m"]) == {str(i) for i in range(1, 7)}
+    for s, opt in rep["path_optimum_m"].items():
+        # the jammer is 4 m off the line: every vehicle's optimum is a short detour of a ~300 m route
+        assert 280.0 < opt <= rep["path_length_m"][s] + 0.01, (s, opt)
+        assert rep["clearance_m"][s] >= rep["min_clearance_m"]
+    flown, opt = sum(rep["path_length_m"].values()), sum(rep["path_optimum_m"].values())
+    assert rep["path_ratio"] == pytest.approx(flown / opt, abs=1e-3)
+    assert rep["path_ratio"] <= rep["path_ratio_worst"]
+    assert rep["optimum_time_s"] == pytest.approx(max(rep["path_optimum_m"].values()) / 5.0, abs=0.02)
+    assert rep["time_ratio"] == pytest.approx(rep["mission_time_s"] / rep["optimum_time_s"], abs=1e-3)
+    assert rep["path_ratio"] <= PAPER_PATH_RATIO, rep["path_ratio"]  # issue 14: fly tight
 
 
 def test_the_demos_tlog_replays_every_vehicles_positions(demo: dict[str, Any]) -> None:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from gcs.cli.sweep import scenario_for
+from gcs.cli.sweep import scenario_for, totals
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -43,13 +43,26 @@ def test_small_sweep_prints_totals_as_json(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr[-2000:]
     lines = r.stdout.strip().splitlines()
     last = json.loads(lines[-1])
-    assert set(last) == {"n", "succeeded", "worst_clearance_m", "mean_path_ratio"}
-    assert last["n"] == 1 and last["succeeded"] == 1, r.stdout  # scenario 0 of seed 1: one 22 m jammer
+    assert set(last) == {"n", "succeeded", "jammed", "worst_clearance_m", "path_ratio", "path_ratio_worst", "time_ratio"}
+    assert last["n"] == 1 and last["succeeded"] == 1 and last["jammed"] == 0, r.stdout  # scenario 0 of seed 1: one 22 m jammer
     assert last["worst_clearance_m"] > 0
-    assert 1.0 < last["mean_path_ratio"] < 2.0  # a detour, not a wander
+    # against the known-jammer optimum: at least it (nobody beats perfect knowledge), not a wander
+    assert 1.0 <= last["path_ratio"] <= last["path_ratio_worst"] < 1.5
+    assert last["time_ratio"] >= 1.0
     assert lines[-2].startswith("succeeded 1/1")
 
 
 def test_sweep_bad_n_is_exit_2() -> None:
     r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "0"], cwd=ROOT, capture_output=True, text=True, timeout=60)
     assert r.returncode == 2 and "--n" in r.stderr
+
+
+def test_totals_pool_over_every_vehicle_of_every_flight() -> None:
+    a = {"ok": True, "clearance": 3.0, "ratio": 1.1, "worst": 1.2, "jammed": 0, "flown_m": 660.0, "optimum_m": 600.0,
+         "time_s": 70.0, "optimum_s": 60.0}
+    b = {"ok": False, "clearance": None, "ratio": None, "worst": None, "jammed": 0, "flown_m": 0.0, "optimum_m": 0.0,
+         "time_s": 0.0, "optimum_s": 0.0}
+    c = {**a, "clearance": 1.5, "worst": 1.3, "jammed": 1, "flown_m": 300.0, "optimum_m": 200.0, "time_s": 50.0, "optimum_s": 40.0}
+    t = totals(3, [a, b, c])
+    assert t == {"n": 3, "succeeded": 2, "jammed": 1, "worst_clearance_m": 1.5, "path_ratio": round(960 / 800, 4),
+                 "path_ratio_worst": 1.3, "time_ratio": round(120 / 100, 4)}
