@@ -130,10 +130,11 @@ def _fly_one(i: int, doc: str, base: str, speed: float) -> dict[str, Any]:
 
     sc = Scenario.model_validate_json(doc)
     d = Path(base) / f"run-{i:03d}"
+    est = _estimator_for(sc)  # before the stub starts: loading torch and the GCN (seconds) would eat its clock
     t0 = time.monotonic()
     out: dict[str, Any] = {"i": i, "error": None}
     try:
-        res = fly(sc, d, speed, estimator_for=lambda _cfg: _estimator_for(sc))  # made while the stub boots
+        res = fly(sc, d, speed, estimator=est)
         out["report"] = res.report
     except (RunError, OSError) as e:
         out["error"] = f"{type(e).__name__}: {e}"

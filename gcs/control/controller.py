@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.control import planner, safety, slots
+from gcs.control import planner, safety, slots, tighten
 from gcs.control.decision import ControlParams, Decision, Estimator, MissionRequest, VehicleView
 from gcs.control.threats import safe_fallback, same_path, threatened
 from gcs.control.zones import ZoneKeeper, ZoneParams
@@ -79,6 +79,7 @@ class Controller:
         self.estimates: list[tuple[float, Estimate]] = []
         self.replans = 0
         self.last_replan_t = -math.inf
+        self.last_tighten_t = -math.inf
         self.reaction_m = 0.0
         self.clock_rate = 1.0
         self.last_estimate: Estimate | None = None
@@ -169,7 +170,9 @@ class Controller:
             self.keeper.window_packets = snapshot.window_packets
         live = [v for v in vehicles if not v.lost]
         pos = np.array([[v.x, v.y] for v in live], dtype=float).reshape(-1, 2)
-        self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float), reaction_m)
+        # the reaction distance is how far ahead a threat must be seen (the horizon), not a
+        # margin round the zone: a vehicle passing beside a zone does not fly into it meanwhile
+        self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float))
         d.zones = list(self.zones)
         target_was = self.params.target
         order = self._take_retarget()
@@ -249,7 +252,7 @@ class Controller:
         if not urgent and now_s - self.last_replan_t >= self.params.min_replan_interval_s:
             freed = {v.sysid for v in flying if not v.busy and self._goal_freed(v)}
         if not urgent and not freed:
-            return []
+            return self._tighten(now_s, flying, d)
         out = self._plan(flying, [v for v in flying if v.sysid in urgent | freed], urgent, "replan", d.alerts)
         d.replanned = True
         self.replans += 1
@@ -265,7 +268,9 @@ class Controller:
 
     def threatened(self, vehicles: list[VehicleView]) -> list[bool]:
         """Per vehicle: does its remaining path enter a threat zone? (``gcs.control.threats``)"""
-        return threatened([(v.x, v.y) for v in vehicles], [self.remaining(v) for v in vehicles], self.threat_zones())
+        horizon = self.params.threat_horizon_m + self.reaction_m if self.params.threat_horizon_m > 0 else math.inf
+        return threatened([(v.x, v.y) for v in vehicles], [self.remaining(v) for v in vehicles], self.threat_zones(), horizon,
+                          self.reaction_m + self.params.plan_pad_m)
 
     def _goal_freed(self, v: VehicleView) -> bool:
         """Its path stops short of its slot (a zone covered it) and the slot is clear now."""
@@ -303,20 +308,10 @@ class Controller:
               alerts: list[str]) -> list[MissionRequest]:
         """Plan all of ``flying`` jointly (so paths do not cross); missions for ``send`` only."""
         flying = [v for v in flying if v.sysid in self.goals]
-        if not flying:
+        joint = self._joint_paths(flying, alerts)
+        if joint is None:
             return []
-        pos = np.array([[v.x, v.y] for v in flying], dtype=float)
-        goals = np.array([self.goals[v.sysid] for v in flying], dtype=float)
-        zones = self.threat_zones() if self.params.avoidance else []
-        if zones:
-            try:
-                paths = planner.plan(pos, goals, zones, self.params.comm_range_m, clearance_m=self.params.plan_pad_m,
-                                     arc_step_deg=self.params.arc_step_deg, move_unsafe_goals=True)
-            except planner.PlanError as e:
-                alerts.append(f"no plan: {e}")
-                return []
-        else:
-            paths = [g.reshape(1, 2) for g in goals]
+        paths, zones = joint
         self.plan_zones = zones
         wanted = {v.sysid for v in send}
         out = []
@@ -327,6 +322,68 @@ class Controller:
             if req is not None:
                 req.urgent = v.sysid in urgent
                 out.append(req)
+        return out
+
+    def _joint_paths(self, flying: list[VehicleView], alerts: list[str]) -> tuple[list[Array], list[Any]] | None:
+        """One path per vehicle of ``flying`` (each has a slot), planned jointly from where
+        each is, and the zones they keep out of; None when there is nobody or no plan."""
+        if not flying:
+            return None
+        pos = np.array([[v.x, v.y] for v in flying], dtype=float)
+        goals = np.array([self.goals[v.sysid] for v in flying], dtype=float)
+        zones = self.threat_zones() if self.params.avoidance else []
+        if not zones:
+            return [g.reshape(1, 2) for g in goals], zones
+        try:
+            return planner.plan(pos, goals, zones, self.params.comm_range_m, clearance_m=self.params.plan_pad_m,
+                                lane_m=self.params.lane_m, arc_step_deg=self.params.arc_step_deg,
+                                move_unsafe_goals=True), zones
+        except planner.PlanError as e:
+            alerts.append(f"no plan: {e}")
+            return None
+
+    def _tighten(self, now_s: float, flying: list[VehicleView], d: Decision) -> list[MissionRequest]:
+        """Shorter safe paths for vehicles whose zones have shrunk (``gcs.control.tighten``):
+        the swarm is planned jointly from where each vehicle will be when a new mission
+        lands; a vehicle gets its new path only if it is shorter by enough, keeps it going
+        on (never back) and its leg from here is safe. Every ``tighten_interval_s``."""
+        if self.params.tighten_interval_s <= 0 or now_s - self.last_tighten_t < self.params.tighten_interval_s:
+            return []
+        self.last_tighten_t = now_s
+        lead_m = self.reaction_m + self.params.plan_pad_m
+        leads, heads = [], {}
+        for v in flying:
+            ahead = self.remaining(v)
+            if ahead is None or not len(ahead):
+                leads.append(v)
+                continue
+            pt, heads[v.sysid] = tighten.lead_point((v.x, v.y), ahead, lead_m)
+            leads.append(replace(v, x=float(pt[0]), y=float(pt[1])))
+        joint = self._joint_paths([v for v in leads if v.sysid in self.goals], [])
+        if joint is None:
+            return []
+        paths, zones = joint
+        out = []
+        for v, lead, path in zip([v for v in flying if v.sysid in self.goals], [v for v in leads if v.sysid in self.goals], paths):
+            if v.busy or v.sysid not in heads or v.mission_version != self.versions.get(v.sysid):
+                continue
+            here, start = np.array([v.x, v.y]), np.array([lead.x, lead.y])
+            old_m = planner.path_length(here, self.remaining(v))
+            new_m = float(np.linalg.norm(start - here)) + planner.path_length(start, path)
+            if not tighten.worth_it(old_m, new_m, self.params.tighten_gain_m, self.params.tighten_share):
+                continue
+            if not (tighten.keeps_on(start, heads[v.sysid], path) and tighten.keeps_on(here, tighten.heading_from(here, self.remaining(v)), path)):
+                continue
+            if safety.check_plan(np.vstack([here, path]), zones, self.params.geofence):
+                continue  # the leg from where it is now must be safe too
+            req = self._request(lead, path, "tighten", zones, d.alerts)
+            if req is not None:
+                out.append(req)
+                self.replanned_at[v.sysid] = now_s
+        if out:
+            self.plan_zones = zones
+            d.replanned = True
+            self.replans += 1
         return out
 
     def _request(self, v: VehicleView, path: Array, reason: str, zones: list[Any], alerts: list[str]) -> MissionRequest | None:

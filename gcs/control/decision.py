@@ -35,6 +35,16 @@ class ControlParams:
     # Paths keep this far outside the zones, so a zone may grow or move this much before
     # it threatens them (the re-planning hysteresis, m).
     plan_pad_m: float = 6.0
+    # A path is acted on when it enters a zone within this of flying (m, the reaction
+    # distance added; 0: anywhere): far, early zones are left to shrink (gcs.control.threats).
+    threat_horizon_m: float = 60.0
+    # Extra clearance per vehicle ranked further out beside a zone (m; None: comm_range_m / 5).
+    lane_m: float | None = None
+    # Every this often (vehicle s) the swarm is planned afresh; a vehicle whose new path is
+    # shorter by tighten_gain_m and tighten_share of what is left gets it (gcs.control.tighten).
+    tighten_interval_s: float = 2.0
+    tighten_gain_m: float = 4.0
+    tighten_share: float = 0.02
     # Arcs round a zone turn at most this much between waypoints (deg): fewer items.
     arc_step_deg: float = 40.0
     # A vehicle is re-planned at most this often (vehicle s), and the whole swarm's

@@ -57,11 +57,13 @@ class PlanError(ValueError):
 
 @dataclass(frozen=True)
 class Zone:
-    """A danger disc: centre (m, local frame) and radius (m), margins included."""
+    """A danger disc: centre (m, local frame) and radius (m), margins included;
+    ``spread_m``: how much of the radius is the estimate's uncertainty (it may shrink)."""
 
     x: float
     y: float
     radius_m: float
+    spread_m: float = 0.0
 
     @property
     def centre(self) -> Array:

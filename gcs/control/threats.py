@@ -23,11 +23,28 @@ Array = NDArray[np.float64]
 SAME_PATH_TOL_M = 2.0
 
 
-def threatened(here: Sequence[tuple[float, float]], ahead: Sequence[Array | None], zones: list[Any]) -> list[bool]:
+def threatened(here: Sequence[tuple[float, float]], ahead: Sequence[Array | None], zones: list[Any],
+               horizon_m: float = math.inf, reaction_m: float = 0.0) -> list[bool]:
     """Per vehicle (at ``here``, m, with the path ``ahead`` of it): does that path enter a
-    zone? Vectorised over every leg of every vehicle."""
+    zone within ``horizon_m`` of flying, less the zone's uncertain part (``spread_m``: the
+    edge of a wide zone is where the jammer might be, not where it is) but never less than
+    ``reaction_m``? Vectorised over every leg of every vehicle.
+
+    The horizon is why a swarm that knows little flies straight on: a far zone that lies
+    across the path is not acted on until the vehicle is within the horizon of it, by when
+    the estimate (made from closer, stronger measurements) has shrunk and moved to where
+    the jammer is; acting on the early, wide zone would set a long detour round a disc
+    that is mostly not there."""
     if not zones or not here:
         return [False] * len(here)
+    if math.isfinite(horizon_m):  # per zone: its uncertain part shortens its horizon
+        out = [False] * len(here)
+        for z in zones:
+            h = max(horizon_m - float(getattr(z, "spread_m", 0.0)), reaction_m)
+            clipped = [r if r is None or math.dist(xy, (z.x, z.y)) < z.radius_m  # inside: its whole way out
+                       else clip_path(np.vstack([xy, r]), h)[1:] for xy, r in zip(here, ahead)]
+            out = [o or t for o, t in zip(out, threatened(here, clipped, [z]))]
+        return out
     a, b, owner = [], [], []
     for i, (xy, rest) in enumerate(zip(here, ahead)):
         if rest is None or not len(rest):
@@ -47,6 +64,20 @@ def threatened(here: Sequence[tuple[float, float]], ahead: Sequence[Array | None
     for i in np.asarray(owner)[bad]:
         out[int(i)] = True
     return out
+
+
+def clip_path(pts: Array, length_m: float) -> Array:
+    """The first ``length_m`` of the polyline ``pts`` (K >= 1 points, m)."""
+    if not math.isfinite(length_m) or len(pts) < 2:
+        return pts
+    legs = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    ends = np.cumsum(legs)
+    k = int(np.searchsorted(ends, length_m))
+    if k >= len(legs):
+        return pts
+    before = ends[k] - legs[k]
+    t = (length_m - before) / legs[k] if legs[k] > 0 else 0.0
+    return np.vstack([pts[: k + 1], pts[k] + t * (pts[k + 1] - pts[k])])
 
 
 def safe_fallback(sysid: int, here: tuple[float, float], zones: list[Any], pad_m: float, geofence: Any,

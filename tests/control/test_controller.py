@@ -32,11 +32,15 @@ def _snap(pos: np.ndarray, t: float) -> Snapshot:
     return Snapshot(pos, np.zeros_like(pos), np.zeros(len(pos)), np.zeros(len(pos)), 20.0, 0.5, 1.0, 100, t)
 
 
-def _start(held: list[bool] | None = None) -> tuple[Controller, Fixed, np.ndarray]:
-    """A controller that made its first plan; ``held``: the hold flag it reads (the mode keeper's)."""
+def _start(held: list[bool] | None = None, horizon_m: float | None = None) -> tuple[Controller, Fixed, np.ndarray]:
+    """A controller that made its first plan; ``held``: the hold flag it reads (the mode keeper's);
+    ``horizon_m``: its threat horizon (0: zones are acted on however far ahead they are)."""
     est = Fixed()
     flag = held if held is not None else [False]
-    ctl = Controller(ControlParams(target=(300.0, 0.0)), est, held=lambda: flag[0])
+    params = ControlParams(target=(300.0, 0.0))
+    if horizon_m is not None:
+        params = replace(params, threat_horizon_m=horizon_m)
+    ctl = Controller(params, est, held=lambda: flag[0])
     pos = np.array([[0.0, -10.0], [0.0, 0.0], [0.0, 10.0]])
     d = ctl.tick(0.0, _snap(pos, 0.0), _views(pos, ctl), start=True)
     assert [len(r.waypoints) for r in d.uploads] == [1, 1, 1]  # no zone yet: straight to the slots
@@ -55,7 +59,7 @@ def test_a_zone_on_the_route_re_plans_only_the_vehicles_it_threatens_urgently():
 
 
 def test_a_zone_that_moves_a_little_uploads_nothing_new():
-    ctl, est, pos = _start()
+    ctl, est, pos = _start(horizon_m=0.0)  # the zone 150 m ahead is acted on at once
     est.set(150.0, 0.0)
     d = ctl.tick(1.0, _snap(pos, 1.0), _views(pos, ctl), start=False)
     assert {r.sysid for r in d.uploads} == {1, 2, 3}
@@ -67,7 +71,7 @@ def test_a_zone_that_moves_a_little_uploads_nothing_new():
 
 
 def test_a_slot_inside_a_zone_is_approached_to_its_edge_and_flown_to_once_the_zone_clears():
-    ctl, est, pos = _start()
+    ctl, est, pos = _start(horizon_m=0.0)  # the zone over the slot, 300 m ahead, is acted on at once
     est.set(300.0, 40.0, r_tau=30.0)  # covers the northern slot
     d = ctl.tick(1.0, _snap(pos, 1.0), _views(pos, ctl), start=False)
     cut = {r.sysid: r.waypoints[-1] for r in d.uploads}
