@@ -41,8 +41,9 @@ def control_params(cfg: GcsConfig) -> ControlParams:
     c = cfg
     return ControlParams(
         target=(c.target.x, c.target.y), formation=c.formation, spacing_m=c.spacing_m,
-        comm_range_m=c.comm_range_m, avoidance=c.avoidance, margin_m=c.margin_m,
-        sigma_margin=c.sigma_margin, geofence=c.geofence, p_tau=c.p_tau, swarm_size=c.swarm_size,
+        comm_range_m=c.comm_range_m, avoidance=c.avoidance, margin_m=c.margin_m * c.margin,
+        sigma_margin=c.sigma_margin * c.margin, plan_pad_m=ControlParams.plan_pad_m * c.margin,
+        geofence=c.geofence, p_tau=c.p_tau, swarm_size=c.swarm_size,
     )
 
 

@@ -62,6 +62,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--parallel", type=int, default=2, help="scenarios flown at once (default 2)")
     parser.add_argument("--out", metavar="DIR", help="keep each run's folder here (default: a temporary folder)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of the totals")
+    parser.add_argument("--margin", type=float, default=None,
+                        help="the GCS's safety trade (config `margin`, default 1: docs/PATHS.md)")
 
 
 def scenario_for(seed: int, i: int) -> Scenario:
@@ -124,7 +126,7 @@ def _estimator_for(sc: Scenario) -> Any:
     return est
 
 
-def _fly_one(i: int, doc: str, base: str, speed: float) -> dict[str, Any]:
+def _fly_one(i: int, doc: str, base: str, speed: float, margin: float | None = None) -> dict[str, Any]:
     """Fly one scenario (JSON text) in this worker; the report, or the reason there is none."""
     from gcs.app.run import RunError, fly
 
@@ -134,7 +136,7 @@ def _fly_one(i: int, doc: str, base: str, speed: float) -> dict[str, Any]:
     t0 = time.monotonic()
     out: dict[str, Any] = {"i": i, "error": None}
     try:
-        res = fly(sc, d, speed, estimator=est)
+        res = fly(sc, d, speed, estimator=est, config=None if margin is None else {"margin": margin})
         out["report"] = res.report
     except (RunError, OSError) as e:
         out["error"] = f"{type(e).__name__}: {e}"
@@ -142,16 +144,17 @@ def _fly_one(i: int, doc: str, base: str, speed: float) -> dict[str, Any]:
     return out
 
 
-def _flights(scenarios: list[Scenario], base: Path, speed: float, workers: int) -> Iterator[dict[str, Any]]:
+def _flights(scenarios: list[Scenario], base: Path, speed: float, workers: int,
+             margin: float | None = None) -> Iterator[dict[str, Any]]:
     """Each scenario's ``_fly_one`` result as it ends: in ``workers`` spawned processes, or
     one after another in this process for one worker (no second interpreter to start)."""
     if workers == 1:
         for i, sc in enumerate(scenarios):
-            yield _fly_one(i, sc.model_dump_json(), str(base), speed)
+            yield _fly_one(i, sc.model_dump_json(), str(base), speed, margin)
         return
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futs = [pool.submit(_fly_one, i, sc.model_dump_json(), str(base), speed) for i, sc in enumerate(scenarios)]
+        futs = [pool.submit(_fly_one, i, sc.model_dump_json(), str(base), speed, margin) for i, sc in enumerate(scenarios)]
         for fut in as_completed(futs):
             yield fut.result()
 
@@ -194,6 +197,8 @@ def _check(args: argparse.Namespace) -> None:
         raise CliError(f"--n: must be at least 1, got {args.n}")
     if not args.speed > 0:
         raise CliError(f"--speed: must be > 0, got {args.speed}")
+    if args.margin is not None and not 0.25 <= args.margin <= 4.0:
+        raise CliError(f"--margin: must be within 0.25..4, got {args.margin}")
     if args.parallel < 1:
         raise CliError(f"--parallel: must be at least 1, got {args.parallel}")
 
@@ -213,7 +218,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.monotonic()
     scores: list[dict[str, Any]] = [{} for _ in range(args.n)]
     try:
-        for k, res in enumerate(_flights(scenarios, base, args.speed, min(args.parallel, args.n)), start=1):
+        for k, res in enumerate(_flights(scenarios, base, args.speed, min(args.parallel, args.n), args.margin), start=1):
             i = res["i"]
             scores[i] = s = score(scenarios[i], res)
             print(_line(k, args.n, scenarios[i], s, res["wall_s"]), flush=True)

@@ -26,7 +26,7 @@ class ControlParams:
     spacing_m: float = 10.0
     comm_range_m: float = 20.0
     avoidance: bool = True
-    margin_m: float = 4.0
+    margin_m: float = 2.0
     sigma_margin: float = 2.0
     # Estimates less certain than this are not turned into zones (m, position std).
     max_zone_std_m: float = 60.0
@@ -34,12 +34,13 @@ class ControlParams:
     arrive_radius_m: float = 3.0
     # Paths keep this far outside the zones, so a zone may grow or move this much before
     # it threatens them (the re-planning hysteresis, m).
-    plan_pad_m: float = 6.0
+    plan_pad_m: float = 3.0
     # A path is acted on when it enters a zone within this of flying (m, the reaction
     # distance added; 0: anywhere): far, early zones are left to shrink (gcs.control.threats).
     threat_horizon_m: float = 60.0
-    # Extra clearance per vehicle ranked further out beside a zone (m; None: comm_range_m / 5).
-    lane_m: float | None = None
+    # Extra clearance per vehicle ranked further out beside a zone: the separation kept
+    # between nested detours so they do not cross (m; None: comm_range_m / 5).
+    lane_m: float | None = 2.0
     # Every this often (vehicle s) the swarm is planned afresh; a vehicle whose new path is
     # shorter by tighten_gain_m and tighten_share of what is left gets it (gcs.control.tighten).
     tighten_interval_s: float = 2.0
