@@ -120,7 +120,7 @@ class GcsConfig(_Strict):
     k: float = Field(1.0, gt=0, le=1, description="jamming model constant k")
     loop_hz: float = Field(2.0, gt=0, le=50, description="control loop rate in vehicle time (Hz)")
     avoidance: bool = Field(True, description="plan around the estimated danger zone (false: fly straight)")
-    margin_m: float = Field(2.0, ge=0, description="fixed margin added to the estimated danger radius (m)")
+    margin_m: float = Field(4.0, ge=0, description="fixed margin added to the estimated danger radius (m)")
     margin: float = Field(1.0, ge=0.25, le=4.0, description="the safety trade (docs/PATHS.md): scales the fixed margin, the "
                           "uncertainty multiple and the plan pad together; below 1 flies shorter paths and keeps less clearance")
     sigma_margin: float = Field(2.0, ge=0, description="extra margin per standard deviation of the estimate (m/m)")

@@ -55,6 +55,8 @@ Array = NDArray[np.float64]
 URGENT_WALL_S = 0.5
 # A path ending this far from its slot was cut short by a zone over the slot (m).
 GOAL_MOVED_M = 1.0
+# The longest gap between ticks counted into the reaction distance (vehicle s).
+MAX_GAP_S = 10.0
 # Plan reasons that replace every vehicle's mission even when the path looks the same.
 OPERATOR_REASONS = ("operator", "abort")
 
@@ -80,6 +82,7 @@ class Controller:
         self.replans = 0
         self.last_replan_t = -math.inf
         self.last_tighten_t = -math.inf
+        self.last_tick_t = -math.inf
         self.reaction_m = 0.0
         self.clock_rate = 1.0
         self.last_estimate: Estimate | None = None
@@ -159,7 +162,12 @@ class Controller:
         how far a vehicle flies before a command can reach it (m), added to every zone so a
         threat is seen while there is time to act; ``clock_rate``: vehicle s per wall s;
         ``remote``: ``(sysid, x, y)`` of other parts' vehicles, for the formation (gcs.edge.peers)."""
-        self.reaction_m = reaction_m
+        # a tick that comes late (a loaded machine) is flown through too: the reaction
+        # distance includes how far the fastest vehicle flew since the last tick
+        gap_s = min(max(now_s - self.last_tick_t, 0.0), MAX_GAP_S) if math.isfinite(self.last_tick_t) else 0.0
+        self.last_tick_t = now_s
+        fastest = float(np.max(np.linalg.norm(snapshot.velocities, axis=1))) if snapshot is not None and snapshot.n else 0.0
+        self.reaction_m = reaction_m + fastest * gap_s
         self.clock_rate = max(clock_rate, 1e-3)
         d = Decision(t=now_s)
         est = None

@@ -26,7 +26,7 @@ class ControlParams:
     spacing_m: float = 10.0
     comm_range_m: float = 20.0
     avoidance: bool = True
-    margin_m: float = 2.0
+    margin_m: float = 4.0
     sigma_margin: float = 2.0
     # Estimates less certain than this are not turned into zones (m, position std).
     max_zone_std_m: float = 60.0
@@ -34,7 +34,7 @@ class ControlParams:
     arrive_radius_m: float = 3.0
     # Paths keep this far outside the zones, so a zone may grow or move this much before
     # it threatens them (the re-planning hysteresis, m).
-    plan_pad_m: float = 3.0
+    plan_pad_m: float = 4.0
     # A path is acted on when it enters a zone within this of flying (m, the reaction
     # distance added; 0: anywhere): far, early zones are left to shrink (gcs.control.threats).
     threat_horizon_m: float = 60.0

@@ -21,8 +21,9 @@ from numpy.typing import ArrayLike, NDArray
 
 Array = NDArray[np.float64]
 
-# A new path's first leg within this angle of the old heading keeps the vehicle going on (rad).
-MAX_TURN_RAD = math.radians(80.0)
+# A new path's first leg within this angle of the old heading keeps the vehicle going on (rad):
+# anything wider has it fly back against where it was going.
+MAX_TURN_RAD = math.radians(90.0)
 
 
 def lead_point(here: ArrayLike, ahead: ArrayLike, lead_m: float) -> tuple[Array, Array]:
