@@ -83,6 +83,7 @@ class Controller:
         self.last_replan_t = -math.inf
         self.last_tighten_t = -math.inf
         self.last_tick_t = -math.inf
+        self.near = False  # some vehicle measures a P near the threshold: no horizon
         self.reaction_m = 0.0
         self.clock_rate = 1.0
         self.last_estimate: Estimate | None = None
@@ -177,6 +178,10 @@ class Controller:
             self.estimates.append((now_s, est))
             self.keeper.window_packets = snapshot.window_packets
         live = [v for v in vehicles if not v.lost]
+        # the horizon holds only while every vehicle measures a small P: once one is near
+        # a jammer, every zone is acted on at once, however wide (a late or lost estimate
+        # must not let the swarm fly on into it)
+        self.near = any(v.p >= self.params.far_p_share * self.params.p_tau for v in live)
         pos = np.array([[v.x, v.y] for v in live], dtype=float).reshape(-1, 2)
         # the reaction distance is how far ahead a threat must be seen (the horizon), not a
         # margin round the zone: a vehicle passing beside a zone does not fly into it meanwhile
@@ -276,7 +281,8 @@ class Controller:
 
     def threatened(self, vehicles: list[VehicleView]) -> list[bool]:
         """Per vehicle: does its remaining path enter a threat zone? (``gcs.control.threats``)"""
-        horizon = self.params.threat_horizon_m + self.reaction_m if self.params.threat_horizon_m > 0 else math.inf
+        far = self.params.threat_horizon_m > 0 and not self.near
+        horizon = self.params.threat_horizon_m + self.reaction_m if far else math.inf
         return threatened([(v.x, v.y) for v in vehicles], [self.remaining(v) for v in vehicles], self.threat_zones(), horizon,
                           self.reaction_m + self.params.plan_pad_m)
 
@@ -316,7 +322,7 @@ class Controller:
               alerts: list[str]) -> list[MissionRequest]:
         """Plan all of ``flying`` jointly (so paths do not cross); missions for ``send`` only."""
         flying = [v for v in flying if v.sysid in self.goals]
-        joint = self._joint_paths(flying, alerts)
+        joint = self.joint_paths(flying, alerts)
         if joint is None:
             return []
         paths, zones = joint
@@ -326,13 +332,13 @@ class Controller:
         for v, path in zip(flying, paths):
             if v.sysid not in wanted:
                 continue
-            req = self._request(v, np.asarray(path, dtype=float).reshape(-1, 2), reason, zones, alerts)
+            req = self.request(v, np.asarray(path, dtype=float).reshape(-1, 2), reason, zones, alerts)
             if req is not None:
                 req.urgent = v.sysid in urgent
                 out.append(req)
         return out
 
-    def _joint_paths(self, flying: list[VehicleView], alerts: list[str]) -> tuple[list[Array], list[Any]] | None:
+    def joint_paths(self, flying: list[VehicleView], alerts: list[str]) -> tuple[list[Array], list[Any]] | None:
         """One path per vehicle of ``flying`` (each has a slot), planned jointly from where
         each is, and the zones they keep out of; None when there is nobody or no plan."""
         if not flying:
@@ -351,50 +357,20 @@ class Controller:
             return None
 
     def _tighten(self, now_s: float, flying: list[VehicleView], d: Decision) -> list[MissionRequest]:
-        """Shorter safe paths for vehicles whose zones have shrunk (``gcs.control.tighten``):
-        the swarm is planned jointly from where each vehicle will be when a new mission
-        lands; a vehicle gets its new path only if it is shorter by enough, keeps it going
-        on (never back) and its leg from here is safe. Every ``tighten_interval_s``."""
+        """Shorter safe paths for vehicles whose zones have shrunk, every ``tighten_interval_s``
+        (``gcs.control.tighten.shorter_missions``: only where it pays, never turning one back)."""
         if self.params.tighten_interval_s <= 0 or now_s - self.last_tighten_t < self.params.tighten_interval_s:
             return []
         self.last_tighten_t = now_s
-        lead_m = self.reaction_m + self.params.plan_pad_m
-        leads, heads = [], {}
-        for v in flying:
-            ahead = self.remaining(v)
-            if ahead is None or not len(ahead):
-                leads.append(v)
-                continue
-            pt, heads[v.sysid] = tighten.lead_point((v.x, v.y), ahead, lead_m)
-            leads.append(replace(v, x=float(pt[0]), y=float(pt[1])))
-        joint = self._joint_paths([v for v in leads if v.sysid in self.goals], [])
-        if joint is None:
-            return []
-        paths, zones = joint
-        out = []
-        for v, lead, path in zip([v for v in flying if v.sysid in self.goals], [v for v in leads if v.sysid in self.goals], paths):
-            if v.busy or v.sysid not in heads or v.mission_version != self.versions.get(v.sysid):
-                continue
-            here, start = np.array([v.x, v.y]), np.array([lead.x, lead.y])
-            old_m = planner.path_length(here, self.remaining(v))
-            new_m = float(np.linalg.norm(start - here)) + planner.path_length(start, path)
-            if not tighten.worth_it(old_m, new_m, self.params.tighten_gain_m, self.params.tighten_share):
-                continue
-            if not (tighten.keeps_on(start, heads[v.sysid], path) and tighten.keeps_on(here, tighten.heading_from(here, self.remaining(v)), path)):
-                continue
-            if safety.check_plan(np.vstack([here, path]), zones, self.params.geofence):
-                continue  # the leg from where it is now must be safe too
-            req = self._request(lead, path, "tighten", zones, d.alerts)
-            if req is not None:
-                out.append(req)
-                self.replanned_at[v.sysid] = now_s
+        out = tighten.shorter_missions(self, flying, d.alerts)
+        for r in out:
+            self.replanned_at[r.sysid] = now_s
         if out:
-            self.plan_zones = zones
             d.replanned = True
             self.replans += 1
         return out
 
-    def _request(self, v: VehicleView, path: Array, reason: str, zones: list[Any], alerts: list[str]) -> MissionRequest | None:
+    def request(self, v: VehicleView, path: Array, reason: str, zones: list[Any], alerts: list[str]) -> MissionRequest | None:
         """The mission for ``path``, if it passes the safety checks and is new; else None
         (or the safe fallback, when the mission it has runs into a zone)."""
         here = np.array([v.x, v.y])

@@ -38,6 +38,8 @@ class ControlParams:
     # A path is acted on when it enters a zone within this of flying (m, the reaction
     # distance added; 0: anywhere): far, early zones are left to shrink (gcs.control.threats).
     threat_horizon_m: float = 60.0
+    # ... but only while every vehicle measures P below this share of P_tau.
+    far_p_share: float = 0.3
     # Extra clearance per vehicle ranked further out beside a zone: the separation kept
     # between nested detours so they do not cross (m; None: comm_range_m / 5).
     lane_m: float | None = 2.0

@@ -15,9 +15,13 @@ and of where the vehicle is now, and the straight leg from here to it must be sa
 from __future__ import annotations
 
 import math
+from dataclasses import replace
+from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+
+from gcs.control import planner, safety
 
 Array = NDArray[np.float64]
 
@@ -70,3 +74,46 @@ def worth_it(old_m: float, new_m: float, min_gain_m: float, min_share: float) ->
     """Is ``new_m`` shorter than ``old_m`` by at least ``min_gain_m`` and ``min_share`` of it?"""
     gain = old_m - new_m
     return gain >= min_gain_m and gain >= min_share * old_m
+
+
+def shorter_missions(ctl: Any, flying: list[Any], alerts: list[str]) -> list[Any]:
+    """The tightening pass of the controller ``ctl`` (``gcs.control.controller``) over the
+    vehicles ``flying`` (``VehicleView``): the swarm planned jointly from each vehicle's
+    lead point (``lead_point``, the reaction distance and the plan pad ahead), and a
+    ``MissionRequest`` (reason ``"tighten"``, not urgent) for each vehicle that is not being
+    uploaded to, flies the mission it was last sent, and whose new path is shorter by enough
+    (``worth_it``), keeps it going on from the lead point and from where it is (``keeps_on``),
+    and passes the safety checks from where it is now."""
+    p = ctl.params
+    lead_m = ctl.reaction_m + p.plan_pad_m
+    slotted = [v for v in flying if v.sysid in ctl.goals]
+    leads, heads = [], {}
+    for v in slotted:
+        ahead = ctl.remaining(v)
+        if ahead is None or not len(ahead):
+            leads.append(v)
+            continue
+        pt, heads[v.sysid] = lead_point((v.x, v.y), ahead, lead_m)
+        leads.append(replace(v, x=float(pt[0]), y=float(pt[1])))
+    joint = ctl.joint_paths(leads, [])
+    if joint is None:
+        return []
+    paths, zones = joint
+    out = []
+    for v, lead, path in zip(slotted, leads, paths):
+        if v.busy or v.sysid not in heads or v.mission_version != ctl.versions.get(v.sysid):
+            continue
+        here, start, ahead = np.array([v.x, v.y]), np.array([lead.x, lead.y]), ctl.remaining(v)
+        new_m = float(np.linalg.norm(start - here)) + planner.path_length(start, path)
+        if not worth_it(planner.path_length(here, ahead), new_m, p.tighten_gain_m, p.tighten_share):
+            continue
+        if not (keeps_on(start, heads[v.sysid], path) and keeps_on(here, heading_from(here, ahead), path)):
+            continue
+        if safety.check_plan(np.vstack([here, path]), zones, p.geofence):
+            continue  # the leg from where it is now must be safe too
+        req = ctl.request(lead, path, "tighten", zones, alerts)
+        if req is not None:
+            out.append(req)
+    if out:
+        ctl.plan_zones = zones
+    return out
