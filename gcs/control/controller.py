@@ -183,9 +183,11 @@ class Controller:
         # must not let the swarm fly on into it)
         self.near = any(v.p >= self.params.far_p_share * self.params.p_tau for v in live)
         pos = np.array([[v.x, v.y] for v in live], dtype=float).reshape(-1, 2)
-        # the reaction distance is how far ahead a threat must be seen (the horizon), not a
-        # margin round the zone: a vehicle passing beside a zone does not fly into it meanwhile
-        self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float))
+        # every zone grows by the reaction distance, so that a threat is seen while there is
+        # time to act; with a threat horizon (``threat_horizon_m``) far zones wait, and then
+        # only the horizon needs it
+        extra = 0.0 if self.params.threat_horizon_m > 0 else self.reaction_m
+        self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float), extra)
         d.zones = list(self.zones)
         target_was = self.params.target
         order = self._take_retarget()

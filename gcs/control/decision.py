@@ -36,8 +36,10 @@ class ControlParams:
     # it threatens them (the re-planning hysteresis, m).
     plan_pad_m: float = 4.0
     # A path is acted on when it enters a zone within this of flying (m, the reaction
-    # distance added; 0: anywhere): far, early zones are left to shrink (gcs.control.threats).
-    threat_horizon_m: float = 60.0
+    # distance added; 0, the default: anywhere, every zone grown by the reaction distance).
+    # A horizon leaves far, early zones to shrink (gcs.control.threats), but the estimator
+    # places a weak jammer only from close by: sweeps flew into 9 m jammers with it.
+    threat_horizon_m: float = 0.0
     # ... but only while every vehicle measures P below this share of P_tau.
     far_p_share: float = 0.3
     # Extra clearance per vehicle ranked further out beside a zone: the separation kept
