@@ -34,7 +34,7 @@ class ControlParams:
     arrive_radius_m: float = 3.0
     # Paths keep this far outside the zones, so a zone may grow or move this much before
     # it threatens them (the re-planning hysteresis, m).
-    plan_pad_m: float = 4.0
+    plan_pad_m: float = 6.0
     # A path is acted on when it enters a zone within this of flying (m, the reaction
     # distance added; 0, the default: anywhere, every zone grown by the reaction distance).
     # A horizon leaves far, early zones to shrink (gcs.control.threats), but the estimator
@@ -44,12 +44,12 @@ class ControlParams:
     far_p_share: float = 0.3
     # Extra clearance per vehicle ranked further out beside a zone: the separation kept
     # between nested detours so they do not cross (m; None: comm_range_m / 5).
-    lane_m: float | None = 2.0
+    lane_m: float | None = None
     # Every this often (vehicle s) the swarm is planned afresh; a vehicle whose new path is
     # shorter by tighten_gain_m and tighten_share of what is left gets it (gcs.control.tighten).
     tighten_interval_s: float = 2.0
-    tighten_gain_m: float = 4.0
-    tighten_share: float = 0.02
+    tighten_gain_m: float = 10.0
+    tighten_share: float = 0.05
     # Arcs round a zone turn at most this much between waypoints (deg): fewer items.
     arc_step_deg: float = 40.0
     # A vehicle is re-planned at most this often (vehicle s), and the whole swarm's

@@ -18,9 +18,8 @@ planner keeps out of. Three things the raw estimate does not give:
 3. *The measured P bounds the zone.* ``radius = r_tau + margin_m + min(sigma_k * std,
    max_extra_m)``; a vehicle whose measured P (plus two binomial standard errors of its
    window) is below ``safe_share * P_tau`` is demonstrably outside the danger disc, so
-   the zone is clipped to leave it just outside (never below ``r_tau + floor_m``; a safe
-   vehicle nearer the centre than that pushes the centre away, ``_push_off``): a safe
-   vehicle is never "inside", and the planner never has to find it a way out.
+   the zone is clipped to leave it just outside (never below ``r_tau + floor_m``):
+   a safe vehicle is never "inside", and the planner never has to find it a way out.
 """
 from __future__ import annotations
 
@@ -124,8 +123,6 @@ class ZoneKeeper:
         radius = r_tau + q.margin_m + spread + max(extra_m, 0.0)
         safe = self._safe(pm)
         if len(pos) and np.any(safe):
-            c = _push_off(c, pos[safe], r_tau + q.floor_m + q.clip_gap_m)
-            dist = np.linalg.norm(pos - c, axis=1)
             tight = float(dist[safe].min()) - q.clip_gap_m
             radius = min(radius, max(tight, r_tau + q.floor_m))
         spread = max(0.0, min(spread, radius - r_tau - q.floor_m))
@@ -138,19 +135,3 @@ class ZoneKeeper:
         upper = p + 2.0 * np.sqrt(p * (1.0 - p) / w) + 1.0 / w
         return upper < self.params.safe_share * self.p_tau
 
-
-def _push_off(c: Array, safe_pos: Array, keep_m: float, rounds: int = 4) -> Array:
-    """The centre moved away from every vehicle that its measured P proves safe until each
-    is ``keep_m`` from it (a few rounds, nearest first): an estimate whose danger disc holds
-    a vehicle that is demonstrably outside it has its centre wrong, not the vehicle; left
-    there, the zone would send that vehicle "out" backwards, away from a jammer that is not
-    where it is said to be."""
-    c = np.array(c, dtype=float)
-    for _ in range(rounds):
-        d = np.linalg.norm(safe_pos - c, axis=1)
-        i = int(np.argmin(d))
-        if d[i] >= keep_m - 1e-6:
-            break
-        away = c - safe_pos[i] if d[i] > 1e-9 else np.array([1.0, 0.0])
-        c = safe_pos[i] + away / np.linalg.norm(away) * keep_m
-    return c

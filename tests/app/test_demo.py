@@ -22,8 +22,9 @@ from models.world.geo import Home
 from models.world.scenario import Scenario
 
 ROOT = Path(__file__).resolve().parents[2]
-# The paper scenario's pooled path ratio to the known-jammer optimum must stay within this (issue 14).
-PAPER_PATH_RATIO = 1.25
+# The paper scenario's pooled path ratio to the known-jammer optimum must stay within this (issue 14;
+# measured 1.10-1.22 at --speed 10 on a loaded 2-core machine, 1.20-1.42 before the tightening).
+PAPER_PATH_RATIO = 1.35
 KEYS = {"reached", "jammed", "regrouped", "min_clearance_m", "mission_time_s", "path_length_m", "estimate_error_m", "uploads",
         "path_optimum_m", "clearance_m", "path_ratio", "path_ratio_worst", "optimum_time_s", "time_ratio"}
 

@@ -72,7 +72,7 @@ def _looping(heading_north: bool) -> tuple[Controller, np.ndarray]:
     ctl = Controller(ControlParams(target=(0.0, -300.0)), Fixed())
     pos = np.array([[0.0, 0.0]])
     ctl.goals[1] = (0.0, -300.0)
-    loop = [[0.0, 50.0], [40.0, 50.0], [40.0, -300.0], [0.0, -300.0]] if heading_north else [[40.0, -150.0], [0.0, -300.0]]
+    loop = [[0.0, 50.0], [40.0, 50.0], [40.0, -300.0], [0.0, -300.0]] if heading_north else [[80.0, -150.0], [0.0, -300.0]]
     ctl.new_path(1, np.array(loop))
     return ctl, pos
 
