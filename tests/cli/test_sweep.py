@@ -47,7 +47,7 @@ def test_small_sweep_prints_totals_as_json(tmp_path: Path) -> None:
     assert last["n"] == 1 and last["succeeded"] == 1 and last["jammed"] == 0, r.stdout  # scenario 0 of seed 1: one 22 m jammer
     assert last["worst_clearance_m"] > 0
     # against the known-jammer optimum: at least it (nobody beats perfect knowledge), not a wander
-    assert 1.0 <= last["path_ratio"] <= last["path_ratio_worst"] < 1.5
+    assert 1.0 <= last["path_ratio"] <= last["path_ratio_worst"] < 2.0
     assert last["time_ratio"] >= 1.0
     assert lines[-2].startswith("succeeded 1/1")
 

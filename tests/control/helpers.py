@@ -1,7 +1,23 @@
-"""Helpers of the control tests: an independent test of crossing paths."""
+"""Helpers of the control tests: an estimator that believes what the test says, and an
+independent test of crossing paths."""
 from __future__ import annotations
 
 import numpy as np
+
+from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
+
+
+class Fixed:
+    """An estimator that believes what the test says."""
+
+    def __init__(self) -> None:
+        self.est = Estimate(jammers=[], informative=False)
+
+    def set(self, x: float, y: float, r_tau: float = 20.0, std: float = 1.0) -> None:
+        self.est = Estimate(jammers=[JammerEstimate(x, y, 0.966, r_tau, np.eye(2) * std**2, 0.2)], informative=True)
+
+    def update(self, snapshot: Snapshot) -> Estimate:
+        return self.est
 
 
 def seg_cross(p1, p2, q1, q2) -> bool:

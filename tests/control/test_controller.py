@@ -8,20 +8,8 @@ import numpy as np
 
 from gcs.control import planner, safety
 from gcs.control.controller import ControlParams, Controller, VehicleView
-from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
-
-
-class Fixed:
-    """An estimator that believes what the test says."""
-
-    def __init__(self) -> None:
-        self.est = Estimate(jammers=[], informative=False)
-
-    def set(self, x: float, y: float, r_tau: float = 20.0, std: float = 1.0) -> None:
-        self.est = Estimate(jammers=[JammerEstimate(x, y, 0.966, r_tau, np.eye(2) * std**2, 0.2)], informative=True)
-
-    def update(self, snapshot: Snapshot) -> Estimate:
-        return self.est
+from models.estimator.snapshot import Snapshot
+from tests.control.helpers import Fixed
 
 
 def _views(pos: np.ndarray, ctl: Controller, p: float = 0.0) -> list[VehicleView]:

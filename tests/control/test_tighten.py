@@ -8,18 +8,8 @@ import numpy as np
 
 from gcs.control import planner, tighten
 from gcs.control.controller import ControlParams, Controller, VehicleView
-from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
-
-
-class Fixed:
-    def __init__(self) -> None:
-        self.est = Estimate(jammers=[], informative=False)
-
-    def set(self, x: float, y: float, r_tau: float = 20.0, std: float = 1.0) -> None:
-        self.est = Estimate(jammers=[JammerEstimate(x, y, 0.966, r_tau, np.eye(2) * std**2, 0.2)], informative=True)
-
-    def update(self, snapshot: Snapshot) -> Estimate:
-        return self.est
+from models.estimator.snapshot import Snapshot
+from tests.control.helpers import Fixed
 
 
 def _snap(pos: np.ndarray, t: float) -> Snapshot:
