@@ -66,3 +66,9 @@ def test_totals_pool_over_every_vehicle_of_every_flight() -> None:
     t = totals(3, [a, b, c])
     assert t == {"n": 3, "succeeded": 2, "jammed": 1, "worst_clearance_m": 1.5, "path_ratio": round(960 / 800, 4),
                  "path_ratio_worst": 1.3, "time_ratio": round(120 / 100, 4)}
+
+
+def test_sweep_bad_margin_is_exit_2() -> None:
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", "--margin", "9"], cwd=ROOT, capture_output=True,
+                       text=True, timeout=60)
+    assert r.returncode == 2 and "--margin" in r.stderr
