@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.control import planner, safety, slots
+from gcs.control import planner, safety, slots, tighten
 from gcs.control.decision import ControlParams, Decision, Estimator, MissionRequest, VehicleView
 from gcs.control.threats import safe_fallback, same_path, threatened
 from gcs.control.zones import ZoneKeeper, ZoneParams
@@ -55,6 +55,8 @@ Array = NDArray[np.float64]
 URGENT_WALL_S = 0.5
 # A path ending this far from its slot was cut short by a zone over the slot (m).
 GOAL_MOVED_M = 1.0
+# The longest gap between ticks counted into the reaction distance (vehicle s).
+MAX_GAP_S = 10.0
 # Plan reasons that replace every vehicle's mission even when the path looks the same.
 OPERATOR_REASONS = ("operator", "abort")
 
@@ -79,6 +81,9 @@ class Controller:
         self.estimates: list[tuple[float, Estimate]] = []
         self.replans = 0
         self.last_replan_t = -math.inf
+        self.last_tighten_t = -math.inf
+        self.last_tick_t = -math.inf
+        self.near = False  # some vehicle measures a P near the threshold: no horizon
         self.reaction_m = 0.0
         self.clock_rate = 1.0
         self.last_estimate: Estimate | None = None
@@ -158,7 +163,12 @@ class Controller:
         how far a vehicle flies before a command can reach it (m), added to every zone so a
         threat is seen while there is time to act; ``clock_rate``: vehicle s per wall s;
         ``remote``: ``(sysid, x, y)`` of other parts' vehicles, for the formation (gcs.edge.peers)."""
-        self.reaction_m = reaction_m
+        # a tick that comes late (a loaded machine) is flown through too: the reaction
+        # distance includes how far the fastest vehicle flew since the last tick
+        gap_s = min(max(now_s - self.last_tick_t, 0.0), MAX_GAP_S) if math.isfinite(self.last_tick_t) else 0.0
+        self.last_tick_t = now_s
+        fastest = float(np.max(np.linalg.norm(snapshot.velocities, axis=1))) if snapshot is not None and snapshot.n else 0.0
+        self.reaction_m = reaction_m + fastest * gap_s
         self.clock_rate = max(clock_rate, 1e-3)
         d = Decision(t=now_s)
         est = None
@@ -168,8 +178,16 @@ class Controller:
             self.estimates.append((now_s, est))
             self.keeper.window_packets = snapshot.window_packets
         live = [v for v in vehicles if not v.lost]
+        # the horizon holds only while every vehicle measures a small P: once one is near
+        # a jammer, every zone is acted on at once, however wide (a late or lost estimate
+        # must not let the swarm fly on into it)
+        self.near = any(v.p >= self.params.far_p_share * self.params.p_tau for v in live)
         pos = np.array([[v.x, v.y] for v in live], dtype=float).reshape(-1, 2)
-        self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float), reaction_m)
+        # every zone grows by the reaction distance, so that a threat is seen while there is
+        # time to act; with a threat horizon (``threat_horizon_m``) far zones wait, and then
+        # only the horizon needs it
+        extra = 0.0 if self.params.threat_horizon_m > 0 else self.reaction_m
+        self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float), extra)
         d.zones = list(self.zones)
         target_was = self.params.target
         order = self._take_retarget()
@@ -249,7 +267,7 @@ class Controller:
         if not urgent and now_s - self.last_replan_t >= self.params.min_replan_interval_s:
             freed = {v.sysid for v in flying if not v.busy and self._goal_freed(v)}
         if not urgent and not freed:
-            return []
+            return self._tighten(now_s, flying, d)
         out = self._plan(flying, [v for v in flying if v.sysid in urgent | freed], urgent, "replan", d.alerts)
         d.replanned = True
         self.replans += 1
@@ -265,7 +283,10 @@ class Controller:
 
     def threatened(self, vehicles: list[VehicleView]) -> list[bool]:
         """Per vehicle: does its remaining path enter a threat zone? (``gcs.control.threats``)"""
-        return threatened([(v.x, v.y) for v in vehicles], [self.remaining(v) for v in vehicles], self.threat_zones())
+        far = self.params.threat_horizon_m > 0 and not self.near
+        horizon = self.params.threat_horizon_m + self.reaction_m if far else math.inf
+        return threatened([(v.x, v.y) for v in vehicles], [self.remaining(v) for v in vehicles], self.threat_zones(), horizon,
+                          self.reaction_m + self.params.plan_pad_m)
 
     def _goal_freed(self, v: VehicleView) -> bool:
         """Its path stops short of its slot (a zone covered it) and the slot is clear now."""
@@ -303,33 +324,55 @@ class Controller:
               alerts: list[str]) -> list[MissionRequest]:
         """Plan all of ``flying`` jointly (so paths do not cross); missions for ``send`` only."""
         flying = [v for v in flying if v.sysid in self.goals]
-        if not flying:
+        joint = self.joint_paths(flying, alerts)
+        if joint is None:
             return []
-        pos = np.array([[v.x, v.y] for v in flying], dtype=float)
-        goals = np.array([self.goals[v.sysid] for v in flying], dtype=float)
-        zones = self.threat_zones() if self.params.avoidance else []
-        if zones:
-            try:
-                paths = planner.plan(pos, goals, zones, self.params.comm_range_m, clearance_m=self.params.plan_pad_m,
-                                     arc_step_deg=self.params.arc_step_deg, move_unsafe_goals=True)
-            except planner.PlanError as e:
-                alerts.append(f"no plan: {e}")
-                return []
-        else:
-            paths = [g.reshape(1, 2) for g in goals]
+        paths, zones = joint
         self.plan_zones = zones
         wanted = {v.sysid for v in send}
         out = []
         for v, path in zip(flying, paths):
             if v.sysid not in wanted:
                 continue
-            req = self._request(v, np.asarray(path, dtype=float).reshape(-1, 2), reason, zones, alerts)
+            req = self.request(v, np.asarray(path, dtype=float).reshape(-1, 2), reason, zones, alerts)
             if req is not None:
                 req.urgent = v.sysid in urgent
                 out.append(req)
         return out
 
-    def _request(self, v: VehicleView, path: Array, reason: str, zones: list[Any], alerts: list[str]) -> MissionRequest | None:
+    def joint_paths(self, flying: list[VehicleView], alerts: list[str]) -> tuple[list[Array], list[Any]] | None:
+        """One path per vehicle of ``flying`` (each has a slot), planned jointly from where
+        each is, and the zones they keep out of; None when there is nobody or no plan."""
+        if not flying:
+            return None
+        pos = np.array([[v.x, v.y] for v in flying], dtype=float)
+        goals = np.array([self.goals[v.sysid] for v in flying], dtype=float)
+        zones = self.threat_zones() if self.params.avoidance else []
+        if not zones:
+            return [g.reshape(1, 2) for g in goals], zones
+        try:
+            return planner.plan(pos, goals, zones, self.params.comm_range_m, clearance_m=self.params.plan_pad_m,
+                                lane_m=self.params.lane_m, arc_step_deg=self.params.arc_step_deg,
+                                move_unsafe_goals=True), zones
+        except planner.PlanError as e:
+            alerts.append(f"no plan: {e}")
+            return None
+
+    def _tighten(self, now_s: float, flying: list[VehicleView], d: Decision) -> list[MissionRequest]:
+        """Shorter safe paths for vehicles whose zones have shrunk, every ``tighten_interval_s``
+        (``gcs.control.tighten.shorter_missions``: only where it pays, never turning one back)."""
+        if self.params.tighten_interval_s <= 0 or now_s - self.last_tighten_t < self.params.tighten_interval_s:
+            return []
+        self.last_tighten_t = now_s
+        out = tighten.shorter_missions(self, flying, d.alerts)
+        for r in out:
+            self.replanned_at[r.sysid] = now_s
+        if out:
+            d.replanned = True
+            self.replans += 1
+        return out
+
+    def request(self, v: VehicleView, path: Array, reason: str, zones: list[Any], alerts: list[str]) -> MissionRequest | None:
         """The mission for ``path``, if it passes the safety checks and is new; else None
         (or the safe fallback, when the mission it has runs into a zone)."""
         here = np.array([v.x, v.y])

@@ -56,6 +56,7 @@ class ZoneParams:
 class _Track:
     entries: deque[tuple[float, float, float, float]] = field(default_factory=lambda: deque(maxlen=5))
     missed: int = 0
+    nearest_m: float = math.inf  # the closest any vehicle has been to its centre (m)
 
     def centre(self) -> Array:
         e = np.array(self.entries)
@@ -114,14 +115,18 @@ class ZoneKeeper:
         r_tau = float(np.median(e[:, 2]))
         jitter = float(np.median(np.linalg.norm(e[:, :2] - c, axis=1)))
         dist = np.linalg.norm(pos - c, axis=1) if len(pos) else np.array([0.0])
-        far = q.far_share * max(float(dist.min()) - 2.0 * r_tau, 0.0)
+        t.nearest_m = min(t.nearest_m, float(dist.min())) if len(pos) else t.nearest_m
+        # fitted from P measured near by: a swarm flying away does not make it less certain
+        far = q.far_share * max(min(t.nearest_m, float(dist.min())) - 2.0 * r_tau, 0.0)
         std = math.hypot(float(np.median(e[:, 3])), jitter, far)
-        radius = r_tau + q.margin_m + min(q.sigma_k * std, q.max_extra_m) + max(extra_m, 0.0)
+        spread = min(q.sigma_k * std, q.max_extra_m)
+        radius = r_tau + q.margin_m + spread + max(extra_m, 0.0)
         safe = self._safe(pm)
         if len(pos) and np.any(safe):
             tight = float(dist[safe].min()) - q.clip_gap_m
             radius = min(radius, max(tight, r_tau + q.floor_m))
-        return Zone(float(c[0]), float(c[1]), float(radius))
+        spread = max(0.0, min(spread, radius - r_tau - q.floor_m))
+        return Zone(float(c[0]), float(c[1]), float(radius), float(spread))
 
     def _safe(self, pm: Array) -> NDArray[np.bool_]:
         """Vehicles whose measured P proves them outside the danger disc."""
@@ -129,3 +134,4 @@ class ZoneKeeper:
         p = np.clip(np.nan_to_num(pm, nan=1.0), 0.0, 1.0)
         upper = p + 2.0 * np.sqrt(p * (1.0 - p) / w) + 1.0 / w
         return upper < self.params.safe_share * self.p_tau
+
