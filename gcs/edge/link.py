@@ -12,12 +12,19 @@ ids unchecked), and decoded frames with absurd values or an impossible sender ar
 refused (``gcs.protocol.hostile``). Every refusal is counted (``Links.counters``). A ``udpout``
 socket is connected to its peer, so the kernel drops datagrams from anyone else; a
 ``udpin`` socket learns a client address only from a valid (and, where required,
-validly signed) frame, so junk cannot make the GCS send its stream elsewhere. At most
+validly signed) frame, so junk cannot make the GCS send its stream elsewhere; it keeps
+at most ``MAX_UDP_CLIENTS`` (the longest silent goes first) and forgets one silent for
+``UDP_CLIENT_SILENT_S`` (issue 13: no leakage, no amplification, no growth). At most
 ``MAX_DATAGRAMS_PER_POLL`` datagrams are read per link per poll: a flooded link cannot
 starve the others.
 
 Signing (MAVLink 2): with a ``SigningConfig`` every frame sent is signed; a link that
-requires signing refuses unsigned, wrongly signed and replayed frames (counted). The
+requires signing refuses unsigned, wrongly signed and replayed frames (counted), radio
+frames (RADIO_STATUS, RADIO) included: nothing unsigned reaches the swarm. Every link
+checks replays against one table of streams (link id, sysid, compid), so a frame
+captured on one link is refused on another; each link stamps its own link id
+(``signing_link_id`` + its index), since each keeps its own timestamp counter and a
+vehicle that hears two of them must not take the lagging one's frames for replays. The
 key lives only in the pymavlink signing state; nothing here prints it.
 """
 from __future__ import annotations
@@ -47,6 +54,10 @@ MAX_DATAGRAMS_PER_POLL = 256
 # Receive buffer asked for on UDP sockets (bytes; the kernel caps it at net.core.rmem_max):
 # the default ~200 KB overflows when the GCS's thread is descheduled for ~40 ms at 35,000 msg/s.
 UDP_RCVBUF_BYTES = 4 << 20
+# A udpin link sends to at most this many client addresses, each heard from within the last
+# UDP_CLIENT_SILENT_S wall seconds.
+MAX_UDP_CLIENTS = 8
+UDP_CLIENT_SILENT_S = 30.0
 
 FrameHook = Callable[[bytes, float, bool], None]
 
@@ -84,15 +95,18 @@ class LinkSigning:
     def __repr__(self) -> str:
         return f"LinkSigning(key=<hidden>, require={self.require}, require_on={dict(self.require_on)})"
 
-    def for_link(self, label: str) -> signing.SigningConfig:
-        return signing.SigningConfig(self.key, self.require_on.get(label, self.require), self.link_id)
+    def for_link(self, label: str, index: int = 0) -> signing.SigningConfig:
+        """Link ``index``'s signing: its own link id, and no unsigned exemption (module docstring)."""
+        return signing.SigningConfig(self.key, self.require_on.get(label, self.require),
+                                     (self.link_id + index) % 256, frozenset())
 
 
 class Link:
     """One pymavlink connection (UDP, TCP or serial), used without blocking."""
 
     def __init__(self, label: str, url: str, source_system: int = 255, baud: int = 57600,
-                 sign: signing.SigningConfig | None = None) -> None:
+                 sign: signing.SigningConfig | None = None,
+                 streams: dict[tuple[int, int, int], int] | None = None) -> None:
         self.label = label
         self.url = url
         self.stats = LinkStats()
@@ -108,7 +122,7 @@ class Link:
         self.signing_stats: signing.SigningStats | None = None
         self.require_signing = bool(sign and sign.require)
         if sign is not None:
-            self.signing_stats = signing.configure(self.conn.mav, sign, time.time())
+            self.signing_stats = signing.configure(self.conn.mav, sign, time.time(), streams)
         if self.udp:
             self._prepare_udp()
 
@@ -166,11 +180,20 @@ class Link:
                     self.stats.refuse(r)
             msgs = [m for m in (self._decode(f) for f in good) if m is not None]
             if msgs and self.conn.udp_server:
-                self.conn.clients.add(addr)
-                self.conn.clients_last_alive[addr] = time.time()
+                self._learn_client(addr, time.time())
             out += msgs
         self.stats.capped_polls += 1
         return out
+
+    def _learn_client(self, addr: Any, now_s: float) -> None:
+        """Send to ``addr`` from now on (it sent a valid frame); forget silent and surplus clients."""
+        alive = self.conn.clients_last_alive
+        alive[addr] = now_s
+        for a in [a for a, t in alive.items() if now_s - t > UDP_CLIENT_SILENT_S]:
+            del alive[a]
+        while len(alive) > MAX_UDP_CLIENTS:
+            del alive[min(alive, key=alive.__getitem__)]
+        self.conn.clients = set(alive)
 
     @staticmethod
     def _screen(frame: bytes) -> str | None:
@@ -249,12 +272,13 @@ class Links:
         self.signing = signing
         self._unselectable: list[Link] = []
         self._turn = 0
+        self._streams: dict[tuple[int, int, int], int] = {}  # signing replay table, every link's
 
     def open(self, label: str, url: str, source_system: int = 255, baud: int = 57600) -> Link:
         if label in self.links:
             raise LinkError(f"endpoint {label}: listed twice")
-        sign = self.signing.for_link(label) if self.signing is not None else None
-        link = Link(label, url, source_system, baud, sign)
+        sign = self.signing.for_link(label, len(self.links)) if self.signing is not None else None
+        link = Link(label, url, source_system, baud, sign, self._streams)
         self.links[label] = link
         fd = link.fileno()
         if fd is None:

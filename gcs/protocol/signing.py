@@ -31,8 +31,10 @@ EPOCH_UNIX_S = 1420070400  # 2015-01-01 00:00:00 UTC, the signing timestamp's or
 TICKS_PER_S = 100_000  # the signing timestamp counts 10 us units
 NEW_STREAM_SLACK_TICKS = 60 * TICKS_PER_S  # a new stream may be at most one minute behind (spec)
 SIGNATURE_LEN = 13  # link id (1) + timestamp (6) + signature (6)
-# Accepted unsigned even where signing is required: RADIO_STATUS (109) and RADIO (166)
-# come from the radio modem, which cannot sign (the spec's example; ArduPilot does so).
+# Accepted unsigned even where signing is required, by an autopilot: RADIO_STATUS (109) and
+# RADIO (166) come from the radio modem, which cannot sign (the spec's example; ArduPilot does
+# so). A ground station gives them nothing (``SigningConfig.unsigned_ids``): the GCS uses no
+# radio frame, and an unsigned frame that carries a vehicle's sysid is anyone's (issue 13).
 UNSIGNED_ALLOWED_IDS = frozenset({109, 166})
 
 
@@ -45,13 +47,15 @@ class SigningConfig:
     """How one MAVLink endpoint signs.
 
     ``key``: the 32-byte swarm secret. ``require``: refuse unsigned and badly signed
-    frames (except ``UNSIGNED_ALLOWED_IDS``); otherwise accept them and sign what is
+    frames (except ``unsigned_ids``); otherwise accept them and sign what is
     sent. ``link_id``: the link id (0..255) stamped into outgoing signatures.
+    ``unsigned_ids``: message ids let through unsigned where signing is required.
     """
 
     key: bytes = field(repr=False)
     require: bool = False
     link_id: int = 0
+    unsigned_ids: frozenset[int] = UNSIGNED_ALLOWED_IDS
 
     def __post_init__(self) -> None:
         if not isinstance(self.key, bytes) or len(self.key) != KEY_BYTES:
@@ -156,29 +160,35 @@ def advance(mav: Any, now_unix_s: float) -> None:
 
 # --- applying it ---------------------------------------------------------------------------
 
-def configure(mav: Any, cfg: SigningConfig, now_unix_s: float) -> SigningStats:
+def configure(mav: Any, cfg: SigningConfig, now_unix_s: float,
+              streams: dict[tuple[int, int, int], int] | None = None) -> SigningStats:
     """Sign everything ``mav`` sends and check what it parses, as ``cfg`` says; returns its counters.
 
     ``mav`` is a pymavlink ``MAVLink`` object (``dialects.v20``). Its clock starts at
-    ``now_unix_s``; call ``advance`` as time goes on.
+    ``now_unix_s``; call ``advance`` as time goes on. ``streams``: a replay table
+    (link id, sysid, compid) -> last timestamp to share with other ``MAVLink`` objects:
+    one table for every link of an endpoint, so that a frame captured on one link is a
+    replay on every other (the spec keeps one table per system, not per port).
     """
     stats = SigningStats()
     s = mav.signing
+    if streams is not None:
+        s.stream_timestamps = streams
     s.secret_key = cfg.key
     s.link_id = cfg.link_id
     s.sign_outgoing = True
     s.timestamp = max(s.timestamp, timestamp_ticks(now_unix_s))
-    s.allow_unsigned_callback = _unsigned_policy(cfg.require, stats)
+    s.allow_unsigned_callback = _unsigned_policy(cfg.require, stats, cfg.unsigned_ids)
     mav.check_signature = _checker(mav, stats)  # the instance attribute shadows pymavlink's method
     return stats
 
 
-def _unsigned_policy(require: bool, stats: SigningStats) -> Callable[[Any, int], bool]:
+def _unsigned_policy(require: bool, stats: SigningStats, exempt: frozenset[int]) -> Callable[[Any, int], bool]:
     """pymavlink's ``allow_unsigned_callback``: asked for unsigned frames and for failed signatures."""
 
     def allow(mav: Any, msg_id: int) -> bool:
         failed, stats._failed = stats._failed, False
-        ok = not require or msg_id in UNSIGNED_ALLOWED_IDS
+        ok = not require or msg_id in exempt
         if ok:
             stats.unsigned_allowed += 1
         elif not failed:
