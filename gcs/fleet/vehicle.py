@@ -5,14 +5,20 @@ carry several vehicles (a router, a radio) and several links may lead to one veh
 (redundant radios). Two *different* vehicles claiming one system id (different
 ``AUTOPILOT_VERSION`` uids, or telemetry from two links that cannot be the same
 airframe: positions far apart or boot clocks that disagree) are a conflict: reported,
-never merged. No I/O here: ``handle`` takes a decoded message, the link's label and the
+never merged. One frame is not evidence (issue 13: a single forged position once took a
+vehicle out of ``live()`` for good): ``CONFLICT_EVIDENCE`` disagreeing reports in a row
+flag it, and a conflict with no fresh evidence for ``CONFLICT_EXPIRE_S`` wall seconds
+expires (the rival link is forgotten, an alert says so). No I/O here: ``handle`` takes a decoded message, the link's label and the
 wall time; positions go into the local frame of ``models.world.geo.Home``.
 
 A vehicle that restarts (its process or autopilot rebooted) comes back with its boot
 clock near 0. Two reports in a row behind the newest one by more than
 ``REBOOT_BACK_S`` are a restart (one stale or forged frame is not): ``reboots`` counts
 them, and the vehicle's time goes on from where it was (``t_s`` = boot time + an offset),
-so the swarm's clock, which the control loop follows, never runs backwards.
+so the swarm's clock, which the control loop follows, never runs backwards. A reading
+more than ``FORWARD_JUMP_S`` ahead of the newest is suspect the same way: its frame is
+set aside until a second one confirms the jump (one far-future ``time_boot_ms`` once
+faked a reboot and inflated the measured clock rate a millionfold).
 """
 from __future__ import annotations
 
@@ -35,6 +41,13 @@ CONFLICT_DISTANCE_M = 30.0
 CONFLICT_CLOCK_S = 5.0
 # A boot clock this far behind the newest report (s) is a restart, once confirmed.
 REBOOT_BACK_S = 1.0
+# A boot clock this far ahead of the newest report (s) waits for a second report to confirm it:
+# longer than any gap a jammed link leaves in the streams, far shorter than a forged clock.
+FORWARD_JUMP_S = 60.0
+# Disagreeing reports in a row from a second link that make a sysid conflict.
+CONFLICT_EVIDENCE = 3
+# A conflict with no fresh evidence for this long (wall s) expires.
+CONFLICT_EXPIRE_S = 10.0
 
 
 @dataclass
@@ -61,6 +74,7 @@ class Source:
     boot_offset_s: float | None = None  # wall - vehicle clock at the last report
     last_xy: tuple[float, float] | None = None
     loss: Any = field(default_factory=SequenceLossCounter)
+    disagreements: int = 0  # reports in a row that cannot be the primary's airframe
 
 
 def dpdt_from_history(history: deque[tuple[float, float]], span_s: float = RATE_DT_S) -> float:
@@ -105,6 +119,9 @@ class Vehicle:
         self._clock_offset_s = 0.0  # added to the boot clock: vehicle time across restarts (s)
         self._last_boot_s: float | None = None  # newest boot-clock reading (s)
         self._back_boot_s: float | None = None  # a reading behind it, waiting for confirmation (s)
+        self._ahead_boot_s: float | None = None  # a reading far ahead of it, waiting likewise (s)
+        self._rival: str | None = None  # the link whose reports made the conflict
+        self._conflict_seen_s = 0.0  # wall time of the conflict's newest evidence
 
     # ---- ingest -------------------------------------------------------------------
     def handle(self, msg: Any, link: str, wall_s: float) -> None:
@@ -129,6 +146,7 @@ class Vehicle:
 
     def failover(self, wall_s: float, quiet_s: float) -> None:
         """Use another link when the primary has been quiet for ``quiet_s`` wall seconds."""
+        self._expire_conflict(wall_s)
         if self.primary is None or self.conflict:
             return
         cur = self.sources[self.primary]
@@ -147,9 +165,15 @@ class Vehicle:
         except Exception:  # an autopilot pymavlink has no mode table for
             self.mode = str(msg.custom_mode)
 
-    def _clock(self, boot_s: float) -> float:
-        """Vehicle time (s) of a boot-clock reading; notices a restart (module docstring)."""
+    def _clock(self, boot_s: float) -> float | None:
+        """Vehicle time (s) of a boot-clock reading, None while it is a suspect jump ahead;
+        notices a restart (module docstring)."""
         last = self._last_boot_s
+        if last is not None and boot_s > last + FORWARD_JUMP_S:
+            ahead, self._ahead_boot_s = self._ahead_boot_s, boot_s
+            if ahead is None or not ahead - REBOOT_BACK_S <= boot_s <= ahead + FORWARD_JUMP_S:
+                return None  # one frame far ahead: stale, corrupt or forged until another follows
+        self._ahead_boot_s = None
         if last is None or boot_s >= last - REBOOT_BACK_S:
             self._last_boot_s = boot_s if last is None else max(last, boot_s)
             self._back_boot_s = None
@@ -167,6 +191,8 @@ class Vehicle:
 
     def _on_global_position_int(self, msg: Any, src: Source, wall_s: float) -> None:
         t_s = self._clock(msg.time_boot_ms / 1000.0)
+        if t_s is None:
+            return
         lat, lon = from_e7(msg.lat, msg.lon)
         x, y = self.home.to_local(lat, lon)
         # MAVLink: vx is north, vy is east (cm/s); the local frame is x east, y north.
@@ -180,6 +206,8 @@ class Vehicle:
     def _on_named_value_float(self, msg: Any, src: Source, wall_s: float) -> None:
         name = msg.name.rstrip("\x00") if isinstance(msg.name, str) else msg.name.decode(errors="replace").rstrip("\x00")
         t_s = self._clock(msg.time_boot_ms / 1000.0)
+        if t_s is None:
+            return
         if name == "JAM_P" and math.isfinite(msg.value):
             self.p = min(max(float(msg.value), 0.0), 1.0)
             self.p_source = "reported"
@@ -211,7 +239,10 @@ class Vehicle:
         src.uid = uid
         uids = {s.uid for s in self.sources.values() if s.uid is not None}
         if len(uids) > 1:
-            self._flag_conflict(f"sysid {self.sysid}: two AUTOPILOT_VERSION uids {sorted(uids)} on links {sorted(self.sources)}")
+            rival = next(s.link for s in self.sources.values() if s.uid is not None and s.uid != uid) \
+                if src.link == self.primary else src.link
+            self._flag_conflict(f"sysid {self.sysid}: two AUTOPILOT_VERSION uids {sorted(uids)} on links {sorted(self.sources)}",
+                                rival, wall_s)
 
     def _check_second_source(self, msg: Any, src: Source, wall_s: float) -> None:
         """Telemetry for this sysid on a non-primary link: same airframe, or a second vehicle?"""
@@ -226,19 +257,41 @@ class Vehicle:
         same_uid = prim.uid is not None and prim.uid == src.uid
         far = math.dist(prim.last_xy, src.last_xy) > CONFLICT_DISTANCE_M
         clock = abs(prim.boot_offset_s - src.boot_offset_s) > CONFLICT_CLOCK_S
-        if not same_uid and (far or clock):
+        if same_uid or not (far or clock):
+            src.disagreements = 0
+            return
+        src.disagreements += 1
+        if src.disagreements >= CONFLICT_EVIDENCE:
             why = f"{math.dist(prim.last_xy, src.last_xy):.0f} m apart" if far else "boot clocks disagree"
-            self._flag_conflict(f"sysid {self.sysid}: two vehicles on links {self.primary} and {src.link} ({why})")
+            self._flag_conflict(f"sysid {self.sysid}: two vehicles on links {self.primary} and {src.link} ({why})",
+                                src.link, wall_s)
 
     def alert(self, text: str) -> None:
         """Report ``text`` once (``alerts``, which the service publishes)."""
         if text not in self.alerts:
             self.alerts.append(text)
 
-    def _flag_conflict(self, text: str) -> None:
+    def _flag_conflict(self, text: str, rival: str, wall_s: float) -> None:
         if self.conflict is None:
-            self.conflict = text
-            self.alerts.append(text)
+            self.conflict, self._rival = text, rival
+            self.alert(text)
+        if rival == self._rival:
+            self._conflict_seen_s = wall_s
+
+    def _expire_conflict(self, wall_s: float) -> None:
+        """Clear a conflict whose evidence stopped ``CONFLICT_EXPIRE_S`` ago; forget the rival link."""
+        if self.conflict is None or wall_s - self._conflict_seen_s < CONFLICT_EXPIRE_S:
+            return
+        rival = self.sources.get(self._rival or "")
+        if rival is not None and self._rival != self.primary and wall_s - rival.last_wall_s < CONFLICT_EXPIRE_S:
+            if rival.uid is not None:
+                self._conflict_seen_s = wall_s  # a second uid still heard: still two airframes
+                return
+        self.alert(f"sysid {self.sysid}: conflict over: nothing from link {self._rival} confirmed it "
+                   f"for {CONFLICT_EXPIRE_S:g} s")
+        if self._rival != self.primary:
+            self.sources.pop(self._rival or "", None)
+        self.conflict, self._rival = None, None
 
     # ---- views --------------------------------------------------------------------
     @property

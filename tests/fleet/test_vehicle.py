@@ -121,3 +121,74 @@ def test_snapshot_has_live_vehicles_in_sysid_order() -> None:
     assert np.allclose(snap.positions, [[0, 0], [10, 0]], atol=0.05)
     assert np.allclose(snap.p, [0.01, 0.03]) and np.allclose(snap.velocities[:, 0], 5.0)
     assert snap.t == pytest.approx(5.0) and math.isclose(snap.comm_range_m, 20.0)
+
+
+# ---- issue 13: one frame must not take a vehicle away ------------------------------------
+
+def _fly(sw: Swarm, r: Radio, t0: float, n: int, link: str = "link-a", wall0: float = 1.0) -> None:
+    for i in range(n):
+        _feed(sw, r, heartbeat(), link, wall0 + i * 0.1)
+        _feed(sw, r, position(t0 + i * 0.1, *_latlon(0, 0)), link, wall0 + i * 0.1)
+
+
+def test_one_position_from_another_boot_on_a_second_link_is_no_conflict() -> None:
+    sw, a, b = Swarm(HOME), Radio(5), Radio(5)
+    _fly(sw, a, 20.0, 3)
+    _feed(sw, b, position(900.0, *_latlon(0, 0)), "link-b", 1.25)  # one frame, another boot time
+    _fly(sw, a, 20.3, 3, wall0=1.3)
+    v = sw.vehicles[5]
+    assert v.conflict is None and [x.sysid for x in sw.live()] == [5]
+
+
+def test_a_conflict_needs_repeated_evidence_and_expires_with_an_alert() -> None:
+    from gcs.fleet.vehicle import CONFLICT_EVIDENCE, CONFLICT_EXPIRE_S
+    sw, a, b = Swarm(HOME), Radio(5), Radio(5)
+    _fly(sw, a, 20.0, 2)
+    for i in range(CONFLICT_EVIDENCE):
+        assert sw.vehicles[5].conflict is None
+        _feed(sw, b, position(900.0 + i * 0.1, *_latlon(0, 0)), "link-b", 1.15 + i * 0.01)
+    v = sw.vehicles[5]
+    assert v.conflict is not None and sw.live() == []
+    wall = 1.2
+    while wall < 1.2 + CONFLICT_EXPIRE_S + 1.0:  # the rival falls silent; the vehicle flies on
+        _fly(sw, a, 20.0 + wall, 1, wall0=wall)
+        v.failover(wall, 1.0)
+        wall += 0.5
+    assert v.conflict is None and [x.sysid for x in sw.live()] == [5]
+    assert any("conflict over" in x for x in v.alerts), v.alerts
+    assert "link-b" not in v.sources
+
+
+def test_a_rival_that_keeps_disagreeing_keeps_the_conflict() -> None:
+    from gcs.fleet.vehicle import CONFLICT_EXPIRE_S
+    sw, a, b = Swarm(HOME), Radio(5), Radio(5)
+    wall = 1.0
+    while wall < 1.0 + 2 * CONFLICT_EXPIRE_S:
+        _fly(sw, a, 20.0 + wall, 1, wall0=wall)
+        _feed(sw, b, position(20.0 + wall, *_latlon(400, 0)), "link-b", wall + 0.01)
+        sw.vehicles[5].failover(wall, 1.0)
+        wall += 0.5
+    assert sw.vehicles[5].conflict is not None
+
+
+def test_one_far_future_boot_time_fakes_no_reboot_and_no_clock_jump() -> None:
+    sw, r = Swarm(HOME), Radio(2)
+    _feed(sw, r, heartbeat())
+    v = None
+    for i in range(5):
+        v = _feed(sw, r, position(10.0 + i * 0.1, *_latlon(0, 0)))
+    v = _feed(sw, r, M.MAVLink_global_position_int_message(4_000_000_000, *[int(q * 1e7) for q in _latlon(0, 0)],
+                                                           30000, 30000, 0, 0, 0, 0))
+    assert v.t_s == pytest.approx(10.4) and sw.t_s == pytest.approx(10.4)
+    for i in range(5):
+        v = _feed(sw, r, position(10.5 + i * 0.1, *_latlon(0, 0)))
+    assert v.reboots == 0 and v.t_s == pytest.approx(10.9) and v.fix.t_s == pytest.approx(10.9)
+
+
+def test_a_confirmed_forward_jump_is_taken() -> None:
+    sw, r = Swarm(HOME), Radio(2)
+    _feed(sw, r, heartbeat())
+    _feed(sw, r, position(10.0, *_latlon(0, 0)))
+    _feed(sw, r, position(200.0, *_latlon(0, 0)))  # a long gap in what was heard
+    v = _feed(sw, r, position(200.1, *_latlon(0, 0)))
+    assert v.t_s == pytest.approx(200.1) and v.reboots == 0
