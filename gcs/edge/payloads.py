@@ -5,6 +5,11 @@ that is simulated, seconds). The GCS builds them from the plain values of
 ``gcs.edge.sink`` at the edge; ``antijam watch`` and any other subscriber validates them
 with ``parse_payload``. A field added or changed bumps the version in ``schema``.
 
+No number in a payload is NaN or infinite (``allow_inf_nan=False``; JSON's ``NaN`` and
+``Infinity`` and an overflowing ``1e400`` are refused), and positions and speeds lie
+within ``MAX_ABS_M`` and ``MAX_SPEED_MPS``: a peer's telemetry feeds the tracker, where one
+NaN row once made every tick raise (issue 13).
+
 Keys (``<swarm>`` defaults to ``default``):
 
 - ``antijam/<swarm>/vehicle/<sysid>/telemetry``  -> ``Telemetry``
@@ -29,6 +34,13 @@ TELEMETRY_SCHEMA = "antijam/telemetry/1"
 PLAN_SCHEMA = "antijam/plan/1"
 ESTIMATE_SCHEMA = "antijam/estimate/1"
 STATUS_SCHEMA = "antijam/status/1"
+# Bounds on what a payload may say: half the equator (m, local east or north), a ceiling above
+# home (m), a speed no multirotor reaches (m/s), a change of P no window measures (1/s).
+MAX_ABS_M = 2.1e7
+MAX_ALT_M = 1e5
+MAX_SPEED_MPS = 1e3
+MAX_DPDT = 1e4
+_STRICT = ConfigDict(extra="forbid", frozen=True, allow_inf_nan=False)
 
 
 class PayloadError(ValueError):
@@ -36,7 +48,7 @@ class PayloadError(ValueError):
 
 
 class _Payload(BaseModel):
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = _STRICT
 
     t: float = Field(description="vehicle (simulated) time of the data (s)")
 
@@ -50,19 +62,19 @@ class Telemetry(_Payload):
 
     schema_: Literal["antijam/telemetry/1"] = Field(TELEMETRY_SCHEMA, alias="schema")
     sysid: int = Field(ge=1, le=255, description="MAVLink system id")
-    x: float = Field(description="local east (m)")
-    y: float = Field(description="local north (m)")
-    alt_m: float = Field(description="altitude above home (m)")
+    x: float = Field(ge=-MAX_ABS_M, le=MAX_ABS_M, description="local east (m)")
+    y: float = Field(ge=-MAX_ABS_M, le=MAX_ABS_M, description="local north (m)")
+    alt_m: float = Field(ge=-MAX_ALT_M, le=MAX_ALT_M, description="altitude above home (m)")
     lat: float = Field(ge=-90, le=90, description="latitude (deg)")
     lon: float = Field(ge=-180, le=180, description="longitude (deg)")
-    vx: float = Field(description="velocity east (m/s)")
-    vy: float = Field(description="velocity north (m/s)")
+    vx: float = Field(ge=-MAX_SPEED_MPS, le=MAX_SPEED_MPS, description="velocity east (m/s)")
+    vy: float = Field(ge=-MAX_SPEED_MPS, le=MAX_SPEED_MPS, description="velocity north (m/s)")
     p: float = Field(ge=0, le=1, description="measured disruption P")
-    dpdt: float = Field(description="dP/dt (1/s)")
+    dpdt: float = Field(ge=-MAX_DPDT, le=MAX_DPDT, description="dP/dt (1/s)")
     p_source: str = Field(description='"reported" (JAM_P) or "link-loss" (sequence gaps)')
     link: Literal["ok", "degraded", "lost"] = Field(description="link state")
     link_loss: float = Field(ge=0, le=1, description="share of packets lost, from sequence numbers")
-    rtt_s: float | None = Field(None, description="round-trip time of the link (s), when measured")
+    rtt_s: float | None = Field(None, ge=0, description="round-trip time of the link (s), when measured")
     mode: str = Field(description="flight mode")
     armed: bool
     mission_seq: int = Field(description="current mission item")
@@ -83,7 +95,7 @@ class Plan(_Payload):
 class JammerPayload(BaseModel):
     """One estimated jammer with its uncertainty."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = _STRICT
 
     x: float = Field(description="local east (m)")
     y: float = Field(description="local north (m)")
@@ -105,7 +117,7 @@ class EstimatePayload(_Payload):
 class FanoutStats(BaseModel):
     """How the fan-out itself is doing (measured by the GCS's zenoh sink)."""
 
-    model_config = ConfigDict(extra="forbid", frozen=True)
+    model_config = _STRICT
 
     published: int = Field(ge=0, description="samples put since start")
     call_us_mean: float = Field(ge=0, description="mean time of a sink call on the control thread (us)")
@@ -147,7 +159,7 @@ def telemetry_from(r: VehicleReport) -> Telemetry:
     progress = r.mission_seq / (r.mission_count - 1) if r.mission_count > 1 else 0.0
     return Telemetry(
         t=r.t, sysid=r.sysid, x=r.x, y=r.y, alt_m=r.alt_m, lat=r.lat, lon=r.lon, vx=r.vx, vy=r.vy,
-        p=min(max(r.p, 0.0), 1.0), dpdt=_finite(r.dpdt), p_source=r.p_source, link=r.link,
+        p=min(max(r.p, 0.0), 1.0), dpdt=min(max(_finite(r.dpdt), -MAX_DPDT), MAX_DPDT), p_source=r.p_source, link=r.link,
         link_loss=min(max(r.link_loss, 0.0), 1.0), rtt_s=r.rtt_s, mode=r.mode, armed=r.armed,
         mission_seq=r.mission_seq, mission_count=r.mission_count,
         mission_progress=min(max(progress, 0.0), 1.0),

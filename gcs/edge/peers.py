@@ -26,6 +26,8 @@ carries no owner, and they are fitted to the same data).
 """
 from __future__ import annotations
 
+import math
+
 import threading
 import time
 from collections.abc import Callable, Collection
@@ -104,7 +106,8 @@ class PeerTable:
         with self._lock:
             items = sorted(self._latest.items())
         max_wall = max(self.max_age_s / max(clock_rate, 1e-3), MIN_AGE_WALL_S)
-        keep = [doc for s, (doc, seen) in items if s not in own and doc.link != "lost" and now - seen <= max_wall]
+        keep = [doc for s, (doc, seen) in items
+                if s not in own and doc.link != "lost" and now - seen <= max_wall and _finite_row(doc)]
         if not keep:
             return EMPTY_ROWS
         return PeerRows(
@@ -114,6 +117,12 @@ class PeerTable:
             p=np.array([d.p for d in keep], dtype=float),
             dpdt=np.array([d.dpdt for d in keep], dtype=float),
         )
+
+
+def _finite_row(doc: payloads.Telemetry) -> bool:
+    """Every number the tracker reads is finite (``parse_payload`` saw to it; this row is the
+    tracker's last line: a bad one is left out, not fed in)."""
+    return all(math.isfinite(v) for v in (doc.x, doc.y, doc.vx, doc.vy, doc.p, doc.dpdt))
 
 
 def _key_sysid(key: str) -> int | None:

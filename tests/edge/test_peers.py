@@ -101,3 +101,28 @@ def test_peer_vehicles_over_a_real_zenoh_session() -> None:
         peers.close()
     assert rows.sysids == (4,)
     assert peers.bad_payloads >= 1
+
+
+# ---- issue 13, item 6: no NaN or infinity past the payload boundary ----------------------
+
+@pytest.mark.parametrize("field, bad", [
+    ("x", b"NaN"), ("y", b"Infinity"), ("vx", b"-Infinity"), ("dpdt", b"NaN"), ("x", b"1e400"),
+    ("t", b"NaN"), ("alt_m", b"1e300"), ("vy", b"1e9"), ("x", b"3e7"),
+])
+def test_non_finite_or_absurd_peer_telemetry_is_refused(field: str, bad: bytes) -> None:
+    doc = json.loads(_telemetry(4))
+    raw = json.dumps(doc).replace(f'"{field}": {json.dumps(doc[field])}'.encode().decode(), f'"{field}": {bad.decode()}')
+    assert bad.decode() in raw
+    t = PeerTable()
+    assert not t.offer(KEY.format(4), raw.encode(), now=0.0)
+    assert t.bad_payloads == 1 and t.rows(0.0, set()).n == 0
+
+
+def test_a_non_finite_row_that_got_in_is_left_out_of_the_tracker_input() -> None:
+    from gcs.edge.payloads import Telemetry
+    t = PeerTable()
+    t.offer(KEY.format(4), _telemetry(4, x=5.0), now=0.0)
+    good = t._latest[4][0]
+    t._latest[6] = (Telemetry.model_construct(**{**dict(good), "sysid": 6, "x": float("nan")}), 0.0)
+    rows = t.rows(0.0, set())
+    assert rows.sysids == (4,) and np.isfinite(rows.positions).all()
