@@ -49,7 +49,7 @@ from typing import Any, Protocol
 
 from gcs.control.slots import formation_goals
 from gcs.control.safety import Geofence
-from gcs.edge.keys import SigningKeyError, load_swarm_key
+from gcs.edge.keys import SigningKeyError, load_operator_root
 from gcs.edge.operator_channel import OperatorChannel, OperatorCommand
 from gcs.fleet.modes import ModeKeeper
 from gcs.fleet.swarm import Swarm
@@ -198,7 +198,7 @@ def attach_operator(ops: Operations, session: Any, cfg: Any, log: Callable[[str]
     if not op.enabled:
         return None
     try:
-        key = load_swarm_key(cfg.signing_key_file, os.environ)
+        key = load_operator_root(cfg.signing_key_file, os.environ)
     except SigningKeyError:
         key = None  # parse_config already refused a bad key; never here in practice
     ops.channel = OperatorChannel(session, cfg.swarm, key, ops.apply, op.log_file)

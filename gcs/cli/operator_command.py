@@ -4,10 +4,13 @@
     antijam command hold | resume | abort   # loiter / continue / return home
 
 The request is signed with the swarm key (``--key-file``, else ``$ANTIJAM_SWARM_KEY``,
-hex; read by ``gcs.edge.keys``) as ``gcs.edge.operator_request`` describes, and sent as a
-zenoh query on ``antijam/<swarm>/command`` (``gcs.edge.operator_channel``). The
-answer goes to stdout: ``accepted: <reason>`` or ``refused: <reason>`` (``--json``: the
-reply document). Exit status: 0 accepted, 1 refused, 2 bad input, 3 no answer.
+hex; read by ``gcs.edge.keys``; ``$ANTIJAM_OPERATOR_KEY`` where the operators have a root
+of their own) as ``gcs.edge.operator_request`` describes, and sent as a zenoh query on
+``antijam/<swarm>/command`` (``gcs.edge.operator_channel``). Every GCS part's signed
+answer goes to stdout, one line each: ``accepted: <reason>`` or ``refused: <reason>``,
+led by ``part <zenoh id>:`` when several parts answered (``--json``: one reply document a
+line). Replies not signed with the key are ignored (said on stderr). Exit status: 0 every
+part accepted, 1 one refused, 2 bad input, 3 no answer.
 """
 from __future__ import annotations
 
@@ -21,6 +24,7 @@ from gcs.cli import CliError
 
 EXIT_REFUSED = 1
 EXIT_NO_ANSWER = 3
+MAX_TIMEOUT_S = 3600.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,18 +64,18 @@ def _operator_name(args: argparse.Namespace) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from gcs.edge.fanout import FanoutError, check_swarm, open_session, session_config
-    from gcs.edge.keys import SigningKeyError, load_swarm_key
-    from gcs.edge.operator_channel import send_command
+    from gcs.edge.keys import SigningKeyError, load_operator_root
+    from gcs.edge.operator_channel import send_to_parts
     from gcs.edge.operator_request import OperatorError, check_args, check_operator
 
-    if not args.timeout > 0:
-        raise CliError(f"--timeout: must be > 0 seconds, got {args.timeout}")
+    if not 0 < args.timeout <= MAX_TIMEOUT_S:
+        raise CliError(f"--timeout: must be > 0 and at most {MAX_TIMEOUT_S:g} seconds, got {args.timeout}")
     cmd_args = _command_args(args)
     try:
         check_swarm(args.swarm)
         check_args(args.action, cmd_args)
         operator = check_operator(_operator_name(args))
-        key = load_swarm_key(args.key_file, os.environ)
+        key = load_operator_root(args.key_file, os.environ)
     except (FanoutError, OperatorError, SigningKeyError) as e:
         raise CliError(str(e)) from None
     if key is None:
@@ -82,14 +86,16 @@ def run(args: argparse.Namespace) -> int:
     except FanoutError as e:
         raise CliError(str(e)) from None
     try:
-        reply = send_command(session, args.swarm, args.action, cmd_args, key, operator, args.timeout)
+        replies = send_to_parts(session, args.swarm, args.action, cmd_args, key, operator, args.timeout)
     except OperatorError as e:
         print(f"antijam command: {e}", file=sys.stderr)
         return EXIT_NO_ANSWER
     finally:
         session.close()
-    if args.json:
-        print(json.dumps(reply, separators=(",", ":")))
-    else:
-        print(f"{'accepted' if reply['accepted'] else 'refused'}: {reply['reason']}")
-    return 0 if reply["accepted"] else EXIT_REFUSED
+    for reply in replies:
+        if args.json:
+            print(json.dumps(reply, separators=(",", ":")))
+        else:
+            lead = f"part {reply['part']}: " if len(replies) > 1 else ""
+            print(f"{lead}{'accepted' if reply['accepted'] else 'refused'}: {reply['reason']}")
+    return 0 if all(r["accepted"] for r in replies) else EXIT_REFUSED

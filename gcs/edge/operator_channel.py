@@ -2,9 +2,12 @@
 
 A command is a zenoh query on ``antijam/<swarm>/command`` whose payload is one signed
 JSON request (``gcs.edge.operator_request``: the documents, the mac, the freshness and
-replay check). Every request gets one reply (``CommandReply``) and one log line (stderr,
-and a JSON-lines file when configured) naming the command, the operator and the
-outcome; neither ever holds the key or the mac.
+replay check). Every request gets one reply (``CommandReply``: signed, naming this
+part by its zenoh id, echoing the request's nonce) and one log line (stderr, and a
+JSON-lines file when configured) naming the command, the operator and the outcome;
+neither ever holds the key. The operator's side (``send_to_parts``) waits for every
+part's reply and keeps only authenticated ones: with two GCS parts, one may hold and
+the other refuse, and the operator sees both.
 
 Split so that the control loop never waits on zenoh: ``Authenticator`` is the pure core
 (bytes and ``now`` in, a verdict out); ``OperatorChannel``'s zenoh callback only
@@ -22,18 +25,16 @@ import time
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from pydantic import ValidationError
-
 from gcs.edge.operator_request import (
     FRESH_S,
     Authenticator,
-    CommandReply,
     OperatorCommand,
     OperatorError,
     Verdict,
     check_args,
     check_operator,
-    first_error,
+    check_reply,
+    make_reply,
     make_request,
 )
 
@@ -105,7 +106,9 @@ class OperatorChannel:
         self.key_expr = command_key(swarm)
         self._handler = handler
         self._clock = clock
-        self._auth = Authenticator(key, fresh_s)
+        self._key = key
+        self.part = str(session.zid()) if hasattr(session, "zid") else "gcs"
+        self._auth = Authenticator(key, fresh_s, swarm=swarm, started_at=clock())
         self._auth_lock = threading.Lock()
         self._queue: queue.Queue[tuple[OperatorCommand, Any]] = queue.Queue(maxsize=QUEUE_SIZE)
         self._log = CommandLog(log_path, log_stream)
@@ -155,7 +158,7 @@ class OperatorChannel:
                 accepted, reason = self._handler(item)
             except Exception as e:  # noqa: BLE001 - a bad command must not stop the loop
                 accepted, reason = False, f"GCS error applying it: {type(e).__name__}"
-            verdict = Verdict(True, "authenticated", item.operator, item.command, item)
+            verdict = Verdict(True, "authenticated", item.operator, item.command, item, item.nonce)
             self._finish(verdict, query, bool(accepted), str(reason))
             done.append(item)
 
@@ -177,7 +180,7 @@ class OperatorChannel:
             if verdict.item.target is not None:
                 entry["target"] = list(verdict.item.target)
         self._log.write(entry)
-        reply = CommandReply(accepted=accepted, reason=reason, t=now)
+        reply = make_reply(accepted, reason, now, self.part, verdict.nonce, self._key)
         try:
             query.reply(self.key_expr, reply.to_json(), encoding=self._zenoh.Encoding.APPLICATION_JSON)
             query.drop()
@@ -195,18 +198,20 @@ class OperatorChannel:
                 item, query = self._queue.get_nowait()
             except queue.Empty:
                 break
-            verdict = Verdict(True, "authenticated", item.operator, item.command, item)
+            verdict = Verdict(True, "authenticated", item.operator, item.command, item, item.nonce)
             self._finish(verdict, query, False, "GCS shutting down")
         self._log.close()
 
 
-def send_command(session: Any, swarm: str, command: str, args: Mapping[str, Any], key: bytes,
-                 operator: str, timeout_s: float = 5.0) -> dict[str, Any]:
-    """Sign and send one command; return the GCS's reply (a ``CommandReply`` document).
+def send_to_parts(session: Any, swarm: str, command: str, args: Mapping[str, Any], key: bytes,
+                  operator: str, timeout_s: float = 5.0) -> list[dict[str, Any]]:
+    """Sign and send one command; return every GCS part's authenticated reply, by part.
 
-    Sent again, freshly signed, only while no GCS serves the key (the get came back
-    empty at once, e.g. before the session's connection was up). ``OperatorError`` when
-    nothing answered within ``timeout_s``.
+    Waits until every queryable that got the query answered (or ``timeout_s``). A reply
+    not signed with the operator key, or answering another request, is left out and said
+    on stderr. Sent again, freshly signed, only while no GCS serves the key (the get came
+    back empty at once). ``OperatorError`` when no part answered within ``timeout_s``, or
+    none with the key.
     """
     import zenoh
 
@@ -215,16 +220,50 @@ def send_command(session: Any, swarm: str, command: str, args: Mapping[str, Any]
     key_expr = command_key(swarm)
     deadline = time.monotonic() + timeout_s
     while (left := deadline - time.monotonic()) > 0:
-        doc = make_request(command, args, key, operator, time.time())
+        doc = make_request(command, args, key, operator, time.time(), swarm=swarm)
         started = time.monotonic()
-        for r in session.get(key_expr, payload=json.dumps(doc), encoding=zenoh.Encoding.APPLICATION_JSON, timeout=left):
+        replies: dict[str, dict[str, Any]] = {}
+        heard = 0
+        # every part replies on the one key: zenoh's default consolidation would keep only one
+        for r in session.get(key_expr, payload=json.dumps(doc), encoding=zenoh.Encoding.APPLICATION_JSON, timeout=left,
+                             consolidation=zenoh.ConsolidationMode.NONE):
             if r.ok is None:
-                raise OperatorError(f"{key_expr}: error reply: {r.err.payload.to_string()[:200]}")
+                print(f"antijam command: {key_expr}: error reply: {r.err.payload.to_string()[:200]}", file=sys.stderr)
+                continue
+            data, heard = r.ok.payload.to_bytes(), heard + 1
             try:
-                return CommandReply.model_validate_json(r.ok.payload.to_bytes()).model_dump(by_alias=True)
-            except ValidationError as e:
-                raise OperatorError(f"{key_expr}: not a command reply: {first_error(e)}") from None
+                reply = check_reply(data, key, doc["nonce"])
+            except OperatorError as e:
+                print(f"antijam command: {key_expr}: {e}; ignored (it said: {_said(data)})", file=sys.stderr)
+                continue
+            replies.setdefault(reply["part"], reply)
+        if replies:
+            return [replies[p] for p in sorted(replies)]
+        if heard:
+            raise OperatorError(f"{key_expr}: no reply signed with this key ({heard} unauthenticated)")
         if time.monotonic() - started >= left - 0.05:
             raise OperatorError(f"{key_expr}: the GCS did not answer within {timeout_s:g} s")
         time.sleep(min(0.1, max(deadline - time.monotonic(), 0)))
     raise OperatorError(f"{key_expr}: no GCS serves it (nothing answered within {timeout_s:g} s)")
+
+
+def _said(data: bytes) -> str:
+    """What an unauthenticated reply claims, one short printable line."""
+    try:
+        doc = json.loads(data)
+        text = f"{'accepted' if doc.get('accepted') else 'refused'}: {doc.get('reason')}"
+    except (ValueError, AttributeError, RecursionError):
+        text = "not JSON"
+    return "".join(c if c.isprintable() else "_" for c in text[:200])
+
+
+def send_command(session: Any, swarm: str, command: str, args: Mapping[str, Any], key: bytes,
+                 operator: str, timeout_s: float = 5.0) -> dict[str, Any]:
+    """``send_to_parts``, summed up as one reply: accepted when every part accepted, the
+    reasons joined by part when several answered."""
+    replies = send_to_parts(session, swarm, command, args, key, operator, timeout_s)
+    if len(replies) == 1:
+        return replies[0]
+    return {**replies[0], "accepted": all(r["accepted"] for r in replies), "part": ",".join(r["part"] for r in replies),
+            "reason": "; ".join(f"part {r['part']}: {'accepted' if r['accepted'] else 'refused'}: {r['reason']}"
+                                for r in replies)}

@@ -33,6 +33,7 @@ import zenoh
 
 from gcs.edge.fanout import open_session, session_config
 from gcs.edge.operator_channel import send_command
+from gcs.edge.operator_request import OperatorError
 from gcs.app.run import free_port_block, start_stub, stop_process, stop_stub
 from models.world.scenario import parse_scenario
 from tests.edge.helpers import ROOT, free_endpoint
@@ -213,8 +214,8 @@ def test_operator_commands_drive_the_flying_swarm(flight: Flight) -> None:
     time.sleep(3.0 / SPEED)  # settle: 3 s of flight
     still = _xy(f)
     before = {s: p["t"] for s, p in f.heard.last_plans("operator").items()}
-    reply = f.command("resume", key=OTHER_KEY)
-    assert not reply["accepted"] and "bad mac" in reply["reason"], reply
+    with pytest.raises(OperatorError, match="no reply signed with this key"):  # refused, and the reply,
+        f.command("resume", key=OTHER_KEY)  # signed with the swarm's key, is no answer to this sender (issue 13)
     time.sleep(10.0 / SPEED)  # 10 s of flight: held, the vehicles must not have moved
     moved = {s: math.dist(p, still[s]) for s, p in _xy(f).items()}
     assert max(moved.values()) < 1.0, moved

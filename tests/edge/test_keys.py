@@ -71,3 +71,16 @@ def test_errors_never_show_the_key(tmp_path: Path) -> None:
         with pytest.raises(SigningKeyError) as e:
             load_swarm_key(path, env)
         assert "ab" * 16 not in str(e.value) and "secret" not in str(e.value) and "\n" not in str(e.value)
+
+
+def test_a_key_file_open_to_others_is_used_with_a_one_line_warning(tmp_path: Path) -> None:
+    """Issue 13: a group/world-readable key file was accepted silently."""
+    f = tmp_path / "swarm.key"
+    f.write_text(KEY.hex())
+    said: list[str] = []
+    f.chmod(0o644)
+    assert load_swarm_key(str(f), {}, warn=said.append) == KEY
+    assert len(said) == 1 and "0644" in said[0] and "chmod 600" in said[0] and KEY.hex() not in said[0]
+    f.chmod(0o600)
+    said.clear()
+    assert load_swarm_key(str(f), {}, warn=said.append) == KEY and said == []

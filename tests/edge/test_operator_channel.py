@@ -14,7 +14,7 @@ import zenoh
 
 from gcs.edge.fanout import open_session, session_config
 from gcs.edge.operator_channel import send_command
-from gcs.edge.operator_request import Authenticator, OperatorCommand, mac_of, make_request
+from gcs.edge.operator_request import Authenticator, OperatorCommand, mac_of, make_request, operator_key
 from tests.edge.helpers import ROOT, PolledChannel, free_endpoint
 
 KEY = bytes(range(32))
@@ -95,11 +95,11 @@ def test_malformed_requests_are_refused_with_the_field(payload, reason: str) -> 
     if isinstance(payload, str):
         body = {"bad-command": ("launch", {}), "bad-args": ("set-target", {"y": 1.0}),
                 "nan-target": ("set-target", {"x": float("nan"), "y": 1.0}), "extra-field": ("hold", {})}[payload]
-        doc = {"schema": "antijam/command/1", "command": body[0], "args": body[1], "issued_at": NOW, "nonce": "n" * 16,
-               "operator": "alice"}
+        doc = {"schema": "antijam/command/2", "command": body[0], "args": body[1], "swarm": "default", "issued_at": NOW,
+               "nonce": "n" * 16, "operator": "alice"}
         if payload == "extra-field":
             doc["surprise"] = 1
-        doc["mac"] = mac_of(doc, KEY) if payload != "nan-target" else "00" * 32
+        doc["mac"] = mac_of(doc, operator_key(KEY)) if payload != "nan-target" else "00" * 32
         payload = json.dumps(doc).encode()
     v = _check(Authenticator(KEY), payload)
     assert not v.accepted and v.reason.startswith(reason), v.reason
@@ -158,7 +158,7 @@ def log_entries(log: Path) -> list[dict]:
 def test_authenticated_set_target_reaches_the_handler(pair) -> None:
     gcs, client, log = pair
     reply = send_command(client, "t", "set-target", {"x": 250.0, "y": 10.0}, KEY, "alice", timeout_s=5)
-    assert reply["schema"] == "antijam/command-reply/1"
+    assert reply["schema"] == "antijam/command-reply/2"
     assert reply["accepted"] is True and reply["reason"] == "set-target applied"
     assert [(c.command, c.target, c.operator) for c in gcs.applied] == [("set-target", (250.0, 10.0), "alice")]
     [entry] = log_entries(log)
@@ -168,12 +168,12 @@ def test_authenticated_set_target_reaches_the_handler(pair) -> None:
 def test_bad_requests_are_refused_never_applied_and_all_logged(pair) -> None:
     gcs, client, log = pair
     now = time.time()
-    good = make_request("hold", {}, KEY, "alice", now)
-    unsigned = {k: v for k, v in make_request("abort", {}, KEY, "eve", now).items() if k != "mac"}
+    good = make_request("hold", {}, KEY, "alice", now, swarm="t")
+    unsigned = {k: v for k, v in make_request("abort", {}, KEY, "eve", now, swarm="t").items() if k != "mac"}
     cases = {
         "unsigned": unsigned,
-        "bad mac": make_request("abort", {}, OTHER_KEY, "mallory", now),
-        "stale": make_request("abort", {}, KEY, "oldtimer", now - 120),
+        "bad mac": make_request("abort", {}, OTHER_KEY, "mallory", now, swarm="t"),
+        "stale": make_request("abort", {}, KEY, "oldtimer", now - 120, swarm="t"),
         "replayed": good,
     }
     assert raw_get(client, json.dumps(good).encode())[0]["accepted"] is True
@@ -195,7 +195,7 @@ def test_malformed_payloads_get_a_refusal_and_the_channel_keeps_serving(pair) ->
     for payload in (None, b"{not json", b"\x00" * 10_000, b'"a string"', json.dumps({"mac": 5}).encode()):
         [reply] = raw_get(client, payload)
         assert reply["accepted"] is False and reply["reason"].split(":")[0] in ("malformed", "unsigned"), reply
-    [boom] = raw_get(client, json.dumps(make_request("set-target", {"x": 666.0, "y": 666.0}, KEY, "alice", time.time())).encode())
+    [boom] = raw_get(client, json.dumps(make_request("set-target", {"x": 666.0, "y": 666.0}, KEY, "alice", time.time(), swarm="t")).encode())
     assert boom["accepted"] is False and "GCS error" in boom["reason"]
     assert send_command(client, "t", "resume", {}, KEY, "alice", timeout_s=5)["accepted"] is True
     assert [c.command for c in gcs.applied] == ["resume"]
@@ -227,8 +227,10 @@ def test_antijam_command_end_to_end(tmp_path: Path) -> None:
         assert ok.returncode == 0, ok.stderr
         assert ok.stdout.strip() == "accepted: set-target applied"
         refused = _antijam_command(endpoint, "abort", key_file=bad)
-        assert refused.returncode == 1, refused.stderr
-        assert refused.stdout.startswith("refused: bad mac")
+        # issue 13: a reply the CLI cannot authenticate is no answer (anyone could have sent
+        # it); what it said goes to stderr
+        assert refused.returncode == 3, refused.stderr
+        assert "not signed" in refused.stderr and "refused: bad mac" in refused.stderr
     finally:
         gcs.close()
     assert [(c.command, c.target) for c in gcs.applied] == [("set-target", (-40.0, 12.5))]
@@ -244,3 +246,104 @@ def test_antijam_command_bad_input_one_line_exit_2(tmp_path: Path) -> None:
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
     r = _antijam_command("tcp/127.0.0.1:9", "hold", key_file=short)
     assert r.returncode == 2 and "swarm key is 8 bytes" in r.stderr and "ab" * 8 not in r.stderr
+
+
+# --- issue 13, item 4: what the mac covers, hostile JSON, the key, restarts --------------
+
+def test_a_command_for_another_swarm_is_refused() -> None:
+    v = _check(Authenticator(KEY, swarm="blue"), make_request("abort", {}, KEY, "alice", NOW, swarm="red"))
+    assert not v.accepted and v.reason.startswith("wrong swarm"), v.reason
+    doc = make_request("abort", {}, KEY, "alice", NOW, swarm="red")
+    doc["swarm"] = "blue"  # re-addressed after signing: the mac covers the swarm
+    v = _check(Authenticator(KEY, swarm="blue"), doc)
+    assert not v.accepted and v.reason.startswith("bad mac"), v.reason
+
+
+@pytest.mark.parametrize("depth", [2_000, 100_000])
+def test_deeply_nested_json_is_refused_not_raised(depth: int) -> None:
+    for payload in (b"[" * depth + b"]" * depth, b'{"mac": "x", "args": ' + b"[" * depth + b"]" * depth + b"}"):
+        v = Authenticator(KEY).check(payload, NOW)
+        assert not v.accepted and v.reason.startswith("malformed"), v.reason
+
+
+def test_the_operator_key_is_not_the_signing_key() -> None:
+    assert operator_key(KEY) != KEY and len(operator_key(KEY)) == 32
+    doc = make_request("hold", {}, KEY, "alice", NOW)
+    doc["mac"] = mac_of(doc, KEY)  # signed with the MAVLink signing key itself: what a vehicle holds
+    v = _check(Authenticator(KEY), doc)
+    assert not v.accepted and v.reason.startswith("bad mac"), v.reason
+
+
+def test_an_operator_root_of_its_own_overrides_the_swarm_key(tmp_path: Path) -> None:
+    from gcs.edge.keys import OPERATOR_KEY_ENV, load_operator_root
+    f = tmp_path / "swarm.key"
+    f.write_text(KEY.hex())
+    f.chmod(0o600)
+    assert load_operator_root(str(f), {}) == KEY
+    assert load_operator_root(str(f), {OPERATOR_KEY_ENV: OTHER_KEY.hex()}) == OTHER_KEY
+
+
+def test_a_request_issued_before_the_gcs_started_is_refused() -> None:
+    """The nonce cache is not kept across a restart: what was issued before is refused
+    instead, so a captured command cannot be replayed into a restarted GCS."""
+    auth = Authenticator(KEY, started_at=NOW)
+    v = _check(auth, make_request("hold", {}, KEY, "alice", NOW - 5), NOW + 1)
+    assert not v.accepted and v.reason.startswith("stale: issued before this GCS started"), v.reason
+    assert _check(auth, make_request("hold", {}, KEY, "alice", NOW + 0.5), NOW + 1).accepted
+
+
+# --- issue 13, item 5: every part's reply, and only authenticated ones -------------------
+
+class Refuser(Gcs):
+    def handle(self, cmd: OperatorCommand) -> tuple[bool, str]:
+        return False, "this part says no"
+
+
+def test_every_parts_reply_is_collected_and_forged_replies_ignored(tmp_path: Path, capsys) -> None:
+    from gcs.edge.operator_channel import send_to_parts
+    ea, eb, ef = free_endpoint(), free_endpoint(), free_endpoint()
+    a, b = Gcs(ea, tmp_path / "a.jsonl"), Refuser(eb, tmp_path / "b.jsonl")
+    forger = open_session(session_config(listen=ef), "forger")
+    fake = {"schema": "antijam/command-reply/2", "accepted": True, "reason": "trust me", "t": 0.0, "part": "zzz",
+            "nonce": "", "mac": "00" * 32}
+    q = forger.declare_queryable("antijam/t/command", lambda query: query.reply("antijam/t/command", json.dumps(fake)))
+    client = open_session(session_config(connect=[ea, eb, ef]), "operator")
+    try:
+        deadline = time.monotonic() + 10
+        while True:  # until every session is connected
+            replies = send_to_parts(client, "t", "hold", {}, KEY, "alice", timeout_s=5)
+            if len(replies) == 2 or time.monotonic() > deadline:
+                break
+            time.sleep(0.2)
+    finally:
+        client.close()
+        q.undeclare()
+        forger.close()
+        a.close()
+        b.close()
+    assert sorted((r["accepted"], r["reason"]) for r in replies) == [(False, "this part says no"), (True, "hold applied")]
+    assert {r["part"] for r in replies} == {str(a.session.zid()), str(b.session.zid())}
+    assert "not signed" in capsys.readouterr().err
+
+
+def test_antijam_command_prints_one_line_per_part(tmp_path: Path) -> None:
+    ea, eb = free_endpoint(), free_endpoint()
+    key = tmp_path / "swarm.key"
+    key.write_text(KEY.hex())
+    key.chmod(0o600)
+    a = Gcs(ea, tmp_path / "a.jsonl")
+    b_session = open_session(session_config(listen=eb, connect=ea), "part b")
+    b = PolledChannel(b_session, "t", KEY, tmp_path / "b.jsonl")
+    b.handle = lambda cmd: (False, "part b refuses")  # type: ignore[method-assign]
+    b.channel._handler = b.handle
+    try:
+        time.sleep(1.0)
+        r = _antijam_command(ea, "hold", key_file=key)
+    finally:
+        b.close()
+        b_session.close()
+        a.close()
+    lines = r.stdout.strip().splitlines()
+    assert r.returncode == 1, (r.stdout, r.stderr)
+    assert sorted(line.split(": ", 1)[1] for line in lines) == ["accepted: hold applied", "refused: part b refuses"], lines
+    assert all(line.startswith("part ") for line in lines)
