@@ -189,6 +189,7 @@ class Station:
                 self.controller.mark_unsent(sysid, "fresh")
             else:
                 out += self.start_upload(sysid, wps, version, "fresh", t, now)
+        out += self.takeover.holds_out(now)  # no safe fresh path: LOITER (issue 13)
         self._snapshot_controller()
         return out
 

@@ -15,7 +15,12 @@ others fly to (``gcs.control.slots.free_goals``) and a fresh path (``fresh_path`
 A vehicle that restarted (its process or autopilot rebooted: on the ground, disarmed,
 its mission gone) is taken off again by the service and given a fresh path to the slot
 it had. Vehicles found in LOITER keep the swarm held (``ModeKeeper.hold``: no AUTO until an
-operator resumes). Which modes mean what is the autopilot personality's
+operator resumes). A fresh path passes the controller's safety check
+(``gcs.control.safety.check_plan``, from where the vehicle is, against the zones and the
+geofence) before it is handed out, as every plan the controller makes does; when it
+fails the vehicle is told to hold where it is (LOITER), an alert says why, and the
+controller plans it again (issue 13: a straight leg through two zones was once sent).
+Which modes mean what is the autopilot personality's
 (``gcs.fleet.autopilot``). No I/O here; times are wall seconds (``now``), positions local
 metres; the controller is told what was found through its methods, between ticks.
 """
@@ -30,7 +35,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.fleet.machine import Out
-from gcs.control import planner, slots
+from gcs.control import planner, safety, slots
 from gcs.fleet.modes import ModeKeeper
 from gcs.fleet.readback import Adopted, Downloads, adopt
 from models.world.geo import Home
@@ -87,6 +92,7 @@ class Takeover:
         self._fresh: set[int] = set()  # to be given a fresh path to their slot once ready
         self._found_held: set[int] = set()  # found airborne in LOITER (an operator's hold)
         self._landed: set[int] = set()  # found on the ground with no restart: alerted, left there
+        self._unsafe: dict[int, int] = {}  # sysid -> comp: no safe fresh path, to be held (LOITER)
 
     def on_message(self, v: Any, msg: Any, now: float, started: bool) -> Out:
         """After the service handled one message of ``v``: downloads, restarts."""
@@ -205,6 +211,18 @@ class Takeover:
             return []
         return [v.sysid for v in self.swarm.live() if v.sysid not in ctl.goals and self.flight.ready(v.sysid)]
 
+    def _hold_unsafe(self, v: Any, t: float, problems: list[str]) -> None:
+        """No safe fresh path for ``v``: it holds where it is, the controller plans it again."""
+        self.controller.mark_unsent(v.sysid, "fresh")
+        self._unsafe[v.sysid] = v.comp_id
+        v.alert(f"vehicle {v.sysid}: fresh plan to its slot not sent: {'; '.join(problems)}: holding where it is (LOITER)")
+        self.log(f"t={t:.1f}s: vehicle {v.sysid}: no safe fresh plan ({problems[0]}): LOITER")
+
+    def holds_out(self, now: float) -> Out:
+        """LOITER for the vehicles ``between_ticks`` found no safe path for (once each)."""
+        unsafe, self._unsafe = self._unsafe, {}
+        return [m for s, comp in sorted(unsafe.items()) for m in self.modes.set_mode(s, comp, self.modes.autopilot.loiter, now)]
+
     def due(self, started: bool) -> bool:
         """Is there anything for ``between_ticks`` to do?"""
         return bool(self._restarted or (self._fresh and not self.modes.held) or self._orphans(started))
@@ -231,8 +249,12 @@ class Takeover:
             if v is None or v.fix is None or v.lost or not self.flight.ready(s) or self.uploader.busy(s):
                 continue
             path = fresh_path((v.fix.x, v.fix.y), goal, ctl.threat_zones(), ctl.params)
-            version = ctl.new_path(s, path)
             self._fresh.discard(s)
+            problems = safety.check_plan(np.vstack([(v.fix.x, v.fix.y), path]), ctl.threat_zones(), ctl.params.geofence)
+            if problems:
+                self._hold_unsafe(v, t, problems)
+                continue
+            version = ctl.new_path(s, path)
             self.log(f"t={t:.1f}s: vehicle {s}: fresh plan to its slot ({len(path)} waypoints)")
             out.append((s, [(float(x), float(y)) for x, y in path], version))
         return out

@@ -240,3 +240,47 @@ def test_missions_are_adopted_once_even_when_none_is_usable() -> None:
     assert not b.tk.adopt(1.0, t) and len([s for s in b.logs if "scratch" in s]) == 2
     assert not b.tk.downloads.results, "tried once: the service does not adopt again"
     assert not b.tk.adopt(2.0, t) and len([s for s in b.logs if "scratch" in s]) == 2
+
+
+def test_a_restarted_vehicle_walled_in_by_zones_holds_instead_of_flying_through_them() -> None:
+    """Issue 13, item 11: the fresh path after a restart skipped the safety check; with the
+    slot walled in, ``fresh_path`` gave a straight leg through two zones and it was sent."""
+    from gcs.control.planner import Zone
+    b = Bench()
+    b.servers[1].items = mission([(100.0, 0.0), (300.0, 0.0)])
+    b.flying(1, (40.0, 0.0), 0.0, 50.0)
+    assert b.takeover(0.5)
+    b.hear(1, heartbeat(0, armed=False), 5.0)  # it reboots, takes off again
+    b.hear(1, position(0.4, HOME.lat, HOME.lon, 0.0), 5.1)
+    b.hear(1, position(0.6, HOME.lat, HOME.lon, 0.0), 5.2)
+    b.hear(1, heartbeat(GUIDED, armed=True), 9.0)
+    b.hear(1, position(4.0, HOME.lat, HOME.lon, 30.0), 9.1)
+    b.ctl.zones = [Zone(150.0, 0.0, 30.0)] + [Zone(300 + 60 * math.cos(a), 60 * math.sin(a), 35.0)
+                                              for a in np.linspace(0, 2 * math.pi, 8, endpoint=False)]
+    b.commands.clear()
+    assert b.tk.between_ticks(3.0, True) == []  # nothing unsafe is handed out to upload
+    out = b.tk.holds_out(9.2)
+    b.answer(out, 9.2)
+    loiter = [msg for _, msg in out if msg.get_type() == "COMMAND_LONG" and int(msg.command) == M.MAV_CMD_DO_SET_MODE]
+    assert loiter and int(loiter[0].param2) == LOITER, out
+    alerts = b.swarm.vehicles[1].alerts
+    assert any("not sent" in a and "inside danger zone" in a and "LOITER" in a for a in alerts), alerts
+    assert 1 in b.ctl.unsent and b.tk.holds_out(9.3) == []
+
+
+def test_every_upload_goes_through_the_station_whose_plans_are_checked() -> None:
+    """The one call site of ``Uploader.upload`` is ``Station.start_upload``, fed by the
+    controller (``check_plan`` in ``Controller._request``) and by ``Takeover.between_ticks``
+    (``check_plan`` before a fresh path is handed out): a new call site fails this test."""
+    import re
+    from pathlib import Path
+    root = Path(__file__).resolve().parents[2]
+    sites = {str(p.relative_to(root)) for p in (root / "gcs").rglob("*.py")
+             if re.search(r"uploader\.upload\(", p.read_text(encoding="utf-8"))}
+    assert sites == {"gcs/fleet/station.py"}, sites
+    station = (root / "gcs/fleet/station.py").read_text(encoding="utf-8")
+    assert len(re.findall(r"uploader\.upload\(", station)) == 1
+    callers = re.findall(r"self\.start_upload\(", station)
+    assert len(callers) == 2, callers  # the tick's (controller) requests and between_ticks' fresh paths
+    takeover = (root / "gcs/fleet/takeover.py").read_text(encoding="utf-8")
+    assert "safety.check_plan(" in takeover
