@@ -35,6 +35,7 @@ the zone it is in, or a stop where it is.
 from __future__ import annotations
 
 import math
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import replace
 from typing import Any
@@ -76,7 +77,7 @@ class Controller:
         self.versions: dict[int, int] = {}
         self.replanned_at: dict[int, float] = {}
         self.arrived: set[int] = set()
-        self.estimates: list[tuple[float, Estimate]] = []
+        self.estimates: deque[tuple[float, Estimate]] = deque(maxlen=64)  # the newest only (issue 13: nothing read the rest)
         self.replans = 0
         self.last_replan_t = -math.inf
         self.reaction_m = 0.0

@@ -16,6 +16,8 @@ TITLES = {
     "flood": "Flood of junk datagrams at a GCS link: vehicle telemetry kept (positions/s)",
     "restarts": "Faults survived",
     "signing": "Signed MAVLink 2 cases",
+    "hostile": "Hostile-link run: forged and replayed frames sprayed at every GCS link (issue 13)",
+    "hold the line": "Hold the line (issue 13): each hole, and the test that holds it",
     "soak": "Soak: the GCS daemon's process over simulated flight",
 }
 
