@@ -47,6 +47,11 @@ GUIDED_NEXT_M = 3.0
 GUIDED_IDLE_S = 1.0
 
 
+# With ``vehicles`` unset, the first plan waits at most this many discovery times for every
+# vehicle heard to settle; then it goes without those that did not (alerted; a late one gets a free slot).
+SETTLE_DEADLINE_X = 10.0
+
+
 @dataclass(frozen=True)
 class StationSettings:
     """What the station needs from the config, as plain values."""
@@ -262,6 +267,12 @@ class Station:
             return True  # missions read back fly on: no waiting for a vehicle that may never answer
         if self.settings.vehicles is not None:
             return len(settled) >= self.settings.vehicles
+        if waited and len(settled) < len(vs) and now - self.first_seen_wall >= SETTLE_DEADLINE_X * self.settings.discovery_s:
+            for v in vs:  # issue 13: one vehicle that never settles must not keep the swarm waiting
+                if v not in settled:
+                    v.alert(f"vehicle {v.sysid} did not settle (no position, or not up) within "
+                            f"{SETTLE_DEADLINE_X * self.settings.discovery_s:g} s of discovery: planned without it")
+            return True
         return waited and len(settled) == len(vs)
 
     def _guide(self, now: float) -> Out:

@@ -5,7 +5,10 @@ swarm whose target lies far enough east to keep it flying the whole time (past a
 it must fly round), and the GCS daemon as its own process against it, then samples the
 daemon's resident memory and thread count from ``/proc/<pid>/status`` at the start (once
 the first plan is flown) and at the end, and prints both. Steady means RSS grew less than
-``RSS_GROWTH_MAX`` and the thread count did not change. Everything is stopped by pid.
+``RSS_GROWTH_MAX`` (5 %) and the thread count did not change. Everything is stopped by pid.
+The daemon's output is drained all along (a full pipe would stall it) and the simulated
+time flown is the stub's own (its truth file), not wall time multiplied by the speed.
+The 24-hour soak (issue 13): ``python -m tests.reliability.soak --sim-hours 24 --speed 400``.
 """
 from __future__ import annotations
 
@@ -16,14 +19,16 @@ import signal
 import subprocess
 import sys
 import tempfile
+import threading
 import time
+from collections import deque
 from pathlib import Path
 from typing import Any
 
 from gcs.app.run import ROOT, free_port_block
 from tests.reliability.helpers import StubProc, small_scenario
 
-RSS_GROWTH_MAX = 0.20
+RSS_GROWTH_MAX = 0.05
 CRUISE_MPS = 5.0
 
 
@@ -59,16 +64,19 @@ def soak(sim_s: float, speed: float, tmp: Path, n: int = 3, say: Any = print) ->
     lines: list[str] = []
     try:
         _wait_line(gcs, lines, "first plan", 90.0)
+        tail: deque[str] = deque(lines[-5:], maxlen=20)
+        threading.Thread(target=lambda: tail.extend(iter(gcs.stdout.readline, "")), daemon=True).start()  # type: ignore[union-attr]
         time.sleep(2.0)
         start = proc_status(gcs.pid)
         say(f"soak: start: GCS pid {gcs.pid} RSS {start['VmRSS'] / 1024:.1f} MiB, {start['Threads']} threads")
-        end_at = time.monotonic() + sim_s / speed
-        while time.monotonic() < end_at:
+        end_at = time.monotonic() + 3.0 * sim_s / speed + 30.0  # a stub that cannot keep up stops here
+        while time.monotonic() < end_at and _sim_t(stub.truth) < sim_s:
             if gcs.poll() is not None or stub.proc is None or stub.proc.poll() is not None:
-                raise RuntimeError("a process exited during the soak: " + "".join(lines[-5:]))
-            time.sleep(min(5.0, max(end_at - time.monotonic(), 0.0)))
+                raise RuntimeError("a process exited during the soak: " + "".join(tail))
+            time.sleep(min(2.0, max(end_at - time.monotonic(), 0.0)))
+        flown_s = _sim_t(stub.truth)
         end = proc_status(gcs.pid)
-        say(f"soak: end after {sim_s / 3600:.2f} simulated h ({sim_s / speed:.0f} s wall at x{speed:g}): "
+        say(f"soak: end after {flown_s / 3600:.2f} simulated h (x{speed:g} asked): "
             f"RSS {end['VmRSS'] / 1024:.1f} MiB, {end['Threads']} threads")
     finally:
         if gcs.poll() is None:
@@ -81,10 +89,18 @@ def soak(sim_s: float, speed: float, tmp: Path, n: int = 3, say: Any = print) ->
         stub.stop()
     truth = json.loads(stub.truth.read_text(encoding="utf-8")) if stub.truth.exists() else {}
     growth = end["VmRSS"] / start["VmRSS"] - 1.0
-    return {"sim_h": round(sim_s / 3600, 2), "speed": speed, "rss_start_mib": round(start["VmRSS"] / 1024, 1),
+    return {"sim_h": round(flown_s / 3600, 2), "speed": speed, "rss_start_mib": round(start["VmRSS"] / 1024, 1),
             "rss_end_mib": round(end["VmRSS"] / 1024, 1), "rss_growth": f"{growth:+.1%}",
             "threads_start": start["Threads"], "threads_end": end["Threads"],
             "jammed": sum(bool(v.get("jammed")) for v in truth.get("vehicles", {}).values())}
+
+
+def _sim_t(truth: Path) -> float:
+    """The stub's simulated time (s), from its truth file (0 before the first write)."""
+    try:
+        return float(json.loads(truth.read_text(encoding="utf-8"))["t_s"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return 0.0
 
 
 def _wait_line(proc: subprocess.Popen[str], lines: list[str], text: str, timeout_s: float) -> None:
