@@ -5,6 +5,11 @@ swarm routes by system id). ``Links.poll`` waits on every link's file descriptor
 once and returns what arrived without blocking on any one of them; every raw frame in
 and out is handed to ``on_frame(raw, wall_time, outgoing)`` (the .tlog sink).
 
+A stream link (``tcp:``, serial) that goes down (EOF, reset, the device unplugged) is
+reopened off the I/O thread (``gcs.edge.reconnect``); meanwhile what is sent to it is
+dropped at once (counted in ``send_errors``), and the new descriptor is registered with
+the selector when it opens (``Links.poll``; counted in ``reconnects``).
+
 Hostile input (issue 6): UDP links read their datagrams here, not through pymavlink's
 byte-by-byte parser: frames are cut by their header (``gcs.protocol.framing``), frames
 of unknown ids and bad CRCs are dropped before decoding (pymavlink would pass unknown
@@ -33,8 +38,6 @@ import os
 import selectors
 import socket
 import time
-from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
 from typing import Any
 
 # MAVLink 2 on the wire (MISSION_ITEM_INT's mission_type, signing): set before any
@@ -42,7 +45,9 @@ from typing import Any
 os.environ["MAVLINK20"] = "1"
 from pymavlink import mavutil  # noqa: E402
 
-from gcs.protocol.hostile import HostileCounters, absurd  # noqa: E402
+from gcs.edge.link_types import FrameHook, LinkError, LinkSigning, LinkStats  # noqa: E402,F401 (re-exported)
+from gcs.edge.reconnect import LinkDown, Reopener  # noqa: E402
+from gcs.protocol.hostile import absurd  # noqa: E402
 from gcs.protocol import framing, signing  # noqa: E402
 
 mavutil.set_dialect("ardupilotmega")
@@ -59,48 +64,6 @@ UDP_RCVBUF_BYTES = 4 << 20
 MAX_UDP_CLIENTS = 8
 UDP_CLIENT_SILENT_S = 30.0
 
-FrameHook = Callable[[bytes, float, bool], None]
-
-
-class LinkError(RuntimeError):
-    """An endpoint that cannot be opened; one line naming it."""
-
-
-@dataclass
-class LinkStats:
-    """What one link carried (frames) and refused (``hostile``, by kind)."""
-
-    frames_in: int = 0
-    frames_out: int = 0
-    bad_frames: int = 0  # every frame or datagram refused, whatever the reason
-    send_errors: int = 0
-    datagrams: int = 0  # UDP datagrams read
-    capped_polls: int = 0  # polls that left datagrams waiting (the per-poll bound was hit)
-    hostile: HostileCounters = field(default_factory=HostileCounters)
-
-    def refuse(self, reason: str) -> None:
-        self.bad_frames += 1
-        self.hostile.count(reason)
-
-
-@dataclass(frozen=True)
-class LinkSigning:
-    """Signing for a set of links: one swarm key, required everywhere or on some links."""
-
-    key: bytes = field(repr=False)
-    require: bool = False
-    require_on: Mapping[str, bool] = field(default_factory=dict)  # link label -> require (overrides)
-    link_id: int = 0
-
-    def __repr__(self) -> str:
-        return f"LinkSigning(key=<hidden>, require={self.require}, require_on={dict(self.require_on)})"
-
-    def for_link(self, label: str, index: int = 0) -> signing.SigningConfig:
-        """Link ``index``'s signing: its own link id, and no unsigned exemption (module docstring)."""
-        return signing.SigningConfig(self.key, self.require_on.get(label, self.require),
-                                     (self.link_id + index) % 256, frozenset())
-
-
 class Link:
     """One pymavlink connection (UDP, TCP or serial), used without blocking."""
 
@@ -110,21 +73,54 @@ class Link:
         self.label = label
         self.url = url
         self.stats = LinkStats()
-        try:
-            self.conn = mavutil.mavlink_connection(
-                url, baud=baud, source_system=source_system, source_component=GCS_COMPONENT,
-                autoreconnect=True, dialect="ardupilotmega",
-            )
-        except Exception as e:  # pymavlink raises many kinds here
-            raise LinkError(f"endpoint {label}: cannot open {url}: {e}") from None
-        self.conn.mav.robust_parsing = True
-        self.udp = isinstance(self.conn, mavutil.mavudp)
+        self._open_args = (baud, source_system)
+        self._sign, self._streams = sign, streams
         self.signing_stats: signing.SigningStats | None = None
         self.require_signing = bool(sign and sign.require)
-        if sign is not None:
-            self.signing_stats = signing.configure(self.conn.mav, sign, time.time(), streams)
+        try:
+            self.conn = self._open()
+        except Exception as e:  # pymavlink raises many kinds here
+            raise LinkError(f"endpoint {label}: cannot open {url}: {e}") from None
+        self.udp = isinstance(self.conn, mavutil.mavudp)
+        self.reopener: Reopener | None = None  # set while a stream link is down
         if self.udp:
             self._prepare_udp()
+
+    def _open(self, retries: int = 3) -> Any:
+        """A new pymavlink connection to ``url``, signing as configured (pymavlink's inline
+        reconnect off: a stream that fails raises ``LinkDown`` here instead)."""
+        baud, source_system = self._open_args
+        if retries == 0 and self.url.startswith("tcp:"):  # a reopen: one quiet try, no sleeps
+            conn = _OneTryTcp(self.url[4:], source_system=source_system, source_component=GCS_COMPONENT)
+        else:
+            conn = mavutil.mavlink_connection(self.url, baud=baud, source_system=source_system,
+                                              source_component=GCS_COMPONENT, autoreconnect=False,
+                                              dialect="ardupilotmega", retries=retries)
+        conn.mav.robust_parsing = True
+        if hasattr(conn, "handle_eof"):
+            conn.handle_eof = conn.handle_disconnect = _raise_down
+        if self._sign is not None:
+            self.signing_stats = signing.configure(conn.mav, self._sign, time.time(), self._streams,
+                                                   self.signing_stats)
+        return conn
+
+    def _went_down(self) -> None:
+        """The stream failed: close it, reopen it in the background (``revive`` takes it up)."""
+        self.stats.downs += 1
+        try:
+            self.conn.close()
+        except Exception:  # noqa: BLE001 - closing a broken endpoint
+            pass
+        self.reopener = Reopener(lambda: self._open(retries=0), self.label)
+
+    def revive(self) -> bool:
+        """Install the reopened connection, if there is one now; True when a new one was."""
+        conn = self.reopener.take() if self.reopener is not None else None
+        if conn is None:
+            return False
+        self.conn, self.reopener = conn, None
+        self.stats.reconnects += 1
+        return True
 
     def _prepare_udp(self) -> None:
         sock = self.conn.port
@@ -140,11 +136,15 @@ class Link:
                 pass  # not resolvable now: stays unconnected, frames are still screened
 
     def fileno(self) -> int | None:
+        if self.reopener is not None:
+            return None
         fd = getattr(self.conn, "fd", None)
         return fd if isinstance(fd, int) and fd >= 0 else None
 
     def read(self, wall_s: float | None = None) -> list[Any]:
         """Messages waiting now (never blocks), at most ``MAX_DATAGRAMS_PER_POLL`` datagrams' worth."""
+        if self.reopener is not None:
+            return []
         if self.signing_stats is not None:
             signing.advance(self.conn.mav, time.time() if wall_s is None else wall_s)
         return self._read_udp() if self.udp else self._read_stream()
@@ -154,7 +154,10 @@ class Link:
         for _ in range(MAX_DATAGRAMS_PER_POLL):
             try:
                 msg = self.conn.recv_msg()
-            except (OSError, ValueError):
+            except (OSError, LinkDown):  # EOF, reset, a serial device gone
+                self._went_down()
+                break
+            except ValueError:
                 break
             if msg is None:
                 break
@@ -233,9 +236,17 @@ class Link:
         return msg
 
     def send(self, msg: Any) -> bytes | None:
-        """Pack and send one message; returns its bytes, or None when the OS refused it."""
+        """Pack and send one message; returns its bytes, or None when the OS refused it or
+        the link is down (never blocks)."""
+        if self.reopener is not None:
+            self.stats.send_errors += 1
+            return None
         try:
             self.conn.mav.send(msg)
+        except LinkDown:
+            self.stats.send_errors += 1
+            self._went_down()
+            return None
         except (OSError, ValueError):
             self.stats.send_errors += 1
             return None
@@ -243,10 +254,25 @@ class Link:
         return bytes(msg.get_msgbuf())
 
     def close(self) -> None:
+        if self.reopener is not None:
+            self.reopener.stop()
         try:
             self.conn.close()
         except Exception:
             pass
+
+
+class _OneTryTcp(mavutil.mavtcp):
+    """pymavlink's TCP link, connecting once without its retries, sleeps and prints."""
+
+    def do_connect(self) -> None:
+        self.port = socket.create_connection(self.destination_addr, timeout=2.0)
+        self.port.setblocking(False)
+        self.port.setsockopt(socket.SOL_TCP, socket.TCP_NODELAY, 1)
+
+
+def _raise_down() -> None:
+    raise LinkDown("endpoint closed")
 
 
 def _once_per_datagram(reasons: list[str]) -> list[str]:
@@ -273,6 +299,7 @@ class Links:
         self._unselectable: list[Link] = []
         self._turn = 0
         self._streams: dict[tuple[int, int, int], int] = {}  # signing replay table, every link's
+        self._fds: dict[str, int] = {}  # link label -> descriptor registered with the selector
 
     def open(self, label: str, url: str, source_system: int = 255, baud: int = 57600) -> Link:
         if label in self.links:
@@ -285,10 +312,26 @@ class Links:
             self._unselectable.append(link)
         else:
             self.selector.register(fd, selectors.EVENT_READ, link)
+            self._fds[label] = fd
         return link
+
+    def _watch_descriptors(self) -> None:
+        """Unregister links that went down, register the ones reopened since the last poll."""
+        for label, link in self.links.items():
+            if link.reopener is not None and label in self._fds:
+                try:
+                    self.selector.unregister(self._fds.pop(label))
+                except (KeyError, ValueError):
+                    pass
+            elif link.revive() or (label not in self._fds and link not in self._unselectable):
+                fd = link.fileno()
+                if fd is not None:
+                    self.selector.register(fd, selectors.EVENT_READ, link)
+                    self._fds[label] = fd
 
     def poll(self, timeout_s: float) -> list[tuple[Link, Any]]:
         """Wait up to ``timeout_s`` (wall) for frames on any link; return (link, message) pairs."""
+        self._watch_descriptors()
         ready: list[Link] = list(self._unselectable)
         if self.selector.get_map():
             wait = 0.0 if ready else max(timeout_s, 0.0)
@@ -329,11 +372,11 @@ class Links:
 
     def counters(self) -> dict[str, int]:
         """All links' counters summed, by name, for the status report (frames, refusals by kind)."""
-        out: dict[str, int] = {"frames_in": 0, "frames_out": 0, "bad_frames": 0, "send_errors": 0,
-                               "datagrams": 0, "capped_polls": 0}
+        names = ("frames_in", "frames_out", "bad_frames", "send_errors", "datagrams", "capped_polls", "downs", "reconnects")
+        out: dict[str, int] = dict.fromkeys(names, 0)
         for link in self.links.values():
             s = link.stats
-            for k in ("frames_in", "frames_out", "bad_frames", "send_errors", "datagrams", "capped_polls"):
+            for k in names:
                 out[k] += getattr(s, k)
             for k, v in s.hostile.as_dict().items():
                 out[k] = out.get(k, 0) + v

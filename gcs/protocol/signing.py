@@ -161,16 +161,18 @@ def advance(mav: Any, now_unix_s: float) -> None:
 # --- applying it ---------------------------------------------------------------------------
 
 def configure(mav: Any, cfg: SigningConfig, now_unix_s: float,
-              streams: dict[tuple[int, int, int], int] | None = None) -> SigningStats:
+              streams: dict[tuple[int, int, int], int] | None = None,
+              stats: SigningStats | None = None) -> SigningStats:
     """Sign everything ``mav`` sends and check what it parses, as ``cfg`` says; returns its counters.
 
     ``mav`` is a pymavlink ``MAVLink`` object (``dialects.v20``). Its clock starts at
     ``now_unix_s``; call ``advance`` as time goes on. ``streams``: a replay table
     (link id, sysid, compid) -> last timestamp to share with other ``MAVLink`` objects:
     one table for every link of an endpoint, so that a frame captured on one link is a
-    replay on every other (the spec keeps one table per system, not per port).
+    replay on every other (the spec keeps one table per system, not per port). ``stats``:
+    counters to go on with (a link reopened keeps its counts).
     """
-    stats = SigningStats()
+    stats = stats if stats is not None else SigningStats()
     s = mav.signing
     if streams is not None:
         s.stream_timestamps = streams
