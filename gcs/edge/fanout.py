@@ -262,8 +262,13 @@ class ZenohSink:
     def _run(self) -> None:
         while not self._stop.is_set():
             self._wake.clear()  # before looking, so a store made meanwhile wakes the next wait
-            wait_s = self._publish_due(time.monotonic())
-            self._sync_tokens()
+            try:
+                wait_s = self._publish_due(time.monotonic())
+                self._sync_tokens()
+            except Exception as e:  # noqa: BLE001 - issue 13: a zenoh error must not end publishing
+                self._errors += 1
+                print(f"antijam fanout: {type(e).__name__}: {' '.join(str(e).split())[:200]}", file=sys.stderr)
+                wait_s = 0.1
             self._wake.wait(wait_s)
         self._publish_due(float("inf"))
 

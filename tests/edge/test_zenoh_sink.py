@@ -211,3 +211,30 @@ def test_a_value_that_cannot_be_encoded_is_counted_and_the_rest_goes_on(capfd) -
         keys = _keys_held(ep)
     assert keys == [Keys().telemetry(2)]
     assert "vehicle/1/telemetry: cannot encode" in capfd.readouterr().err
+
+
+def test_a_zenoh_error_in_the_fanout_thread_does_not_stop_publishing() -> None:
+    """Issue 13, suspected: ``_run`` had no exception guard; one ``zenoh.ZError`` (here from
+    declaring a publisher) ended the thread and nothing was published again, silently."""
+    ep = free_endpoint()
+    with ZenohSink(listen=ep, telemetry_hz=50.0) as sink:
+        failed: list[int] = []
+
+        class Flaky:  # the real session, but its first declare_publisher fails
+            def __init__(self, session) -> None:
+                self._s = session
+
+            def __getattr__(self, name):
+                return getattr(self._s, name)
+
+            def declare_publisher(self, *a, **kw):
+                if not failed:
+                    failed.append(1)
+                    raise zenoh.ZError("boom")
+                return self._s.declare_publisher(*a, **kw)
+
+        sink._session = Flaky(sink._session)
+        _feed(sink, 0.5)
+        before = sink._published
+        _feed(sink, 0.5, t0=0.5)
+        assert failed and sink._thread.is_alive() and sink._published > before
