@@ -78,7 +78,7 @@ class Station:
         self.log = log or (lambda line: None)
         self.home = s.home
         lq = self.link_quality
-        self.swarm = Swarm(s.home, s.comm_range_m, s.p_tau, s.k)
+        self.swarm = Swarm(s.home, s.comm_range_m, s.p_tau, s.k, own=(s.source_system, 190))
         self.modes = ModeKeeper(autopilot, s.source_system, link_quality=lq)
         self.flight = Flight(s.alt_m, s.telemetry_hz, s.source_system, link_quality=lq, modes=self.modes)
         self.uploader = Uploader(s.source_system, link_quality=lq, modes=self.modes)

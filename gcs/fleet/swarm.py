@@ -4,6 +4,11 @@ Messages from any link are routed here by their source system id (component 1, t
 autopilot; other components such as radios or cameras are ignored as vehicles). The
 snapshot is what ``models.estimator.snapshot.Snapshot`` needs: live vehicles with a position,
 in sysid order.
+
+Another ground station heartbeating on the links (QGroundControl, Mission Planner,
+another GCS of ours) is alerted once, and loudly when it uses this GCS's own identity
+(``own``: sysid, component; 255/190 is QGroundControl's default too): mission requests
+and ACKs meant for one of the two then cannot be told apart (issue 13).
 """
 from __future__ import annotations
 
@@ -19,13 +24,17 @@ from models.estimator.snapshot import Snapshot
 AUTOPILOT_COMPONENTS = {1}
 # Sysids a ground station or router uses for itself, never vehicles.
 GCS_SYSIDS = {0, 255}
+MAV_TYPE_GCS = 6
 
 
 class Swarm:
     """All vehicles by sysid, plus the swarm's clock (vehicle seconds)."""
 
-    def __init__(self, home: Home, comm_range_m: float = 20.0, p_tau: float = 0.5, k: float = 1.0) -> None:
+    def __init__(self, home: Home, comm_range_m: float = 20.0, p_tau: float = 0.5, k: float = 1.0,
+                 own: tuple[int, int] = (255, 190)) -> None:
         self.home = home
+        self.own = own
+        self.other_gcs: dict[tuple[int, int], str] = {}  # (sysid, comp) of another ground station -> alert
         self.comm_range_m = comm_range_m
         self.p_tau = p_tau
         self.k = k
@@ -35,6 +44,8 @@ class Swarm:
     def handle(self, msg: Any, link: str, wall_s: float) -> Vehicle | None:
         """Route one decoded message to its vehicle (created on first sight); None if not a vehicle's."""
         sysid, comp = msg.get_srcSystem(), msg.get_srcComponent()
+        if msg.get_type() == "HEARTBEAT" and getattr(msg, "type", None) == MAV_TYPE_GCS:
+            self._another_gcs(sysid, comp, link)
         if sysid in GCS_SYSIDS or comp not in AUTOPILOT_COMPONENTS or msg.get_type() == "BAD_DATA":
             self.ignored_frames += 1
             return None
@@ -42,7 +53,7 @@ class Swarm:
         if v is None:
             if msg.get_type() != "HEARTBEAT":
                 return None  # a vehicle exists once it has said what it is
-            if getattr(msg, "type", None) == 6:  # MAV_TYPE_GCS: another ground station
+            if getattr(msg, "type", None) == MAV_TYPE_GCS:  # another ground station
                 return None
             v = self.vehicles[sysid] = Vehicle(sysid, self.home, comp)
         v.handle(msg, link, wall_s)
@@ -75,5 +86,14 @@ class Swarm:
             t=self.t_s,
         )
 
+    def _another_gcs(self, sysid: int, comp: int, link: str) -> None:
+        if (sysid, comp) in self.other_gcs:
+            return
+        same = (sysid, comp) == self.own
+        self.other_gcs[(sysid, comp)] = (
+            f"another ground station (sysid {sysid}, component {comp}) heard on link {link}"
+            + (": it uses this GCS's own identity, so mission requests and ACKs of the two cannot be told "
+               "apart; give one of them another source_system" if same else ""))
+
     def alerts(self) -> list[str]:
-        return [a for v in self.vehicles.values() for a in v.alerts]
+        return list(self.other_gcs.values()) + [a for v in self.vehicles.values() for a in v.alerts]

@@ -192,3 +192,17 @@ def test_a_confirmed_forward_jump_is_taken() -> None:
     _feed(sw, r, position(200.0, *_latlon(0, 0)))  # a long gap in what was heard
     v = _feed(sw, r, position(200.1, *_latlon(0, 0)))
     assert v.t_s == pytest.approx(200.1) and v.reboots == 0
+
+
+def test_another_ground_station_with_our_identity_is_alerted() -> None:
+    """Issue 13, suspected: 255/190 is QGroundControl's identity as well as ours; a second
+    GCS on the links went unnoticed (confirmed: nothing reported it). Now it is alerted."""
+    sw = Swarm(HOME, own=(255, 190))
+    qgc = Radio(255, 190)
+    other = Radio(250, 190)
+    for r in (qgc, qgc, other):
+        _feed(sw, r, M.MAVLink_heartbeat_message(M.MAV_TYPE_GCS, M.MAV_AUTOPILOT_INVALID, 0, 0, 0, 3), link="radio")
+    alerts = sw.alerts()
+    assert len(alerts) == 2 and sw.vehicles == {}
+    assert "sysid 255, component 190" in alerts[0] and "own identity" in alerts[0]
+    assert "sysid 250" in alerts[1] and "own identity" not in alerts[1]
