@@ -45,6 +45,12 @@ def _drain(links: Links, swarm: Swarm, seconds: float) -> list[tuple[str, object
     return got
 
 
+def _send_and_drain(sock: socket.socket, frames: list[bytes], port: int, links: Links, swarm: Swarm) -> list:
+    for d in frames:
+        sock.sendto(d, ("127.0.0.1", port))
+    return _drain(links, swarm, 0.2)
+
+
 def _vehicle_frames(mav: M.MAVLink, t_ms: int) -> list[bytes]:
     return [M.MAVLink_heartbeat_message(2, 3, 0x89, 3, 4, 3).pack(mav),
             M.MAVLink_global_position_int_message(t_ms, 363725000, 1273604000, 30000, 30000, 0, 0, 0, 0).pack(mav)]
@@ -111,12 +117,8 @@ def test_a_signed_frame_captured_on_one_link_is_a_replay_on_another() -> None:
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     frames = _vehicle_frames(signed_mav(), 1000)
     try:
-        for d in frames:
-            s.sendto(d, ("127.0.0.1", a))
-        first = _drain(links, swarm, 0.2)
-        for d in frames:  # the same bytes, replayed at link B
-            s.sendto(d, ("127.0.0.1", b))
-        second = _drain(links, swarm, 0.2)
+        first = _send_and_drain(s, frames, a, links, swarm)
+        second = _send_and_drain(s, frames, b, links, swarm)  # the same bytes, replayed at link B
         c = links.counters()
     finally:
         s.close()
