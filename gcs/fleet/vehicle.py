@@ -48,6 +48,8 @@ FORWARD_JUMP_S = 60.0
 CONFLICT_EVIDENCE = 3
 # A conflict with no fresh evidence for this long (wall s) expires.
 CONFLICT_EXPIRE_S = 10.0
+# Alerts a vehicle keeps (the service keeps its own record of every one it published).
+MAX_ALERTS = 32
 
 
 @dataclass
@@ -113,7 +115,7 @@ class Vehicle:
         self.rtt_s: float | None = None
         self.lost = False
         self.conflict: str | None = None
-        self.alerts: list[str] = []
+        self.alerts: deque[str] = deque(maxlen=MAX_ALERTS)  # the newest (issue 13: nothing unbounded)
         self.heartbeats = 0
         self.reboots = 0  # restarts seen (boot clock went back)
         self._clock_offset_s = 0.0  # added to the boot clock: vehicle time across restarts (s)
