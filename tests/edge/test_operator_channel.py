@@ -331,14 +331,19 @@ def test_antijam_command_prints_one_line_per_part(tmp_path: Path) -> None:
     key = tmp_path / "swarm.key"
     key.write_text(KEY.hex())
     key.chmod(0o600)
+    conf = tmp_path / "both.json5"  # the operator reaches both parts directly
+    conf.write_text(json.dumps({"mode": "peer", "connect": {"endpoints": [ea, eb]},
+                                "scouting": {"multicast": {"enabled": False}}}))
     a = Gcs(ea, tmp_path / "a.jsonl")
-    b_session = open_session(session_config(listen=eb, connect=ea), "part b")
+    b_session = open_session(session_config(listen=eb), "part b")
     b = PolledChannel(b_session, "t", KEY, tmp_path / "b.jsonl")
     b.handle = lambda cmd: (False, "part b refuses")  # type: ignore[method-assign]
     b.channel._handler = b.handle
     try:
-        time.sleep(1.0)
-        r = _antijam_command(ea, "hold", key_file=key)
+        for _ in range(3):  # until the operator's session is up to both
+            r = _antijam_command(ea, "hold", "--config", str(conf), key_file=key)
+            if len(r.stdout.strip().splitlines()) == 2:
+                break
     finally:
         b.close()
         b_session.close()
