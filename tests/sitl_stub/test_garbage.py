@@ -52,6 +52,7 @@ def test_garbage_and_bad_crcs_neither_stop_a_vehicle_nor_steal_its_stream() -> N
             b.sendto(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(gcs_b), ("127.0.0.1", stub.ports[0]))
             got = M.MAVLink(None)
             got.robust_parsing = True
+            b.settimeout(3.0)  # the first frame to the new address (0.3 s was too short on a loaded machine)
             frames = got.parse_buffer(b.recv(2048)) or []
             assert frames and frames[0].get_srcSystem() == 1
             a.collect(0.3)  # what was already on its way to a
