@@ -47,6 +47,10 @@ class GcsRecord:
     uploads: dict[str, int] = field(default_factory=lambda: {"missions": 0, "retries": 0, "failures": 0})
     replans: int = 0
     alerts: list[str] = field(default_factory=list)
+    # wall s from the tick that decided a plan to the vehicle's ACCEPTED (missions) and, for an
+    # urgent one, to its DO_REPOSITION's COMMAND_ACK: what a vehicle waits for before it turns
+    reaction_mission_s: list[float] = field(default_factory=list)
+    reaction_reposition_s: list[float] = field(default_factory=list)
 
 
 def _connected(points: list[tuple[float, float]], range_m: float) -> bool:
@@ -129,6 +133,7 @@ def build_report(truth: dict[str, Any], rec: GcsRecord, comm_range_m: float,
         **_optimum(truth, vehicles, mission_time_s, speed_mps),
         "estimate_error_m": _estimate_errors(truth.get("jammers", []), rec),
         "uploads": dict(rec.uploads),
+        "reaction_s": {**_spread(rec.reaction_mission_s), "reposition": _spread(rec.reaction_reposition_s)},
         "replans": rec.replans,
         "alerts": rec.alerts[:50],
         "vehicles": len(vehicles),
@@ -138,6 +143,16 @@ def build_report(truth: dict[str, Any], rec: GcsRecord, comm_range_m: float,
 
 def write_report(path: str | Path, report: dict[str, Any]) -> None:
     Path(path).write_text(json.dumps(report, indent=2) + "\n", encoding="utf-8")
+
+
+def _spread(xs: list[float]) -> dict[str, Any]:
+    """Median, max and count of some wall-second times (None when there were none)."""
+    ys = sorted(xs)
+    if not ys:
+        return {"median": None, "max": None, "n": 0}
+    mid = len(ys) // 2
+    median = ys[mid] if len(ys) % 2 else 0.5 * (ys[mid - 1] + ys[mid])
+    return {"median": round(median, 3), "max": round(ys[-1], 3), "n": len(ys)}
 
 
 def _rounded(v: float | None) -> float | None:

@@ -41,8 +41,8 @@ from gcs.app.assembly import make_station
 from gcs.control.controller import Decision
 from gcs.edge.link import Link, Links
 from gcs.edge.sink import PlanReport, Sink, StatusReport, VehicleReport
-from gcs.fleet.events import (MissionReadBack, MissionUploaded, ModeNotSet, PlanSent, ReadBackFailed, SwarmStarted,
-                              TakeoffFailed, UploadAttemptFailed, UploadGaveUp)
+from gcs.fleet.events import (MissionReadBack, MissionUploaded, ModeNotSet, PlanSent, ReadBackFailed, Repositioned,
+                              SwarmStarted, TakeoffFailed, UploadAttemptFailed, UploadGaveUp)
 from gcs.fleet.station import Station
 from gcs.protocol.mission_types import DIALECT as M
 
@@ -230,7 +230,8 @@ class Service:
 
     def _apply(self, t: float, now: float, d: Decision, t0: float) -> Decision:
         """Hand a decision to the station on the I/O thread, send what it starts, record, publish."""
-        self._send_all(self.station.apply(t, now, d))
+        decided_at = now - (time.perf_counter() - t0)  # the wall time the tick began
+        self._send_all(self.station.apply(t, now, d, decided_at))
         self._take_events()
         self._record(t, d)
         self.tick_count += 1
@@ -246,6 +247,10 @@ class Service:
                 self._emit("on_plan", PlanReport(ev.sysid, ev.t, list(ev.waypoints), ev.reason, False))
             elif isinstance(ev, SwarmStarted):
                 self.record.first_upload_t, self.record.goals = ev.t, dict(ev.goals)
+            elif isinstance(ev, MissionUploaded) and ev.reaction_s is not None:
+                self.record.reaction_mission_s.append(ev.reaction_s)
+            elif isinstance(ev, Repositioned) and ev.reaction_s is not None:
+                self.record.reaction_reposition_s.append(ev.reaction_s)
 
     def _record(self, t: float, d: Decision) -> None:
         rec, st = self.record, self.station

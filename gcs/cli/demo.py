@@ -121,7 +121,7 @@ def run(args: argparse.Namespace) -> int:
     r = res.report
     print(f"reached {len(r['reached'])}/{r['vehicles']}, jammed {r['jammed']}, regrouped {r['regrouped']}, "
           f"min clearance {r['min_clearance_m']} m, mission {r['mission_time_s']} s, "
-          f"uploads {json.dumps(r['uploads'])}; wall {res.wall_s:.1f} s")
+          f"uploads {json.dumps(r['uploads'])}, reaction median/max {_reaction(r)}; wall {res.wall_s:.1f} s")
     print(f"wrote {out / 'report.json'}")
     sys.stdout.flush()
     failed = res.failures()
@@ -136,3 +136,11 @@ def _margin_m() -> float:
     from gcs.app.config import GcsConfig
 
     return float(GcsConfig.model_fields["margin_m"].default)
+
+
+def _reaction(report: dict) -> str:
+    """The report's reaction times (tick to ACCEPTED), as one short phrase."""
+    r = report.get("reaction_s") or {}
+    if not r.get("n"):
+        return "none measured"
+    return f"{r['median']}/{r['max']} s over {r['n']} missions"

@@ -182,7 +182,8 @@ def score(sc: Scenario, res: dict[str, Any]) -> dict[str, Any]:
     return {"ok": ok, "clearance": rep["min_clearance_m"], "ratio": rep["path_ratio"], "worst": rep["path_ratio_worst"],
             "jammed": len(rep["jammed"]), "flown_m": sum(float(rep["path_length_m"][k]) for k in opt),
             "optimum_m": sum(float(v) for v in opt.values()), "time_s": float(rep["mission_time_s"]),
-            "optimum_s": float(rep["optimum_time_s"] or 0.0), "why": why}
+            "optimum_s": float(rep["optimum_time_s"] or 0.0), "why": why,
+            "reaction": rep.get("reaction_s", {}).get("median"), "reaction_max": rep.get("reaction_s", {}).get("max")}
 
 
 def totals(n: int, scores: list[dict[str, Any]]) -> dict[str, Any]:
@@ -199,7 +200,14 @@ def totals(n: int, scores: list[dict[str, Any]]) -> dict[str, Any]:
         "path_ratio": round(flown / opt, 4) if opt > 0 else None,
         "path_ratio_worst": round(max(worst), 4) if worst else None,
         "time_ratio": round(t / t_opt, 4) if t_opt > 0 else None,
+        # tick to ACCEPTED (wall s): the median of the flights' medians, and the worst
+        "reaction_s": {"median": _median([s["reaction"] for s in scores if s.get("reaction") is not None]),
+                       "max": max((s["reaction_max"] for s in scores if s.get("reaction_max") is not None), default=None)},
     }
+
+
+def _median(xs: list[float]) -> float | None:
+    return round(float(np.median(xs)), 3) if xs else None
 
 
 def _check(args: argparse.Namespace) -> None:
@@ -235,7 +243,8 @@ def run(args: argparse.Namespace) -> int:
     print(f"succeeded {total['succeeded']}/{args.n} ({100.0 * total['succeeded'] / args.n:.0f} %), "
           f"jammed {total['jammed']}, worst clearance {total['worst_clearance_m']} m, path ratio to the "
           f"known-jammer optimum {total['path_ratio']} (worst vehicle {total['path_ratio_worst']}), "
-          f"time ratio {total['time_ratio']}, {time.monotonic() - t0:.0f} s wall", flush=True)
+          f"time ratio {total['time_ratio']}, reaction median {total['reaction_s']['median']} s "
+          f"(max {total['reaction_s']['max']} s), {time.monotonic() - t0:.0f} s wall", flush=True)
     if args.json:
         print(json.dumps(total))
     return 0 if total["succeeded"] == args.n else 1

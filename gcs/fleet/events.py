@@ -20,7 +20,10 @@ class MissionEvent:
 
 @dataclass(frozen=True)
 class MissionUploaded(MissionEvent):
-    """The vehicle accepted the whole mission (MISSION_ACK accepted)."""
+    """The vehicle accepted the whole mission (MISSION_ACK accepted). ``reaction_s``: wall
+    seconds from the control tick that decided the plan to that ACK (None: not from a tick)."""
+
+    reaction_s: float | None = None
 
 
 @dataclass(frozen=True)
@@ -40,7 +43,10 @@ class UploadGaveUp(MissionEvent):
 
 @dataclass(frozen=True)
 class Repositioned(MissionEvent):
-    """An urgent mission's first DO_REPOSITION was accepted."""
+    """An urgent mission's first DO_REPOSITION was accepted. ``reaction_s``: wall seconds from
+    the control tick that decided the plan to that COMMAND_ACK (None: not from a tick)."""
+
+    reaction_s: float | None = None
 
 
 @dataclass(frozen=True)

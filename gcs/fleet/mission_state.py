@@ -52,6 +52,7 @@ class MissionState:
     guided_index: int = -1  # the waypoint it was last sent to by reposition (-1: none)
     command_tries: int = 0  # failed tries of the current chain's start/set-current step
     command_retry: tuple[float, Any] | None = None  # (wall s, job) of a command step to try again
+    decided_at: float | None = None  # wall s of the control tick that decided the wanted mission
 
 
 @dataclass

@@ -168,8 +168,10 @@ class Station:
         self._tick_start = start
         return views, start, self.started or start
 
-    def apply(self, t: float, now: float, d: Decision) -> Out:
-        """Act on a tick's decision: start its uploads."""
+    def apply(self, t: float, now: float, d: Decision, decided_at: float | None = None) -> Out:
+        """Act on a tick's decision: start its uploads (``decided_at``: wall s the tick began,
+        from which each upload's reaction time is measured; default ``now``)."""
+        decided_at = now if decided_at is None else decided_at
         if self._tick_start and not self.started and d.uploads:
             self._started(t)
             self.log(f"t={t:.1f}s: first plan for {len(d.uploads)} vehicles")
@@ -179,7 +181,8 @@ class Station:
                 # held since the tick began, or restarted/landed meanwhile: planned again later
                 self.controller.mark_unsent(req.sysid, req.reason)
                 continue
-            out += self.start_upload(req.sysid, req.waypoints, req.version, req.reason, t, now, req.urgent)
+            out += self.start_upload(req.sysid, req.waypoints, req.version, req.reason, t, now, req.urgent,
+                                     decided_at)
         self._snapshot_controller()
         return out
 
@@ -198,14 +201,14 @@ class Station:
         return out
 
     def start_upload(self, sysid: int, wps: list[tuple[float, float]], version: int, reason: str, t: float,
-                     now: float, urgent: bool = False) -> Out:
+                     now: float, urgent: bool = False, decided_at: float | None = None) -> Out:
         """Upload ``wps`` (local m) as mission ``version`` (urgent: reposition first)."""
         v = self.swarm.vehicles.get(sysid)
         if v is None:
             return []
         plan = MissionPlan.of(self.home, self.settings.alt_m, wps, version)
         in_flight = self.uploader.active_version(sysid) > 0
-        out = self.uploader.upload(sysid, plan, in_flight, now, v.comp_id, urgent=urgent)
+        out = self.uploader.upload(sysid, plan, in_flight, now, v.comp_id, urgent=urgent, decided_at=decided_at)
         self._events.append(PlanSent(sysid, t, plan.waypoints, reason))
         return out
 

@@ -102,7 +102,7 @@ class Uploader:
 
     # ---- commands -----------------------------------------------------------------
     def upload(self, sysid: int, plan: MissionPlan, in_flight: bool, now: float, comp: int = 1,
-               urgent: bool = False) -> Out:
+               urgent: bool = False, decided_at: float | None = None) -> Out:
         """Make ``plan`` (its items: item 0 = home) the vehicle's mission as ``plan.version``;
         supersedes any older one.
 
@@ -116,7 +116,7 @@ class Uploader:
         version = plan.version
         first = self.modes.autopilot_of(sysid).first_waypoint  # PX4 flies item 0: no home item
         st.wanted_version, st.wanted_items, st.in_flight = version, plan.items(in_flight, first), in_flight
-        st.plan = plan
+        st.plan, st.decided_at = plan, decided_at
         st.attempts, st.retry_at = 0, None
         self.queues[sysid] = deque()
         self.running.pop(sysid, None)
@@ -317,12 +317,15 @@ class Uploader:
         if job.version != st.wanted_version:
             return self._next(sysid, now)  # superseded meanwhile
         if job.kind == "reposition":  # done or not, the upload goes next (it is what matters)
-            self._events.append((Repositioned if succeeded(ev) else RepositionFailed)(sysid, job.version))
+            if succeeded(ev):
+                self._events.append(Repositioned(sysid, job.version, _since(st.decided_at, now)))
+            else:
+                self._events.append(RepositionFailed(sysid, job.version))
             return self._start_upload(sysid, now)
         if isinstance(ev, UploadCompleted):
             self.done += 1
             st.onboard_version = job.version
-            self._events.append(MissionUploaded(sysid, job.version))
+            self._events.append(MissionUploaded(sysid, job.version, _since(st.decided_at, now)))
             return self._after_upload(sysid, job.version, now)
         if isinstance(ev, UploadFailed):
             return self._upload_failed(sysid, st, ev, now)
@@ -371,3 +374,8 @@ class Uploader:
     def busy(self, sysid: int) -> bool:
         st = self.missions.get(sysid)
         return sysid in self.running or bool(st and (st.retry_at is not None or st.command_retry is not None))
+
+
+def _since(decided_at: float | None, now: float) -> float | None:
+    """Wall seconds from the tick that decided a mission to ``now`` (None: no tick decided it)."""
+    return None if decided_at is None else max(now - decided_at, 0.0)

@@ -26,7 +26,7 @@ ROOT = Path(__file__).resolve().parents[2]
 # main 1.20-1.33).
 PAPER_PATH_RATIO = 1.5
 KEYS = {"reached", "jammed", "regrouped", "min_clearance_m", "mission_time_s", "path_length_m", "estimate_error_m", "uploads",
-        "path_optimum_m", "clearance_m", "path_ratio", "path_ratio_worst", "optimum_time_s", "time_ratio"}
+        "path_optimum_m", "clearance_m", "path_ratio", "path_ratio_worst", "optimum_time_s", "time_ratio", "reaction_s"}
 
 
 def test_demo_paper_scenario_reaches_the_target_unjammed_in_under_a_minute(demo: dict[str, Any]) -> None:
@@ -42,6 +42,10 @@ def test_demo_paper_scenario_reaches_the_target_unjammed_in_under_a_minute(demo:
     assert rep["min_clearance_m"] > 0
     assert rep["uploads"]["missions"] >= 6
     assert set(rep["path_length_m"]) == {str(i) for i in range(1, 7)}
+    # issue 15: every mission a tick decided is timed to its ACCEPTED (wall s)
+    react = rep["reaction_s"]
+    assert 1 <= react["n"] <= rep["uploads"]["missions"] and 0 < react["median"] <= react["max"] < 30, react
+    assert "reaction median/max" in r.stdout
 
 
 def test_the_demo_report_measures_the_paths_against_the_known_jammer_optimum(demo: dict[str, Any]) -> None:
