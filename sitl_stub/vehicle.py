@@ -108,6 +108,7 @@ class Vehicle:
         c = {k: int(self.counts[k]) for k in COUNTER_NAMES}
         c["link_lost"] = self.link.rx_lost
         c["mission_ignored"] = self.mission.ignored
+        c["mission_duplicates"] = self.mission.duplicates
         if self.signing is not None:
             c.update(self.signing.as_dict())
         return c
@@ -180,9 +181,11 @@ class Vehicle:
         handler = self._handlers.get(msg.get_type())
         try:
             if handler is None:
+                dup = self.mission.duplicates
                 out = [m for m in self.mission.handle_message(msg, wall) if m.get_type() != "MISSION_CURRENT"]
                 self._mission_events(now)
-                self.counts["mission_refused"] += sum(_refusing(m) for m in out)
+                # the answer to an item it already had (a resend) is the rules, not a refusal
+                self.counts["mission_refused"] += sum(_refusing(m) for m in out) - (self.mission.duplicates - dup)
             elif self._for_me(msg):
                 out = handler(msg, now)
             else:

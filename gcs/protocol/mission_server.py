@@ -107,6 +107,11 @@ class MissionServer:
         self.current_seq = 0
         self.ignored = 0
         self.ignored_reasons: Counter[str] = Counter()
+        # items the uploader sent again that this side already has (its own resend after a
+        # lost request or ACK): answered by the rules, but the normal cost of a lossy link,
+        # not hostile input, so counted apart from ``ignored``
+        self.duplicates = 0
+        self._done: tuple[tuple[int, int], int, int] | None = None  # the last upload: (sender, count, type)
         self._upload: _Receiving | None = None
         self._events: list[ServerEvent] = []
         self._handlers: dict[str, Callable[[Any, float], list[Any]]] = {
@@ -213,14 +218,15 @@ class MissionServer:
         if up is None:
             # ArduPilot (GCS_MAVLINK::handle_mission_item): not receiving, so MAV_MISSION_ERROR;
             # a GCS that resends its last item after our ACCEPTED was lost hears this.
-            self._count_ignored("item outside an upload")
+            if not self._resent_after_done(msg):
+                self._count_ignored("item outside an upload")
             return [mission_ack(src_of(msg), MAV_MISSION_ERROR, mission_type_of(msg))]
         if up.sender != src_of(msg) or mission_type_of(msg) != up.mission_type:
             return self._ignore("item outside an upload from its sender")
         item = MissionItem.from_msg(msg)
         if item.seq != up.next_seq:
             # ArduPilot answers out-of-order items with INVALID_SEQUENCE and keeps going.
-            self._count_ignored("item out of sequence")
+            self._count_out_of_sequence(item.seq, up)
             return [mission_ack(up.sender, MAV_MISSION_INVALID_SEQUENCE, up.mission_type)]
         return self._take_item(up, item, now)
 
@@ -246,7 +252,24 @@ class MissionServer:
             return MAV_MISSION_UNSUPPORTED
         return None
 
+    def _resent_after_done(self, msg: Any) -> bool:
+        """Whether an item outside any upload is one of the last upload's, from its sender
+        (counted as a duplicate); anything else is for the caller to ignore."""
+        done = self._done
+        if done is None or (src_of(msg), mission_type_of(msg)) != (done[0], done[2]) or not 0 <= msg.seq < done[1]:
+            return False
+        self.duplicates += 1
+        return True
+
+    def _count_out_of_sequence(self, seq: int, up: _Receiving) -> None:
+        """An item that is not the one awaited: one already received is a duplicate, a later one ignored."""
+        if 0 <= seq < up.next_seq:
+            self.duplicates += 1
+        else:
+            self._count_ignored("item out of sequence")
+
     def _complete(self, up: _Receiving) -> list[Any]:
+        self._done = (up.sender, up.count, up.mission_type)
         self._upload = None
         self.items = tuple(up.received)
         flagged = [it.seq for it in self.items if it.current]

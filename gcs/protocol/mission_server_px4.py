@@ -107,7 +107,8 @@ class Px4MissionServer(MissionServer):
     def _on_item(self, msg: Any, now: float) -> list[Any]:
         up, sender, mtype = self._upload, src_of(msg), mission_type_of(msg)
         if up is None:
-            self._count_ignored("item outside an upload")
+            if not self._resent_after_done(msg):
+                self._count_ignored("item outside an upload")
             accepted = self._last_upload == (sender, int(msg.seq) + 1, mtype) and self._sending is None
             return [mission_ack(sender, MAV_MISSION_ACCEPTED if accepted else MAV_MISSION_ERROR, mtype)]
         if up.sender != sender:
@@ -116,8 +117,9 @@ class Px4MissionServer(MissionServer):
             return [mission_ack(sender, MAV_MISSION_ERROR, mtype)]
         up.last_receive_at = now
         item = MissionItem.from_msg(msg)
-        if item.seq != up.next_seq:
-            return self._ignore("item out of sequence")
+        if item.seq != up.next_seq:  # PX4: no answer at all
+            self._count_out_of_sequence(item.seq, up)
+            return []
         return self._take_item(up, item, now)
 
     def _complete(self, up: _Receiving) -> list[Any]:

@@ -174,7 +174,8 @@ def test_lost_final_ack_is_never_assumed_the_upload_runs_again() -> None:
     # (ArduPilot), then a new COUNT, all items again, and this time the ACCEPTED arrived.
     assert pair.up.log.count("MISSION_COUNT") == 2 and up.restarts == 1
     assert pair.down.log.count("MISSION_ACK") == 2  # ERROR, then ACCEPTED (the first was lost)
-    assert server.ignored_reasons["item outside an upload"] == 1
+    # the resent last item is a duplicate of the upload just done, not hostile input (issue 18)
+    assert server.duplicates == 1 and server.ignored_reasons["item outside an upload"] == 0
     assert server.items == tuple(items)
     assert [type(e) for e in pair.vehicle_events] == [MissionUploaded, MissionUploaded]
 

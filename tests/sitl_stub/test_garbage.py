@@ -49,11 +49,19 @@ def test_garbage_and_bad_crcs_neither_stop_a_vehicle_nor_steal_its_stream() -> N
             # a valid frame from b is a new ground station: the stream moves there
             a._last_hb = float("inf")  # a stays quiet from now on
             gcs_b = M.MAVLink(None, srcSystem=254, srcComponent=190)
-            b.sendto(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(gcs_b), ("127.0.0.1", stub.ports[0]))
             got = M.MAVLink(None)
             got.robust_parsing = True
-            b.settimeout(3.0)  # the first frame to the new address (0.3 s was too short on a loaded machine)
-            frames = got.parse_buffer(b.recv(2048)) or []
+            b.settimeout(1.0)
+            data = None
+            for _ in range(3):  # heartbeats at 1 Hz, as a ground station sends them, until the stream comes
+                b.sendto(M.MAVLink_heartbeat_message(6, 8, 0, 0, 0, 3).pack(gcs_b), ("127.0.0.1", stub.ports[0]))
+                try:
+                    data = b.recv(2048)
+                    break
+                except TimeoutError:
+                    continue
+            assert data is not None, "the stream never moved to the new ground station"
+            frames = got.parse_buffer(data) or []
             assert frames and frames[0].get_srcSystem() == 1
             a.collect(0.3)  # what was already on its way to a
             assert a.collect(0.5) == []
