@@ -311,16 +311,25 @@ class MissionClear(Transfer):
 
 
 class MissionSetCurrent(Transfer):
-    """Make item ``seq`` current (MISSION_SET_CURRENT, expect MISSION_CURRENT == seq)."""
+    """Make item ``seq`` current (MISSION_SET_CURRENT, expect MISSION_CURRENT == seq).
+
+    MISSION_CURRENT is also streamed (about 1 Hz), so only one that can be the vehicle's
+    reaction counts (issue 13): it arrives at least half a smoothed round trip after the
+    first send (sooner, it left the vehicle before our request could reach it: a vehicle
+    about to leave ``seq`` would look done with our request lost), and, where both the
+    vehicle and the caller give a ``mission_id`` (MAVLink's plan id, 0 = not sent), it
+    names the plan the caller expects, not the one flown before an upload.
+    """
 
     _MESSAGE_TYPES = frozenset({"MISSION_CURRENT"})
 
     def __init__(
         self, target_system: int, target_component: int, seq: int, own_system: int = 255,
-        own_component: int = 190, timeouts: TransferTimeouts = TransferTimeouts(),
+        own_component: int = 190, timeouts: TransferTimeouts = TransferTimeouts(), mission_id: int = 0,
     ) -> None:
         super().__init__(target_system, target_component, own_system, own_component, timeouts, MAV_MISSION_TYPE_MISSION)
         self.seq = seq
+        self.mission_id = mission_id
 
     def _first_messages(self, now: float) -> list[Any]:
         return [self._sent("set", DIALECT.MAVLink_mission_set_current_message(*self.target, self.seq), now)]
@@ -328,6 +337,11 @@ class MissionSetCurrent(Transfer):
     def _on_message(self, msg: Any, now: float) -> list[Any]:
         if int(msg.seq) != self.seq:
             return self._ignore("MISSION_CURRENT for another item")
+        if self._elapsed(now) < 0.5 * (self.rtt.srtt_s or 0.0):
+            return self._ignore("MISSION_CURRENT sent before our request could arrive")
+        their_id = int(getattr(msg, "mission_id", 0) or 0)
+        if self.mission_id and their_id and their_id != self.mission_id:
+            return self._ignore("MISSION_CURRENT of another plan")
         self._answered("set", now)
         self._finish(SetCurrentCompleted(seq=self.seq, retries=self.retries))
         return []

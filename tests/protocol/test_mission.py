@@ -416,3 +416,44 @@ def test_timeouts_from_link_stay_inside_the_spec_range() -> None:
     retries = [TransferTimeouts.from_link(0.05, p).max_retries for p in (0.0, 0.2, 0.4, 0.6, 1.0)]
     assert retries == sorted(retries) and retries[0] == 5 and retries[-1] == 20
     assert (bad.item_timeout_s, bad.max_retries) == (1.5, 20)
+
+
+# --- MISSION_SET_CURRENT against the streamed MISSION_CURRENT (issue 13, suspected)
+
+
+def _set_current_with_rtt(rtt_s: float, mission_id: int = 0) -> MissionSetCurrent:
+    from gcs.protocol.rtt import RttEstimator
+    rtt = RttEstimator()
+    rtt.sample(rtt_s)
+    t = MissionSetCurrent(1, 1, 3, *GCS_IDS, timeouts=TransferTimeouts(rtt=rtt), mission_id=mission_id)
+    t.start(0.0)
+    return t
+
+
+def _current(seq: int, **extra):
+    msg = from_vehicle(m.MAVLink_mission_current_message(seq, 5, 0, 0))
+    for k, v in extra.items():  # this dialect has no mission_id extension yet: as a newer one decodes it
+        setattr(msg, k, v)
+    return msg
+
+
+def test_set_current_ignores_a_streamed_mission_current_sent_before_the_request_arrived() -> None:
+    t = _set_current_with_rtt(0.2)
+    t.handle_message(_current(3), 0.01)  # left the vehicle before our request reached it
+    assert not t.done and t.ignored_reasons["MISSION_CURRENT sent before our request could arrive"] == 1
+    t.handle_message(_current(3), 0.2)  # a round trip later: the vehicle's answer
+    assert isinstance(final(t.poll_events()), SetCurrentCompleted)
+
+
+def test_set_current_ignores_the_mission_current_of_another_plan() -> None:
+    t = _set_current_with_rtt(0.05, mission_id=0x1234)
+    t.handle_message(_current(3, mission_id=0x9999), 0.1)  # the plan flown before the upload
+    assert not t.done and t.ignored_reasons["MISSION_CURRENT of another plan"] == 1
+    t.handle_message(_current(3), 0.2)  # a vehicle that sends no id (0) is taken at its word
+    assert isinstance(final(t.poll_events()), SetCurrentCompleted)
+
+
+def test_set_current_takes_the_mission_current_of_the_expected_plan() -> None:
+    t = _set_current_with_rtt(0.05, mission_id=0x1234)
+    t.handle_message(_current(3, mission_id=0x1234), 0.1)
+    assert isinstance(final(t.poll_events()), SetCurrentCompleted)
