@@ -27,6 +27,10 @@ MAV_RESULT_IN_PROGRESS = DIALECT.MAV_RESULT_IN_PROGRESS
 DEFAULT_ACK_TIMEOUT_S = 1.0
 DEFAULT_RETRIES = 3
 DEFAULT_IN_PROGRESS_TIMEOUT_S = 10.0
+# However often the vehicle repeats MAV_RESULT_IN_PROGRESS, a command waits at most this long
+# (s) after its first IN_PROGRESS (issue 13: a repeating vehicle kept one pending forever).
+# Our commands (modes, takeoff, reposition, mission start) take seconds, not minutes.
+DEFAULT_MAX_IN_PROGRESS_S = 60.0
 MAX_CONFIRMATION = 255  # a uint8 field
 # A paced command (``CommandTimeouts.paced``) gives up only after this long (s) unanswered as
 # well, so a short RTO does not give up on a vehicle that stalls for a moment.
@@ -39,7 +43,8 @@ TARGET_FAILURE_P = 1e-3  # paced retries: all of them failing is this unlikely
 class CommandTimeouts:
     """``ack_timeout_s``: wait (s) for COMMAND_ACK before resending. ``max_retries``:
     resends before giving up. ``in_progress_timeout_s``: wait (s) for the final ACK
-    after the last MAV_RESULT_IN_PROGRESS. ``rtt``: the vehicle's round-trip estimator;
+    after the last MAV_RESULT_IN_PROGRESS, and ``max_in_progress_s`` after the first one
+    at most, however often it is repeated. ``rtt``: the vehicle's round-trip estimator;
     when given, the wait is its RTO (backed off on timeouts in a row) and every ACK to
     a command sent once feeds it a sample. ``patience_s``: time (s) since the first send
     the command also waits out before ``max_retries`` ends it (0: the retries alone)."""
@@ -47,6 +52,7 @@ class CommandTimeouts:
     ack_timeout_s: float = DEFAULT_ACK_TIMEOUT_S
     max_retries: int = DEFAULT_RETRIES
     in_progress_timeout_s: float = DEFAULT_IN_PROGRESS_TIMEOUT_S
+    max_in_progress_s: float = DEFAULT_MAX_IN_PROGRESS_S
     rtt: RttEstimator | None = field(default=None, compare=False)
     patience_s: float = 0.0
 
@@ -114,6 +120,7 @@ class _Pending:
     deadline: float
     retries: int = 0
     in_progress: bool = False
+    in_progress_since: float = 0.0  # when the first MAV_RESULT_IN_PROGRESS came
 
 
 def result_name(result: int | None) -> str:
@@ -189,8 +196,7 @@ class CommandSender:
                 continue
             if p.in_progress or self._out_of_patience(p, now):
                 del self._pending[key]
-                why = "no final ACK after IN_PROGRESS" if p.in_progress else f"no ACK after {p.retries} retries"
-                self._events.append(CommandFailed(key, None, why))
+                self._events.append(CommandFailed(key, None, self._why_failed(p, now)))
                 continue
             p.retries += 1
             if self.timeouts.rtt is not None:
@@ -198,6 +204,13 @@ class CommandSender:
             p.deadline = now + self.timeouts.wait_s()
             out.append(p.build(p.retries))  # COMMAND_LONG: confirmation = resends so far
         return out
+
+    def _why_failed(self, p: _Pending, now: float) -> str:
+        if not p.in_progress:
+            return f"no ACK after {p.retries} retries"
+        if now - p.in_progress_since >= self.timeouts.max_in_progress_s:
+            return f"still IN_PROGRESS after {self.timeouts.max_in_progress_s:.0f} s"
+        return "no final ACK after IN_PROGRESS"
 
     def _out_of_patience(self, p: _Pending, now: float) -> bool:
         return p.retries >= self.timeouts.max_retries and now - p.sent_at >= self.timeouts.patience_s
@@ -237,8 +250,10 @@ class CommandSender:
                 rtt.sample(now - p.sent_at)  # Karn: only a command sent once is timed
             rtt.progressed()
         if result == MAV_RESULT_IN_PROGRESS:
-            p.in_progress = True
-            p.deadline = now + self.timeouts.in_progress_timeout_s
+            if not p.in_progress:
+                p.in_progress, p.in_progress_since = True, now
+            bound = p.in_progress_since + self.timeouts.max_in_progress_s
+            p.deadline = min(now + self.timeouts.in_progress_timeout_s, bound)
             self._events.append(CommandInProgress(key, progress))
             return
         del self._pending[key]

@@ -96,6 +96,34 @@ def test_in_progress_then_silence_fails() -> None:
     assert isinstance(s.poll_events()[-1], CommandFailed)
 
 
+def test_a_vehicle_repeating_in_progress_cannot_keep_a_command_pending_forever() -> None:
+    """Issue 13 (suspected, confirmed): each IN_PROGRESS restarted the wait, so a vehicle that
+    repeats it every second kept the command pending for ever. Now it ends at the bound
+    (60 s after the first IN_PROGRESS by default)."""
+    s = CommandSender(timeouts=CommandTimeouts(in_progress_timeout_s=2.0))
+    s.send_long(1, 1, TAKEOFF, [], 0.0)
+    now = 0.1
+    while now < 300.0 and s.pending:
+        s.handle_message(ack(TAKEOFF, m.MAV_RESULT_IN_PROGRESS, progress=50), now)
+        s.handle_timer(now + 1.0)
+        now += 1.0
+    assert s.pending == frozenset() and now == pytest.approx(60.1)
+    failed = s.poll_events()[-1]
+    assert isinstance(failed, CommandFailed) and failed.result is None
+    assert failed.reason == "still IN_PROGRESS after 60 s"
+
+
+def test_the_in_progress_bound_is_the_callers() -> None:
+    s = CommandSender(timeouts=CommandTimeouts(in_progress_timeout_s=5.0, max_in_progress_s=3.0))
+    s.send_long(1, 1, TAKEOFF, [], 0.0)
+    s.handle_message(ack(TAKEOFF, m.MAV_RESULT_IN_PROGRESS), 1.0)
+    assert s.next_timer() == pytest.approx(4.0)  # the bound, sooner than the silence timeout
+    s.handle_message(ack(TAKEOFF, m.MAV_RESULT_IN_PROGRESS), 3.0)
+    assert s.next_timer() == pytest.approx(4.0)  # a repeat does not move it
+    s.handle_timer(4.0)
+    assert s.pending == frozenset() and s.poll_events()[-1].reason == "still IN_PROGRESS after 3 s"
+
+
 def test_same_command_twice_is_refused_not_confused() -> None:
     s = CommandSender()
     assert s.send_long(1, 1, ARM, [1], 0.0)
