@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -33,6 +34,13 @@ from gcs.control.optimum import optimum_length_m, pooled_ratio, worst_ratio
 
 # A vehicle within this of its formation slot at the end has reached the target (m).
 REACHED_RADIUS_M = 5.0
+# A daemon runs for days (issue 13: the record grew every tick): the record keeps the newest
+# estimates (at 2 Hz, 2.8 h of them), the first alerts (what report.json shows), the newest
+# ones (what status shows) and the distinct alert texts already said, each bounded.
+MAX_ESTIMATES = 20_000
+FIRST_ALERTS = 50
+RECENT_ALERTS = 50
+MAX_ALERT_TEXTS = 1024
 
 
 @dataclass
@@ -43,14 +51,42 @@ class GcsRecord:
     first_upload_t: float | None = None
     arrival_t: dict[int, float] = field(default_factory=dict)
     end_t: float = 0.0
-    estimates: list[dict[str, Any]] = field(default_factory=list)  # {t, x, y, centroid}
+    estimates: deque[dict[str, Any]] = field(default_factory=lambda: deque(maxlen=MAX_ESTIMATES))  # {t, x, y, centroid}
+    estimates_dropped: int = 0  # the oldest, pushed out of ``estimates``
     uploads: dict[str, int] = field(default_factory=lambda: {"missions": 0, "retries": 0, "failures": 0})
     replans: int = 0
-    alerts: list[str] = field(default_factory=list)
+    alerts: list[str] = field(default_factory=list)  # the first FIRST_ALERTS distinct ones
+    recent_alerts: deque[str] = field(default_factory=lambda: deque(maxlen=RECENT_ALERTS))
+    alerts_total: int = 0  # distinct alerts said, all of them
     # wall s from the tick that decided a plan to the vehicle's ACCEPTED (missions) and, for an
     # urgent one, to its DO_REPOSITION's COMMAND_ACK: what a vehicle waits for before it turns
     reaction_mission_s: list[float] = field(default_factory=list)
     reaction_reposition_s: list[float] = field(default_factory=list)
+    _said: dict[str, None] = field(default_factory=dict, repr=False)  # alert texts, oldest first
+
+    def add_estimate(self, entry: dict[str, Any]) -> None:
+        """Keep ``entry``; the oldest goes (and is counted) once MAX_ESTIMATES are kept."""
+        if len(self.estimates) == self.estimates.maxlen:
+            self.estimates_dropped += 1
+        self.estimates.append(entry)
+
+    def said(self, alert: str) -> bool:
+        """Whether ``alert`` was recorded already (among the last MAX_ALERT_TEXTS texts)."""
+        return alert in self._said
+
+    def add_alert(self, alert: str) -> bool:
+        """Record ``alert`` once; True when it is new. A text forgotten (MAX_ALERT_TEXTS
+        newer ones since) counts as new again: said twice a long time apart, not lost."""
+        if alert in self._said:
+            return False
+        self._said[alert] = None
+        if len(self._said) > MAX_ALERT_TEXTS:
+            del self._said[next(iter(self._said))]
+        if len(self.alerts) < FIRST_ALERTS:
+            self.alerts.append(alert)
+        self.recent_alerts.append(alert)
+        self.alerts_total += 1
+        return True
 
 
 def _connected(points: list[tuple[float, float]], range_m: float) -> bool:

@@ -85,7 +85,6 @@ class Service:
         self._last_telemetry: dict[int, float] = {}
         self._worker = ThreadPoolExecutor(1, thread_name_prefix="antijam-control") if threaded else None
         self._pending: tuple[Future[Decision], float, float] | None = None
-        self._alerted: set[str] = set()
         self._seen = (0, 0)  # vehicles in the last tick's snapshot: all, and from other parts
         self._lost_said: set[int] = set()  # vehicles whose loss was logged (a recovery is logged too)
 
@@ -183,7 +182,7 @@ class Service:
         self.tick_errors += 1
         self.tick_count += 1
         msg = f"control tick failed: {type(e).__name__}: {e}"
-        if msg not in self._alerted:
+        if not self.record.said(msg):
             self.log(f"t={t:.1f}s: {msg}")
         self._record(t, Decision(t=t, alerts=[msg]))
         self._publish(t, Decision(t=t), 0.0)
@@ -265,13 +264,11 @@ class Service:
                 cx = sum(v.fix.x for v in live) / len(live)  # type: ignore[union-attr]
                 cy = sum(v.fix.y for v in live) / len(live)  # type: ignore[union-attr]
                 j = est.jammers[0]
-                rec.estimates.append({"t": t, "x": j.x, "y": j.y, "centroid": (cx, cy)})
+                rec.add_estimate({"t": t, "x": j.x, "y": j.y, "centroid": (cx, cy)})
         c = st.uploader.counters
         rec.uploads = {"missions": c["done"], "retries": c["retries"], "failures": c["failed"], "repositions": c["repositions"]}
         for a in d.alerts + st.alerts():
-            if a not in self._alerted:
-                self._alerted.add(a)
-                rec.alerts.append(a)
+            if rec.add_alert(a):
                 self.log(f"alert: {a}")
 
     # ---- output -------------------------------------------------------------------
@@ -309,7 +306,7 @@ class Service:
             counters["peer_bad_payloads"] = self.peers.bad_payloads
         self._emit("on_status", StatusReport(t=t, tick=self.tick_count, vehicles=len(st.swarm.vehicles), lost=lost,
                                             reached=sorted(st.controller.arrived), uploads=st.uploader.counters,
-                                            tick_ms=tick_ms, alerts=list(self.record.alerts[-5:]), counters=counters,
+                                            tick_ms=tick_ms, alerts=list(self.record.recent_alerts)[-5:], counters=counters,
                                             held=st.modes.held, target=st.controller.target))
 
     def _say_losses(self, t: float, lost: set[int]) -> None:
@@ -338,7 +335,7 @@ class Service:
         st = self.station
         return {"t_s": round(st.swarm.t_s, 2), "ticks": self.tick_count, "vehicles": sorted(st.swarm.vehicles),
                 "reached": sorted(st.controller.arrived), "lost": sorted(s for s, v in st.swarm.vehicles.items() if v.lost),
-                "uploads": dict(st.uploader.counters), "alerts": len(self.record.alerts),
+                "uploads": dict(st.uploader.counters), "alerts": self.record.alerts_total,
                 "tick_errors": self.tick_errors, "sink_errors": self.sink_errors}
 
     def _on_frame(self, raw: bytes, wall: float, outgoing: bool) -> None:

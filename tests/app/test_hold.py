@@ -250,6 +250,27 @@ def test_a_tick_that_raises_is_counted_and_alerted_once_and_the_loop_goes_on() -
     assert svc.record.alerts.count("control tick failed: ValueError: geofence min_x > max_x") == 1
 
 
+def test_a_daemon_alerting_without_end_keeps_its_record_bounded() -> None:
+    """Issue 13 item 17: record.alerts and the service's once-only set grew with every distinct alert."""
+    from gcs.app.report import FIRST_ALERTS, RECENT_ALERTS
+    svc = Service(_config(), (), None, threaded=False, clock=lambda: 0.0)
+    _vehicle(svc.station, 1, 0.0, 0.0, AUTO)
+    n = FIRST_ALERTS + RECENT_ALERTS + 20
+
+    def broken(*a: Any, **k: Any) -> Any:
+        raise ValueError(f"failure {svc.tick_errors}")
+
+    svc.controller.tick = broken  # type: ignore[method-assign]
+    for _ in range(n):
+        svc.next_tick_t = None
+        svc.step(max_wait_s=0.0)
+    rec = svc.record
+    assert svc.tick_errors == n and rec.alerts_total == n
+    assert len(rec.alerts) == FIRST_ALERTS and rec.alerts[0] == "control tick failed: ValueError: failure 0"
+    assert len(rec.recent_alerts) == RECENT_ALERTS
+    assert rec.recent_alerts[-1] == f"control tick failed: ValueError: failure {n - 1}"
+
+
 def test_a_hold_restored_by_a_restarted_gcs_is_the_operators_to_resume() -> None:
     st, ops = _station()
     _vehicle(st, 1, 100.0, 0.0, LOITER)
