@@ -384,7 +384,7 @@ class Controller:
             if old is None or not planner.path_threatened(here, old, zones):
                 return None  # it keeps the mission it has (safe), or none yet
             path, reason = safe_fallback(v.sysid, (v.x, v.y), zones, self.params.plan_pad_m, self.params.geofence,
-                                         alerts)
+                                         alerts, f"its mission enters a zone; the new one: {problems[0]}")
             if path is None:
                 return None
         elif reason not in OPERATOR_REASONS and reason != "initial" and old is not None and same_path(old, path):

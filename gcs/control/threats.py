@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 
 from gcs.control import safety
 from gcs.control.geometry import segment_point_distance
+from gcs.control.planner import PlanError, nearest_safe_point
 
 Array = NDArray[np.float64]
 # A re-planned path that stays within this of the old one everywhere is not re-uploaded (m).
@@ -81,26 +82,41 @@ def clip_path(pts: Array, length_m: float) -> Array:
 
 
 def safe_fallback(sysid: int, here: tuple[float, float], zones: list[Any], pad_m: float, geofence: Any,
-                  alerts: list[str]) -> tuple[Array | None, str]:
-    """Instead of a mission into a zone: straight out of the zone it is deepest in
-    (``pad_m`` past its edge), or a stop where it is; only if that passes the checks."""
+                  alerts: list[str], why: str = "its new plan failed the checks") -> tuple[Array | None, str]:
+    """Instead of a mission into a zone (no safe plan: ``why``), hold at the first of these
+    that passes the checks: straight out of the zone it is deepest in (``pad_m`` past its
+    edge), the nearest safe point (out of every zone in turn: the first exit may end in a
+    neighbour), or a stop where it is. The alert says why and where it holds."""
     xy = np.array(here, dtype=float)
     depth = [(z.radius_m - math.dist(here, (z.x, z.y)), z) for z in zones]
     inside = max((dz for dz in depth if dz[0] > 0), key=lambda dz: dz[0], default=None)
-    if inside is None:
-        path = xy.reshape(1, 2)
-    else:
+    candidates = [xy]
+    if inside is not None:
         z = inside[1]
         away = xy - np.array([z.x, z.y])
         n = float(np.linalg.norm(away))
         unit = away / n if n > 1e-6 else np.array([-1.0, 0.0])
-        path = (np.array([z.x, z.y]) + unit * (z.radius_m + pad_m)).reshape(1, 2)
-    problems = safety.check_plan(np.vstack([xy, path]), zones, geofence)
-    if problems:
-        alerts.append(f"plan for sysid {sysid} not sent: no safe fallback either: {'; '.join(problems)}")
-        return None, "safe-stop"
-    alerts.append(f"sysid {sysid}: flies the safe fallback to ({path[0, 0]:.1f}, {path[0, 1]:.1f}) instead")
-    return path, "safe-stop"
+        candidates = [np.array([z.x, z.y]) + unit * (z.radius_m + pad_m), _nearest_safe(xy, zones, pad_m)]
+    problems: list[str] = []
+    for point in candidates:
+        if point is None:
+            continue
+        problems = safety.check_plan(np.vstack([xy, point]), zones, geofence)
+        if not problems:
+            alerts.append(f"sysid {sysid}: no safe plan ({why}): held at the nearest safe point "
+                          f"({point[0]:.1f}, {point[1]:.1f}) instead")
+            return point.reshape(1, 2), "safe-stop"
+    alerts.append(f"plan for sysid {sysid} not sent: no safe plan ({why}) and no safe point to hold at either: "
+                  f"{'; '.join(problems)}")
+    return None, "safe-stop"
+
+
+def _nearest_safe(xy: Array, zones: list[Any], pad_m: float) -> Array | None:
+    """``planner.nearest_safe_point``, or None when the zones wall it in."""
+    try:
+        return nearest_safe_point(xy, zones, pad_m)
+    except PlanError:
+        return None
 
 
 def same_path(a: Array, b: Array) -> bool:

@@ -8,6 +8,7 @@ import numpy as np
 
 from gcs.control import planner, safety
 from gcs.control.controller import ControlParams, Controller, VehicleView
+from gcs.control.threats import safe_fallback
 from models.estimator.snapshot import Snapshot
 from tests.control.helpers import Fixed
 
@@ -163,3 +164,26 @@ def test_retarget_before_the_first_plan_moves_where_the_first_plan_goes():
     d = ctl.tick(0.0, _snap(pos, 0.0), _views(pos, ctl), start=True)
     ends = np.array([r.waypoints[-1] for r in d.uploads])
     assert len(ends) == 3 and np.allclose(ends.mean(axis=0), [50.0, 50.0], atol=1e-6)
+
+
+def test_no_safe_plan_holds_at_the_nearest_safe_point_and_the_alert_says_why():
+    # inside two overlapping zones, deeper in the big one: straight out of it ends inside the
+    # small one, so the old fallback gave up and left the vehicle on its mission into the zone
+    zones = [planner.Zone(0.0, 0.0, 30.0), planner.Zone(30.0, 0.0, 20.0)]
+    alerts: list[str] = []
+    path, reason = safe_fallback(1, (16.0, 12.0), zones, 2.0, None, alerts, "its mission enters a zone")
+    assert path is not None and reason == "safe-stop", alerts
+    assert safety.check_plan(np.vstack([[16.0, 12.0], path]), zones) == []
+    assert all(math.dist(path[0], (z.x, z.y)) > z.radius_m for z in zones)
+    assert alerts == [f"sysid 1: no safe plan (its mission enters a zone): held at the nearest safe point "
+                      f"({path[0, 0]:.1f}, {path[0, 1]:.1f}) instead"]
+
+
+def test_no_safe_point_either_is_an_alert_with_the_reason_and_no_mission():
+    # walled in by the geofence: nothing to hold at, and the alert says so and why
+    fence = safety.Geofence(x_min=-1.0, x_max=1.0, y_min=-1.0, y_max=1.0)
+    alerts: list[str] = []
+    path, _ = safe_fallback(1, (0.0, 0.0), [planner.Zone(0.0, 0.0, 30.0)], 2.0, fence, alerts, "why")
+    assert path is None
+    assert len(alerts) == 1 and "no safe plan (why)" in alerts[0] and "outside the geofence" in alerts[0], alerts
+
