@@ -90,6 +90,7 @@ class Station:
         self.downloads = self.takeover.downloads
         self.started = False
         self.first_seen_wall: float | None = None
+        self.wait_alert: str | None = None  # the first plan still waits for ``vehicles`` past the deadline
         # the controller's slots and arrivals as of the last tick, for the I/O thread
         self.slots: dict[int, tuple[float, float]] = {}
         self.reached: frozenset[int] = frozenset()
@@ -237,7 +238,7 @@ class Station:
 
     def alerts(self) -> list[str]:
         """Vehicles' conflicts and landings, failed take-offs, failed mode commands."""
-        return self.swarm.alerts() + self.flight.alerts + self.modes.alerts()
+        return self.swarm.alerts() + self.flight.alerts + self.modes.alerts() + ([self.wait_alert] if self.wait_alert else [])
 
     def autopilot_kind(self, sysid: int) -> int | None:
         """The MAV_AUTOPILOT_* a vehicle's HEARTBEAT names (None: not heard): its personality."""
@@ -273,9 +274,10 @@ class Station:
             return False
         vs = [v for v in self.swarm.vehicles.values() if v.conflict is None]
         ready = [v for v in vs if self.flight.ready(v.sysid)]
+        settled = [v for v in vs if self.flight.ready(v.sysid) or v.lost or self.flight.phase(v.sysid) == "failed"]
+        self._note_wait(now, len(vs), len(settled))
         if not ready:
             return False
-        settled = [v for v in vs if self.flight.ready(v.sysid) or v.lost or self.flight.phase(v.sysid) == "failed"]
         waited = self.first_seen_wall is not None and now - self.first_seen_wall >= self.settings.discovery_s
         if self.downloads.results and waited and len(settled) == len(vs):
             return True  # missions read back fly on: no waiting for a vehicle that may never answer
@@ -288,6 +290,15 @@ class Station:
                             f"{SETTLE_DEADLINE_X * self.settings.discovery_s:g} s of discovery: planned without it")
             return True
         return waited and len(settled) == len(vs)
+
+    def _note_wait(self, now: float, heard: int, settled: int) -> None:
+        """Issue 18: a swarm whose ``vehicles`` never all come up got no plan and no word."""
+        deadline_s = SETTLE_DEADLINE_X * self.settings.discovery_s
+        want = self.settings.vehicles
+        if (want is not None and settled < want and self.first_seen_wall is not None and self.wait_alert is None
+                and now - self.first_seen_wall >= deadline_s):
+            self.wait_alert = (f"no plan yet: {settled} of {want} vehicles up {deadline_s:g} s after the first was "
+                               f"heard ({heard} heard); the first plan waits for all {want}")
 
     def _guide(self, now: float) -> Out:
         """Repositioned vehicles whose uploads still run: on to the next waypoint once at one;

@@ -21,3 +21,18 @@ def test_a_vehicle_that_never_settles_is_left_out_after_the_deadline() -> None:
     views, start, _ = st.tick_input(50.0, deadline + 0.1)
     assert start and [v.sysid for v in views if v.ready] == [1]
     assert any("vehicle 2 did not settle" in a for a in st.alerts()), st.alerts()
+
+
+def test_a_swarm_whose_vehicles_never_all_come_up_is_alerted_not_silent() -> None:
+    # issue 18: the demo sets ``vehicles``; with one of them never up, no plan was ever made
+    # and nothing said (missions=0, no alert): the first plan still waits, but says so
+    st = make_station(_config(discovery_s=2.0, vehicles=2))
+    for sysid in (1, 2):
+        st.handle_frame("a", Radio(sysid).frame(heartbeat(0, armed=True)), 0.1 * sysid)
+    st.handle_frame("a", Radio(1).frame(position(50.0, *st.home.to_global(5.0, 0.0), 30.0)), 0.3)
+    deadline = 0.1 + SETTLE_DEADLINE_X * 2.0
+    assert st.tick_input(50.0, deadline - 0.5)[1] is False
+    assert not any("no plan yet" in a for a in st.alerts()), st.alerts()
+    assert st.tick_input(50.0, deadline + 0.1)[1] is False
+    waiting = [a for a in st.alerts() if a.startswith("no plan yet")]
+    assert waiting == ["no plan yet: 1 of 2 vehicles up 20 s after the first was heard (2 heard); the first plan waits for all 2"]
