@@ -5,18 +5,25 @@ would find out only after minutes of flight: a formation slot at the target insi
 jammer's danger radius (plus the GCS's margin) is a slot no vehicle can hold unjammed,
 and a scenario flown there would end ``reached 0/N`` with nothing said. The GCS itself
 never sees the jammers; this check is the runner's, not the controller's.
+
+The swarm's size is checked too: the slot assignment is crossing-free (Hungarian) only up to
+``HUNGARIAN_MAX_N`` vehicles; the planner itself has no other limit (it plans 250 vehicles
+round a zone in well under a second), so a larger swarm is refused with that reason.
 """
 from __future__ import annotations
 
 import math
 
-from gcs.control.slots import facing
+from gcs.control.slots import HUNGARIAN_MAX_N, facing
 from models.world.scenario import Scenario
 
 
 def refusal(scenario: Scenario, margin_m: float = 0.0) -> str | None:
     """Why ``scenario`` cannot be flown, as one line, or None when it can."""
     sw = scenario.swarm
+    if sw.vehicles > HUNGARIAN_MAX_N:
+        return (f"refused: {sw.vehicles} vehicles, but the planner assigns formation slots without crossing paths "
+                f"for at most {HUNGARIAN_MAX_N} (gcs.control.slots.HUNGARIAN_MAX_N)")
     target = (scenario.target.x, scenario.target.y)
     slots = facing([(sw.start.x, sw.start.y)], target, sw.vehicles, sw.formation, sw.spacing_m)
     for j_i, jammer in enumerate(scenario.jammer_list(), start=1):
