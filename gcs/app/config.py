@@ -23,7 +23,7 @@ from gcs.edge.keys import SigningKeyError, load_swarm_key
 from gcs.edge.link import LinkSigning
 from gcs.protocol.signing import KEY_ENV
 from models.world.formation import FORMATIONS
-from models.world.scenario import LOCAL_LIMIT_M, MAX_FLIGHT_ALT_M, MAX_RADIUS_M, HomeModel, PointModel, Scenario
+from models.world.scenario import LOCAL_LIMIT_M, MAX_FLIGHT_ALT_M, MAX_RADIUS_M, HomeModel, PointModel, Scenario, read_table
 
 ENV_PREFIX = "ANTIJAM_GCS_"
 
@@ -209,18 +209,7 @@ def load_config(path: str | Path | None, env: Mapping[str, str] | None = None) -
     """Read a TOML (or ``.json``) config file; ``None`` means defaults plus the environment."""
     if path is None:
         return parse_config({}, "<defaults>", env)
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as e:
-        raise ConfigError(f"{p}: cannot read: {e.strerror}") from None
-    try:
-        data = json.loads(text) if p.suffix.lower() == ".json" else tomllib.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
-        raise ConfigError(f"{p}: not valid {'JSON' if p.suffix.lower() == '.json' else 'TOML'}: {e}") from None
-    if not isinstance(data, dict):
-        raise ConfigError(f"{p}: top level must be a table")
-    return parse_config(data, str(p), env)
+    return parse_config(read_table(path, ConfigError), str(Path(path)), env)
 
 
 def config_for_scenario(scenario: Scenario, base_port: int, **overrides: Any) -> GcsConfig:

@@ -9,7 +9,7 @@ from __future__ import annotations
 import json
 import tomllib
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -137,20 +137,27 @@ def parse_scenario(data: dict, where: str = "<scenario>") -> Scenario:
         raise ScenarioError(_format_error(where, err)) from None
 
 
-def load_scenario(path: str | Path) -> Scenario:
-    """Read and validate a scenario file (``.toml``, or ``.json``)."""
+def read_table(path: str | Path, error: type[Exception]) -> dict[str, Any]:
+    """The top-level table of a TOML (or ``.json``) file; ``error`` with one line naming the
+    file and the reason when it cannot be read, parsed, or is not a table. Shared by the
+    scenario and the GCS config."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as e:
-        raise ScenarioError(f"{p}: cannot read: {e.strerror}") from None
+        raise error(f"{p}: cannot read: {e.strerror}") from None
     try:
         data = json.loads(text) if p.suffix.lower() == ".json" else tomllib.loads(text)
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as e:
-        raise ScenarioError(f"{p}: not valid {'JSON' if p.suffix.lower() == '.json' else 'TOML'}: {e}") from None
+        raise error(f"{p}: not valid {'JSON' if p.suffix.lower() == '.json' else 'TOML'}: {e}") from None
     if not isinstance(data, dict):
-        raise ScenarioError(f"{p}: top level must be a table/object")
-    return parse_scenario(data, str(p))
+        raise error(f"{p}: top level must be a table/object")
+    return data
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    """Read and validate a scenario file (``.toml``, or ``.json``)."""
+    return parse_scenario(read_table(path, ScenarioError), str(Path(path)))
 
 
 def scenario_schema() -> str:
