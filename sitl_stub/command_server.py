@@ -160,7 +160,7 @@ def request_message(v: Vehicle, c: Command, now: float) -> Result:
     if msg_id is None:
         return _absurd(v)
     build = telemetry.on_request(msg_id)
-    if build is None:
+    if build is None or not v.streams.sends(msg_id):
         return UNSUPPORTED, []
     return ACCEPTED, [build(v, now)]
 

@@ -25,13 +25,14 @@ from typing import Any
 import numpy as np
 
 from gcs.protocol.signing import SigningConfig
+from models.world.field import make_field
 from models.world.formation import slots
 from models.world.geo import Home
 from models.world.scenario import Scenario
 from sitl_stub.autopilot import MODE_NAMES
 from sitl_stub.clock import SimClock
 from sitl_stub.link import JammedLink, RadioSettings
-from sitl_stub.telemetry import BUILDERS, StreamTable
+from sitl_stub.telemetry import BUILDERS, JAM_KEYS, StreamTable
 from sitl_stub.truth import MIN_WALL_S, TruthRecorder, write_atomic
 from sitl_stub.vehicle import COUNTER_NAMES, Vehicle
 from sitl_stub.world import World, StepEvents
@@ -67,9 +68,9 @@ class Stub:
         self.speed = float(speed)
         self.truth_out = Path(truth_out) if truth_out is not None else None
         self.progress = progress
-        jammers = scenario.jammer_list()
-        self.world = World(start_positions(scenario), jammers, scenario.world.p_tau, scenario.swarm.speed_mps)
-        self.streams = StreamTable(self.world.n)
+        law = make_field(scenario)
+        self.world = World(start_positions(scenario), law, scenario.world.p_tau, scenario.swarm.speed_mps)
+        self.streams = StreamTable(self.world.n, silent=() if scenario.radio.report_jam_p else JAM_KEYS)
         home = Home(scenario.home.lat, scenario.home.lon, 0.0)
         r = scenario.radio
         radio = RadioSettings(r.measurement, r.window_packets, r.lognormal_sigma)
@@ -82,7 +83,7 @@ class Stub:
         if signing is not None:
             for v in self.vehicles:
                 v.enable_signing(signing, time.time())
-        self.recorder = TruthRecorder(self.world, jammers, scenario.world.p_tau, scenario.world.comm_range_m)
+        self.recorder = TruthRecorder(self.world, law, scenario.world.p_tau, scenario.world.comm_range_m)
         self.socks = _bind_all(host, base_port, self.world.n)
         self.ports = [s.getsockname()[1] for s in self.socks]
         self.error: BaseException | None = None

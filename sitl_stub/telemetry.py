@@ -46,18 +46,32 @@ STREAMS: tuple[Stream, ...] = (
     Stream("JAM_N", M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, 1.0),
 )
 KEYS = tuple(s.key for s in STREAMS)
+MSG_IDS = frozenset(s.msg_id for s in STREAMS)
 # golden-ratio offsets spread the vehicles' streams over each period (no bursts)
 _PHI = (math.sqrt(5.0) - 1.0) / 2.0
 
 
-class StreamTable:
-    """Intervals and next due times (simulated s) of every stream of N vehicles."""
+JAM_KEYS = ("JAM_P", "JAM_N")  # the stub's own messages: a real ArduPilot or PX4 sends neither
 
-    def __init__(self, n: int, start: float = 0.0) -> None:
+
+class StreamTable:
+    """Intervals and next due times (simulated s) of every stream of N vehicles.
+
+    ``silent`` streams (keys) are never sent, not even when asked for: the scenario's
+    ``radio.report_jam_p = false`` silences ``JAM_KEYS``, as on a real autopilot."""
+
+    def __init__(self, n: int, start: float = 0.0, silent: tuple[str, ...] = ()) -> None:
         self.default = np.array([1.0 / s.hz for s in STREAMS])
+        self.silent = frozenset(c for c, s in enumerate(STREAMS) if s.key in silent)
+        self.default[list(self.silent)] = math.inf
         self.interval = np.tile(self.default, (n, 1))  # (N, M) s; inf: disabled
         phase = (np.arange(n)[:, None] * _PHI + np.arange(len(STREAMS))[None, :] * 0.37) % 1.0
-        self.next_due = start + phase * self.interval
+        with np.errstate(invalid="ignore"):  # 0 * inf for a silent stream's phase
+            self.next_due = start + np.where(np.isfinite(self.interval), phase * self.interval, math.inf)
+
+    def sends(self, msg_id: int) -> bool:
+        """Whether a message with ``msg_id`` is among what this swarm may send at all."""
+        return any(s.msg_id == msg_id and c not in self.silent for c, s in enumerate(STREAMS)) or msg_id not in MSG_IDS
 
     def due(self, now: float) -> list[tuple[int, int]]:
         """(vehicle, stream) pairs due at ``now``, each re-armed one interval later."""
@@ -78,7 +92,7 @@ class StreamTable:
 
     def set_interval(self, i: int, msg_id: int, interval_us: float, now: float) -> bool:
         """MAV_CMD_SET_MESSAGE_INTERVAL: -1 disables, 0 restores the default; False if not streamed."""
-        cols = [c for c, s in enumerate(STREAMS) if s.msg_id == msg_id]
+        cols = [c for c, s in enumerate(STREAMS) if s.msg_id == msg_id and c not in self.silent]
         if not cols or math.isnan(interval_us):
             return False  # NaN would stop the stream and the loop's wait with it
         for c in cols:
@@ -91,7 +105,7 @@ class StreamTable:
 
     def interval_us(self, i: int, msg_id: int) -> int | None:
         """The current interval (us) of ``msg_id`` on vehicle ``i``; -1 when disabled, None if unknown."""
-        cols = [c for c, s in enumerate(STREAMS) if s.msg_id == msg_id]
+        cols = [c for c, s in enumerate(STREAMS) if s.msg_id == msg_id and c not in self.silent]
         if not cols:
             return None
         iv = self.interval[i, cols[0]]

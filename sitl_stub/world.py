@@ -6,9 +6,11 @@ at 0). Every vehicle chases a goal ``(x, y, alt)`` with a speed limit and a boun
 acceleration, braking so that it stops on the goal. The autopilot layer sets goals;
 the world reports which vehicles arrived, touched down or were jammed.
 
-The jammed link (paper, Section II): the true disruption ``P`` of each vehicle is
-recomputed every step; where ``P > P_tau`` the vehicle is jammed for the rest of the
-run: it stops where it is (and its link goes silent, see ``link.py``).
+The jammed link: the true loss ``P`` of each vehicle (the probability that any one packet
+is lost, ``models.world.field``: the paper's ``P = k A**r`` or the SINR world's) is
+recomputed every step (its rate ``dP/dt`` along the velocity on request); where
+``P > P_tau`` the vehicle is jammed for the rest of the run: it stops where it is (and
+its link goes silent, see ``link.py``).
 """
 from __future__ import annotations
 
@@ -17,7 +19,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from models.world.jamming import Jammer, disruption
+from models.world.field import JammingField, PaperField
+from models.world.jamming import Jammer
 
 ACCEL_MPS2 = 2.5  # horizontal acceleration bound
 CLIMB_MPS = 2.5  # ArduCopter PILOT_SPEED_UP default
@@ -40,7 +43,7 @@ class World:
     """N vehicles: state arrays of shape (N, 2) or (N,)."""
 
     pos: NDArray[np.float64]  # (N, 2) m
-    jammers: list[Jammer]
+    jammers: list[Jammer] | JammingField  # a list: the paper's jammers
     p_tau: float
     speed_mps: float
     accel_mps2: float = ACCEL_MPS2
@@ -53,7 +56,8 @@ class World:
     powered: NDArray[np.bool_] = field(init=False)  # motors running (armed)
     awaiting: NDArray[np.bool_] = field(init=False)  # report arrival at the goal
     radius: NDArray[np.float64] = field(init=False)  # (N,) m arrival radius
-    p_true: NDArray[np.float64] = field(init=False)  # (N,) true disruption P
+    law: JammingField = field(init=False)  # the world's loss law (models.world.field)
+    p_true: NDArray[np.float64] = field(init=False)  # (N,) true loss P
     jammed: NDArray[np.bool_] = field(init=False)
     jammed_at: NDArray[np.float64] = field(init=False)  # s, NaN while not jammed
     flight_s: NDArray[np.float64] = field(init=False)  # (N,) s spent airborne with motors on
@@ -73,12 +77,17 @@ class World:
         self.jammed = np.zeros(n, dtype=bool)
         self.jammed_at = np.full(n, np.nan)
         self.flight_s = np.zeros(n)
-        self.p_true = disruption(self.pos, self.jammers)
+        self.law = PaperField(list(self.jammers), self.p_tau) if isinstance(self.jammers, list) else self.jammers
+        self.p_true = self.law.loss(self.pos)
 
     @property
     def n(self) -> int:
         """Number of vehicles."""
         return len(self.pos)
+
+    def p_rate(self) -> NDArray[np.float64]:
+        """dP/dt (1/s) of every vehicle now, along its velocity (asked for, not kept each step)."""
+        return self.law.rate(self.pos, self.vel)
 
     def airborne(self) -> NDArray[np.bool_]:
         """Vehicles off the ground."""
@@ -107,7 +116,7 @@ class World:
         self._vertical(dt, free)
         self._horizontal(dt, free & (self.alt >= FLY_ALT_M))
         self.vel[~free] = 0.0
-        self.p_true = disruption(self.pos, self.jammers)
+        self.p_true = self.law.loss(self.pos)
         newly = np.flatnonzero((self.p_true > self.p_tau) & ~self.jammed)
         self.jammed[newly] = True
         self.jammed_at[newly] = now

@@ -15,6 +15,7 @@ from __future__ import annotations
 import math
 
 from gcs.control.slots import HUNGARIAN_MAX_N, facing
+from models.world.field import make_field
 from models.world.scenario import Scenario
 
 
@@ -26,10 +27,11 @@ def refusal(scenario: Scenario, margin_m: float = 0.0) -> str | None:
                 f"for at most {HUNGARIAN_MAX_N} (gcs.control.slots.HUNGARIAN_MAX_N)")
     target = (scenario.target.x, scenario.target.y)
     slots = facing([(sw.start.x, sw.start.y)], target, sw.vehicles, sw.formation, sw.spacing_m)
-    for j_i, jammer in enumerate(scenario.jammer_list(), start=1):
-        radius_m = float(jammer.r_tau(scenario.world.p_tau)) + margin_m
+    # each jammer's disc enclosing its true P_tau zone: r_tau for a paper jammer (models.world.field)
+    for j_i, (jx, jy, r_m) in enumerate(make_field(scenario).discs(), start=1):
+        radius_m = r_m + margin_m
         for s_i, (x, y) in enumerate(slots, start=1):
-            d_m = math.hypot(x - jammer.x, y - jammer.y)
+            d_m = math.hypot(x - jx, y - jy)
             if d_m < radius_m:
                 return (f"refused: formation slot {s_i} at the target ({x:.0f}, {y:.0f}) m is {d_m:.0f} m from "
                         f"jammer {j_i}, inside its danger radius {radius_m:.0f} m (r_tau + margin): no vehicle can hold it")

@@ -14,7 +14,12 @@ the jammer), ``uploads`` (missions uploaded, retries, failures).
 Against the known-jammer optimum (``gcs.control.optimum``; docs/PATHS.md): per sysid
 ``path_optimum_m`` (the shortest path from where it started to where it ended outside
 every true danger disc; None for a vehicle that ended inside one) and ``clearance_m``
-(its own smallest distance to a true disc edge); for the swarm ``path_ratio`` (flown over
+(its own smallest distance to the true ``P_tau`` contour, from the truth file); the discs
+are the truth file's ``discs``: a paper jammer's ``r_tau`` disc, and for a sinr jammer the
+disc round it that encloses its whole true zone (``models.world.field``). That is
+conservative: a sinr zone is not round, so the optimum round its enclosing disc is
+longer than the truly shortest path and ``path_ratio`` reads a little better than the
+flight was; ``clearance_m`` is measured to the true contour. For the swarm ``path_ratio`` (flown over
 optimum, pooled over vehicles), ``path_ratio_worst`` (the worst vehicle's),
 ``optimum_time_s`` (the longest optimum at cruise speed: the last arrival of a swarm that
 knew the jammer) and ``time_ratio`` (``mission_time_s`` over it).
@@ -117,10 +122,17 @@ def _estimate_errors(truth_jammers: list[dict[str, Any]], rec: GcsRecord) -> lis
     return out
 
 
+def _true_discs(truth: dict[str, Any]) -> list[tuple[float, float, float]]:
+    """The truth file's discs enclosing each jammer's P_tau zone (older files: each jammer's r_tau)."""
+    if "discs" in truth:
+        return [(float(x), float(y), float(r)) for x, y, r in truth["discs"]]
+    return [(float(j["x"]), float(j["y"]), float(j["r_tau_m"])) for j in truth.get("jammers", [])]
+
+
 def _optimum(truth: dict[str, Any], vehicles: dict[int, dict[str, Any]], mission_time_s: float,
              speed_mps: float | None) -> dict[str, Any]:
     """The fields measured against the known-jammer optimum (module doc)."""
-    discs = [(float(j["x"]), float(j["y"]), float(j["r_tau_m"])) for j in truth.get("jammers", [])]
+    discs = _true_discs(truth)
     flown = {s: float(v.get("path_length_m", 0.0)) for s, v in vehicles.items()}
     opt: dict[int, float | None] = {}
     for s, v in vehicles.items():

@@ -2,7 +2,8 @@
 
 Pure numpy, local metres. After a flight the report (``gcs.app.report``) measures every
 vehicle against the shortest path from where it started to where it ended that never
-enters a true danger disc (radius ``r_tau``, no margin): tangent lines and exact arcs
+enters a true danger disc (the paper's radius ``r_tau``, or the disc enclosing a sinr
+jammer's true zone: ``models.world.field`` ``discs()``, no margin): tangent lines and exact arcs
 round the discs (``tangent_graph.shortest_length``, either way round each disc, several
 discs included; a disc the straight line misses costs nothing). The flown path over
 that length is the path ratio; 1.0 is perfect knowledge flown with zero clearance, so a

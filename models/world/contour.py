@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
+from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -49,33 +50,54 @@ def star_radii(inside: Inside, centre: tuple[float, float], r_max: float,
     return np.where(hit, lo, 0.0), saturated
 
 
+@dataclass(frozen=True)
+class StarPolygon:
+    """The polygon through ``radii`` (one per ray of ``directions``) round ``centre``,
+    with its edges precomputed for ``signed_distance``."""
+
+    centre: tuple[float, float]
+    radii: NDArray[np.float64]
+    a: NDArray[np.float64] = field(init=False, repr=False)  # vertices (A, 2)
+    ab: NDArray[np.float64] = field(init=False, repr=False)  # edges to the next vertex (A, 2)
+    ab2: NDArray[np.float64] = field(init=False, repr=False)  # their squared lengths (A,)
+    cross_c: NDArray[np.float64] = field(init=False, repr=False)  # the centre's side of each edge (A,)
+
+    def __post_init__(self) -> None:
+        c = np.asarray(self.centre, dtype=float)
+        a = c + self.radii[:, None] * directions(len(self.radii))
+        ab = np.roll(a, -1, axis=0) - a
+        object.__setattr__(self, "a", a)
+        object.__setattr__(self, "ab", ab)
+        object.__setattr__(self, "ab2", np.maximum(np.sum(ab * ab, axis=1), 1e-18))
+        object.__setattr__(self, "cross_c", ab[:, 0] * (c[1] - a[:, 1]) - ab[:, 1] * (c[0] - a[:, 0]))
+
+    def signed_distance(self, points: ArrayLike) -> NDArray[np.float64]:
+        """Distance (m) from each point (..., 2) to the polygon, negative inside; +inf when
+        the polygon is empty (every radius 0)."""
+        p = np.asarray(points, dtype=float)
+        shape = p.shape[:-1]
+        if not np.any(self.radii > 0):
+            return np.full(shape, math.inf)
+        flat = p.reshape(-1, 2)
+        out = np.empty(len(flat))
+        n, (cx, cy) = len(self.radii), self.centre
+        ax, ay, bx, by = self.a[:, 0], self.a[:, 1], self.ab[:, 0], self.ab[:, 1]
+        for s in range(0, len(flat), _CHUNK):
+            qx, qy = flat[s:s + _CHUNK, 0:1], flat[s:s + _CHUNK, 1:2]  # (B, 1)
+            px, py = qx - ax, qy - ay  # (B, A)
+            t = np.clip((px * bx + py * by) / self.ab2, 0.0, 1.0)
+            ex, ey = px - t * bx, py - t * by
+            d = np.sqrt(np.min(ex * ex + ey * ey, axis=1))
+            # inside: on the centre's side of the edge of the sector the point lies in
+            rx, ry = qx[:, 0] - cx, qy[:, 0] - cy
+            k = np.floor((np.arctan2(ry, rx) % (2.0 * math.pi)) / (2.0 * math.pi) * n).astype(int) % n
+            cross_q = bx[k] * (qy[:, 0] - ay[k]) - by[k] * (qx[:, 0] - ax[k])
+            inside = (cross_q * self.cross_c[k] > 0) | (np.hypot(rx, ry) < 1e-9)
+            out[s:s + _CHUNK] = np.where(inside, -d, d)
+        return out.reshape(shape)
+
+
 def signed_distance(points: ArrayLike, centre: tuple[float, float], radii: NDArray[np.float64]) -> NDArray[np.float64]:
     """Distance (m) from each point (..., 2) to the star polygon ``radii`` round ``centre``,
     negative inside; +inf when the polygon is empty (every radius 0)."""
-    p = np.asarray(points, dtype=float)
-    shape = p.shape[:-1]
-    if not np.any(radii > 0):
-        return np.full(shape, math.inf)
-    c = np.asarray(centre, dtype=float)
-    u = directions(len(radii))
-    a = c + radii[:, None] * u  # vertices (A, 2)
-    b = np.roll(a, -1, axis=0)
-    ab = b - a
-    ab2 = np.maximum(np.sum(ab * ab, axis=1), 1e-18)
-    flat = p.reshape(-1, 2)
-    out = np.empty(len(flat))
-    n = len(radii)
-    for s in range(0, len(flat), _CHUNK):
-        q = flat[s:s + _CHUNK]
-        ap = q[:, None, :] - a[None, :, :]  # (B, A, 2)
-        t = np.clip(np.sum(ap * ab, axis=2) / ab2, 0.0, 1.0)
-        d = np.linalg.norm(ap - t[..., None] * ab, axis=2).min(axis=1)
-        # inside: on the centre's side of the edge of the sector the point lies in
-        rel = q - c
-        k = np.floor((np.arctan2(rel[:, 1], rel[:, 0]) % (2.0 * math.pi)) / (2.0 * math.pi) * n).astype(int) % n
-        e0, e = a[k], ab[k]
-        cross_q = e[:, 0] * (q[:, 1] - e0[:, 1]) - e[:, 1] * (q[:, 0] - e0[:, 0])
-        cross_c = e[:, 0] * (c[1] - e0[:, 1]) - e[:, 1] * (c[0] - e0[:, 0])
-        inside = (cross_q * cross_c > 0) | (np.hypot(rel[:, 0], rel[:, 1]) < 1e-9)
-        out[s:s + _CHUNK] = np.where(inside, -d, d)
-    return out.reshape(shape)
+    return StarPolygon(centre, radii).signed_distance(points)

@@ -49,6 +49,7 @@ Disc = tuple[float, float, float]
 RATE_STEP_M = 0.5  # the sinr world's dP/dt: a central difference over this much path
 SHADOW_REACH_SIGMAS = 4.0  # a zone is scanned out to where +4 sigma of shadowing could reach
 MAX_REACH_M = 20_000.0
+EDGE_FIX_M = 5.0  # a point this close outside a zone's polygon is checked against the loss itself
 
 
 class JammingField(Protocol):
@@ -117,6 +118,7 @@ class SinrField:
     seed: int = 0
     shadows: list[sinr.ShadowField] = field(init=False, repr=False)
     _radii: dict[float, list[NDArray[np.float64]]] = field(init=False, repr=False, default_factory=dict)
+    _polygons: dict[float, list[contour.StarPolygon]] = field(init=False, repr=False, default_factory=dict)
 
     def __post_init__(self) -> None:
         if not 0.0 < self.p_tau < 1.0:
@@ -164,18 +166,30 @@ class SinrField:
                 return radii
             r_max = min(2.0 * r_max, MAX_REACH_M)
 
+    def polygons(self, level: float) -> list[contour.StarPolygon]:
+        """Each jammer's zone at ``level`` as a polygon (kept)."""
+        if level not in self._polygons:
+            self._polygons[level] = [contour.StarPolygon((j.x, j.y), r) for j, r in zip(self.jammers, self.zone_radii(level))]
+        return self._polygons[level]
+
     def _distance(self, positions: ArrayLike, level: float) -> NDArray[np.float64]:
         out = np.full(_shape(positions), math.inf)
-        for j, radii in zip(self.jammers, self.zone_radii(level)):
-            out = np.minimum(out, contour.signed_distance(positions, (j.x, j.y), radii))
-        # a point over the level that the polygon misses (between two rays) is on the edge
-        return np.where((out > 0) & (self.loss(positions) >= level), 0.0, out)
+        for poly in self.polygons(level):
+            out = np.minimum(out, poly.signed_distance(positions))
+        # a point over the level that the polygon misses (between two rays, within a few
+        # metres of the polygon) is on the edge
+        out = np.array(out, dtype=float).reshape(_shape(positions))
+        near = (out > 0) & (out < EDGE_FIX_M)
+        if np.any(near):
+            pts = np.asarray(positions, dtype=float).reshape(-1, 2)[near.reshape(-1)]
+            out[near] = np.where(self.loss(pts) >= level, 0.0, out[near])
+        return out
 
     def clearance(self, positions: ArrayLike) -> NDArray[np.float64]:
         return self._distance(positions, self.p_tau)
 
     def contour_distance(self, positions: ArrayLike) -> NDArray[np.float64]:
-        return self._distance(positions, 0.5)
+        return self._distance(positions, 0.5)  # the same polygons as clearance's when p_tau = 0.5
 
     def discs(self) -> list[Disc]:
         return [(j.x, j.y, float(r.max(initial=0.0))) for j, r in zip(self.jammers, self.zone_radii(self.p_tau))]

@@ -83,7 +83,7 @@ class SinrJammer:
     x: float
     y: float
     tx_dbm: float
-    shadow_sigma_db: float = 3.0
+    shadow_sigma_db: float = 2.0
     shadow_corr_m: float = 30.0
 
     def __post_init__(self) -> None:

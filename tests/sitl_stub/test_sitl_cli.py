@@ -64,13 +64,15 @@ def test_smoke_run_prints_progress_writes_truth_and_exits_0(tmp_path: Path) -> N
     assert progress and "(end)" in progress[-1] and "6 vehicles" in progress[-1]
     doc = json.loads(truth.read_text())
     assert doc["t_s"] >= 5.0 and doc["p_tau"] == 0.5 and doc["comm_range_m"] == 20.0
-    assert doc["jammers"] == [{"x": 150.0, "y": 4.0, "A": 0.966, "r_tau_m": doc["jammers"][0]["r_tau_m"]}]
-    assert abs(doc["jammers"][0]["r_tau_m"] - 20.04) < 0.05
+    r_tau = doc["jammers"][0]["r_tau_m"]
+    assert doc["jammers"] == [{"model": "paper", "x": 150.0, "y": 4.0, "A": 0.966, "k": 1.0, "r_tau_m": r_tau, "r50_m": r_tau}]
+    assert abs(r_tau - 20.04) < 0.05 and doc["discs"] == [[150.0, 4.0, round(r_tau, 3)]]
     assert sorted(doc["vehicles"]) == ["1", "2", "3", "4", "5", "6"]
     v = doc["vehicles"]["1"]
     assert v["jammed"] is False and v["jammed_at_s"] is None and v["mission_done"] is False
     assert len(v["track"]) >= 5 and v["path_length_m"] == 0.0
     assert abs(v["min_clearance_m"] - (150.0 - v["x"] - 20.04)) < 1.0 and doc["min_clearance_m"] <= v["min_clearance_m"]
+    assert v["contour_distance_m"] == v["clearance_m"] == v["min_contour_distance_m"] == v["min_clearance_m"]  # P_tau 0.5
 
 
 def test_sigterm_and_sigint_stop_it_cleanly(tmp_path: Path) -> None:
