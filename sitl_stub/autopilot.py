@@ -4,7 +4,7 @@ Modes, arming, takeoff and landing, and flying the accepted mission in AUTO (Ard
 conventions: item 0 is home, flight starts at item 1, NAV_WAYPOINT's param2 is the
 acceptance radius, after the last item the vehicle holds there). Motion itself is the
 world's (``world.py``): the autopilot only sets goals and reacts to arrivals and
-touchdowns. Messages it wants sent (MISSION_CURRENT on change, MISSION_ITEM_REACHED,
+touchdowns; how fast it flies is ``cruise.py``'s (WPNAV_SPEED, DO_CHANGE_SPEED). Messages it wants sent (MISSION_CURRENT on change, MISSION_ITEM_REACHED,
 STATUSTEXT) go to ``outbox``; the vehicle drains it. Times are simulated seconds.
 """
 from __future__ import annotations
@@ -15,6 +15,7 @@ from typing import Any
 from gcs.protocol.mission import DIALECT as M
 from gcs.protocol.mission import MissionItem
 from models.world.geo import Home
+from sitl_stub.cruise import Cruise
 from sitl_stub.world import World
 
 # ArduCopter custom modes (ArduCopter/mode.h)
@@ -29,7 +30,6 @@ MODE_NAMES = {**COPTER_MODES, **PX4_MODES}  # what the truth file and the progre
 HOLDING_MODES = frozenset({STABILIZE, ALT_HOLD, GUIDED, LOITER, POSHOLD, BRAKE})
 TAKEOFF_MODES = frozenset({GUIDED, LOITER, POSHOLD, ALT_HOLD})
 WP_RADIUS_M = 2.0  # ArduCopter WPNAV_RADIUS default (2 m)
-MAX_SPEED_MPS = 50.0
 # MAV_CMD_NAV_* items that move the vehicle; everything else in a mission is skipped
 NAV_WAYPOINT, NAV_LOITER_UNLIM, NAV_LOITER_TIME = 16, 17, 19
 NAV_RTL, NAV_LAND, NAV_TAKEOFF, DO_CHANGE_SPEED = 20, 21, 22, 178
@@ -47,6 +47,8 @@ class Autopilot:
     REFUSED = M.MAV_RESULT_FAILED  # what ArduPilot answers a command it cannot run
     GROUND_AMSL_M = 0.0  # home's altitude above sea level (m)
     START_WITHOUT_MISSION = True  # MISSION_START with none: ArduCopter holds (PX4 denies)
+    CRUISE_PARAM = ("WPNAV_SPEED", 100.0)  # the cruise parameter and its units per m/s (cm/s)
+    CRUISE_PERSISTS = False  # a DO_CHANGE_SPEED lasts until the next mode change (cruise.py)
 
     def __init__(self, world: World, index: int, home: Home, flight_alt_m: float) -> None:
         self.world = world
@@ -62,6 +64,8 @@ class Autopilot:
         self.mission_done = False
         self.wait_until: float | None = None  # a timed hold at the current item ends then
         self.outbox: list[Any] = []
+        # the scenario's swarm.speed_mps (world.speed at boot) is the cruise parameter's value
+        self.cruise = Cruise(world, index, *self.CRUISE_PARAM, self.CRUISE_PERSISTS)
 
     # --- state seen by telemetry -------------------------------------------------------
     @property
@@ -115,7 +119,8 @@ class Autopilot:
         """Enter ArduCopter custom mode ``mode``; False (unchanged) for an unknown one."""
         if mode not in self.MODES:
             return False
-        self.mode = mode
+        old, self.mode = self.mode, mode
+        self._mode_entered(old)
         self.running = False
         self.wait_until = None
         if mode == self.AUTO:
@@ -151,14 +156,13 @@ class Autopilot:
         self.world.set_goal(self.i, *self.world.pos[self.i], alt)
         return True
 
-    def change_speed(self, speed_mps: float) -> bool:
-        """MAV_CMD_DO_CHANGE_SPEED (ground speed, m/s); negative or NaN keeps the speed."""
-        if not math.isfinite(speed_mps) or speed_mps < 0:
-            return True
-        if speed_mps == 0:
-            return False
-        self.world.speed[self.i] = min(speed_mps, MAX_SPEED_MPS)
-        return True
+    def change_speed(self, speed_type: float, speed_mps: float) -> int:
+        """MAV_CMD_DO_CHANGE_SPEED (param 1 speed type, param 2 m/s): the MAV_RESULT (``cruise.py``)."""
+        return self.cruise.command(speed_type, speed_mps, self.mode in (self.AUTO, self.GUIDED, self.RTL))
+
+    def _mode_entered(self, old: int) -> None:
+        if self.mode != old and self.mode in (self.AUTO, self.GUIDED, self.RTL):
+            self.cruise.mode_entered()
 
     def reposition(self, lat: float, lon: float, alt_m: float, now: float) -> bool:
         """Fly to a point in GUIDED (DO_REPOSITION / SET_POSITION_TARGET_GLOBAL_INT)."""
@@ -204,7 +208,8 @@ class Autopilot:
         """MAV_CMD_MISSION_START (or AUTO in flight): fly from ``first`` or the current item."""
         if not self.armed or self.world.jammed[self.i]:
             return False
-        self.mode = self.AUTO
+        old, self.mode = self.mode, self.AUTO
+        self._mode_entered(old)
         self.running = True
         self.mission_done = False
         if not self.items:
@@ -243,7 +248,7 @@ class Autopilot:
             w.set_goal(i, x, y, float(w.alt[i]), radius_m=WP_RADIUS_M)
         else:
             if it.command == DO_CHANGE_SPEED:
-                self.change_speed(it.param2)
+                self.cruise.mission_item(it.param1, it.param2)
             return False
         return True
 

@@ -126,7 +126,7 @@ def reposition(v: Vehicle, c: Command, now: float) -> Result:
 
 
 def change_speed(v: Vehicle, c: Command, now: float) -> Result:
-    return (ACCEPTED if v.ap.change_speed(c.params[1]) else FAILED), []
+    return v.ap.change_speed(c.params[0], c.params[1]), []
 
 
 def set_mission_current(v: Vehicle, c: Command, now: float) -> Result:

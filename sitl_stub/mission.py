@@ -50,8 +50,14 @@ def mission_server(system_id: int, component_id: int, autopilot: str = "ardupilo
         raise ValueError(f"autopilot must be one of {', '.join(AUTOPILOTS)}, got {autopilot!r}") from None
 
 
+NAV_COMMANDS_END = 100  # MAV_CMD 16..95 are NAV commands with a location; DO/CONDITION items carry none
+
+
 def location_refusal(item: MissionItem) -> int | None:
-    """The MAV_MISSION_RESULT refusing ``item``'s position, or None when it can be flown."""
+    """The MAV_MISSION_RESULT refusing ``item``'s position, or None when it can be flown
+    (a DO item such as DO_CHANGE_SPEED has no position: MAVSDK sends its x, y, z as 0/NaN)."""
+    if item.command >= NAV_COMMANDS_END:
+        return None
     if item.frame in GLOBAL_FRAMES:
         if abs(item.x) > LAT_MAX_E7:
             return M.MAV_MISSION_INVALID_PARAM5_X

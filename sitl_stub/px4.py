@@ -18,7 +18,8 @@ with PX4's rules, read from PX4-Autopilot's sources (docs/sources/px4-behaviour.
   MISSION_START (which also arms; DENIED with no mission);
 - DO_REPOSITION only with MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (else UNSUPPORTED), then
   AUTO.LOITER at the point; its altitude AMSL in the global frames;
-- auto-disarm COM_DISARM_PRFLT (10 s) after arming without a take-off, and on landing.
+- auto-disarm COM_DISARM_PRFLT (10 s) after arming without a take-off, and on landing;
+- cruise at MPC_XY_CRUISE; DO_CHANGE_SPEED always ACCEPTED and kept across modes (``cruise.py``).
 Home lies at PX4 SITL's default altitude (``GROUND_AMSL_M``: PX4_HOME_ALT 488 m).
 """
 from __future__ import annotations
@@ -56,6 +57,8 @@ class Px4Autopilot(Autopilot):
     REFUSED = M.MAV_RESULT_TEMPORARILY_REJECTED
     GROUND_AMSL_M = 488.0  # PX4 SITL's PX4_HOME_ALT
     START_WITHOUT_MISSION = False  # "Mission start denied! No valid mission"
+    CRUISE_PARAM = ("MPC_XY_CRUISE", 1.0)  # m/s; stock default 5 (multicopter_position_control params)
+    CRUISE_PERSISTS = True  # the navigator keeps a commanded speed across modes
 
     def __init__(self, *args, **kwargs) -> None:  # type: ignore[no-untyped-def]
         super().__init__(*args, **kwargs)

@@ -37,7 +37,7 @@ PERSONALITIES: dict[str, type[Autopilot]] = {"ardupilot": Autopilot, "px4": Px4A
 _IGNORE_POSITION = 0b111
 # A few ArduCopter parameters, so ground stations that fetch parameters get an answer.
 PARAMS: tuple[tuple[str, float], ...] = (
-    ("FORMAT_VERSION", 120.0), ("SYSID_THISMAV", 0.0), ("WPNAV_SPEED", 500.0), ("WPNAV_RADIUS", 200.0),
+    ("FORMAT_VERSION", 120.0), ("SYSID_THISMAV", 0.0), ("WPNAV_SPEED", 1000.0), ("WPNAV_RADIUS", 200.0),
     ("WPNAV_ACCEL", 250.0), ("RTL_ALT", 1500.0), ("PILOT_SPEED_UP", 250.0), ("LAND_SPEED", 150.0),
     ("ARMING_CHECK", 1.0),
 )
@@ -78,8 +78,10 @@ class Vehicle:
             "PARAM_REQUEST_LIST": self._on_param_list, "PARAM_REQUEST_READ": self._on_param_read,
             "PARAM_SET": self._on_param_set,
         }
-        self.params = dict(PARAMS)
+        # the personality's cruise parameter (WPNAV_SPEED or MPC_XY_CRUISE) in WPNAV_SPEED's place
+        self.params = {(self.ap.cruise.param_name if k == "WPNAV_SPEED" else k): v for k, v in PARAMS}
         self.params["SYSID_THISMAV"] = float(self.sysid)
+        self.params[self.ap.cruise.param_name] = self.ap.cruise.param_value()
 
     @property
     def flight_s(self) -> float:
@@ -270,8 +272,9 @@ class Vehicle:
         if name not in self.params or not math.isfinite(msg.param_value) or name == "SYSID_THISMAV":
             return [self._param_msg(name)] if name in self.params else []
         self.params[name] = float(msg.param_value)
-        if name == "WPNAV_SPEED":
-            self.ap.change_speed(self.params[name] / 100.0)
+        if name == self.ap.cruise.param_name:
+            self.ap.cruise.set_param(self.params[name])
+            self.params[name] = self.ap.cruise.param_value()  # within its range
         return [self._param_msg(name)]
 
 

@@ -127,7 +127,9 @@ class SwarmModel(_Strict):
     formation: Literal[FORMATIONS] = Field("triangle", description="formation shape")  # type: ignore[valid-type]
     spacing_m: float = Field(10.0, gt=0, le=1000, description="distance between neighbours in formation (m)")
     start: PointModel = Field(default_factory=PointModel, description="formation centre at start (m)")
-    speed_mps: float = Field(5.0, gt=0, le=50, description="cruise speed (m/s)")
+    speed_mps: float = Field(5.0, gt=0, le=50, description="the vehicles' own default cruise (m/s): the stub boots "
+                             "ArduCopter's WPNAV_SPEED / PX4's MPC_XY_CRUISE at it (stock: 10 and 5 m/s); "
+                             "DO_CHANGE_SPEED changes it in flight")
     autopilot: AutopilotName | list[AutopilotName] = Field(
         "ardupilot", description="the stub's vehicles behave as ArduCopter or PX4: one for the swarm, or a list, one per vehicle"
     )

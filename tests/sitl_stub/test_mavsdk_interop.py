@@ -78,7 +78,7 @@ PX4_CLIENT = PREAMBLE + r"""
 from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
 
 out["amsl_m"] = t.position().absolute_altitude_m
-# speed NaN: a finite one adds DO_CHANGE_SPEED items (frame MISSION), which the stub's mission server refuses
+# speed NaN: a finite one would add DO_CHANGE_SPEED items (frame MISSION, z NaN) to the mission
 items = [MissionItem(lat + 1e-4 * i, lon + 1e-4 * i, 10.0, math.nan, True, math.nan, math.nan,
                      MissionItem.CameraAction.NONE, math.nan, math.nan, 1.0, math.nan, math.nan,
                      MissionItem.VehicleAction.NONE) for i in range(1, 4)]
