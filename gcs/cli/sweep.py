@@ -28,6 +28,9 @@ the known-jammer optimum (``gcs.control.optimum``, each report's ``path_optimum_
 optimum's times (pooled), ``worst_clearance_m`` the smallest distance any vehicle kept to a
 true danger-disc edge. ``--json``: the last line is ``{"n", "succeeded", "jammed",
 "worst_clearance_m", "path_ratio", "path_ratio_worst", "time_ratio"}``.
+``--world sinr``, ``--no-jam-p`` and ``--cruise-mps X`` fly the same geometry in other worlds:
+jammers that follow the SINR law, vehicles that send no JAM_P, a cruise speed of the
+vehicles' own (``gcs.cli.sweep_worlds`` documents the ranges drawn).
 Each run's folder (report, tlog, truth) is kept under ``--out`` (default: a fresh
 ``runs/sweep-<timestamp>/``). Exit status 1 when any scenario failed, as ``antijam demo``.
 """
@@ -46,11 +49,11 @@ from typing import Any
 import numpy as np
 
 from gcs.cli import CliError
+from gcs.cli.sweep_worlds import R_TAU_M, WORLDS, as_sinr, describe, radius_range, with_radio_and_cruise, zone_text
 from models.world.scenario import Scenario, parse_scenario
 
 # Scenarios that fly too long count as failed through the run's own wall-clock guard.
 ROUTE_M = (240.0, 340.0)
-R_TAU_M = (8.0, 40.0)
 TWO_JAMMERS_SHARE = 0.3
 GAP_BETWEEN_ZONES_M = 60.0
 DRAW_TRIES = 1000
@@ -67,11 +70,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="the stub's vehicles behave as ArduCopter, PX4, or alternate (default ardupilot)")
     parser.add_argument("--margin", type=float, default=None,
                         help="the GCS's safety trade (config `margin`, default 1: docs/PATHS.md)")
+    parser.add_argument("--world", choices=WORLDS, default="paper",
+                        help="the jammers' law: paper (P = A**r) or sinr (loss vs SINR, shadowing; gcs/cli/sweep_worlds.py)")
+    parser.add_argument("--no-jam-p", action="store_true",
+                        help="vehicles send no JAM_P/JAM_N, only what ArduPilot/PX4 send (radio.report_jam_p = false)")
+    parser.add_argument("--cruise-mps", type=float, default=None, metavar="X",
+                        help="the vehicles' own default cruise, m/s (WPNAV_SPEED; default: the scenario's 5)")
 
 
-def scenario_for(seed: int, i: int) -> Scenario:
-    """Scenario ``i`` of a sweep seeded ``seed`` (independent of how many are flown)."""
-    return random_scenario(np.random.default_rng([seed, i]), seed * 1000 + i)
+def scenario_for(seed: int, i: int, world: str = "paper", jam_p: bool = True, cruise_mps: float | None = None) -> Scenario:
+    """Scenario ``i`` of a sweep seeded ``seed`` (independent of how many are flown), in ``world``
+    with JAM_P on or off and the vehicles' cruise (``gcs.cli.sweep_worlds``)."""
+    return random_scenario(np.random.default_rng([seed, i]), seed * 1000 + i, world, jam_p, cruise_mps)
 
 
 def with_autopilot(sc: Scenario, autopilot: str) -> Scenario:
@@ -81,16 +91,19 @@ def with_autopilot(sc: Scenario, autopilot: str) -> Scenario:
     return sc.model_copy(update={"swarm": sc.swarm.model_copy(update={"autopilot": ap})})
 
 
-def random_scenario(rng: np.random.Generator, seed: int) -> Scenario:
-    """One random scenario from the distribution in the module docstring."""
+def random_scenario(rng: np.random.Generator, seed: int, world: str = "paper", jam_p: bool = True,
+                    cruise_mps: float | None = None) -> Scenario:
+    """One random scenario from the distribution in the module docstring (``sweep_worlds``: the others)."""
     for _ in range(DRAW_TRIES):
-        doc = _draw(rng, seed)
+        doc = _draw(rng, seed, radius_range(world))
+        if doc is not None and world == "sinr":
+            doc = as_sinr(doc, rng)
         if doc is not None:
-            return parse_scenario(doc, f"<sweep scenario {seed}>")
+            return parse_scenario(with_radio_and_cruise(doc, jam_p, cruise_mps), f"<sweep scenario {seed}>")
     raise RuntimeError("no scenario met the constraints")  # pragma: no cover - needs ~0 luck
 
 
-def _draw(rng: np.random.Generator, seed: int) -> dict[str, Any] | None:
+def _draw(rng: np.random.Generator, seed: int, r_range: tuple[float, float] = R_TAU_M) -> dict[str, Any] | None:
     heading = rng.uniform(-math.pi, math.pi)
     dist = rng.uniform(*ROUTE_M)
     start = rng.uniform(-50.0, 50.0, size=2)
@@ -101,7 +114,7 @@ def _draw(rng: np.random.Generator, seed: int) -> dict[str, Any] | None:
     spans = [(0.35, 0.65)] if n_jam == 1 else [(0.25, 0.40), (0.60, 0.75)]
     jams: list[tuple[np.ndarray, float]] = []
     for lo, hi in spans:
-        r_tau = rng.uniform(*R_TAU_M)
+        r_tau = rng.uniform(*r_range)
         pos = start + rng.uniform(lo, hi) * dist * u + rng.uniform(-1.0, 1.0) * (r_tau + 10.0) * n_left
         jams.append((pos, r_tau))
     for pos, r in jams:
@@ -219,10 +232,12 @@ def _check(args: argparse.Namespace) -> None:
         raise CliError(f"--margin: must be within 0.25..4, got {args.margin}")
     if args.parallel < 1:
         raise CliError(f"--parallel: must be at least 1, got {args.parallel}")
+    if args.cruise_mps is not None and not 0 < args.cruise_mps <= 50:
+        raise CliError(f"--cruise-mps: must be in (0, 50] m/s, got {args.cruise_mps}")
 
 
 def _line(k: int, n: int, sc: Scenario, s: dict[str, Any], wall_s: float) -> str:
-    jams = ", ".join(f"r_tau {j.r_tau_m:.0f} m" for j in sc.jammers)
+    jams = zone_text(sc)
     time_ratio = round(s["time_s"] / s["optimum_s"], 3) if s["optimum_s"] else None
     return (f"[{k}/{n}] scenario {sc.seed}: {'ok  ' if s['ok'] else 'FAIL'} clearance {s['clearance']} m, "
             f"path ratio {s['ratio']} (worst vehicle {s['worst']}), time ratio {time_ratio}, {wall_s} s ({jams}) {s['why']}")
@@ -230,9 +245,11 @@ def _line(k: int, n: int, sc: Scenario, s: dict[str, Any], wall_s: float) -> str
 
 def run(args: argparse.Namespace) -> int:
     _check(args)
-    scenarios = [with_autopilot(scenario_for(args.seed, i), args.autopilot) for i in range(args.n)]
+    jam_p = not args.no_jam_p
+    scenarios = [with_autopilot(scenario_for(args.seed, i, args.world, jam_p, args.cruise_mps), args.autopilot)
+                 for i in range(args.n)]
     base = _out_base(args.out)
-    print(f"runs kept in {base}", flush=True)
+    print(f"runs kept in {base}; {describe(args.world, jam_p, args.cruise_mps)}", flush=True)
     t0 = time.monotonic()
     scores: list[dict[str, Any]] = [{} for _ in range(args.n)]
     for k, res in enumerate(_flights(scenarios, base, args.speed, min(args.parallel, args.n), args.margin), start=1):

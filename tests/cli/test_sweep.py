@@ -86,3 +86,36 @@ def test_sweep_bad_margin_is_exit_2() -> None:
     r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", "--margin", "9"], cwd=ROOT, capture_output=True,
                        text=True, timeout=60)
     assert r.returncode == 2 and "--margin" in r.stderr
+
+
+def test_sinr_worlds_follow_their_documented_ranges_with_jam_p_off_and_the_cruise_asked() -> None:
+    from gcs.cli.sweep_worlds import CLEAR_OF_DISC_M, width_for_span
+    from models.world.field import SinrField, make_field
+
+    for i in range(6):
+        sc = scenario_for(3, i, "sinr", False, 10.0)
+        assert sc == scenario_for(3, i, "sinr", False, 10.0)  # reproducible
+        assert sc.radio.report_jam_p is False and sc.swarm.speed_mps == 10.0
+        link = sc.world.link
+        assert 2.0 <= link.path_loss_exp <= 3.0
+        first = sc.jammers[0]
+        assert width_for_span(first.r50_m, 15.0, link.path_loss_exp) - 0.01 <= link.width_db
+        assert link.width_db <= width_for_span(first.r50_m, 25.0, link.path_loss_exp) + 0.01
+        for j in sc.jammers:
+            assert j.model == "sinr" and 15.0 <= j.r50_m <= 35.0
+            assert 0.0 <= j.shadow_sigma_db <= 3.0 and 20.0 <= j.shadow_corr_m <= 60.0
+        f = make_field(sc)
+        assert isinstance(f, SinrField)
+        for x, y, r in f.discs():
+            for p in ((sc.swarm.start.x, sc.swarm.start.y), (sc.target.x, sc.target.y)):
+                assert np.hypot(p[0] - x, p[1] - y) >= r + CLEAR_OF_DISC_M
+    paper = scenario_for(3, 0)
+    assert paper.radio.report_jam_p is True and all(j.model == "paper" for j in paper.jammers)
+    assert scenario_for(3, 0, "paper", True, None) == paper  # the flags' defaults are today's sweep
+
+
+def test_sweep_bad_cruise_and_world_are_exit_2() -> None:
+    for args, flag in ((["--cruise-mps", "0"], "--cruise-mps"), (["--world", "laser"], "--world")):
+        r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", *args], cwd=ROOT, capture_output=True,
+                           text=True, timeout=60)
+        assert r.returncode == 2 and flag in r.stderr, r.stderr
