@@ -127,7 +127,10 @@ class GcsConfig(_Strict):
                           "uncertainty multiple and the plan pad together; below 1 flies shorter paths and keeps less clearance")
     sigma_margin: float = Field(2.0, ge=0, le=100, description="extra margin per standard deviation of the estimate (m/m)")
     max_jammers: int = Field(2, ge=1, le=8, description="jammers the tracker may report")
-    speed_mps: float = Field(5.0, gt=0, le=50, description="cruise speed asked of the vehicles (m/s)")
+    speed_mps: float = Field(5.0, gt=0, le=50, description="the cruise the GCS plans for and tells every vehicle "
+                             "(DO_CHANGE_SPEED, gcs.fleet.speed); a vehicle measured faster is planned at its measured speed (m/s)")
+    command_speed: bool = Field(True, description="tell the vehicles the cruise (false: they fly their own, e.g. "
+                                "ArduCopter WPNAV_SPEED; it is measured and planned with)")
     heartbeat_timeout_s: float = Field(3.0, gt=0, le=600, description="wall seconds of silence before a vehicle is lost (s)")
     telemetry_hz: float = Field(10.0, gt=0, le=50, description="position stream rate requested (Hz)")
     geofence: GeofenceModel | None = Field(None, description="box the plans must stay inside (none: no fence)")
@@ -229,7 +232,8 @@ def config_for_scenario(scenario: Scenario, base_port: int, **overrides: Any) ->
         "comm_range_m": scenario.world.comm_range_m,
         "p_tau": scenario.world.p_tau,
         "k": scenario.world.k,
-        "speed_mps": scenario.swarm.speed_mps,
+        # not the scenario's swarm speed: that is the vehicles' own default cruise (ArduCopter's
+        # WPNAV_SPEED); the GCS plans for its own cruise and tells the vehicles (gcs.fleet.speed)
         # positions at 5 Hz serve a 2 Hz control loop; at --speed 10 that is still 50 Hz
         # of wall time per vehicle, and every message costs the GCS's one thread
         "telemetry_hz": 5.0,

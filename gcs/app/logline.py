@@ -1,5 +1,10 @@
 """The daemon's log lines: one per event, timestamped, as text or as JSON lines for scripts.
 
+What the GCS decided is readable from them (docs/RELIABILITY.md "The decision log"): each
+plan and the zones that made it, each caution (slow-down) with its reason and its end,
+each upload's outcome (ACCEPTED with its time, resends and attempt, or the failure), each
+speed command with the speed measured then. ``event_line`` turns a station event into its line.
+
 ``antijam gcs`` prints ``2026-01-31T12:00:00.123Z antijam gcs: alert: ...``; with
 ``--log-json`` each line is ``{"ts": "...", "msg": "..."}`` instead (the exit summary is
 ``{"ts": ..., "summary": {...}}``); ``--quiet`` prints only the summary. Wall-clock
@@ -12,6 +17,9 @@ import sys
 import time
 from collections.abc import Callable
 from typing import Any, TextIO
+
+from gcs.fleet.events import (MissionReadBack, MissionUploaded, ModeNotSet, PlanSent, ReadBackFailed, SpeedNotSet,
+                              SpeedSet, SpeedTooFast, TakeoffFailed, UploadAttemptFailed, UploadGaveUp)
 
 
 def utc_stamp(wall_s: float) -> str:
@@ -41,3 +49,32 @@ class LogLines:
         line = json.dumps({"ts": ts, **fields}) if self.as_json else f"{ts} {self.prog}: {text}"
         self.stream.write(line + "\n")
         self.stream.flush()
+
+
+# The log line of each station event worth one (a reposition is not: dozens a flight).
+_EVENT_LINES: dict[type, str] = {
+    UploadAttemptFailed: "vehicle {e.sysid}: upload of mission v{e.version} failed ({e.reason}), trying again",
+    UploadGaveUp: "vehicle {e.sysid}: upload of mission v{e.version} given up",
+    TakeoffFailed: "vehicle {e.sysid}: take-off step {e.step} failed after {e.attempts} tries: {e.reason}",
+    ModeNotSet: "vehicle {e.sysid}: mode {e.mode} not set after {e.attempts} tries: {e.reason}",
+    MissionReadBack: "vehicle {e.sysid}: mission read back ({e.items} items), flown on",
+    ReadBackFailed: "vehicle {e.sysid}: mission read-back failed: {e.reason}",
+    SpeedNotSet: "vehicle {e.sysid}: DO_CHANGE_SPEED {e.speed_mps:.1f} m/s not set: {e.reason}",
+    SpeedTooFast: "vehicle {e.sysid}: measured {e.measured_mps:.1f} m/s, told {e.told_mps:.1f} m/s",
+}
+
+
+def event_line(ev: Any) -> str | None:
+    """The log line of one station event, or None."""
+    if isinstance(ev, PlanSent):
+        return f"plan ({ev.reason}) for vehicle {ev.sysid}: {len(ev.waypoints)} waypoint(s)"
+    if isinstance(ev, MissionUploaded):
+        after = f", {ev.reaction_s:.2f} s after the tick" if ev.reaction_s is not None else ""
+        return (f"vehicle {ev.sysid}: mission v{ev.version} uploaded: ACCEPTED in {ev.elapsed_s:.2f} s, "
+                f"{ev.retries} resend(s), attempt {ev.attempt}{after}")
+    if isinstance(ev, SpeedSet):
+        measured = f"{ev.measured_mps:.1f} m/s" if ev.measured_mps is not None else "not yet"
+        return (f"vehicle {ev.sysid}: DO_CHANGE_SPEED {ev.speed_mps:.1f} m/s ACCEPTED ({ev.why}; "
+                f"measured {measured}; {ev.retries} resend(s))")
+    fmt = _EVENT_LINES.get(type(ev))
+    return fmt.format(e=ev) if fmt is not None else None

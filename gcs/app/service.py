@@ -41,8 +41,8 @@ from gcs.app.assembly import make_station
 from gcs.control.controller import Decision
 from gcs.edge.link import Link, Links
 from gcs.edge.sink import PlanReport, Sink, StatusReport, VehicleReport
-from gcs.fleet.events import (MissionReadBack, MissionUploaded, ModeNotSet, PlanSent, ReadBackFailed, Repositioned,
-                              SwarmStarted, TakeoffFailed, UploadAttemptFailed, UploadGaveUp)
+from gcs.app.logline import event_line
+from gcs.fleet.events import MissionUploaded, PlanSent, Repositioned, SwarmStarted
 from gcs.fleet.station import Station
 from gcs.protocol.mission_types import DIALECT as M
 
@@ -55,6 +55,8 @@ HEARTBEAT_PERIOD_S = 1.0
 # a control period later at worst, and then needs about REACTION_TURN_S (vehicle s) to turn away.
 REACTION_WALL_S = 0.1
 REACTION_TURN_S = 0.5
+# How late the link-loss P is (vehicle s): half its window (gcs.fleet.loss.RECENT_S).
+LOSS_LAG_S = 1.0
 
 
 class Service:
@@ -223,14 +225,27 @@ class Service:
             snap = merge_snapshot(snap, rows)
         self._seen = (snap.n if snap is not None else 0, rows.n if rows is not None else 0)
         remote = rows.points() if rows is not None else []
-        reaction_m = self.cfg.speed_mps * (self.clock_rate * REACTION_WALL_S + 1.0 / self.cfg.loop_hz + REACTION_TURN_S)
-        busy, rate, ctl = bool(st.uploader.running), self.clock_rate, st.controller
-        return lambda: ctl.tick(t, snap, views, start, busy=busy, reaction_m=reaction_m, clock_rate=rate, remote=remote)
+        # the distance flown in one control-and-upload cycle at the speed planned with: the larger of
+        # the cruise told and the fastest measured (gcs.fleet.speed); the upload's time as measured
+        cycle_s = 1.0 / self.cfg.loop_hz + self.clock_rate * self.upload_wall_s() + REACTION_TURN_S
+        reaction_m = st.speeds.plan_speed([v.sysid for v in views]) * cycle_s
+        busy, rate, ctl, cruise = bool(st.uploader.running), self.clock_rate, st.controller, st.speeds.planned_mps
+        return lambda: ctl.tick(t, snap, views, start, busy=busy, reaction_m=reaction_m, clock_rate=rate, remote=remote,
+                                speed_mps=cruise, cycle_s=cycle_s + LOSS_LAG_S)
+
+    def upload_wall_s(self) -> float:
+        """Wall s from a tick's decision to the vehicle turning: the median of the last urgent
+        missions' DO_REPOSITION ACKs (else of missions' ACKs), at least ``REACTION_WALL_S``."""
+        rec = self.record
+        times = rec.reaction_reposition_s[-9:] or rec.reaction_mission_s[-9:]
+        return max(REACTION_WALL_S, sorted(times)[len(times) // 2]) if times else REACTION_WALL_S
 
     def _apply(self, t: float, now: float, d: Decision, t0: float) -> Decision:
         """Hand a decision to the station on the I/O thread, send what it starts, record, publish."""
         decided_at = now - (time.perf_counter() - t0)  # the wall time the tick began
         self._send_all(self.station.apply(t, now, d, decided_at))
+        for note in d.notes:
+            self.log(f"t={t:.1f}s: {note}")
         self._take_events()
         self._record(t, d)
         self.tick_count += 1
@@ -353,23 +368,3 @@ class Service:
             self.sink_errors += 1
             if self.sink_errors <= 3:
                 print(f"antijam gcs: sink error: {type(e).__name__}: {e}", file=sys.stderr)
-
-
-# The log line of each station event worth one (a reposition is not: dozens a flight).
-_EVENT_LINES: dict[type, str] = {
-    MissionUploaded: "vehicle {e.sysid}: mission v{e.version} uploaded",
-    UploadAttemptFailed: "vehicle {e.sysid}: upload of mission v{e.version} failed, trying again",
-    UploadGaveUp: "vehicle {e.sysid}: upload of mission v{e.version} given up",
-    TakeoffFailed: "vehicle {e.sysid}: take-off step {e.step} failed after {e.attempts} tries: {e.reason}",
-    ModeNotSet: "vehicle {e.sysid}: mode {e.mode} not set after {e.attempts} tries: {e.reason}",
-    MissionReadBack: "vehicle {e.sysid}: mission read back ({e.items} items), flown on",
-    ReadBackFailed: "vehicle {e.sysid}: mission read-back failed: {e.reason}",
-}
-
-
-def event_line(ev: Any) -> str | None:
-    """The log line of one station event, or None."""
-    if isinstance(ev, PlanSent):
-        return f"plan ({ev.reason}) for vehicle {ev.sysid}: {len(ev.waypoints)} waypoint(s)"
-    fmt = _EVENT_LINES.get(type(ev))
-    return fmt.format(e=ev) if fmt is not None else None

@@ -43,7 +43,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from gcs.control import planner, safety, slots, tighten
+from gcs.control import planner, retarget, safety, slots, tighten
+from gcs.control.caution import Caution
 from gcs.control.decision import ControlParams, Decision, Estimator, MissionRequest, VehicleView
 from gcs.control.threats import safe_fallback, same_path, threatened
 from gcs.control.zones import ZoneKeeper, ZoneParams
@@ -92,6 +93,7 @@ class Controller:
         # request was dropped by the service during a hold); planned once ready, not busy, not held
         self.unsent: dict[int, str] = {}
         self._retarget: tuple[tuple[float, float], str] | None = None
+        self.caution = Caution()  # slows the swarm while loss rises unexplained (gcs.control.caution)
 
     @property
     def held(self) -> bool:
@@ -158,12 +160,14 @@ class Controller:
     # ---- one tick -----------------------------------------------------------------
     def tick(self, now_s: float, snapshot: Snapshot | None, vehicles: list[VehicleView], start: bool,
              busy: bool = False, reaction_m: float = 0.0, clock_rate: float = 1.0,
-             remote: Sequence[tuple[int, float, float]] = ()) -> Decision:
+             remote: Sequence[tuple[int, float, float]] = (), speed_mps: float = 5.0, cycle_s: float = 1.0) -> Decision:
         """Decide at vehicle time ``now_s``. ``start``: the swarm is ready for its first plan;
         ``busy``: uploads are in flight (per vehicle: ``VehicleView.busy``); ``reaction_m``:
         how far a vehicle flies before a command can reach it (m), added to every zone so a
         threat is seen while there is time to act; ``clock_rate``: vehicle s per wall s;
-        ``remote``: ``(sysid, x, y)`` of other parts' vehicles, for the formation (gcs.edge.peers)."""
+        ``remote``: ``(sysid, x, y)`` of other parts' vehicles, for the formation (gcs.edge.peers);
+        ``speed_mps``: the planned cruise and ``cycle_s`` one control-and-upload cycle (vehicle s),
+        from which the caution speed is made (``gcs.control.caution``)."""
         # a tick that comes late (a loaded machine) is flown through too: the reaction
         # distance includes how far the fastest vehicle flew since the last tick
         gap_s = min(max(now_s - self.last_tick_t, 0.0), MAX_GAP_S) if math.isfinite(self.last_tick_t) else 0.0
@@ -193,9 +197,13 @@ class Controller:
         target_was = self.params.target
         order = self._take_retarget()
         if order is not None and self.goals:
-            return self._apply_retarget(now_s, live, order[1], remote, d, target_was)
+            return retarget.apply_retarget(self, now_s, live, order[1], remote, d, target_was)
         self._note_arrivals(vehicles)
         flying = [v for v in live if v.sysid not in self.arrived]
+        if self.goals and self.params.avoidance:
+            d.speed = self.caution.update(now_s, flying, est if est is not None else self.last_estimate, speed_mps, cycle_s)
+            if d.speed is not None:
+                d.alerts.append(d.speed.reason)
         if self.held:
             return d
         if not self.goals:
@@ -207,50 +215,7 @@ class Controller:
             return d
         if self.params.avoidance:  # with no zones left, a path cut short is still sent on to its slot
             d.uploads = self._replan(now_s, [v for v in flying if v.ready and v.sysid in self.paths], d)
-        d.uploads += self._send_unsent(flying, d)
-        return d
-
-    def _send_unsent(self, flying: list[VehicleView], d: Decision) -> list[MissionRequest]:
-        """Missions for the vehicles that were given a slot but no mission, once they can take one."""
-        for s in [s for s in self.unsent if s in self.paths or s not in self.goals]:
-            del self.unsent[s]  # given a path meanwhile (a fresh one after a restart), or no slot
-        due = [v for v in flying if v.sysid in self.unsent and v.ready and not v.busy]
-        out: list[MissionRequest] = []
-        for reason in sorted({self.unsent[v.sysid] for v in due}):
-            send = [v for v in due if self.unsent[v.sysid] == reason]
-            ids = {v.sysid for v in send}
-            joint = [v for v in flying if v.ready and (v.sysid in self.paths or v.sysid in ids)]
-            out += self._plan(joint, send, set(), reason, d.alerts)
-            for v in send:
-                self.unsent.pop(v.sysid, None)
-        return out
-
-    def _apply_retarget(self, now_s: float, live: list[VehicleView], reason: str,
-                        remote: Sequence[tuple[int, float, float]], d: Decision,
-                        target_was: tuple[float, float]) -> Decision:
-        """New slots at the new target for every vehicle not lost, and a mission for each one
-        ready, sent urgently (reposition first: it turns at once, from AUTO or from a hold); the
-        others (taking off, restarting) get theirs once ready. When no slots can be given (every
-        vehicle lost, the rest of a larger swarm unheard) the old target and slots stay."""
-        old = (dict(self.goals), set(self.arrived), target_was)
-        self.goals.clear()
-        if not live or not self._assign_goals(live, remote):
-            d.alerts.append(f"{reason}: not applied, no vehicle to send to ({self.params.target[0]:.1f}, "
-                            f"{self.params.target[1]:.1f}); the old slots stay")
-            self.goals, self.arrived = old[0], old[1]
-            self.params = replace(self.params, target=old[2])
-            return d
-        self.arrived.clear()
-        ready = [v for v in live if v.ready]
-        for v in live:
-            if not v.ready:
-                self.mark_unsent(v.sysid, reason)
-        d.uploads = self._plan(ready, ready, {v.sysid for v in ready}, reason, d.alerts)
-        d.replanned = True
-        self.replans += 1
-        self.last_replan_t = now_s
-        for r in d.uploads:
-            self.replanned_at[r.sysid] = now_s
+        d.uploads += retarget.send_unsent(self, flying, d)
         return d
 
     def _replan(self, now_s: float, flying: list[VehicleView], d: Decision) -> list[MissionRequest]:
@@ -270,6 +235,8 @@ class Controller:
         if not urgent and not freed:
             return self._tighten(now_s, flying, d)
         out = self._plan(flying, [v for v in flying if v.sysid in urgent | freed], urgent, "replan", d.alerts)
+        d.notes.append(f"re-plan: {'threatened ' + str(sorted(urgent)) if urgent else ''}{' freed ' + str(sorted(freed)) if freed else ''}"
+                       f" by zones {_zones_text(self.zones)}; {len(out)} mission(s)")
         d.replanned = True
         self.replans += 1
         self.last_replan_t = now_s
@@ -371,6 +338,7 @@ class Controller:
         if out:
             d.replanned = True
             self.replans += 1
+            d.notes.append(f"tighten: shorter paths for {sorted(r.sysid for r in out)} round zones {_zones_text(self.zones)}")
         return out
 
     def request(self, v: VehicleView, path: Array, reason: str, zones: list[Any], alerts: list[str]) -> MissionRequest | None:
@@ -398,3 +366,8 @@ class Controller:
             g = self.goals.get(v.sysid)
             if g is not None and not v.lost and math.dist((v.x, v.y), g) <= self.params.arrive_radius_m:
                 self.arrived.add(v.sysid)
+
+
+def _zones_text(zones: list[Any]) -> str:
+    """Zones for a log line: ``[(x, y) r m, ...]``."""
+    return "[" + ", ".join(f"({z.x:.0f}, {z.y:.0f}) r {z.radius_m:.0f} m" for z in zones) + "]"

@@ -2,8 +2,10 @@
 
 Plain dataclasses shared by the controller (``gcs.control.controller``), the station that
 feeds it (``gcs.fleet.station``) and the benchmarks: ``ControlParams`` (the config as
-plain values), ``VehicleView`` (one vehicle as a tick sees it), ``MissionRequest`` (a
-mission to upload) and ``Decision`` (what one tick decided).
+plain values), ``VehicleView`` (one vehicle as a tick sees it), ``LossTrend`` (its link's
+loss over the last windows, ``gcs.fleet.loss``), ``MissionRequest`` (a mission to upload),
+``SpeedOrder`` (the cruise the swarm is told, ``gcs.control.caution``) and ``Decision``
+(what one tick decided).
 """
 from __future__ import annotations
 
@@ -61,6 +63,22 @@ class ControlParams:
     swarm_size: int | None = None
 
 
+@dataclass(frozen=True)
+class LossTrend:
+    """One vehicle's link loss (frames lost, frames sent) over three spans of vehicle time
+    that end now: ``recent`` (the newest ``gcs.fleet.loss.RECENT_S``), ``before`` (the span
+    before it) and ``base`` (the rest of the last minute: its far-field baseline)."""
+
+    recent: tuple[int, int] = (0, 0)
+    before: tuple[int, int] = (0, 0)
+    base: tuple[int, int] = (0, 0)
+
+    @staticmethod
+    def share(counts: tuple[int, int]) -> float:
+        """Lost over sent (0 with nothing sent)."""
+        return counts[0] / counts[1] if counts[1] > 0 else 0.0
+
+
 @dataclass
 class VehicleView:
     """One vehicle as the controller sees it."""
@@ -75,6 +93,7 @@ class VehicleView:
     p: float = 0.0  # measured disruption
     busy: bool = False  # an upload to it is in flight
     guided_index: int | None = None  # repositioned to this waypoint of its newest path while it uploads
+    loss: LossTrend | None = None  # its link's loss by window (None: not measured from the link)
 
 
 @dataclass
@@ -88,6 +107,14 @@ class MissionRequest:
     urgent: bool = False  # its mission runs into a zone: reposition it first
 
 
+@dataclass(frozen=True)
+class SpeedOrder:
+    """Tell the swarm this cruise (m/s; None: back to the planned one), and why."""
+
+    speed_mps: float | None
+    reason: str
+
+
 @dataclass
 class Decision:
     """What one tick decided."""
@@ -98,3 +125,5 @@ class Decision:
     uploads: list[MissionRequest] = field(default_factory=list)
     alerts: list[str] = field(default_factory=list)
     replanned: bool = False
+    speed: SpeedOrder | None = None  # a new cruise for the swarm (caution began or ended)
+    notes: list[str] = field(default_factory=list)  # what it decided and why, for the log

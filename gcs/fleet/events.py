@@ -21,14 +21,21 @@ class MissionEvent:
 @dataclass(frozen=True)
 class MissionUploaded(MissionEvent):
     """The vehicle accepted the whole mission (MISSION_ACK accepted). ``reaction_s``: wall
-    seconds from the control tick that decided the plan to that ACK (None: not from a tick)."""
+    seconds from the control tick that decided the plan to that ACK (None: not from a tick);
+    ``retries``: item and count resends of the transfer; ``elapsed_s``: its wall time;
+    ``attempt``: transfers of this mission so far (1: the first went through)."""
 
     reaction_s: float | None = None
+    retries: int = 0
+    elapsed_s: float = 0.0
+    attempt: int = 1
 
 
 @dataclass(frozen=True)
 class UploadAttemptFailed(MissionEvent):
-    """One upload failed; the uploader tries again after a back-off while it is still wanted."""
+    """One upload failed (``reason``); the uploader tries again after a back-off while it is still wanted."""
+
+    reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -118,3 +125,35 @@ class ReadBackFailed:
 
     sysid: int
     reason: str
+
+
+@dataclass(frozen=True)
+class SpeedSet:
+    """A DO_CHANGE_SPEED to ``speed_mps`` was accepted (``why``: what made it: a mode entered,
+    a caution, a vehicle measured too fast); ``measured_mps``: its measured cruise then (None: none yet)."""
+
+    sysid: int
+    speed_mps: float
+    why: str
+    measured_mps: float | None = None
+    retries: int = 0
+    elapsed_s: float = 0.0
+
+
+@dataclass(frozen=True)
+class SpeedNotSet:
+    """A DO_CHANGE_SPEED went unanswered or was refused (``result``: the MAV_RESULT, None: no answer)."""
+
+    sysid: int
+    speed_mps: float
+    reason: str
+    result: int | None
+
+
+@dataclass(frozen=True)
+class SpeedTooFast:
+    """A vehicle was measured faster than it was told by more than ``gcs.fleet.speed.FAST_SHARE``."""
+
+    sysid: int
+    measured_mps: float
+    told_mps: float

@@ -34,6 +34,7 @@ from gcs.fleet.events import PlanSent, SwarmStarted
 from gcs.fleet.machine import Out
 from gcs.fleet.modes import ModeKeeper
 from gcs.fleet.plan import MissionPlan
+from gcs.fleet.speed import SpeedKeeper
 from gcs.fleet.swarm import Swarm
 from gcs.fleet.takeoff import Flight
 from gcs.fleet.takeover import Takeover
@@ -68,6 +69,8 @@ class StationSettings:
     comm_range_m: float = 20.0
     p_tau: float = 0.5
     k: float = 1.0
+    speed_mps: float = 5.0  # the planned cruise (m/s), which every vehicle is told (gcs.fleet.speed)
+    command_speed: bool = True  # False: never send DO_CHANGE_SPEED (the vehicles' own cruise is measured)
 
 
 class Station:
@@ -83,6 +86,7 @@ class Station:
         self.modes = ModeKeeper(autopilot, s.source_system, link_quality=lq, kind_of=self.autopilot_kind)
         self.flight = Flight(s.alt_m, s.telemetry_hz, s.source_system, link_quality=lq, modes=self.modes)
         self.uploader = Uploader(s.source_system, link_quality=lq, modes=self.modes, ground_amsl=self.ground_amsl)
+        self.speeds = SpeedKeeper(s.speed_mps, self.modes.autopilot_of, (s.source_system, 190), lq, s.command_speed)
         self.supervisor = HeartbeatSupervisor(timeout_s=s.heartbeat_timeout_s, own_system=s.source_system)
         self.controller = Controller(params, estimator, held=self.modes.is_held)
         self.takeover = Takeover(s.home, self.swarm, self.flight, self.uploader, self.controller,
@@ -122,6 +126,7 @@ class Station:
             self._on_supervisor(self.supervisor.poll_events())
         out = self.flight.handle_message(sysid, msg, now) + self.uploader.handle_message(sysid, msg, now)
         out += self.modes.handle_message(sysid, msg, now)  # ACKs of the operator's mode commands
+        out += self.speeds.handle_message(sysid, v.comp_id, msg, now, v.t_s, v.armed)
         out += self.takeover.on_message(v, msg, now, self.started)
         if kind == "GLOBAL_POSITION_INT":
             self.flight.update(sysid, v.airborne_alt_m, v.armed)
@@ -131,7 +136,7 @@ class Station:
         """Protocol timers, supervision, guiding and the hold; call each loop pass."""
         out, self._out = self._out, []
         out += self.flight.handle_timer(now) + self.uploader.handle_timer(now) + self.downloads.handle_timer(now)
-        out += self.modes.handle_timer(now)
+        out += self.modes.handle_timer(now) + self.speeds.handle_timer(now)
         self.supervisor.handle_timer(now)
         self._on_supervisor(self.supervisor.poll_events())
         for v in self.swarm.vehicles.values():
@@ -144,14 +149,14 @@ class Station:
         """Wall time of the earliest timer of any machine. Guiding and the idle rescue follow
         the telemetry; the service's loop passes often enough for them (``max_wait_s``)."""
         times = [self.flight.next_timer(), self.uploader.next_timer(), self.downloads.next_timer(),
-                 self.modes.next_timer(), self.supervisor.next_timer()]
+                 self.modes.next_timer(), self.supervisor.next_timer(), self.speeds.next_timer()]
         return min((t for t in times if t is not None), default=None)
 
     def poll_events(self) -> list[Any]:
         """``gcs.fleet.events`` since the last call: the station's and every machine's."""
         out, self._events = self._events, []
         return (out + self.flight.poll_events() + self.uploader.poll_events() + self.modes.poll_events()
-                + self.downloads.poll_events())
+                + self.downloads.poll_events() + self.speeds.poll_events())
 
     # ---- around the tick ----------------------------------------------------------------
     def tick_input(self, t: float, now: float) -> tuple[list[VehicleView], bool, bool]:
@@ -177,6 +182,10 @@ class Station:
             self._started(t)
             self.log(f"t={t:.1f}s: first plan for {len(d.uploads)} vehicles")
         out: Out = []
+        if d.speed is not None:  # a caution began or ended: every vehicle in the air is told the new cruise
+            vs = self.swarm.vehicles
+            out += self.speeds.set_target(d.speed.speed_mps, now, d.speed.reason,
+                                          [(s, vs[s].comp_id, vs[s].t_s) for s in self.flying()])
         for req in d.uploads:
             if self.modes.held or not self.flight.ready(req.sysid):
                 # held since the tick began, or restarted/landed meanwhile: planned again later
@@ -228,7 +237,7 @@ class Station:
             up = self.uploader
             seq = self.modes.autopilot_of(sysid).as_home_first(v.mission_seq)  # the controller's numbering
             out.append(VehicleView(sysid, v.fix.x, v.fix.y, self.flight.ready(sysid), seq, v.lost,
-                                   up.active_version(sysid), v.p, up.busy(sysid), up.guided_index(sysid)))
+                                   up.active_version(sysid), v.p, up.busy(sysid), up.guided_index(sysid), v.loss_trend))
         return out
 
     def flying(self) -> list[int]:
@@ -238,7 +247,8 @@ class Station:
 
     def alerts(self) -> list[str]:
         """Vehicles' conflicts and landings, failed take-offs, failed mode commands."""
-        return self.swarm.alerts() + self.flight.alerts + self.modes.alerts() + ([self.wait_alert] if self.wait_alert else [])
+        return (self.swarm.alerts() + self.flight.alerts + self.modes.alerts() + list(self.speeds.alerts)
+                + ([self.wait_alert] if self.wait_alert else []))
 
     def autopilot_kind(self, sysid: int) -> int | None:
         """The MAV_AUTOPILOT_* a vehicle's HEARTBEAT names (None: not heard): its personality."""

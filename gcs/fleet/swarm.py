@@ -73,7 +73,9 @@ class Swarm:
         live = self.live()
         pos = np.array([[v.fix.x, v.fix.y] for v in live], dtype=float).reshape(-1, 2)  # type: ignore[union-attr]
         vel = np.array([[v.fix.vx, v.fix.vy] for v in live], dtype=float).reshape(-1, 2)  # type: ignore[union-attr]
-        windows = {v.window_packets for v in live if v.p_source == "reported"}
+        # the binomial weight of every P: the fewest frames any vehicle's P was counted over
+        # (a JAM_N window, or the frames of its link-loss window, gcs.fleet.loss)
+        windows = [v.window_packets for v in live if v.window_packets]
         return Snapshot(
             positions=pos,
             velocities=vel,
@@ -82,7 +84,7 @@ class Swarm:
             comm_range_m=self.comm_range_m,
             p_tau=self.p_tau,
             k=self.k,
-            window_packets=windows.pop() if len(windows) == 1 else None,
+            window_packets=min(windows) if windows else None,
             t=self.t_s,
         )
 

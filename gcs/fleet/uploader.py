@@ -325,7 +325,8 @@ class Uploader:
         if isinstance(ev, UploadCompleted):
             self.done += 1
             st.onboard_version = job.version
-            self._events.append(MissionUploaded(sysid, job.version, _since(st.decided_at, now)))
+            self._events.append(MissionUploaded(sysid, job.version, _since(st.decided_at, now), ev.retries,
+                                                ev.elapsed_s, max(st.attempts, 1)))
             return self._after_upload(sysid, job.version, now)
         if isinstance(ev, UploadFailed):
             return self._upload_failed(sysid, st, ev, now)
@@ -357,7 +358,7 @@ class Uploader:
     def _upload_failed(self, sysid: int, st: MissionState, ev: UploadFailed, now: float) -> Out:
         self.failures += 1
         st.failures += 1
-        self._events.append(UploadAttemptFailed(sysid, st.wanted_version))
+        self._events.append(UploadAttemptFailed(sysid, st.wanted_version, ev.reason))
         st.retry_at = now + upload_backoff_s(st.attempts)
         return []
 

@@ -29,6 +29,8 @@ from typing import Any
 
 from pymavlink import mavutil
 
+from gcs.control.decision import LossTrend
+from gcs.fleet.loss import LossWindows
 from gcs.fleet.plan import from_e7
 from gcs.protocol.linkstats import SequenceLossCounter
 from gcs.protocol.rtt import RttEstimator
@@ -81,6 +83,7 @@ class Source:
     boot_offset_s: float | None = None  # wall - vehicle clock at the last report
     last_xy: tuple[float, float] | None = None
     loss: Any = field(default_factory=SequenceLossCounter)
+    windows: LossWindows = field(default_factory=LossWindows)  # the same counts by window of vehicle time
     disagreements: int = 0  # reports in a row that cannot be the primary's airframe
 
 
@@ -213,6 +216,7 @@ class Vehicle:
         self.t_s = max(self.t_s, t_s)
         src.last_xy = (x, y)
         src.boot_offset_s = wall_s - t_s
+        src.windows.observe(t_s, src.loss.span, src.loss.received_total)
         if self.reported_p_t_s is None or t_s - self.reported_p_t_s > 5.0:
             self._use_link_loss(src, t_s)
 
@@ -230,7 +234,13 @@ class Vehicle:
             self.window_packets = int(msg.value)
 
     def _use_link_loss(self, src: Source, t_s: float) -> None:
-        self.p = float(src.loss.loss or 0.0)
+        """P from the link's own loss: the share over the newest window (``gcs.fleet.loss``),
+        ``window_packets`` the frames it was counted over; the 200-frame share until then."""
+        if src.windows.ready:
+            lost, sent = src.windows.recent()
+            self.p, self.window_packets = (lost / sent if sent else 0.0), (sent or None)
+        else:
+            self.p, self.window_packets = float(src.loss.loss or 0.0), (src.loss.expected or None)
         self.p_source = "link-loss"
         if not self.p_history or t_s - self.p_history[-1][0] >= 0.25:
             self._push_p(t_s, self.p)
@@ -316,6 +326,12 @@ class Vehicle:
     def link_loss(self) -> float:
         src = self.sources.get(self.primary or "")
         return float(src.loss.loss or 0.0) if src is not None else 0.0
+
+    @property
+    def loss_trend(self) -> LossTrend | None:
+        """The primary link's loss by window (``gcs.fleet.loss``), None until one is counted."""
+        src = self.sources.get(self.primary or "")
+        return src.windows.trend() if src is not None and src.windows.ready else None
 
     @property
     def link_state(self) -> str:

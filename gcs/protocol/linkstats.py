@@ -89,6 +89,11 @@ class SequenceLossCounter:
         return 0 if self._first is None else self._newest - self._window_start + 1
 
     @property
+    def span(self) -> int:
+        """Frames the sender sent since the first one heard (received or not), across wraps."""
+        return 0 if self._first is None else self._newest - self._first + 1
+
+    @property
     def received(self) -> int:
         """Frames received within the window (duplicates not counted)."""
         return len(self._seen)

@@ -1,0 +1,155 @@
+"""React before the cliff: slow the swarm while loss rises and no estimate can be planned around.
+
+Pure, no clock (``now_s`` is vehicle time). A real jammer's loss stays near zero until a
+vehicle is close, then climbs from 1 % to 50 % within about 20 m (issue 19), and with no
+``JAM_P`` the only evidence is the link's own loss (``gcs.fleet.loss``). So the first rise
+counts: ``Caution.update`` runs every tick and
+
+- calls a vehicle's loss **rising** when its recent window is above both the window
+  before it and its far-field baseline by ``z`` binomial standard errors, and at least
+  ``min_rise_p`` (one lost frame, or a steady far-field 1-3 %, is not a rise), for
+  ``confirm_ticks`` ticks in a row;
+- calls an estimate **confident** when it is informative and a jammer's stated zone
+  uncertainty (``hypot(pos_std, r_tau_std)``, as ``gcs.control.zones`` uses it) is at most
+  ``max_zone_std_m``: 20 m, where the zone's uncertainty term (2 std, capped at 40 m) stops
+  covering it; a rise is **explained** when a confident jammer lies within its
+  ``r_tau + explain_m`` of the vehicle;
+- while some vehicle's loss rises unexplained, slows the swarm (``SpeedOrder``: the station's
+  speed keeper sends DO_CHANGE_SPEED) to the **caution speed**, the speed at which loss can
+  grow by at most ``growth_per_cycle`` in one control-and-upload cycle on the steepest loss
+  curve designed for (a logistic of width ``steepest_width_m``, whose slope peaks at
+  ``1 / (4 w)`` per metre): ``v = growth_per_cycle * 4 w / cycle_s``, between
+  ``min_speed_mps`` and the planned cruise; ``cycle_s`` is the tick period, the measured
+  upload time and the loss window's lag (the service measures them);
+- ends every caution, with its reason: the estimate became confident and explains every
+  vehicle with loss; the loss fell back below ``min_rise_p`` on every vehicle; or
+  ``max_s`` passed (a phantom from far-field loss never stops the swarm for good; then no
+  new caution for ``cooldown_s``).
+
+Why slow and not hold: a held swarm (LOITER) stops sampling the loss field and takes no
+missions (``gcs.fleet.modes``), so an estimate it waits for may never come; a slow one keeps
+measuring, keeps its missions and is re-planned as soon as zones appear.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from gcs.control.decision import LossTrend, SpeedOrder, VehicleView
+from models.estimator.snapshot import Estimate, JammerEstimate
+
+
+@dataclass(frozen=True)
+class CautionParams:
+    z: float = 2.5  # standard errors a window must rise by
+    min_rise_p: float = 0.05  # ... and at least this loss share
+    confirm_ticks: int = 2  # ticks in a row a rise must last
+    max_zone_std_m: float = 20.0  # an estimate less certain than this is too uncertain to plan around (m)
+    explain_m: float = 40.0  # a confident jammer explains the loss of a vehicle within r_tau + this (m)
+    max_s: float = 30.0  # a caution ends after this at the latest (vehicle s)
+    cooldown_s: float = 10.0  # ... and none begins for this long after one that timed out (vehicle s)
+    steepest_width_m: float = 3.3  # logistic width of the steepest loss curve designed for: 1 % -> 50 % in 15 m
+    growth_per_cycle: float = 0.25  # loss may grow by at most this in one control-and-upload cycle
+    min_speed_mps: float = 1.0
+
+
+def rising(t: LossTrend, q: CautionParams) -> bool:
+    """Is this loss rising: the recent window above the one before and the baseline by ``q.z``
+    standard errors, and at least ``q.min_rise_p``?"""
+    n = t.recent[1]
+    if n <= 0:
+        return False
+    p = LossTrend.share(t.recent)
+    if p < q.min_rise_p:
+        return False
+    for ref in (t.before, t.base):
+        if ref[1] <= 0:
+            continue
+        p0 = max((t.recent[0] + ref[0]) / (n + ref[1]), 1.0 / (n + ref[1]))
+        se = math.sqrt(p0 * (1.0 - p0) * (1.0 / n + 1.0 / ref[1]))
+        if p - LossTrend.share(ref) < q.z * se:
+            return False
+    return True
+
+
+def zone_std_m(j: JammerEstimate) -> float:
+    """A jammer's stated zone uncertainty (m): position and radius together."""
+    return math.hypot(j.pos_std_m, j.r_tau_std_m)
+
+
+class Caution:
+    """The swarm's caution state across ticks (module doc)."""
+
+    def __init__(self, params: CautionParams = CautionParams()) -> None:
+        self.params = params
+        self.active = False
+        self.since = 0.0
+        self.speed_mps: float | None = None  # the caution speed told, while active
+        self.cooldown_until = -math.inf
+        self.streak: dict[int, int] = {}
+        self.count = 0  # cautions begun
+
+    def caution_speed(self, planned_mps: float, cycle_s: float) -> float:
+        """The speed at which loss grows by at most ``growth_per_cycle`` in one cycle (m/s)."""
+        q = self.params
+        step_m = q.growth_per_cycle * 4.0 * q.steepest_width_m
+        return min(max(step_m / max(cycle_s, 1e-3), q.min_speed_mps), planned_mps)
+
+    def confident(self, est: Estimate | None) -> list[JammerEstimate]:
+        """The jammers of ``est`` certain enough to plan around."""
+        if est is None or not est.informative:
+            return []
+        return [j for j in est.jammers if math.isfinite(j.r_tau_m) and zone_std_m(j) <= self.params.max_zone_std_m]
+
+    def _explained(self, v: VehicleView, sure: list[JammerEstimate]) -> bool:
+        return any(math.dist((v.x, v.y), (j.x, j.y)) <= j.r_tau_m + self.params.explain_m for j in sure)
+
+    def update(self, now_s: float, vehicles: list[VehicleView], est: Estimate | None, planned_mps: float,
+               cycle_s: float) -> SpeedOrder | None:
+        """This tick's change of cruise (None: no change)."""
+        q = self.params
+        live = [v for v in vehicles if not v.lost and v.loss is not None]
+        for v in live:
+            self.streak[v.sysid] = self.streak.get(v.sysid, 0) + 1 if rising(v.loss, q) else 0  # type: ignore[arg-type]
+        sure = self.confident(est)
+        if not self.active:
+            up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
+            if not up or now_s < self.cooldown_until:
+                return None
+            self.active, self.since, self.count = True, now_s, self.count + 1
+            self.speed_mps = round(self.caution_speed(planned_mps, cycle_s), 1)
+            worst = max(up, key=lambda v: LossTrend.share(v.loss.recent))  # type: ignore[union-attr]
+            return SpeedOrder(self.speed_mps, (
+                f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} (vehicle {worst.sysid}: "
+                f"{_pct(worst.loss.recent)} now, {_pct(worst.loss.before)} before, {_pct(worst.loss.base)} far field) "  # type: ignore[union-attr]
+                f"and {self._why_unsure(est)}: swarm slowed to {self.speed_mps:.1f} m/s "
+                f"(loss can grow by {q.growth_per_cycle:.0%} in one {cycle_s:.1f} s cycle at most)"))
+        worrying = [v for v in live if LossTrend.share(v.loss.recent) >= q.min_rise_p  # type: ignore[union-attr]
+                    and not self._explained(v, sure)]
+        if now_s - self.since >= q.max_s:
+            self.cooldown_until = now_s + q.cooldown_s
+            return self._end(f"caution ended: timed out after {q.max_s:g} s with {self._why_unsure(est)}; "
+                             f"no new caution for {q.cooldown_s:g} s")
+        if worrying:
+            return None
+        if sure:
+            j = sure[0]
+            return self._end(f"caution ended: estimate confident, jammer at ({j.x:.0f}, {j.y:.0f}) r_tau "
+                             f"{j.r_tau_m:.0f} m +- {zone_std_m(j):.0f} m explains the loss")
+        return self._end(f"caution ended: loss below {q.min_rise_p:.0%} on every vehicle")
+
+    def _end(self, reason: str) -> SpeedOrder:
+        self.active, self.speed_mps = False, None
+        self.streak.clear()
+        return SpeedOrder(None, f"{reason}; back to the planned cruise")
+
+    def _why_unsure(self, est: Estimate | None) -> str:
+        if est is None or not est.informative or not est.jammers:
+            return "no informative estimate"
+        j = est.jammers[0]
+        return (f"no estimate certain to {self.params.max_zone_std_m:g} m (best: ({j.x:.0f}, {j.y:.0f}) "
+                f"+- {zone_std_m(j):.0f} m)")
+
+
+def _pct(counts: tuple[int, int]) -> str:
+    return f"{LossTrend.share(counts):.0%} of {counts[1]}"

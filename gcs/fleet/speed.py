@@ -1,0 +1,217 @@
+"""The speed keeper: the cruise each vehicle is told, and the one it really flies, sans-IO.
+
+The GCS plans for its own cruise (``speed_mps`` of the config); a vehicle flies its own
+default until told otherwise (ArduCopter ``WPNAV_SPEED``, 10 m/s by default), and a vehicle
+faster than planned flies through the reaction distance the zones were grown by. So:
+
+- **Told.** Every vehicle is sent MAV_CMD_DO_CHANGE_SPEED (param1 1 = ground speed, param2
+  m/s, param3 -1 = throttle unchanged) as COMMAND_LONG with ACK and resends each time it is
+  seen entering a mode that flies (AUTO, GUIDED: its take-off, a reposition, every AUTO
+  after them), and to every vehicle when the swarm's cruise changes (a caution,
+  ``gcs.control.caution``). Each entry, because ArduCopter forgets the speed on entering
+  AUTO (``ModeAuto::init`` resets ``desired_speed_override``; ``docs/sources/speed.md``),
+  and PX4 resets its cruising speed on take-off and reposition commands.
+- **Measured.** Ground speed from GLOBAL_POSITION_INT (vx, vy) and VFR_HUD (groundspeed),
+  only while the vehicle flies in AUTO or GUIDED: the cruise is the largest median-of-three
+  over the last ``WINDOW_S`` vehicle seconds (a vehicle slows at each waypoint; one bad
+  sample is not its speed).
+- **Planned with.** ``plan_speed()``: the larger of the speed told and the fastest vehicle
+  measured; the service grows the zones by the distance flown at it in one cycle.
+- **Held to it.** A vehicle measured more than ``FAST_SHARE`` faster than told, ``SETTLE_S``
+  after it was last told, is alerted and told again (pauses doubling from ``RETRY_S`` to
+  ``RETRY_MAX_S`` while it stays fast); a refusal or no answer is alerted likewise.
+
+With ``enabled`` False (config ``command_speed``) nothing is sent: the vehicles fly their own
+cruise, which is measured and planned with all the same. Times: ``now`` wall s; samples in
+vehicle s.
+"""
+from __future__ import annotations
+
+import math
+import statistics
+from collections import deque
+from collections.abc import Callable
+from typing import Any
+
+from gcs.fleet.autopilot import Autopilot
+from gcs.fleet.events import SpeedNotSet, SpeedSet, SpeedTooFast
+from gcs.fleet.machine import Out, earliest
+from gcs.fleet.one_command import LinkQuality, OneCommand, command_timeouts
+from gcs.protocol.command import CommandAccepted, CommandFailed, result_name
+from gcs.protocol.mission_types import DIALECT as M
+
+WINDOW_S = 3.0  # vehicle s of speed samples the measured cruise is taken from
+FAST_SHARE = 1.2  # measured faster than told by more than this share: alert, tell again
+SETTLE_S = 3.0  # vehicle s after a vehicle was told before it is held to it (it decelerates)
+RETRY_S = 2.0  # wall s before a vehicle still too fast, or that refused, is told again
+RETRY_MAX_S = 16.0  # ... doubling up to this
+MAX_ALERTS = 32
+GROUND_SPEED = 1.0  # DO_CHANGE_SPEED param1: SPEED_TYPE_GROUNDSPEED
+
+
+class SpeedTrack:
+    """One vehicle's ground-speed samples while it flies (vehicle s, m/s)."""
+
+    def __init__(self) -> None:
+        self.samples: deque[tuple[float, float]] = deque(maxlen=64)
+
+    def add(self, t_s: float, speed: float) -> None:
+        if not math.isfinite(speed) or speed < 0:
+            return
+        if self.samples and t_s < self.samples[-1][0]:
+            self.samples.clear()  # a restart
+        self.samples.append((t_s, speed))
+        while self.samples and self.samples[0][0] < t_s - WINDOW_S:
+            self.samples.popleft()
+
+    def cruise(self, since_s: float = -math.inf) -> float | None:
+        """The measured cruise: the largest median of three samples in a row (None: too few)."""
+        s = [v for t, v in self.samples if t >= since_s]
+        if len(s) < 3:
+            return None
+        return max(statistics.median(s[i:i + 3]) for i in range(len(s) - 2))
+
+
+class SpeedKeeper:
+    """What every vehicle is told to cruise at and what it flies (module doc)."""
+
+    def __init__(self, planned_mps: float, autopilot_of: Callable[[int], Autopilot], own: tuple[int, int] = (255, 190),
+                 link_quality: LinkQuality | None = None, enabled: bool = True) -> None:
+        self.planned_mps = planned_mps
+        self.target_mps = planned_mps  # what the swarm is told now
+        self.why = "the planned cruise"
+        self.autopilot_of = autopilot_of
+        self.own = own
+        self.link_quality = link_quality or (lambda sysid: (0.1, 0.0))
+        self.enabled = enabled
+        self.tracks: dict[int, SpeedTrack] = {}
+        self.commands: dict[int, tuple[OneCommand, float, str]] = {}  # sysid -> (command, speed, why)
+        self.told: dict[int, float] = {}  # sysid -> speed it accepted
+        self.told_t: dict[int, float] = {}  # sysid -> vehicle s it was last told
+        self.retry_at: dict[int, float] = {}  # sysid -> wall s before which it is not told again for being fast
+        self.tries: dict[int, int] = {}  # sysid -> tellings in a row that did not take
+        self.modes: dict[int, int] = {}  # sysid -> custom mode last seen
+        self.alerts: deque[str] = deque(maxlen=MAX_ALERTS)
+        self.counters = {"sent": 0, "accepted": 0, "failed": 0, "too_fast": 0}
+        self._events: list[Any] = []
+
+    # ---- what the plan uses -------------------------------------------------------------
+    def cruise(self, sysid: int) -> float | None:
+        """Vehicle ``sysid``'s measured cruise (m/s; None: not measured yet)."""
+        t = self.tracks.get(sysid)
+        return t.cruise() if t is not None else None
+
+    def plan_speed(self, sysids: list[int] | None = None) -> float:
+        """The speed to plan with: the larger of the one told and the fastest measured (m/s)."""
+        ids = self.tracks if sysids is None else sysids
+        measured = [c for s in ids if (c := self.cruise(s)) is not None]
+        return max([self.target_mps, *measured])
+
+    # ---- the machine -------------------------------------------------------------------
+    def handle_message(self, sysid: int, comp: int, msg: Any, now: float, t_s: float, flying: bool) -> Out:
+        """A message of vehicle ``sysid`` at vehicle time ``t_s``; ``flying``: it is in the air."""
+        kind = msg.get_type()
+        if kind == "COMMAND_ACK":
+            return self._on_ack(sysid, msg, now)
+        if kind == "HEARTBEAT":
+            mode, was = int(msg.custom_mode), self.modes.get(sysid)
+            self.modes[sysid] = mode
+            if flying and mode != was and self._moving(sysid, mode):
+                return self._tell(sysid, comp, self.target_mps, now, t_s, f"entered {self.autopilot_of(sysid).mode_name(mode)}")
+            return []
+        if not (flying and self._moving(sysid, self.modes.get(sysid))):
+            return []
+        if kind == "GLOBAL_POSITION_INT":
+            speed = math.hypot(msg.vx, msg.vy) / 100.0
+        elif kind == "VFR_HUD":
+            speed = float(msg.groundspeed)
+        else:
+            return []
+        self.tracks.setdefault(sysid, SpeedTrack()).add(t_s, speed)
+        return self._check_fast(sysid, comp, now, t_s)
+
+    def handle_timer(self, now: float) -> Out:
+        out: Out = []
+        for sysid, (cmd, speed, why) in list(self.commands.items()):
+            due = cmd.next_timer()
+            if due is not None and now >= due:
+                out += [(sysid, m) for m in cmd.handle_timer(now)]
+                self._settle(sysid, now)
+        return out
+
+    def next_timer(self) -> float | None:
+        return earliest(c for c, _, _ in self.commands.values())
+
+    def poll_events(self) -> list[Any]:
+        out, self._events = self._events, []
+        return out
+
+    def set_target(self, speed_mps: float | None, now: float, why: str, flying: list[tuple[int, int, float]]) -> Out:
+        """The swarm's cruise is now ``speed_mps`` (None: the planned one): tell every vehicle of
+        ``flying`` (sysid, comp, its vehicle time)."""
+        self.target_mps = self.planned_mps if speed_mps is None else float(speed_mps)
+        self.why = why
+        out: Out = []
+        for sysid, comp, t_s in flying:
+            self.tries.pop(sysid, None)
+            out += self._tell(sysid, comp, self.target_mps, now, t_s, why)
+        return out
+
+    # ---- internals ---------------------------------------------------------------------
+    def _moving(self, sysid: int, mode: int | None) -> bool:
+        ap = self.autopilot_of(sysid)
+        return mode is not None and mode in (ap.auto, ap.guided)
+
+    def _tell(self, sysid: int, comp: int, speed: float, now: float, t_s: float, why: str) -> Out:
+        self.told_t[sysid] = t_s
+        if not self.enabled:
+            return []
+        cmd = OneCommand(sysid, comp, M.MAV_CMD_DO_CHANGE_SPEED, [GROUND_SPEED, speed, -1.0, 0.0, 0.0, 0.0, 0.0],
+                         *self.own, timeouts=command_timeouts(*self.link_quality(sysid)))
+        self.commands[sysid] = (cmd, speed, why)
+        self.counters["sent"] += 1
+        return [(sysid, m) for m in cmd.start(now)] + self._settle(sysid, now)
+
+    def _on_ack(self, sysid: int, msg: Any, now: float) -> Out:
+        entry = self.commands.get(sysid)
+        if entry is None or int(msg.command) != M.MAV_CMD_DO_CHANGE_SPEED:
+            return []
+        return [(sysid, m) for m in entry[0].handle_message(msg, now)] + self._settle(sysid, now)
+
+    def _settle(self, sysid: int, now: float) -> Out:
+        cmd, speed, why = self.commands[sysid]
+        for ev in cmd.poll_events():
+            del self.commands[sysid]
+            if isinstance(ev, CommandAccepted):
+                self.counters["accepted"] += 1
+                self.told[sysid] = speed
+                self._events.append(SpeedSet(sysid, speed, why, self.cruise(sysid), ev.retries, ev.elapsed_s))
+            elif isinstance(ev, CommandFailed):
+                self.counters["failed"] += 1
+                self._backoff(sysid, now)
+                self._alert(f"sysid {sysid}: DO_CHANGE_SPEED {speed:.1f} m/s not set: {result_name(ev.result)}; "
+                            f"planned at its measured speed")
+                self._events.append(SpeedNotSet(sysid, speed, ev.reason, ev.result))
+            break
+        return []
+
+    def _backoff(self, sysid: int, now: float) -> None:
+        n = self.tries[sysid] = self.tries.get(sysid, 0) + 1
+        self.retry_at[sysid] = now + min(RETRY_S * 2 ** (n - 1), RETRY_MAX_S)
+
+    def _check_fast(self, sysid: int, comp: int, now: float, t_s: float) -> Out:
+        told = self.target_mps
+        since = self.told_t.get(sysid, -math.inf) + SETTLE_S
+        cruise = self.tracks[sysid].cruise(since)
+        if cruise is None or cruise <= FAST_SHARE * told or now < self.retry_at.get(sysid, -math.inf) or sysid in self.commands:
+            return []
+        self.counters["too_fast"] += 1
+        self._backoff(sysid, now)
+        self._events.append(SpeedTooFast(sysid, cruise, told))
+        again = "told again" if self.enabled else "speed commands are off (command_speed)"
+        self._alert(f"sysid {sysid}: flies {cruise:.1f} m/s, told {told:.1f} m/s: {again}; planned at {cruise:.1f} m/s")
+        return self._tell(sysid, comp, told, now, t_s, f"measured {cruise:.1f} m/s")
+
+    def _alert(self, text: str) -> None:
+        if text not in self.alerts:
+            self.alerts.append(text)
