@@ -1,5 +1,7 @@
 """One flight of a scenario: the stub as its own process, the GCS in this one, a report.
 
+The GCS's log lines of the flight go to ``gcs.log`` beside the report (its decision log).
+
 Shared by ``antijam demo`` and ``antijam sweep``. The stub is started with
 ``python -m sitl_stub`` (the GCS never imports it) on free UDP ports, the GCS flies
 until every vehicle has arrived or is lost or the scenario's ``duration_s`` has passed
@@ -24,6 +26,7 @@ from typing import Any
 from gcs.app.config import GcsConfig, config_for_scenario
 from gcs.app.report import build_report, write_report
 from gcs.app.assembly import make_estimator
+from gcs.app.logline import LogLines
 from gcs.app.service import Service
 from gcs.edge.sink import Sink
 from models.world.scenario import Scenario
@@ -138,7 +141,7 @@ def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequen
         # its .tlog hear the vehicles from their first frame, not ten vehicle seconds in
         estimator = estimator_for(cfg) if estimator is None else estimator
         proc = start_stub(scen_file, base, speed, truth_file, stub_args)
-        svc = Service(cfg, sinks, estimator, log=progress)
+        svc = Service(cfg, sinks, estimator, log=_logged(out_dir / "gcs.log", progress))
         try:
             svc.open()
             _fly_until_done(svc, proc, scenario, speed, progress)
@@ -165,6 +168,35 @@ def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequen
         report["interrupted"] = True
     write_report(out_dir / "report.json", report)
     return RunResult(report, time.monotonic() - t0, out_dir, interrupted)
+
+
+class _AppendFile:
+    """A text stream that appends each write to a file and closes it again (a few hundred
+    lines a flight; nothing left open when a flight ends any way)."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def write(self, text: str) -> None:
+        with self.path.open("a", encoding="utf-8") as f:
+            f.write(text)
+
+    def flush(self) -> None:
+        pass
+
+
+def _logged(path: Path, progress: Callable[[str], None] | None) -> Callable[[str], None]:
+    """The GCS's log lines into ``path`` (timestamped, ``gcs.app.logline``: the flight's decision
+    log, docs/RELIABILITY.md) and on to ``progress``."""
+    path.write_text("", encoding="utf-8")
+    lines = LogLines("antijam gcs", stream=_AppendFile(path))  # type: ignore[arg-type]
+
+    def say(text: str) -> None:
+        lines(text)
+        if progress is not None:
+            progress(text)
+
+    return say
 
 
 def _fly_until_done(svc: Service, proc: subprocess.Popen, scenario: Scenario, speed: float,

@@ -55,6 +55,8 @@ HEARTBEAT_PERIOD_S = 1.0
 # a control period later at worst, and then needs about REACTION_TURN_S (vehicle s) to turn away.
 REACTION_WALL_S = 0.1
 REACTION_TURN_S = 0.5
+# A change of the speed planned with this large is a log line (m/s).
+PLAN_SPEED_SAID_MPS = 0.5
 # How late the link-loss P is (vehicle s): half its window (gcs.fleet.loss.RECENT_S).
 LOSS_LAG_S = 1.0
 
@@ -89,6 +91,7 @@ class Service:
         self._pending: tuple[Future[Decision], float, float] | None = None
         self._seen = (0, 0)  # vehicles in the last tick's snapshot: all, and from other parts
         self._lost_said: set[int] = set()  # vehicles whose loss was logged (a recovery is logged too)
+        self._plan_said = 0.0  # the speed planned with, as last logged (m/s)
 
     # the station's parts, for callers that watch a flight (run, tests)
     swarm = property(lambda self: self.station.swarm)
@@ -228,7 +231,13 @@ class Service:
         # the distance flown in one control-and-upload cycle at the speed planned with: the larger of
         # the cruise told and the fastest measured (gcs.fleet.speed); the upload's time as measured
         cycle_s = 1.0 / self.cfg.loop_hz + self.clock_rate * self.upload_wall_s() + REACTION_TURN_S
-        reaction_m = st.speeds.plan_speed([v.sysid for v in views]) * cycle_s
+        plan_mps = st.speeds.plan_speed([v.sysid for v in views])
+        reaction_m = plan_mps * cycle_s
+        if abs(plan_mps - self._plan_said) >= PLAN_SPEED_SAID_MPS:
+            self._plan_said = plan_mps
+            self.log(f"t={t:.1f}s: planning with {plan_mps:.1f} m/s (told {st.speeds.target_mps:.1f} m/s, fastest measured "
+                     f"{max([c for v in views if (c := st.speeds.cruise(v.sysid)) is not None], default=0.0):.1f} m/s): "
+                     f"reaction distance {reaction_m:.1f} m over a {cycle_s:.2f} s cycle")
         busy, rate, ctl, cruise = bool(st.uploader.running), self.clock_rate, st.controller, st.speeds.planned_mps
         return lambda: ctl.tick(t, snap, views, start, busy=busy, reaction_m=reaction_m, clock_rate=rate, remote=remote,
                                 speed_mps=cruise, cycle_s=cycle_s + LOSS_LAG_S)
