@@ -1,0 +1,72 @@
+"""React before the cliff (``gcs.control.caution``): when a rise of loss is one, what slows
+the swarm, and that every caution ends with its reason."""
+from __future__ import annotations
+
+import numpy as np
+
+from gcs.control.caution import Caution, CautionParams, rising
+from gcs.control.decision import LossTrend, VehicleView
+from models.estimator.snapshot import Estimate, JammerEstimate
+
+
+def _view(sysid: int, recent: tuple[int, int], before: tuple[int, int] = (0, 40), base: tuple[int, int] = (2, 200),
+          x: float = 0.0) -> VehicleView:
+    return VehicleView(sysid, x, 0.0, True, loss=LossTrend(recent, before, base))
+
+
+def _jammer(x: float, std: float) -> Estimate:
+    return Estimate([JammerEstimate(x, 0.0, 0.9, 20.0, np.eye(2) * std ** 2, std)])
+
+
+def test_a_rise_is_several_windows_above_the_one_before_and_the_far_field() -> None:
+    q = CautionParams()
+    assert rising(LossTrend((6, 20), (0, 40), (2, 200)), q)  # 30 % now, none before
+    assert not rising(LossTrend((1, 20), (0, 40), (0, 200)), q)  # one lost frame is no rise
+    assert not rising(LossTrend((3, 100), (6, 200), (12, 400)), q)  # a steady 3 % far field is no rise
+    assert not rising(LossTrend((3, 20), (5, 40), (2, 200)), q)  # 15 % now but 12 % before: not rising
+    assert not rising(LossTrend((6, 20), (0, 40), (60, 200)), q)  # as high as its own far field (30 %)
+
+
+def test_an_unexplained_rise_slows_the_swarm_to_the_caution_speed_after_it_lasts() -> None:
+    c = Caution()
+    up = [_view(1, (6, 20)), _view(2, (0, 20))]
+    assert c.update(0.0, up, None, 5.0, 1.5) is None  # one tick of rise: not yet
+    order = c.update(0.5, up, None, 5.0, 1.5)
+    assert order is not None and order.speed_mps == round(c.caution_speed(5.0, 1.5), 1)
+    # loss may grow by 25 % in one cycle at most on a curve of width 3.3 m: 3.3 m per 1.5 s
+    assert order.speed_mps == 2.2
+    assert "loss rising on vehicle(s) [1]" in order.reason and "no informative estimate" in order.reason
+    assert c.update(1.0, up, None, 5.0, 1.5) is None  # once, not every tick
+
+
+def test_a_confident_estimate_that_explains_the_rise_means_no_caution_and_ends_one() -> None:
+    c = Caution()
+    up = [_view(1, (6, 20))]
+    sure = _jammer(30.0, 5.0)  # 30 m from the vehicle, r_tau 20 m, zone std 7 m
+    assert c.update(0.0, up, sure, 5.0, 1.5) is None and c.update(0.5, up, sure, 5.0, 1.5) is None
+    unsure = _jammer(30.0, 30.0)  # stated zone std 42 m: too uncertain to plan around
+    assert c.update(1.0, up, unsure, 5.0, 1.5) is not None and c.active
+    end = c.update(1.5, up, sure, 5.0, 1.5)
+    assert end is not None and end.speed_mps is None and "estimate confident" in end.reason and not c.active
+
+
+def test_loss_that_falls_back_ends_a_caution() -> None:
+    c = Caution()
+    c.update(0.0, [_view(1, (6, 20))], None, 5.0, 1.5)
+    assert c.update(0.5, [_view(1, (6, 20))], None, 5.0, 1.5) is not None
+    assert c.update(1.0, [_view(1, (4, 20))], None, 5.0, 1.5) is None  # 20 %: still worrying
+    end = c.update(3.0, [_view(1, (0, 20))], None, 5.0, 1.5)
+    assert end is not None and "loss below 5% on every vehicle" in end.reason
+
+
+def test_a_phantom_cannot_stop_the_swarm_for_good() -> None:
+    c, q = Caution(), CautionParams()
+    high = [_view(1, (6, 20))]
+    c.update(0.0, high, None, 5.0, 1.5)
+    c.update(0.5, high, None, 5.0, 1.5)
+    assert c.update(q.max_s, high, None, 5.0, 1.5) is not None  # steady and unexplained: times out
+    assert not c.active
+    assert c.update(q.max_s + 0.5, high, None, 5.0, 1.5) is None  # cooldown: no new caution at once
+    for k in range(2):
+        c.update(q.max_s + q.cooldown_s + 0.5 * k, high, None, 5.0, 1.5)
+    assert c.active and c.count == 2

@@ -1,0 +1,94 @@
+"""The speed keeper (``gcs.fleet.speed``), sans-IO with real MAVLink frames: what it tells a
+vehicle, when, and what it makes of the speed the vehicle reports."""
+from __future__ import annotations
+
+from typing import Any
+
+from gcs.fleet.autopilot import ARDUCOPTER
+from gcs.fleet.events import SpeedNotSet, SpeedSet, SpeedTooFast
+from gcs.fleet.speed import SETTLE_S, SpeedKeeper
+from gcs.protocol.mission_types import DIALECT as M
+from tests.fleet.helpers import Radio, heartbeat, position
+
+AUTO, GUIDED, LOITER = ARDUCOPTER.auto, ARDUCOPTER.guided, ARDUCOPTER.loiter
+
+
+def _keeper(enabled: bool = True) -> SpeedKeeper:
+    return SpeedKeeper(5.0, lambda sysid: ARDUCOPTER, enabled=enabled)
+
+
+def _speed_commands(out: list[tuple[int, Any]]) -> list[tuple[int, float, float, float]]:
+    return [(s, m.param1, m.param2, m.param3) for s, m in out
+            if m.get_type() == "COMMAND_LONG" and m.command == M.MAV_CMD_DO_CHANGE_SPEED]
+
+
+def _ack(result: int = M.MAV_RESULT_ACCEPTED) -> Any:
+    return Radio(1).frame(M.MAVLink_command_ack_message(M.MAV_CMD_DO_CHANGE_SPEED, result, 0, 0, 255, 190))
+
+
+def _fly(k: SpeedKeeper, radio: Radio, t0: float, seconds: float, speed: float, now: float) -> list[tuple[int, Any]]:
+    """Position reports at 5 Hz heading north at ``speed``."""
+    out: list[tuple[int, Any]] = []
+    for i in range(int(seconds * 5)):
+        t = t0 + i / 5
+        out += k.handle_message(1, 1, radio.frame(position(t, 36.0, 127.0, vn=speed)), now, t, True)
+    return out
+
+
+def test_each_entry_into_auto_or_guided_is_told_the_cruise_as_ground_speed() -> None:
+    k, r = _keeper(), Radio(1)
+    assert k.handle_message(1, 1, r.frame(heartbeat(LOITER, armed=True)), 0.0, 1.0, True) == []
+    sent = k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.0, 1.0, True)
+    assert _speed_commands(sent) == [(1, 1.0, 5.0, -1.0)]  # ground speed, 5 m/s, throttle unchanged
+    assert k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.1, 1.1, True) == []  # still AUTO: once
+    k.handle_message(1, 1, _ack(), 0.2, 1.2, True)
+    assert [type(e) for e in k.poll_events()] == [SpeedSet] and k.told[1] == 5.0
+    assert _speed_commands(k.handle_message(1, 1, r.frame(heartbeat(GUIDED, armed=True)), 1.0, 2.0, True))  # reposition
+    assert not _speed_commands(k.handle_message(1, 1, r.frame(heartbeat(AUTO)), 2.0, 3.0, False))  # on the ground
+
+
+def test_a_vehicle_measured_faster_than_told_is_alerted_told_again_and_planned_at_its_speed() -> None:
+    k, r = _keeper(), Radio(1)
+    k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.0, 0.0, True)
+    k.handle_message(1, 1, _ack(), 0.1, 0.1, True)
+    early = _fly(k, r, 0.2, SETTLE_S - 0.5, 10.0, 1.0)  # still decelerating: not held to it yet
+    assert not _speed_commands(early)
+    again = _fly(k, r, SETTLE_S, 2.0, 10.0, 2.0)  # it ignores the command and flies 10 m/s
+    assert _speed_commands(again) == [(1, 1.0, 5.0, -1.0)]
+    assert any(isinstance(e, SpeedTooFast) and e.measured_mps == 10.0 for e in k.poll_events())
+    assert any("flies 10.0 m/s, told 5.0 m/s: told again; planned at 10.0 m/s" in a for a in k.alerts)
+    assert k.plan_speed() == 10.0 and k.cruise(1) == 10.0
+    assert not _speed_commands(_fly(k, r, SETTLE_S + 2.0, 1.0, 10.0, 2.5))  # no second telling within RETRY_S
+
+
+def test_a_vehicle_at_the_speed_told_is_planned_at_the_speed_told() -> None:
+    k, r = _keeper(), Radio(1)
+    k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.0, 0.0, True)
+    assert not _speed_commands(_fly(k, r, 0.2, 6.0, 4.9, 1.0))
+    assert k.plan_speed() == 5.0 and k.cruise(1) == 4.9
+
+
+def test_a_refusal_is_an_alert_and_the_plan_keeps_the_measured_speed() -> None:
+    k, r = _keeper(), Radio(1)
+    k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.0, 0.0, True)
+    k.handle_message(1, 1, _ack(M.MAV_RESULT_UNSUPPORTED), 0.1, 0.1, True)
+    ev = k.poll_events()
+    assert [type(e) for e in ev] == [SpeedNotSet] and ev[0].result == M.MAV_RESULT_UNSUPPORTED
+    assert any("DO_CHANGE_SPEED 5.0 m/s not set: MAV_RESULT_UNSUPPORTED" in a for a in k.alerts)
+
+
+def test_a_caution_tells_every_flying_vehicle_and_the_end_restores_the_planned_cruise() -> None:
+    k = _keeper()
+    sent = k.set_target(2.0, 0.0, "caution", [(1, 1, 5.0), (2, 1, 5.0)])
+    assert [(s, p2) for s, _, p2, _ in _speed_commands(sent)] == [(1, 2.0), (2, 2.0)]
+    assert k.target_mps == 2.0 and k.plan_speed() == 2.0
+    back = k.set_target(None, 1.0, "caution ended", [(1, 1, 6.0)])
+    assert [p2 for _, _, p2, _ in _speed_commands(back)] == [5.0] and k.target_mps == 5.0
+
+
+def test_with_speed_commands_off_nothing_is_sent_and_the_cruise_is_still_measured() -> None:
+    k, r = _keeper(enabled=False), Radio(1)
+    assert k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.0, 0.0, True) == []
+    assert not _speed_commands(_fly(k, r, 0.2, SETTLE_S + 2.0, 10.0, 1.0))
+    assert k.plan_speed() == 10.0
+    assert any("speed commands are off" in a for a in k.alerts)
