@@ -64,9 +64,9 @@ def test_a_phantom_cannot_stop_the_swarm_for_good() -> None:
     high = [_view(1, (6, 20))]
     c.update(0.0, high, None, 5.0, 1.5)
     c.update(0.5, high, None, 5.0, 1.5)
-    assert c.update(q.max_s, high, None, 5.0, 1.5) is not None  # steady and unexplained: times out
-    assert not c.active
-    assert c.update(q.max_s + 0.5, high, None, 5.0, 1.5) is None  # cooldown: no new caution at once
+    end = c.update(q.max_s + 0.5, high, None, 5.0, 1.5)  # steady and unexplained: times out
+    assert end is not None and end.speed_mps is None and "timed out after 30 s" in end.reason and not c.active
+    assert c.update(q.max_s + 1.0, high, None, 5.0, 1.5) is None  # cooldown: no new caution at once
     for k in range(2):
-        c.update(q.max_s + q.cooldown_s + 0.5 * k, high, None, 5.0, 1.5)
+        c.update(q.max_s + 0.5 + q.cooldown_s + 0.5 * k, high, None, 5.0, 1.5)
     assert c.active and c.count == 2
