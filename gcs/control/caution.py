@@ -33,7 +33,9 @@ measuring, keeps its missions and is re-planned as soon as zones appear.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Any
 
 from gcs.control.decision import LossTrend, SpeedOrder, VehicleView
 from models.estimator.snapshot import Estimate, JammerEstimate
@@ -101,17 +103,20 @@ class Caution:
             return []
         return [j for j in est.jammers if math.isfinite(j.r_tau_m) and zone_std_m(j) <= self.params.max_zone_std_m]
 
-    def _explained(self, v: VehicleView, sure: list[JammerEstimate]) -> bool:
-        return any(math.dist((v.x, v.y), (j.x, j.y)) <= j.r_tau_m + self.params.explain_m for j in sure)
+    def _explained(self, v: VehicleView, sure: list[tuple[float, float, float]]) -> bool:
+        return any(math.dist((v.x, v.y), (x, y)) <= r + self.params.explain_m for x, y, r in sure)
 
     def update(self, now_s: float, vehicles: list[VehicleView], est: Estimate | None, planned_mps: float,
-               cycle_s: float) -> SpeedOrder | None:
-        """This tick's change of cruise (None: no change)."""
+               cycle_s: float, zones: Sequence[Any] = ()) -> SpeedOrder | None:
+        """This tick's change of cruise (None: no change). ``zones``: the controller's tracked
+        zones (``gcs.control.zones``); one whose uncertainty term is under ``2 max_zone_std_m``
+        (not capped) explains a vehicle's loss as a confident jammer of this tick does."""
         q = self.params
         live = [v for v in vehicles if not v.lost and v.loss is not None]
         for v in live:
             self.streak[v.sysid] = self.streak.get(v.sysid, 0) + 1 if rising(v.loss, q) else 0  # type: ignore[arg-type]
-        sure = self.confident(est)
+        sure = [(j.x, j.y, j.r_tau_m) for j in self.confident(est)]
+        sure += [(z.x, z.y, z.radius_m) for z in zones if z.spread_m < 2.0 * q.max_zone_std_m]
         if not self.active:
             up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
             if not up or now_s < self.cooldown_until:
@@ -133,9 +138,9 @@ class Caution:
         if worrying:
             return None
         if sure:
-            j = sure[0]
-            return self._end(f"caution ended: estimate confident, jammer at ({j.x:.0f}, {j.y:.0f}) r_tau "
-                             f"{j.r_tau_m:.0f} m +- {zone_std_m(j):.0f} m explains the loss")
+            x, y, r = sure[0]
+            return self._end(f"caution ended: estimate confident, a zone at ({x:.0f}, {y:.0f}) r {r:.0f} m "
+                             f"explains the loss")
         return self._end(f"caution ended: loss below {q.min_rise_p:.0%} on every vehicle")
 
     def _end(self, reason: str) -> SpeedOrder:

@@ -201,7 +201,8 @@ class Controller:
         self._note_arrivals(vehicles)
         flying = [v for v in live if v.sysid not in self.arrived]
         if self.goals and self.params.avoidance:
-            d.speed = self.caution.update(now_s, flying, est if est is not None else self.last_estimate, speed_mps, cycle_s)
+            d.speed = self.caution.update(now_s, flying, est if est is not None else self.last_estimate, speed_mps, cycle_s,
+                                          self.zones)
             if d.speed is not None:
                 d.alerts.append(d.speed.reason)
         if self.held:

@@ -18,7 +18,7 @@ faster than planned flies through the reaction distance the zones were grown by.
 - **Planned with.** ``plan_speed()``: the larger of the speed told and the fastest vehicle
   measured; the service grows the zones by the distance flown at it in one cycle.
 - **Held to it.** A vehicle measured more than ``FAST_SHARE`` faster than told, ``SETTLE_S``
-  after it was last told, is alerted and told again (pauses doubling from ``RETRY_S`` to
+  after it accepted (or, unanswered, was sent) the speed, is alerted and told again (pauses doubling from ``RETRY_S`` to
   ``RETRY_MAX_S`` while it stays fast); a refusal or no answer is alerted likewise.
 
 With ``enabled`` False (config ``command_speed``) nothing is sent: the vehicles fly their own
@@ -91,6 +91,7 @@ class SpeedKeeper:
         self.retry_at: dict[int, float] = {}  # sysid -> wall s before which it is not told again for being fast
         self.tries: dict[int, int] = {}  # sysid -> tellings in a row that did not take
         self.modes: dict[int, int] = {}  # sysid -> custom mode last seen
+        self.t_s: dict[int, float] = {}  # sysid -> its newest vehicle time seen
         self.alerts: deque[str] = deque(maxlen=MAX_ALERTS)
         self.counters = {"sent": 0, "accepted": 0, "failed": 0, "too_fast": 0}
         self._events: list[Any] = []
@@ -111,6 +112,7 @@ class SpeedKeeper:
     def handle_message(self, sysid: int, comp: int, msg: Any, now: float, t_s: float, flying: bool) -> Out:
         """A message of vehicle ``sysid`` at vehicle time ``t_s``; ``flying``: it is in the air."""
         kind = msg.get_type()
+        self.t_s[sysid] = max(self.t_s.get(sysid, t_s), t_s)
         if kind == "COMMAND_ACK":
             return self._on_ack(sysid, msg, now)
         if kind == "HEARTBEAT":
@@ -185,6 +187,7 @@ class SpeedKeeper:
             if isinstance(ev, CommandAccepted):
                 self.counters["accepted"] += 1
                 self.told[sysid] = speed
+                self.told_t[sysid] = self.t_s.get(sysid, self.told_t.get(sysid, 0.0))  # it slows from now
                 self._events.append(SpeedSet(sysid, speed, why, self.cruise(sysid), ev.retries, ev.elapsed_s))
             elif isinstance(ev, CommandFailed):
                 self.counters["failed"] += 1

@@ -184,7 +184,7 @@ class Station:
         out: Out = []
         if d.speed is not None:  # a caution began or ended: every vehicle in the air is told the new cruise
             vs = self.swarm.vehicles
-            out += self.speeds.set_target(d.speed.speed_mps, now, d.speed.reason,
+            out += self.speeds.set_target(d.speed.speed_mps, now, d.speed.reason.split(":")[0],
                                           [(s, vs[s].comp_id, vs[s].t_s) for s in self.flying()])
         for req in d.uploads:
             if self.modes.held or not self.flight.ready(req.sysid):

@@ -47,7 +47,7 @@ def test_a_confident_estimate_that_explains_the_rise_means_no_caution_and_ends_o
     unsure = _jammer(30.0, 30.0)  # stated zone std 42 m: too uncertain to plan around
     assert c.update(1.0, up, unsure, 5.0, 1.5) is not None and c.active
     end = c.update(1.5, up, sure, 5.0, 1.5)
-    assert end is not None and end.speed_mps is None and "estimate confident" in end.reason and not c.active
+    assert end is not None and end.speed_mps is None and "estimate confident, a zone at (30, 0) r 20 m" in end.reason and not c.active
 
 
 def test_loss_that_falls_back_ends_a_caution() -> None:
