@@ -55,6 +55,7 @@ HEARTBEAT_PERIOD_S = 1.0
 # a control period later at worst, and then needs about REACTION_TURN_S (vehicle s) to turn away.
 REACTION_WALL_S = 0.1
 REACTION_TURN_S = 0.5
+MAX_UPLOAD_WALL_S = 0.5
 # A change of the speed planned with this large is a log line (m/s).
 PLAN_SPEED_SAID_MPS = 0.5
 # How late the link-loss P is (vehicle s): half its window (gcs.fleet.loss.RECENT_S).
@@ -243,11 +244,14 @@ class Service:
                                 speed_mps=cruise, cycle_s=cycle_s + LOSS_LAG_S)
 
     def upload_wall_s(self) -> float:
-        """Wall s from a tick's decision to the vehicle turning: the median of the last urgent
-        missions' DO_REPOSITION ACKs (else of missions' ACKs), at least ``REACTION_WALL_S``."""
-        rec = self.record
-        times = rec.reaction_reposition_s[-9:] or rec.reaction_mission_s[-9:]
-        return max(REACTION_WALL_S, sorted(times)[len(times) // 2]) if times else REACTION_WALL_S
+        """Wall s for a command to turn a vehicle (an urgent mission's DO_REPOSITION, one round
+        trip): the median smoothed round trip of the vehicles (``Vehicle.rtt``, fed by every
+        request they answered), between ``REACTION_WALL_S`` and ``MAX_UPLOAD_WALL_S``. (The
+        tick-to-ACK times in the report include queueing behind other uploads on a loaded
+        machine; at ``--speed 20`` they made zones 50 m wider and a vehicle inside one.)"""
+        rtts = sorted(r for v in self.station.swarm.live() if (r := v.rtt_s) is not None)
+        mid = rtts[len(rtts) // 2] if rtts else REACTION_WALL_S
+        return min(max(REACTION_WALL_S, mid), MAX_UPLOAD_WALL_S)
 
     def _apply(self, t: float, now: float, d: Decision, t0: float) -> Decision:
         """Hand a decision to the station on the I/O thread, send what it starts, record, publish."""

@@ -73,9 +73,11 @@ class Swarm:
         live = self.live()
         pos = np.array([[v.fix.x, v.fix.y] for v in live], dtype=float).reshape(-1, 2)  # type: ignore[union-attr]
         vel = np.array([[v.fix.vx, v.fix.vy] for v in live], dtype=float).reshape(-1, 2)  # type: ignore[union-attr]
-        # the binomial weight of every P: the fewest frames any vehicle's P was counted over
-        # (a JAM_N window, or the frames of its link-loss window, gcs.fleet.loss)
-        windows = [v.window_packets for v in live if v.window_packets]
+        # the binomial weight of every P: the reported JAM_N window (one for all, as before), or
+        # with no vehicle reporting, the fewest frames any link-loss P was counted over (gcs.fleet.loss)
+        reported = {v.window_packets for v in live if v.p_source == "reported"}
+        counted = [n for v in live if v.p_source != "reported" and (n := v.p_packets)]
+        window = (reported.pop() if len(reported) == 1 else None) if reported else (min(counted) if counted else None)
         return Snapshot(
             positions=pos,
             velocities=vel,
@@ -84,7 +86,7 @@ class Swarm:
             comm_range_m=self.comm_range_m,
             p_tau=self.p_tau,
             k=self.k,
-            window_packets=min(windows) if windows else None,
+            window_packets=window,
             t=self.t_s,
         )
 

@@ -112,7 +112,8 @@ class Vehicle:
         self.p = 0.0
         self.p_source = "link-loss"
         self.reported_p_t_s: float | None = None
-        self.window_packets: int | None = None
+        self.window_packets: int | None = None  # JAM_N: packets per window of its reported JAM_P
+        self.loss_packets: int | None = None  # frames its link-loss P was counted over (gcs.fleet.loss)
         self.p_history: deque[tuple[float, float]] = deque(maxlen=64)
         self.custom_mode = -1
         self.mode = "UNKNOWN"
@@ -235,12 +236,12 @@ class Vehicle:
 
     def _use_link_loss(self, src: Source, t_s: float) -> None:
         """P from the link's own loss: the share over the newest window (``gcs.fleet.loss``),
-        ``window_packets`` the frames it was counted over; the 200-frame share until then."""
+        ``loss_packets`` the frames it was counted over; the 200-frame share until then."""
         if src.windows.ready:
             lost, sent = src.windows.recent()
-            self.p, self.window_packets = (lost / sent if sent else 0.0), (sent or None)
+            self.p, self.loss_packets = (lost / sent if sent else 0.0), (sent or None)
         else:
-            self.p, self.window_packets = float(src.loss.loss or 0.0), (src.loss.expected or None)
+            self.p, self.loss_packets = float(src.loss.loss or 0.0), (src.loss.expected or None)
         self.p_source = "link-loss"
         if not self.p_history or t_s - self.p_history[-1][0] >= 0.25:
             self._push_p(t_s, self.p)
@@ -326,6 +327,11 @@ class Vehicle:
     def link_loss(self) -> float:
         src = self.sources.get(self.primary or "")
         return float(src.loss.loss or 0.0) if src is not None else 0.0
+
+    @property
+    def p_packets(self) -> int | None:
+        """How many packets the P in use was measured over (JAM_N, or the link-loss window)."""
+        return self.window_packets if self.p_source == "reported" else self.loss_packets
 
     @property
     def loss_trend(self) -> LossTrend | None:

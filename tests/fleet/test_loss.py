@@ -1,5 +1,5 @@
 """Link loss by window (``gcs.fleet.loss``) as a vehicle and the swarm's snapshot see it: the
-P the estimator gets is the share over the newest window, and ``window_packets`` is the
+P the estimator gets is the share over the newest window, and the snapshot's ``window_packets`` is the
 number of frames that share was counted over."""
 from __future__ import annotations
 
@@ -39,9 +39,9 @@ def test_the_estimators_p_is_the_newest_windows_share_over_the_frames_it_counts(
     v = swarm.vehicles[3]
     assert v.p_source == "link-loss"
     assert 0.2 <= v.p <= 0.3
-    assert v.window_packets is not None and 15 <= v.window_packets <= 25  # about 2 s of 10 Hz frames, not 200
-    assert round(v.p * v.window_packets) == v.loss_trend.recent[0]  # the share is lost / counted
-    assert swarm.snapshot().window_packets == v.window_packets
+    assert v.loss_packets is not None and 15 <= v.loss_packets <= 25  # about 2 s of 10 Hz frames, not 200
+    assert round(v.p * v.loss_packets) == v.loss_trend.recent[0]  # the share is lost / counted
+    assert swarm.snapshot().window_packets == v.loss_packets
     t = v.loss_trend
     assert t.before[0] == 0 and t.before[1] > 0  # the window before saw none lost
 
@@ -52,5 +52,5 @@ def test_the_snapshot_weights_every_p_by_the_fewest_frames_any_was_counted_over(
         swarm.handle(r.frame(heartbeat()), "link", 0.0)
     _fly(swarm, a, 1, 0.0, 4.0)
     _fly(swarm, b, 2, 0.0, 4.0, lose_every=2)  # half lost: fewer frames counted
-    n1, n2 = swarm.vehicles[1].window_packets, swarm.vehicles[2].window_packets
+    n1, n2 = swarm.vehicles[1].loss_packets, swarm.vehicles[2].loss_packets
     assert n1 and n2 and swarm.snapshot().window_packets == min(n1, n2)
