@@ -12,8 +12,9 @@ counts: ``Caution.update`` runs every tick and
 - calls an estimate **confident** when it is informative and a jammer's stated zone
   uncertainty (``hypot(pos_std, r_tau_std)``, as ``gcs.control.zones`` uses it) is at most
   ``max_zone_std_m``: 20 m, where the zone's uncertainty term (2 std, capped at 40 m) stops
-  covering it; a rise is **explained** when a confident jammer lies within its
-  ``r_tau + explain_m`` of the vehicle;
+  covering it (a tracked zone whose uncertainty term is under 40 m counts alike); a vehicle's
+  loss is **explained** when a confident jammer or zone lies within its ``r_tau + explain_m``
+  and the loss no longer rises (a loss still rising beside a zone says the zone is wrong);
 - while some vehicle's loss rises unexplained, slows the swarm (``SpeedOrder``: the station's
   speed keeper sends DO_CHANGE_SPEED) to the **caution speed**, the speed at which loss can
   grow by at most ``growth_per_cycle`` in one control-and-upload cycle on the steepest loss
@@ -21,8 +22,7 @@ counts: ``Caution.update`` runs every tick and
   ``1 / (4 w)`` per metre): ``v = growth_per_cycle * 4 w / cycle_s``, between
   ``min_speed_mps`` and the planned cruise; ``cycle_s`` is the tick period, the measured
   upload time and the loss window's lag (the service measures them);
-- ends every caution, with its reason: the estimate became confident and explains every
-  vehicle with loss; the loss fell back below ``min_rise_p`` on every vehicle; or
+- ends every caution, with its reason: a confident estimate explains every vehicle with loss; the loss fell back below ``min_rise_p`` on every vehicle; or
   ``max_s`` passed (a phantom from far-field loss never stops the swarm for good; then no
   new caution for ``cooldown_s``).
 
@@ -104,6 +104,11 @@ class Caution:
         return [j for j in est.jammers if math.isfinite(j.r_tau_m) and zone_std_m(j) <= self.params.max_zone_std_m]
 
     def _explained(self, v: VehicleView, sure: list[tuple[float, float, float]]) -> bool:
+        """Its loss is accounted for: a confident zone lies near it, and its loss no longer rises
+        (a vehicle planned round a right zone sees its loss level off; one whose loss still rises
+        beside a zone is evidence the zone is wrong: sinr worlds gave 5 m zones for 25 m jammers)."""
+        if self.streak.get(v.sysid, 0) > 0:
+            return False
         return any(math.dist((v.x, v.y), (x, y)) <= r + self.params.explain_m for x, y, r in sure)
 
     def update(self, now_s: float, vehicles: list[VehicleView], est: Estimate | None, planned_mps: float,
@@ -127,7 +132,7 @@ class Caution:
             return SpeedOrder(self.speed_mps, (
                 f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} (vehicle {worst.sysid}: "
                 f"{_pct(worst.loss.recent)} now, {_pct(worst.loss.before)} before, {_pct(worst.loss.base)} far field) "  # type: ignore[union-attr]
-                f"and {self._why_unsure(est)}: swarm slowed to {self.speed_mps:.1f} m/s "
+                f"and {self._why_unsure(est) if not sure else 'still rising beside the zones estimated'}: swarm slowed to {self.speed_mps:.1f} m/s "
                 f"(loss can grow by {q.growth_per_cycle:.0%} in one {cycle_s:.1f} s cycle at most)"))
         worrying = [v for v in live if LossTrend.share(v.loss.recent) >= q.min_rise_p  # type: ignore[union-attr]
                     and not self._explained(v, sure)]

@@ -39,15 +39,21 @@ def test_an_unexplained_rise_slows_the_swarm_to_the_caution_speed_after_it_lasts
     assert c.update(1.0, up, None, 5.0, 1.5) is None  # once, not every tick
 
 
-def test_a_confident_estimate_that_explains_the_rise_means_no_caution_and_ends_one() -> None:
+def test_a_rise_beside_a_confident_zone_still_slows_until_the_loss_levels_off() -> None:
     c = Caution()
     up = [_view(1, (6, 20))]
-    sure = _jammer(30.0, 5.0)  # 30 m from the vehicle, r_tau 20 m, zone std 7 m
-    assert c.update(0.0, up, sure, 5.0, 1.5) is None and c.update(0.5, up, sure, 5.0, 1.5) is None
+    sure = _jammer(30.0, 5.0)  # 30 m from the vehicle, r_tau 20 m, zone std 7 m: confident
+    c.update(0.0, up, sure, 5.0, 1.5)
+    order = c.update(0.5, up, sure, 5.0, 1.5)  # but the loss still rises: the zone may be wrong
+    assert order is not None and "still rising beside the zones estimated" in order.reason
+    level = [_view(1, (6, 20), before=(12, 40))]  # 30 % now and before: levelled off beside the zone
+    end = c.update(1.0, level, sure, 5.0, 1.5)
+    assert end is not None and end.speed_mps is None and "estimate confident, a zone at (30, 0) r 20 m" in end.reason
+    assert c.update(1.5, level, sure, 5.0, 1.5) is None and not c.active  # explained: no new caution
     unsure = _jammer(30.0, 30.0)  # stated zone std 42 m: too uncertain to plan around
-    assert c.update(1.0, up, unsure, 5.0, 1.5) is not None and c.active
-    end = c.update(1.5, up, sure, 5.0, 1.5)
-    assert end is not None and end.speed_mps is None and "estimate confident, a zone at (30, 0) r 20 m" in end.reason and not c.active
+    c2 = Caution()
+    c2.update(0.0, level, unsure, 5.0, 1.5)
+    assert not c2.active  # a level loss is no rise: nothing begins
 
 
 def test_loss_that_falls_back_ends_a_caution() -> None:
