@@ -43,9 +43,9 @@ from models.estimator.snapshot import Estimate, JammerEstimate
 
 @dataclass(frozen=True)
 class CautionParams:
-    z: float = 2.5  # standard errors a window must rise by
+    z: float = 3.0  # standard errors a window must rise by
     min_rise_p: float = 0.05  # ... and at least this loss share
-    confirm_ticks: int = 2  # ticks in a row a rise must last
+    confirm_ticks: int = 1  # ticks in a row a rise must last (one: the curve leaves no time for two)
     max_zone_std_m: float = 20.0  # an estimate less certain than this is too uncertain to plan around (m)
     explain_m: float = 40.0  # a confident jammer explains the loss of a vehicle within r_tau + this (m)
     max_s: float = 30.0  # a caution ends after this at the latest (vehicle s)

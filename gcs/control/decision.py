@@ -66,7 +66,7 @@ class ControlParams:
 @dataclass(frozen=True)
 class LossTrend:
     """One vehicle's link loss (frames lost, frames sent) over three spans of vehicle time
-    that end now: ``recent`` (the newest ``gcs.fleet.loss.RECENT_S``), ``before`` (the span
+    that end now: ``recent`` (the newest ``gcs.fleet.loss.RISE_S``), ``before`` (the span
     before it) and ``base`` (the rest of the last minute: its far-field baseline)."""
 
     recent: tuple[int, int] = (0, 0)

@@ -10,8 +10,8 @@ climbs from 1 % to 50 % within 20 m. ``LossWindows`` cuts the same sequence coun
 - the P the estimator gets is the share over the newest ``RECENT_S`` (about 20-50 frames),
   and ``window_packets`` says exactly how many frames that share was counted over (the
   binomial likelihood of the estimator needs the count, not a guess);
-- ``trend()`` gives the caution (``gcs.control.caution``) the recent window, the one before
-  it and the far-field baseline (the rest of the last ``KEEP_S``).
+- ``trend()`` gives the caution (``gcs.control.caution``) the newest ``RISE_S``, the
+  ``BEFORE_S`` before it and the far-field baseline (the rest of the last ``KEEP_S``).
 
 Fed with the sequence counter's running totals (``span``: frames sent since the first heard,
 ``received_total``) at each position report; a frame that arrives late fills its gap in the
@@ -24,7 +24,8 @@ from collections import deque
 from gcs.control.decision import LossTrend
 
 BUCKET_S = 0.5  # vehicle s per bucket
-RECENT_S = 2.0  # the newest window: the P the estimator gets, and the caution's "now"
+RECENT_S = 2.0  # the newest window: the P the estimator gets
+RISE_S = 1.0  # the caution's "now": a loss that climbs 1 % -> 50 % in 20 m at 5 m/s takes 4 s
 BEFORE_S = 4.0  # the window before it, which a rise is measured against
 KEEP_S = 60.0  # buckets kept; those older than RECENT_S + BEFORE_S are the far-field baseline
 
@@ -66,4 +67,4 @@ class LossWindows:
         return self.pooled(RECENT_S)
 
     def trend(self) -> LossTrend:
-        return LossTrend(self.pooled(RECENT_S), self.pooled(BEFORE_S, RECENT_S), self.pooled(KEEP_S, RECENT_S + BEFORE_S))
+        return LossTrend(self.pooled(RISE_S), self.pooled(BEFORE_S, RISE_S), self.pooled(KEEP_S, RISE_S + BEFORE_S))

@@ -27,11 +27,10 @@ def test_a_rise_is_several_windows_above_the_one_before_and_the_far_field() -> N
     assert not rising(LossTrend((6, 20), (0, 40), (60, 200)), q)  # as high as its own far field (30 %)
 
 
-def test_an_unexplained_rise_slows_the_swarm_to_the_caution_speed_after_it_lasts() -> None:
+def test_an_unexplained_rise_slows_the_swarm_to_the_caution_speed_at_once() -> None:
     c = Caution()
     up = [_view(1, (6, 20)), _view(2, (0, 20))]
-    assert c.update(0.0, up, None, 5.0, 1.5) is None  # one tick of rise: not yet
-    order = c.update(0.5, up, None, 5.0, 1.5)
+    order = c.update(0.0, up, None, 5.0, 1.5)  # one tick: the curve leaves no time to wait for a second
     assert order is not None and order.speed_mps == round(c.caution_speed(5.0, 1.5), 1)
     # loss may grow by 25 % in one cycle at most on a curve of width 3.3 m: 3.3 m per 1.5 s
     assert order.speed_mps == 2.2
@@ -43,7 +42,6 @@ def test_a_rise_beside_a_confident_zone_still_slows_until_the_loss_levels_off() 
     c = Caution()
     up = [_view(1, (6, 20))]
     sure = _jammer(30.0, 5.0)  # 30 m from the vehicle, r_tau 20 m, zone std 7 m: confident
-    c.update(0.0, up, sure, 5.0, 1.5)
     order = c.update(0.5, up, sure, 5.0, 1.5)  # but the loss still rises: the zone may be wrong
     assert order is not None and "still rising beside the zones estimated" in order.reason
     level = [_view(1, (6, 20), before=(12, 40))]  # 30 % now and before: levelled off beside the zone
@@ -58,7 +56,6 @@ def test_a_rise_beside_a_confident_zone_still_slows_until_the_loss_levels_off() 
 
 def test_loss_that_falls_back_ends_a_caution() -> None:
     c = Caution()
-    c.update(0.0, [_view(1, (6, 20))], None, 5.0, 1.5)
     assert c.update(0.5, [_view(1, (6, 20))], None, 5.0, 1.5) is not None
     assert c.update(1.0, [_view(1, (4, 20))], None, 5.0, 1.5) is None  # 20 %: still worrying
     end = c.update(3.0, [_view(1, (0, 20))], None, 5.0, 1.5)
@@ -68,7 +65,6 @@ def test_loss_that_falls_back_ends_a_caution() -> None:
 def test_a_phantom_cannot_stop_the_swarm_for_good() -> None:
     c, q = Caution(), CautionParams()
     high = [_view(1, (6, 20))]
-    c.update(0.0, high, None, 5.0, 1.5)
     c.update(0.5, high, None, 5.0, 1.5)
     end = c.update(q.max_s + 0.5, high, None, 5.0, 1.5)  # steady and unexplained: times out
     assert end is not None and end.speed_mps is None and "timed out after 30 s" in end.reason and not c.active

@@ -40,7 +40,8 @@ def test_the_estimators_p_is_the_newest_windows_share_over_the_frames_it_counts(
     assert v.p_source == "link-loss"
     assert 0.2 <= v.p <= 0.3
     assert v.loss_packets is not None and 15 <= v.loss_packets <= 25  # about 2 s of 10 Hz frames, not 200
-    assert round(v.p * v.loss_packets) == v.loss_trend.recent[0]  # the share is lost / counted
+    lost, sent = v.sources["link"].windows.recent()
+    assert sent == v.loss_packets and round(v.p * v.loss_packets) == lost  # the share is lost / counted
     assert swarm.snapshot().window_packets == v.loss_packets
     t = v.loss_trend
     assert t.before[0] == 0 and t.before[1] > 0  # the window before saw none lost
