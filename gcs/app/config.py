@@ -234,10 +234,10 @@ def config_for_scenario(scenario: Scenario, base_port: int, **overrides: Any) ->
         "k": scenario.world.k,
         # not the scenario's swarm speed: that is the vehicles' own default cruise (ArduCopter's
         # WPNAV_SPEED); the GCS plans for its own cruise and tells the vehicles (gcs.fleet.speed)
-        # positions at 10 Hz: with no JAM_P the frames are the loss sensor (gcs.fleet.loss), and
-        # twice the frames halve the time to see a rise; at --speed 10 that is 100 Hz of wall
-        # time per vehicle, and every message costs the GCS's one thread
-        "telemetry_hz": 10.0,
+        # positions at 5 Hz serve a 2 Hz control loop; at --speed 10 that is still 50 Hz
+        # of wall time per vehicle, and every message costs the GCS's one thread (10 Hz, more
+        # frames for the loss sensor, flew worse on a loaded machine)
+        "telemetry_hz": 5.0,
     }
     data.update(overrides)
     return parse_config(data, "<demo>", env={})

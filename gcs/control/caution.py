@@ -43,7 +43,7 @@ from models.estimator.snapshot import Estimate, JammerEstimate
 
 @dataclass(frozen=True)
 class CautionParams:
-    z: float = 3.0  # standard errors a window must rise by
+    z: float = 2.5  # standard errors a window must rise by
     min_rise_p: float = 0.05  # ... and at least this loss share
     confirm_ticks: int = 1  # ticks in a row a rise must last (one: the curve leaves no time for two)
     max_zone_std_m: float = 20.0  # an estimate less certain than this is too uncertain to plan around (m)

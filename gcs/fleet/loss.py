@@ -25,7 +25,7 @@ from gcs.control.decision import LossTrend
 
 BUCKET_S = 0.5  # vehicle s per bucket
 RECENT_S = 2.0  # the newest window: the P the estimator gets
-RISE_S = 1.0  # the caution's "now": a loss that climbs 1 % -> 50 % in 20 m at 5 m/s takes 4 s
+RISE_S = 2.0  # the caution's "now" (1 s windows hold ~20 frames: a 3x rise is within their noise)
 BEFORE_S = 4.0  # the window before it, which a rise is measured against
 KEEP_S = 60.0  # buckets kept; those older than RECENT_S + BEFORE_S are the far-field baseline
 
