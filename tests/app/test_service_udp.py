@@ -36,7 +36,9 @@ def _paper(autopilot: object) -> Scenario:
 
 def _regrouped_at_the_target(rep: dict) -> None:
     assert sorted(rep["reached"]) == [1, 2, 3, 4, 5, 6] and rep["jammed"] == [] and rep["regrouped"], rep
-    assert rep["min_clearance_m"] > 0 and rep["alerts"] == [], rep
+    # a caution (issue 19: the swarm slowed while loss rose near the jammer) is an alert that says
+    # why, and its end another; nothing else may be alerted
+    assert rep["min_clearance_m"] > 0 and [a for a in rep["alerts"] if not a.startswith("caution")] == [], rep
 
 
 def test_the_paper_swarm_behaving_as_px4_reaches_the_target(tmp_path: Path) -> None:
