@@ -41,8 +41,8 @@ from gcs.app.assembly import make_station
 from gcs.control.controller import Decision
 from gcs.edge.link import Link, Links
 from gcs.edge.sink import PlanReport, Sink, StatusReport, VehicleReport
-from gcs.fleet.events import (MissionReadBack, MissionUploaded, ModeNotSet, PlanSent, ReadBackFailed, Repositioned,
-                              SwarmStarted, TakeoffFailed, UploadAttemptFailed, UploadGaveUp)
+from gcs.app.logline import event_line
+from gcs.fleet.events import MissionUploaded, PlanSent, Repositioned, SwarmStarted
 from gcs.fleet.station import Station
 from gcs.protocol.mission_types import DIALECT as M
 
@@ -55,6 +55,11 @@ HEARTBEAT_PERIOD_S = 1.0
 # a control period later at worst, and then needs about REACTION_TURN_S (vehicle s) to turn away.
 REACTION_WALL_S = 0.1
 REACTION_TURN_S = 0.5
+MAX_UPLOAD_WALL_S = 0.5
+# A change of the speed planned with this large is a log line (m/s).
+PLAN_SPEED_SAID_MPS = 0.5
+# How late the link-loss P is (vehicle s): half its window (gcs.fleet.loss.RECENT_S).
+LOSS_LAG_S = 1.0
 
 
 class Service:
@@ -87,6 +92,7 @@ class Service:
         self._pending: tuple[Future[Decision], float, float] | None = None
         self._seen = (0, 0)  # vehicles in the last tick's snapshot: all, and from other parts
         self._lost_said: set[int] = set()  # vehicles whose loss was logged (a recovery is logged too)
+        self._plan_said = 0.0  # the speed planned with, as last logged (m/s)
 
     # the station's parts, for callers that watch a flight (run, tests)
     swarm = property(lambda self: self.station.swarm)
@@ -223,14 +229,36 @@ class Service:
             snap = merge_snapshot(snap, rows)
         self._seen = (snap.n if snap is not None else 0, rows.n if rows is not None else 0)
         remote = rows.points() if rows is not None else []
-        reaction_m = self.cfg.speed_mps * (self.clock_rate * REACTION_WALL_S + 1.0 / self.cfg.loop_hz + REACTION_TURN_S)
-        busy, rate, ctl = bool(st.uploader.running), self.clock_rate, st.controller
-        return lambda: ctl.tick(t, snap, views, start, busy=busy, reaction_m=reaction_m, clock_rate=rate, remote=remote)
+        # the distance flown in one control-and-upload cycle at the speed planned with: the larger of
+        # the cruise told and the fastest measured (gcs.fleet.speed); the upload's time as measured
+        cycle_s = 1.0 / self.cfg.loop_hz + self.clock_rate * self.upload_wall_s() + REACTION_TURN_S
+        plan_mps = st.speeds.plan_speed([v.sysid for v in views])
+        reaction_m = plan_mps * cycle_s
+        if abs(plan_mps - self._plan_said) >= PLAN_SPEED_SAID_MPS:
+            self._plan_said = plan_mps
+            self.log(f"t={t:.1f}s: planning with {plan_mps:.1f} m/s (told {st.speeds.target_mps:.1f} m/s, fastest measured "
+                     f"{max([c for v in views if (c := st.speeds.cruise(v.sysid)) is not None], default=0.0):.1f} m/s): "
+                     f"reaction distance {reaction_m:.1f} m over a {cycle_s:.2f} s cycle")
+        busy, rate, ctl, cruise = bool(st.uploader.running), self.clock_rate, st.controller, st.speeds.planned_mps
+        return lambda: ctl.tick(t, snap, views, start, busy=busy, reaction_m=reaction_m, clock_rate=rate, remote=remote,
+                                speed_mps=cruise, cycle_s=cycle_s + LOSS_LAG_S)
+
+    def upload_wall_s(self) -> float:
+        """Wall s for a command to turn a vehicle (an urgent mission's DO_REPOSITION, one round
+        trip): the median smoothed round trip of the vehicles (``Vehicle.rtt``, fed by every
+        request they answered), between ``REACTION_WALL_S`` and ``MAX_UPLOAD_WALL_S``. (The
+        tick-to-ACK times in the report include queueing behind other uploads on a loaded
+        machine; at ``--speed 20`` they made zones 50 m wider and a vehicle inside one.)"""
+        rtts = sorted(r for v in self.station.swarm.live() if (r := v.rtt_s) is not None)
+        mid = rtts[len(rtts) // 2] if rtts else REACTION_WALL_S
+        return min(max(REACTION_WALL_S, mid), MAX_UPLOAD_WALL_S)
 
     def _apply(self, t: float, now: float, d: Decision, t0: float) -> Decision:
         """Hand a decision to the station on the I/O thread, send what it starts, record, publish."""
         decided_at = now - (time.perf_counter() - t0)  # the wall time the tick began
         self._send_all(self.station.apply(t, now, d, decided_at))
+        for note in d.notes:
+            self.log(f"t={t:.1f}s: {note}")
         self._take_events()
         self._record(t, d)
         self.tick_count += 1
@@ -353,23 +381,3 @@ class Service:
             self.sink_errors += 1
             if self.sink_errors <= 3:
                 print(f"antijam gcs: sink error: {type(e).__name__}: {e}", file=sys.stderr)
-
-
-# The log line of each station event worth one (a reposition is not: dozens a flight).
-_EVENT_LINES: dict[type, str] = {
-    MissionUploaded: "vehicle {e.sysid}: mission v{e.version} uploaded",
-    UploadAttemptFailed: "vehicle {e.sysid}: upload of mission v{e.version} failed, trying again",
-    UploadGaveUp: "vehicle {e.sysid}: upload of mission v{e.version} given up",
-    TakeoffFailed: "vehicle {e.sysid}: take-off step {e.step} failed after {e.attempts} tries: {e.reason}",
-    ModeNotSet: "vehicle {e.sysid}: mode {e.mode} not set after {e.attempts} tries: {e.reason}",
-    MissionReadBack: "vehicle {e.sysid}: mission read back ({e.items} items), flown on",
-    ReadBackFailed: "vehicle {e.sysid}: mission read-back failed: {e.reason}",
-}
-
-
-def event_line(ev: Any) -> str | None:
-    """The log line of one station event, or None."""
-    if isinstance(ev, PlanSent):
-        return f"plan ({ev.reason}) for vehicle {ev.sysid}: {len(ev.waypoints)} waypoint(s)"
-    fmt = _EVENT_LINES.get(type(ev))
-    return fmt.format(e=ev) if fmt is not None else None
