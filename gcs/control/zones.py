@@ -42,7 +42,14 @@ class ZoneParams:
 
     margin_m: float = 4.0  # fixed margin beyond the estimated r_tau
     sigma_k: float = 2.0  # extra margin per metre of std
-    max_extra_m: float = 40.0  # cap of the uncertainty term
+    # cap of the uncertainty term: a zone this uncertain is far (its std includes the distance
+    # floor), and is planned round again as it sharpens (docs/PATHS.md, "Where the length went")
+    max_extra_m: float = 20.0
+    # share of the reaction distance (``extra_m``) a zone grows by: 0, none. The reaction
+    # distance is where a new plan starts (``gcs.control.tighten.lead_point``) and the least
+    # horizon of a threat (``gcs.control.threats``); growing every zone by it too counted it
+    # twice and set the path ~12 m further out at --speed 10 (docs/PATHS.md)
+    reaction_share: float = 0.0
     max_std_m: float = 60.0  # estimates less certain than this make no zone
     far_share: float = 0.1  # std floor as a share of the distance to the nearest vehicle
     floor_m: float = 2.0  # clipping never shrinks a zone below r_tau + this
@@ -74,7 +81,7 @@ class ZoneKeeper:
 
     def update(self, est: Estimate | None, positions: Array, p: Array, extra_m: float = 0.0) -> list[Zone]:
         """Zones after this tick's estimate (None or uninformative: the tracks as they are),
-        each grown by ``extra_m`` (the reaction distance) before the clipping."""
+        each grown by ``reaction_share`` of ``extra_m`` (the reaction distance) before the clipping."""
         if est is not None and est.informative:
             good = [j for j in est.jammers if j.pos_std_m <= self.params.max_std_m and math.isfinite(j.r_tau_m)]
             self._match([(j.x, j.y, max(j.r_tau_m, 0.0), math.hypot(j.pos_std_m, j.r_tau_std_m)) for j in good])
@@ -120,7 +127,7 @@ class ZoneKeeper:
         far = q.far_share * max(min(t.nearest_m, float(dist.min())) - 2.0 * r_tau, 0.0)
         std = math.hypot(float(np.median(e[:, 3])), jitter, far)
         spread = min(q.sigma_k * std, q.max_extra_m)
-        radius = r_tau + q.margin_m + spread + max(extra_m, 0.0)
+        radius = r_tau + q.margin_m + spread + q.reaction_share * max(extra_m, 0.0)
         safe = self._safe(pm)
         if len(pos) and np.any(safe):
             tight = float(dist[safe].min()) - q.clip_gap_m
