@@ -49,6 +49,10 @@ Array = NDArray[np.float64]
 # trying at most this many repairs.
 UNTANGLE_MAX_N = 24
 UNTANGLE_MAX_TRIES = 8
+# A crossing is removed at up to this much more flight in total (m): the search once sent a
+# vehicle 100 m round the far side of a zone to remove one of four crossings of a swarm that
+# had bunched up (issue 14); a plan with a crossing left flies on, re-planned as it untangles.
+CROSSING_COST_M = 50.0
 
 
 class PlanError(ValueError):
@@ -166,7 +170,7 @@ def _untangle(scene: Scene) -> list[Array]:
     """Plan with the default sides and lanes; while two paths cross, try flipping one of
     the pair to the other side of a zone they share, or swapping their lanes (a local
     search of at most ``UNTANGLE_MAX_TRIES`` steps), and keep the best plan seen (fewest
-    crossings, then shortest). Swarms above ``UNTANGLE_MAX_N`` keep the default (the
+    crossings, then shortest, a crossing weighing ``CROSSING_COST_M``). Swarms above ``UNTANGLE_MAX_N`` keep the default (the
     crossing test is quadratic in legs)."""
     best = cur = _solve(scene, _Choice())
     if len(scene.goals) > UNTANGLE_MAX_N:
@@ -186,8 +190,8 @@ def _untangle(scene: Scene) -> list[Array]:
     return best.paths
 
 
-def _badness(c: _Choice) -> tuple[int, float]:
-    return len(c.crossings), c.length_m
+def _badness(c: _Choice) -> float:
+    return c.length_m + CROSSING_COST_M * len(c.crossings)
 
 
 def _repairs(c: _Choice) -> list[_Choice]:

@@ -24,20 +24,30 @@ def test_one_wild_estimate_does_not_move_the_zone():
     assert abs(wild[0].x - z[0].x) < 1.0 and abs(wild[0].y - z[0].y) < 1.0
 
 
-def test_zone_is_r_tau_plus_margin_plus_uncertainty_and_grows_with_the_reaction_distance():
+def test_zone_is_r_tau_plus_margin_plus_uncertainty_and_grows_with_the_reaction_distance_only_when_asked():
     k = ZoneKeeper(ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0))
     z = k.update(_est(150.0, 4.0, 20.0, 3.0), FAR, SAFE_P)[0]
     spread = np.hypot(3.0, 0.5)
     assert abs(z.radius_m - (20.0 + 4.0 + 2.0 * spread)) < 1e-6
+    same = k.update(None, FAR, SAFE_P, extra_m=7.0)[0]  # by default the reaction distance is not in the zone
+    assert abs(same.radius_m - z.radius_m) < 1e-6
+    k.params = ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0, reaction_share=1.0)
     grown = k.update(None, FAR, SAFE_P, extra_m=7.0)[0]
     assert abs(grown.radius_m - z.radius_m - 7.0) < 1e-6
+
+
+def test_the_uncertainty_term_is_capped():
+    k = ZoneKeeper(ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0, max_extra_m=20.0))
+    z = k.update(_est(150.0, 4.0, 20.0, 30.0), FAR, SAFE_P)[0]
+    assert abs(z.radius_m - (20.0 + 4.0 + 20.0)) < 1e-6 and abs(z.spread_m - 20.0) < 1e-6
 
 
 def test_far_estimates_are_treated_as_less_certain():
     near, far = ZoneKeeper(), ZoneKeeper()
     zn = near.update(_est(150.0, 4.0), np.array([[100.0, 4.0]]), np.array([0.2]))[0]
     zf = far.update(_est(150.0, 4.0), np.array([[-150.0, 4.0]]), np.array([0.0]))[0]
-    assert zf.radius_m > zn.radius_m + 20.0
+    assert zf.radius_m > zn.radius_m + 12.0
+    assert abs(zf.spread_m - ZoneParams().max_extra_m) < 1e-6  # as uncertain as a zone gets
 
 
 def test_a_vehicle_whose_p_proves_it_safe_is_left_outside_the_zone():
