@@ -177,8 +177,8 @@ def _untangle(scene: Scene) -> list[Array]:
         return best.paths
     seen = {(cur.flips, cur.swaps)}
     for _ in range(UNTANGLE_MAX_TRIES):
-        if not best.crossings:
-            break
+        if not best.crossings or not cur.crossings:
+            break  # untangled, or the step taken has nothing left to repair (it cost more)
         tries = [c for c in _repairs(cur) if (c.flips, c.swaps) not in seen]
         if not tries:
             break
