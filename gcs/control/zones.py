@@ -45,11 +45,10 @@ class ZoneParams:
     # cap of the uncertainty term: a zone this uncertain is far (its std includes the distance
     # floor), and is planned round again as it sharpens (docs/PATHS.md, "Where the length went")
     max_extra_m: float = 20.0
-    # share of the reaction distance (``extra_m``) a zone grows by: 0, none. The reaction
-    # distance is where a new plan starts (``gcs.control.tighten.lead_point``) and the least
-    # horizon of a threat (``gcs.control.threats``); growing every zone by it too counted it
-    # twice and set the path ~12 m further out at --speed 10 (docs/PATHS.md)
-    reaction_share: float = 0.0
+    # share of the reaction distance (``extra_m``) a zone grows by. 1: all of it. At 0 the
+    # closed-loop study flew 5 % shorter, but a real sweep on a loaded machine flew five
+    # vehicles into a weak jammer the tracker placed from 20 m (docs/PATHS.md)
+    reaction_share: float = 1.0
     max_std_m: float = 60.0  # estimates less certain than this make no zone
     far_share: float = 0.1  # std floor as a share of the distance to the nearest vehicle
     floor_m: float = 2.0  # clipping never shrinks a zone below r_tau + this

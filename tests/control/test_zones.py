@@ -24,14 +24,14 @@ def test_one_wild_estimate_does_not_move_the_zone():
     assert abs(wild[0].x - z[0].x) < 1.0 and abs(wild[0].y - z[0].y) < 1.0
 
 
-def test_zone_is_r_tau_plus_margin_plus_uncertainty_and_grows_with_the_reaction_distance_only_when_asked():
-    k = ZoneKeeper(ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0))
+def test_zone_is_r_tau_plus_margin_plus_uncertainty_and_grows_with_the_reaction_distance():
+    k = ZoneKeeper(ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0, reaction_share=0.0))
     z = k.update(_est(150.0, 4.0, 20.0, 3.0), FAR, SAFE_P)[0]
     spread = np.hypot(3.0, 0.5)
     assert abs(z.radius_m - (20.0 + 4.0 + 2.0 * spread)) < 1e-6
-    same = k.update(None, FAR, SAFE_P, extra_m=7.0)[0]  # by default the reaction distance is not in the zone
+    same = k.update(None, FAR, SAFE_P, extra_m=7.0)[0]  # reaction_share 0: not in the zone
     assert abs(same.radius_m - z.radius_m) < 1e-6
-    k.params = ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0, reaction_share=1.0)
+    k.params = ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0)
     grown = k.update(None, FAR, SAFE_P, extra_m=7.0)[0]
     assert abs(grown.radius_m - z.radius_m - 7.0) < 1e-6
 
