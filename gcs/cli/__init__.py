@@ -18,6 +18,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "gcs": ("gcs.cli.daemon", "run the ground-control daemon against the endpoints in its config"),
     "watch": ("gcs.cli.watch", "live view of what the GCS publishes over zenoh"),
     "sweep": ("gcs.cli.sweep", "fly N seeded random scenarios and score them"),
+    "margins": ("gcs.cli.margins", "the sweep at several margin settings: path ratio against clearance"),
     "estimate": ("gcs.cli.estimate", "jammer estimates for JSON-line snapshots on stdin"),
     "train": ("gcs.cli.train", "train the GCN jammer estimator"),
     "eval": ("gcs.cli.evaluate", "accuracy table of the estimators against baselines"),

@@ -48,8 +48,8 @@ class ControlParams:
     # Every this often (vehicle s) the swarm is planned afresh; a vehicle whose new path is
     # shorter by tighten_gain_m and tighten_share of what is left gets it (gcs.control.tighten).
     tighten_interval_s: float = 2.0
-    tighten_gain_m: float = 5.0
-    tighten_share: float = 0.02
+    tighten_gain_m: float = 10.0
+    tighten_share: float = 0.05
     # Arcs round a zone turn at most this much between waypoints (deg): fewer items.
     arc_step_deg: float = 40.0
     # A vehicle is re-planned at most this often (vehicle s), and the whole swarm's

@@ -42,9 +42,9 @@ class ZoneParams:
 
     margin_m: float = 4.0  # fixed margin beyond the estimated r_tau
     sigma_k: float = 2.0  # extra margin per metre of std
-    # cap of the uncertainty term: a zone this uncertain is far (its std includes the distance
-    # floor), and is planned round again as it sharpens (docs/PATHS.md, "Where the length went")
-    max_extra_m: float = 20.0
+    # cap of the uncertainty term (20 flew 5 % shorter in the closed-loop study of
+    # docs/PATHS.md, but it was not shown safe on the real sweep: kept at 40)
+    max_extra_m: float = 40.0
     # share of the reaction distance (``extra_m``) a zone grows by. 1: all of it. At 0 the
     # closed-loop study flew 5 % shorter, but a real sweep on a loaded machine flew five
     # vehicles into a weak jammer the tracker placed from 20 m (docs/PATHS.md)

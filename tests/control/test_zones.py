@@ -46,7 +46,7 @@ def test_far_estimates_are_treated_as_less_certain():
     near, far = ZoneKeeper(), ZoneKeeper()
     zn = near.update(_est(150.0, 4.0), np.array([[100.0, 4.0]]), np.array([0.2]))[0]
     zf = far.update(_est(150.0, 4.0), np.array([[-150.0, 4.0]]), np.array([0.0]))[0]
-    assert zf.radius_m > zn.radius_m + 12.0
+    assert zf.radius_m > zn.radius_m + 20.0
     assert abs(zf.spread_m - ZoneParams().max_extra_m) < 1e-6  # as uncertain as a zone gets
 
 
