@@ -316,3 +316,18 @@ def test_unsafe_goal_can_be_moved_to_the_nearest_safe_point_instead():
     assert np.linalg.norm(end - PAPER_ZONE.centre) > PAPER_ZONE.radius_m
     assert abs(end[0] - 150.0) < 1e-6 and end[1] < -10.0  # straight out below
     assert min_clearance(np.array([0.0, 0.0]), path, [PAPER_ZONE]) > 0.0
+
+
+def test_a_bunched_swarm_is_not_sent_round_the_far_side_to_remove_one_crossing_of_many():
+    # issue 14: a swarm that had bunched up behind a wide zone (four crossing pairs among its
+    # straight-ish paths) once had its southernmost vehicle sent 100 m round the far side of
+    # the zone to make it three; a crossing now weighs CROSSING_COST_M of flight
+    pos = np.array([[60.9, -27.2], [53.3, -34.0], [52.6, -27.5], [44.9, -39.4], [44.0, -29.1], [44.8, -24.9]])
+    goals = np.array([[236.6, -23.3], [228.3, -28.8], [227.7, -18.8], [219.9, -34.3], [219.3, -24.3], [218.7, -14.4]])
+    zone = Zone(110.8, -73.9, 58.7)
+    paths = planner.plan(pos, goals, [zone], 20.0, clearance_m=6.0, arc_step_deg=40.0)
+    for p0, g, path in zip(pos, goals, paths):
+        assert not planner.path_threatened(p0, path, [zone])
+        # every vehicle passes north of the zone, as its own straight line does
+        assert all(w[1] > zone.y for w in path)
+        assert planner.path_length(p0, path) < 1.25 * float(np.linalg.norm(g - p0))
