@@ -7,7 +7,9 @@ process, the GCS over real UDP) and scored against the known-jammer optimum. One
 margin: flights that succeeded, vehicles jammed, the worst clearance kept to a true danger
 disc, the pooled path ratio and the worst vehicle's. ``--plot``: path ratio against minimum
 clearance, one point per flight and one marker per margin (the pooled ratio at the worst
-clearance). ``--json``: the last line is ``{"margins": [{"margin", ...totals}]}``.
+clearance). ``--closed-loop``: the same scenarios flown in this process against a kinematic
+swarm (``gcs.cli.closedloop``), for comparing settings without the machine's load in the
+numbers; not the product's flight. ``--json``: the last line is ``{"margins": [{"margin", ...totals}]}``.
 Exit status 1 when any flight failed, as ``antijam sweep``.
 """
 from __future__ import annotations
@@ -31,6 +33,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", metavar="DIR", help="keep each run's folder here (default: a fresh runs/margins-<timestamp>/)")
     parser.add_argument("--plot", metavar="FILE", help="write the path ratio against clearance figure here (.png)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of the totals")
+    parser.add_argument("--closed-loop", action="store_true",
+                        help="fly each scenario in this process against a kinematic swarm (gcs.cli.closedloop), not the stub")
 
 
 def parse_margins(text: str) -> list[float]:
@@ -61,10 +65,14 @@ def run(args: argparse.Namespace) -> int:
     scenarios = [sweep.scenario_for(args.seed, i) for i in range(args.n)]
     results: list[dict[str, Any]] = []
     for m in margins:
-        folder = sweep._out_base(str(base / f"margin-{m:g}"))
         scores: list[dict[str, Any]] = [{} for _ in scenarios]
-        for res in sweep._flights(scenarios, folder, args.speed, min(args.parallel, args.n), m):
-            scores[res["i"]] = sweep.score(scenarios[res["i"]], res)
+        if args.closed_loop:
+            for i, s in _closed_loop(scenarios, m, min(args.parallel, args.n)):
+                scores[i] = s
+        else:
+            folder = sweep._out_base(str(base / f"margin-{m:g}"))
+            for res in sweep._flights(scenarios, folder, args.speed, min(args.parallel, args.n), m):
+                scores[res["i"]] = sweep.score(scenarios[res["i"]], res)
         total = sweep.totals(args.n, scores)
         results.append({"margin": m, **total,
                         "flights": [{"ratio": s.get("ratio"), "clearance": s.get("clearance"), "ok": s.get("ok")} for s in scores]})
@@ -72,14 +80,26 @@ def run(args: argparse.Namespace) -> int:
               f"{total['worst_clearance_m']} m, path ratio {total['path_ratio']} (worst vehicle {total['path_ratio_worst']}), "
               f"time ratio {total['time_ratio']}", flush=True)
     if args.plot:
-        plot(results, Path(args.plot), args.seed)
+        plot(results, Path(args.plot), args.seed, args.closed_loop)
         print(f"figure written to {args.plot}")
     if args.json:
         print(json.dumps({"margins": [{k: v for k, v in r.items() if k != "flights"} for r in results]}))
     return 0 if all(r["succeeded"] == args.n for r in results) else 1
 
 
-def plot(results: list[dict[str, Any]], path: Path, seed: int) -> None:
+def _closed_loop(scenarios: list[Any], margin: float, workers: int) -> list[tuple[int, dict[str, Any]]]:
+    """Each scenario flown by ``gcs.cli.closedloop`` in ``workers`` spawned processes."""
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    from gcs.cli import closedloop
+
+    docs = [sc.model_dump_json() for sc in scenarios]
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(closedloop.fly_scored, range(len(docs)), docs, [margin] * len(docs)))
+
+
+def plot(results: list[dict[str, Any]], path: Path, seed: int, closed_loop: bool = False) -> None:
     """Path ratio against minimum clearance: each flight a dot, each margin's pooled ratio at its worst clearance a star."""
     import matplotlib
 
@@ -98,7 +118,8 @@ def plot(results: list[dict[str, Any]], path: Path, seed: int) -> None:
     ax.axvline(0.0, color="r", lw=0.8)
     ax.set_xlabel("minimum clearance to a true danger disc in the flight (m)")
     ax.set_ylabel("path ratio (flown / known-jammer optimum)")
-    ax.set_title(f"what safety costs: {len(results[0]['flights'])} sweep flights of seed {seed} per margin")
+    how = "closed-loop flights (gcs.cli.closedloop)" if closed_loop else "sweep flights"
+    ax.set_title(f"what safety costs: {len(results[0]['flights'])} {how} of seed {seed} per margin", fontsize=9)
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     path.parent.mkdir(parents=True, exist_ok=True)
