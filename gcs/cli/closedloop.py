@@ -19,7 +19,6 @@ kept to a true danger disc, the vehicles jammed (combined P above P_tau at any s
 from __future__ import annotations
 
 import math
-from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -44,7 +43,7 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
     cfg = config_for_scenario(sc, 14540, **({} if margin is None else {"margin": margin}))
     est = estimator if estimator is not None else make_estimator(cfg)
     est.reset()
-    ctl = Controller(replace(control_params(cfg)), est)
+    ctl = Controller(control_params(cfg), est)
     rng = np.random.default_rng([rng_seed, sc.seed])
     jams = sc.jammer_list()
     p_tau = sc.world.p_tau
