@@ -21,11 +21,17 @@ functions with B = 1):
    ``CONFLICT_D2``. The answer is the mixture's mean and covariance (moment matched): with
    a conflict it moves to the likelihood fit, and the covariance widens by the spread
    between the two answers.
-4. Calibration (``CALIBRATION``): the GCN's answer and the likelihood come from the same
-   measurements, so the product counts them twice and its Laplace covariance is too narrow
-   (its 90% region held the truth 55-80% of the time). Each part's covariance is scaled by
-   a factor per noise model and per estimated range, measured by
-   ``python -m models.lab.posterior_calibration`` on seed 50 (``antijam eval`` uses 1-3).
+4. The range-strength ridge (``ridge_moment``): a small swarm measures the loss at its
+   centroid well and its gradient and bearing poorly, so the posterior is a curved ridge
+   (a far strong jammer explains the data almost as well as a near weak one) that the
+   Laplace ellipse at the answer cuts short. Points along it (range x 0.5-4.5, bearing
+   +-40 degrees) weighted by their likelihood add their second moment to the covariance,
+   as the mirror image's does.
+5. The region's scale (``models.estimator.region_scale``): the posterior's covariance times a
+   factor learned by quantile regression on a calibration split (never the evaluation's
+   cases) from what the estimator itself sees (its estimated range and spread, the loudest
+   and mean P, the dispersion, the conflict, the prior's weight, the mirror and the ridge),
+   fitted by ``python -m models.lab.posterior_calibration``.
 """
 from __future__ import annotations
 
@@ -35,6 +41,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from models.estimator import region_scale
 from models.estimator.likelihood import NoiseModel, Prior, covariance, deviance, fit, s_from_r_tau
 
 # d2 at which the GCN's part of the prior has weight 1/2 (chi-square, 3 dof: 99.9% is 16.3).
@@ -49,6 +56,12 @@ PRIOR_T_NU = 4.0
 R_TAU_TRAINED_M = 40.0
 SUPPORT_EDGE_M = 35.0
 SUPPORT_SOFTNESS_M = 1.0
+# The likelihood fit's own danger radius says the same, more softly (it is noisy): past
+# ML_SUPPORT_EDGE_M (m) the GCN's prior loses its weight over ML_SUPPORT_SOFTNESS_M. A GCN that
+# saturates does not always answer near its top (a far strong jammer reads as a nearer mid one),
+# but the likelihood's ridge runs on to the strong jammer.
+ML_SUPPORT_EDGE_M = 45.0
+ML_SUPPORT_SOFTNESS_M = 4.0
 # Chi-square quantile for 2 degrees of freedom at 90% (``models.lab.crb.CHI2_2_90``).
 CHI2_2_90 = 4.605170185988091
 # Largest quasi-likelihood dispersion (deviance / dof) the covariance is widened by.
@@ -56,60 +69,16 @@ DISPERSION_MAX = 100.0
 # Levenberg-Marquardt iterations of the MAP fit at most (it starts close: ``map_start``);
 # with 8 the batch and the one-snapshot fits agree to 1e-3 of a standard deviation (tested).
 MAP_ITERS = 8
-# Estimated range bins (m, from the swarm centroid) of the calibration factors, and bins of
-# the largest measured P: how much the data say. The estimated range alone mixes truly far
-# jammers estimated too near (the region too narrow) with near ones (too wide); the
-# loudest measurement tells them apart (median 0.1 beyond 100 m, 0.45 within 60 m).
-CAL_RANGES_M = (30.0, 60.0, 100.0)
-CAL_LOUDEST_P = (0.15, 0.35)
-# Factors on the covariance, per noise key, part ("map": the posterior's Laplace covariance;
-# "ml": the likelihood fit's), range bin (< 30, 30-60, 60-100, > 100 m) and bin of the
-# largest measured P (< 0.15, 0.15-0.35, > 0.35): (position, s). Measured by ``python -m models.lab.posterior_calibration``
-# (seed 50, 3,000 snapshots a noise).
-CALIBRATION: dict[str, dict[str, tuple[tuple[tuple[float, float], ...], ...]]] = {
-    'window 20': {
-        'map': (
-            ((3.99, 2.53), (3.99, 2.53), (3.19, 2.18)),
-            ((2.08, 1.42), (2.52, 1.77), (1.97, 1.34)),
-            ((2.92, 1.04), (2.47, 0.98), (2.67, 1.01)),
-            ((2.57, 0.86), (2.57, 0.87), (2.57, 0.87)),
-        ),
-        'ml': (
-            ((84.84, 3.42), (41.6, 4.41), (8.69, 2.95)),
-            ((6.36, 1.01), (2.27, 1.0), (1.0, 1.0)),
-            ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
-            ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
-        ),
-    },
-    'window 100': {
-        'map': (
-            ((1.97, 2.08), (3.66, 4.05), (1.86, 1.79)),
-            ((1.77, 2.49), (1.86, 1.91), (1.75, 1.99)),
-            ((2.22, 1.75), (1.95, 1.61), (2.07, 1.64)),
-            ((2.98, 1.06), (2.98, 1.05), (2.98, 1.05)),
-        ),
-        'ml': (
-            ((4.12, 2.13), (4.98, 2.4), (2.75, 1.77)),
-            ((10.58, 2.24), (2.12, 1.0), (1.09, 1.0)),
-            ((1.84, 1.0), (1.0, 1.0), (1.0, 1.0)),
-            ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
-        ),
-    },
-    'lognormal': {
-        'map': (
-            ((1.75, 1.94), (2.64, 2.52), (1.61, 1.89)),
-            ((1.79, 1.9), (2.07, 2.25), (1.71, 2.01)),
-            ((1.9, 1.91), (1.73, 2.01), (1.8, 1.92)),
-            ((1.7, 1.92), (1.7, 1.9), (1.7, 1.9)),
-        ),
-        'ml': (
-            ((1.29, 1.14), (1.06, 1.06), (1.33, 1.15)),
-            ((1.0, 1.0), (1.22, 1.03), (1.0, 1.0)),
-            ((1.09, 1.0), (1.0, 1.0), (1.0, 1.0)),
-            ((1.0, 1.0), (1.0, 1.0), (1.0, 1.0)),
-        ),
-    },
-}
+# Range factors of the points along the range-strength ridge (``ridge_images``): a far strong
+# jammer and a near weak one explain a small swarm's losses alike.
+RIDGE_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0, 3.0, 4.5)
+# Share of the prior's gap in the ridge points' weights: the GCN's prior is what makes a far
+# strong jammer unlikely, and it is least to be trusted there (it never saw one), so it counts
+# a tenth.
+RIDGE_PRIOR_SHARE = 0.0
+# Bearings (degrees, about the swarm's centroid) of the ridge's points: a small swarm far from
+# a jammer measures its bearing poorly too.
+RIDGE_BEARINGS_DEG = (-40.0, -20.0, 0.0, 20.0, 40.0)
 # The 90% region of a covariance estimated from d dof (the dispersion) is the F(2, d)
 # quantile's, not chi-square's: the dispersion's excess over 1 is widened by
 # 2 F(2, d; 0.9) / chi2(2; 0.9) (2.4 at d = 3, 1.2 at d = 13).
@@ -165,23 +134,6 @@ def prior_weight(d2: NDArray) -> NDArray:
     return 1.0 / (1.0 + np.exp(np.clip(0.5 * (d2 - CONFLICT_D2), -50.0, 50.0)))
 
 
-def calibration_bins(theta: NDArray, centre: NDArray, pm: NDArray) -> tuple[NDArray, NDArray]:
-    """(range bin, loudest-P bin) (B,) of answers ``theta`` (B, 3) for measurements ``pm`` (B, N)."""
-    rng_m = np.linalg.norm(theta[:, :2] - centre, axis=1)
-    return np.digitize(rng_m, CAL_RANGES_M), np.digitize(np.max(pm, axis=1), CAL_LOUDEST_P)
-
-
-def calibrate(cov: NDArray, theta: NDArray, centre: NDArray, pm: NDArray, noise: NoiseModel, part: str) -> NDArray:
-    """``cov`` (B, 3, 3) scaled by ``CALIBRATION`` for the bins of ``theta`` (B, 3) (``calibration_bins``)."""
-    table = CALIBRATION.get(noise_key(noise), {}).get(part)
-    if table is None:
-        return cov
-    r_bin, p_bin = calibration_bins(theta, centre, pm)
-    f = np.asarray(table)[r_bin, p_bin]  # (B, 2)
-    root = np.sqrt(np.stack([f[:, 0], f[:, 0], f[:, 1]], axis=1))
-    return cov * root[:, :, None] * root[:, None, :]
-
-
 def mixture(w: NDArray, th_a: NDArray, cov_a: NDArray, th_b: NDArray, cov_b: NDArray) -> tuple[NDArray, NDArray]:
     """Mean (B, 3) and covariance (B, 3, 3) of ``w`` N(th_a, cov_a) + (1 - w) N(th_b, cov_b)."""
     wa = w[:, None]
@@ -193,10 +145,11 @@ def mixture(w: NDArray, th_a: NDArray, cov_a: NDArray, th_b: NDArray, cov_b: NDA
 
 @dataclass
 class Parts:
-    """The posterior's parts for B snapshots, before calibration: the MAP fit and its Laplace
-    covariance, the likelihood fit and its covariance (both widened by ``phi``), the GCN part's
-    weight ``w``, the dispersion ``phi``, the centroids, the mirror image of the answer
-    (its displacement (B, 3) and probability (B,), ``mirror_image``) and the loudest P."""
+    """The posterior's parts for B snapshots, before the region's scale: the MAP fit and its
+    Laplace covariance, the likelihood fit and its covariance (both widened by ``phi``), the
+    GCN part's weight ``w``, the dispersion ``phi``, the conflict ``d2``, the centroids, the
+    mirror image of the answer (its displacement (B, 3) and probability (B,), ``mirror_image``)
+    and the measurements (``pos`` (B, N, 2), ``pm`` (B, N))."""
 
     th_map: NDArray
     cov_map: NDArray
@@ -204,26 +157,38 @@ class Parts:
     cov_ml: NDArray
     w: NDArray
     phi: NDArray
+    d2: NDArray
     centre: NDArray
     mirror: NDArray
     p_mirror: NDArray
-    loudest: NDArray  # (B, 1): the largest measured P (``calibration_bins``)
+    ridge: NDArray  # (B, 3, 3): the range-strength ridge's share of the second moment (``ridge_images``)
+    pos: NDArray
+    pm: NDArray
+
+    def raw(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """The answer (B, 3), the two parts' mixture covariance (B, 3, 3) before the scale, the
+        range-strength ridge's second moment (B, 3, 3) and the mirror image's (B, 3, 3)."""
+        mean, cov = mixture(self.w, self.th_map, self.cov_map, self.th_ml, self.cov_ml)
+        d = self.mirror
+        return mean, cov, self.ridge, self.p_mirror[:, None, None] * d[:, :, None] * d[:, None, :]
+
+    def features(self, mean: NDArray, cov: NDArray) -> NDArray:
+        """The region scale's inputs (``region_scale.features``) of this answer."""
+        return region_scale.features(mean, cov, self.pos, self.pm, self.phi, self.w, self.d2, self.p_mirror,
+                                     self.ridge)
 
     def combine(self, noise: NoiseModel) -> tuple[NDArray, NDArray]:
-        """The answer (B, 3) and its calibrated covariance (B, 3, 3): the two parts' mixture,
-        widened by the dispersion, plus the mirror image's share of the second moment."""
-        a = calibrate(self.cov_map, self.th_map, self.centre, self.loudest, noise, "map")
-        b = calibrate(self.cov_ml, self.th_ml, self.centre, self.loudest, noise, "ml")
-        mean, cov = mixture(self.w, self.th_map, a, self.th_ml, b)
-        d = self.mirror
-        return mean, cov + self.p_mirror[:, None, None] * d[:, :, None] * d[:, None, :]
+        """The answer (B, 3) and its calibrated covariance (B, 3, 3): the two parts' mixture and
+        the ridge's moment, each scaled by ``region_scale``, plus the mirror image's moment."""
+        mean, cov, ridge, mirror = self.raw()
+        return mean, region_scale.region(noise_key(noise), self.features(mean, cov), cov, ridge) + mirror
 
 
-def support_weight(r_tau_gcn_m: NDArray) -> NDArray:
+def support_weight(r_tau_gcn_m: NDArray, edge_m: float = SUPPORT_EDGE_M, softness_m: float = SUPPORT_SOFTNESS_M) -> NDArray:
     """Trust (B,) in a GCN answer by where its danger radius lies in the training range:
     near the top (``R_TAU_TRAINED_M``) the network saturates (a jammer of 40 m and one of
     80 m get the same answer), so there its prior says nothing it can be trusted for."""
-    return 1.0 / (1.0 + np.exp(np.clip((np.asarray(r_tau_gcn_m) - SUPPORT_EDGE_M) / SUPPORT_SOFTNESS_M, -50.0, 50.0)))
+    return 1.0 / (1.0 + np.exp(np.clip((np.asarray(r_tau_gcn_m) - edge_m) / softness_m, -50.0, 50.0)))
 
 
 def mirror_image(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float, phi: NDArray,
@@ -251,19 +216,64 @@ def mirror_image(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
     return img - theta, line / (1.0 + np.exp(np.clip(0.5 * gap, -50.0, 50.0)))
 
 
+def ridge_points(theta: NDArray, centre: NDArray) -> NDArray:
+    """Points (B, R, 3) along the range-strength ridge of answers ``theta`` (B, 3): the jammer
+    moved along the line from the swarm's centroid ``centre`` (B, 2) to ``RIDGE_FACTORS`` times
+    its range, its beta divided by the factor (the loss at the centroid unchanged)."""
+    lam_g, ang_g = np.meshgrid(np.asarray(RIDGE_FACTORS), np.radians(RIDGE_BEARINGS_DEG), indexing="ij")
+    keep = ~((lam_g == 1.0) & (ang_g == 0.0))  # the answer itself is not a ridge point
+    lam, ang = lam_g[keep], ang_g[keep]
+    c, sn = np.cos(ang), np.sin(ang)
+    r = theta[:, None, :2] - centre[:, None, :]  # (B, 1, 2)
+    rot = np.stack([c * r[..., 0] - sn * r[..., 1], sn * r[..., 0] + c * r[..., 1]], axis=-1)  # (B, R, 2)
+    pts = np.empty((theta.shape[0], len(lam), 3))
+    pts[:, :, :2] = centre[:, None, :] + lam[None, :, None] * rot
+    pts[:, :, 2] = theta[:, None, 2] - np.log(lam)[None, :]
+    return pts
+
+
+def ridge_moment(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float, phi: NDArray,
+                 prior_gap: Callable[[NDArray, NDArray], NDArray] | None = None) -> NDArray:
+    """The range-strength ridge's share (B, 3, 3) of the second moment about the answers
+    ``theta`` (B, 3). A small swarm measures the loss at its centroid well and its gradient
+    poorly, so a jammer farther and stronger (or nearer and weaker) along the line to the
+    centroid explains it almost as well, and the posterior is a curved ridge that the Laplace
+    ellipse at the answer cuts short. Each point of ``ridge_points`` gets the weight
+    exp(-gap / 2) of its deviance gap over phi (the answer's own weight 1), and the covariance
+    must hold them as it holds the mirror image. The prior's gap is left out on purpose: along
+    this ridge the GCN is least to be trusted (it pulls far strong jammers to its mid range)."""
+    b = theta.shape[0]
+    pts = ridge_points(theta, pos.mean(axis=1))
+    r = pts.shape[1]
+    both = np.concatenate([theta[:, None, :], pts], axis=1).reshape(-1, 1, 3)
+    dev = deviance(both, np.repeat(pos, r + 1, axis=0), np.repeat(pm, r + 1, axis=0),
+                   np.repeat(noise.weights(pm), r + 1, axis=0), noise.objective, k).reshape(b, r + 1)
+    gap = (dev[:, 1:] - dev[:, :1]) / phi[:, None]
+    if prior_gap is not None:
+        gap = gap + RIDGE_PRIOR_SHARE * np.stack([prior_gap(theta, pts[:, j]) for j in range(r)], axis=1) / phi[:, None]
+    e = np.exp(-0.5 * np.clip(gap, -50.0, 200.0))
+    p = e / (1.0 + e.sum(axis=1, keepdims=True))
+    d = pts - theta[:, None, :]
+    return np.einsum("br,bri,brj->bij", p, d, d)
+
+
 def make_parts(th_map: NDArray, cov_map: NDArray, th_ml: NDArray, cov_q: NDArray, d2: NDArray, phi: NDArray,
-               prior: Prior, r_tau_gcn_m: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float) -> Parts:
+               prior: Prior, r_tau_gcn_m: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float,
+               r_tau_ml_m: NDArray | None = None) -> Parts:
     """``Parts`` from the fits: the GCN part's weight (conflict and training support) and the
     mirror image of the mixture's answer under the mixture (``prior``: the GCN's, heavy-tailed)."""
     w = prior_weight(d2) * support_weight(r_tau_gcn_m)
+    if r_tau_ml_m is not None:
+        w = w * support_weight(r_tau_ml_m, ML_SUPPORT_EDGE_M, ML_SUPPORT_SOFTNESS_M)
     mean = w[:, None] * th_map + (1.0 - w[:, None]) * th_ml
 
     def prior_gap(a: NDArray, b: NDArray) -> NDArray:
         return w * 2.0 * (prior.terms(b[:, None, :])[0] - prior.terms(a[:, None, :])[0])
 
     mirror, p_mirror = mirror_image(mean, pos, pm, noise, k, phi, prior_gap)
-    return Parts(th_map, cov_map * phi[:, None, None], th_ml, cov_q, w, phi, pos.mean(axis=1), mirror, p_mirror,
-                 np.max(pm, axis=1, keepdims=True))
+    ridge = ridge_moment(mean, pos, pm, noise, k, phi, prior_gap)
+    return Parts(th_map, cov_map * phi[:, None, None], th_ml, cov_q, w, phi, d2, pos.mean(axis=1), mirror, p_mirror,
+                 ridge, pos, pm)
 
 
 def map_start(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray) -> NDArray:
@@ -295,13 +305,13 @@ def prepared(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray, de
 
 
 def parts_batch(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray, dev: NDArray, pos: NDArray,
-                pm: NDArray, noise: NoiseModel, k: float, r_tau_gcn_m: NDArray) -> Parts:
+                pm: NDArray, noise: NoiseModel, k: float, r_tau_gcn_m: NDArray, r_tau_ml_m: NDArray | None = None) -> Parts:
     """Every part of the posterior of B snapshots, before calibration (``dev``: the likelihood
     fit's deviance (B,); ``r_tau_gcn_m``: the GCN's danger radii (B,))."""
     phi, cov_q, d2, cov_t = prepared(mean, cov, theta_ml, cov_ml, dev, degrees_of_freedom(pm, noise))
     prior = Prior(mean, np.linalg.inv(cov_t))
     th_map, cov_map = map_batch(prior, theta_ml, cov_q, pos, pm, noise, k)
-    return make_parts(th_map, cov_map, theta_ml, cov_q, d2, phi, prior, r_tau_gcn_m, pos, pm, noise, k)
+    return make_parts(th_map, cov_map, theta_ml, cov_q, d2, phi, prior, r_tau_gcn_m, pos, pm, noise, k, r_tau_ml_m)
 
 
 def degrees_of_freedom(pm: NDArray, noise: NoiseModel) -> NDArray:

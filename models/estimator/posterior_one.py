@@ -10,12 +10,12 @@ answer is the batch path's (``tests/models/estimator/test_fast_estimator.py``).
 from __future__ import annotations
 
 import math
-from bisect import bisect_right
 
 import numpy as np
 from numpy.typing import NDArray
 
 from models.estimator import gcn_posterior as gp
+from models.estimator import region_scale
 from models.estimator.likelihood import NoiseModel
 from models.estimator.single_fit import OneProblem, PriorOne, covariance_one, fit_one
 
@@ -31,17 +31,6 @@ def dispersion_one(dev: float, dof: int) -> float:
     if gp.DISPERSION_F_CORRECTION:
         excess *= d * (0.1 ** (-2.0 / d) - 1.0) / gp.CHI2_2_90
     return min(1.0 + excess, gp.DISPERSION_MAX)
-
-
-def _scaled(cov: NDArray, theta: NDArray, centre: NDArray, loudest: float, noise: NoiseModel, part: str) -> NDArray:
-    """``gcn_posterior.calibrate`` of one covariance."""
-    table = gp.CALIBRATION.get(gp.noise_key(noise), {}).get(part)
-    if table is None:
-        return cov
-    rng_m = math.hypot(theta[0] - centre[0], theta[1] - centre[1])
-    f_pos, f_s = table[bisect_right(gp.CAL_RANGES_M, rng_m)][bisect_right(gp.CAL_LOUDEST_P, loudest)]
-    root = np.array([math.sqrt(f_pos), math.sqrt(f_pos), math.sqrt(f_s)])
-    return cov * np.outer(root, root)
 
 
 def _mirror(theta: NDArray, pos: NDArray, prob: OneProblem, prec: NDArray, mean: NDArray, w: float,
@@ -62,7 +51,8 @@ def _mirror(theta: NDArray, pos: NDArray, prob: OneProblem, prec: NDArray, mean:
 
 
 def posterior_one(mean: NDArray, prior_cov: NDArray, r_tau_gcn_m: float, th_ml: NDArray, cov_ml: NDArray,
-                  dev: float, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float) -> tuple[NDArray, NDArray]:
+                  dev: float, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float,
+                  r_tau_ml_m: float | None = None) -> tuple[NDArray, NDArray]:
     """The posterior's answer (3,) and calibrated covariance (3, 3) of one snapshot (pos (N, 2),
     pm (N,)) from the GCN's prior (``mean`` (3,), ``prior_cov`` (3, 3)) and the likelihood fit
     (``th_ml``, ``cov_ml``, its deviance ``dev``): ``gcn_posterior.parts_batch`` then ``Parts.combine``."""
@@ -78,11 +68,21 @@ def posterior_one(mean: NDArray, prior_cov: NDArray, r_tau_gcn_m: float, th_ml: 
     th_map, _, fisher = fit_one(start, pos, pm, w_meas, noise.objective, k, iters=gp.MAP_ITERS,
                                 prior=PriorOne(mean, prec), problem=prob)
     w = _logistic(0.5 * (d2 - gp.CONFLICT_D2)) * _logistic((r_tau_gcn_m - gp.SUPPORT_EDGE_M) / gp.SUPPORT_SOFTNESS_M)
+    if r_tau_ml_m is not None:
+        w *= _logistic((r_tau_ml_m - gp.ML_SUPPORT_EDGE_M) / gp.ML_SUPPORT_SOFTNESS_M)
     answer = w * th_map + (1.0 - w) * th_ml
     mirror, p_mirror = _mirror(answer, pos, prob, prec, mean, w, phi)
-    centre, loudest = pos.mean(axis=0), float(np.max(pm))
-    a = _scaled(covariance_one(fisher) * phi, th_map, centre, loudest, noise, "map")
-    b = _scaled(cov_q, th_ml, centre, loudest, noise, "ml")
     gap = th_map - th_ml
-    cov = w * a + (1.0 - w) * b + w * (1.0 - w) * np.outer(gap, gap) + p_mirror * np.outer(mirror, mirror)
-    return answer, cov
+    cov = w * covariance_one(fisher) * phi + (1.0 - w) * cov_q + w * (1.0 - w) * np.outer(gap, gap)
+    # the ridge and the region's scale: the batch functions on a batch of one (numpy's cost is
+    # a few dozen microseconds here, and the two paths cannot drift apart)
+    one = answer[None]
+    def prior_gap(a: NDArray, b: NDArray) -> NDArray:
+        da, db = a - mean, b - mean
+        return w * (np.einsum("bi,ij,bj->b", db, prec, db) - np.einsum("bi,ij,bj->b", da, prec, da))
+
+    ridge = gp.ridge_moment(one, pos[None], pm[None], noise, k, np.array([phi]), prior_gap)
+    f = region_scale.features(one, cov[None], pos[None], pm[None], np.array([phi]), np.array([w]), np.array([d2]),
+                              np.array([p_mirror]), ridge)
+    stated = region_scale.region(gp.noise_key(noise), f, cov[None], ridge)[0]
+    return answer, stated + p_mirror * np.outer(mirror, mirror)
