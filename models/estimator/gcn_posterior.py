@@ -56,12 +56,6 @@ PRIOR_T_NU = 4.0
 R_TAU_TRAINED_M = 40.0
 SUPPORT_EDGE_M = 35.0
 SUPPORT_SOFTNESS_M = 1.0
-# The likelihood fit's own danger radius says the same, more softly (it is noisy): past
-# ML_SUPPORT_EDGE_M (m) the GCN's prior loses its weight over ML_SUPPORT_SOFTNESS_M. A GCN that
-# saturates does not always answer near its top (a far strong jammer reads as a nearer mid one),
-# but the likelihood's ridge runs on to the strong jammer.
-ML_SUPPORT_EDGE_M = 45.0
-ML_SUPPORT_SOFTNESS_M = 4.0
 # Chi-square quantile for 2 degrees of freedom at 90% (``models.lab.crb.CHI2_2_90``).
 CHI2_2_90 = 4.605170185988091
 # Largest quasi-likelihood dispersion (deviance / dof) the covariance is widened by.
@@ -184,11 +178,11 @@ class Parts:
         return mean, region_scale.region(noise_key(noise), self.features(mean, cov), cov, ridge) + mirror
 
 
-def support_weight(r_tau_gcn_m: NDArray, edge_m: float = SUPPORT_EDGE_M, softness_m: float = SUPPORT_SOFTNESS_M) -> NDArray:
+def support_weight(r_tau_gcn_m: NDArray) -> NDArray:
     """Trust (B,) in a GCN answer by where its danger radius lies in the training range:
     near the top (``R_TAU_TRAINED_M``) the network saturates (a jammer of 40 m and one of
     80 m get the same answer), so there its prior says nothing it can be trusted for."""
-    return 1.0 / (1.0 + np.exp(np.clip((np.asarray(r_tau_gcn_m) - edge_m) / softness_m, -50.0, 50.0)))
+    return 1.0 / (1.0 + np.exp(np.clip((np.asarray(r_tau_gcn_m) - SUPPORT_EDGE_M) / SUPPORT_SOFTNESS_M, -50.0, 50.0)))
 
 
 def mirror_image(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float, phi: NDArray,
@@ -258,13 +252,10 @@ def ridge_moment(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
 
 
 def make_parts(th_map: NDArray, cov_map: NDArray, th_ml: NDArray, cov_q: NDArray, d2: NDArray, phi: NDArray,
-               prior: Prior, r_tau_gcn_m: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float,
-               r_tau_ml_m: NDArray | None = None) -> Parts:
+               prior: Prior, r_tau_gcn_m: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float) -> Parts:
     """``Parts`` from the fits: the GCN part's weight (conflict and training support) and the
     mirror image of the mixture's answer under the mixture (``prior``: the GCN's, heavy-tailed)."""
     w = prior_weight(d2) * support_weight(r_tau_gcn_m)
-    if r_tau_ml_m is not None:
-        w = w * support_weight(r_tau_ml_m, ML_SUPPORT_EDGE_M, ML_SUPPORT_SOFTNESS_M)
     mean = w[:, None] * th_map + (1.0 - w[:, None]) * th_ml
 
     def prior_gap(a: NDArray, b: NDArray) -> NDArray:
@@ -305,13 +296,13 @@ def prepared(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray, de
 
 
 def parts_batch(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray, dev: NDArray, pos: NDArray,
-                pm: NDArray, noise: NoiseModel, k: float, r_tau_gcn_m: NDArray, r_tau_ml_m: NDArray | None = None) -> Parts:
+                pm: NDArray, noise: NoiseModel, k: float, r_tau_gcn_m: NDArray) -> Parts:
     """Every part of the posterior of B snapshots, before calibration (``dev``: the likelihood
     fit's deviance (B,); ``r_tau_gcn_m``: the GCN's danger radii (B,))."""
     phi, cov_q, d2, cov_t = prepared(mean, cov, theta_ml, cov_ml, dev, degrees_of_freedom(pm, noise))
     prior = Prior(mean, np.linalg.inv(cov_t))
     th_map, cov_map = map_batch(prior, theta_ml, cov_q, pos, pm, noise, k)
-    return make_parts(th_map, cov_map, theta_ml, cov_q, d2, phi, prior, r_tau_gcn_m, pos, pm, noise, k, r_tau_ml_m)
+    return make_parts(th_map, cov_map, theta_ml, cov_q, d2, phi, prior, r_tau_gcn_m, pos, pm, noise, k)
 
 
 def degrees_of_freedom(pm: NDArray, noise: NoiseModel) -> NDArray:

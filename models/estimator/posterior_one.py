@@ -51,8 +51,7 @@ def _mirror(theta: NDArray, pos: NDArray, prob: OneProblem, prec: NDArray, mean:
 
 
 def posterior_one(mean: NDArray, prior_cov: NDArray, r_tau_gcn_m: float, th_ml: NDArray, cov_ml: NDArray,
-                  dev: float, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float,
-                  r_tau_ml_m: float | None = None) -> tuple[NDArray, NDArray]:
+                  dev: float, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float) -> tuple[NDArray, NDArray]:
     """The posterior's answer (3,) and calibrated covariance (3, 3) of one snapshot (pos (N, 2),
     pm (N,)) from the GCN's prior (``mean`` (3,), ``prior_cov`` (3, 3)) and the likelihood fit
     (``th_ml``, ``cov_ml``, its deviance ``dev``): ``gcn_posterior.parts_batch`` then ``Parts.combine``."""
@@ -68,8 +67,6 @@ def posterior_one(mean: NDArray, prior_cov: NDArray, r_tau_gcn_m: float, th_ml: 
     th_map, _, fisher = fit_one(start, pos, pm, w_meas, noise.objective, k, iters=gp.MAP_ITERS,
                                 prior=PriorOne(mean, prec), problem=prob)
     w = _logistic(0.5 * (d2 - gp.CONFLICT_D2)) * _logistic((r_tau_gcn_m - gp.SUPPORT_EDGE_M) / gp.SUPPORT_SOFTNESS_M)
-    if r_tau_ml_m is not None:
-        w *= _logistic((r_tau_ml_m - gp.ML_SUPPORT_EDGE_M) / gp.ML_SUPPORT_SOFTNESS_M)
     answer = w * th_map + (1.0 - w) * th_ml
     mirror, p_mirror = _mirror(answer, pos, prob, prec, mean, w, phi)
     gap = th_map - th_ml

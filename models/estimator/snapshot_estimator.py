@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from models.estimator.baselines import informative, log_weights, maximum_likelihood, start_grid, to_estimate, weighted_centroid
 from models.estimator.gcn_posterior import Parts, gcn_prior, parts_batch
 from models.estimator.posterior_one import posterior_one
-from models.estimator.likelihood import NoiseModel, deviance, noise_for, objective, r_tau_from_s, s_from_r_tau
+from models.estimator.likelihood import NoiseModel, deviance, noise_for, objective, s_from_r_tau
 from models.estimator.single_fit import covariance_one, deviance_one, fit_one
 from models.estimator.snapshot import Estimate, Snapshot
 
@@ -133,7 +133,7 @@ class SnapshotEstimator:
             return None
         theta, cov, dev = _fit_arrays(pos, pm, noise, p_tau, k, seeds)
         mean, prior_cov = gcn_prior(out.xy, out.cov_xy, out.r_tau_m, out.r_tau_std_m, p_tau, k)
-        return parts_batch(mean, prior_cov, theta, cov, dev, pos, pm, noise, k, out.r_tau_m, r_tau_from_s(theta[:, 2], p_tau, k))
+        return parts_batch(mean, prior_cov, theta, cov, dev, pos, pm, noise, k, out.r_tau_m)
 
     def estimate_arrays(
         self, pos: NDArray, vel: NDArray, pm: NDArray, dpdt: NDArray, noise: NoiseModel,
@@ -169,8 +169,7 @@ class SnapshotEstimator:
         prior_cov = np.zeros((3, 3))
         prior_cov[:2, :2] = g.cov_xy
         prior_cov[2, 2] = max(g.r_tau_std_m / r, 1e-3) ** 2
-        return posterior_one(mean, prior_cov, g.r_tau_m, th_ml, cov_ml, dev, pos, pm, noise, s.k,
-                             float(r_tau_from_s(th_ml[2], s.p_tau, s.k)))
+        return posterior_one(mean, prior_cov, g.r_tau_m, th_ml, cov_ml, dev, pos, pm, noise, s.k)
 
     def estimate_batch(self, snapshots: list[Snapshot]) -> list[Estimate]:
         """Estimates for many snapshots; those sharing size and noise are fitted as one batch."""
