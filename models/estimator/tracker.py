@@ -54,12 +54,15 @@ from numpy.typing import NDArray
 from models.estimator.baselines import start_grid, to_jammer
 from models.estimator.likelihood import NoiseModel, Prior, covariance, fit, model_p, noise_for, objective, s_from_r_tau
 from models.estimator.posterior import importance_moments, log_posterior
-from models.estimator.snapshot import Estimate, Snapshot
+from models.estimator import zone as zone_mod
+from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
 from models.estimator.snapshot_estimator import SnapshotEstimator, distance_bound_ratio
 from models.estimator.track_window import MAX_MEASUREMENTS, MeasurementWindow
 
 # BIC: an extra jammer (3 parameters) must lower 2*nll by 3 ln(M) plus this margin.
 BIC_MARGIN = 10.0
+# The zone fit (``models.estimator.zone``) is redone every this many ticks, kept in between.
+ZONE_EVERY = 4
 # Candidates (reseeds, extra-jammer seeds) fitted on the window after screening.
 FIT_CANDIDATES = 2
 # Seeds come from at most this many vehicles of the newest snapshot: the one that
@@ -123,6 +126,7 @@ class Tracker:
         r_tau_prior_log_std: float = 0.8,
         min_events: int = 3,
         max_measurements: int = MAX_MEASUREMENTS,
+        zone_model: bool = True,
     ) -> None:
         self.p_tau, self.k, self.comm_range_m = p_tau, k, comm_range_m
         self.window_s, self.max_jammers = window_s, max(1, max_jammers)
@@ -130,6 +134,7 @@ class Tracker:
         self.reseed_every, self.split_every, self.info_scale = reseed_every, split_every, info_scale
         self.r_tau_prior_m, self.r_tau_prior_log_std, self.min_events = r_tau_prior_m, r_tau_prior_log_std, min_events
         self._use_gcn, self._gcn_weights = use_gcn, gcn_weights
+        self.zone_model = zone_model  # merge the model-free zone fit into a single jammer's estimate
         self._snap_est: SnapshotEstimator | None = None
         self._window = MeasurementWindow(window_s, max_measurements)
         self.reset()
@@ -149,6 +154,7 @@ class Tracker:
         self._seed_prior: tuple[NDArray, NDArray] | None = None
         self._seed_prior_taken = False
         self.distance_bound_ratio = 0.0
+        self._zone: zone_mod.ZoneFit | None = None
 
     @property
     def n_measurements(self) -> int:
@@ -168,6 +174,7 @@ class Tracker:
         self.distance_bound_ratio = distance_bound_ratio(noise, self.p_tau, self.k)
         if pm.size == 0 or not np.any(pm > 0):
             self._theta, self._seed_prior, self._seed_prior_taken = None, None, False
+            self._zone = None
             return Estimate(jammers=[], informative=False)
         self._count += 1
         self._step(snapshot, pos, pm, w)
@@ -329,8 +336,23 @@ class Tracker:
         for j in range(self._theta.shape[0]):
             c = cov[3 * j : 3 * j + 3, 3 * j : 3 * j + 3]
             jams.append(to_jammer(mean[j], c, self.p_tau, self.k))
+        if len(jams) == 1 and self.zone_model:
+            jams[0] = self._with_zone(jams[0], pos, pm, w)
         jams.sort(key=lambda e: float(np.trace(e.cov_xy)))
         return Estimate(jammers=jams, informative=int(np.sum(pm > 0)) >= self.min_events)
+
+    def _with_zone(self, paper: JammerEstimate, pos: NDArray, pm: NDArray, w: NDArray) -> JammerEstimate:
+        """The one jammer's estimate merged with the model-free zone fit (``models.estimator.zone``),
+        refitted every ``ZONE_EVERY`` ticks (warm-started) and kept in between."""
+        kind = self._noise.objective
+        if self._zone is None or self._count % ZONE_EVERY == 0:
+            self._zone = zone_mod.fit_zone(pos[0], pm[0], w[0], kind, self.p_tau, np.array([paper.x, paper.y]),
+                                           paper.r_tau_m, warm=self._zone)
+        if self._zone is None:
+            return paper
+        nll, _, _ = objective(self._theta[None], pos, pm, w, kind, self.k)
+        zone_nll = zone_mod.nll_on(self._zone, pos[0], pm[0], w[0], kind)  # the same window as the paper fit's
+        return zone_mod.merge(paper, float(nll[0]), self._zone, self.p_tau, self.k, zone_nll)
 
     def _honest(self, theta: NDArray, cov: NDArray, pos: NDArray, pm: NDArray, w: NDArray,
                 prior: Prior) -> tuple[NDArray, NDArray]:
