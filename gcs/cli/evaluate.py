@@ -7,7 +7,9 @@ estimator behind ``antijam estimate`` (the GCN's answer as a prior times the lik
 tracker over whole flights against the track CRB of its window and against least squares
 on the same window of the same track (``models.lab.track_baseline``). It prints the table as
 Markdown (``--json``: JSON), the out-of-distribution sets as their own table, the inference
-times, and the issues' checks. Progress on stderr.
+times, the issues' checks, and the mismatched-world section (issue 19: the trackers, with and
+without the model-free zone, flown past radio-physics jammers and paper ones,
+``models.lab.mismatch``). Progress on stderr.
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ from numpy.typing import NDArray
 
 from gcs.cli import CliError
 from models.lab import evaluation as ev
+from models.lab import mismatch
 from models.estimator.baselines import informative, least_squares, weighted_centroid
 from models.lab.crb import inside_region, snapshot_bound, track_bound
 from models.lab.dataset import OOD_SETS, FlightConfig, sample_flights, sample_snapshots
@@ -49,6 +52,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--out", type=Path, default=None, help="also write the output to this file")
     parser.add_argument("--no-gcn", action="store_true", help="leave the GCN out (ML from a grid instead)")
     parser.add_argument("--weights", default=None, help="GCN weights (folder or .pt) instead of the shipped ones")
+    parser.add_argument("--mismatch-flights", type=int, default=None,
+                        help="flights per world of the mismatched-world section (default 12; quick 2; 0: none)")
 
 
 def _progress(msg: str) -> None:
@@ -229,6 +234,9 @@ def run(args: argparse.Namespace) -> int:
     _check_out(args.out)  # before minutes of work, not after
     cases = args.cases or (300 if args.quick else 3000)
     flights = args.flights or (3 if args.quick else 40)
+    n_mm = args.mismatch_flights if args.mismatch_flights is not None else (2 if args.quick else 12)
+    if n_mm < 0:
+        raise CliError(f"--mismatch-flights must be >= 0 (got {n_mm})")
     if cases < 10 or flights < 1:
         raise CliError(f"--cases must be >= 10 and --flights >= 1 (got {cases}, {flights})")
     _one_thread()
@@ -246,6 +254,7 @@ def run(args: argparse.Namespace) -> int:
         results += res
         ticks += t
     ood = ood_results(max(cases // 3, 10), args.seed, est)
+    mm = mismatch.run(n_mm, args.seed + 300, progress=_progress) if n_mm else []
     _progress("timing")
     times = timings(est, args.seed, 40 if args.quick else 200)
     times["tracker_tick_ms_median"] = 1e3 * float(np.median(ticks))
@@ -257,9 +266,12 @@ def run(args: argparse.Namespace) -> int:
     more = posterior_checks(results, ood, snap_name)
     if args.json:
         text = json.dumps({"rows": ev.to_json(table), "ood_rows": ev.to_json(ood_table), "timing_ms": times,
-                           "checks": found, "posterior_checks": more}, indent=1)
+                           "checks": found, "posterior_checks": more, "mismatched_worlds": mismatch.as_json(mm)}, indent=1)
     else:
         text = _markdown(table, ood_table, times, found + more)
+        if mm:
+            text += "\n\nMismatched worlds (flights, link loss of 20-packet windows, no JAM_P; models/lab/mismatch.py):\n\n"
+            text += mismatch.markdown(mm)
     print(text)
     if args.out:
         args.out.write_text(text + "\n", encoding="utf-8")
