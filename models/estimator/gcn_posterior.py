@@ -42,7 +42,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.estimator import region_scale
-from models.estimator.likelihood import NoiseModel, Prior, covariance, deviance, fit, s_from_r_tau
+from models.estimator.likelihood import P_EPS, NoiseModel, Prior, covariance, deviance, fit, s_from_r_tau
 
 # d2 at which the GCN's part of the prior has weight 1/2 (chi-square, 3 dof: 99.9% is 16.3).
 CONFLICT_D2 = 16.0
@@ -65,14 +65,10 @@ DISPERSION_MAX = 100.0
 MAP_ITERS = 8
 # Range factors of the points along the range-strength ridge (``ridge_images``): a far strong
 # jammer and a near weak one explain a small swarm's losses alike.
-RIDGE_FACTORS = (0.5, 0.7, 1.0, 1.4, 2.0, 3.0, 4.5)
-# Share of the prior's gap in the ridge points' weights: the GCN's prior is what makes a far
-# strong jammer unlikely, and it is least to be trusted there (it never saw one), so it counts
-# a tenth.
-RIDGE_PRIOR_SHARE = 0.0
+RIDGE_FACTORS = (0.6, 1.0, 1.6, 2.5, 4.0)
 # Bearings (degrees, about the swarm's centroid) of the ridge's points: a small swarm far from
 # a jammer measures its bearing poorly too.
-RIDGE_BEARINGS_DEG = (-40.0, -20.0, 0.0, 20.0, 40.0)
+RIDGE_BEARINGS_DEG = (-30.0, 0.0, 30.0)
 # The 90% region of a covariance estimated from d dof (the dispersion) is the F(2, d)
 # quantile's, not chi-square's: the dispersion's excess over 1 is widened by
 # 2 F(2, d; 0.9) / chi2(2; 0.9) (2.4 at d = 3, 1.2 at d = 13).
@@ -226,8 +222,20 @@ def ridge_points(theta: NDArray, centre: NDArray) -> NDArray:
     return pts
 
 
-def ridge_moment(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float, phi: NDArray,
-                 prior_gap: Callable[[NDArray, NDArray], NDArray] | None = None) -> NDArray:
+def nll_points(pts: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float) -> NDArray:
+    """The one-jammer negative log-likelihood (B, R) of R points (B, R, 3) each: the likelihood's
+    ``objective`` without its gradient and information (a fifth of the cost)."""
+    d = pos[:, None, :, :] - pts[:, :, None, :2]
+    r = np.maximum(np.sqrt(np.sum(d * d, axis=-1)), 1e-6)  # (B, R, N)
+    p = np.clip(k * np.exp(-np.exp(pts[:, :, 2:3]) * r), P_EPS, 1.0 - P_EPS)
+    pm_, w_ = pm[:, None, :], w[:, None, :]
+    if kind == "binomial":
+        return -np.sum(w_ * (pm_ * np.log(p) + (1.0 - pm_) * np.log1p(-p)), axis=-1)
+    lres = np.log(np.maximum(pm_, P_EPS)) - np.log(p)
+    return 0.5 * np.sum(w_ * lres * lres, axis=-1)
+
+
+def ridge_moment(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float, phi: NDArray) -> NDArray:
     """The range-strength ridge's share (B, 3, 3) of the second moment about the answers
     ``theta`` (B, 3). A small swarm measures the loss at its centroid well and its gradient
     poorly, so a jammer farther and stronger (or nearer and weaker) along the line to the
@@ -235,16 +243,12 @@ def ridge_moment(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
     ellipse at the answer cuts short. Each point of ``ridge_points`` gets the weight
     exp(-gap / 2) of its deviance gap over phi (the answer's own weight 1), and the covariance
     must hold them as it holds the mirror image. The prior's gap is left out on purpose: along
-    this ridge the GCN is least to be trusted (it pulls far strong jammers to its mid range)."""
-    b = theta.shape[0]
+    this ridge the GCN is least to be trusted (it pulls far strong jammers to its mid range;
+    counting a tenth of it took strong jammers beyond 60 m from 77 % to 52 % in the region)."""
     pts = ridge_points(theta, pos.mean(axis=1))
-    r = pts.shape[1]
-    both = np.concatenate([theta[:, None, :], pts], axis=1).reshape(-1, 1, 3)
-    dev = deviance(both, np.repeat(pos, r + 1, axis=0), np.repeat(pm, r + 1, axis=0),
-                   np.repeat(noise.weights(pm), r + 1, axis=0), noise.objective, k).reshape(b, r + 1)
-    gap = (dev[:, 1:] - dev[:, :1]) / phi[:, None]
-    if prior_gap is not None:
-        gap = gap + RIDGE_PRIOR_SHARE * np.stack([prior_gap(theta, pts[:, j]) for j in range(r)], axis=1) / phi[:, None]
+    both = np.concatenate([theta[:, None, :], pts], axis=1)  # (B, R + 1, 3)
+    nll = nll_points(both, pos, pm, noise.weights(pm), noise.objective, k)
+    gap = 2.0 * (nll[:, 1:] - nll[:, :1]) / phi[:, None]  # deviance gaps
     e = np.exp(-0.5 * np.clip(gap, -50.0, 200.0))
     p = e / (1.0 + e.sum(axis=1, keepdims=True))
     d = pts - theta[:, None, :]
@@ -262,7 +266,7 @@ def make_parts(th_map: NDArray, cov_map: NDArray, th_ml: NDArray, cov_q: NDArray
         return w * 2.0 * (prior.terms(b[:, None, :])[0] - prior.terms(a[:, None, :])[0])
 
     mirror, p_mirror = mirror_image(mean, pos, pm, noise, k, phi, prior_gap)
-    ridge = ridge_moment(mean, pos, pm, noise, k, phi, prior_gap)
+    ridge = ridge_moment(mean, pos, pm, noise, k, phi)
     return Parts(th_map, cov_map * phi[:, None, None], th_ml, cov_q, w, phi, d2, pos.mean(axis=1), mirror, p_mirror,
                  ridge, pos, pm)
 

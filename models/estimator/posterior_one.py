@@ -71,15 +71,56 @@ def posterior_one(mean: NDArray, prior_cov: NDArray, r_tau_gcn_m: float, th_ml: 
     mirror, p_mirror = _mirror(answer, pos, prob, prec, mean, w, phi)
     gap = th_map - th_ml
     cov = w * covariance_one(fisher) * phi + (1.0 - w) * cov_q + w * (1.0 - w) * np.outer(gap, gap)
-    # the ridge and the region's scale: the batch functions on a batch of one (numpy's cost is
-    # a few dozen microseconds here, and the two paths cannot drift apart)
-    one = answer[None]
-    def prior_gap(a: NDArray, b: NDArray) -> NDArray:
-        da, db = a - mean, b - mean
-        return w * (np.einsum("bi,ij,bj->b", db, prec, db) - np.einsum("bi,ij,bj->b", da, prec, da))
-
-    ridge = gp.ridge_moment(one, pos[None], pm[None], noise, k, np.array([phi]), prior_gap)
-    f = region_scale.features(one, cov[None], pos[None], pm[None], np.array([phi]), np.array([w]), np.array([d2]),
-                              np.array([p_mirror]), ridge)
-    stated = region_scale.region(gp.noise_key(noise), f, cov[None], ridge)[0]
+    ridge = _ridge_one(answer, pos, prob, phi)
+    f = _features_one(answer, cov, pos, pm, phi, w, d2, p_mirror, ridge)
+    c_pos, c_s = region_scale.scales(gp.noise_key(noise), f[None])
+    stated = region_scale.apply(cov[None], c_pos, c_s)[0] + ridge
     return answer, stated + p_mirror * np.outer(mirror, mirror)
+
+
+def _ridge_one(theta: NDArray, pos: NDArray, prob: OneProblem, phi: float) -> NDArray:
+    """``gcn_posterior.ridge_moment`` of one answer, on floats (``OneProblem.evaluate``)."""
+    cx, cy = float(pos[:, 0].mean()), float(pos[:, 1].mean())
+    x0, y0, s0 = float(theta[0]), float(theta[1]), float(theta[2])
+    rx, ry = x0 - cx, y0 - cy
+    nll0 = prob.evaluate(x0, y0, s0)[0]
+    pts, wts = [], []
+    for lam, ln_lam, c, sn in _GRID:
+        x, y, s = cx + lam * (c * rx - sn * ry), cy + lam * (sn * rx + c * ry), s0 - ln_lam
+        gap = (prob.evaluate(x, y, s)[0] - nll0) / phi  # half the deviance gap
+        pts.append((x - x0, y - y0, s - s0))
+        wts.append(math.exp(-min(max(gap, -25.0), 100.0)))
+    total = 1.0 + sum(wts)
+    d = np.array(pts)
+    return (d * (np.array(wts) / total)[:, None]).T @ d
+
+
+def _ridge_grid() -> list[tuple[float, float, float, float]]:
+    """(factor, ln factor, cos, sin) of ``gcn_posterior.ridge_points``'s grid, the answer left out."""
+    out = []
+    for lam in gp.RIDGE_FACTORS:
+        for deg in gp.RIDGE_BEARINGS_DEG:
+            if lam == 1.0 and deg == 0.0:
+                continue
+            a = math.radians(deg)
+            out.append((lam, math.log(lam), math.cos(a), math.sin(a)))
+    return out
+
+
+_GRID = _ridge_grid()
+
+
+def _features_one(theta: NDArray, cov: NDArray, pos: NDArray, pm: NDArray, phi: float, w: float, d2: float,
+                  p_mirror: float, ridge: NDArray) -> NDArray:
+    """``region_scale.features`` of one answer."""
+    c = pos.mean(axis=0)
+    ln_range = math.log(max(math.hypot(theta[0] - c[0], theta[1] - c[1]), 1.0))
+    ln_std = 0.5 * math.log(max(cov[0, 0] + cov[1, 1], 1e-6))
+    x = pos - c
+    spread = math.sqrt(float(np.mean(np.sum(x * x, axis=1))))
+    n = pos.shape[0]
+    return np.array([
+        1.0, ln_range, ln_std, ln_range * ln_std, -theta[2], float(pm.max()), float(pm.mean()),
+        float(np.mean(pm > region_scale.LOSSY_P)), math.log(max(phi, 1.0)), w, math.log1p(max(d2, 0.0)), p_mirror,
+        math.log(max(spread, 1.0)), math.log(max(n, 1)), 0.5 * math.log(max(ridge[0, 0] + ridge[1, 1], 1e-2)),
+    ])
