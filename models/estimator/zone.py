@@ -28,8 +28,8 @@ phi = max(1, deviance / dof) (a model that fits badly states it), and r_tau's by
 method. ``ZoneFit.r_tau_upper_m`` is the one-sided 95 % bound a planner can trust.
 
 ``merge`` turns the paper-model estimate and the zone fit into one ``JammerEstimate`` (the
-controller's type, unchanged): the two models averaged by their likelihood, their
-disagreement in r_tau's spread, so that a small zone is claimed only when the measurements
+controller's type, unchanged): the paper fit's centre, the two models' radii averaged by
+their likelihood, their disagreement in r_tau's spread, so that a small zone is claimed only when the measurements
 rule the larger one out (the planner keeps r_tau + 2 sd clear, up to 40 m more).
 """
 from __future__ import annotations
@@ -237,9 +237,10 @@ def merge(paper: JammerEstimate, paper_nll: float, zone: ZoneFit | None, p_tau: 
     badly) and its spread the mixture's: each model's own plus the two answers' difference,
     so where the measurements cannot tell a near small zone from a far large one (a swarm
     that has only seen the foot of the loss curve) the planner's margin holds both. The
-    centre and its covariance are the heavier model's; the distance to the other's centre
-    goes into r_tau's spread too (the position's covariance stays the model's own, so the
-    zone is not dropped as too uncertain)."""
+    centre and its covariance stay the paper fit's (the tracker's, with its prior and
+    sampled posterior; taking the zone's where it weighed more cost the paper world's
+    flights accuracy: 0.56 m against 0.54 m, log-normal, within 60 m); the distance to the
+    zone's centre goes into r_tau's spread, weighted like the radii."""
     if zone is None:
         return paper
     r_zone = zone.r_tau_upper_m if zone.fits_badly else zone.r_tau_m
@@ -251,7 +252,5 @@ def merge(paper: JammerEstimate, paper_nll: float, zone: ZoneFit | None, p_tau: 
            + w_z * (zone.r_tau_std_m ** 2 + (r_zone - r) ** 2))
     dist = math.hypot(zone.x - paper.x, zone.y - paper.y)
     var += w_p * w_z * dist * dist
-    x, y, cov = (zone.x, zone.y, zone.cov_xy) if w_z > 0.5 else (paper.x, paper.y, paper.cov_xy)
     a = float((p_tau / k) ** (1.0 / r)) if 0 < p_tau < k and r > 0 else paper.A
-    return replace(paper, x=float(x), y=float(y), A=a, r_tau_m=float(r), cov_xy=np.array(cov, dtype=float),
-                   r_tau_std_m=float(math.sqrt(var)))
+    return replace(paper, A=a, r_tau_m=float(r), r_tau_std_m=float(math.sqrt(var)))
