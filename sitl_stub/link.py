@@ -6,18 +6,73 @@ the rest of the run: nothing goes out, nothing comes in. The vehicle's own measu
 of ``P`` (reported as NAMED_VALUE_FLOAT ``JAM_P``, docs/MAVLINK.md) uses the scenario's
 radio noise model (``models.world.measurement.measure_p``).
 
+RADIO_STATUS (``radio_levels``, ``JammedLink.radio_report``) reports what a SiK telemetry
+radio pair would measure (docs/sources/radio-status.md): ``rem*`` the vehicle-side radio,
+the others the GCS-side radio that injects the message. RSSI is the power in the channel
+while a packet is received (signal + interference + noise), noise the power between packets
+(interference + noise), both in SiK units (``dBm ~= value / 1.9 - 127``, 0..254, 255 unknown)
+with ``RADIO_SIGMA_DB`` of measurement noise. In a ``sinr`` world the powers are the field's
+(the GCS link budget, each jammer's received power with its shadowing, the noise floor). A
+``paper`` world has no radio physics; its equivalent is a point interferer at the jammer whose
+power at distance ``r`` is what the scenario link's logistic curve would need, with the GCS
+signal it has *at the jammer*, to lose ``k A**r`` of the packets: zero far away (P -> 0),
+rising towards the jammer, so the measured noise rises where the paper's P does.
+
 All randomness is seeded from the scenario seed and the system id, so a run repeats.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from models.world import sinr
 from models.world.measurement import measure_p
+from models.world.sinr import LinkBudget
 
 # SiK radios report RSSI and noise as 0..254 (255: unknown)
 RSSI_MAX = 254
+SIK_UNKNOWN = 255
+RADIO_SIGMA_DB = 1.0  # measurement noise of one RSSI or noise reading (dB, before SiK's quantisation)
+
+
+def sik_units(dbm: float) -> int:
+    """dBm as a SiK radio reports it: ``(dBm + 127) * 1.9``, rounded, within 0..254."""
+    if not math.isfinite(dbm):
+        return SIK_UNKNOWN
+    return int(min(max(round((dbm + 127.0) * 1.9), 0), RSSI_MAX))
+
+
+def _mw(dbm: float) -> float:
+    return 10.0 ** (dbm / 10.0)
+
+
+def interference_mw(law: Any, link: LinkBudget, xy: tuple[float, float]) -> float:
+    """The jammers' received power (mW) at ``xy`` (module doc: a paper jammer's equivalent)."""
+    total = 0.0
+    pos = np.asarray(xy, dtype=float)
+    for f in getattr(law, "parts", [law]):
+        if hasattr(f, "powers"):  # a sinr world: each jammer's power there, shadowing included
+            total += float(np.sum(10.0 ** (np.asarray(f.powers(pos)) / 10.0)))
+            continue
+        for j in getattr(f, "jammers", []):  # the paper's: the equivalent point interferer
+            p = min(max(j.k * j.A ** math.hypot(pos[0] - j.x, pos[1] - j.y), 1e-9), 1.0 - 1e-9)
+            s_at_jammer = float(sinr.gcs_dbm(np.array([j.x, j.y]), link))
+            total += max(_mw(s_at_jammer - sinr.sinr_for_loss(p, link)) - _mw(link.noise_dbm), 0.0)
+    return total
+
+
+def radio_levels(law: Any, link: LinkBudget, xy: tuple[float, float]) -> tuple[float, float, float, float]:
+    """True (vehicle rssi, vehicle noise, GCS rssi, GCS noise) in dBm for a vehicle at ``xy``:
+    both radios transmit ``link.tx_dbm`` over the same path (module doc)."""
+    floor = _mw(link.noise_dbm)
+    s = _mw(float(sinr.gcs_dbm(np.asarray(xy, dtype=float), link)))
+    i_veh = interference_mw(law, link, xy)
+    i_gcs = interference_mw(law, link, (link.gcs_x, link.gcs_y))
+    db = lambda mw: 10.0 * math.log10(mw)  # noqa: E731
+    return db(s + i_veh + floor), db(i_veh + floor), db(s + i_gcs + floor), db(i_gcs + floor)
 
 
 @dataclass(frozen=True)
@@ -27,6 +82,7 @@ class RadioSettings:
     kind: str = "window"
     window_packets: int = 100
     lognormal_sigma: float = 0.1
+    link: LinkBudget = field(default_factory=LinkBudget)  # the radio's link budget (RADIO_STATUS)
 
 
 @dataclass
@@ -45,6 +101,7 @@ class JammedLink:
     def __post_init__(self) -> None:
         self._loss_rng = np.random.default_rng([self.seed, self.sysid, 0])
         self._meas_rng = np.random.default_rng([self.seed, self.sysid, 1])
+        self._radio_rng = np.random.default_rng([self.seed, self.sysid, 2])
 
     def passes_out(self, p: float) -> bool:
         """Whether a packet the vehicle sends now survives the link (disruption ``p``)."""
@@ -75,13 +132,13 @@ class JammedLink:
         """Packets per measurement window (0 where the measurement is not a window)."""
         return self.radio.window_packets if self.radio.kind == "window" else 0
 
-    def rssi(self, p: float) -> int:
-        """A SiK-style RSSI (0..254) that falls as the jammer wins."""
-        return int(round(RSSI_MAX * (1.0 - min(max(p, 0.0), 1.0)) * 0.8))
-
-    def noise(self, p: float) -> int:
-        """A SiK-style noise floor (0..254) that rises with the jammer."""
-        return int(round(RSSI_MAX * min(max(p, 0.0), 1.0) * 0.8 + 20))
+    def radio_report(self, law: Any, xy: tuple[float, float]) -> tuple[int, int, int, int]:
+        """(rssi, remrssi, noise, remnoise) in SiK units as the GCS-side radio reports them for
+        a vehicle at ``xy``: measured with ``RADIO_SIGMA_DB`` of noise, then quantised."""
+        v_rssi, v_noise, g_rssi, g_noise = radio_levels(law, self.radio.link, xy)
+        e = self._radio_rng.normal(0.0, RADIO_SIGMA_DB, 4)
+        return (sik_units(g_rssi + e[0]), sik_units(v_rssi + e[1]), sik_units(g_noise + e[2]),
+                sik_units(v_noise + e[3]))
 
     def rx_share_lost(self) -> float:
         """Share of arriving datagrams lost so far (0 when none arrived)."""

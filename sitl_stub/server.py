@@ -70,10 +70,11 @@ class Stub:
         self.progress = progress
         law = make_field(scenario)
         self.world = World(start_positions(scenario), law, scenario.world.p_tau, scenario.swarm.speed_mps)
-        self.streams = StreamTable(self.world.n, silent=() if scenario.radio.report_jam_p else JAM_KEYS)
+        silent = (() if scenario.radio.report_jam_p else JAM_KEYS) + (() if scenario.radio.radio_status else ("RADIO_STATUS",))
+        self.streams = StreamTable(self.world.n, silent=silent)
         home = Home(scenario.home.lat, scenario.home.lon, 0.0)
         r = scenario.radio
-        radio = RadioSettings(r.measurement, r.window_packets, r.lognormal_sigma)
+        radio = RadioSettings(r.measurement, r.window_packets, r.lognormal_sigma, scenario.link_budget())
         self.vehicles = [
             Vehicle(i, self.world, home, self.streams, JammedLink(scenario.seed, i + 1, radio), scenario.home.alt_m,
                     autopilot or scenario.swarm.autopilot_of(i))

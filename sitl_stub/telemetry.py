@@ -195,11 +195,13 @@ def sys_status(v: Vehicle, now: float) -> Any:
 
 
 def radio_status(v: Vehicle, now: float) -> Any:
-    """RADIO_STATUS as a SiK radio: RSSI and noise from P, rxerrors counts lost datagrams."""
-    p = float(v.world.p_true[v.i])
-    rssi = v.link.rssi(p)
-    return M.MAVLink_radio_status_message(rssi, rssi, 100, v.link.noise(p), v.link.noise(p),
-                                          v.link.rx_lost & 0xFFFF, 0)
+    """RADIO_STATUS as the GCS-side SiK radio of the vehicle's link reports it (``sitl_stub.link``):
+    rssi/noise its own, remrssi/remnoise the vehicle-side radio's, from the world's powers at
+    the vehicle; rxerrors counts lost datagrams. Sent under the vehicle's sysid (the stub has
+    one endpoint per link); a real SiK radio uses sysid 51, component 68 (the GCS takes both)."""
+    w = v.world
+    rssi, remrssi, noise, remnoise = v.link.radio_report(w.law, (float(w.pos[v.i, 0]), float(w.pos[v.i, 1])))
+    return M.MAVLink_radio_status_message(rssi, remrssi, 100, noise, remnoise, v.link.rx_lost & 0xFFFF, 0)
 
 
 def extended_sys_state(v: Vehicle, now: float) -> Any:

@@ -22,14 +22,23 @@ from models.world.geo import Home
 
 
 def make_estimator(cfg: GcsConfig) -> Any:
-    """The tracker the GCS flies with, warmed up: its first update loads torch and the GCN
-    weights (seconds), which must not happen inside the loop while vehicles wait."""
+    """The estimator the GCS flies with, warmed up: its first update loads torch and the GCN
+    weights (seconds), which must not happen inside the loop while vehicles wait.
+
+    The loss tracker and, where vehicles' radios send RADIO_STATUS, the interference estimate
+    (``models.estimator.interference``) combined: a jammer both place keeps the larger zone;
+    with no RADIO_STATUS from any vehicle it is exactly the tracker."""
     import numpy as np
 
+    from models.estimator.interference import CombinedEstimator, InterferenceEstimator, InterferenceParams
     from models.estimator.snapshot import Snapshot
     from models.estimator.tracker import Tracker
 
-    est = Tracker(p_tau=cfg.p_tau, k=cfg.k, comm_range_m=cfg.comm_range_m, max_jammers=cfg.max_jammers)
+    r = cfg.radio
+    tracker = Tracker(p_tau=cfg.p_tau, k=cfg.k, comm_range_m=cfg.comm_range_m, max_jammers=cfg.max_jammers)
+    est = CombinedEstimator(tracker, InterferenceEstimator(InterferenceParams(
+        noise_floor_dbm=r.noise_floor_dbm, fail_sinr_prior_db=r.fail_sinr_prior_db, margin_db=r.margin_db,
+        p_tau=cfg.p_tau)))
     pos = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
     est.update(Snapshot(pos, np.zeros_like(pos), np.array([0.01, 0.02, 0.0]), np.zeros(3),
                         cfg.comm_range_m, cfg.p_tau, cfg.k, 100, 0.0))
@@ -56,7 +65,12 @@ def make_station(cfg: GcsConfig, estimator: Any = None, log: Callable[[str], Non
         telemetry_hz=c.telemetry_hz, heartbeat_timeout_s=c.heartbeat_timeout_s, discovery_s=c.discovery_s,
         vehicles=c.vehicles, swarm_size=c.swarm_size, comm_range_m=c.comm_range_m, p_tau=c.p_tau, k=c.k,
         speed_mps=c.speed_mps, command_speed=c.command_speed)
-    return Station(settings, control_params(cfg), estimator, log)
+    station = Station(settings, control_params(cfg), estimator, log)
+    from dataclasses import replace
+
+    caution = station.controller.caution
+    caution.params = replace(caution.params, blind_mps=cfg.radio.blind_speed_mps)
+    return station
 
 
 def operations_for(station: Station, cfg: GcsConfig) -> Operations:

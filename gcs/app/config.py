@@ -106,6 +106,18 @@ class OperatorModel(_Strict):
                                  "(always also one line on stderr); never holds the key or the mac")
 
 
+class RadioSenseModel(_Strict):
+    """What the GCS assumes of the vehicles' telemetry radios (models.estimator.interference, docs/WORLDS.md)."""
+
+    noise_floor_dbm: float = Field(-112.0, ge=-150, le=-50, description="the radios' quiet-channel noise floor (dBm): "
+                                   "-174 dBm/Hz over a ~250 kHz SiK channel plus ~8 dB noise figure")
+    fail_sinr_prior_db: float = Field(10.0, ge=-10, le=40, description="prior SINR at which a link loses p_tau of its "
+                                      "frames (dB), learned in flight from loss vs measured SINR; conservative: FSK needs ~10 dB")
+    margin_db: float = Field(2.0, ge=0, le=20, description="the interference zone is where SINR is below the failure SINR + this (dB)")
+    blind_speed_mps: float = Field(2.5, gt=0, le=50, description="cruise while only link loss can tell where a jammer is "
+                                   "(no JAM_P, no RADIO_STATUS): a loss cliff is seen once loss begins (m/s)")
+
+
 class GcsConfig(_Strict):
     endpoints: list[EndpointModel] = Field(default_factory=list, description="MAVLink connections to open")
     swarm: str = Field("default", pattern=r"^[A-Za-z0-9_\-]+$", description="swarm name in zenoh keys")
@@ -126,6 +138,7 @@ class GcsConfig(_Strict):
     margin: float = Field(1.0, ge=0.25, le=4.0, description="the safety trade (docs/PATHS.md): scales the fixed margin, the "
                           "uncertainty multiple and the plan pad together; below 1 flies shorter paths and keeps less clearance")
     sigma_margin: float = Field(2.0, ge=0, le=100, description="extra margin per standard deviation of the estimate (m/m)")
+    radio: RadioSenseModel = Field(default_factory=RadioSenseModel)
     max_jammers: int = Field(2, ge=1, le=8, description="jammers the tracker may report")
     speed_mps: float = Field(5.0, gt=0, le=50, description="the cruise the GCS plans for and tells every vehicle "
                              "(DO_CHANGE_SPEED, gcs.fleet.speed); a vehicle measured faster is planned at its measured speed (m/s)")

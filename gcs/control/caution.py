@@ -26,6 +26,16 @@ counts: ``Caution.update`` runs every tick and
   ``max_s`` passed (a phantom from far-field loss never stops the swarm for good; then no
   new caution for ``cooldown_s``).
 
+Radio evidence (``models.estimator.interference``, through ``Estimate.noise_rise_db``): a
+vehicle's measured noise rising by ``noise_rise_db`` or more over the last ~10 s is a jammer
+felt before it costs any frame; while no estimate is confident it begins (and holds) a caution
+as a rising loss does.
+
+Blind cruise: with nothing but link loss to go on (``Estimate.sensing == "loss-only"``: no
+``JAM_P``, no RADIO_STATUS) the loss curve's cliff is seen only once loss has begun, so the
+swarm's cruise is at most ``blind_mps`` for the whole flight (an alert says so once); a caution
+ends back at that cruise, not the planned one.
+
 Why slow and not hold: a held swarm (LOITER) stops sampling the loss field and takes no
 missions (``gcs.fleet.modes``), so an estimate it waits for may never come; a slow one keeps
 measuring, keeps its missions and is re-planned as soon as zones appear.
@@ -53,6 +63,8 @@ class CautionParams:
     steepest_width_m: float = 3.3  # logistic width of the steepest loss curve designed for: 1 % -> 50 % in 15 m
     growth_per_cycle: float = 0.25  # loss may grow by at most this in one control-and-upload cycle
     min_speed_mps: float = 1.0
+    noise_rise_db: float = 3.0  # a vehicle's radio noise rising this much in ~10 s is evidence of a jammer (dB)
+    blind_mps: float = 2.5  # the cruise while only link loss can tell where danger is (m/s)
 
 
 def rising(t: LossTrend, q: CautionParams) -> bool:
@@ -90,6 +102,7 @@ class Caution:
         self.cooldown_until = -math.inf
         self.streak: dict[int, int] = {}
         self.count = 0  # cautions begun
+        self.blind = False  # flying at the blind cruise (module doc)
 
     def caution_speed(self, planned_mps: float, cycle_s: float) -> float:
         """The speed at which loss grows by at most ``growth_per_cycle`` in one cycle (m/s)."""
@@ -117,17 +130,31 @@ class Caution:
         zones (``gcs.control.zones``); one whose uncertainty term is under ``2 max_zone_std_m``
         (not capped) explains a vehicle's loss as a confident jammer of this tick does."""
         q = self.params
+        if not self.blind and est is not None and est.sensing == "loss-only" and planned_mps > q.blind_mps:
+            self.blind = True
+            if not self.active:
+                return SpeedOrder(q.blind_mps, (
+                    f"blind cruise: no vehicle reports JAM_P or RADIO_STATUS, so only link loss can tell where a "
+                    f"jammer is, and a loss curve's cliff shows only once loss has begun: swarm flies at most "
+                    f"{q.blind_mps:.1f} m/s"))
+        if self.blind:
+            planned_mps = min(planned_mps, q.blind_mps)
         live = [v for v in vehicles if not v.lost and v.loss is not None]
         for v in live:
             self.streak[v.sysid] = self.streak.get(v.sysid, 0) + 1 if rising(v.loss, q) else 0  # type: ignore[arg-type]
         sure = [(j.x, j.y, j.r_tau_m) for j in self.confident(est)]
         sure += [(z.x, z.y, z.radius_m) for z in zones if z.spread_m < 2.0 * q.max_zone_std_m]
+        radio = est is not None and est.noise_rise_db >= q.noise_rise_db and not sure
         if not self.active:
             up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
-            if not up or now_s < self.cooldown_until:
+            if (not up and not radio) or now_s < self.cooldown_until:
                 return None
             self.active, self.since, self.count = True, now_s, self.count + 1
             self.speed_mps = round(self.caution_speed(planned_mps, cycle_s), 1)
+            if not up:
+                return SpeedOrder(self.speed_mps, (
+                    f"caution: radio noise rising by {est.noise_rise_db:.1f} dB in ~10 s (a jammer felt before any "  # type: ignore[union-attr]
+                    f"frame is lost) and {self._why_unsure(est)}: swarm slowed to {self.speed_mps:.1f} m/s"))
             worst = max(up, key=lambda v: LossTrend.share(v.loss.recent))  # type: ignore[union-attr]
             return SpeedOrder(self.speed_mps, (
                 f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} (vehicle {worst.sysid}: "
@@ -140,7 +167,7 @@ class Caution:
             self.cooldown_until = now_s + q.cooldown_s
             return self._end(f"caution ended: timed out after {q.max_s:g} s with {self._why_unsure(est)}; "
                              f"no new caution for {q.cooldown_s:g} s")
-        if worrying:
+        if worrying or radio:
             return None
         if sure:
             x, y, r = sure[0]
@@ -151,6 +178,8 @@ class Caution:
     def _end(self, reason: str) -> SpeedOrder:
         self.active, self.speed_mps = False, None
         self.streak.clear()
+        if self.blind:
+            return SpeedOrder(self.params.blind_mps, f"{reason}; back to the blind cruise {self.params.blind_mps:.1f} m/s")
         return SpeedOrder(None, f"{reason}; back to the planned cruise")
 
     def _why_unsure(self, est: Estimate | None) -> str:

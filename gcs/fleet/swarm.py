@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 
+from gcs.fleet.radio import RADIO_COMPONENT
 from gcs.fleet.vehicle import Vehicle
 from models.world.geo import Home
 from models.estimator.snapshot import Snapshot
@@ -46,6 +47,8 @@ class Swarm:
         sysid, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if msg.get_type() == "HEARTBEAT" and getattr(msg, "type", None) == MAV_TYPE_GCS:
             self._another_gcs(sysid, comp, link)
+        if comp == RADIO_COMPONENT and msg.get_type() == "RADIO_STATUS":
+            return self._radio_frame(msg, link, wall_s)
         if sysid in GCS_SYSIDS or comp not in AUTOPILOT_COMPONENTS or msg.get_type() == "BAD_DATA":
             self.ignored_frames += 1
             return None
@@ -58,6 +61,15 @@ class Swarm:
             v = self.vehicles[sysid] = Vehicle(sysid, self.home, comp)
         v.handle(msg, link, wall_s)
         return v
+
+    def _radio_frame(self, msg: Any, link: str, wall_s: float) -> Vehicle | None:
+        """A telemetry radio's own RADIO_STATUS (gcs.fleet.radio): the vehicle of a link that carries one."""
+        on = [v for v in self.vehicles.values() if v.primary == link]
+        if len(on) != 1:
+            self.ignored_frames += 1
+            return None
+        on[0]._on_radio_status(msg, on[0].sources[link], wall_s)
+        return on[0]
 
     @property
     def t_s(self) -> float:
@@ -78,7 +90,13 @@ class Swarm:
         reported = {v.window_packets for v in live if v.p_source == "reported"}
         counted = [n for v in live if v.p_source != "reported" and (n := v.p_packets)]
         window = (reported.pop() if len(reported) == 1 else None) if reported else (min(counted) if counted else None)
+        radio = [v.radio for v in live]
+        have = any(r is not None for r in radio)
+        col = lambda f: np.array([(getattr(r, f) if r is not None and getattr(r, f) is not None else np.nan)  # noqa: E731
+                                  for r in radio], dtype=float) if have else None
         return Snapshot(
+            rssi_dbm=col("rssi_dbm"), noise_dbm=col("noise_dbm"), radio_t=col("t_s"),
+            p_reported=np.array([v.p_source == "reported" for v in live], dtype=bool),
             positions=pos,
             velocities=vel,
             p=np.array([v.p for v in live], dtype=float),

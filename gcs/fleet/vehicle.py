@@ -32,6 +32,7 @@ from pymavlink import mavutil
 from gcs.control.decision import LossTrend
 from gcs.fleet.loss import LossWindows
 from gcs.fleet.plan import from_e7
+from gcs.fleet.radio import RadioReading, reading
 from gcs.protocol.linkstats import SequenceLossCounter
 from gcs.protocol.rtt import RttEstimator
 from models.world.geo import Home
@@ -115,6 +116,7 @@ class Vehicle:
         self.window_packets: int | None = None  # JAM_N: packets per window of its reported JAM_P
         self.loss_packets: int | None = None  # frames its link-loss P was counted over (gcs.fleet.loss)
         self.p_history: deque[tuple[float, float]] = deque(maxlen=64)
+        self.radio: RadioReading | None = None  # its radio's newest RADIO_STATUS (gcs.fleet.radio)
         self.custom_mode = -1
         self.mode = "UNKNOWN"
         self.autopilot_kind: int | None = None  # HEARTBEAT.autopilot (MAV_AUTOPILOT_*): its personality
@@ -233,6 +235,11 @@ class Vehicle:
             self._push_p(t_s, self.p)
         elif name == "JAM_N" and msg.value >= 1:
             self.window_packets = int(msg.value)
+
+    def _on_radio_status(self, msg: Any, src: Source, wall_s: float) -> None:
+        r = reading(msg, self.t_s)
+        if r is not None and self.fix is not None:  # a reading belongs to a position
+            self.radio = r
 
     def _use_link_loss(self, src: Source, t_s: float) -> None:
         """P from the link's own loss: the share over the newest window (``gcs.fleet.loss``),

@@ -26,6 +26,13 @@ class Snapshot:
     # How each P was measured, for weighting: packets per window (None: unknown/exact).
     window_packets: int | None = None
     t: float = 0.0
+    # What each vehicle's radio measures (RADIO_STATUS, gcs.fleet.radio), NaN where unknown,
+    # None when no vehicle reports it: received signal and noise (dBm, the vehicle side) and
+    # the vehicle time of the reading (s); and whether each P was reported by the vehicle (JAM_P).
+    rssi_dbm: NDArray[np.float64] | None = None
+    noise_dbm: NDArray[np.float64] | None = None
+    radio_t: NDArray[np.float64] | None = None
+    p_reported: NDArray[np.bool_] | None = None
 
     @property
     def n(self) -> int:
@@ -74,6 +81,11 @@ class Estimate:
 
     jammers: list[JammerEstimate]
     informative: bool = True
+    # Radio evidence beside the zones (models.estimator.interference): how far the measured
+    # interference rose over the last seconds on the vehicle where it rose most (dB), and what the
+    # estimate rests on ("jam-p", "radio", "loss-only"; "" unknown).
+    noise_rise_db: float = 0.0
+    sensing: str = ""
 
     def to_dict(self) -> dict:
         return {"jammers": [j.to_dict() for j in self.jammers], "informative": self.informative}

@@ -155,6 +155,8 @@ class RadioModel(_Strict):
     lognormal_sigma: float = Field(0.1, ge=0, le=3, description="sigma of the log-normal noise")
     report_jam_p: bool = Field(True, description="vehicles send NAMED_VALUE_FLOAT JAM_P/JAM_N; false: only what "
                                "ArduPilot/PX4 send (the GCS then measures loss from sequence gaps)")
+    radio_status: bool = Field(True, description="each link's SiK-style radio sends RADIO_STATUS (signal and noise "
+                               "levels, sitl_stub.link); false: a link with no such radio")
 
 
 class Scenario(_Strict):

@@ -1,0 +1,386 @@
+"""The jammer from the noise the vehicles' radios measure, before it costs packets. Pure numpy.
+
+A jammer raises the noise a vehicle's telemetry radio measures long before its link loses
+frames (RADIO_STATUS, ``gcs.fleet.radio``; docs/sources/radio-status.md). This estimator fits
+that rise the way a radio engineer would, over a sliding window of the flight's readings
+(position, noise, RSSI):
+
+- **interference**: ``noise_i = 10 log10(N + 10**(I_i / 10))`` with ``I_i = P_j - 10 n log10 d_i``
+  (dBm): one point jammer at unknown ``(x, y)`` with unknown power ``P_j`` and path-loss exponent
+  ``n`` in ``[N_MIN, N_MAX]`` with a prior: the GCS signal's own exponent, measured, +-
+  ``n_prior_std`` (one environment); ``N`` the noise floor, the smaller of ``noise_floor_dbm`` (the
+  receiver's, a config value) and the quietest readings seen. Readings are averaged into
+  ``cell_m`` cells. The cells' errors are not independent: shadowing is correlated over tens of
+  metres, so the fit is generalised least squares with error covariance
+  ``shadow_sigma_db**2 exp(-d / shadow_corr_m) + sigma_db**2 / count`` (without it a track's
+  shadowing was fitted as a jammer 50 m to one side, claimed to +- 17 m). A grid over candidate
+  positions solves ``P_j`` for each, and Levenberg-Marquardt refines the best on the full
+  model; its Laplace covariance (whitened Jacobian, times the whitened residual variance where
+  that is over 1) is the uncertainty;
+- **signal**: the GCS's signal at the vehicle (RSSI less noise, ``gcs.fleet.radio``) fitted as
+  log-distance from the GCS (``gcs_xy``);
+- **failure SINR**: the SINR at which the link loses ``p_tau`` of its frames, *learned* from the
+  (measured SINR, loss share over its frame count) pairs the flight sees, a logistic in SINR fitted
+  by Fisher scoring with a prior (``FailureSinr``): the prior midpoint ``fail_sinr_prior_db``
+  is conservative (a radio's real figure is not known to the GCS);
+- **danger zone**: where the predicted SINR (signal less predicted interference and floor) falls
+  below the failure SINR + ``margin_db``, traced along ``N_BEARINGS`` rays from the jammer; its
+  ``r_tau`` is the farthest ray (the zone is not a circle: it reaches further beyond the jammer,
+  where the GCS's signal is weaker). ``r_tau_std`` from ``N_SAMPLES`` draws of the Laplace
+  posterior and of the failure SINR.
+
+The estimate is informative only when the interference is measurably above the floor
+(``min_excess_db``) over enough cells. ``CombinedEstimator`` merges it with the loss tracker's.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
+
+N_MIN, N_MAX = 1.6, 4.0  # path-loss exponents a jammer's path may have
+N_BEARINGS = 36
+N_SAMPLES = 16
+GRID_EVERY = 4  # updates between grid searches (LM refines the previous fit in between)
+
+
+@dataclass(frozen=True)
+class InterferenceParams:
+    noise_floor_dbm: float = -112.0  # receiver floor: -174 dBm/Hz over a ~250 kHz SiK channel + ~8 dB noise figure
+    fail_sinr_prior_db: float = 10.0  # prior SINR of p_tau loss: FSK needs ~10 dB; a real radio's figure is unknown
+    fail_sinr_prior_std_db: float = 3.0
+    fail_width_prior_db: float = 2.0  # prior logistic width (dB)
+    margin_db: float = 2.0  # the zone is where SINR is under the failure SINR + this
+    min_excess_db: float = 6.0  # informative once cells measure interference this far above the floor
+    min_cells: int = 8
+    cell_m: float = 5.0
+    window_s: float = 90.0  # readings kept (vehicle s)
+    sigma_db: float = 1.2  # measurement error of one reading (dB: the radio's, SiK's 0.5 dB steps)
+    shadow_sigma_db: float = 2.5  # the jammer path's shadowing the fit expects (dB; Gudmundson: 2-4 outdoors)
+    shadow_corr_m: float = 30.0  # ... correlated over this distance (m)
+    search_m: float = 300.0  # the grid searches this far beyond the readings (m)
+    grid_m: float = 10.0
+    max_zone_m: float = 300.0
+    gcs_xy: tuple[float, float] = (0.0, 0.0)  # the GCS antenna (home) in the local frame
+    n_prior_std: float = 0.3  # the jammer's path-loss exponent: the GCS signal's, measured, +- this
+    rise_s: float = 10.0  # noise rise measured against readings this long ago (vehicle s)
+    p_tau: float = 0.5
+
+
+def _db(mw: NDArray[np.float64]) -> NDArray[np.float64]:
+    return 10.0 * np.log10(np.maximum(mw, 1e-30))
+
+
+def _mw(db: Any) -> Any:
+    return 10.0 ** (np.minimum(np.asarray(db, dtype=float), 300.0) / 10.0)
+
+
+class FailureSinr:
+    """The loss-vs-SINR logistic ``P = 1 / (1 + exp((s - mid) / w))`` learned from pairs, MAP with a prior."""
+
+    def __init__(self, prior_mid_db: float, prior_std_db: float, prior_width_db: float) -> None:
+        self.prior = (prior_mid_db, prior_std_db, math.log(prior_width_db))
+        self.pairs: deque[tuple[float, float, float]] = deque(maxlen=2000)  # (sinr dB, lost, sent)
+        self.mid, self.log_w = prior_mid_db, math.log(prior_width_db)
+        self.cov = np.diag([prior_std_db ** 2, 0.5 ** 2])
+
+    @property
+    def width(self) -> float:
+        return math.exp(self.log_w)
+
+    def add(self, sinr_db: float, lost: float, sent: float) -> None:
+        if math.isfinite(sinr_db) and sent > 0 and 0 <= lost <= sent:
+            self.pairs.append((sinr_db, lost, sent))
+
+    def fit(self, iters: int = 12) -> None:
+        m0, sd0, lw0 = self.prior
+        prec = np.diag([1.0 / sd0 ** 2, 1.0 / 0.5 ** 2])
+        th = np.array([self.mid, self.log_w])
+        if not self.pairs:
+            self.mid, self.log_w, self.cov = m0, lw0, np.linalg.inv(prec)
+            return
+        s, k, n = (np.array(c) for c in zip(*self.pairs))
+        for _ in range(iters):
+            w = math.exp(th[1])
+            z = np.clip((th[0] - s) / w, -40, 40)
+            p = 1.0 / (1.0 + np.exp(-z))
+            dz = np.stack([np.full_like(z, 1.0 / w), -z], axis=-1)  # dz/dmid, dz/dlog_w
+            g = dz.T @ (k - n * p) - prec @ (th - np.array([m0, lw0]))
+            fisher = (dz * (n * p * (1 - p))[:, None]).T @ dz + prec
+            step = np.linalg.solve(fisher, g)
+            th = th + np.clip(step, -3.0, 3.0)
+            th[1] = min(max(th[1], math.log(0.3)), math.log(10.0))
+            if np.max(np.abs(step)) < 1e-4:
+                break
+        self.mid, self.log_w, self.cov = float(th[0]), float(th[1]), np.linalg.inv(fisher)
+
+    def at(self, p: float) -> float:
+        """The SINR (dB) where the loss is ``p``."""
+        return self.mid + self.width * math.log((1.0 - p) / p)
+
+
+class InterferenceEstimator:
+    """Sliding-window fit of the jammer's interference and its danger zone (module doc)."""
+
+    def __init__(self, params: InterferenceParams = InterferenceParams()) -> None:
+        self.q = params
+        self.reset()
+
+    def reset(self) -> None:
+        q = self.q
+        self.readings: deque[tuple[float, float, float, float, float]] = deque(maxlen=4000)  # t, x, y, noise, signal
+        self.failure = FailureSinr(q.fail_sinr_prior_db, q.fail_sinr_prior_std_db, q.fail_width_prior_db)
+        self._last_t: dict[int, float] = {}
+        self._pair_t: dict[int, float] = {}
+        self._history: dict[int, deque[tuple[float, float]]] = {}
+        self._theta: NDArray[np.float64] | None = None
+        self._updates = 0
+        self.floor_dbm = q.noise_floor_dbm
+        self.noise_rise_db = 0.0
+        self.seen = False
+
+    # ---- ingest -------------------------------------------------------------------
+    def _ingest(self, snap: Snapshot) -> None:
+        if snap.noise_dbm is None or snap.radio_t is None:
+            return
+        rssi = snap.rssi_dbm if snap.rssi_dbm is not None else np.full(snap.n, np.nan)
+        rise = 0.0
+        for i in range(snap.n):
+            t, noise = float(snap.radio_t[i]), float(snap.noise_dbm[i])
+            if not (math.isfinite(t) and math.isfinite(noise)) or t <= self._last_t.get(i, -math.inf):
+                continue
+            self._last_t[i] = t
+            self.seen = True
+            r = float(rssi[i])
+            sig = float(_db(_mw(r) - _mw(noise))) if math.isfinite(r) and r > noise + 0.5 else math.nan
+            x, y = (float(v) for v in snap.positions[i])
+            self.readings.append((t, x, y, noise, sig))
+            h = self._history.setdefault(i, deque(maxlen=64))
+            h.append((t, noise))
+            old = [v for tt, v in h if t - self.q.rise_s - 2.0 <= tt <= t - self.q.rise_s + 2.0]
+            if old:
+                rise = max(rise, noise - float(np.median(old)))
+            if math.isfinite(sig) and t - self._pair_t.get(i, -math.inf) >= 2.0 and snap.window_packets:
+                self._pair_t[i] = t
+                n = float(snap.window_packets)
+                self.failure.add(sig - noise, float(snap.p[i]) * n, n)
+        self.noise_rise_db = rise
+
+    # ---- fit ----------------------------------------------------------------------
+    def _cells(self, t_now: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Readings of the window averaged per cell: positions (m, 2), noise (m,) dBm, signal (m,), counts."""
+        a = np.array([r for r in self.readings if r[0] >= t_now - self.q.window_s], dtype=float).reshape(-1, 5)
+        if not len(a):
+            return np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0)
+        key = np.floor(a[:, 1:3] / self.q.cell_m).astype(np.int64)
+        _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        inv = inv.reshape(-1)
+        m = len(cnt)
+        pos = np.zeros((m, 2))
+        np.add.at(pos, inv, a[:, 1:3])
+        noise = np.zeros(m)
+        np.add.at(noise, inv, a[:, 3])
+        sig_ok = np.isfinite(a[:, 4])
+        sig, sc = np.zeros(m), np.zeros(m)
+        np.add.at(sig, inv[sig_ok], a[sig_ok, 4])
+        np.add.at(sc, inv[sig_ok], 1.0)
+        return pos / cnt[:, None], noise / cnt, np.where(sc > 0, sig / np.maximum(sc, 1), np.nan), cnt
+
+    def _whitener(self, pos: NDArray, cnt: NDArray) -> NDArray:
+        """``L^-1`` of the cells' error covariance (module doc): whitened residuals are ``W @ r``."""
+        q = self.q
+        d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+        cov = q.shadow_sigma_db ** 2 * np.exp(-d / q.shadow_corr_m) + np.diag(q.sigma_db ** 2 / np.maximum(cnt, 1))
+        return np.linalg.inv(np.linalg.cholesky(cov))
+
+    def _grid(self, pos: NDArray, noise: NDArray, floor_mw: float, n0: float, cnt: NDArray) -> NDArray:
+        """The best (x, y, P, n) over a grid of positions, P by least squares on the interference, n = ``n0``."""
+        q = self.q
+        use = noise > _db(floor_mw) + 3.0
+        if use.sum() < 3:
+            use = np.ones_like(noise, dtype=bool)
+        y = _db(np.maximum(_mw(noise[use]) - floor_mw, floor_mw * 1e-3))
+        p = pos[use]
+        W = self._whitener(p, cnt[use])
+        lo, hi = p.min(axis=0) - q.search_m, p.max(axis=0) + q.search_m
+        gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, q.grid_m), np.arange(lo[1], hi[1] + 1e-9, q.grid_m))
+        cand = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+        L = 10.0 * np.log10(np.maximum(np.linalg.norm(cand[:, None, :] - p[None, :, :], axis=-1), 1.0))  # (C, m)
+        u = W @ np.ones(len(y))
+        v = (y[None, :] + n0 * L) @ W.T  # (C, m): whitened y + n L, which is P times u
+        P = v @ u / (u @ u)
+        rss = ((v - P[:, None] * u[None, :]) ** 2).sum(axis=1)
+        b = int(np.argmin(rss))
+        return np.array([cand[b, 0], cand[b, 1], P[b], n0])
+
+    @staticmethod
+    def _model(th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
+        d = np.maximum(np.hypot(pos[:, 0] - th[0], pos[:, 1] - th[1]), 1.0)
+        return _db(floor_mw + _mw(th[2] - th[3] * 10.0 * np.log10(d)))
+
+    def _jac(self, th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
+        h = np.array([0.05, 0.05, 0.01, 0.001])
+        f0 = self._model(th, pos, floor_mw)
+        cols = [(self._model(th + np.eye(4)[k] * h[k], pos, floor_mw) - f0) / h[k] for k in range(4)]
+        return np.stack(cols, axis=-1)
+
+    def _lm(self, th: NDArray, pos: NDArray, noise: NDArray, floor_mw: float, n0: float, W: NDArray,
+            iters: int = 20) -> tuple[NDArray, float]:
+        """Levenberg-Marquardt on the whitened cells, the exponent's prior as one more residual."""
+        lam = 1e-2
+        wp = 1.0 / self.q.n_prior_std
+        res = lambda t: np.append(W @ (noise - self._model(t, pos, floor_mw)), (n0 - t[3]) * wp)  # noqa: E731
+        r = res(th)
+        rss = float(r @ r)
+        for _ in range(iters):
+            J = np.vstack([W @ self._jac(th, pos, floor_mw), [0.0, 0.0, 0.0, wp]])
+            A = J.T @ J
+            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-9), J.T @ r)
+            cand = th + step
+            cand[3] = min(max(cand[3], N_MIN), N_MAX)
+            rc = res(cand)
+            if float(rc @ rc) < rss:
+                th, r, rss, lam = cand, rc, float(rc @ rc), lam * 0.3
+                if np.max(np.abs(step)) < 1e-3:
+                    break
+            else:
+                lam *= 10.0
+        return th, rss
+
+    # ---- zone ---------------------------------------------------------------------
+    def _signal_fit(self, pos: NDArray, sig: NDArray) -> tuple[float, float]:
+        """GCS signal ``a - b 10 log10(d)`` (dBm) at distance ``d`` from the GCS; b has a prior of 2.5 +- 1."""
+        ok = np.isfinite(sig)
+        L = 10.0 * np.log10(np.maximum(np.hypot(pos[ok, 0] - self.q.gcs_xy[0], pos[ok, 1] - self.q.gcs_xy[1]), 1.0))
+        if ok.sum() < 2:
+            return float(np.nanmean(sig)) if ok.any() else -60.0, 0.0
+        X = np.stack([np.ones_like(L), -L], axis=-1)
+        A = X.T @ X + np.diag([0.0, 1.0 / 1.0 ** 2]) * 1.0
+        b = X.T @ sig[ok] + np.array([0.0, 2.5])
+        a, slope = np.linalg.solve(A, b)
+        return float(a), float(slope)
+
+    def _radii(self, th: NDArray, sig_ab: tuple[float, float], threshold_db: float, floor_mw: float) -> NDArray:
+        """Outermost radius (m) of the zone along each bearing from the jammer at ``th``."""
+        ang = np.linspace(0.0, 2 * math.pi, N_BEARINGS, endpoint=False)
+        r = np.arange(1.0, self.q.max_zone_m + 1.0, 1.0)
+        pts = th[None, None, :2] + r[None, :, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[:, None, :]
+        dg = np.maximum(np.hypot(pts[..., 0] - self.q.gcs_xy[0], pts[..., 1] - self.q.gcs_xy[1]), 1.0)
+        s = sig_ab[0] - sig_ab[1] * 10.0 * np.log10(dg)
+        i = _db(floor_mw + _mw(th[2] - th[3] * 10.0 * np.log10(r)))[None, :]
+        inside = s - i < threshold_db
+        last = np.where(inside.any(axis=1), len(r) - 1 - np.argmax(inside[:, ::-1], axis=1), -1)
+        return np.where(last >= 0, r[np.maximum(last, 0)], 0.0)
+
+    def update(self, snap: Snapshot) -> Estimate:
+        self._ingest(snap)
+        q = self.q
+        pos, noise, sig, cnt = self._cells(snap.t)
+        if len(noise) >= q.min_cells:
+            self.floor_dbm = min(q.noise_floor_dbm, float(np.min(noise)))
+        floor_mw = float(_mw(self.floor_dbm))
+        excess = (noise - self.floor_dbm) >= q.min_excess_db
+        if len(noise) < q.min_cells or excess.sum() < q.min_cells:
+            return Estimate([], informative=False)
+        self._updates += 1
+        sig_ab = self._signal_fit(pos, sig)
+        n0 = min(max(sig_ab[1], N_MIN), N_MAX) if np.isfinite(sig).sum() >= q.min_cells else 2.5
+        W = self._whitener(pos, cnt)
+        starts = [] if self._theta is None else [self._theta]
+        if self._theta is None or self._updates % GRID_EVERY == 0:
+            starts.append(self._grid(pos, noise, floor_mw, n0, cnt))
+        best = min((self._lm(s.copy(), pos, noise, floor_mw, n0, W) for s in starts), key=lambda f: f[1])
+        th, rss = best
+        self._theta = th
+        m = len(noise)
+        s2 = max(rss / max(m - 3, 1), 1.0)
+        J = np.vstack([W @ self._jac(th, pos, floor_mw), [0.0, 0.0, 0.0, 1.0 / q.n_prior_std]])
+        cov = np.linalg.pinv(J.T @ J) * s2
+        self.failure.fit()
+        thr = self.failure.at(q.p_tau) + q.margin_db
+        r_hat = float(self._radii(th, sig_ab, thr, floor_mw).max())
+        rng = np.random.default_rng(self._updates)
+        try:
+            draws = rng.multivariate_normal(th, cov + np.eye(4) * 1e-9, N_SAMPLES, method="cholesky")
+        except np.linalg.LinAlgError:
+            draws = np.tile(th, (N_SAMPLES, 1))
+        draws[:, 3] = np.clip(draws[:, 3], N_MIN, N_MAX)
+        mids = rng.normal(0.0, math.sqrt(max(self.failure.cov[0, 0], 0.0)), N_SAMPLES)
+        rs = np.array([self._radii(d, sig_ab, thr + dm, floor_mw).max() for d, dm in zip(draws, mids)])
+        r_std = float(math.hypot(np.std(rs), np.mean(rs) - r_hat))
+        r_tau = max(r_hat, 0.0)
+        A = (q.p_tau ** (1.0 / r_tau)) if r_tau > 1e-6 else 1e-9
+        j = JammerEstimate(float(th[0]), float(th[1]), float(min(max(A, 1e-9), 1 - 1e-9)), r_tau,
+                           np.asarray(cov[:2, :2]), max(r_std, 1.0))
+        return Estimate([j], informative=True)
+
+
+def _zone_std(j: JammerEstimate) -> float:
+    return math.hypot(j.pos_std_m, j.r_tau_std_m)
+
+
+class CombinedEstimator:
+    """The loss tracker and the interference estimate together (module doc of ``gcs.app.assembly``).
+
+    With no RADIO_STATUS reading from any vehicle it is exactly the tracker. Otherwise a
+    jammer both place (centres within their zones and ``match_m``) keeps the larger zone; one
+    only the interference estimate finds is added; the list is ordered by zone uncertainty."""
+
+    def __init__(self, tracker: Any, interference: InterferenceEstimator, match_m: float = 30.0,
+                 blind_after_s: float = 5.0) -> None:
+        self.tracker, self.interference, self.match_m = tracker, interference, match_m
+        self.blind_after_s = blind_after_s
+        self.last_interference: Estimate | None = None
+        self._first_t: float | None = None
+        self._jam_p = False
+
+    def reset(self) -> None:
+        self.tracker.reset()
+        self.interference.reset()
+        self._first_t, self._jam_p, self.last_interference = None, False, None
+
+    def __getattr__(self, name: str) -> Any:  # the tracker's own views (n_measurements, ...)
+        if name == "tracker":
+            raise AttributeError(name)
+        return getattr(self.tracker, name)
+
+    def sensing(self, snap: Snapshot) -> str:
+        if self._first_t is None:
+            self._first_t = snap.t
+        if snap.p_reported is not None and bool(np.any(snap.p_reported)):
+            self._jam_p = True
+        if self._jam_p:
+            return "jam-p"
+        if self.interference.seen:
+            return "radio"
+        return "loss-only" if snap.t - self._first_t >= self.blind_after_s else ""
+
+    def update(self, snap: Snapshot) -> Estimate:
+        est = self.tracker.update(snap)
+        has_radio = snap.noise_dbm is not None and bool(np.any(np.isfinite(snap.noise_dbm)))
+        if has_radio or self.interference.seen:
+            ie = self.last_interference = self.interference.update(snap)
+        else:
+            ie = None
+        how = self.sensing(snap)
+        out = replace(est, jammers=list(est.jammers), noise_rise_db=self.interference.noise_rise_db, sensing=how)
+        if ie is None or not ie.informative:
+            return out
+        merged = list(out.jammers) if est.informative else []
+        for j in ie.jammers:
+            match = [k for k, t in enumerate(merged)
+                     if math.dist((t.x, t.y), (j.x, j.y)) <= max(t.r_tau_m, j.r_tau_m) + self.match_m]
+            if not match:
+                merged.append(j)
+                continue
+            k = match[0]
+            if j.r_tau_m > merged[k].r_tau_m:
+                merged[k] = j
+        merged.sort(key=_zone_std)
+        return replace(out, jammers=merged, informative=True)
