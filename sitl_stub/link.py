@@ -64,13 +64,15 @@ def interference_mw(law: Any, link: LinkBudget, xy: tuple[float, float]) -> floa
     return total
 
 
-def radio_levels(law: Any, link: LinkBudget, xy: tuple[float, float]) -> tuple[float, float, float, float]:
+def radio_levels(law: Any, link: LinkBudget, xy: tuple[float, float],
+                 i_gcs_mw: float | None = None) -> tuple[float, float, float, float]:
     """True (vehicle rssi, vehicle noise, GCS rssi, GCS noise) in dBm for a vehicle at ``xy``:
-    both radios transmit ``link.tx_dbm`` over the same path (module doc)."""
+    both radios transmit ``link.tx_dbm`` over the same path (module doc); ``i_gcs_mw``: the
+    jammers' power at the GCS where already known (they and the GCS stand still)."""
     floor = _mw(link.noise_dbm)
     s = _mw(float(sinr.gcs_dbm(np.asarray(xy, dtype=float), link)))
     i_veh = interference_mw(law, link, xy)
-    i_gcs = interference_mw(law, link, (link.gcs_x, link.gcs_y))
+    i_gcs = interference_mw(law, link, (link.gcs_x, link.gcs_y)) if i_gcs_mw is None else i_gcs_mw
     db = lambda mw: 10.0 * math.log10(mw)  # noqa: E731
     return db(s + i_veh + floor), db(i_veh + floor), db(s + i_gcs + floor), db(i_gcs + floor)
 
@@ -102,6 +104,7 @@ class JammedLink:
         self._loss_rng = np.random.default_rng([self.seed, self.sysid, 0])
         self._meas_rng = np.random.default_rng([self.seed, self.sysid, 1])
         self._radio_rng = np.random.default_rng([self.seed, self.sysid, 2])
+        self._gcs_i: tuple[Any, float] | None = None  # (world, jammers' power at the GCS in mW)
 
     def passes_out(self, p: float) -> bool:
         """Whether a packet the vehicle sends now survives the link (disruption ``p``)."""
@@ -135,7 +138,9 @@ class JammedLink:
     def radio_report(self, law: Any, xy: tuple[float, float]) -> tuple[int, int, int, int]:
         """(rssi, remrssi, noise, remnoise) in SiK units as the GCS-side radio reports them for
         a vehicle at ``xy``: measured with ``RADIO_SIGMA_DB`` of noise, then quantised."""
-        v_rssi, v_noise, g_rssi, g_noise = radio_levels(law, self.radio.link, xy)
+        if self._gcs_i is None or self._gcs_i[0] is not law:
+            self._gcs_i = (law, interference_mw(law, self.radio.link, (self.radio.link.gcs_x, self.radio.link.gcs_y)))
+        v_rssi, v_noise, g_rssi, g_noise = radio_levels(law, self.radio.link, xy, self._gcs_i[1])
         e = self._radio_rng.normal(0.0, RADIO_SIGMA_DB, 4)
         return (sik_units(g_rssi + e[0]), sik_units(v_rssi + e[1]), sik_units(g_noise + e[2]),
                 sik_units(v_noise + e[3]))

@@ -26,10 +26,13 @@ counts: ``Caution.update`` runs every tick and
   ``max_s`` passed (a phantom from far-field loss never stops the swarm for good; then no
   new caution for ``cooldown_s``).
 
-Radio evidence (``models.estimator.interference``, through ``Estimate.noise_rise_db``): a
-vehicle's measured noise rising by ``noise_rise_db`` or more over the last ~10 s is a jammer
-felt before it costs any frame; while no estimate is confident it begins (and holds) a caution
-as a rising loss does.
+Radio evidence (``models.estimator.interference``, through ``Estimate.sinr_margin_db``): a
+vehicle whose radio measures its SINR within ``sinr_margin_db`` of the SINR at which its link
+fails is near a jammer before it loses any frame (a noise *rise* over time was tried: it
+vanishes once the swarm slows, and the caution flapped). While no estimate is confident it
+begins and holds a caution as a rising loss does, ended by a confident estimate, the SINR
+margin recovering, or ``radio_max_s`` (a radio-held caution is not a far-field phantom: the
+noise is measured, so it gets longer than ``max_s``).
 
 Blind cruise: with nothing but link loss to go on (``Estimate.sensing == "loss-only"``: no
 ``JAM_P``, no RADIO_STATUS) the loss curve's cliff is seen only once loss has begun, so the
@@ -63,7 +66,9 @@ class CautionParams:
     steepest_width_m: float = 3.3  # logistic width of the steepest loss curve designed for: 1 % -> 50 % in 15 m
     growth_per_cycle: float = 0.25  # loss may grow by at most this in one control-and-upload cycle
     min_speed_mps: float = 1.0
-    noise_rise_db: float = 3.0  # a vehicle's radio noise rising this much in ~10 s is evidence of a jammer (dB)
+    sinr_margin_db: float = 8.0  # a vehicle's measured SINR this close to its failure SINR is evidence of a jammer (dB)
+    sinr_hysteresis_db: float = 3.0
+    radio_max_s: float = 120.0  # a caution held by radio evidence ends after this at the latest (vehicle s)
     blind_mps: float = 2.5  # the cruise while only link loss can tell where danger is (m/s)
 
 
@@ -103,6 +108,7 @@ class Caution:
         self.streak: dict[int, int] = {}
         self.count = 0  # cautions begun
         self.blind = False  # flying at the blind cruise (module doc)
+        self.by_radio = False  # the caution began on radio evidence
 
     def caution_speed(self, planned_mps: float, cycle_s: float) -> float:
         """The speed at which loss grows by at most ``growth_per_cycle`` in one cycle (m/s)."""
@@ -144,17 +150,24 @@ class Caution:
             self.streak[v.sysid] = self.streak.get(v.sysid, 0) + 1 if rising(v.loss, q) else 0  # type: ignore[arg-type]
         sure = [(j.x, j.y, j.r_tau_m) for j in self.confident(est)]
         sure += [(z.x, z.y, z.radius_m) for z in zones if z.spread_m < 2.0 * q.max_zone_std_m]
-        radio = est is not None and est.noise_rise_db >= q.noise_rise_db and not sure
+        # radio evidence holds until an estimate itself is confident (a tracked zone's spread is not
+        # enough: one 23 m off to the wrong side "explained" the loss and the swarm sped into the jammer)
+        conf = self.confident(est)
+        # ... and once begun, until the margin is ``sinr_hysteresis_db`` wider (readings jitter by a dB or two)
+        edge = q.sinr_margin_db + (q.sinr_hysteresis_db if self.active and self.by_radio else 0.0)
+        radio = est is not None and est.sinr_margin_db < edge and not conf
         if not self.active:
             up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
             if (not up and not radio) or now_s < self.cooldown_until:
                 return None
             self.active, self.since, self.count = True, now_s, self.count + 1
             self.speed_mps = round(self.caution_speed(planned_mps, cycle_s), 1)
+            self.by_radio = radio
             if not up:
                 return SpeedOrder(self.speed_mps, (
-                    f"caution: radio noise rising by {est.noise_rise_db:.1f} dB in ~10 s (a jammer felt before any "  # type: ignore[union-attr]
-                    f"frame is lost) and {self._why_unsure(est)}: swarm slowed to {self.speed_mps:.1f} m/s"))
+                    f"caution: a vehicle's radio measures its SINR {est.sinr_margin_db:.1f} dB above the SINR its link "  # type: ignore[union-attr]
+                    f"fails at (a jammer felt before any frame is lost) and {self._why_unsure(est)}: swarm slowed to "
+                    f"{self.speed_mps:.1f} m/s"))
             worst = max(up, key=lambda v: LossTrend.share(v.loss.recent))  # type: ignore[union-attr]
             return SpeedOrder(self.speed_mps, (
                 f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} (vehicle {worst.sysid}: "
@@ -163,12 +176,18 @@ class Caution:
                 f"(loss can grow by {q.growth_per_cycle:.0%} in one {cycle_s:.1f} s cycle at most)"))
         worrying = [v for v in live if LossTrend.share(v.loss.recent) >= q.min_rise_p  # type: ignore[union-attr]
                     and not self._explained(v, sure)]
-        if now_s - self.since >= q.max_s:
+        radio_was = self.by_radio
+        limit = q.radio_max_s if radio_was else q.max_s
+        if now_s - self.since >= limit:
             self.cooldown_until = now_s + q.cooldown_s
-            return self._end(f"caution ended: timed out after {q.max_s:g} s with {self._why_unsure(est)}; "
+            return self._end(f"caution ended: timed out after {limit:g} s with {self._why_unsure(est)}; "
                              f"no new caution for {q.cooldown_s:g} s")
         if worrying or radio:
             return None
+        if conf and radio_was:
+            j = conf[0]
+            return self._end(f"caution ended: estimate confident, a zone at ({j.x:.0f}, {j.y:.0f}) r {j.r_tau_m:.0f} m "
+                             f"+- {zone_std_m(j):.0f} m accounts for the radio's SINR")
         if sure:
             x, y, r = sure[0]
             return self._end(f"caution ended: estimate confident, a zone at ({x:.0f}, {y:.0f}) r {r:.0f} m "

@@ -14,23 +14,31 @@ that rise the way a radio engineer would, over a sliding window of the flight's 
   metres, so the fit is generalised least squares with error covariance
   ``shadow_sigma_db**2 exp(-d / shadow_corr_m) + sigma_db**2 / count`` (without it a track's
   shadowing was fitted as a jammer 50 m to one side, claimed to +- 17 m). A grid over candidate
-  positions solves ``P_j`` for each, and Levenberg-Marquardt refines the best on the full
-  model; its Laplace covariance (whitened Jacobian, times the whitened residual variance where
-  that is over 1) is the uncertainty;
+  positions solves ``P_j`` for each; its profile likelihood is the position's posterior (mean,
+  covariance: a Laplace approximation at the best fit claimed +- 25 m for a jammer 45 m off, the
+  bearing from one track being a banana, not an ellipse), and Levenberg-Marquardt refines the
+  best cell on the full model;
 - **signal**: the GCS's signal at the vehicle (RSSI less noise, ``gcs.fleet.radio``) fitted as
   log-distance from the GCS (``gcs_xy``);
 - **failure SINR**: the SINR at which the link loses ``p_tau`` of its frames, *learned* from the
-  (measured SINR, loss share over its frame count) pairs the flight sees, a logistic in SINR fitted
-  by Fisher scoring with a prior (``FailureSinr``): the prior midpoint ``fail_sinr_prior_db``
-  is conservative (a radio's real figure is not known to the GCS);
+  (measured ratio, loss share over its frame count) pairs the flight sees, a logistic fitted by
+  Fisher scoring with a prior (``FailureSinr``): the prior midpoint ``fail_sinr_prior_db`` is
+  conservative (a radio's real figure is not known to the GCS). It is learned, and the zone
+  traced, in terms of the RSSI-to-noise ratio ``rssi - noise = 10 log10(1 + SINR)``, which the
+  radio measures directly: SINR from ``rssi - noise`` subtracts two noisy readings, and near
+  the cliff (SINR ~6 dB) that was 2-6 dB low, so a flight learned a failure SINR of 2 dB for a
+  6 dB radio and its zones came out too small;
 - **danger zone**: where the predicted SINR (signal less predicted interference and floor) falls
   below the failure SINR + ``margin_db``, traced along ``N_BEARINGS`` rays from the jammer; its
   ``r_tau`` is the farthest ray (the zone is not a circle: it reaches further beyond the jammer,
-  where the GCS's signal is weaker). ``r_tau_std`` from ``N_SAMPLES`` draws of the Laplace
+  where the GCS's signal is weaker). ``r_tau_std`` from ``N_SAMPLES`` draws of the grid
   posterior and of the failure SINR.
 
+``sinr_margin_db``: the smallest margin of any vehicle's measured SINR (now) over the learned
+failure SINR, the caution's radio evidence (``gcs.control.caution``).
+
 The estimate is informative only when the interference is measurably above the floor
-(``min_excess_db``) over enough cells. ``CombinedEstimator`` merges it with the loss tracker's.
+(``min_excess_db``) over enough cells and the jammer is placed to ``max_pos_std_m``. ``CombinedEstimator`` merges it with the loss tracker's.
 """
 from __future__ import annotations
 
@@ -44,10 +52,11 @@ from numpy.typing import NDArray
 
 from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
 
+import os
+_DEBUG = bool(os.environ.get("ANTIJAM_INTERFERENCE_DEBUG"))
 N_MIN, N_MAX = 1.6, 4.0  # path-loss exponents a jammer's path may have
-N_BEARINGS = 36
+N_BEARINGS = 24
 N_SAMPLES = 16
-GRID_EVERY = 4  # updates between grid searches (LM refines the previous fit in between)
 
 
 @dataclass(frozen=True)
@@ -56,21 +65,28 @@ class InterferenceParams:
     fail_sinr_prior_db: float = 10.0  # prior SINR of p_tau loss: FSK needs ~10 dB; a real radio's figure is unknown
     fail_sinr_prior_std_db: float = 3.0
     fail_width_prior_db: float = 2.0  # prior logistic width (dB)
-    margin_db: float = 2.0  # the zone is where SINR is under the failure SINR + this
+    margin_db: float = 3.0  # the zone is where SINR is under the failure SINR + this
     min_excess_db: float = 6.0  # informative once cells measure interference this far above the floor
     min_cells: int = 8
-    cell_m: float = 5.0
+    max_pos_std_m: float = 40.0  # ... and once the jammer is placed this well (m): a track's first readings
+    # placed it 60-100 m wrong with a stated +- 50 m, and plans round such zones flew into the real one
+    cell_m: float = 8.0
     window_s: float = 90.0  # readings kept (vehicle s)
     sigma_db: float = 1.2  # measurement error of one reading (dB: the radio's, SiK's 0.5 dB steps)
     shadow_sigma_db: float = 2.5  # the jammer path's shadowing the fit expects (dB; Gudmundson: 2-4 outdoors)
     shadow_corr_m: float = 30.0  # ... correlated over this distance (m)
     search_m: float = 300.0  # the grid searches this far beyond the readings (m)
-    grid_m: float = 10.0
+    grid_m: float = 15.0
     max_zone_m: float = 300.0
     gcs_xy: tuple[float, float] = (0.0, 0.0)  # the GCS antenna (home) in the local frame
     n_prior_std: float = 0.3  # the jammer's path-loss exponent: the GCS signal's, measured, +- this
-    rise_s: float = 10.0  # noise rise measured against readings this long ago (vehicle s)
+    fresh_s: float = 3.0  # a vehicle's SINR older than this (vehicle s) is not its SINR now
     p_tau: float = 0.5
+
+
+def rnr_db(sinr_db: float) -> float:
+    """The RSSI-to-noise ratio (dB) a radio measures at ``sinr_db``: RSSI is signal plus noise."""
+    return 10.0 * math.log10(1.0 + 10.0 ** (sinr_db / 10.0))
 
 
 def _db(mw: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -135,23 +151,28 @@ class InterferenceEstimator:
     def reset(self) -> None:
         q = self.q
         self.readings: deque[tuple[float, float, float, float, float]] = deque(maxlen=4000)  # t, x, y, noise, signal
-        self.failure = FailureSinr(q.fail_sinr_prior_db, q.fail_sinr_prior_std_db, q.fail_width_prior_db)
+        self.failure = FailureSinr(rnr_db(q.fail_sinr_prior_db), q.fail_sinr_prior_std_db, q.fail_width_prior_db)
         self._last_t: dict[int, float] = {}
         self._pair_t: dict[int, float] = {}
-        self._history: dict[int, deque[tuple[float, float]]] = {}
+        self._sinr: dict[int, float] = {}  # newest measured SINR per vehicle index (dB)
         self._theta: NDArray[np.float64] | None = None
         self._updates = 0
         self.floor_dbm = q.noise_floor_dbm
-        self.noise_rise_db = 0.0
+        self.sinr_margin_db = math.inf
         self.seen = False
+        self.last_fit: JammerEstimate | None = None  # the newest fit, informative or not
 
     # ---- ingest -------------------------------------------------------------------
     def _ingest(self, snap: Snapshot) -> None:
         if snap.noise_dbm is None or snap.radio_t is None:
             return
         rssi = snap.rssi_dbm if snap.rssi_dbm is not None else np.full(snap.n, np.nan)
-        rise = 0.0
+        margin = math.inf
+        fail = self.failure.at(self.q.p_tau)
         for i in range(snap.n):
+            t_i = float(snap.radio_t[i])
+            if math.isfinite(t_i) and snap.t - t_i <= self.q.fresh_s and i in self._sinr:
+                margin = min(margin, self._sinr[i] - fail)
             t, noise = float(snap.radio_t[i]), float(snap.noise_dbm[i])
             if not (math.isfinite(t) and math.isfinite(noise)) or t <= self._last_t.get(i, -math.inf):
                 continue
@@ -161,16 +182,15 @@ class InterferenceEstimator:
             sig = float(_db(_mw(r) - _mw(noise))) if math.isfinite(r) and r > noise + 0.5 else math.nan
             x, y = (float(v) for v in snap.positions[i])
             self.readings.append((t, x, y, noise, sig))
-            h = self._history.setdefault(i, deque(maxlen=64))
-            h.append((t, noise))
-            old = [v for tt, v in h if t - self.q.rise_s - 2.0 <= tt <= t - self.q.rise_s + 2.0]
-            if old:
-                rise = max(rise, noise - float(np.median(old)))
-            if math.isfinite(sig) and t - self._pair_t.get(i, -math.inf) >= 2.0 and snap.window_packets:
+            if not math.isfinite(r):
+                continue
+            self._sinr[i] = r - noise  # the RSSI-to-noise ratio: what the radio measures, no subtraction
+            margin = min(margin, r - noise - fail)
+            if t - self._pair_t.get(i, -math.inf) >= 2.0 and snap.window_packets:
                 self._pair_t[i] = t
                 n = float(snap.window_packets)
-                self.failure.add(sig - noise, float(snap.p[i]) * n, n)
-        self.noise_rise_db = rise
+                self.failure.add(r - noise, float(snap.p[i]) * n, n)
+        self.sinr_margin_db = margin
 
     # ---- fit ----------------------------------------------------------------------
     def _cells(self, t_now: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -199,8 +219,10 @@ class InterferenceEstimator:
         cov = q.shadow_sigma_db ** 2 * np.exp(-d / q.shadow_corr_m) + np.diag(q.sigma_db ** 2 / np.maximum(cnt, 1))
         return np.linalg.inv(np.linalg.cholesky(cov))
 
-    def _grid(self, pos: NDArray, noise: NDArray, floor_mw: float, n0: float, cnt: NDArray) -> NDArray:
-        """The best (x, y, P, n) over a grid of positions, P by least squares on the interference, n = ``n0``."""
+    def _grid(self, pos: NDArray, noise: NDArray, floor_mw: float, n0: float,
+              cnt: NDArray) -> tuple[NDArray, NDArray, NDArray, int]:
+        """Candidate positions (C, 2) over a grid, each one's P by least squares on the
+        interference (n = ``n0``), its whitened residual sum of squares, and the cells used."""
         q = self.q
         use = noise > _db(floor_mw) + 3.0
         if use.sum() < 3:
@@ -216,8 +238,7 @@ class InterferenceEstimator:
         v = (y[None, :] + n0 * L) @ W.T  # (C, m): whitened y + n L, which is P times u
         P = v @ u / (u @ u)
         rss = ((v - P[:, None] * u[None, :]) ** 2).sum(axis=1)
-        b = int(np.argmin(rss))
-        return np.array([cand[b, 0], cand[b, 1], P[b], n0])
+        return cand, P, rss, len(y)
 
     @staticmethod
     def _model(th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
@@ -231,7 +252,7 @@ class InterferenceEstimator:
         return np.stack(cols, axis=-1)
 
     def _lm(self, th: NDArray, pos: NDArray, noise: NDArray, floor_mw: float, n0: float, W: NDArray,
-            iters: int = 20) -> tuple[NDArray, float]:
+            iters: int = 10) -> tuple[NDArray, float]:
         """Levenberg-Marquardt on the whitened cells, the exponent's prior as one more residual."""
         lam = 1e-2
         wp = 1.0 / self.q.n_prior_std
@@ -269,12 +290,12 @@ class InterferenceEstimator:
     def _radii(self, th: NDArray, sig_ab: tuple[float, float], threshold_db: float, floor_mw: float) -> NDArray:
         """Outermost radius (m) of the zone along each bearing from the jammer at ``th``."""
         ang = np.linspace(0.0, 2 * math.pi, N_BEARINGS, endpoint=False)
-        r = np.arange(1.0, self.q.max_zone_m + 1.0, 1.0)
+        r = np.arange(1.0, self.q.max_zone_m + 1.0, 2.0)
         pts = th[None, None, :2] + r[None, :, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[:, None, :]
         dg = np.maximum(np.hypot(pts[..., 0] - self.q.gcs_xy[0], pts[..., 1] - self.q.gcs_xy[1]), 1.0)
         s = sig_ab[0] - sig_ab[1] * 10.0 * np.log10(dg)
         i = _db(floor_mw + _mw(th[2] - th[3] * 10.0 * np.log10(r)))[None, :]
-        inside = s - i < threshold_db
+        inside = 10.0 * np.log10(1.0 + _mw(s - i)) < threshold_db  # the RSSI-to-noise ratio there
         last = np.where(inside.any(axis=1), len(r) - 1 - np.argmax(inside[:, ::-1], axis=1), -1)
         return np.where(last >= 0, r[np.maximum(last, 0)], 0.0)
 
@@ -292,32 +313,36 @@ class InterferenceEstimator:
         sig_ab = self._signal_fit(pos, sig)
         n0 = min(max(sig_ab[1], N_MIN), N_MAX) if np.isfinite(sig).sum() >= q.min_cells else 2.5
         W = self._whitener(pos, cnt)
-        starts = [] if self._theta is None else [self._theta]
-        if self._theta is None or self._updates % GRID_EVERY == 0:
-            starts.append(self._grid(pos, noise, floor_mw, n0, cnt))
-        best = min((self._lm(s.copy(), pos, noise, floor_mw, n0, W) for s in starts), key=lambda f: f[1])
-        th, rss = best
+        # the position's posterior over the grid (the profile likelihood, P solved per cell): honest
+        # where the Laplace approximation is not (readings along one track leave the bearing to the
+        # jammer loose, a banana round the swarm, not an ellipse)
+        cand, P, rss_c, m_used = self._grid(pos, noise, floor_mw, n0, cnt)
+        scale = max(float(rss_c.min()) / max(m_used - 3, 1), 1.0)
+        w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale))
+        w /= w.sum()
+        b = int(np.argmax(w))
+        starts = [np.array([cand[b, 0], cand[b, 1], P[b], n0])] + ([] if self._theta is None else [self._theta])
+        th, _ = min((self._lm(s.copy(), pos, noise, floor_mw, n0, W) for s in starts), key=lambda f: f[1])
         self._theta = th
-        m = len(noise)
-        s2 = max(rss / max(m - 3, 1), 1.0)
-        J = np.vstack([W @ self._jac(th, pos, floor_mw), [0.0, 0.0, 0.0, 1.0 / q.n_prior_std]])
-        cov = np.linalg.pinv(J.T @ J) * s2
+        mean = w @ cand
+        dev = cand - mean
+        cov = (dev * w[:, None]).T @ dev + np.eye(2) * (q.grid_m ** 2 / 12.0 + float(np.sum((th[:2] - mean) ** 2)))
         self.failure.fit()
         thr = self.failure.at(q.p_tau) + q.margin_db
         r_hat = float(self._radii(th, sig_ab, thr, floor_mw).max())
         rng = np.random.default_rng(self._updates)
-        try:
-            draws = rng.multivariate_normal(th, cov + np.eye(4) * 1e-9, N_SAMPLES, method="cholesky")
-        except np.linalg.LinAlgError:
-            draws = np.tile(th, (N_SAMPLES, 1))
-        draws[:, 3] = np.clip(draws[:, 3], N_MIN, N_MAX)
+        pick = rng.choice(len(w), size=N_SAMPLES, p=w)
+        draws = np.stack([cand[pick, 0], cand[pick, 1], P[pick], np.full(N_SAMPLES, n0)], axis=-1)
         mids = rng.normal(0.0, math.sqrt(max(self.failure.cov[0, 0], 0.0)), N_SAMPLES)
         rs = np.array([self._radii(d, sig_ab, thr + dm, floor_mw).max() for d, dm in zip(draws, mids)])
         r_std = float(math.hypot(np.std(rs), np.mean(rs) - r_hat))
         r_tau = max(r_hat, 0.0)
         A = (q.p_tau ** (1.0 / r_tau)) if r_tau > 1e-6 else 1e-9
         j = JammerEstimate(float(th[0]), float(th[1]), float(min(max(A, 1e-9), 1 - 1e-9)), r_tau,
-                           np.asarray(cov[:2, :2]), max(r_std, 1.0))
+                           np.asarray(cov), max(r_std, 1.0))
+        self.last_fit = j
+        if j.pos_std_m > q.max_pos_std_m:
+            return Estimate([], informative=False)
         return Estimate([j], informative=True)
 
 
@@ -369,8 +394,17 @@ class CombinedEstimator:
         else:
             ie = None
         how = self.sensing(snap)
-        out = replace(est, jammers=list(est.jammers), noise_rise_db=self.interference.noise_rise_db, sensing=how)
-        if ie is None or not ie.informative:
+        out = replace(est, jammers=list(est.jammers), sinr_margin_db=self.interference.sinr_margin_db, sensing=how)
+        if ie is None:
+            return out
+        if _DEBUG:
+            f = self.interference.last_fit
+            print(f"interference t={snap.t:.1f} mid={self.interference.failure.mid:.1f} w={self.interference.failure.width:.1f} "
+                  f"margin={self.interference.sinr_margin_db:.1f} fit=" + (f"({f.x:.0f},{f.y:.0f}) r{f.r_tau_m:.0f}+-{f.r_tau_std_m:.0f} "
+                  f"pos+-{f.pos_std_m:.0f}" if f else "-") + f" informative={ie.informative} tracker="
+                  + ",".join(f"({j.x:.0f},{j.y:.0f}) r{j.r_tau_m:.0f}" for j in est.jammers), flush=True)
+            print("pairs", [(round(a, 1), round(b / c, 2), c) for a, b, c in self.interference.failure.pairs if b > 0 or a < 15])
+        if not ie.informative:
             return out
         merged = list(out.jammers) if est.informative else []
         for j in ie.jammers:

@@ -81,10 +81,10 @@ class Estimate:
 
     jammers: list[JammerEstimate]
     informative: bool = True
-    # Radio evidence beside the zones (models.estimator.interference): how far the measured
-    # interference rose over the last seconds on the vehicle where it rose most (dB), and what the
-    # estimate rests on ("jam-p", "radio", "loss-only"; "" unknown).
-    noise_rise_db: float = 0.0
+    # Radio evidence beside the zones (models.estimator.interference): the smallest margin (dB)
+    # of any vehicle's measured SINR over the SINR at which its link fails (inf: unknown), and what
+    # the estimate rests on ("jam-p", "radio", "loss-only"; "" unknown).
+    sinr_margin_db: float = float("inf")
     sensing: str = ""
 
     def to_dict(self) -> dict:
