@@ -13,10 +13,14 @@ while a packet is received (signal + interference + noise), noise the power betw
 (interference + noise), both in SiK units (``dBm ~= value / 1.9 - 127``, 0..254, 255 unknown)
 with ``RADIO_SIGMA_DB`` of measurement noise. In a ``sinr`` world the powers are the field's
 (the GCS link budget, each jammer's received power with its shadowing, the noise floor). A
-``paper`` world has no radio physics; its equivalent is a point interferer at the jammer whose
-power at distance ``r`` is what the scenario link's logistic curve would need, with the GCS
-signal it has *at the jammer*, to lose ``k A**r`` of the packets: zero far away (P -> 0),
-rising towards the jammer, so the measured noise rises where the paper's P does.
+``paper`` world has no radio physics (its loss ``k A**r`` is a law of distance alone); its
+radio equivalent is a point jammer at its position, received over the scenario link's
+log-distance law (exponent ``n``, no shadowing), with the power that puts the link's 50 %-loss
+SINR (``mid_db``, with the GCS signal it has at the jammer) exactly on the paper's ``r_tau``
+contour. The packet loss stays the paper's; the noise rises towards the jammer as a real one's
+would and reaches the failure SINR where the paper's loss reaches ``P_tau``. (Matching the
+noise to ``k A**r`` everywhere was the first choice: it needs interference rising by only 0.05
+dB/m, a path-loss exponent of ~0.9 that no radio path has, and the interference fit was lost.)
 
 All randomness is seeded from the scenario seed and the system id, so a run repeats.
 """
@@ -29,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from models.world import sinr
+from models.world.jamming import danger_radius
 from models.world.measurement import measure_p
 from models.world.sinr import LinkBudget
 
@@ -57,10 +62,11 @@ def interference_mw(law: Any, link: LinkBudget, xy: tuple[float, float]) -> floa
         if hasattr(f, "powers"):  # a sinr world: each jammer's power there, shadowing included
             total += float(np.sum(10.0 ** (np.asarray(f.powers(pos)) / 10.0)))
             continue
-        for j in getattr(f, "jammers", []):  # the paper's: the equivalent point interferer
-            p = min(max(j.k * j.A ** math.hypot(pos[0] - j.x, pos[1] - j.y), 1e-9), 1.0 - 1e-9)
-            s_at_jammer = float(sinr.gcs_dbm(np.array([j.x, j.y]), link))
-            total += max(_mw(s_at_jammer - sinr.sinr_for_loss(p, link)) - _mw(link.noise_dbm), 0.0)
+        for j in getattr(f, "jammers", []):  # the paper's: the equivalent point jammer (module doc)
+            r_tau = float(danger_radius(j.A, f.p_tau, j.k))
+            at_edge = _mw(float(sinr.gcs_dbm(np.array([j.x, j.y]), link)) - link.mid_db) - _mw(link.noise_dbm)
+            d = max(math.hypot(pos[0] - j.x, pos[1] - j.y), sinr.MIN_DISTANCE_M)
+            total += max(at_edge, 0.0) * (max(r_tau, sinr.MIN_DISTANCE_M) / d) ** link.path_loss_exp
     return total
 
 

@@ -66,7 +66,8 @@ class CautionParams:
     steepest_width_m: float = 3.3  # logistic width of the steepest loss curve designed for: 1 % -> 50 % in 15 m
     growth_per_cycle: float = 0.25  # loss may grow by at most this in one control-and-upload cycle
     min_speed_mps: float = 1.0
-    sinr_margin_db: float = 8.0  # a vehicle's measured SINR this close to its failure SINR is evidence of a jammer (dB)
+    sinr_margin_db: float = 15.0  # a vehicle's measured SINR this close to its failure SINR is evidence of a jammer (dB):
+    # 8 dB was 15-20 m before the cliff (the ratio falls 0.5 dB/m there), crossed within one tick at 5 m/s
     sinr_hysteresis_db: float = 3.0
     radio_max_s: float = 120.0  # a caution held by radio evidence ends after this at the latest (vehicle s)
     blind_mps: float = 2.5  # the cruise while only link loss can tell where danger is (m/s)

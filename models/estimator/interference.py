@@ -27,15 +27,17 @@ that rise the way a radio engineer would, over a sliding window of the flight's 
   traced, in terms of the RSSI-to-noise ratio ``rssi - noise = 10 log10(1 + SINR)``, which the
   radio measures directly: SINR from ``rssi - noise`` subtracts two noisy readings, and near
   the cliff (SINR ~6 dB) that was 2-6 dB low, so a flight learned a failure SINR of 2 dB for a
-  6 dB radio and its zones came out too small;
+  6 dB radio and its zones came out too small. Learning may lower the failure point by at
+  most ``max_learn_down_db`` under the prior: with noisy ratios, most pairs far above the cliff
+  and vehicles jammed (silenced) at ``p_tau``, flights still drifted 2-3 dB low;
 - **danger zone**: where the predicted SINR (signal less predicted interference and floor) falls
   below the failure SINR + ``margin_db``, traced along ``N_BEARINGS`` rays from the jammer; its
   ``r_tau`` is the farthest ray (the zone is not a circle: it reaches further beyond the jammer,
   where the GCS's signal is weaker). ``r_tau_std`` from ``N_SAMPLES`` draws of the grid
   posterior and of the failure SINR.
 
-``sinr_margin_db``: the smallest margin of any vehicle's measured SINR (now) over the learned
-failure SINR, the caution's radio evidence (``gcs.control.caution``).
+``sinr_margin_db``: the smallest margin of any vehicle's measured ratio (now) over the learned
+failure point or the prior's, whichever is higher: the caution's radio evidence (``gcs.control.caution``).
 
 The estimate is informative only when the interference is measurably above the floor
 (``min_excess_db``) over enough cells and the jammer is placed to ``max_pos_std_m``. ``CombinedEstimator`` merges it with the loss tracker's.
@@ -57,6 +59,7 @@ _DEBUG = bool(os.environ.get("ANTIJAM_INTERFERENCE_DEBUG"))
 N_MIN, N_MAX = 1.6, 4.0  # path-loss exponents a jammer's path may have
 N_BEARINGS = 24
 N_SAMPLES = 16
+PAIR_S = 2.0  # the span of one (ratio, loss) pair: the loss window the GCS counts (gcs.fleet.loss RECENT_S)
 
 
 @dataclass(frozen=True)
@@ -65,13 +68,15 @@ class InterferenceParams:
     fail_sinr_prior_db: float = 10.0  # prior SINR of p_tau loss: FSK needs ~10 dB; a real radio's figure is unknown
     fail_sinr_prior_std_db: float = 3.0
     fail_width_prior_db: float = 2.0  # prior logistic width (dB)
+    max_learn_down_db: float = 3.0  # learning lowers the failure point by at most this (dB)
     margin_db: float = 3.0  # the zone is where SINR is under the failure SINR + this
     min_excess_db: float = 6.0  # informative once cells measure interference this far above the floor
     min_cells: int = 8
     max_pos_std_m: float = 40.0  # ... and once the jammer is placed this well (m): a track's first readings
     # placed it 60-100 m wrong with a stated +- 50 m, and plans round such zones flew into the real one
     cell_m: float = 8.0
-    window_s: float = 90.0  # readings kept (vehicle s)
+    window_s: float = 600.0  # readings kept (vehicle s): jammers stand still, and a slowed swarm that
+    # kept only 90 s lost the readings that had placed the jammer
     sigma_db: float = 1.2  # measurement error of one reading (dB: the radio's, SiK's 0.5 dB steps)
     shadow_sigma_db: float = 2.5  # the jammer path's shadowing the fit expects (dB; Gudmundson: 2-4 outdoors)
     shadow_corr_m: float = 30.0  # ... correlated over this distance (m)
@@ -154,7 +159,8 @@ class InterferenceEstimator:
         self.failure = FailureSinr(rnr_db(q.fail_sinr_prior_db), q.fail_sinr_prior_std_db, q.fail_width_prior_db)
         self._last_t: dict[int, float] = {}
         self._pair_t: dict[int, float] = {}
-        self._sinr: dict[int, float] = {}  # newest measured SINR per vehicle index (dB)
+        self._sinr: dict[int, float] = {}
+        self._rnr: dict[int, deque[tuple[float, float]]] = {}  # (t, rssi - noise) per vehicle index  # newest measured SINR per vehicle index (dB)
         self._theta: NDArray[np.float64] | None = None
         self._updates = 0
         self.floor_dbm = q.noise_floor_dbm
@@ -168,7 +174,10 @@ class InterferenceEstimator:
             return
         rssi = snap.rssi_dbm if snap.rssi_dbm is not None else np.full(snap.n, np.nan)
         margin = math.inf
-        fail = self.failure.at(self.q.p_tau)
+        # the caution's margin is over the learned failure point or the prior's, whichever is higher:
+        # a paper world's gradual loss taught a broad curve whose midpoint wandered 5-12 dB, and the
+        # swarm was slowed only once inside the loss
+        fail = max(self.failure.at(self.q.p_tau), self.failure.prior[0])
         for i in range(snap.n):
             t_i = float(snap.radio_t[i])
             if math.isfinite(t_i) and snap.t - t_i <= self.q.fresh_s and i in self._sinr:
@@ -186,10 +195,16 @@ class InterferenceEstimator:
                 continue
             self._sinr[i] = r - noise  # the RSSI-to-noise ratio: what the radio measures, no subtraction
             margin = min(margin, r - noise - fail)
-            if t - self._pair_t.get(i, -math.inf) >= 2.0 and snap.window_packets:
+            h = self._rnr.setdefault(i, deque(maxlen=16))
+            h.append((t, r - noise))
+            if t - self._pair_t.get(i, -math.inf) >= PAIR_S and snap.window_packets:
+                # the loss share is counted over the last PAIR_S: paired with the ratio over the same
+                # span (the newest reading alone, nearer the jammer than the frames counted, taught a
+                # failure point 3 dB low), in mW (an average of dB is not the power's)
+                span = [v for tt, v in h if tt > t - PAIR_S - 0.5]
                 self._pair_t[i] = t
                 n = float(snap.window_packets)
-                self.failure.add(r - noise, float(snap.p[i]) * n, n)
+                self.failure.add(float(_db(np.mean(_mw(np.array(span))))), float(snap.p[i]) * n, n)
         self.sinr_margin_db = margin
 
     # ---- fit ----------------------------------------------------------------------
@@ -299,6 +314,11 @@ class InterferenceEstimator:
         last = np.where(inside.any(axis=1), len(r) - 1 - np.argmax(inside[:, ::-1], axis=1), -1)
         return np.where(last >= 0, r[np.maximum(last, 0)], 0.0)
 
+    def fail_point(self) -> float:
+        """The ratio (dB) at which the link loses ``p_tau``: learned, but at most ``max_learn_down_db``
+        under the prior's (module doc)."""
+        return max(self.failure.at(self.q.p_tau), self.failure.prior[0] - self.q.max_learn_down_db)
+
     def update(self, snap: Snapshot) -> Estimate:
         self._ingest(snap)
         q = self.q
@@ -328,7 +348,8 @@ class InterferenceEstimator:
         dev = cand - mean
         cov = (dev * w[:, None]).T @ dev + np.eye(2) * (q.grid_m ** 2 / 12.0 + float(np.sum((th[:2] - mean) ** 2)))
         self.failure.fit()
-        thr = self.failure.at(q.p_tau) + q.margin_db
+        # the zone's edge: the failure point one standard deviation up, and the margin
+        thr = self.fail_point() + math.sqrt(max(self.failure.cov[0, 0], 0.0)) + q.margin_db
         r_hat = float(self._radii(th, sig_ab, thr, floor_mw).max())
         rng = np.random.default_rng(self._updates)
         pick = rng.choice(len(w), size=N_SAMPLES, p=w)
