@@ -69,7 +69,12 @@ class CautionParams:
     sinr_margin_db: float = 15.0  # a vehicle's measured SINR this close to its failure SINR is evidence of a jammer (dB):
     # 8 dB was 15-20 m before the cliff (the ratio falls 0.5 dB/m there), crossed within one tick at 5 m/s
     sinr_hysteresis_db: float = 3.0
-    radio_max_s: float = 120.0  # a caution held by radio evidence ends after this at the latest (vehicle s)
+    radio_mps: float = 2.5  # the cruise of a caution on radio evidence alone (m/s): the SINR is read every second,
+    # and a loss that begins to rise under it slows the swarm to the caution speed (1.3 m/s held flights 120 s)
+    sinr_slow_db: float = 10.0  # ... and within this, slowed to the caution speed (dB)
+    radio_max_s: float = 120.0
+    radio_confident_m: float = 12.0  # a radio caution ends on an estimate this certain (zone std, m): ones
+    # claiming 18-20 m ended it in sinr sweeps and the swarm sped into zones that were wider  # a caution held by radio evidence ends after this at the latest (vehicle s)
     blind_mps: float = 2.5  # the cruise while only link loss can tell where danger is (m/s)
 
 
@@ -153,7 +158,7 @@ class Caution:
         sure += [(z.x, z.y, z.radius_m) for z in zones if z.spread_m < 2.0 * q.max_zone_std_m]
         # radio evidence holds until an estimate itself is confident (a tracked zone's spread is not
         # enough: one 23 m off to the wrong side "explained" the loss and the swarm sped into the jammer)
-        conf = self.confident(est)
+        conf = [j for j in self.confident(est) if zone_std_m(j) <= q.radio_confident_m]
         # ... and once begun, until the margin is ``sinr_hysteresis_db`` wider (readings jitter by a dB or two)
         edge = q.sinr_margin_db + (q.sinr_hysteresis_db if self.active and self.by_radio else 0.0)
         radio = est is not None and est.sinr_margin_db < edge and not conf
@@ -165,6 +170,7 @@ class Caution:
             self.speed_mps = round(self.caution_speed(planned_mps, cycle_s), 1)
             self.by_radio = radio
             if not up:
+                self.speed_mps = round(min(max(q.radio_mps, self.speed_mps), planned_mps), 1)
                 return SpeedOrder(self.speed_mps, (
                     f"caution: a vehicle's radio measures its SINR {est.sinr_margin_db:.1f} dB above the SINR its link "  # type: ignore[union-attr]
                     f"fails at (a jammer felt before any frame is lost) and {self._why_unsure(est)}: swarm slowed to "
@@ -183,12 +189,22 @@ class Caution:
             self.cooldown_until = now_s + q.cooldown_s
             return self._end(f"caution ended: timed out after {limit:g} s with {self._why_unsure(est)}; "
                              f"no new caution for {q.cooldown_s:g} s")
+        slow = round(self.caution_speed(planned_mps, cycle_s), 1)
+        up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
+        near = radio and est is not None and est.sinr_margin_db < q.sinr_slow_db
+        if (up or near) and self.speed_mps is not None and self.speed_mps > slow:  # a radio caution, and now closer
+            self.speed_mps = slow
+            why = (f"loss rising on vehicle(s) {sorted(v.sysid for v in up)}" if up else
+                   f"a radio's SINR {est.sinr_margin_db:.1f} dB above its failure point")  # type: ignore[union-attr]
+            return SpeedOrder(slow, f"caution: {why} under a radio caution: swarm slowed further to {slow:.1f} m/s")
         if worrying or radio:
             return None
         if conf and radio_was:
             j = conf[0]
             return self._end(f"caution ended: estimate confident, a zone at ({j.x:.0f}, {j.y:.0f}) r {j.r_tau_m:.0f} m "
                              f"+- {zone_std_m(j):.0f} m accounts for the radio's SINR")
+        if radio_was and not radio and est is not None and est.sinr_margin_db < q.sinr_margin_db + q.sinr_hysteresis_db:
+            return None  # radio evidence answered only by a zone not yet certain to radio_confident_m
         if sure:
             x, y, r = sure[0]
             return self._end(f"caution ended: estimate confident, a zone at ({x:.0f}, {y:.0f}) r {r:.0f} m "
