@@ -348,8 +348,9 @@ class InterferenceEstimator:
         dev = cand - mean
         cov = (dev * w[:, None]).T @ dev + np.eye(2) * (q.grid_m ** 2 / 12.0 + float(np.sum((th[:2] - mean) ** 2)))
         self.failure.fit()
-        # the zone's edge: the failure point one standard deviation up, and the margin
-        thr = self.fail_point() + math.sqrt(max(self.failure.cov[0, 0], 0.0)) + q.margin_db
+        # the zone's edge: the failure point and the margin (its uncertainty is in r_tau_std; adding one
+        # standard deviation too made 90 m zones of 30 m jammers, and flights ran out of time round them)
+        thr = self.fail_point() + q.margin_db
         r_hat = float(self._radii(th, sig_ab, thr, floor_mw).max())
         rng = np.random.default_rng(self._updates)
         pick = rng.choice(len(w), size=N_SAMPLES, p=w)

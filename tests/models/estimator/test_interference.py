@@ -1,0 +1,131 @@
+"""The interference estimator (``models.estimator.interference``) on hand-made sinr fields: it
+places the jammer from the noise the radios measure, its zone is near the true contour, its
+uncertainty is honest, the failure SINR is learned from (ratio, loss) pairs, and the combined
+estimator is exactly the loss tracker when no vehicle sends RADIO_STATUS."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from gcs.fleet.radio import sik_dbm
+from models.estimator.interference import CombinedEstimator, FailureSinr, InterferenceEstimator, rnr_db
+from models.estimator.snapshot import Snapshot
+from models.world.field import SinrField
+from models.world.sinr import LinkBudget, SinrJammer, tx_for_r50
+from sitl_stub.link import radio_levels, sik_units
+
+LINK = LinkBudget()
+JAMMER = (150.0, 4.0)
+# the six-vehicle triangle, lead at its front (x), 10 m spacing
+FORMATION = np.array([[0.0, 0.0], [-8.7, 5.0], [-8.7, -5.0], [-17.3, 10.0], [-17.3, 0.0], [-17.3, -10.0]])
+
+
+def _field(sigma_db: float, seed: int = 3) -> SinrField:
+    return SinrField([SinrJammer(*JAMMER, tx_for_r50(25.0, JAMMER, LINK), sigma_db, 30.0)], LINK, 0.5, seed=seed)
+
+
+def _fly(est, field: SinrField, leads: np.ndarray, lateral: float = 0.0, seed: int = 0, loss: bool = True):
+    """Fly the formation's lead along ``leads`` (x), one reading per vehicle per second, as SiK reports them."""
+    rng = np.random.default_rng(seed)
+    out = None
+    for k, x in enumerate(leads):
+        pos = np.array([x, lateral * math.sin(k / 6.0)]) + FORMATION
+        rssi, noise = np.zeros(6), np.zeros(6)
+        for i, p in enumerate(pos):
+            vr, vn, _, _ = radio_levels(field, LINK, (float(p[0]), float(p[1])))
+            rssi[i] = sik_dbm(sik_units(vr + rng.normal(0.0, 1.0)))
+            noise[i] = sik_dbm(sik_units(vn + rng.normal(0.0, 1.0)))
+        p_true = field.loss(pos) if loss else np.zeros(6)
+        snap = Snapshot(pos, np.zeros_like(pos), p_true, np.zeros(6), t=float(k), window_packets=35,
+                        rssi_dbm=rssi, noise_dbm=noise, radio_t=np.full(6, float(k)))
+        out = est.update(snap)
+    return out
+
+
+def test_it_finds_the_jammer_and_a_zone_near_the_true_contour_from_60_to_150_m_away() -> None:
+    field = _field(0.0)
+    est = InterferenceEstimator()
+    e = _fly(est, field, np.arange(0.0, 91.0, 1.5), lateral=15.0, loss=False)  # lead 150 -> 60 m from the jammer
+    assert e is not None and e.informative and len(e.jammers) == 1
+    j = e.jammers[0]
+    err = math.dist((j.x, j.y), JAMMER)
+    assert err < 20.0 and err <= 2.5 * j.pos_std_m + 5.0, (j.x, j.y, j.pos_std_m)
+    r50 = field.zones()[0]["r50_m"]  # the true contour's farthest edge
+    # the zone is traced at the prior's failure point (no loss seen yet) + its margins: conservative, not wild
+    assert r50 - 5.0 <= j.r_tau_m <= 2.5 * r50, (j.r_tau_m, r50)
+
+
+def test_with_shadowing_its_stated_uncertainty_covers_its_error() -> None:
+    for seed in (1, 2, 3):
+        est = InterferenceEstimator()
+        _fly(est, _field(2.0, seed), np.arange(0.0, 91.0, 1.5), seed=seed, loss=False)
+        j = est.last_fit
+        assert j is not None
+        err = math.dist((j.x, j.y), JAMMER)
+        assert err <= 3.0 * j.pos_std_m + 10.0, (seed, j.x, j.y, j.pos_std_m)  # never a confident wrong place
+
+
+def test_no_estimate_without_interference_above_the_floor() -> None:
+    quiet = SinrField([SinrJammer(*JAMMER, -60.0, 0.0, 30.0)], LINK, 0.5)  # a jammer lost in the noise
+    e = _fly(InterferenceEstimator(), quiet, np.arange(0.0, 40.0, 2.0), loss=False)
+    assert e is not None and not e.informative and e.jammers == []
+
+
+def test_the_failure_point_is_learned_from_ratio_and_loss_pairs() -> None:
+    f = FailureSinr(prior_mid_db=12.0, prior_std_db=3.0, prior_width_db=2.0)
+    rng = np.random.default_rng(0)
+    true_mid, true_w = 7.0, 1.2
+    for s in rng.uniform(2.0, 20.0, 300):
+        p = 1.0 / (1.0 + math.exp((s - true_mid) / true_w))
+        f.add(float(s), float(rng.binomial(40, p)), 40.0)
+    f.fit()
+    assert abs(f.mid - true_mid) < 0.5 and abs(f.width - true_w) < 0.4, (f.mid, f.width)
+    assert abs(f.at(0.5) - f.mid) < 1e-9 and f.at(0.1) > f.at(0.5)
+    prior_only = FailureSinr(12.0, 3.0, 2.0)
+    prior_only.fit()
+    assert prior_only.mid == 12.0  # no pairs: the prior
+    assert rnr_db(6.0) > 6.0 and abs(rnr_db(30.0) - 30.0) < 0.01
+
+
+class _Tracker:
+    """A stand-in loss tracker: answers fixed estimates, counts calls (the combiner's contract only)."""
+
+    def __init__(self) -> None:
+        from models.estimator.snapshot import Estimate, JammerEstimate
+
+        self.calls = 0
+        self.answer = Estimate([JammerEstimate(140.0, 0.0, 0.97, 12.0, np.eye(2) * 25.0, 4.0)])
+
+    def update(self, snap):
+        self.calls += 1
+        return self.answer
+
+    def reset(self) -> None:
+        self.calls = 0
+
+
+def test_the_combined_estimator_is_the_tracker_when_no_vehicle_sends_radio_status() -> None:
+    from models.estimator.tracker import Tracker
+
+    pos = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
+    snaps = [Snapshot(pos + [3.0 * k, 0.0], np.zeros((3, 2)), np.array([0.01, 0.05 * k, 0.0]), np.zeros(3),
+                      t=float(k), window_packets=40) for k in range(6)]
+    plain, combined = Tracker(), CombinedEstimator(Tracker(), InterferenceEstimator())
+    for s in snaps:
+        a, b = plain.update(s), combined.update(s)
+        assert a.informative == b.informative and len(a.jammers) == len(b.jammers)
+        for ja, jb in zip(a.jammers, b.jammers):
+            assert (ja.x, ja.y, ja.r_tau_m, ja.A) == (jb.x, jb.y, jb.r_tau_m, jb.A)
+            assert np.array_equal(ja.cov_xy, jb.cov_xy)
+    assert b.sensing == "loss-only" and math.isinf(b.sinr_margin_db)  # 5 s with no JAM_P nor RADIO_STATUS
+
+
+def test_where_both_place_a_jammer_the_larger_zone_is_kept() -> None:
+    field = _field(0.0)
+    t = _Tracker()
+    combined = CombinedEstimator(t, InterferenceEstimator())
+    e = _fly(combined, field, np.arange(0.0, 91.0, 1.5), lateral=15.0, loss=False)
+    assert t.calls > 0 and e.sensing == "radio"
+    assert e.informative and len(e.jammers) == 1  # matched: one jammer, not two
+    assert e.jammers[0].r_tau_m > 12.0  # the interference zone, larger than the tracker's 12 m
