@@ -59,6 +59,7 @@ _DEBUG = bool(os.environ.get("ANTIJAM_INTERFERENCE_DEBUG"))
 N_MIN, N_MAX = 1.6, 4.0  # path-loss exponents a jammer's path may have
 N_BEARINGS = 24
 N_SAMPLES = 16
+MIN_SCALE = 1.0  # the whitened residual variance is taken as at least this (0.15 made 2 dB-shadowed fits 48 m off claim +- 29 m)
 PAIR_S = 2.0  # the span of one (ratio, loss) pair: the loss window the GCS counts (gcs.fleet.loss RECENT_S)
 
 
@@ -72,6 +73,8 @@ class InterferenceParams:
     margin_db: float = 3.0  # the zone is where SINR is under the failure SINR + this
     min_excess_db: float = 6.0  # informative once cells measure interference this far above the floor
     min_cells: int = 8
+    near_margin_db: float = 4.0
+    near_pos_std_m: float = 60.0
     max_pos_std_m: float = 40.0  # ... and once the jammer is placed this well (m): a track's first readings
     # placed it 60-100 m wrong with a stated +- 50 m, and plans round such zones flew into the real one
     cell_m: float = 8.0
@@ -337,7 +340,9 @@ class InterferenceEstimator:
         # where the Laplace approximation is not (readings along one track leave the bearing to the
         # jammer loose, a banana round the swarm, not an ellipse)
         cand, P, rss_c, m_used = self._grid(pos, noise, floor_mw, n0, cnt)
-        scale = max(float(rss_c.min()) / max(m_used - 3, 1), 1.0)
+        # the residuals say how much shadowing there is: 0-3 dB in the worlds flown, the whitening assumes
+        # shadow_sigma_db; a scale under 1 (down to MIN_SCALE) sharpens the posterior where it is less
+        scale = max(float(rss_c.min()) / max(m_used - 3, 1), MIN_SCALE)
         w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale))
         w /= w.sum()
         b = int(np.argmax(w))
@@ -363,7 +368,10 @@ class InterferenceEstimator:
         j = JammerEstimate(float(th[0]), float(th[1]), float(min(max(A, 1e-9), 1 - 1e-9)), r_tau,
                            np.asarray(cov), max(r_std, 1.0))
         self.last_fit = j
-        if j.pos_std_m > q.max_pos_std_m:
+        # a vehicle at the cliff (its ratio within near_margin_db of the failure point) gets the fit as it is,
+        # up to near_pos_std_m: a wide zone to keep out of beats none (swarms crept into the cliff waiting)
+        near = self.sinr_margin_db < q.near_margin_db
+        if j.pos_std_m > (q.near_pos_std_m if near else q.max_pos_std_m):
             return Estimate([], informative=False)
         return Estimate([j], informative=True)
 

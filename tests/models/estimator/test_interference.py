@@ -43,17 +43,28 @@ def _fly(est, field: SinrField, leads: np.ndarray, lateral: float = 0.0, seed: i
     return out
 
 
-def test_it_finds_the_jammer_and_a_zone_near_the_true_contour_from_60_to_150_m_away() -> None:
-    field = _field(0.0)
+def test_from_150_to_60_m_it_fits_the_jammer_but_does_not_claim_it() -> None:
+    """One track's readings 60-150 m away fix the range, not the bearing, once 2-3 dB of correlated
+    shadowing is allowed for: the best fit is near the jammer, the estimate says it is not sure."""
     est = InterferenceEstimator()
-    e = _fly(est, field, np.arange(0.0, 91.0, 1.5), lateral=15.0, loss=False)  # lead 150 -> 60 m from the jammer
-    assert e is not None and e.informative and len(e.jammers) == 1
-    j = e.jammers[0]
-    err = math.dist((j.x, j.y), JAMMER)
-    assert err < 20.0 and err <= 2.5 * j.pos_std_m + 5.0, (j.x, j.y, j.pos_std_m)
-    r50 = field.zones()[0]["r50_m"]  # the true contour's farthest edge
-    # the zone is traced at the prior's failure point (no loss seen yet) + its margins: conservative, not wild
-    assert r50 - 5.0 <= j.r_tau_m <= 2.5 * r50, (j.r_tau_m, r50)
+    e = _fly(est, _field(0.0), np.arange(0.0, 91.0, 1.5), lateral=15.0, loss=False)  # lead 150 -> 60 m away
+    j = est.last_fit
+    assert j is not None and math.dist((j.x, j.y), JAMMER) < 10.0
+    assert e is not None and not e.informative and j.pos_std_m > math.dist((j.x, j.y), JAMMER)
+
+
+def test_from_150_to_35_m_it_finds_the_jammer_and_a_zone_near_the_true_contour() -> None:
+    for sigma, seed in ((0.0, 3), (2.0, 3), (2.0, 1)):
+        field = _field(sigma, seed)
+        est = InterferenceEstimator()
+        e = _fly(est, field, np.arange(0.0, 116.0, 1.0), lateral=15.0, seed=seed)  # lead 150 -> 35 m, losses seen
+        assert e is not None and e.informative and len(e.jammers) == 1, (sigma, seed)
+        j = e.jammers[0]
+        err = math.dist((j.x, j.y), JAMMER)
+        assert err < 20.0 and err <= 2.0 * j.pos_std_m + 5.0, (sigma, seed, j.x, j.y, j.pos_std_m)
+        z = field.zones()[0]  # the true 50 % contour's nearest and farthest edge
+        assert z["r50_min_m"] <= j.r_tau_m <= 2.0 * z["r50_m"], (sigma, seed, j.r_tau_m, z["r50_min_m"], z["r50_m"])
+        assert abs(est.failure.mid - rnr_db(LINK.mid_db)) < 1.5  # learned: the radio's 6 dB SINR, 7 dB ratio
 
 
 def test_with_shadowing_its_stated_uncertainty_covers_its_error() -> None:
@@ -125,7 +136,7 @@ def test_where_both_place_a_jammer_the_larger_zone_is_kept() -> None:
     field = _field(0.0)
     t = _Tracker()
     combined = CombinedEstimator(t, InterferenceEstimator())
-    e = _fly(combined, field, np.arange(0.0, 91.0, 1.5), lateral=15.0, loss=False)
+    e = _fly(combined, field, np.arange(0.0, 116.0, 1.0), lateral=15.0)
     assert t.calls > 0 and e.sensing == "radio"
     assert e.informative and len(e.jammers) == 1  # matched: one jammer, not two
     assert e.jammers[0].r_tau_m > 12.0  # the interference zone, larger than the tracker's 12 m
