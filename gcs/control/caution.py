@@ -161,7 +161,7 @@ class Caution:
         conf = [j for j in self.confident(est) if zone_std_m(j) <= q.radio_confident_m]
         # ... and once begun, until the margin is ``sinr_hysteresis_db`` wider (readings jitter by a dB or two)
         edge = q.sinr_margin_db + (q.sinr_hysteresis_db if self.active and self.by_radio else 0.0)
-        radio = est is not None and est.sinr_margin_db < edge and not conf
+        radio = est is not None and est.sensing == "radio" and est.sinr_margin_db < edge and not conf
         if not self.active:
             up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
             if (not up and not radio) or now_s < self.cooldown_until:

@@ -54,8 +54,6 @@ from numpy.typing import NDArray
 
 from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
 
-import os
-_DEBUG = bool(os.environ.get("ANTIJAM_INTERFERENCE_DEBUG"))
 N_MIN, N_MAX = 1.6, 4.0  # path-loss exponents a jammer's path may have
 N_BEARINGS = 24
 N_SAMPLES = 16
@@ -383,7 +381,8 @@ def _zone_std(j: JammerEstimate) -> float:
 class CombinedEstimator:
     """The loss tracker and the interference estimate together (module doc of ``gcs.app.assembly``).
 
-    With no RADIO_STATUS reading from any vehicle it is exactly the tracker. Otherwise a
+    With no RADIO_STATUS reading from any vehicle, or with vehicles reporting their own P
+    (JAM_P: the tracker's model is then measured directly), it is the tracker. Otherwise a
     jammer both place (centres within their zones and ``match_m``) keeps the larger zone; one
     only the interference estimate finds is added; the list is ordered by zone uncertainty."""
 
@@ -419,21 +418,15 @@ class CombinedEstimator:
     def update(self, snap: Snapshot) -> Estimate:
         est = self.tracker.update(snap)
         has_radio = snap.noise_dbm is not None and bool(np.any(np.isfinite(snap.noise_dbm)))
-        if has_radio or self.interference.seen:
-            ie = self.last_interference = self.interference.update(snap)
-        else:
-            ie = None
+        if has_radio and not self.interference.seen:
+            self.interference.seen = True
         how = self.sensing(snap)
+        ie = None
+        if how == "radio":  # not with JAM_P: its tick time (tens of ms) is the tracker's then
+            ie = self.last_interference = self.interference.update(snap)
         out = replace(est, jammers=list(est.jammers), sinr_margin_db=self.interference.sinr_margin_db, sensing=how)
-        if ie is None:
+        if ie is None or how == "jam-p":  # a P the vehicles measure themselves: the tracker's, as before
             return out
-        if _DEBUG:
-            f = self.interference.last_fit
-            print(f"interference t={snap.t:.1f} mid={self.interference.failure.mid:.1f} w={self.interference.failure.width:.1f} "
-                  f"margin={self.interference.sinr_margin_db:.1f} fit=" + (f"({f.x:.0f},{f.y:.0f}) r{f.r_tau_m:.0f}+-{f.r_tau_std_m:.0f} "
-                  f"pos+-{f.pos_std_m:.0f}" if f else "-") + f" informative={ie.informative} tracker="
-                  + ",".join(f"({j.x:.0f},{j.y:.0f}) r{j.r_tau_m:.0f}" for j in est.jammers), flush=True)
-            print("pairs", [(round(a, 1), round(b / c, 2), c) for a, b, c in self.interference.failure.pairs if b > 0 or a < 15])
         if not ie.informative:
             return out
         merged = list(out.jammers) if est.informative else []
