@@ -6,18 +6,81 @@ the rest of the run: nothing goes out, nothing comes in. The vehicle's own measu
 of ``P`` (reported as NAMED_VALUE_FLOAT ``JAM_P``, docs/MAVLINK.md) uses the scenario's
 radio noise model (``models.world.measurement.measure_p``).
 
+RADIO_STATUS (``radio_levels``, ``JammedLink.radio_report``) reports what a SiK telemetry
+radio pair would measure (docs/sources/radio-status.md): ``rem*`` the vehicle-side radio,
+the others the GCS-side radio that injects the message. RSSI is the power in the channel
+while a packet is received (signal + interference + noise), noise the power between packets
+(interference + noise), both in SiK units (``dBm ~= value / 1.9 - 127``, 0..254, 255 unknown)
+with ``RADIO_SIGMA_DB`` of measurement noise. In a ``sinr`` world the powers are the field's
+(the GCS link budget, each jammer's received power with its shadowing, the noise floor). A
+``paper`` world has no radio physics (its loss ``k A**r`` is a law of distance alone); its
+radio equivalent is a point jammer at its position, received over the scenario link's
+log-distance law (exponent ``n``, no shadowing), with the power that puts the link's 50 %-loss
+SINR (``mid_db``, with the GCS signal it has at the jammer) exactly on the paper's ``r_tau``
+contour. The packet loss stays the paper's; the noise rises towards the jammer as a real one's
+would and reaches the failure SINR where the paper's loss reaches ``P_tau``. (Matching the
+noise to ``k A**r`` everywhere was the first choice: it needs interference rising by only 0.05
+dB/m, a path-loss exponent of ~0.9 that no radio path has, and the interference fit was lost.)
+
 All randomness is seeded from the scenario seed and the system id, so a run repeats.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from models.world import sinr
+from models.world.jamming import danger_radius
 from models.world.measurement import measure_p
+from models.world.sinr import LinkBudget
 
 # SiK radios report RSSI and noise as 0..254 (255: unknown)
 RSSI_MAX = 254
+SIK_UNKNOWN = 255
+RADIO_SIGMA_DB = 1.0  # measurement noise of one RSSI or noise reading (dB, before SiK's quantisation)
+
+
+def sik_units(dbm: float) -> int:
+    """dBm as a SiK radio reports it: ``(dBm + 127) * 1.9``, rounded, within 0..254."""
+    if not math.isfinite(dbm):
+        return SIK_UNKNOWN
+    return int(min(max(round((dbm + 127.0) * 1.9), 0), RSSI_MAX))
+
+
+def _mw(dbm: float) -> float:
+    return 10.0 ** (dbm / 10.0)
+
+
+def interference_mw(law: Any, link: LinkBudget, xy: tuple[float, float]) -> float:
+    """The jammers' received power (mW) at ``xy`` (module doc: a paper jammer's equivalent)."""
+    total = 0.0
+    pos = np.asarray(xy, dtype=float)
+    for f in getattr(law, "parts", [law]):
+        if hasattr(f, "powers"):  # a sinr world: each jammer's power there, shadowing included
+            total += float(np.sum(10.0 ** (np.asarray(f.powers(pos)) / 10.0)))
+            continue
+        for j in getattr(f, "jammers", []):  # the paper's: the equivalent point jammer (module doc)
+            r_tau = float(danger_radius(j.A, f.p_tau, j.k))
+            at_edge = _mw(float(sinr.gcs_dbm(np.array([j.x, j.y]), link)) - link.mid_db) - _mw(link.noise_dbm)
+            d = max(math.hypot(pos[0] - j.x, pos[1] - j.y), sinr.MIN_DISTANCE_M)
+            total += max(at_edge, 0.0) * (max(r_tau, sinr.MIN_DISTANCE_M) / d) ** link.path_loss_exp
+    return total
+
+
+def radio_levels(law: Any, link: LinkBudget, xy: tuple[float, float],
+                 i_gcs_mw: float | None = None) -> tuple[float, float, float, float]:
+    """True (vehicle rssi, vehicle noise, GCS rssi, GCS noise) in dBm for a vehicle at ``xy``:
+    both radios transmit ``link.tx_dbm`` over the same path (module doc); ``i_gcs_mw``: the
+    jammers' power at the GCS where already known (they and the GCS stand still)."""
+    floor = _mw(link.noise_dbm)
+    s = _mw(float(sinr.gcs_dbm(np.asarray(xy, dtype=float), link)))
+    i_veh = interference_mw(law, link, xy)
+    i_gcs = interference_mw(law, link, (link.gcs_x, link.gcs_y)) if i_gcs_mw is None else i_gcs_mw
+    db = lambda mw: 10.0 * math.log10(mw)  # noqa: E731
+    return db(s + i_veh + floor), db(i_veh + floor), db(s + i_gcs + floor), db(i_gcs + floor)
 
 
 @dataclass(frozen=True)
@@ -27,6 +90,7 @@ class RadioSettings:
     kind: str = "window"
     window_packets: int = 100
     lognormal_sigma: float = 0.1
+    link: LinkBudget = field(default_factory=LinkBudget)  # the radio's link budget (RADIO_STATUS)
 
 
 @dataclass
@@ -45,6 +109,8 @@ class JammedLink:
     def __post_init__(self) -> None:
         self._loss_rng = np.random.default_rng([self.seed, self.sysid, 0])
         self._meas_rng = np.random.default_rng([self.seed, self.sysid, 1])
+        self._radio_rng = np.random.default_rng([self.seed, self.sysid, 2])
+        self._gcs_i: tuple[Any, float] | None = None  # (world, jammers' power at the GCS in mW)
 
     def passes_out(self, p: float) -> bool:
         """Whether a packet the vehicle sends now survives the link (disruption ``p``)."""
@@ -75,13 +141,15 @@ class JammedLink:
         """Packets per measurement window (0 where the measurement is not a window)."""
         return self.radio.window_packets if self.radio.kind == "window" else 0
 
-    def rssi(self, p: float) -> int:
-        """A SiK-style RSSI (0..254) that falls as the jammer wins."""
-        return int(round(RSSI_MAX * (1.0 - min(max(p, 0.0), 1.0)) * 0.8))
-
-    def noise(self, p: float) -> int:
-        """A SiK-style noise floor (0..254) that rises with the jammer."""
-        return int(round(RSSI_MAX * min(max(p, 0.0), 1.0) * 0.8 + 20))
+    def radio_report(self, law: Any, xy: tuple[float, float]) -> tuple[int, int, int, int]:
+        """(rssi, remrssi, noise, remnoise) in SiK units as the GCS-side radio reports them for
+        a vehicle at ``xy``: measured with ``RADIO_SIGMA_DB`` of noise, then quantised."""
+        if self._gcs_i is None or self._gcs_i[0] is not law:
+            self._gcs_i = (law, interference_mw(law, self.radio.link, (self.radio.link.gcs_x, self.radio.link.gcs_y)))
+        v_rssi, v_noise, g_rssi, g_noise = radio_levels(law, self.radio.link, xy, self._gcs_i[1])
+        e = self._radio_rng.normal(0.0, RADIO_SIGMA_DB, 4)
+        return (sik_units(g_rssi + e[0]), sik_units(v_rssi + e[1]), sik_units(g_noise + e[2]),
+                sik_units(v_noise + e[3]))
 
     def rx_share_lost(self) -> float:
         """Share of arriving datagrams lost so far (0 when none arrived)."""

@@ -1,0 +1,443 @@
+"""The jammer from the noise the vehicles' radios measure, before it costs packets. Pure numpy.
+
+A jammer raises the noise a vehicle's telemetry radio measures long before its link loses
+frames (RADIO_STATUS, ``gcs.fleet.radio``; docs/sources/radio-status.md). This estimator fits
+that rise the way a radio engineer would, over a sliding window of the flight's readings
+(position, noise, RSSI):
+
+- **interference**: ``noise_i = 10 log10(N + 10**(I_i / 10))`` with ``I_i = P_j - 10 n log10 d_i``
+  (dBm): one point jammer at unknown ``(x, y)`` with unknown power ``P_j`` and path-loss exponent
+  ``n`` in ``[N_MIN, N_MAX]`` with a prior: the GCS signal's own exponent, measured, +-
+  ``n_prior_std`` (one environment); ``N`` the noise floor, the smaller of ``noise_floor_dbm`` (the
+  receiver's, a config value) and the quietest readings seen. Readings are averaged into
+  ``cell_m`` cells. The cells' errors are not independent: shadowing is correlated over tens of
+  metres, so the fit is generalised least squares with error covariance
+  ``shadow_sigma_db**2 exp(-d / shadow_corr_m) + sigma_db**2 / count`` (without it a track's
+  shadowing was fitted as a jammer 50 m to one side, claimed to +- 17 m). A grid over candidate
+  positions solves ``P_j`` for each; its profile likelihood is the position's posterior (mean,
+  covariance: a Laplace approximation at the best fit claimed +- 25 m for a jammer 45 m off, the
+  bearing from one track being a banana, not an ellipse), and Levenberg-Marquardt refines the
+  best cell on the full model;
+- **signal**: the GCS's signal at the vehicle (RSSI less noise, ``gcs.fleet.radio``) fitted as
+  log-distance from the GCS (``gcs_xy``);
+- **failure SINR**: the SINR at which the link loses ``p_tau`` of its frames, *learned* from the
+  (measured ratio, loss share over its frame count) pairs the flight sees, a logistic fitted by
+  Fisher scoring with a prior (``FailureSinr``): the prior midpoint ``fail_sinr_prior_db`` is
+  conservative (a radio's real figure is not known to the GCS). It is learned, and the zone
+  traced, in terms of the RSSI-to-noise ratio ``rssi - noise = 10 log10(1 + SINR)``, which the
+  radio measures directly: SINR from ``rssi - noise`` subtracts two noisy readings, and near
+  the cliff (SINR ~6 dB) that was 2-6 dB low, so a flight learned a failure SINR of 2 dB for a
+  6 dB radio and its zones came out too small. Learning may lower the failure point by at
+  most ``max_learn_down_db`` under the prior: with noisy ratios, most pairs far above the cliff
+  and vehicles jammed (silenced) at ``p_tau``, flights still drifted 2-3 dB low;
+- **danger zone**: where the predicted SINR (signal less predicted interference and floor) falls
+  below the failure SINR + ``margin_db``, traced along ``N_BEARINGS`` rays from the jammer; its
+  ``r_tau`` is the farthest ray (the zone is not a circle: it reaches further beyond the jammer,
+  where the GCS's signal is weaker). ``r_tau_std`` from ``N_SAMPLES`` draws of the grid
+  posterior and of the failure SINR.
+
+``sinr_margin_db``: the smallest margin of any vehicle's measured ratio (now) over the learned
+failure point or the prior's, whichever is higher: the caution's radio evidence (``gcs.control.caution``).
+
+The estimate is informative only when the interference is measurably above the floor
+(``min_excess_db``) over enough cells and the jammer is placed to ``max_pos_std_m``. ``CombinedEstimator`` merges it with the loss tracker's.
+"""
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
+
+N_MIN, N_MAX = 1.6, 4.0  # path-loss exponents a jammer's path may have
+N_BEARINGS = 24
+N_SAMPLES = 16
+MIN_SCALE = 1.0  # the whitened residual variance is taken as at least this (0.15 made 2 dB-shadowed fits 48 m off claim +- 29 m)
+PAIR_S = 2.0  # the span of one (ratio, loss) pair: the loss window the GCS counts (gcs.fleet.loss RECENT_S)
+
+
+@dataclass(frozen=True)
+class InterferenceParams:
+    noise_floor_dbm: float = -112.0  # receiver floor: -174 dBm/Hz over a ~250 kHz SiK channel + ~8 dB noise figure
+    fail_sinr_prior_db: float = 10.0  # prior SINR of p_tau loss: FSK needs ~10 dB; a real radio's figure is unknown
+    fail_sinr_prior_std_db: float = 3.0
+    fail_width_prior_db: float = 2.0  # prior logistic width (dB)
+    max_learn_down_db: float = 3.0  # learning lowers the failure point by at most this (dB)
+    margin_db: float = 3.0  # the zone is where SINR is under the failure SINR + this
+    min_excess_db: float = 6.0  # informative once cells measure interference this far above the floor
+    min_cells: int = 8
+    near_margin_db: float = 4.0
+    near_pos_std_m: float = 60.0
+    max_pos_std_m: float = 40.0  # ... and once the jammer is placed this well (m): a track's first readings
+    # placed it 60-100 m wrong with a stated +- 50 m, and plans round such zones flew into the real one
+    cell_m: float = 8.0
+    window_s: float = 600.0  # readings kept (vehicle s): jammers stand still, and a slowed swarm that
+    # kept only 90 s lost the readings that had placed the jammer
+    sigma_db: float = 1.2  # measurement error of one reading (dB: the radio's, SiK's 0.5 dB steps)
+    shadow_sigma_db: float = 2.5  # the jammer path's shadowing the fit expects (dB; Gudmundson: 2-4 outdoors)
+    shadow_corr_m: float = 30.0  # ... correlated over this distance (m)
+    search_m: float = 300.0  # the grid searches this far beyond the readings (m)
+    grid_m: float = 15.0
+    max_zone_m: float = 300.0
+    gcs_xy: tuple[float, float] = (0.0, 0.0)  # the GCS antenna (home) in the local frame
+    n_prior_std: float = 0.3  # the jammer's path-loss exponent: the GCS signal's, measured, +- this
+    fresh_s: float = 3.0  # a vehicle's SINR older than this (vehicle s) is not its SINR now
+    p_tau: float = 0.5
+
+
+def rnr_db(sinr_db: float) -> float:
+    """The RSSI-to-noise ratio (dB) a radio measures at ``sinr_db``: RSSI is signal plus noise."""
+    return 10.0 * math.log10(1.0 + 10.0 ** (sinr_db / 10.0))
+
+
+def _db(mw: NDArray[np.float64]) -> NDArray[np.float64]:
+    return 10.0 * np.log10(np.maximum(mw, 1e-30))
+
+
+def _mw(db: Any) -> Any:
+    return 10.0 ** (np.minimum(np.asarray(db, dtype=float), 300.0) / 10.0)
+
+
+class FailureSinr:
+    """The loss-vs-SINR logistic ``P = 1 / (1 + exp((s - mid) / w))`` learned from pairs, MAP with a prior."""
+
+    def __init__(self, prior_mid_db: float, prior_std_db: float, prior_width_db: float) -> None:
+        self.prior = (prior_mid_db, prior_std_db, math.log(prior_width_db))
+        self.pairs: deque[tuple[float, float, float]] = deque(maxlen=2000)  # (sinr dB, lost, sent)
+        self.mid, self.log_w = prior_mid_db, math.log(prior_width_db)
+        self.cov = np.diag([prior_std_db ** 2, 0.5 ** 2])
+
+    @property
+    def width(self) -> float:
+        return math.exp(self.log_w)
+
+    def add(self, sinr_db: float, lost: float, sent: float) -> None:
+        if math.isfinite(sinr_db) and sent > 0 and 0 <= lost <= sent:
+            self.pairs.append((sinr_db, lost, sent))
+
+    def fit(self, iters: int = 12) -> None:
+        m0, sd0, lw0 = self.prior
+        prec = np.diag([1.0 / sd0 ** 2, 1.0 / 0.5 ** 2])
+        th = np.array([self.mid, self.log_w])
+        if not self.pairs:
+            self.mid, self.log_w, self.cov = m0, lw0, np.linalg.inv(prec)
+            return
+        s, k, n = (np.array(c) for c in zip(*self.pairs))
+        for _ in range(iters):
+            w = math.exp(th[1])
+            z = np.clip((th[0] - s) / w, -40, 40)
+            p = 1.0 / (1.0 + np.exp(-z))
+            dz = np.stack([np.full_like(z, 1.0 / w), -z], axis=-1)  # dz/dmid, dz/dlog_w
+            g = dz.T @ (k - n * p) - prec @ (th - np.array([m0, lw0]))
+            fisher = (dz * (n * p * (1 - p))[:, None]).T @ dz + prec
+            step = np.linalg.solve(fisher, g)
+            th = th + np.clip(step, -3.0, 3.0)
+            th[1] = min(max(th[1], math.log(0.3)), math.log(10.0))
+            if np.max(np.abs(step)) < 1e-4:
+                break
+        self.mid, self.log_w, self.cov = float(th[0]), float(th[1]), np.linalg.inv(fisher)
+
+    def at(self, p: float) -> float:
+        """The SINR (dB) where the loss is ``p``."""
+        return self.mid + self.width * math.log((1.0 - p) / p)
+
+
+class InterferenceEstimator:
+    """Sliding-window fit of the jammer's interference and its danger zone (module doc)."""
+
+    def __init__(self, params: InterferenceParams = InterferenceParams()) -> None:
+        self.q = params
+        self.reset()
+
+    def reset(self) -> None:
+        q = self.q
+        self.readings: deque[tuple[float, float, float, float, float]] = deque(maxlen=4000)  # t, x, y, noise, signal
+        self.failure = FailureSinr(rnr_db(q.fail_sinr_prior_db), q.fail_sinr_prior_std_db, q.fail_width_prior_db)
+        self._last_t: dict[int, float] = {}
+        self._pair_t: dict[int, float] = {}
+        self._sinr: dict[int, float] = {}
+        self._rnr: dict[int, deque[tuple[float, float]]] = {}  # (t, rssi - noise) per vehicle index  # newest measured SINR per vehicle index (dB)
+        self._theta: NDArray[np.float64] | None = None
+        self._updates = 0
+        self.floor_dbm = q.noise_floor_dbm
+        self.sinr_margin_db = math.inf
+        self.seen = False
+        self.last_fit: JammerEstimate | None = None  # the newest fit, informative or not
+
+    # ---- ingest -------------------------------------------------------------------
+    def _ingest(self, snap: Snapshot) -> None:
+        if snap.noise_dbm is None or snap.radio_t is None:
+            return
+        rssi = snap.rssi_dbm if snap.rssi_dbm is not None else np.full(snap.n, np.nan)
+        margin = math.inf
+        # the caution's margin is over the learned failure point or the prior's, whichever is higher:
+        # a paper world's gradual loss taught a broad curve whose midpoint wandered 5-12 dB, and the
+        # swarm was slowed only once inside the loss
+        fail = max(self.failure.at(self.q.p_tau), self.failure.prior[0])
+        for i in range(snap.n):
+            t_i = float(snap.radio_t[i])
+            if math.isfinite(t_i) and snap.t - t_i <= self.q.fresh_s and i in self._sinr:
+                margin = min(margin, self._sinr[i] - fail)
+            t, noise = float(snap.radio_t[i]), float(snap.noise_dbm[i])
+            if not (math.isfinite(t) and math.isfinite(noise)) or t <= self._last_t.get(i, -math.inf):
+                continue
+            self._last_t[i] = t
+            self.seen = True
+            r = float(rssi[i])
+            sig = float(_db(_mw(r) - _mw(noise))) if math.isfinite(r) and r > noise + 0.5 else math.nan
+            x, y = (float(v) for v in snap.positions[i])
+            self.readings.append((t, x, y, noise, sig))
+            if not math.isfinite(r):
+                continue
+            self._sinr[i] = r - noise  # the RSSI-to-noise ratio: what the radio measures, no subtraction
+            margin = min(margin, r - noise - fail)
+            h = self._rnr.setdefault(i, deque(maxlen=16))
+            h.append((t, r - noise))
+            if t - self._pair_t.get(i, -math.inf) >= PAIR_S and snap.window_packets:
+                # the loss share is counted over the last PAIR_S: paired with the ratio over the same
+                # span (the newest reading alone, nearer the jammer than the frames counted, taught a
+                # failure point 3 dB low), in mW (an average of dB is not the power's)
+                span = [v for tt, v in h if tt > t - PAIR_S - 0.5]
+                self._pair_t[i] = t
+                n = float(snap.window_packets)
+                self.failure.add(float(_db(np.mean(_mw(np.array(span))))), float(snap.p[i]) * n, n)
+        self.sinr_margin_db = margin
+
+    # ---- fit ----------------------------------------------------------------------
+    def _cells(self, t_now: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+        """Readings of the window averaged per cell: positions (m, 2), noise (m,) dBm, signal (m,), counts."""
+        a = np.array([r for r in self.readings if r[0] >= t_now - self.q.window_s], dtype=float).reshape(-1, 5)
+        if not len(a):
+            return np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0)
+        key = np.floor(a[:, 1:3] / self.q.cell_m).astype(np.int64)
+        _, inv, cnt = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+        inv = inv.reshape(-1)
+        m = len(cnt)
+        pos = np.zeros((m, 2))
+        np.add.at(pos, inv, a[:, 1:3])
+        noise = np.zeros(m)
+        np.add.at(noise, inv, a[:, 3])
+        sig_ok = np.isfinite(a[:, 4])
+        sig, sc = np.zeros(m), np.zeros(m)
+        np.add.at(sig, inv[sig_ok], a[sig_ok, 4])
+        np.add.at(sc, inv[sig_ok], 1.0)
+        return pos / cnt[:, None], noise / cnt, np.where(sc > 0, sig / np.maximum(sc, 1), np.nan), cnt
+
+    def _whitener(self, pos: NDArray, cnt: NDArray) -> NDArray:
+        """``L^-1`` of the cells' error covariance (module doc): whitened residuals are ``W @ r``."""
+        q = self.q
+        d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+        cov = q.shadow_sigma_db ** 2 * np.exp(-d / q.shadow_corr_m) + np.diag(q.sigma_db ** 2 / np.maximum(cnt, 1))
+        return np.linalg.inv(np.linalg.cholesky(cov))
+
+    def _grid(self, pos: NDArray, noise: NDArray, floor_mw: float, n0: float,
+              cnt: NDArray) -> tuple[NDArray, NDArray, NDArray, int]:
+        """Candidate positions (C, 2) over a grid, each one's P by least squares on the
+        interference (n = ``n0``), its whitened residual sum of squares, and the cells used."""
+        q = self.q
+        use = noise > _db(floor_mw) + 3.0
+        if use.sum() < 3:
+            use = np.ones_like(noise, dtype=bool)
+        y = _db(np.maximum(_mw(noise[use]) - floor_mw, floor_mw * 1e-3))
+        p = pos[use]
+        W = self._whitener(p, cnt[use])
+        lo, hi = p.min(axis=0) - q.search_m, p.max(axis=0) + q.search_m
+        gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, q.grid_m), np.arange(lo[1], hi[1] + 1e-9, q.grid_m))
+        cand = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+        L = 10.0 * np.log10(np.maximum(np.linalg.norm(cand[:, None, :] - p[None, :, :], axis=-1), 1.0))  # (C, m)
+        u = W @ np.ones(len(y))
+        v = (y[None, :] + n0 * L) @ W.T  # (C, m): whitened y + n L, which is P times u
+        P = v @ u / (u @ u)
+        rss = ((v - P[:, None] * u[None, :]) ** 2).sum(axis=1)
+        return cand, P, rss, len(y)
+
+    @staticmethod
+    def _model(th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
+        d = np.maximum(np.hypot(pos[:, 0] - th[0], pos[:, 1] - th[1]), 1.0)
+        return _db(floor_mw + _mw(th[2] - th[3] * 10.0 * np.log10(d)))
+
+    def _jac(self, th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
+        h = np.array([0.05, 0.05, 0.01, 0.001])
+        f0 = self._model(th, pos, floor_mw)
+        cols = [(self._model(th + np.eye(4)[k] * h[k], pos, floor_mw) - f0) / h[k] for k in range(4)]
+        return np.stack(cols, axis=-1)
+
+    def _lm(self, th: NDArray, pos: NDArray, noise: NDArray, floor_mw: float, n0: float, W: NDArray,
+            iters: int = 10) -> tuple[NDArray, float]:
+        """Levenberg-Marquardt on the whitened cells, the exponent's prior as one more residual."""
+        lam = 1e-2
+        wp = 1.0 / self.q.n_prior_std
+        res = lambda t: np.append(W @ (noise - self._model(t, pos, floor_mw)), (n0 - t[3]) * wp)  # noqa: E731
+        r = res(th)
+        rss = float(r @ r)
+        for _ in range(iters):
+            J = np.vstack([W @ self._jac(th, pos, floor_mw), [0.0, 0.0, 0.0, wp]])
+            A = J.T @ J
+            step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-9), J.T @ r)
+            cand = th + step
+            cand[3] = min(max(cand[3], N_MIN), N_MAX)
+            rc = res(cand)
+            if float(rc @ rc) < rss:
+                th, r, rss, lam = cand, rc, float(rc @ rc), lam * 0.3
+                if np.max(np.abs(step)) < 1e-3:
+                    break
+            else:
+                lam *= 10.0
+        return th, rss
+
+    # ---- zone ---------------------------------------------------------------------
+    def _signal_fit(self, pos: NDArray, sig: NDArray) -> tuple[float, float]:
+        """GCS signal ``a - b 10 log10(d)`` (dBm) at distance ``d`` from the GCS; b has a prior of 2.5 +- 1."""
+        ok = np.isfinite(sig)
+        L = 10.0 * np.log10(np.maximum(np.hypot(pos[ok, 0] - self.q.gcs_xy[0], pos[ok, 1] - self.q.gcs_xy[1]), 1.0))
+        if ok.sum() < 2:
+            return float(np.nanmean(sig)) if ok.any() else -60.0, 0.0
+        X = np.stack([np.ones_like(L), -L], axis=-1)
+        A = X.T @ X + np.diag([0.0, 1.0 / 1.0 ** 2]) * 1.0
+        b = X.T @ sig[ok] + np.array([0.0, 2.5])
+        a, slope = np.linalg.solve(A, b)
+        return float(a), float(slope)
+
+    def _radii(self, th: NDArray, sig_ab: tuple[float, float], threshold_db: float, floor_mw: float) -> NDArray:
+        """Outermost radius (m) of the zone along each bearing from the jammer at ``th``."""
+        ang = np.linspace(0.0, 2 * math.pi, N_BEARINGS, endpoint=False)
+        r = np.arange(1.0, self.q.max_zone_m + 1.0, 2.0)
+        pts = th[None, None, :2] + r[None, :, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[:, None, :]
+        dg = np.maximum(np.hypot(pts[..., 0] - self.q.gcs_xy[0], pts[..., 1] - self.q.gcs_xy[1]), 1.0)
+        s = sig_ab[0] - sig_ab[1] * 10.0 * np.log10(dg)
+        i = _db(floor_mw + _mw(th[2] - th[3] * 10.0 * np.log10(r)))[None, :]
+        inside = 10.0 * np.log10(1.0 + _mw(s - i)) < threshold_db  # the RSSI-to-noise ratio there
+        last = np.where(inside.any(axis=1), len(r) - 1 - np.argmax(inside[:, ::-1], axis=1), -1)
+        return np.where(last >= 0, r[np.maximum(last, 0)], 0.0)
+
+    def fail_point(self) -> float:
+        """The ratio (dB) at which the link loses ``p_tau``: learned, but at most ``max_learn_down_db``
+        under the prior's (module doc)."""
+        return max(self.failure.at(self.q.p_tau), self.failure.prior[0] - self.q.max_learn_down_db)
+
+    def update(self, snap: Snapshot) -> Estimate:
+        self._ingest(snap)
+        q = self.q
+        pos, noise, sig, cnt = self._cells(snap.t)
+        if len(noise) >= q.min_cells:
+            self.floor_dbm = min(q.noise_floor_dbm, float(np.min(noise)))
+        floor_mw = float(_mw(self.floor_dbm))
+        excess = (noise - self.floor_dbm) >= q.min_excess_db
+        if len(noise) < q.min_cells or excess.sum() < q.min_cells:
+            return Estimate([], informative=False)
+        self._updates += 1
+        sig_ab = self._signal_fit(pos, sig)
+        n0 = min(max(sig_ab[1], N_MIN), N_MAX) if np.isfinite(sig).sum() >= q.min_cells else 2.5
+        W = self._whitener(pos, cnt)
+        # the position's posterior over the grid (the profile likelihood, P solved per cell): honest
+        # where the Laplace approximation is not (readings along one track leave the bearing to the
+        # jammer loose, a banana round the swarm, not an ellipse)
+        cand, P, rss_c, m_used = self._grid(pos, noise, floor_mw, n0, cnt)
+        # the residuals say how much shadowing there is: 0-3 dB in the worlds flown, the whitening assumes
+        # shadow_sigma_db; a scale under 1 (down to MIN_SCALE) sharpens the posterior where it is less
+        scale = max(float(rss_c.min()) / max(m_used - 3, 1), MIN_SCALE)
+        w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale))
+        w /= w.sum()
+        b = int(np.argmax(w))
+        starts = [np.array([cand[b, 0], cand[b, 1], P[b], n0])] + ([] if self._theta is None else [self._theta])
+        th, _ = min((self._lm(s.copy(), pos, noise, floor_mw, n0, W) for s in starts), key=lambda f: f[1])
+        self._theta = th
+        mean = w @ cand
+        dev = cand - mean
+        cov = (dev * w[:, None]).T @ dev + np.eye(2) * (q.grid_m ** 2 / 12.0 + float(np.sum((th[:2] - mean) ** 2)))
+        self.failure.fit()
+        # the zone's edge: the failure point and the margin (its uncertainty is in r_tau_std; adding one
+        # standard deviation too made 90 m zones of 30 m jammers, and flights ran out of time round them)
+        thr = self.fail_point() + q.margin_db
+        r_hat = float(self._radii(th, sig_ab, thr, floor_mw).max())
+        rng = np.random.default_rng(self._updates)
+        pick = rng.choice(len(w), size=N_SAMPLES, p=w)
+        draws = np.stack([cand[pick, 0], cand[pick, 1], P[pick], np.full(N_SAMPLES, n0)], axis=-1)
+        mids = rng.normal(0.0, math.sqrt(max(self.failure.cov[0, 0], 0.0)), N_SAMPLES)
+        rs = np.array([self._radii(d, sig_ab, thr + dm, floor_mw).max() for d, dm in zip(draws, mids)])
+        r_std = float(math.hypot(np.std(rs), np.mean(rs) - r_hat))
+        r_tau = max(r_hat, 0.0)
+        A = (q.p_tau ** (1.0 / r_tau)) if r_tau > 1e-6 else 1e-9
+        j = JammerEstimate(float(th[0]), float(th[1]), float(min(max(A, 1e-9), 1 - 1e-9)), r_tau,
+                           np.asarray(cov), max(r_std, 1.0))
+        self.last_fit = j
+        # a vehicle at the cliff (its ratio within near_margin_db of the failure point) gets the fit as it is,
+        # up to near_pos_std_m: a wide zone to keep out of beats none (swarms crept into the cliff waiting)
+        near = self.sinr_margin_db < q.near_margin_db
+        if j.pos_std_m > (q.near_pos_std_m if near else q.max_pos_std_m):
+            return Estimate([], informative=False)
+        return Estimate([j], informative=True)
+
+
+def _zone_std(j: JammerEstimate) -> float:
+    return math.hypot(j.pos_std_m, j.r_tau_std_m)
+
+
+class CombinedEstimator:
+    """The loss tracker and the interference estimate together (module doc of ``gcs.app.assembly``).
+
+    With no RADIO_STATUS reading from any vehicle, or with vehicles reporting their own P
+    (JAM_P: the tracker's model is then measured directly), it is the tracker. Otherwise a
+    jammer both place (centres within their zones and ``match_m``) keeps the larger zone; one
+    only the interference estimate finds is added; the list is ordered by zone uncertainty."""
+
+    def __init__(self, tracker: Any, interference: InterferenceEstimator, match_m: float = 30.0,
+                 blind_after_s: float = 5.0) -> None:
+        self.tracker, self.interference, self.match_m = tracker, interference, match_m
+        self.blind_after_s = blind_after_s
+        self.last_interference: Estimate | None = None
+        self._first_t: float | None = None
+        self._jam_p = False
+
+    def reset(self) -> None:
+        self.tracker.reset()
+        self.interference.reset()
+        self._first_t, self._jam_p, self.last_interference = None, False, None
+
+    def __getattr__(self, name: str) -> Any:  # the tracker's own views (n_measurements, ...)
+        if name == "tracker":
+            raise AttributeError(name)
+        return getattr(self.tracker, name)
+
+    def sensing(self, snap: Snapshot) -> str:
+        if self._first_t is None:
+            self._first_t = snap.t
+        if snap.p_reported is not None and bool(np.any(snap.p_reported)):
+            self._jam_p = True
+        if self._jam_p:
+            return "jam-p"
+        if self.interference.seen:
+            return "radio"
+        return "loss-only" if snap.t - self._first_t >= self.blind_after_s else ""
+
+    def update(self, snap: Snapshot) -> Estimate:
+        est = self.tracker.update(snap)
+        has_radio = snap.noise_dbm is not None and bool(np.any(np.isfinite(snap.noise_dbm)))
+        if has_radio and not self.interference.seen:
+            self.interference.seen = True
+        how = self.sensing(snap)
+        ie = None
+        if how == "radio":  # not with JAM_P: its tick time (tens of ms) is the tracker's then
+            ie = self.last_interference = self.interference.update(snap)
+        out = replace(est, jammers=list(est.jammers), sinr_margin_db=self.interference.sinr_margin_db, sensing=how)
+        if ie is None or how == "jam-p":  # a P the vehicles measure themselves: the tracker's, as before
+            return out
+        if not ie.informative:
+            return out
+        merged = list(out.jammers) if est.informative else []
+        for j in ie.jammers:
+            match = [k for k, t in enumerate(merged)
+                     if math.dist((t.x, t.y), (j.x, j.y)) <= max(t.r_tau_m, j.r_tau_m) + self.match_m]
+            if not match:
+                merged.append(j)
+                continue
+            k = match[0]
+            if j.r_tau_m > merged[k].r_tau_m:
+                merged[k] = j
+        merged.sort(key=_zone_std)
+        return replace(out, jammers=merged, informative=True)
