@@ -55,13 +55,10 @@ class TimedEstimator:
 
 def make_tracker() -> Any:
     """The GCS's tracker with its config defaults, warmed up (torch and the GCN loaded)."""
-    from types import SimpleNamespace
-
     from gcs.app.config import GcsConfig
     from gcs.app.assembly import make_estimator
 
-    d = {k: GcsConfig.model_fields[k].default for k in ("p_tau", "k", "comm_range_m", "max_jammers")}
-    return make_estimator(SimpleNamespace(**d))
+    return make_estimator(GcsConfig())
 
 
 class Flight:

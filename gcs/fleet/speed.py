@@ -42,6 +42,7 @@ from gcs.protocol.mission_types import DIALECT as M
 
 WINDOW_S = 3.0  # vehicle s of speed samples the measured cruise is taken from
 FAST_SHARE = 1.2  # measured faster than told by more than this share: alert, tell again
+FAST_SPAN_S = 2.0  # vehicle s a vehicle must fly too fast before it is told again
 SETTLE_S = 3.0  # vehicle s after a vehicle was told before it is held to it (it decelerates)
 RETRY_S = 2.0  # wall s before a vehicle still too fast, or that refused, is told again
 RETRY_MAX_S = 16.0  # ... doubling up to this
@@ -70,6 +71,17 @@ class SpeedTrack:
         if len(s) < 3:
             return None
         return max(statistics.median(s[i:i + 3]) for i in range(len(s) - 2))
+
+    def sustained(self, since_s: float) -> float | None:
+        """The slowest median of three samples in a row since ``since_s``, once those samples
+        span ``FAST_SPAN_S`` (None before): a vehicle is held to its speed only when it has
+        flown too fast for that long, not for the second between an autopilot forgetting the
+        speed on a mode change (ArduCopter) and the heartbeat that tells the GCS so."""
+        s = [(t, v) for t, v in self.samples if t >= since_s]
+        if len(s) < 3 or s[-1][0] - s[0][0] < FAST_SPAN_S:
+            return None
+        vs = [v for _, v in s]
+        return min(statistics.median(vs[i:i + 3]) for i in range(len(vs) - 2))
 
 
 class SpeedKeeper:
@@ -205,7 +217,7 @@ class SpeedKeeper:
     def _check_fast(self, sysid: int, comp: int, now: float, t_s: float) -> Out:
         told = self.target_mps
         since = self.told_t.get(sysid, -math.inf) + SETTLE_S
-        cruise = self.tracks[sysid].cruise(since)
+        cruise = self.tracks[sysid].sustained(since)
         if cruise is None or cruise <= FAST_SHARE * told or now < self.retry_at.get(sysid, -math.inf) or sysid in self.commands:
             return []
         self.counters["too_fast"] += 1

@@ -6,7 +6,7 @@ from typing import Any
 
 from gcs.fleet.autopilot import ARDUCOPTER
 from gcs.fleet.events import SpeedNotSet, SpeedSet, SpeedTooFast
-from gcs.fleet.speed import SETTLE_S, SpeedKeeper
+from gcs.fleet.speed import FAST_SPAN_S, SETTLE_S, SpeedKeeper
 from gcs.protocol.mission_types import DIALECT as M
 from tests.fleet.helpers import Radio, heartbeat, position
 
@@ -53,12 +53,25 @@ def test_a_vehicle_measured_faster_than_told_is_alerted_told_again_and_planned_a
     k.handle_message(1, 1, _ack(), 0.1, 0.1, True)
     early = _fly(k, r, 0.2, SETTLE_S - 0.5, 10.0, 1.0)  # still decelerating: not held to it yet
     assert not _speed_commands(early)
-    again = _fly(k, r, SETTLE_S, 2.0, 10.0, 2.0)  # it ignores the command and flies 10 m/s
+    brief = _fly(k, r, SETTLE_S, FAST_SPAN_S - 0.4, 10.0, 1.5)  # too fast, but not for long yet
+    assert not _speed_commands(brief)
+    again = _fly(k, r, SETTLE_S + FAST_SPAN_S - 0.4, 1.0, 10.0, 2.0)  # it ignores the command and flies 10 m/s
     assert _speed_commands(again) == [(1, 1.0, 5.0, -1.0)]
     assert any(isinstance(e, SpeedTooFast) and e.measured_mps == 10.0 for e in k.poll_events())
     assert any("flies 10.0 m/s, told 5.0 m/s: told again; planned at 10.0 m/s" in a for a in k.alerts)
     assert k.plan_speed() == 10.0 and k.cruise(1) == 10.0
-    assert not _speed_commands(_fly(k, r, SETTLE_S + 2.0, 1.0, 10.0, 2.5))  # no second telling within RETRY_S
+    assert not _speed_commands(_fly(k, r, SETTLE_S + FAST_SPAN_S + 0.6, 1.0, 10.0, 2.5))  # no second telling within RETRY_S
+
+
+def test_a_second_too_fast_after_a_mode_change_is_not_held_against_the_vehicle() -> None:
+    # ArduCopter forgets a commanded speed on entering AUTO; the GCS learns of the new mode from
+    # the next heartbeat (1 Hz) and tells the speed again: the second in between is not an alert
+    k, r = _keeper(), Radio(1)
+    k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.0, 0.0, True)
+    k.handle_message(1, 1, _ack(), 0.1, 0.1, True)
+    assert not _speed_commands(_fly(k, r, 0.2, SETTLE_S + 1.0, 5.0, 1.0))
+    assert not _speed_commands(_fly(k, r, SETTLE_S + 1.2, 1.0, 10.0, 2.0))
+    assert not k.alerts
 
 
 def test_a_vehicle_at_the_speed_told_is_planned_at_the_speed_told() -> None:
