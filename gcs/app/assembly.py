@@ -53,7 +53,7 @@ def control_params(cfg: GcsConfig) -> ControlParams:
         target=(c.target.x, c.target.y), formation=c.formation, spacing_m=c.spacing_m,
         comm_range_m=c.comm_range_m, avoidance=c.avoidance, margin_m=c.margin_m * c.margin,
         sigma_margin=c.sigma_margin * c.margin, plan_pad_m=ControlParams.plan_pad_m * c.margin,
-        geofence=c.geofence, p_tau=c.p_tau, swarm_size=c.swarm_size,
+        geofence=c.geofence, p_tau=c.p_tau, swarm_size=c.swarm_size, blind_speed_mps=c.radio.blind_speed_mps,
     )
 
 
@@ -65,12 +65,7 @@ def make_station(cfg: GcsConfig, estimator: Any = None, log: Callable[[str], Non
         telemetry_hz=c.telemetry_hz, heartbeat_timeout_s=c.heartbeat_timeout_s, discovery_s=c.discovery_s,
         vehicles=c.vehicles, swarm_size=c.swarm_size, comm_range_m=c.comm_range_m, p_tau=c.p_tau, k=c.k,
         speed_mps=c.speed_mps, command_speed=c.command_speed)
-    station = Station(settings, control_params(cfg), estimator, log)
-    from dataclasses import replace
-
-    caution = station.controller.caution
-    caution.params = replace(caution.params, blind_mps=cfg.radio.blind_speed_mps)
-    return station
+    return Station(settings, control_params(cfg), estimator, log)
 
 
 def operations_for(station: Station, cfg: GcsConfig) -> Operations:

@@ -44,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from gcs.control import planner, retarget, safety, slots, tighten
-from gcs.control.caution import Caution
+from gcs.control.caution import Caution, CautionParams
 from gcs.control.decision import ControlParams, Decision, Estimator, MissionRequest, VehicleView
 from gcs.control.threats import safe_fallback, same_path, threatened
 from gcs.control.zones import ZoneKeeper, ZoneParams
@@ -93,7 +93,7 @@ class Controller:
         # request was dropped by the service during a hold); planned once ready, not busy, not held
         self.unsent: dict[int, str] = {}
         self._retarget: tuple[tuple[float, float], str] | None = None
-        self.caution = Caution()  # slows the swarm while loss rises unexplained (gcs.control.caution)
+        self.caution = Caution(CautionParams(blind_mps=params.blind_speed_mps))  # slows the swarm while loss rises unexplained (gcs.control.caution)
 
     @property
     def held(self) -> bool:

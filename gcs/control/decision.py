@@ -58,6 +58,8 @@ class ControlParams:
     # non-urgent re-plans (goal freed) at most every ``min_replan_interval_s``.
     min_urgent_interval_s: float = 1.0
     min_replan_interval_s: float = 2.0
+    # The swarm's cruise while only link loss can tell where danger is (m/s, gcs.control.caution).
+    blind_speed_mps: float = 2.5
     p_tau: float = 0.5
     # Vehicles in the whole formation when this GCS flies one part of the swarm (gcs.edge.peers).
     swarm_size: int | None = None
