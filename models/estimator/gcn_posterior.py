@@ -35,6 +35,7 @@ functions with B = 1):
 """
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -73,6 +74,8 @@ RIDGE_BEARINGS_DEG = (-30.0, 0.0, 30.0)
 # quantile's, not chi-square's: the dispersion's excess over 1 is widened by
 # 2 F(2, d; 0.9) / chi2(2; 0.9) (2.4 at d = 3, 1.2 at d = 13).
 DISPERSION_F_CORRECTION = True
+# P's clip (``P_EPS``) on the log scale, for ``nll_points``.
+LN_P_MIN, LN_P_MAX = math.log(P_EPS), math.log1p(-P_EPS)
 
 
 def noise_key(noise: NoiseModel) -> str:
@@ -226,12 +229,15 @@ def nll_points(pts: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k
     """The one-jammer negative log-likelihood (B, R) of R points (B, R, 3) each: the likelihood's
     ``objective`` without its gradient and information (a fifth of the cost)."""
     d = pos[:, None, :, :] - pts[:, :, None, :2]
-    r = np.maximum(np.sqrt(np.sum(d * d, axis=-1)), 1e-6)  # (B, R, N)
-    p = np.clip(k * np.exp(-np.exp(pts[:, :, 2:3]) * r), P_EPS, 1.0 - P_EPS)
+    r = np.sqrt(np.einsum("brni,brni->brn", d, d))  # (B, R, N)
+    np.maximum(r, 1e-6, out=r)
+    # ln P directly (ln k - beta r, clipped as P is to [P_EPS, 1 - P_EPS]): one log fewer a point
+    lnp = math.log(max(k, P_EPS)) - np.exp(pts[:, :, 2:3]) * r
+    np.clip(lnp, LN_P_MIN, LN_P_MAX, out=lnp)
     pm_, w_ = pm[:, None, :], w[:, None, :]
     if kind == "binomial":
-        return -np.sum(w_ * (pm_ * np.log(p) + (1.0 - pm_) * np.log1p(-p)), axis=-1)
-    lres = np.log(np.maximum(pm_, P_EPS)) - np.log(p)
+        return -np.sum(w_ * (pm_ * lnp + (1.0 - pm_) * np.log1p(-np.exp(lnp))), axis=-1)
+    lres = np.log(np.maximum(pm_, P_EPS)) - lnp
     return 0.5 * np.sum(w_ * lres * lres, axis=-1)
 
 
