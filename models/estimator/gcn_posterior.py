@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.estimator import region_scale
-from models.estimator.likelihood import P_EPS, NoiseModel, Prior, covariance, deviance, fit, s_from_r_tau
+from models.estimator.likelihood import P_EPS, NoiseModel, Prior, covariance, fit, s_from_r_tau
 
 # d2 at which the GCN's part of the prior has weight 1/2 (chi-square, 3 dof: 99.9% is 16.3).
 CONFLICT_D2 = 16.0
@@ -202,10 +202,9 @@ def mirror_image(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
     r = theta[:, :2] - c
     img = theta.copy()
     img[:, :2] = c + 2.0 * np.sum(r * u, axis=1, keepdims=True) * u - r
-    both = np.stack([theta, img], axis=1)  # (B, 2, 3): one problem per point
-    dev = deviance(both.reshape(-1, 1, 3), np.repeat(pos, 2, axis=0), np.repeat(pm, 2, axis=0),
-                   np.repeat(noise.weights(pm), 2, axis=0), noise.objective, k).reshape(-1, 2)
-    gap = (dev[:, 1] - dev[:, 0] + prior_gap(theta, img)) / phi
+    both = np.stack([theta, img], axis=1)  # (B, 2, 3)
+    nll = nll_points(both, pos, pm, noise.weights(pm), noise.objective, k)  # the deviance gap is twice its gap
+    gap = (2.0 * (nll[:, 1] - nll[:, 0]) + prior_gap(theta, img)) / phi
     return img - theta, line / (1.0 + np.exp(np.clip(0.5 * gap, -50.0, 50.0)))
 
 
