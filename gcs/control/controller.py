@@ -189,10 +189,10 @@ class Controller:
         self.near = any(v.p >= self.params.far_p_share * self.params.p_tau for v in live)
         pos = np.array([[v.x, v.y] for v in live], dtype=float).reshape(-1, 2)
         # every zone grows by the reaction distance, so that a threat is seen while there is
-        # time to act; with a threat horizon (``threat_horizon_m``) far zones wait, and then
-        # only the horizon needs it
-        extra = 0.0 if self.params.threat_horizon_m > 0 else self.reaction_m
-        self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float), extra)
+        # time to act (with a threat horizon too: a zone placed late, from close by, needs it),
+        # less the part of it the plan pad already keeps (``reaction_covered_m``)
+        covered = self.params.plan_pad_m if self.params.reaction_covered_m is None else self.params.reaction_covered_m
+        self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float), max(self.reaction_m - covered, 0.0))
         d.zones = list(self.zones)
         target_was = self.params.target
         order = self._take_retarget()
@@ -319,10 +319,11 @@ class Controller:
         zones = self.threat_zones() if self.params.avoidance else []
         if not zones:
             return [g.reshape(1, 2) for g in goals], zones
+        ahead = [None if (r := self.remaining(v)) is None else np.vstack([[v.x, v.y], r]) for v in flying]
         try:
             return planner.plan(pos, goals, zones, self.params.comm_range_m, clearance_m=self.params.plan_pad_m,
                                 lane_m=self.params.lane_m, arc_step_deg=self.params.arc_step_deg,
-                                move_unsafe_goals=True), zones
+                                move_unsafe_goals=True, ahead=ahead if self.params.keep_sides else None), zones
         except planner.PlanError as e:
             alerts.append(f"no plan: {e}")
             return None

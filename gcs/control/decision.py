@@ -44,6 +44,12 @@ class ControlParams:
     threat_horizon_m: float = 0.0
     # ... but only while every vehicle measures P below this share of P_tau.
     far_p_share: float = 0.3
+    # The part of the reaction distance the plan pad covers (m; None: ``plan_pad_m``): zones grow
+    # by the rest, what a slow upload or a late tick adds (0: by all of it, as before issue 14's third pass).
+    reaction_covered_m: float | None = None
+    # A vehicle keeps the side it goes round a zone on while the zone's centre stays near its
+    # straight line (gcs.control.lanes.KEEP_SIDE_SHARE): no flip-flop as early estimates move.
+    keep_sides: bool = True
     # Extra clearance per vehicle ranked further out beside a zone: the separation kept
     # between nested detours so they do not cross (m; None: comm_range_m / 5).
     lane_m: float | None = None

@@ -33,6 +33,9 @@ Array = NDArray[np.float64]
 
 # Distances kept between a start/goal and its planning circle (m), so tangents exist.
 MIN_STANDOFF_M = 0.1
+# A vehicle keeps the side it goes round a cluster on while the cluster's centre lies within
+# this share of its largest radius of the vehicle's straight line (the hysteresis of the sides).
+KEEP_SIDE_SHARE = 0.5
 
 
 @dataclass
@@ -49,6 +52,9 @@ class Scene:
     clearance_m: float
     lane_m: float
     step_rad: float
+    # per vehicle and cluster: the side (+1 ccw, -1 cw) its path flown so far goes round it,
+    # 0 where it has none (``passing_sides``); kept while the zone has not moved far across
+    keep: NDArray[np.int64] | None = None
 
 
 def clusters(centres: Array, radii: Array) -> list[list[int]]:
@@ -91,6 +97,10 @@ def sides_and_lanes(scene: Scene, flips: frozenset[tuple[int, int]] = frozenset(
         side = np.where(miss >= 0, 1, -1)
         ahead_g = -np.einsum("nd,nd->n", u, ref - g)
         _split_files(side, miss, along, ahead_g, np.any(line_d[:, cl] < radii[cl] + scene.clearance_m, axis=1), scene.lane_m)
+        if scene.keep is not None:  # a side once taken is kept (no flip-flop) unless the centre moved well across
+            kept = scene.keep[:, ci]
+            hold = (kept != 0) & (np.abs(miss) < KEEP_SIDE_SHARE * float(np.max(radii[cl])))
+            side = np.where(hold, kept, side)
         for i, cj in flips:
             if cj == ci:
                 side[i] = -side[i]
@@ -175,3 +185,28 @@ def _standoff(plan_r: Array, s: Array, g: Array, centres: Array, radii: Array, c
     near = np.minimum(ds, dg)
     floor = radii[None, :] + np.minimum(clearance_m, 0.5 * (near - radii[None, :]))
     plan_r[:] = np.maximum(np.minimum(plan_r, near - MIN_STANDOFF_M), floor)
+
+
+def passing_sides(ahead: list[Array | None], centres: Array, radii: Array, groups: list[list[int]]) -> NDArray[np.int64]:
+    """(n, clusters): the side each polyline of ``ahead`` (the vehicle's position, then its path,
+    or None) goes round each cluster on, +1 with the centre on its left (ccw), -1 on its right;
+    0 where the polyline comes no nearer than two radii, or passes within half a radius of the
+    centre (through it: no side taken)."""
+    out = np.zeros((len(ahead), len(groups)), dtype=np.int64)
+    for ci, cl in enumerate(groups):
+        ref = np.average(centres[cl], axis=0, weights=radii[cl] + 1e-9)
+        r = float(np.max(radii[cl]))
+        for i, pts in enumerate(ahead):
+            if pts is None or len(pts) < 2:
+                continue
+            a, b = pts[:-1], pts[1:]
+            d = b - a
+            L2 = np.einsum("nd,nd->n", d, d)
+            t = np.clip(np.einsum("nd,nd->n", ref - a, d) / np.where(L2 > 0, L2, 1.0), 0.0, 1.0)
+            near = a + t[:, None] * d
+            dist = np.linalg.norm(near - ref, axis=1)
+            k = int(np.argmin(dist))
+            if 0.5 * r <= dist[k] <= 2.0 * r and L2[k] > 0:
+                rel = ref - near[k]
+                out[i, ci] = 1 if d[k, 0] * rel[1] - d[k, 1] * rel[0] > 0 else -1
+    return out

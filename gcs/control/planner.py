@@ -39,7 +39,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from gcs.control.geometry import crossing_pairs, polyline_clearance, segment_point_distance
-from gcs.control.lanes import MIN_STANDOFF_M, Scene, clusters, sides_and_lanes
+from gcs.control.lanes import MIN_STANDOFF_M, Scene, clusters, passing_sides, sides_and_lanes
 from gcs.control.tangent_graph import route
 from models.estimator.snapshot import JammerEstimate
 
@@ -115,6 +115,7 @@ def plan(
     lane_m: float | None = None,
     arc_step_deg: float = 20.0,
     move_unsafe_goals: bool = False,
+    ahead: list[Array | None] | None = None,
 ) -> list[Array]:
     """One path per vehicle: waypoints (M_i, 2), not including its position, ending at its goal.
 
@@ -124,7 +125,8 @@ def plan(
     further out on one side of a zone (m; default ``comm_range_m / 5``: neighbours keep
     apart but stay in range). ``arc_step_deg``: the most an arc is turned between two
     waypoints (a 20 deg step costs ~1 % over the exact arc). See the module docstring for
-    the method. Raises ``PlanError`` for a goal inside a zone or a vehicle walled in;
+    the method. ``ahead``: per vehicle, its position then the path it flies now (or None);
+    the side it goes round a zone on is kept (``gcs.control.lanes.passing_sides``). Raises ``PlanError`` for a goal inside a zone or a vehicle walled in;
     with ``move_unsafe_goals`` such a goal is replaced by ``nearest_safe_point`` instead
     (the path then ends there, not at the goal: the caller sees it in ``path[-1]``).
     """
@@ -139,6 +141,7 @@ def plan(
         g = np.array([nearest_safe_point(gi, zones, clearance_m) for gi in g])
     _check_goals(g, centres, radii)
     exits = [_way_out(pi, gi, centres, radii, clearance_m) for pi, gi in zip(p, g)]
+    groups = clusters(centres, radii)
     scene = Scene(
         positions=p,
         starts=np.array([e[-1] if len(e) else pi for e, pi in zip(exits, p)]),
@@ -146,10 +149,11 @@ def plan(
         exits=exits,
         centres=centres,
         radii=radii,
-        clusters=clusters(centres, radii),
+        clusters=groups,
         clearance_m=clearance_m,
         lane_m=comm_range_m / 5.0 if lane_m is None else float(lane_m),
         step_rad=math.radians(arc_step_deg),
+        keep=None if ahead is None else passing_sides(ahead, centres, radii, groups),
     )
     return _untangle(scene)
 

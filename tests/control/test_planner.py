@@ -331,3 +331,19 @@ def test_a_bunched_swarm_is_not_sent_round_the_far_side_to_remove_one_crossing_o
         # every vehicle passes north of the zone, as its own straight line does
         assert all(w[1] > zone.y for w in path)
         assert planner.path_length(p0, path) < 1.25 * float(np.linalg.norm(g - p0))
+
+
+def test_a_vehicle_keeps_the_side_it_goes_round_on_while_the_zone_stays_near_its_line():
+    start, goal = np.array([[0.0, 0.0]]), np.array([[200.0, 0.0]])
+    south = [np.array([[0.0, 0.0], [100.0, -45.0], [200.0, 0.0]])]  # flying round the south side now
+
+    def passes_south(zone: Zone, ahead: list[np.ndarray] | None) -> bool:
+        path = planner.plan(start, goal, [zone], ahead=ahead)[0]
+        assert not planner.path_threatened(start[0], path, [zone])
+        return bool(np.min(path[:, 1]) < -zone.radius_m + 5.0)
+
+    moved = Zone(100.0, -5.0, 30.0)  # the estimate moved a little south of the line
+    assert not passes_south(moved, None)  # a fresh plan goes north, the short way
+    assert passes_south(moved, south)  # the vehicle on its way south keeps south: no flip-flop
+    far = Zone(100.0, -20.0, 30.0)  # moved well across: the south side costs too much now
+    assert not passes_south(far, south)
