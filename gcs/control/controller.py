@@ -85,6 +85,7 @@ class Controller:
         self.last_replan_t = -math.inf
         self.last_tighten_t = -math.inf
         self.last_tick_t = -math.inf
+        self.tick_period_s = math.inf
         self.near = False  # some vehicle measures a P near the threshold: no horizon
         self.reaction_m = 0.0
         self.clock_rate = 1.0
@@ -168,10 +169,13 @@ class Controller:
         ``remote``: ``(sysid, x, y)`` of other parts' vehicles, for the formation (gcs.edge.peers);
         ``speed_mps``: the planned cruise and ``cycle_s`` one control-and-upload cycle (vehicle s),
         from which the caution speed is made (``gcs.control.caution``)."""
-        # a tick that comes late (a loaded machine) is flown through too: the reaction
-        # distance includes how far the fastest vehicle flew since the last tick
+        # a tick that comes late (a loaded machine) is flown through too: the reaction distance
+        # includes how far the fastest vehicle flew beyond the loop's own period since the last
+        # tick (the period: the shortest gap seen; ``reaction_m`` holds one period already)
         gap_s = min(max(now_s - self.last_tick_t, 0.0), MAX_GAP_S) if math.isfinite(self.last_tick_t) else 0.0
         self.last_tick_t = now_s
+        self.tick_period_s = min(self.tick_period_s, gap_s) if gap_s > 0 else self.tick_period_s
+        gap_s = max(gap_s - self.tick_period_s, 0.0)
         fastest = float(np.max(np.linalg.norm(snapshot.velocities, axis=1))) if snapshot is not None and snapshot.n else 0.0
         self.reaction_m = reaction_m + fastest * gap_s
         self.clock_rate = max(clock_rate, 1e-3)

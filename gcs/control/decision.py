@@ -29,7 +29,7 @@ class ControlParams:
     comm_range_m: float = 20.0
     avoidance: bool = True
     margin_m: float = 4.0
-    sigma_margin: float = 2.0
+    sigma_margin: float = 1.0  # m per m of the estimate's std (docs/PATHS.md: the plan pad and margin_m cover the rest)
     # Estimates less certain than this are not turned into zones (m, position std).
     max_zone_std_m: float = 60.0
     geofence: Any = None
@@ -56,8 +56,8 @@ class ControlParams:
     # Every this often (vehicle s) the swarm is planned afresh; a vehicle whose new path is
     # shorter by tighten_gain_m and tighten_share of what is left gets it (gcs.control.tighten).
     tighten_interval_s: float = 2.0
-    tighten_gain_m: float = 10.0
-    tighten_share: float = 0.05
+    tighten_gain_m: float = 5.0
+    tighten_share: float = 0.02
     # Arcs round a zone turn at most this much between waypoints (deg): fewer items.
     arc_step_deg: float = 40.0
     # A vehicle is re-planned at most this often (vehicle s), and the whole swarm's
