@@ -137,7 +137,7 @@ class GcsConfig(_Strict):
     margin_m: float = Field(4.0, ge=0, le=1000, description="fixed margin added to the estimated danger radius (m)")
     margin: float = Field(1.0, ge=0.25, le=4.0, description="the safety trade (docs/PATHS.md): scales the fixed margin, the "
                           "uncertainty multiple and the plan pad together; below 1 flies shorter paths and keeps less clearance")
-    sigma_margin: float = Field(1.0, ge=0, le=100, description="extra margin per standard deviation of the estimate (m/m; docs/PATHS.md)")
+    sigma_margin: float = Field(2.0, ge=0, le=100, description="extra margin per standard deviation of the estimate (m/m)")
     radio: RadioSenseModel = Field(default_factory=RadioSenseModel)
     max_jammers: int = Field(2, ge=1, le=8, description="jammers the tracker may report")
     speed_mps: float = Field(5.0, gt=0, le=50, description="the cruise the GCS plans for and tells every vehicle "

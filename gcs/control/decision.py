@@ -29,7 +29,9 @@ class ControlParams:
     comm_range_m: float = 20.0
     avoidance: bool = True
     margin_m: float = 4.0
-    sigma_margin: float = 1.0  # m per m of the estimate's std (docs/PATHS.md: the plan pad and margin_m cover the rest)
+    sigma_margin: float = 2.0
+    # ... of which a zone far from every vehicle gets this share (gcs.control.zones, docs/PATHS.md).
+    far_sigma_share: float = 0.5
     # Estimates less certain than this are not turned into zones (m, position std).
     max_zone_std_m: float = 60.0
     geofence: Any = None

@@ -15,7 +15,11 @@ planner keeps out of. Three things the raw estimate does not give:
 2. *Distance.* An estimate far from every vehicle is fitted from small P and its stated
    std is optimistic; the std used is at least ``far_share`` of how much further than
    two danger radii the nearest vehicle is from the centre.
-3. *The measured P bounds the zone.* ``radius = r_tau + margin_m + min(sigma_k * std,
+3. *Near and far.* The uncertainty term is ``sigma_k * std`` once a vehicle is within
+   ``near_m`` of the zone's core, ``far_sigma_share`` of it beyond ``far_m`` (linear between):
+   an early, far estimate's std shrinks before the swarm gets there, so it must not set the
+   detour (the tightening and the urgent re-plan follow the zone as it changes).
+4. *The measured P bounds the zone.* ``radius = r_tau + margin_m + min(sigma_k * std,
    max_extra_m)``; a vehicle whose measured P (plus two binomial standard errors of its
    window) is below ``safe_share * P_tau`` is demonstrably outside the danger disc, so
    the zone is clipped to leave it just outside (never below ``r_tau + floor_m``):
@@ -49,6 +53,13 @@ class ZoneParams:
     # closed-loop study flew 5 % shorter, but a real sweep on a loaded machine flew five
     # vehicles into a weak jammer the tracker placed from 20 m (docs/PATHS.md)
     reaction_share: float = 1.0
+    # the uncertainty multiple of a zone far from every vehicle, as a share of ``sigma_k``: its
+    # uncertainty shrinks before the swarm gets there (and the zone is re-planned if it grows),
+    # so a wide early zone does not set a wide detour; the whole ``sigma_k`` applies once a vehicle
+    # is within ``near_m`` of the zone's core (r_tau + margin_m), sliding between ``near_m`` and ``far_m``
+    far_sigma_share: float = 0.5
+    near_m: float = 20.0
+    far_m: float = 60.0
     max_std_m: float = 60.0  # estimates less certain than this make no zone
     far_share: float = 0.1  # std floor as a share of the distance to the nearest vehicle
     floor_m: float = 2.0  # clipping never shrinks a zone below r_tau + this
@@ -125,7 +136,9 @@ class ZoneKeeper:
         # fitted from P measured near by: a swarm flying away does not make it less certain
         far = q.far_share * max(min(t.nearest_m, float(dist.min())) - 2.0 * r_tau, 0.0)
         std = math.hypot(float(np.median(e[:, 3])), jitter, far)
-        spread = min(q.sigma_k * std, q.max_extra_m)
+        core_gap = float(dist.min()) - r_tau - q.margin_m if len(pos) else math.inf
+        near = min(max((q.far_m - core_gap) / max(q.far_m - q.near_m, 1e-9), 0.0), 1.0)
+        spread = min(q.sigma_k * (q.far_sigma_share + (1.0 - q.far_sigma_share) * near) * std, q.max_extra_m)
         radius = r_tau + q.margin_m + spread + q.reaction_share * max(extra_m, 0.0)
         safe = self._safe(pm)
         if len(pos) and np.any(safe):

@@ -25,13 +25,13 @@ def test_one_wild_estimate_does_not_move_the_zone():
 
 
 def test_zone_is_r_tau_plus_margin_plus_uncertainty_and_grows_with_the_reaction_distance():
-    k = ZoneKeeper(ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0, reaction_share=0.0))
+    k = ZoneKeeper(ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0, reaction_share=0.0, far_sigma_share=1.0))
     z = k.update(_est(150.0, 4.0, 20.0, 3.0), FAR, SAFE_P)[0]
     spread = np.hypot(3.0, 0.5)
     assert abs(z.radius_m - (20.0 + 4.0 + 2.0 * spread)) < 1e-6
     same = k.update(None, FAR, SAFE_P, extra_m=7.0)[0]  # reaction_share 0: not in the zone
     assert abs(same.radius_m - z.radius_m) < 1e-6
-    k.params = ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0)
+    k.params = ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0, far_sigma_share=1.0)
     grown = k.update(None, FAR, SAFE_P, extra_m=7.0)[0]
     assert abs(grown.radius_m - z.radius_m - 7.0) < 1e-6
 
@@ -43,11 +43,23 @@ def test_the_uncertainty_term_is_capped():
 
 
 def test_far_estimates_are_treated_as_less_certain():
-    near, far = ZoneKeeper(), ZoneKeeper()
+    near, far = ZoneKeeper(ZoneParams(far_sigma_share=1.0)), ZoneKeeper(ZoneParams(far_sigma_share=1.0))
     zn = near.update(_est(150.0, 4.0), np.array([[100.0, 4.0]]), np.array([0.2]))[0]
     zf = far.update(_est(150.0, 4.0), np.array([[-150.0, 4.0]]), np.array([0.0]))[0]
     assert zf.radius_m > zn.radius_m + 20.0
     assert abs(zf.spread_m - ZoneParams().max_extra_m) < 1e-6  # as uncertain as a zone gets
+
+
+def test_a_far_zone_takes_a_share_of_the_uncertainty_multiple_and_all_of_it_once_a_vehicle_is_near():
+    q = ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0, far_sigma_share=0.5, near_m=20.0, far_m=60.0)
+    spread = np.hypot(5.0, 0.5)
+
+    def radius(x_vehicle: float) -> float:  # the vehicle on the x axis, the zone's core edge at 150 - 24
+        return ZoneKeeper(q).update(_est(150.0, 0.0, 20.0, 5.0), np.array([[x_vehicle, 0.0]]), SAFE_P)[0].radius_m
+
+    assert abs(radius(0.0) - (24.0 + 1.0 * spread)) < 1e-6  # 126 m from the core: half the multiple
+    assert abs(radius(86.0) - (24.0 + 1.5 * spread)) < 1e-6  # 40 m: half way
+    assert abs(radius(110.0) - (24.0 + 2.0 * spread)) < 1e-6  # 16 m: all of it
 
 
 def test_a_vehicle_whose_p_proves_it_safe_is_left_outside_the_zone():
