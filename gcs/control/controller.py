@@ -86,7 +86,6 @@ class Controller:
         self.last_replan_t = -math.inf
         self.last_tighten_t = -math.inf
         self.last_tick_t = -math.inf
-        self.tick_period_s = math.inf
         self.near = False  # some vehicle measures a P near the threshold: no horizon
         self.reaction_m = 0.0
         self.clock_rate = 1.0
@@ -170,13 +169,10 @@ class Controller:
         ``remote``: ``(sysid, x, y)`` of other parts' vehicles, for the formation (gcs.edge.peers);
         ``speed_mps``: the planned cruise and ``cycle_s`` one control-and-upload cycle (vehicle s),
         from which the caution speed is made (``gcs.control.caution``)."""
-        # a tick that comes late (a loaded machine) is flown through too: the reaction distance
-        # includes how far the fastest vehicle flew beyond the loop's own period since the last
-        # tick (the period: the shortest gap seen; ``reaction_m`` holds one period already)
+        # a tick that comes late (a loaded machine) is flown through too: the reaction
+        # distance includes how far the fastest vehicle flew since the last tick
         gap_s = min(max(now_s - self.last_tick_t, 0.0), MAX_GAP_S) if math.isfinite(self.last_tick_t) else 0.0
         self.last_tick_t = now_s
-        self.tick_period_s = min(self.tick_period_s, gap_s) if gap_s > 0 else self.tick_period_s
-        gap_s = max(gap_s - self.tick_period_s, 0.0)
         fastest = float(np.max(np.linalg.norm(snapshot.velocities, axis=1))) if snapshot is not None and snapshot.n else 0.0
         self.reaction_m = reaction_m + fastest * gap_s
         self.clock_rate = max(clock_rate, 1e-3)
@@ -195,7 +191,7 @@ class Controller:
         pos = np.array([[v.x, v.y] for v in live], dtype=float).reshape(-1, 2)
         # every zone grows by the reaction distance, so that a threat is seen while there is
         # time to act (with a threat horizon too: a zone placed late, from close by, needs it),
-        # less the part of it the plan pad already keeps (``reaction_covered_m``)
+        # less the part of it the plan pad is taken to keep (``reaction_covered_m``, 0 by default)
         covered = self.params.plan_pad_m if self.params.reaction_covered_m is None else self.params.reaction_covered_m
         self.zones = self.keeper.update(est, pos, np.array([v.p for v in live], dtype=float), max(self.reaction_m - covered, 0.0))
         d.zones = list(self.zones)

@@ -30,8 +30,9 @@ class ControlParams:
     avoidance: bool = True
     margin_m: float = 4.0
     sigma_margin: float = 2.0
-    # ... of which a zone far from every vehicle gets this share (gcs.control.zones, docs/PATHS.md).
-    far_sigma_share: float = 0.5
+    # ... of which a zone far from every vehicle gets this share (gcs.control.zones; 1: all of it,
+    # the default: 0.5 flew shorter in the closed loop, not shown safe on a real sweep, docs/PATHS.md).
+    far_sigma_share: float = 1.0
     # Estimates less certain than this are not turned into zones (m, position std).
     max_zone_std_m: float = 60.0
     geofence: Any = None
@@ -46,9 +47,10 @@ class ControlParams:
     threat_horizon_m: float = 0.0
     # ... but only while every vehicle measures P below this share of P_tau.
     far_p_share: float = 0.3
-    # The part of the reaction distance the plan pad covers (m; None: ``plan_pad_m``): zones grow
-    # by the rest, what a slow upload or a late tick adds (0: by all of it, as before issue 14's third pass).
-    reaction_covered_m: float | None = None
+    # The part of the reaction distance the plan pad is taken to cover (m; None: ``plan_pad_m``):
+    # zones grow by the rest. 0 (all of it) by default: None flew 1.5 % shorter in the closed loop
+    # but was not shown safe on a real sweep (docs/PATHS.md).
+    reaction_covered_m: float | None = 0.0
     # A vehicle keeps the side it goes round a zone on while the zone's centre stays near its
     # straight line (gcs.control.lanes.KEEP_SIDE_SHARE): no flip-flop as early estimates move.
     keep_sides: bool = True

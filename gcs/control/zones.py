@@ -16,9 +16,10 @@ planner keeps out of. Three things the raw estimate does not give:
    std is optimistic; the std used is at least ``far_share`` of how much further than
    two danger radii the nearest vehicle is from the centre.
 3. *Near and far.* The uncertainty term is ``sigma_k * std`` once a vehicle is within
-   ``near_m`` of the zone's core, ``far_sigma_share`` of it beyond ``far_m`` (linear between):
-   an early, far estimate's std shrinks before the swarm gets there, so it must not set the
-   detour (the tightening and the urgent re-plan follow the zone as it changes).
+   ``near_m`` of the zone's core, ``far_sigma_share`` of it beyond ``far_m`` (linear between;
+   1 by default, the whole multiple everywhere): an early, far estimate's std shrinks before
+   the swarm gets there, so it need not set the detour (the tightening and the urgent re-plan
+   follow the zone as it changes).
 4. *The measured P bounds the zone.* ``radius = r_tau + margin_m + min(sigma_k * std,
    max_extra_m)``; a vehicle whose measured P (plus two binomial standard errors of its
    window) is below ``safe_share * P_tau`` is demonstrably outside the danger disc, so
@@ -57,7 +58,7 @@ class ZoneParams:
     # uncertainty shrinks before the swarm gets there (and the zone is re-planned if it grows),
     # so a wide early zone does not set a wide detour; the whole ``sigma_k`` applies once a vehicle
     # is within ``near_m`` of the zone's core (r_tau + margin_m), sliding between ``near_m`` and ``far_m``
-    far_sigma_share: float = 0.5
+    far_sigma_share: float = 1.0
     near_m: float = 20.0
     far_m: float = 60.0
     max_std_m: float = 60.0  # estimates less certain than this make no zone

@@ -188,12 +188,3 @@ def test_no_safe_point_either_is_an_alert_with_the_reason_and_no_mission():
     assert len(alerts) == 1 and "no safe plan (why)" in alerts[0] and "outside the geofence" in alerts[0], alerts
 
 
-
-def test_only_a_late_tick_adds_to_the_reaction_distance():
-    ctl, _, pos = _start()
-    moving = Snapshot(pos, np.full_like(pos, [5.0, 0.0]), np.zeros(len(pos)), np.zeros(len(pos)), 20.0, 0.5, 1.0, 100, 0.0)
-    for t in (0.5, 1.0, 1.5):  # on time, every 0.5 s: the 10 m given hold the loop's period already
-        ctl.tick(t, moving, _views(pos, ctl), start=False, reaction_m=10.0)
-        assert ctl.reaction_m == 10.0
-    ctl.tick(3.5, moving, _views(pos, ctl), start=False, reaction_m=10.0)  # 1.5 s late at 5 m/s
-    assert math.isclose(ctl.reaction_m, 17.5)
