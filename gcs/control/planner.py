@@ -126,7 +126,8 @@ def plan(
     apart but stay in range). ``arc_step_deg``: the most an arc is turned between two
     waypoints (a 20 deg step costs ~1 % over the exact arc). See the module docstring for
     the method. ``ahead``: per vehicle, its position then the path it flies now (or None);
-    the side it goes round a zone on is kept (``gcs.control.lanes.passing_sides``). Raises ``PlanError`` for a goal inside a zone or a vehicle walled in;
+    the side it goes round a zone on is kept (``gcs.control.lanes.passing_sides``).
+    Raises ``PlanError`` for a goal inside a zone or a vehicle walled in;
     with ``move_unsafe_goals`` such a goal is replaced by ``nearest_safe_point`` instead
     (the path then ends there, not at the goal: the caller sees it in ``path[-1]``).
     """
