@@ -187,4 +187,3 @@ def test_no_safe_point_either_is_an_alert_with_the_reason_and_no_mission():
     assert path is None
     assert len(alerts) == 1 and "no safe plan (why)" in alerts[0] and "outside the geofence" in alerts[0], alerts
 
-
