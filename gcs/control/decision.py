@@ -30,6 +30,9 @@ class ControlParams:
     avoidance: bool = True
     margin_m: float = 4.0
     sigma_margin: float = 2.0
+    # ... of which a zone far from every vehicle gets this share (gcs.control.zones; 1: all of it,
+    # the default: 0.5 flew shorter in the closed loop, not shown safe on a real sweep, docs/PATHS.md).
+    far_sigma_share: float = 1.0
     # Estimates less certain than this are not turned into zones (m, position std).
     max_zone_std_m: float = 60.0
     geofence: Any = None
@@ -44,14 +47,21 @@ class ControlParams:
     threat_horizon_m: float = 0.0
     # ... but only while every vehicle measures P below this share of P_tau.
     far_p_share: float = 0.3
+    # The part of the reaction distance the plan pad is taken to cover (m; None: ``plan_pad_m``):
+    # zones grow by the rest. 0 (all of it) by default: None flew 1.5 % shorter in the closed loop
+    # but was not shown safe on a real sweep (docs/PATHS.md).
+    reaction_covered_m: float | None = 0.0
+    # A vehicle keeps the side it goes round a zone on while the zone's centre stays near its
+    # straight line (gcs.control.lanes.KEEP_SIDE_SHARE): no flip-flop as early estimates move.
+    keep_sides: bool = True
     # Extra clearance per vehicle ranked further out beside a zone: the separation kept
     # between nested detours so they do not cross (m; None: comm_range_m / 5).
     lane_m: float | None = None
     # Every this often (vehicle s) the swarm is planned afresh; a vehicle whose new path is
     # shorter by tighten_gain_m and tighten_share of what is left gets it (gcs.control.tighten).
     tighten_interval_s: float = 2.0
-    tighten_gain_m: float = 10.0
-    tighten_share: float = 0.05
+    tighten_gain_m: float = 5.0
+    tighten_share: float = 0.02
     # Arcs round a zone turn at most this much between waypoints (deg): fewer items.
     arc_step_deg: float = 40.0
     # A vehicle is re-planned at most this often (vehicle s), and the whole swarm's
