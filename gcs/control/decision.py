@@ -53,15 +53,17 @@ class ControlParams:
     reaction_covered_m: float | None = 0.0
     # A vehicle keeps the side it goes round a zone on while the zone's centre stays near its
     # straight line (gcs.control.lanes.KEEP_SIDE_SHARE): no flip-flop as early estimates move.
-    keep_sides: bool = True
+    # Off by default: on a quiet sweep with it and the 5 m / 2 % tightening the worst vehicle
+    # flew 2.23 times its optimum against 1.55 without (docs/PATHS.md).
+    keep_sides: bool = False
     # Extra clearance per vehicle ranked further out beside a zone: the separation kept
     # between nested detours so they do not cross (m; None: comm_range_m / 5).
     lane_m: float | None = None
     # Every this often (vehicle s) the swarm is planned afresh; a vehicle whose new path is
     # shorter by tighten_gain_m and tighten_share of what is left gets it (gcs.control.tighten).
     tighten_interval_s: float = 2.0
-    tighten_gain_m: float = 5.0
-    tighten_share: float = 0.02
+    tighten_gain_m: float = 10.0
+    tighten_share: float = 0.05
     # Arcs round a zone turn at most this much between waypoints (deg): fewer items.
     arc_step_deg: float = 40.0
     # A vehicle is re-planned at most this often (vehicle s), and the whole swarm's
