@@ -72,9 +72,9 @@ class CautionParams:
     radio_mps: float = 2.5  # the cruise of a caution on radio evidence alone (m/s): the SINR is read every second,
     # and a loss that begins to rise under it slows the swarm to the caution speed (1.3 m/s held flights 120 s)
     sinr_slow_db: float = 10.0  # ... and within this, slowed to the caution speed (dB)
-    radio_max_s: float = 120.0
+    radio_max_s: float = 120.0  # a caution held by radio evidence ends after this at the latest (vehicle s)
     radio_confident_m: float = 12.0  # a radio caution ends on an estimate this certain (zone std, m): ones
-    # claiming 18-20 m ended it in sinr sweeps and the swarm sped into zones that were wider  # a caution held by radio evidence ends after this at the latest (vehicle s)
+    # claiming 18-20 m ended it in sinr sweeps and the swarm sped into zones that were wider
     blind_mps: float = 2.5  # the cruise while only link loss can tell where danger is (m/s)
 
 
@@ -95,11 +95,6 @@ def rising(t: LossTrend, q: CautionParams) -> bool:
         if p - LossTrend.share(ref) < q.z * se:
             return False
     return True
-
-
-def zone_std_m(j: JammerEstimate) -> float:
-    """A jammer's stated zone uncertainty (m): position and radius together."""
-    return math.hypot(j.pos_std_m, j.r_tau_std_m)
 
 
 class Caution:
@@ -126,7 +121,7 @@ class Caution:
         """The jammers of ``est`` certain enough to plan around."""
         if est is None or not est.informative:
             return []
-        return [j for j in est.jammers if math.isfinite(j.r_tau_m) and zone_std_m(j) <= self.params.max_zone_std_m]
+        return [j for j in est.jammers if math.isfinite(j.r_tau_m) and j.zone_std_m <= self.params.max_zone_std_m]
 
     def _explained(self, v: VehicleView, sure: list[tuple[float, float, float]]) -> bool:
         """Its loss is accounted for: a confident zone lies near it, and its loss no longer rises
@@ -154,11 +149,12 @@ class Caution:
         live = [v for v in vehicles if not v.lost and v.loss is not None]
         for v in live:
             self.streak[v.sysid] = self.streak.get(v.sysid, 0) + 1 if rising(v.loss, q) else 0  # type: ignore[arg-type]
-        sure = [(j.x, j.y, j.r_tau_m) for j in self.confident(est)]
+        confident = self.confident(est)
+        sure = [(j.x, j.y, j.r_tau_m) for j in confident]
         sure += [(z.x, z.y, z.radius_m) for z in zones if z.spread_m < 2.0 * q.max_zone_std_m]
         # radio evidence holds until an estimate itself is confident (a tracked zone's spread is not
         # enough: one 23 m off to the wrong side "explained" the loss and the swarm sped into the jammer)
-        conf = [j for j in self.confident(est) if zone_std_m(j) <= q.radio_confident_m]
+        conf = [j for j in confident if j.zone_std_m <= q.radio_confident_m]
         # ... and once begun, until the margin is ``sinr_hysteresis_db`` wider (readings jitter by a dB or two)
         edge = q.sinr_margin_db + (q.sinr_hysteresis_db if self.active and self.by_radio else 0.0)
         radio = est is not None and est.sensing == "radio" and est.sinr_margin_db < edge and not conf
@@ -202,7 +198,7 @@ class Caution:
         if conf and radio_was:
             j = conf[0]
             return self._end(f"caution ended: estimate confident, a zone at ({j.x:.0f}, {j.y:.0f}) r {j.r_tau_m:.0f} m "
-                             f"+- {zone_std_m(j):.0f} m accounts for the radio's SINR")
+                             f"+- {j.zone_std_m:.0f} m accounts for the radio's SINR")
         if radio_was and not radio and est is not None and est.sinr_margin_db < q.sinr_margin_db + q.sinr_hysteresis_db:
             return None  # radio evidence answered only by a zone not yet certain to radio_confident_m
         if sure:
@@ -223,7 +219,7 @@ class Caution:
             return "no informative estimate"
         j = est.jammers[0]
         return (f"no estimate certain to {self.params.max_zone_std_m:g} m (best: ({j.x:.0f}, {j.y:.0f}) "
-                f"+- {zone_std_m(j):.0f} m)")
+                f"+- {j.zone_std_m:.0f} m)")
 
 
 def _pct(counts: tuple[int, int]) -> str:

@@ -98,7 +98,7 @@ def zone_from_estimate(
     vals = (jammer.x, jammer.y, jammer.r_tau_m, base, k)
     if not all(math.isfinite(v) for v in vals):
         raise ValueError(f"jammer estimate or margin is not finite: {vals}")
-    spread = math.hypot(jammer.pos_std_m, jammer.r_tau_std_m)
+    spread = jammer.zone_std_m
     extra = min(k * spread, max_margin_m) if math.isfinite(spread) else max_margin_m
     radius = max(jammer.r_tau_m, 0.0) + max(base, 0.0) + max(extra, 0.0)
     return Zone(float(jammer.x), float(jammer.y), float(radius))

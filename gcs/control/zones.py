@@ -95,7 +95,7 @@ class ZoneKeeper:
         each grown by ``reaction_share`` of ``extra_m`` (the reaction distance) before the clipping."""
         if est is not None and est.informative:
             good = [j for j in est.jammers if j.pos_std_m <= self.params.max_std_m and math.isfinite(j.r_tau_m)]
-            self._match([(j.x, j.y, max(j.r_tau_m, 0.0), math.hypot(j.pos_std_m, j.r_tau_std_m)) for j in good])
+            self._match([(j.x, j.y, max(j.r_tau_m, 0.0), j.zone_std_m) for j in good])
         return self.zones(positions, p, extra_m)
 
     def _match(self, entries: list[tuple[float, float, float, float]]) -> None:

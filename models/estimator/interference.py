@@ -160,8 +160,8 @@ class InterferenceEstimator:
         self.failure = FailureSinr(rnr_db(q.fail_sinr_prior_db), q.fail_sinr_prior_std_db, q.fail_width_prior_db)
         self._last_t: dict[int, float] = {}
         self._pair_t: dict[int, float] = {}
-        self._sinr: dict[int, float] = {}
-        self._rnr: dict[int, deque[tuple[float, float]]] = {}  # (t, rssi - noise) per vehicle index  # newest measured SINR per vehicle index (dB)
+        self._sinr: dict[int, float] = {}  # newest measured SINR per vehicle index (dB)
+        self._rnr: dict[int, deque[tuple[float, float]]] = {}  # (t, rssi - noise) per vehicle index
         self._theta: NDArray[np.float64] | None = None
         self._updates = 0
         self.floor_dbm = q.noise_floor_dbm
@@ -374,10 +374,6 @@ class InterferenceEstimator:
         return Estimate([j], informative=True)
 
 
-def _zone_std(j: JammerEstimate) -> float:
-    return math.hypot(j.pos_std_m, j.r_tau_std_m)
-
-
 class CombinedEstimator:
     """The loss tracker and the interference estimate together (module doc of ``gcs.app.assembly``).
 
@@ -439,5 +435,5 @@ class CombinedEstimator:
             k = match[0]
             if j.r_tau_m > merged[k].r_tau_m:
                 merged[k] = j
-        merged.sort(key=_zone_std)
+        merged.sort(key=lambda j: j.zone_std_m)
         return replace(out, jammers=merged, informative=True)

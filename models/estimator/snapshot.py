@@ -6,6 +6,7 @@ list of jammers (most confident first), each with its uncertainty.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -61,6 +62,11 @@ class JammerEstimate:
     def pos_std_m(self) -> float:
         """Root of the larger eigenvalue of the position covariance (m)."""
         return float(np.sqrt(np.max(np.linalg.eigvalsh(self.cov_xy))))
+
+    @property
+    def zone_std_m(self) -> float:
+        """The danger zone's uncertainty (m): position and radius together, ``hypot(pos_std_m, r_tau_std_m)``."""
+        return math.hypot(self.pos_std_m, self.r_tau_std_m)
 
     def to_dict(self) -> dict:
         return {
