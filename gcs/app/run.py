@@ -121,8 +121,13 @@ class RunResult:
 def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequence[Sink] = (),
         avoidance: bool = True, progress: Callable[[str], None] | None = None,
         estimator: Any = None, stub_args: Sequence[str] = (), config: Mapping[str, Any] | None = None,
-        estimator_for: Callable[[GcsConfig], Any] = make_estimator) -> RunResult:
+        estimator_for: Callable[[GcsConfig], Any] = make_estimator,
+        stop: threading.Event | None = None) -> RunResult:
     """Fly ``scenario`` once; writes ``out_dir/report.json`` (and the stub's truth.json).
+
+    ``stop``: set it (a signal handler's one safe act) to end the flight between two ticks as
+    if interrupted: the stub is stopped and what is known reported. A KeyboardInterrupt does
+    the same, but lands wherever the main thread is (inside a lock, a worker's hand-off).
 
     ``config``: GCS config fields over the demo's (``{"heartbeat_timeout_s": 1.0}``: a
     silent vehicle is lost after 1 wall second instead of 3); ``avoidance`` wins over
@@ -144,7 +149,7 @@ def fly(scenario: Scenario, out_dir: Path, speed: float = 10.0, *, sinks: Sequen
         svc = Service(cfg, sinks, estimator, log=_logged(out_dir / "gcs.log", progress))
         try:
             svc.open()
-            _fly_until_done(svc, proc, scenario, speed, progress)
+            _fly_until_done(svc, proc, scenario, speed, progress, stop or threading.Event())
             break
         except KeyboardInterrupt:  # SIGINT, or SIGTERM made one (demo): stop the stub, report what is known
             interrupted = True
@@ -200,12 +205,13 @@ def _logged(path: Path, progress: Callable[[str], None] | None) -> Callable[[str
 
 
 def _fly_until_done(svc: Service, proc: subprocess.Popen, scenario: Scenario, speed: float,
-                    progress: Callable[[str], None] | None) -> None:
+                    progress: Callable[[str], None] | None, stop: threading.Event) -> None:
     wall_limit = time.monotonic() + STUB_START_S + scenario.duration_s / speed * 1.5 + 10.0
     start_by = time.monotonic() + STUB_START_S
     next_note = 0.0
-    stop = threading.Event()
-    while not stop.is_set():
+    while True:
+        if stop.is_set():
+            raise KeyboardInterrupt  # here, between ticks, not wherever a signal landed
         svc.step()
         now = time.monotonic()
         if proc.poll() is not None:

@@ -9,7 +9,8 @@ at flight speed), ``snapshots.png`` and ``error-vs-distance.png``, plus the stub
 is said in one line and the demo goes on without). Exit status: 0 when every vehicle
 reached the target unjammed, 1 when any did not (the reason on one line, also for a
 mission refused up front: a target slot inside a jammer's danger radius), 2 for bad
-input. SIGTERM is handled as SIGINT: the stub is stopped and what is known is written.
+input. SIGTERM is handled as SIGINT: the flight ends at its next tick, the stub is stopped and
+what is known is written (exit 130).
 """
 from __future__ import annotations
 
@@ -17,6 +18,7 @@ import argparse
 import json
 import signal
 import sys
+import threading
 import time
 from pathlib import Path
 from typing import Any
@@ -72,8 +74,20 @@ def _sinks(out: Path, args: argparse.Namespace, say: Any) -> list[Any]:
     return sinks
 
 
-def _sigterm(signum: int, frame: Any) -> None:
-    raise KeyboardInterrupt  # stopped as by Ctrl-C: the stub is stopped, the report written
+def _stop_on_signals() -> threading.Event:
+    """SIGTERM and SIGINT set the returned flag; the flight ends at its next tick (the stub
+    stopped, the report written). A second signal raises KeyboardInterrupt at once, for a
+    flight that no longer ticks."""
+    stop = threading.Event()
+
+    def handler(signum: int, frame: Any) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+    return stop
 
 
 def _figures(out: Path, say: Any) -> None:
@@ -112,9 +126,10 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise CliError(f"--out: cannot make {out}: {e.strerror}") from None
-    signal.signal(signal.SIGTERM, _sigterm)
+    stop = _stop_on_signals()
     try:
-        res = fly(scenario, out, args.speed, sinks=_sinks(out, args, say), avoidance=not args.no_avoidance, progress=say)
+        res = fly(scenario, out, args.speed, sinks=_sinks(out, args, say), avoidance=not args.no_avoidance,
+                  progress=say, stop=stop)
     except RunError as e:
         raise CliError(str(e)) from None
     _figures(out, say)

@@ -34,7 +34,7 @@ def _alive(pid: int) -> bool:
 def test_sigterm_stops_the_stub_and_writes_the_report(tmp_path: Path) -> None:
     out = tmp_path / "run"
     proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "demo", "--speed", "5", "--no-zenoh", "--out", str(out)],
-                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=dict(os.environ, PYTHONUNBUFFERED="1"))
     seen = threading.Event()
     lines: list[str] = []
@@ -53,13 +53,16 @@ def test_sigterm_stops_the_stub_and_writes_the_report(tmp_path: Path) -> None:
         stubs = _children(proc.pid)
         assert stubs, "the stub is not a child of the demo"
         proc.send_signal(signal.SIGTERM)
-        rc = proc.wait(60)
+        try:
+            rc = proc.wait(60)
+        except subprocess.TimeoutExpired:
+            raise AssertionError("no exit 60 s after SIGTERM; its output:\n" + "".join(lines[-40:])) from None
     finally:
         if proc.poll() is None:
             proc.kill()
             proc.wait(10)
     reader.join(5)
-    assert rc == 130, (rc, proc.stderr.read() if proc.stderr else "")
+    assert rc == 130, (rc, "".join(lines[-40:]))
     report = json.loads((out / "report.json").read_text())
     assert report["interrupted"] is True and report["vehicles"] == 6
     deadline = time.monotonic() + 10
