@@ -177,7 +177,8 @@ def _untangle(scene: Scene) -> list[Array]:
     search of at most ``UNTANGLE_MAX_TRIES`` steps), and keep the best plan seen (fewest
     crossings, then shortest, a crossing weighing ``CROSSING_COST_M``). Swarms above ``UNTANGLE_MAX_N`` keep the default (the
     crossing test is quadratic in legs)."""
-    best = cur = _solve(scene, _Choice())
+    memo: _Routes = {}
+    best = cur = _solve(scene, _Choice(), memo)
     if len(scene.goals) > UNTANGLE_MAX_N:
         return best.paths
     seen = {(cur.flips, cur.swaps)}
@@ -189,7 +190,7 @@ def _untangle(scene: Scene) -> list[Array]:
             break
         seen |= {(c.flips, c.swaps) for c in tries}
         # the best neighbour, even if no better: a plateau step may lead to an untangling
-        cur = min((_solve(scene, c) for c in tries), key=_badness)
+        cur = min((_solve(scene, c, memo) for c in tries), key=_badness)
         if _badness(cur) < _badness(best):
             best = cur
     return best.paths
@@ -214,13 +215,27 @@ def _repairs(c: _Choice) -> list[_Choice]:
     return out
 
 
-def _solve(scene: Scene, choice: _Choice) -> _Choice:
+# One plan's routes, by vehicle and what its route depends on (its planned radii and sides):
+# the untangling's neighbouring choices differ for one or two vehicles, so most of a
+# choice's routes were already found for another (a two-zone plan took 0.1-0.2 s of CPU,
+# two thirds of it in routes found again).
+_Routes = dict[tuple[int, bytes, bytes], "list[Array] | None"]
+
+
+def _solve(scene: Scene, choice: _Choice, memo: _Routes | None = None) -> _Choice:
     """Paths for one choice of sides and lanes, with their crossings and total length."""
+    memo = {} if memo is None else memo
     orient, plan_r, detours = sides_and_lanes(scene, choice.flips, choice.swaps)
     straight = np.all(segment_point_distance(scene.starts, scene.goals, scene.centres) >= plan_r, axis=1)
     paths = []
     for i, (s, g) in enumerate(zip(scene.starts, scene.goals)):
-        mid = [] if straight[i] else route(s, g, scene.centres, plan_r[i], orient[i], scene.step_rad)
+        key = (i, plan_r[i].tobytes(), orient[i].tobytes())
+        if straight[i]:
+            mid: list[Array] | None = []
+        elif key in memo:
+            mid = memo[key]
+        else:
+            mid = memo[key] = route(s, g, scene.centres, plan_r[i], orient[i], scene.step_rad)
         if mid is None:
             raise PlanError(f"vehicle {i}: no safe path from ({s[0]:.1f}, {s[1]:.1f}) to ({g[0]:.1f}, {g[1]:.1f})")
         paths.append(np.array([*scene.exits[i], *mid, g], dtype=float).reshape(-1, 2))
