@@ -231,14 +231,17 @@ class Service:
         remote = rows.points() if rows is not None else []
         # the distance flown in one control-and-upload cycle at the speed planned with: the larger of
         # the cruise told and the fastest measured (gcs.fleet.speed); the upload's time as measured
-        cycle_s = 1.0 / self.cfg.loop_hz + self.clock_rate * self.upload_wall_s() + REACTION_TURN_S
+        act_s = self.clock_rate * self.upload_wall_s() + REACTION_TURN_S
+        cycle_s = 1.0 / self.cfg.loop_hz + act_s
         plan_mps = st.speeds.plan_speed([v.sysid for v in views])
-        reaction_m = plan_mps * cycle_s
+        # the controller adds how far the fastest vehicle flew since the last tick (the control
+        # period, longer when a tick came late): the period is not counted here a second time
+        reaction_m = plan_mps * act_s
         if abs(plan_mps - self._plan_said) >= PLAN_SPEED_SAID_MPS:
             self._plan_said = plan_mps
             self.log(f"t={t:.1f}s: planning with {plan_mps:.1f} m/s (told {st.speeds.target_mps:.1f} m/s, fastest measured "
                      f"{max([c for v in views if (c := st.speeds.cruise(v.sysid)) is not None], default=0.0):.1f} m/s): "
-                     f"reaction distance {reaction_m:.1f} m over a {cycle_s:.2f} s cycle")
+                     f"reaction distance {plan_mps * cycle_s:.1f} m over a {cycle_s:.2f} s cycle")
         busy, rate, ctl, cruise = bool(st.uploader.running), self.clock_rate, st.controller, st.speeds.planned_mps
         return lambda: ctl.tick(t, snap, views, start, busy=busy, reaction_m=reaction_m, clock_rate=rate, remote=remote,
                                 speed_mps=cruise, cycle_s=cycle_s + LOSS_LAG_S)

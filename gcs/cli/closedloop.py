@@ -63,7 +63,7 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
     radii = np.array([j.r_tau(p_tau) for j in jams])
     clearance = np.full(n, math.inf)
     jammed = np.zeros(n, dtype=bool)
-    reaction_m = speed * (10.0 * 0.1 + 1.0 / cfg.loop_hz + 0.5)  # gcs.app.service at --speed 10
+    reaction_m = speed * (10.0 * 0.1 + 0.5)  # gcs.app.service at --speed 10 (the controller adds the tick period)
     t, end_t, first_t = 0.0, None, None
     while t < MAX_T_S:
         p_true = disruption(pos, jams)

@@ -164,8 +164,10 @@ class Controller:
              remote: Sequence[tuple[int, float, float]] = (), speed_mps: float = 5.0, cycle_s: float = 1.0) -> Decision:
         """Decide at vehicle time ``now_s``. ``start``: the swarm is ready for its first plan;
         ``busy``: uploads are in flight (per vehicle: ``VehicleView.busy``); ``reaction_m``:
-        how far a vehicle flies before a command can reach it (m), added to every zone so a
-        threat is seen while there is time to act; ``clock_rate``: vehicle s per wall s;
+        how far a vehicle flies from a decision until a command has turned it (m); the tick adds
+        how far the fastest vehicle flew since the last tick (the control period, or more when
+        a tick came late), and every zone grows by the sum so a threat is seen while there is
+        time to act; ``clock_rate``: vehicle s per wall s;
         ``remote``: ``(sysid, x, y)`` of other parts' vehicles, for the formation (gcs.edge.peers);
         ``speed_mps``: the planned cruise and ``cycle_s`` one control-and-upload cycle (vehicle s),
         from which the caution speed is made (``gcs.control.caution``)."""
