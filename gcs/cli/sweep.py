@@ -20,7 +20,11 @@ The distribution (``random_scenario``), local metres:
   the target is then always reachable round either side.
 
 Flights run in ``--parallel`` worker processes (each loads the estimator once), each
-flight the stub as its own process and the GCS over real UDP (``gcs.app.run.fly``).
+flight the stub as its own process and the GCS over real UDP (``gcs.app.run.fly``). By
+default one flight per two cores: a flight is two busy processes, and at ``--speed 10`` a
+GCS starved of CPU flies ten times its delay (on 2 cores, two flights at once took 2.6 s
+of vehicle time, median, from a tick's input to its missions, 9 s at worst, and vehicles
+flew into discs meanwhile).
 Success: every vehicle reached its slot and none was jammed. Paths are measured against
 the known-jammer optimum (``gcs.control.optimum``, each report's ``path_optimum_m``):
 ``path_ratio`` is flown over optimum pooled over every vehicle of every flight,
@@ -40,6 +44,7 @@ import argparse
 import json
 import math
 import multiprocessing
+import os
 import time
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -59,11 +64,21 @@ GAP_BETWEEN_ZONES_M = 60.0
 DRAW_TRIES = 1000
 
 
+def default_parallel() -> int:
+    """Flights at once by default: one per two cores this process may use (module doc)."""
+    try:
+        cores = len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        cores = os.cpu_count() or 2
+    return max(1, cores // 2)
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--n", type=int, default=10, help="number of scenarios (default 10)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the scenario draws (default 1)")
     parser.add_argument("--speed", type=float, default=10.0, help="stub clock speed (default 10)")
-    parser.add_argument("--parallel", type=int, default=2, help="scenarios flown at once (default 2)")
+    parser.add_argument("--parallel", type=int, default=default_parallel(),
+                        help=f"scenarios flown at once (default: one per two cores, {default_parallel()} here)")
     parser.add_argument("--out", metavar="DIR", help="keep each run's folder here (default: a fresh runs/sweep-<timestamp>/)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of the totals")
     parser.add_argument("--autopilot", choices=("ardupilot", "px4", "mixed"), default="ardupilot",
