@@ -37,21 +37,48 @@ def model_p_only(theta: NDArray, pos: NDArray, k: float) -> NDArray:
         dy = pos[..., 1] - theta[:, 0, 1:2]
         beta = np.exp(np.clip(theta[:, 0, 2:3], S_MIN, S_MAX))
         return np.clip(k * np.exp(-beta * np.sqrt(dx * dx + dy * dy)), P_EPS, 1.0 - P_EPS)
-    d = pos[:, :, None, :] - theta[:, None, :, :2]  # (S, M, J, 2)
-    r = np.sqrt(np.sum(d * d, axis=-1))
-    beta = np.exp(np.clip(theta[:, None, :, 2], S_MIN, S_MAX))
-    pj = np.clip(k * np.exp(-beta * r), P_EPS, 1.0 - P_EPS)
-    return np.clip(1.0 - np.prod(1.0 - pj, axis=-1), P_EPS, 1.0 - P_EPS)
+    # several jammers: P = 1 - prod_j (1 - P_j), one (S, M) jammer at a time (the (S, M, J, 2)
+    # temporaries of a broadcast cost twice as much)
+    miss = np.ones(np.broadcast_shapes(pos.shape[:-1], (theta.shape[0], 1)))
+    for j in range(theta.shape[1]):
+        dx = pos[..., 0] - theta[:, j, 0:1]
+        dy = pos[..., 1] - theta[:, j, 1:2]
+        beta = np.exp(np.clip(theta[:, j, 2:3], S_MIN, S_MAX))
+        miss *= 1.0 - np.clip(k * np.exp(-beta * np.sqrt(dx * dx + dy * dy)), P_EPS, 1.0 - P_EPS)
+    return np.clip(1.0 - miss, P_EPS, 1.0 - P_EPS)
+
+
+def log_p_one(theta: NDArray, pos: NDArray, k: float) -> NDArray:
+    """ln P (S, M) of one jammer per parameter set (``theta`` (S, 1, 3), ``k`` > 0) at positions
+    ``pos`` (1 or S, M, 2): ``ln k - beta r`` clipped as ``model_p_only`` clips P, without its
+    exp and log (the tracker's importance sampling spends most of its time here)."""
+    dx = pos[..., 0] - theta[:, 0, 0:1]
+    dy = pos[..., 1] - theta[:, 0, 1:2]
+    np.multiply(dx, dx, out=dx)
+    np.multiply(dy, dy, out=dy)
+    np.add(dx, dy, out=dx)
+    np.sqrt(dx, out=dx)
+    np.multiply(dx, -np.exp(np.clip(theta[:, 0, 2:3], S_MIN, S_MAX)), out=dx)
+    np.add(dx, np.log(k), out=dx)
+    return np.clip(dx, _LOG_P_MIN, _LOG_P_MAX, out=dx)
+
+
+_LOG_P_MIN, _LOG_P_MAX = float(np.log(P_EPS)), float(np.log1p(-P_EPS))
 
 
 def log_posterior(theta: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float,
                   prior: Prior | None = None) -> NDArray:
     """Log-posterior (S,) up to a constant: minus the objective of ``models.estimator.likelihood``."""
-    p = model_p_only(theta, pos, k)
+    one = theta.shape[1] == 1 and k > 0 and pm.shape[0] == 1 and w.shape[0] == 1
+    lp = log_p_one(theta, pos, k) if one else np.log(model_p_only(theta, pos, k))
     if kind == "binomial":
-        ll = np.sum(w * (pm * np.log(p) + (1.0 - pm) * np.log1p(-p)), axis=-1)
+        if one:  # the sums over measurements as products with the weights (one row each)
+            q = np.log1p(-np.exp(lp))
+            ll = lp @ (w[0] * pm[0]) + q @ (w[0] * (1.0 - pm[0]))
+        else:
+            ll = np.sum(w * (pm * lp + (1.0 - pm) * np.log1p(-np.exp(lp))), axis=-1)
     else:
-        lres = np.log(np.maximum(pm, P_EPS)) - np.log(p)
+        lres = np.log(np.maximum(pm, P_EPS)) - lp
         ll = -0.5 * np.sum(w * lres * lres, axis=-1)
     if prior is not None:
         ll = ll - prior.terms(theta)[0]
