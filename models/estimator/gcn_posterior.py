@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.estimator import region_scale
-from models.estimator.likelihood import P_EPS, NoiseModel, Prior, covariance, fit, s_from_r_tau
+from models.estimator.likelihood import P_EPS, NoiseModel, Prior, covariance, fit, inv_batch, s_from_r_tau, solve_batch
 
 # d2 at which the GCN's part of the prior has weight 1/2 (chi-square, 3 dof: 99.9% is 16.3).
 CONFLICT_D2 = 16.0
@@ -119,7 +119,7 @@ def heavy_tail(cov: NDArray, d2: NDArray) -> NDArray:
 def conflict_d2(theta_ml: NDArray, cov_ml: NDArray, mean: NDArray, cov: NDArray) -> NDArray:
     """Prior-data conflict (B,): the likelihood fit's Mahalanobis distance from the prior."""
     d = theta_ml - mean
-    return np.einsum("bi,bi->b", d, np.linalg.solve(cov + cov_ml, d[..., None])[..., 0])
+    return np.einsum("bi,bi->b", d, solve_batch(cov + cov_ml, d))
 
 
 def prior_weight(d2: NDArray) -> NDArray:
@@ -276,18 +276,19 @@ def make_parts(th_map: NDArray, cov_map: NDArray, th_ml: NDArray, cov_q: NDArray
                  ridge, pos, pm)
 
 
-def map_start(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray) -> NDArray:
-    """Start (B, 3) of the MAP fit: the product of the prior and the likelihood fit's Gaussian
-    approximation (the MAP itself where the likelihood is Gaussian in (x, y, s))."""
-    p_a, p_b = np.linalg.inv(cov), np.linalg.inv(cov_ml)
+def map_start(mean: NDArray, precision: NDArray, theta_ml: NDArray, cov_ml: NDArray) -> NDArray:
+    """Start (B, 3) of the MAP fit: the product of the prior (``precision``: its inverse
+    covariance) and the likelihood fit's Gaussian approximation (the MAP itself where the
+    likelihood is Gaussian in (x, y, s))."""
+    p_a, p_b = precision, inv_batch(cov_ml)
     rhs = np.einsum("bij,bj->bi", p_a, mean) + np.einsum("bij,bj->bi", p_b, theta_ml)
-    return np.linalg.solve(p_a + p_b, rhs[..., None])[..., 0]
+    return solve_batch(p_a + p_b, rhs)
 
 
 def map_batch(prior: Prior, theta_ml: NDArray, cov_ml: NDArray, pos: NDArray, pm: NDArray,
               noise: NoiseModel, k: float) -> tuple[NDArray, NDArray]:
     """The MAP fit (B, 3) under ``prior`` and its Laplace covariance."""
-    start = map_start(prior.mean, np.linalg.inv(prior.precision), theta_ml, cov_ml)
+    start = map_start(prior.mean, prior.precision, theta_ml, cov_ml)
     th, _, fisher = fit(start[:, None, :], pos, pm, noise.weights(pm), noise.objective, k, iters=MAP_ITERS,
                         prior=prior)
     return th[:, 0, :], covariance(fisher)
@@ -309,7 +310,7 @@ def parts_batch(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray,
     """Every part of the posterior of B snapshots, before calibration (``dev``: the likelihood
     fit's deviance (B,); ``r_tau_gcn_m``: the GCN's danger radii (B,))."""
     phi, cov_q, d2, cov_t = prepared(mean, cov, theta_ml, cov_ml, dev, degrees_of_freedom(pm, noise))
-    prior = Prior(mean, np.linalg.inv(cov_t))
+    prior = Prior(mean, inv_batch(cov_t))
     th_map, cov_map = map_batch(prior, theta_ml, cov_q, pos, pm, noise, k)
     return make_parts(th_map, cov_map, theta_ml, cov_q, d2, phi, prior, r_tau_gcn_m, pos, pm, noise, k)
 

@@ -219,7 +219,7 @@ def fit(
             break
         f_a, g_a, l_a = fisher[act], grad[act], lam[act]
         diag = np.einsum("bii->bi", f_a) + 1e-9
-        step = -np.linalg.solve(f_a + (l_a[:, None] * diag)[:, :, None] * eye, g_a[..., None])[..., 0]
+        step = -solve_batch(f_a + (l_a[:, None] * diag)[:, :, None] * eye, g_a)
         cand = _clamp(theta[act] + step.reshape(-1, j, 3), center[act])
         n2, g2, f2 = objective(cand, pos[act], pm[act], w[act], kind, k, _subset(prior, act, b))
         ok = n2 < nll[act]
@@ -244,4 +244,51 @@ def covariance(fisher: NDArray) -> NDArray:
     n = fisher.shape[-1]
     scale = np.maximum(np.einsum("...ii->...i", fisher).max(axis=-1), 1e-30)
     reg = fisher + (scale * 1e-12 + 1e-12)[..., None, None] * np.eye(n)
-    return np.linalg.inv(reg)
+    return inv_batch(reg)
+
+
+def inv_batch(a: NDArray) -> NDArray:
+    """``np.linalg.inv(a)`` for symmetric a (B, n, n): by cofactors for n = 3 (a quarter of
+    numpy's time on 3x3s), by numpy where the determinant is numerically zero or n is not 3."""
+    if a.shape[-1] != 3 or a.ndim != 3:
+        return np.linalg.inv(a)
+    det, c = _cofactors3(a)
+    out = np.empty_like(a)
+    for (i, j), v in zip(_UPPER3, c):
+        out[:, i, j] = out[:, j, i] = v / det
+    bad = ~(np.abs(det) > 1e-13 * np.abs(a[:, 0, 0] * a[:, 1, 1] * a[:, 2, 2]))
+    if np.any(bad):
+        out[bad] = np.linalg.inv(a[bad])
+    return out
+
+
+# The upper triangle of a 3x3, in ``_cofactors3``'s order.
+_UPPER3 = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def _cofactors3(a: NDArray) -> tuple[NDArray, tuple[NDArray, ...]]:
+    """Determinants (B,) and cofactors (upper triangle, each (B,)) of symmetric 3x3s (B, 3, 3)."""
+    a00, a01, a02, a11, a12, a22 = (a[:, i, j] for i, j in _UPPER3)
+    c00, c01, c02 = a11 * a22 - a12 * a12, a02 * a12 - a01 * a22, a01 * a12 - a02 * a11
+    c11, c12, c22 = a00 * a22 - a02 * a02, a01 * a02 - a00 * a12, a00 * a11 - a01 * a01
+    return a00 * c00 + a01 * c01 + a02 * c02, (c00, c01, c02, c11, c12, c22)
+
+
+def solve_batch(a: NDArray, b: NDArray) -> NDArray:
+    """``np.linalg.solve(a, b[..., None])[..., 0]`` for symmetric a (B, n, n), b (B, n): by
+    cofactors for n = 3 (numpy's LAPACK call costs three times as much on 3x3s; the
+    ``single_fit`` path solves the same way), by numpy where the determinant is numerically
+    zero or n is not 3."""
+    if a.shape[-1] != 3 or a.ndim != 3:
+        return np.linalg.solve(a, b[..., None])[..., 0]
+    det, (c00, c01, c02, c11, c12, c22) = _cofactors3(a)
+    b0, b1, b2 = b[:, 0], b[:, 1], b[:, 2]
+    out = np.empty_like(b)
+    out[:, 0] = c00 * b0 + c01 * b1 + c02 * b2
+    out[:, 1] = c01 * b0 + c11 * b1 + c12 * b2
+    out[:, 2] = c02 * b0 + c12 * b1 + c22 * b2
+    out /= det[:, None]
+    bad = ~(np.abs(det) > 1e-13 * np.abs(a[:, 0, 0] * a[:, 1, 1] * a[:, 2, 2]))
+    if np.any(bad):
+        out[bad] = np.linalg.solve(a[bad], b[bad][..., None])[..., 0]
+    return out

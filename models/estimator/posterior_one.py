@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 from models.estimator import gcn_posterior as gp
 from models.estimator import region_scale
 from models.estimator.likelihood import NoiseModel
-from models.estimator.single_fit import OneProblem, PriorOne, covariance_one, fit_one
+from models.estimator.single_fit import Grad, OneProblem, PriorOne, Sym3, cofactors3, covariance_one, fit_one, full3, solve3
 
 
 def _logistic(x: float) -> float:
@@ -33,66 +33,130 @@ def dispersion_one(dev: float, dof: int) -> float:
     return min(1.0 + excess, gp.DISPERSION_MAX)
 
 
-def _mirror(theta: NDArray, pos: NDArray, prob: OneProblem, prec: NDArray, mean: NDArray, w: float,
-            phi: float) -> tuple[NDArray, float]:
-    """``gcn_posterior.mirror_image`` of one answer: (displacement (3,), probability)."""
-    c = pos.mean(axis=0)
-    x = pos - c
-    val, vec = np.linalg.eigh(x.T @ x)
-    line = 1.0 - val[0] / max(val[1], 1e-300)
-    u = vec[:, -1]
-    r = theta[:2] - c
-    img = theta.copy()
-    img[:2] = c + 2.0 * float(r @ u) * u - r
-    gap_dev = 2.0 * (prob.evaluate(*img.tolist())[0] - prob.evaluate(*theta.tolist())[0])
-    da, db = theta - mean, img - mean
-    gap = (gap_dev + w * (float(db @ prec @ db) - float(da @ prec @ da))) / phi
-    return img - theta, line * _logistic(0.5 * gap)
+def _sym(m: NDArray) -> Sym3:
+    """The upper triangle of a symmetric 3x3 as floats (``single_fit.Sym3``)."""
+    (a00, a01, a02), (_, a11, a12), (_, _, a22) = m.tolist()
+    return a00, a01, a02, a11, a12, a22
+
+
+def _inv(a: Sym3) -> Sym3 | None:
+    """The inverse of a symmetric 3x3 by cofactors; None where it is numerically singular."""
+    det, (c00, c01, c02, c11, c12, c22) = cofactors3(a)
+    if not abs(det) > 1e-13 * abs(a[0] * a[3] * a[5]):
+        return None
+    return c00 / det, c01 / det, c02 / det, c11 / det, c12 / det, c22 / det
+
+
+def _inv_or_numpy(m: NDArray) -> Sym3:
+    inv = _inv(_sym(m))
+    return inv if inv is not None else _sym(np.linalg.inv(m))
+
+
+def _mul(a: Sym3, v: Grad) -> Grad:
+    a00, a01, a02, a11, a12, a22 = a
+    return (a00 * v[0] + a01 * v[1] + a02 * v[2], a01 * v[0] + a11 * v[1] + a12 * v[2],
+            a02 * v[0] + a12 * v[1] + a22 * v[2])
+
+
+def _quad(a: Sym3, v: Grad) -> float:
+    m = _mul(a, v)
+    return v[0] * m[0] + v[1] * m[1] + v[2] * m[2]
+
+
+def _centre(pos: NDArray) -> tuple[float, float]:
+    c = pos.mean(axis=0).tolist()
+    return c[0], c[1]
+
+
+def _main_axis(pos: NDArray, cx: float, cy: float) -> tuple[float, float, float]:
+    """(u_x, u_y, 1 - lambda_min / lambda_max) of the swarm's scatter about its centroid, the
+    2x2 eigenproblem in closed form (``numpy.linalg.eigh`` cost more than the rest of the
+    mirror term); u is the main axis (its sign does not matter: the reflection uses u u^T)."""
+    x, y = pos[:, 0] - cx, pos[:, 1] - cy
+    a, b, c = float(x @ x), float(x @ y), float(y @ y)
+    half, mid = 0.5 * (a - c), 0.5 * (a + c)
+    rad = math.hypot(half, b)
+    big = mid + rad
+    small = (a * c - b * b) / big if big > 0.0 else 0.0
+    line = 1.0 - small / max(big, 1e-300)
+    ux, uy = (big - c, b) if a >= c else (b, big - a)
+    norm = math.hypot(ux, uy)
+    if not norm > 0.0:
+        return 1.0, 0.0, line
+    return ux / norm, uy / norm, line
+
+
+def _mirror(theta: Grad, nll0: float, cx: float, cy: float, pos: NDArray, prob: OneProblem, prec: Sym3,
+            mean: Grad, w: float, phi: float) -> tuple[Grad, float]:
+    """``gcn_posterior.mirror_image`` of one answer (its nll ``nll0``): (displacement, probability)."""
+    ux, uy, line = _main_axis(pos, cx, cy)
+    rx, ry = theta[0] - cx, theta[1] - cy
+    ru = 2.0 * (rx * ux + ry * uy)
+    img = (cx + ru * ux - rx, cy + ru * uy - ry, theta[2])
+    gap_dev = 2.0 * (prob.nll(*img) - nll0)
+    da = (theta[0] - mean[0], theta[1] - mean[1], theta[2] - mean[2])
+    db = (img[0] - mean[0], img[1] - mean[1], img[2] - mean[2])
+    gap = (gap_dev + w * (_quad(prec, db) - _quad(prec, da))) / phi
+    return (img[0] - theta[0], img[1] - theta[1], 0.0), line * _logistic(0.5 * gap)
 
 
 def posterior_one(mean: NDArray, prior_cov: NDArray, r_tau_gcn_m: float, th_ml: NDArray, cov_ml: NDArray,
-                  dev: float, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float) -> tuple[NDArray, NDArray]:
+                  dev: float, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float,
+                  prob: OneProblem | None = None) -> tuple[NDArray, NDArray]:
     """The posterior's answer (3,) and calibrated covariance (3, 3) of one snapshot (pos (N, 2),
     pm (N,)) from the GCN's prior (``mean`` (3,), ``prior_cov`` (3, 3)) and the likelihood fit
-    (``th_ml``, ``cov_ml``, its deviance ``dev``): ``gcn_posterior.parts_batch`` then ``Parts.combine``."""
-    w_meas = noise.weights(pm)
-    phi = dispersion_one(dev, int(np.sum(w_meas > 0)) - 3)
-    cov_q = cov_ml * phi
-    d = th_ml - mean
-    d2 = float(d @ np.linalg.solve(prior_cov * phi + cov_q, d))
-    cov_t = prior_cov * max((gp.PRIOR_T_NU + d2) / (gp.PRIOR_T_NU + 3.0), 1.0)
-    prec, prec_ml = np.linalg.inv(cov_t), np.linalg.inv(cov_q)
-    start = np.linalg.solve(prec + prec_ml, prec @ mean + prec_ml @ th_ml)
-    prob = OneProblem(pos, pm, w_meas, noise.objective, k)
-    th_map, _, fisher = fit_one(start, pos, pm, w_meas, noise.objective, k, iters=gp.MAP_ITERS,
-                                prior=PriorOne(mean, prec), problem=prob)
+    (``th_ml``, ``cov_ml``, its deviance ``dev``): ``gcn_posterior.parts_batch`` then ``Parts.combine``.
+    ``prob``: the measurements already prepared (``single_fit.OneProblem``) for this noise."""
+    if prob is None:
+        prob = OneProblem(pos, pm, noise.weights(pm), noise.objective, k)
+    phi = dispersion_one(dev, prob.used - 3)
+    cq = tuple(v * phi for v in _sym(cov_ml))
+    pc = _sym(prior_cov)
+    mu, ml = tuple(mean.tolist()), tuple(th_ml.tolist())
+    d = (ml[0] - mu[0], ml[1] - mu[1], ml[2] - mu[2])
+    both = _inv(tuple(p * phi + q for p, q in zip(pc, cq)))
+    d2 = _quad(both, d) if both is not None else float(d @ np.linalg.solve(prior_cov * phi + cov_ml * phi, d))
+    t = max((gp.PRIOR_T_NU + d2) / (gp.PRIOR_T_NU + 3.0), 1.0)
+    prec = _inv(tuple(p * t for p in pc)) or _sym(np.linalg.inv(prior_cov * t))
+    prec_ml = _inv(cq) or _sym(np.linalg.inv(cov_ml * phi))
+    rhs = tuple(a + b for a, b in zip(_mul(prec, mu), _mul(prec_ml, ml)))
+    start = solve3(tuple(a + b for a, b in zip(prec, prec_ml)), rhs)  # type: ignore[arg-type]
+    th_map, _, fisher = fit_one(np.array(start), pos, pm, None, noise.objective, k, iters=gp.MAP_ITERS,
+                                prior=PriorOne(mu, prec), problem=prob)
     w = _logistic(0.5 * (d2 - gp.CONFLICT_D2)) * _logistic((r_tau_gcn_m - gp.SUPPORT_EDGE_M) / gp.SUPPORT_SOFTNESS_M)
-    answer = w * th_map + (1.0 - w) * th_ml
-    mirror, p_mirror = _mirror(answer, pos, prob, prec, mean, w, phi)
-    gap = th_map - th_ml
-    cov = w * covariance_one(fisher) * phi + (1.0 - w) * cov_q + w * (1.0 - w) * np.outer(gap, gap)
-    ridge = _ridge_one(answer, pos, prob, phi)
-    f = _features_one(answer, cov, pos, pm, phi, w, d2, p_mirror, ridge)
-    c_pos, c_s = region_scale.scales(gp.noise_key(noise), f[None])
-    stated = region_scale.apply(cov[None], c_pos, c_s)[0] + ridge
-    return answer, stated + p_mirror * np.outer(mirror, mirror)
+    tm = th_map.tolist()
+    answer = (w * tm[0] + (1.0 - w) * ml[0], w * tm[1] + (1.0 - w) * ml[1], w * tm[2] + (1.0 - w) * ml[2])
+    cx, cy = _centre(pos)
+    nll0 = prob.nll(*answer)
+    mirror, p_mirror = _mirror(answer, nll0, cx, cy, pos, prob, prec, mu, w, phi)
+    gap = np.array([tm[0] - ml[0], tm[1] - ml[1], tm[2] - ml[2]])
+    cov = w * covariance_one(fisher) * phi + (1.0 - w) * full3(cq) + w * (1.0 - w) * np.outer(gap, gap)
+    ridge = _ridge_one(answer, nll0, cx, cy, prob, phi)
+    f = _features_one(answer, cov, cx, cy, pos, pm, phi, w, d2, p_mirror, ridge)
+    stated = region_scale.region_one(gp.noise_key(noise), f, cov) + ridge
+    dm = np.array(mirror)
+    return np.array(answer), stated + p_mirror * np.outer(dm, dm)
 
 
-def _ridge_one(theta: NDArray, pos: NDArray, prob: OneProblem, phi: float) -> NDArray:
-    """``gcn_posterior.ridge_moment`` of one answer, on floats (``OneProblem.evaluate``)."""
-    cx, cy = float(pos[:, 0].mean()), float(pos[:, 1].mean())
-    x0, y0, s0 = float(theta[0]), float(theta[1]), float(theta[2])
+def _ridge_one(theta: Grad, nll0: float, cx: float, cy: float, prob: OneProblem, phi: float) -> NDArray:
+    """``gcn_posterior.ridge_moment`` of one answer (its nll ``nll0``), on floats (``OneProblem.nll``)."""
+    x0, y0, s0 = theta
     rx, ry = x0 - cx, y0 - cy
-    nll0 = prob.evaluate(x0, y0, s0)[0]
-    pts, wts = [], []
+    m00 = m01 = m02 = m11 = m12 = m22 = 0.0
+    total = 1.0
     for lam, ln_lam, c, sn in _GRID:
         x, y, s = cx + lam * (c * rx - sn * ry), cy + lam * (sn * rx + c * ry), s0 - ln_lam
-        gap = (prob.evaluate(x, y, s)[0] - nll0) / phi  # half the deviance gap
-        pts.append((x - x0, y - y0, s - s0))
-        wts.append(math.exp(-min(max(gap, -25.0), 100.0)))
-    total = 1.0 + sum(wts)
-    d = np.array(pts)
-    return (d * (np.array(wts) / total)[:, None]).T @ d
+        gap = (prob.nll(x, y, s) - nll0) / phi  # half the deviance gap
+        wt = math.exp(-min(max(gap, -25.0), 100.0))
+        total += wt
+        a, b, e = x - x0, y - y0, s - s0
+        m00 += wt * a * a
+        m01 += wt * a * b
+        m02 += wt * a * e
+        m11 += wt * b * b
+        m12 += wt * b * e
+        m22 += wt * e * e
+    return full3((m00, m01, m02, m11, m12, m22)) * (1.0 / total)
 
 
 def _ridge_grid() -> list[tuple[float, float, float, float]]:
@@ -110,17 +174,17 @@ def _ridge_grid() -> list[tuple[float, float, float, float]]:
 _GRID = _ridge_grid()
 
 
-def _features_one(theta: NDArray, cov: NDArray, pos: NDArray, pm: NDArray, phi: float, w: float, d2: float,
-                  p_mirror: float, ridge: NDArray) -> NDArray:
+def _features_one(theta: Grad, cov: NDArray, cx: float, cy: float, pos: NDArray, pm: NDArray, phi: float, w: float,
+                  d2: float, p_mirror: float, ridge: NDArray) -> list[float]:
     """``region_scale.features`` of one answer."""
-    c = pos.mean(axis=0)
-    ln_range = math.log(max(math.hypot(theta[0] - c[0], theta[1] - c[1]), 1.0))
-    ln_std = 0.5 * math.log(max(cov[0, 0] + cov[1, 1], 1e-6))
-    x = pos - c
-    spread = math.sqrt(float(np.mean(np.sum(x * x, axis=1))))
+    ln_range = math.log(max(math.hypot(theta[0] - cx, theta[1] - cy), 1.0))
+    ln_std = 0.5 * math.log(max(float(cov[0, 0] + cov[1, 1]), 1e-6))
     n = pos.shape[0]
-    return np.array([
-        1.0, ln_range, ln_std, ln_range * ln_std, -theta[2], float(pm.max()), float(pm.mean()),
-        float(np.mean(pm > region_scale.LOSSY_P)), math.log(max(phi, 1.0)), w, math.log1p(max(d2, 0.0)), p_mirror,
-        math.log(max(spread, 1.0)), math.log(max(n, 1)), 0.5 * math.log(max(ridge[0, 0] + ridge[1, 1], 1e-2)),
-    ])
+    x, y = pos[:, 0] - cx, pos[:, 1] - cy
+    spread = math.sqrt(float(x @ x + y @ y) / n)
+    p = pm.tolist()
+    return [
+        1.0, ln_range, ln_std, ln_range * ln_std, -theta[2], max(p), sum(p) / n,
+        sum(v > region_scale.LOSSY_P for v in p) / n, math.log(max(phi, 1.0)), w, math.log1p(max(d2, 0.0)), p_mirror,
+        math.log(max(spread, 1.0)), math.log(max(n, 1)), 0.5 * math.log(max(float(ridge[0, 0] + ridge[1, 1]), 1e-2)),
+    ]

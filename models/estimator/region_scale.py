@@ -84,6 +84,31 @@ def scales(key: str, f: NDArray) -> tuple[NDArray, NDArray]:
             np.exp(np.clip(f @ b_s, LN_SCALE_MIN, LN_SCALE_MAX)))
 
 
+def region_one(key: str, f: list[float], cov: NDArray) -> NDArray:
+    """``apply(cov, *scales(key, f))`` for one answer (features ``f``, cov (3, 3)): the
+    one-snapshot path, without the batch axis (the ridge's moment is the caller's to add)."""
+    model = _one(key)
+    if model is None:
+        return cov.copy()
+    both, low, high = model
+    z = (np.minimum(np.maximum(f, low), high) @ both).tolist()
+    c_pos = math.exp(min(max(z[0], LN_SCALE_MIN), LN_SCALE_MAX))
+    c_s = math.exp(min(max(z[1], LN_SCALE_MIN), LN_SCALE_MAX))
+    rp, rs = math.sqrt(c_pos), math.sqrt(c_s)
+    root = np.array([rp, rp, rs])
+    return cov * root[:, None] * root[None, :]
+
+
+@lru_cache(maxsize=8)
+def _one(key: str) -> tuple[NDArray, NDArray, NDArray] | None:
+    """(the two coefficient vectors as one (F, 2) matrix, low, high) of ``key``; None without."""
+    model = load().get(key)
+    if model is None:
+        return None
+    b_pos, b_s, low, high = model
+    return np.stack([b_pos, b_s], axis=1), low, high
+
+
 def apply(cov: NDArray, c_pos: NDArray, c_s: NDArray) -> NDArray:
     """``cov`` (B, 3, 3) with its position block scaled by ``c_pos`` and ln r_tau's by ``c_s``."""
     root = np.sqrt(np.stack([c_pos, c_pos, c_s], axis=1))

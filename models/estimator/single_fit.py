@@ -37,7 +37,7 @@ class OneProblem:
     """One jammer's measurements, prepared once: pos (M, 2) m, pm (M,) measured P, w (M,)
     weights (packets for ``binomial``, 1/var(ln p) for ``loggauss``, 0: missing)."""
 
-    __slots__ = ("binomial", "k", "small", "px", "py", "pm", "w", "lpm", "center")
+    __slots__ = ("binomial", "k", "small", "px", "py", "pm", "w", "lpm", "center", "used")
 
     def __init__(self, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float = 1.0) -> None:
         self.binomial, self.k = kind == "binomial", float(k)
@@ -45,6 +45,7 @@ class OneProblem:
         cx, cy = (w @ pos) / wsum
         self.center = (float(cx), float(cy))
         keep = w != 0  # a zero weight contributes nothing (missing, or ln 0)
+        self.used = int(np.count_nonzero(keep))  # measurements the likelihood uses
         pos, pm, w = pos[keep], pm[keep], w[keep]
         lpm = np.log(np.maximum(pm, P_EPS))
         self.small = pm.size <= SMALL_M
@@ -95,6 +96,31 @@ class OneProblem:
             f12 += h1 * j2
             f22 += h2 * j2
         return nll, (g0, g1, g2), (f00, f01, f02, f11, f12, f22)
+
+    def nll(self, x: float, y: float, s: float) -> float:
+        """``evaluate(x, y, s)[0]`` without the gradient and information (the same arithmetic,
+        so the same value; half the cost): the ridge's and the mirror image's likelihoods."""
+        if not self.small:
+            return self._evaluate_arrays(x, y, s)[0]
+        beta, k = math.exp(s), self.k
+        exp, log, log1p, sqrt = math.exp, math.log, math.log1p, math.sqrt
+        nll = 0.0
+        for xi, yi, mi, wi, li in zip(self.px, self.py, self.pm, self.w, self.lpm):
+            dx, dy = xi - x, yi - y
+            r = sqrt(dx * dx + dy * dy)
+            if r < 1e-6:
+                r = 1e-6
+            p = k * exp(-beta * r)
+            if p < P_EPS:
+                p = P_EPS
+            elif p > _P_HI:
+                p = _P_HI
+            if self.binomial:
+                nll -= wi * (mi * log(p) + (1.0 - mi) * log1p(-p))
+            else:
+                lres = li - log(p)
+                nll += 0.5 * (wi * lres) * lres
+        return nll
 
     def _evaluate_arrays(self, x: float, y: float, s: float) -> tuple[float, Grad, Sym3]:
         dx, dy = self.px - x, self.py - y
@@ -170,9 +196,12 @@ class PriorOne:
 
     __slots__ = ("mean", "prec")
 
-    def __init__(self, mean: NDArray, precision: NDArray) -> None:
+    def __init__(self, mean: NDArray | Grad, precision: NDArray | Sym3) -> None:
         self.mean = tuple(float(v) for v in mean)
         p = precision
+        if isinstance(p, tuple):  # already the upper triangle (``Sym3``)
+            self.prec = tuple(float(v) for v in p)
+            return
         self.prec = (float(p[0, 0]), float(p[0, 1]), float(p[0, 2]), float(p[1, 1]), float(p[1, 2]), float(p[2, 2]))
 
     def add(self, x: float, y: float, s: float, nll: float, g: Grad, f: Sym3) -> tuple[float, Grad, Sym3]:
@@ -217,3 +246,7 @@ def deviance_one(nll: float, pm: NDArray, w: NDArray, kind: str) -> float:
         return 2.0 * nll
     q = np.minimum(np.maximum(pm, P_EPS), _P_HI)
     return 2.0 * (nll + float(w @ (pm * np.log(q) + (1.0 - pm) * np.log1p(-q))))
+
+
+# The 3x3 helpers on floats, for ``models.estimator.posterior_one``.
+cofactors3, full3, solve3 = _cofactors, _full, _solve

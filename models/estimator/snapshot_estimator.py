@@ -33,7 +33,7 @@ from models.estimator.baselines import informative, log_weights, maximum_likelih
 from models.estimator.gcn_posterior import Parts, gcn_prior, parts_batch
 from models.estimator.posterior_one import posterior_one
 from models.estimator.likelihood import NoiseModel, deviance, noise_for, objective, s_from_r_tau
-from models.estimator.single_fit import covariance_one, deviance_one, fit_one
+from models.estimator.single_fit import OneProblem, covariance_one, deviance_one, fit_one
 from models.estimator.snapshot import Estimate, Snapshot
 
 # Confidence of the distance bound when no loss was seen.
@@ -68,7 +68,7 @@ def _deviance_limit(n: int) -> float:
     """Chi-square quantile for n - 3 degrees of freedom (Wilson-Hilferty), at least 1 dof."""
     dof = max(n - 3, 1)
     z = 2.326  # standard normal 99% quantile
-    return float(dof * (1 - 2 / (9 * dof) + z * np.sqrt(2 / (9 * dof))) ** 3)
+    return float(dof * (1 - 2 / (9 * dof) + z * math.sqrt(2 / (9 * dof))) ** 3)
 
 
 def _load_gcn(weights: str | None = None) -> Any | None:
@@ -127,11 +127,14 @@ class SnapshotEstimator:
     ) -> Parts | None:
         """The posterior's two parts before calibration (``models.estimator.gcn_posterior``);
         None without a GCN."""
-        packets = noise.window_packets if noise.kind == "window" else None
-        seeds, out = self._gcn_answer(pos, vel, pm, dpdt, packets, comm_range_m, p_tau, k)
-        if out is None:
+        if self._gcn is None:
             return None
-        theta, cov, dev = _fit_arrays(pos, pm, noise, p_tau, k, seeds)
+        packets = noise.window_packets if noise.kind == "window" else None
+        out = self._gcn.estimate_arrays(pos, vel, pm, dpdt, packets, comm_range_m, p_tau, k)
+        # each fit starts from the GCN's answer; the spread seeds are made only for the few refitted
+        first = np.concatenate([out.xy, s_from_r_tau(np.maximum(out.r_tau_m, 0.5), p_tau, k)[:, None]], axis=1)
+        spread = lambda bad: spread_seeds(out.xy[bad], out.cov_xy[bad], out.r_tau_m[bad], p_tau, k)  # noqa: E731
+        theta, cov, dev = _fit_arrays(pos, pm, noise, p_tau, k, first[:, None, :], spread)
         mean, prior_cov = gcn_prior(out.xy, out.cov_xy, out.r_tau_m, out.r_tau_std_m, p_tau, k)
         return parts_batch(mean, prior_cov, theta, cov, dev, pos, pm, noise, k, out.r_tau_m)
 
@@ -163,13 +166,14 @@ class SnapshotEstimator:
         seed = np.array([g.xy[0], g.xy[1], math.log(math.log(s.k / s.p_tau) / max(g.r_tau_m, 0.5))])
         more = lambda: spread_seeds(g.xy[None], g.cov_xy[None], np.array([g.r_tau_m]), s.p_tau, s.k)  # noqa: E731
         noise = noise_for(s.window_packets, self.lognormal_sigma)
-        th_ml, cov_ml, dev = _fit_seeded_one(pos, pm, noise, s.p_tau, s.k, seed, more)
+        w = noise.weights(pm)
+        prob = OneProblem(pos, pm, w, noise.objective, s.k)  # one preparation for every fit and point
+        th_ml, cov_ml, dev = _fit_seeded_one(pos, pm, noise, s.p_tau, s.k, seed, more, w, prob)
         r = max(g.r_tau_m, 0.5)
-        mean = np.array([g.xy[0], g.xy[1], math.log(math.log(s.k / s.p_tau) / r)])
         prior_cov = np.zeros((3, 3))
         prior_cov[:2, :2] = g.cov_xy
         prior_cov[2, 2] = max(g.r_tau_std_m / r, 1e-3) ** 2
-        return posterior_one(mean, prior_cov, g.r_tau_m, th_ml, cov_ml, dev, pos, pm, noise, s.k)
+        return posterior_one(seed, prior_cov, g.r_tau_m, th_ml, cov_ml, dev, pos, pm, noise, s.k, prob)
 
     def estimate_batch(self, snapshots: list[Snapshot]) -> list[Estimate]:
         """Estimates for many snapshots; those sharing size and noise are fitted as one batch."""
@@ -201,14 +205,18 @@ class SnapshotEstimator:
 
 
 def _fit_arrays(pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: float,
-                seeds: NDArray | None) -> tuple[NDArray, NDArray, NDArray]:
-    """``SnapshotEstimator.fit_arrays`` and the fit's deviance (B,)."""
+                seeds: NDArray | None, spread: Callable[[NDArray], NDArray] | None = None,
+                ) -> tuple[NDArray, NDArray, NDArray]:
+    """``SnapshotEstimator.fit_arrays`` and the fit's deviance (B,). ``spread(bad)``, if given,
+    makes the seeds (b, S, 3) of the problems ``bad`` (a mask) for their refit, and ``seeds``
+    then holds only each problem's first (B, 1, 3)."""
     w = noise.weights(pm)
     if seeds is None:
         theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, grid=True)
         return theta, cov, deviance(theta[:, None, :], pos, pm, w, noise.objective, k)
+    every = (lambda bad: seeds[bad]) if spread is None else spread  # noqa: E731
     if pos.shape[0] == 1:
-        th, cv, dev = _fit_seeded_one(pos[0], pm[0], noise, p_tau, k, seeds[0, 0], lambda: seeds)
+        th, cv, dev = _fit_seeded_one(pos[0], pm[0], noise, p_tau, k, seeds[0, 0], lambda: every(np.ones(1, bool)))
         return th[None], cv[None], np.array([dev])
     theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=seeds[:, :1], grid=False, iters=SEEDED_ITERS)
     # A fit that explains the data badly may sit in a local minimum: redo those from
@@ -216,7 +224,7 @@ def _fit_arrays(pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: f
     dev = deviance(theta[:, None, :], pos, pm, w, noise.objective, k)
     bad = dev > _deviance_limit(pos.shape[1])
     if np.any(bad):
-        theta[bad], cov[bad] = _refit_from_every_start(theta[bad], seeds[bad], pos[bad], pm[bad], noise, p_tau, k)
+        theta[bad], cov[bad] = _refit_from_every_start(theta[bad], every(bad), pos[bad], pm[bad], noise, p_tau, k)
         dev[bad] = deviance(theta[bad][:, None, :], pos[bad], pm[bad], w[bad], noise.objective, k)
     return theta, cov, dev
 
@@ -260,14 +268,16 @@ def _refit_from_every_start(theta: NDArray, seeds: NDArray, pos: NDArray, pm: ND
 
 
 def _fit_seeded_one(pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: float, seed: NDArray,
-                    more_seeds: Callable[[], NDArray]) -> tuple[NDArray, NDArray, float]:
+                    more_seeds: Callable[[], NDArray], w: NDArray | None = None,
+                    prob: OneProblem | None = None) -> tuple[NDArray, NDArray, float]:
     """``fit_arrays`` for one problem (pos (N, 2), pm (N,)) from ``seed`` (3,): theta (3,), cov (3, 3)
-    and the fit's deviance.
+    and the fit's deviance (``w``, ``prob``: the weights and the prepared problem, if made).
 
     ``more_seeds()`` gives the (1, S, 3) seeds of the rare refit from every start (a fit whose
     deviance says it explains the data badly), so they are only made when needed."""
-    w = noise.weights(pm)
-    theta, nll, fisher = fit_one(seed, pos, pm, w, noise.objective, k, iters=SEEDED_ITERS)
+    if w is None:
+        w = noise.weights(pm)
+    theta, nll, fisher = fit_one(seed, pos, pm, w, noise.objective, k, iters=SEEDED_ITERS, problem=prob)
     dev = deviance_one(nll, pm, w, noise.objective)
     if dev <= _deviance_limit(pos.shape[0]):
         return theta, covariance_one(fisher), dev

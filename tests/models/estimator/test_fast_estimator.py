@@ -98,10 +98,11 @@ def test_fit_one_takes_the_steps_fit_takes(noise: NoiseModel, n: int) -> None:
         np.testing.assert_allclose(fish_o, [f[0, 0], f[0, 1], f[0, 2], f[1, 1], f[1, 2], f[2, 2]], rtol=1e-9, atol=1e-12)
         th_b, n_b, f_b = fit(start[None, None], pos[None], pm[None], w[None], noise.objective, 1.0, iters=8)
         th_o, n_o, f_o = fit_one(start, pos, pm, w, noise.objective, 1.0, iters=8)
-        np.testing.assert_allclose(th_o, th_b[0, 0], rtol=1e-8, atol=1e-8)
-        assert n_o == pytest.approx(float(n_b[0]), rel=1e-10, abs=1e-10)
         ref = covariance(f_b)[0]
         sd = np.sqrt(np.diag(ref))  # compared in units of the standard deviations (ill-conditioned far away)
+        np.testing.assert_allclose(th_o / sd, th_b[0, 0] / sd, rtol=0, atol=1e-8)
+        np.testing.assert_allclose(th_o, th_b[0, 0], rtol=1e-7, atol=1e-8)
+        assert n_o == pytest.approx(float(n_b[0]), rel=1e-10, abs=1e-10)
         np.testing.assert_allclose(covariance_one(f_o) / np.outer(sd, sd), ref / np.outer(sd, sd), atol=1e-6)
         dev = deviance(th_b, pos[None], pm[None], w[None], noise.objective)[0]
         assert deviance_one(n_o, pm, w, noise.objective) == pytest.approx(float(dev), rel=1e-8, abs=1e-8)
