@@ -17,10 +17,12 @@ row into the shared ``Estimate``. A snapshot with no measured loss at all gets
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import NDArray
 
-from models.estimator.likelihood import S_MAX, S_MIN, NoiseModel, covariance, fit, objective, r_tau_from_s, s_from_r_tau, strength_from_s
+from models.estimator.likelihood import S_MAX, S_MIN, NoiseModel, covariance, fit, objective, s_from_r_tau
 from models.world.measurement import p_variance
 from models.estimator.snapshot import Estimate, JammerEstimate
 
@@ -126,15 +128,18 @@ def informative(pm: NDArray) -> NDArray:
 
 def to_jammer(theta: NDArray, cov: NDArray, p_tau: float, k: float) -> JammerEstimate:
     """One (x, y, s) row and its 3x3 covariance as a ``JammerEstimate`` (r_tau std by the delta method)."""
-    r_tau = float(r_tau_from_s(theta[2], p_tau, k))
-    var_s = float(max(cov[2, 2], 0.0))
+    # on floats (``r_tau_from_s``, ``strength_from_s``): numpy's scalar calls were a tenth of a snapshot's time
+    x, y, s = (float(v) for v in theta)
+    beta = math.exp(s)
+    r_tau = math.log(k / p_tau) / beta
+    var_s = max(float(cov[2, 2]), 0.0)
     return JammerEstimate(
-        x=float(theta[0]),
-        y=float(theta[1]),
-        A=float(strength_from_s(theta[2])),
+        x=x,
+        y=y,
+        A=math.exp(-beta),
         r_tau_m=r_tau,
         cov_xy=np.array(cov[:2, :2], dtype=float),
-        r_tau_std_m=float(min(r_tau * np.sqrt(var_s), 1e9)),
+        r_tau_std_m=min(r_tau * math.sqrt(var_s), 1e9),
     )
 
 

@@ -194,6 +194,15 @@ def mirror_image(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
     reflection is a symmetry only as far as the swarm is a line: the probability is scaled
     by 1 - lambda_min / lambda_max of the swarm's scatter (0 for a round swarm, whose main
     axis means nothing)."""
+    img, line = mirror_point(theta, pos)
+    both = np.stack([theta, img], axis=1)  # (B, 2, 3)
+    nll = nll_points(both, pos, pm, noise.weights(pm), noise.objective, k)
+    return img - theta, mirror_probability(nll[:, 0], nll[:, 1], line, prior_gap(theta, img), phi)
+
+
+def mirror_point(theta: NDArray, pos: NDArray) -> tuple[NDArray, NDArray]:
+    """The reflection (B, 3) of answers ``theta`` across the swarm's main axis, and how much
+    the swarm is a line (B,): 1 - lambda_min / lambda_max of its scatter."""
     c = pos.mean(axis=1)
     x = pos - c[:, None, :]
     val, vec = np.linalg.eigh(np.einsum("bni,bnj->bij", x, x))
@@ -202,10 +211,14 @@ def mirror_image(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
     r = theta[:, :2] - c
     img = theta.copy()
     img[:, :2] = c + 2.0 * np.sum(r * u, axis=1, keepdims=True) * u - r
-    both = np.stack([theta, img], axis=1)  # (B, 2, 3)
-    nll = nll_points(both, pos, pm, noise.weights(pm), noise.objective, k)  # the deviance gap is twice its gap
-    gap = (2.0 * (nll[:, 1] - nll[:, 0]) + prior_gap(theta, img)) / phi
-    return img - theta, line / (1.0 + np.exp(np.clip(0.5 * gap, -50.0, 50.0)))
+    return img, line
+
+
+def mirror_probability(nll_answer: NDArray, nll_image: NDArray, line: NDArray, prior_gap: NDArray,
+                       phi: NDArray) -> NDArray:
+    """``mirror_image``'s probability from the two nlls (B,) (the deviance gap is twice their gap)."""
+    gap = (2.0 * (nll_image - nll_answer) + prior_gap) / phi
+    return line / (1.0 + np.exp(np.clip(0.5 * gap, -50.0, 50.0)))
 
 
 def ridge_points(theta: NDArray, centre: NDArray) -> NDArray:
@@ -253,7 +266,13 @@ def ridge_moment(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
     pts = ridge_points(theta, pos.mean(axis=1))
     both = np.concatenate([theta[:, None, :], pts], axis=1)  # (B, R + 1, 3)
     nll = nll_points(both, pos, pm, noise.weights(pm), noise.objective, k)
-    gap = 2.0 * (nll[:, 1:] - nll[:, :1]) / phi[:, None]  # deviance gaps
+    return ridge_from_nll(theta, pts, nll[:, :1], nll[:, 1:], phi)
+
+
+def ridge_from_nll(theta: NDArray, pts: NDArray, nll_answer: NDArray, nll_pts: NDArray, phi: NDArray) -> NDArray:
+    """``ridge_moment`` from the nll of the answers (B, 1) and of their ridge points ``pts``
+    (B, R, 3) (``nll_pts`` (B, R))."""
+    gap = 2.0 * (nll_pts - nll_answer) / phi[:, None]  # deviance gaps
     e = np.exp(-0.5 * np.clip(gap, -50.0, 200.0))
     p = e / (1.0 + e.sum(axis=1, keepdims=True))
     d = pts - theta[:, None, :]
@@ -270,8 +289,13 @@ def make_parts(th_map: NDArray, cov_map: NDArray, th_ml: NDArray, cov_q: NDArray
     def prior_gap(a: NDArray, b: NDArray) -> NDArray:
         return w * 2.0 * (prior.terms(b[:, None, :])[0] - prior.terms(a[:, None, :])[0])
 
-    mirror, p_mirror = mirror_image(mean, pos, pm, noise, k, phi, prior_gap)
-    ridge = ridge_moment(mean, pos, pm, noise, k, phi)
+    # the mirror image's and the ridge's likelihoods in one evaluation (the answer's is shared)
+    img, line = mirror_point(mean, pos)
+    pts = ridge_points(mean, pos.mean(axis=1))
+    nll = nll_points(np.concatenate([mean[:, None, :], img[:, None, :], pts], axis=1), pos, pm, noise.weights(pm),
+                     noise.objective, k)
+    mirror, p_mirror = img - mean, mirror_probability(nll[:, 0], nll[:, 1], line, prior_gap(mean, img), phi)
+    ridge = ridge_from_nll(mean, pts, nll[:, :1], nll[:, 2:], phi)
     return Parts(th_map, cov_map * phi[:, None, None], th_ml, cov_q, w, phi, d2, pos.mean(axis=1), mirror, p_mirror,
                  ridge, pos, pm)
 

@@ -124,7 +124,11 @@ def _model_p_one(theta: NDArray, pos: NDArray, k: float) -> tuple[NDArray, NDArr
 def deviance(theta: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float = 1.0) -> NDArray:
     """Goodness of fit (B,): twice the nll above the saturated model's; about chi-square with
     (measurements - parameters) degrees of freedom when the model fits."""
-    nll, _, _ = objective(theta, pos, pm, w, kind, k)
+    return deviance_at(objective(theta, pos, pm, w, kind, k)[0], pm, w, kind)
+
+
+def deviance_at(nll: NDArray, pm: NDArray, w: NDArray, kind: str) -> NDArray:
+    """``deviance`` from the nll (B,) at the fit (a fit returns it: no model evaluation)."""
     if kind != "binomial":
         return 2.0 * nll
     q = np.clip(pm, P_EPS, 1.0 - P_EPS)
@@ -213,23 +217,43 @@ def fit(
     nll, grad, fisher = objective(theta, pos, pm, w, kind, k, prior)
     lam = np.full(b, lam0)
     eye = np.eye(3 * j)
-    act = np.arange(b)  # problems still improving: each stops by fit_one's rule
+    act = None  # the problems still improving (None: all, read without gathering); each stops by fit_one's rule
     for _ in range(iters):
-        if act.size == 0:
-            break
-        f_a, g_a, l_a = fisher[act], grad[act], lam[act]
-        diag = np.einsum("bii->bi", f_a) + 1e-9
-        step = -solve_batch(f_a + (l_a[:, None] * diag)[:, :, None] * eye, g_a)
-        cand = _clamp(theta[act] + step.reshape(-1, j, 3), center[act])
-        n2, g2, f2 = objective(cand, pos[act], pm[act], w[act], kind, k, _subset(prior, act, b))
-        ok = n2 < nll[act]
-        gain = np.where(ok, nll[act] - n2, 0.0)
-        upd = act[ok]
-        theta[upd], nll[upd], grad[upd], fisher[upd] = cand[ok], n2[ok], g2[ok], f2[ok]
-        lam[act] = np.clip(np.where(ok, l_a * 0.3, l_a * 10.0), 1e-7, 1e7)
-        done = (gain <= tol * (np.abs(nll[act]) + 1e-9)) & (ok | (lam[act] > 1e3))
-        act = act[~done]
+        if act is None:
+            f_a, g_a, l_a, th_a, c_a, nll_a = fisher, grad, lam, theta, center, nll
+            cand, n2, g2, f2 = _step(f_a, g_a, l_a, th_a, c_a, eye, j, pos, pm, w, kind, k, prior)
+        else:
+            if act.size == 0:
+                break
+            f_a, g_a, l_a, th_a, c_a, nll_a = fisher[act], grad[act], lam[act], theta[act], center[act], nll[act]
+            cand, n2, g2, f2 = _step(f_a, g_a, l_a, th_a, c_a, eye, j, pos[act], pm[act], w[act], kind, k,
+                               _subset(prior, act, b))
+        ok = n2 < nll_a
+        gain = np.where(ok, nll_a - n2, 0.0)
+        new_lam = np.clip(np.where(ok, l_a * 0.3, l_a * 10.0), 1e-7, 1e7)
+        if act is None:
+            theta[ok], nll[ok], grad[ok], fisher[ok] = cand[ok], n2[ok], g2[ok], f2[ok]
+            lam[:] = new_lam
+            done = (gain <= tol * (np.abs(nll) + 1e-9)) & (ok | (lam > 1e3))
+            if np.any(done):
+                act = np.flatnonzero(~done)
+        else:
+            upd = act[ok]
+            theta[upd], nll[upd], grad[upd], fisher[upd] = cand[ok], n2[ok], g2[ok], f2[ok]
+            lam[act] = new_lam
+            done = (gain <= tol * (np.abs(nll[act]) + 1e-9)) & (ok | (lam[act] > 1e3))
+            act = act[~done]
     return theta, nll, fisher
+
+
+def _step(f_a: NDArray, g_a: NDArray, l_a: NDArray, th_a: NDArray, c_a: NDArray, eye: NDArray, j: int,
+          pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float,
+          prior: Prior | None) -> tuple[NDArray, NDArray, NDArray, NDArray]:
+    """One damped step of ``fit`` for the problems given: the candidate and its objective."""
+    diag = np.einsum("bii->bi", f_a) + 1e-9
+    step = -solve_batch(f_a + (l_a[:, None] * diag)[:, :, None] * eye, g_a)
+    cand = _clamp(th_a + step.reshape(-1, j, 3), c_a)
+    return (cand, *objective(cand, pos, pm, w, kind, k, prior))
 
 
 def _subset(prior: Prior | None, idx: NDArray, b: int) -> Prior | None:

@@ -210,7 +210,8 @@ class PriorOne:
         p00, p01, p02, p11, p12, p22 = self.prec
         q0, q1, q2 = p00 * d0 + p01 * d1 + p02 * d2, p01 * d0 + p11 * d1 + p12 * d2, p02 * d0 + p12 * d1 + p22 * d2
         nll += 0.5 * (d0 * q0 + d1 * q1 + d2 * q2)
-        return nll, (g[0] + q0, g[1] + q1, g[2] + q2), tuple(a + b for a, b in zip(f, self.prec))  # type: ignore[return-value]
+        return nll, (g[0] + q0, g[1] + q1, g[2] + q2), (f[0] + p00, f[1] + p01, f[2] + p02, f[3] + p11, f[4] + p12,
+                                                       f[5] + p22)
 
 
 def fit_one(theta0: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float = 1.0,

@@ -32,7 +32,7 @@ from numpy.typing import NDArray
 from models.estimator.baselines import informative, log_weights, maximum_likelihood, start_grid, to_estimate, weighted_centroid
 from models.estimator.gcn_posterior import Parts, gcn_prior, parts_batch
 from models.estimator.posterior_one import posterior_one
-from models.estimator.likelihood import NoiseModel, deviance, noise_for, objective, s_from_r_tau
+from models.estimator.likelihood import NoiseModel, deviance, deviance_at, noise_for, objective, s_from_r_tau
 from models.estimator.single_fit import OneProblem, covariance_one, deviance_one, fit_one
 from models.estimator.snapshot import Estimate, Snapshot
 
@@ -218,10 +218,10 @@ def _fit_arrays(pos: NDArray, pm: NDArray, noise: NoiseModel, p_tau: float, k: f
     if pos.shape[0] == 1:
         th, cv, dev = _fit_seeded_one(pos[0], pm[0], noise, p_tau, k, seeds[0, 0], lambda: every(np.ones(1, bool)))
         return th[None], cv[None], np.array([dev])
-    theta, cov, _ = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=seeds[:, :1], grid=False, iters=SEEDED_ITERS)
+    theta, cov, nll = maximum_likelihood(pos, pm, noise, p_tau, k, seeds=seeds[:, :1], grid=False, iters=SEEDED_ITERS)
     # A fit that explains the data badly may sit in a local minimum: redo those from
     # every start (the GCN's spread seeds, the weighted centroid and the grid).
-    dev = deviance(theta[:, None, :], pos, pm, w, noise.objective, k)
+    dev = deviance_at(nll, pm, w, noise.objective)
     bad = dev > _deviance_limit(pos.shape[1])
     if np.any(bad):
         theta[bad], cov[bad] = _refit_from_every_start(theta[bad], every(bad), pos[bad], pm[bad], noise, p_tau, k)
@@ -261,7 +261,8 @@ def _refit_from_every_start(theta: NDArray, seeds: NDArray, pos: NDArray, pm: ND
     # a handful of problems: the float path is faster than numpy's per-call overhead
     th, cov = np.empty((b, 3)), np.empty((b, 3, 3))
     for i in range(b):
-        fits = [fit_one(x, pos[i], pm[i], w[i], noise.objective, k, iters=25) for x in best[i]]
+        prob = OneProblem(pos[i], pm[i], w[i], noise.objective, k)  # prepared once for its starts
+        fits = [fit_one(x, pos[i], pm[i], w[i], noise.objective, k, iters=25, problem=prob) for x in best[i]]
         t_i, _, f_i = min(fits, key=lambda f: f[1])
         th[i], cov[i] = t_i, covariance_one(f_i)
     return th, cov
