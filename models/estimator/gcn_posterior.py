@@ -171,10 +171,25 @@ class Parts:
                                      self.ridge)
 
     def combine(self, noise: NoiseModel) -> tuple[NDArray, NDArray]:
-        """The answer (B, 3) and its calibrated covariance (B, 3, 3): the two parts' mixture and
-        the ridge's moment, each scaled by ``region_scale``, plus the mirror image's moment."""
+        """The answer (B, 3) and its stated covariance (B, 3, 3): ``stated_region`` of the two
+        parts' mixture (scaled by ``region_scale``), the ridge's and the mirror image's moments."""
         mean, cov, ridge, mirror = self.raw()
-        return mean, region_scale.region(noise_key(noise), self.features(mean, cov), cov, ridge) + mirror
+        scaled = region_scale.region(noise_key(noise), self.features(mean, cov), cov, ridge)
+        return mean, stated_region(self.w, scaled, self.cov_ml, ridge) + mirror
+
+
+def stated_region(w: NDArray, scaled: NDArray, cov_ml: NDArray, ridge: NDArray) -> NDArray:
+    """The stated covariance (B, 3, 3) before the mirror term: the learned region (``scaled``:
+    the mixture scaled by ``region_scale``, plus the ridge) where the GCN's prior has weight,
+    the likelihood's own (its dispersion-widened Laplace covariance ``cov_ml`` plus the
+    ridge) where it has none, in the answer's proportions ``w`` (B,). The learned scale
+    corrects a posterior that counts the measurements twice (the GCN saw them too); where
+    the prior has no weight the answer is the likelihood fit's and counts them once, and
+    the scale, linear in features that mostly describe the first case, widened those
+    (a line of eight vehicles, whose conflict test drops the GCN: 98-100 % in the region
+    within 60 m; 93-96 % with the likelihood's own; docs/ESTIMATOR.md)."""
+    wb = w[:, None, None]
+    return wb * scaled + (1.0 - wb) * (cov_ml + ridge)
 
 
 def support_weight(r_tau_gcn_m: NDArray) -> NDArray:
@@ -240,15 +255,24 @@ def ridge_points(theta: NDArray, centre: NDArray) -> NDArray:
 def nll_points(pts: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float) -> NDArray:
     """The one-jammer negative log-likelihood (B, R) of R points (B, R, 3) each: the likelihood's
     ``objective`` without its gradient and information (a fifth of the cost)."""
-    d = pos[:, None, :, :] - pts[:, :, None, :2]
-    r = np.sqrt(np.einsum("brni,brni->brn", d, d))  # (B, R, N)
+    # coordinate by coordinate and in place (no (B, R, N, 2) temporary): half the time, the same values
+    r = pos[:, None, :, 0] - pts[:, :, 0:1]  # (B, R, N)
+    dy = pos[:, None, :, 1] - pts[:, :, 1:2]
+    r *= r
+    dy *= dy
+    r += dy
+    np.sqrt(r, out=r)
     np.maximum(r, 1e-6, out=r)
     # ln P directly (ln k - beta r, clipped as P is to [P_EPS, 1 - P_EPS]): one log fewer a point
-    lnp = math.log(max(k, P_EPS)) - np.exp(pts[:, :, 2:3]) * r
-    np.clip(lnp, LN_P_MIN, LN_P_MAX, out=lnp)
+    r *= -np.exp(pts[:, :, 2:3])
+    r += math.log(max(k, P_EPS))
+    lnp = np.clip(r, LN_P_MIN, LN_P_MAX, out=r)
     pm_, w_ = pm[:, None, :], w[:, None, :]
     if kind == "binomial":
-        return -np.sum(w_ * (pm_ * lnp + (1.0 - pm_) * np.log1p(-np.exp(lnp))), axis=-1)
+        q = np.exp(lnp)
+        np.negative(q, out=q)
+        np.log1p(q, out=q)  # ln(1 - P)
+        return -np.sum(w_ * (pm_ * lnp + (1.0 - pm_) * q), axis=-1)
     lres = np.log(np.maximum(pm_, P_EPS)) - lnp
     return 0.5 * np.sum(w_ * lres * lres, axis=-1)
 

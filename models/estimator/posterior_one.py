@@ -3,9 +3,11 @@ batch axis: the ``antijam estimate`` path and the tracker's prior.
 
 Why a second copy: numpy's per-call overhead on (1, 3, 3) arrays is most of the cost of a
 six-vehicle snapshot (the batch functions took 1.1 ms where the budget is 1 ms). The
-steps are the batch path's, in the same order, on 3-vectors and 3x3 matrices, and the
-MAP fit and the mirror image's likelihood share one ``single_fit.OneProblem``. Its
-answer is the batch path's (``tests/models/estimator/test_fast_estimator.py``).
+steps are the batch path's, in the same order, on Python floats (3-vectors, and 3x3s as
+their upper triangles, inverted by cofactors), and the likelihood fit, the MAP fit, the
+mirror image and the ridge share one ``single_fit.OneProblem`` (the last two through
+``OneProblem.nll``: no gradient). Its answer is the batch path's
+(``tests/models/estimator/test_fast_estimator.py``).
 """
 from __future__ import annotations
 
@@ -45,11 +47,6 @@ def _inv(a: Sym3) -> Sym3 | None:
     if not abs(det) > 1e-13 * abs(a[0] * a[3] * a[5]):
         return None
     return c00 / det, c01 / det, c02 / det, c11 / det, c12 / det, c22 / det
-
-
-def _inv_or_numpy(m: NDArray) -> Sym3:
-    inv = _inv(_sym(m))
-    return inv if inv is not None else _sym(np.linalg.inv(m))
 
 
 def _mul(a: Sym3, v: Grad) -> Grad:
@@ -133,7 +130,8 @@ def posterior_one(mean: NDArray, prior_cov: NDArray, r_tau_gcn_m: float, th_ml: 
     cov = w * covariance_one(fisher) * phi + (1.0 - w) * full3(cq) + w * (1.0 - w) * np.outer(gap, gap)
     ridge = _ridge_one(answer, nll0, cx, cy, prob, phi)
     f = _features_one(answer, cov, cx, cy, pos, pm, phi, w, d2, p_mirror, ridge)
-    stated = region_scale.region_one(gp.noise_key(noise), f, cov) + ridge
+    scaled = region_scale.region_one(gp.noise_key(noise), f, cov) + ridge
+    stated = w * scaled + (1.0 - w) * (full3(cq) + ridge)  # ``gcn_posterior.stated_region``
     dm = np.array(mirror)
     return np.array(answer), stated + p_mirror * np.outer(dm, dm)
 
