@@ -46,10 +46,16 @@ def test_the_estimator_falls_back_on_the_likelihood_when_its_prior_is_wrong() ->
     noise = NoiseModel("lognormal", 100, 0.1)
     ss = sample_snapshots(200, 91, FlightConfig(noise_kind="lognormal", n_vehicles=8, formation="line", spacing_m=(18.0, 26.0)))
     parts = est.posterior_parts(ss.positions, ss.velocities, ss.p, ss.dpdt, noise)
-    theta, _ = parts.combine(noise)
+    theta, stated = parts.combine(noise)
     near = ss.distance_m < 60
     err = lambda th: np.median(np.linalg.norm(th[near, :2] - ss.jammer[near, :2], axis=1))  # noqa: E731
     assert err(theta) <= 1.5 * err(parts.th_ml)  # the GCN alone is ~10x worse on these swarms
+    # where the prior is dropped, so is its learned scale: the region is the likelihood's own
+    dropped = parts.w < 1e-6
+    assert dropped.sum() > 20
+    _, _, ridge, mirror = parts.raw()
+    own = parts.cov_ml + ridge + mirror
+    np.testing.assert_allclose(stated[dropped], own[dropped], rtol=1e-5)
 
 
 def test_shuffling_the_vehicles_leaves_the_estimate_unchanged() -> None:
