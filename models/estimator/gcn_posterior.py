@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.estimator import region_scale
-from models.estimator.likelihood import P_EPS, NoiseModel, Prior, covariance, fit, s_from_r_tau
+from models.estimator.likelihood import P_EPS, NoiseModel, Prior, covariance, fit, inv_batch, s_from_r_tau, solve_batch
 
 # d2 at which the GCN's part of the prior has weight 1/2 (chi-square, 3 dof: 99.9% is 16.3).
 CONFLICT_D2 = 16.0
@@ -119,7 +119,7 @@ def heavy_tail(cov: NDArray, d2: NDArray) -> NDArray:
 def conflict_d2(theta_ml: NDArray, cov_ml: NDArray, mean: NDArray, cov: NDArray) -> NDArray:
     """Prior-data conflict (B,): the likelihood fit's Mahalanobis distance from the prior."""
     d = theta_ml - mean
-    return np.einsum("bi,bi->b", d, np.linalg.solve(cov + cov_ml, d[..., None])[..., 0])
+    return np.einsum("bi,bi->b", d, solve_batch(cov + cov_ml, d))
 
 
 def prior_weight(d2: NDArray) -> NDArray:
@@ -171,10 +171,25 @@ class Parts:
                                      self.ridge)
 
     def combine(self, noise: NoiseModel) -> tuple[NDArray, NDArray]:
-        """The answer (B, 3) and its calibrated covariance (B, 3, 3): the two parts' mixture and
-        the ridge's moment, each scaled by ``region_scale``, plus the mirror image's moment."""
+        """The answer (B, 3) and its stated covariance (B, 3, 3): ``stated_region`` of the two
+        parts' mixture (scaled by ``region_scale``), the ridge's and the mirror image's moments."""
         mean, cov, ridge, mirror = self.raw()
-        return mean, region_scale.region(noise_key(noise), self.features(mean, cov), cov, ridge) + mirror
+        scaled = region_scale.region(noise_key(noise), self.features(mean, cov), cov, ridge)
+        return mean, stated_region(self.w, scaled, self.cov_ml, ridge) + mirror
+
+
+def stated_region(w: NDArray, scaled: NDArray, cov_ml: NDArray, ridge: NDArray) -> NDArray:
+    """The stated covariance (B, 3, 3) before the mirror term: the learned region (``scaled``:
+    the mixture scaled by ``region_scale``, plus the ridge) where the GCN's prior has weight,
+    the likelihood's own (its dispersion-widened Laplace covariance ``cov_ml`` plus the
+    ridge) where it has none, in the answer's proportions ``w`` (B,). The learned scale
+    corrects a posterior that counts the measurements twice (the GCN saw them too); where
+    the prior has no weight the answer is the likelihood fit's and counts them once, and
+    the scale, linear in features that mostly describe the first case, widened those
+    (a line of eight vehicles, whose conflict test drops the GCN: 98-100 % in the region
+    within 60 m; 93-96 % with the likelihood's own; docs/ESTIMATOR.md)."""
+    wb = w[:, None, None]
+    return wb * scaled + (1.0 - wb) * (cov_ml + ridge)
 
 
 def support_weight(r_tau_gcn_m: NDArray) -> NDArray:
@@ -194,6 +209,15 @@ def mirror_image(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
     reflection is a symmetry only as far as the swarm is a line: the probability is scaled
     by 1 - lambda_min / lambda_max of the swarm's scatter (0 for a round swarm, whose main
     axis means nothing)."""
+    img, line = mirror_point(theta, pos)
+    both = np.stack([theta, img], axis=1)  # (B, 2, 3)
+    nll = nll_points(both, pos, pm, noise.weights(pm), noise.objective, k)
+    return img - theta, mirror_probability(nll[:, 0], nll[:, 1], line, prior_gap(theta, img), phi)
+
+
+def mirror_point(theta: NDArray, pos: NDArray) -> tuple[NDArray, NDArray]:
+    """The reflection (B, 3) of answers ``theta`` across the swarm's main axis, and how much
+    the swarm is a line (B,): 1 - lambda_min / lambda_max of its scatter."""
     c = pos.mean(axis=1)
     x = pos - c[:, None, :]
     val, vec = np.linalg.eigh(np.einsum("bni,bnj->bij", x, x))
@@ -202,10 +226,14 @@ def mirror_image(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
     r = theta[:, :2] - c
     img = theta.copy()
     img[:, :2] = c + 2.0 * np.sum(r * u, axis=1, keepdims=True) * u - r
-    both = np.stack([theta, img], axis=1)  # (B, 2, 3)
-    nll = nll_points(both, pos, pm, noise.weights(pm), noise.objective, k)  # the deviance gap is twice its gap
-    gap = (2.0 * (nll[:, 1] - nll[:, 0]) + prior_gap(theta, img)) / phi
-    return img - theta, line / (1.0 + np.exp(np.clip(0.5 * gap, -50.0, 50.0)))
+    return img, line
+
+
+def mirror_probability(nll_answer: NDArray, nll_image: NDArray, line: NDArray, prior_gap: NDArray,
+                       phi: NDArray) -> NDArray:
+    """``mirror_image``'s probability from the two nlls (B,) (the deviance gap is twice their gap)."""
+    gap = (2.0 * (nll_image - nll_answer) + prior_gap) / phi
+    return line / (1.0 + np.exp(np.clip(0.5 * gap, -50.0, 50.0)))
 
 
 def ridge_points(theta: NDArray, centre: NDArray) -> NDArray:
@@ -227,15 +255,24 @@ def ridge_points(theta: NDArray, centre: NDArray) -> NDArray:
 def nll_points(pts: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float) -> NDArray:
     """The one-jammer negative log-likelihood (B, R) of R points (B, R, 3) each: the likelihood's
     ``objective`` without its gradient and information (a fifth of the cost)."""
-    d = pos[:, None, :, :] - pts[:, :, None, :2]
-    r = np.sqrt(np.einsum("brni,brni->brn", d, d))  # (B, R, N)
+    # coordinate by coordinate and in place (no (B, R, N, 2) temporary): half the time, the same values
+    r = pos[:, None, :, 0] - pts[:, :, 0:1]  # (B, R, N)
+    dy = pos[:, None, :, 1] - pts[:, :, 1:2]
+    r *= r
+    dy *= dy
+    r += dy
+    np.sqrt(r, out=r)
     np.maximum(r, 1e-6, out=r)
     # ln P directly (ln k - beta r, clipped as P is to [P_EPS, 1 - P_EPS]): one log fewer a point
-    lnp = math.log(max(k, P_EPS)) - np.exp(pts[:, :, 2:3]) * r
-    np.clip(lnp, LN_P_MIN, LN_P_MAX, out=lnp)
+    r *= -np.exp(pts[:, :, 2:3])
+    r += math.log(max(k, P_EPS))
+    lnp = np.clip(r, LN_P_MIN, LN_P_MAX, out=r)
     pm_, w_ = pm[:, None, :], w[:, None, :]
     if kind == "binomial":
-        return -np.sum(w_ * (pm_ * lnp + (1.0 - pm_) * np.log1p(-np.exp(lnp))), axis=-1)
+        q = np.exp(lnp)
+        np.negative(q, out=q)
+        np.log1p(q, out=q)  # ln(1 - P)
+        return -np.sum(w_ * (pm_ * lnp + (1.0 - pm_) * q), axis=-1)
     lres = np.log(np.maximum(pm_, P_EPS)) - lnp
     return 0.5 * np.sum(w_ * lres * lres, axis=-1)
 
@@ -253,7 +290,13 @@ def ridge_moment(theta: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k
     pts = ridge_points(theta, pos.mean(axis=1))
     both = np.concatenate([theta[:, None, :], pts], axis=1)  # (B, R + 1, 3)
     nll = nll_points(both, pos, pm, noise.weights(pm), noise.objective, k)
-    gap = 2.0 * (nll[:, 1:] - nll[:, :1]) / phi[:, None]  # deviance gaps
+    return ridge_from_nll(theta, pts, nll[:, :1], nll[:, 1:], phi)
+
+
+def ridge_from_nll(theta: NDArray, pts: NDArray, nll_answer: NDArray, nll_pts: NDArray, phi: NDArray) -> NDArray:
+    """``ridge_moment`` from the nll of the answers (B, 1) and of their ridge points ``pts``
+    (B, R, 3) (``nll_pts`` (B, R))."""
+    gap = 2.0 * (nll_pts - nll_answer) / phi[:, None]  # deviance gaps
     e = np.exp(-0.5 * np.clip(gap, -50.0, 200.0))
     p = e / (1.0 + e.sum(axis=1, keepdims=True))
     d = pts - theta[:, None, :]
@@ -270,24 +313,30 @@ def make_parts(th_map: NDArray, cov_map: NDArray, th_ml: NDArray, cov_q: NDArray
     def prior_gap(a: NDArray, b: NDArray) -> NDArray:
         return w * 2.0 * (prior.terms(b[:, None, :])[0] - prior.terms(a[:, None, :])[0])
 
-    mirror, p_mirror = mirror_image(mean, pos, pm, noise, k, phi, prior_gap)
-    ridge = ridge_moment(mean, pos, pm, noise, k, phi)
+    # the mirror image's and the ridge's likelihoods in one evaluation (the answer's is shared)
+    img, line = mirror_point(mean, pos)
+    pts = ridge_points(mean, pos.mean(axis=1))
+    nll = nll_points(np.concatenate([mean[:, None, :], img[:, None, :], pts], axis=1), pos, pm, noise.weights(pm),
+                     noise.objective, k)
+    mirror, p_mirror = img - mean, mirror_probability(nll[:, 0], nll[:, 1], line, prior_gap(mean, img), phi)
+    ridge = ridge_from_nll(mean, pts, nll[:, :1], nll[:, 2:], phi)
     return Parts(th_map, cov_map * phi[:, None, None], th_ml, cov_q, w, phi, d2, pos.mean(axis=1), mirror, p_mirror,
                  ridge, pos, pm)
 
 
-def map_start(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray) -> NDArray:
-    """Start (B, 3) of the MAP fit: the product of the prior and the likelihood fit's Gaussian
-    approximation (the MAP itself where the likelihood is Gaussian in (x, y, s))."""
-    p_a, p_b = np.linalg.inv(cov), np.linalg.inv(cov_ml)
+def map_start(mean: NDArray, precision: NDArray, theta_ml: NDArray, cov_ml: NDArray) -> NDArray:
+    """Start (B, 3) of the MAP fit: the product of the prior (``precision``: its inverse
+    covariance) and the likelihood fit's Gaussian approximation (the MAP itself where the
+    likelihood is Gaussian in (x, y, s))."""
+    p_a, p_b = precision, inv_batch(cov_ml)
     rhs = np.einsum("bij,bj->bi", p_a, mean) + np.einsum("bij,bj->bi", p_b, theta_ml)
-    return np.linalg.solve(p_a + p_b, rhs[..., None])[..., 0]
+    return solve_batch(p_a + p_b, rhs)
 
 
 def map_batch(prior: Prior, theta_ml: NDArray, cov_ml: NDArray, pos: NDArray, pm: NDArray,
               noise: NoiseModel, k: float) -> tuple[NDArray, NDArray]:
     """The MAP fit (B, 3) under ``prior`` and its Laplace covariance."""
-    start = map_start(prior.mean, np.linalg.inv(prior.precision), theta_ml, cov_ml)
+    start = map_start(prior.mean, prior.precision, theta_ml, cov_ml)
     th, _, fisher = fit(start[:, None, :], pos, pm, noise.weights(pm), noise.objective, k, iters=MAP_ITERS,
                         prior=prior)
     return th[:, 0, :], covariance(fisher)
@@ -309,7 +358,7 @@ def parts_batch(mean: NDArray, cov: NDArray, theta_ml: NDArray, cov_ml: NDArray,
     """Every part of the posterior of B snapshots, before calibration (``dev``: the likelihood
     fit's deviance (B,); ``r_tau_gcn_m``: the GCN's danger radii (B,))."""
     phi, cov_q, d2, cov_t = prepared(mean, cov, theta_ml, cov_ml, dev, degrees_of_freedom(pm, noise))
-    prior = Prior(mean, np.linalg.inv(cov_t))
+    prior = Prior(mean, inv_batch(cov_t))
     th_map, cov_map = map_batch(prior, theta_ml, cov_q, pos, pm, noise, k)
     return make_parts(th_map, cov_map, theta_ml, cov_q, d2, phi, prior, r_tau_gcn_m, pos, pm, noise, k)
 
