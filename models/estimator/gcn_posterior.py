@@ -43,7 +43,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.estimator import region_scale
-from models.estimator.likelihood import P_EPS, NoiseModel, Prior, covariance, fit, inv_batch, s_from_r_tau, solve_batch
+from models.estimator.likelihood import LN_P_MAX, LN_P_MIN, P_EPS, NoiseModel, Prior, covariance, fit, inv_batch, s_from_r_tau, solve_batch
 
 # d2 at which the GCN's part of the prior has weight 1/2 (chi-square, 3 dof: 99.9% is 16.3).
 CONFLICT_D2 = 16.0
@@ -74,8 +74,6 @@ RIDGE_BEARINGS_DEG = (-30.0, 0.0, 30.0)
 # quantile's, not chi-square's: the dispersion's excess over 1 is widened by
 # 2 F(2, d; 0.9) / chi2(2; 0.9) (2.4 at d = 3, 1.2 at d = 13).
 DISPERSION_F_CORRECTION = True
-# P's clip (``P_EPS``) on the log scale, for ``nll_points``.
-LN_P_MIN, LN_P_MAX = math.log(P_EPS), math.log1p(-P_EPS)
 
 
 def noise_key(noise: NoiseModel) -> str:

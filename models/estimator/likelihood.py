@@ -34,6 +34,8 @@ from models.world.jamming import P_EPS
 # Bounds on s = ln(beta): beta in [1e-4, 1] 1/m, that is A in [0.37, 0.9999]; for
 # P_tau = 0.5, k = 1 the danger radius stays in [0.7 m, 6.9 km].
 S_MIN, S_MAX = float(np.log(1e-4)), 0.0
+# P's clip ([P_EPS, 1 - P_EPS]) on the log scale, for the likelihoods that work on ln P.
+LN_P_MIN, LN_P_MAX = float(np.log(P_EPS)), float(np.log1p(-P_EPS))
 # Jammer positions stay within this distance (m) of the measurements' centroid.
 MAX_RANGE_M = 3000.0
 # Exact P is fitted as log-normal with this tiny sigma (a weight, not a noise claim).

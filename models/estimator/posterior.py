@@ -20,7 +20,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.world.jamming import P_EPS
-from models.estimator.likelihood import S_MAX, S_MIN, Prior
+from models.estimator.likelihood import LN_P_MAX, LN_P_MIN, S_MAX, S_MIN, Prior
 
 # Student-t degrees of freedom of the proposal (heavy tails catch a long ridge).
 PROPOSAL_DF = 4.0
@@ -60,10 +60,7 @@ def log_p_one(theta: NDArray, pos: NDArray, k: float) -> NDArray:
     np.sqrt(dx, out=dx)
     np.multiply(dx, -np.exp(np.clip(theta[:, 0, 2:3], S_MIN, S_MAX)), out=dx)
     np.add(dx, np.log(k), out=dx)
-    return np.clip(dx, _LOG_P_MIN, _LOG_P_MAX, out=dx)
-
-
-_LOG_P_MIN, _LOG_P_MAX = float(np.log(P_EPS)), float(np.log1p(-P_EPS))
+    return np.clip(dx, LN_P_MIN, LN_P_MAX, out=dx)
 
 
 def log_posterior(theta: NDArray, pos: NDArray, pm: NDArray, w: NDArray, kind: str, k: float,
