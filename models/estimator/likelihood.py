@@ -219,32 +219,24 @@ def fit(
     nll, grad, fisher = objective(theta, pos, pm, w, kind, k, prior)
     lam = np.full(b, lam0)
     eye = np.eye(3 * j)
-    act = None  # the problems still improving (None: all, read without gathering); each stops by fit_one's rule
+    # the problems still improving, each stopping by fit_one's rule: all of them at first (read
+    # as views, without gathering), their indices once one has stopped
+    act: slice | NDArray = slice(None)
     for _ in range(iters):
-        if act is None:
-            f_a, g_a, l_a, th_a, c_a, nll_a = fisher, grad, lam, theta, center, nll
-            cand, n2, g2, f2 = _step(f_a, g_a, l_a, th_a, c_a, eye, j, pos, pm, w, kind, k, prior)
-        else:
-            if act.size == 0:
-                break
-            f_a, g_a, l_a, th_a, c_a, nll_a = fisher[act], grad[act], lam[act], theta[act], center[act], nll[act]
-            cand, n2, g2, f2 = _step(f_a, g_a, l_a, th_a, c_a, eye, j, pos[act], pm[act], w[act], kind, k,
-                               _subset(prior, act, b))
+        some = isinstance(act, np.ndarray)
+        if some and act.size == 0:
+            break
+        nll_a, l_a = nll[act], lam[act]
+        cand, n2, g2, f2 = _step(fisher[act], grad[act], l_a, theta[act], center[act], eye, j, pos[act], pm[act], w[act],
+                                 kind, k, _subset(prior, act, b))
         ok = n2 < nll_a
         gain = np.where(ok, nll_a - n2, 0.0)
-        new_lam = np.clip(np.where(ok, l_a * 0.3, l_a * 10.0), 1e-7, 1e7)
-        if act is None:
-            theta[ok], nll[ok], grad[ok], fisher[ok] = cand[ok], n2[ok], g2[ok], f2[ok]
-            lam[:] = new_lam
-            done = (gain <= tol * (np.abs(nll) + 1e-9)) & (ok | (lam > 1e3))
-            if np.any(done):
-                act = np.flatnonzero(~done)
-        else:
-            upd = act[ok]
-            theta[upd], nll[upd], grad[upd], fisher[upd] = cand[ok], n2[ok], g2[ok], f2[ok]
-            lam[act] = new_lam
-            done = (gain <= tol * (np.abs(nll[act]) + 1e-9)) & (ok | (lam[act] > 1e3))
-            act = act[~done]
+        upd = act[ok] if some else ok
+        theta[upd], nll[upd], grad[upd], fisher[upd] = cand[ok], n2[ok], g2[ok], f2[ok]
+        lam[act] = np.clip(np.where(ok, l_a * 0.3, l_a * 10.0), 1e-7, 1e7)
+        done = (gain <= tol * (np.abs(nll[act]) + 1e-9)) & (ok | (lam[act] > 1e3))
+        if some or np.any(done):
+            act = act[~done] if some else np.flatnonzero(~done)
     return theta, nll, fisher
 
 
@@ -258,7 +250,7 @@ def _step(f_a: NDArray, g_a: NDArray, l_a: NDArray, th_a: NDArray, c_a: NDArray,
     return (cand, *objective(cand, pos, pm, w, kind, k, prior))
 
 
-def _subset(prior: Prior | None, idx: NDArray, b: int) -> Prior | None:
+def _subset(prior: Prior | None, idx: slice | NDArray, b: int) -> Prior | None:
     """``prior`` for the problems ``idx`` of a batch of ``b`` (a prior of one broadcasts)."""
     if prior is None or prior.mean.shape[0] != b or b == 1:
         return prior
