@@ -32,20 +32,22 @@ NEXT_INFLATION = 1.5
 
 def model_p_only(theta: NDArray, pos: NDArray, k: float) -> NDArray:
     """Model P (S, M) of S parameter sets ``theta`` (S, J, 3) at positions ``pos`` (1 or S, M, 2)."""
-    if theta.shape[1] == 1:  # the common case, without the (S, M, J, 2) temporaries
-        dx = pos[..., 0] - theta[:, 0, 0:1]
-        dy = pos[..., 1] - theta[:, 0, 1:2]
-        beta = np.exp(np.clip(theta[:, 0, 2:3], S_MIN, S_MAX))
-        return np.clip(k * np.exp(-beta * np.sqrt(dx * dx + dy * dy)), P_EPS, 1.0 - P_EPS)
+    if theta.shape[1] == 1:  # the common case
+        return _p_of(theta[:, 0], pos, k)
     # several jammers: P = 1 - prod_j (1 - P_j), one (S, M) jammer at a time (the (S, M, J, 2)
     # temporaries of a broadcast cost twice as much)
     miss = np.ones(np.broadcast_shapes(pos.shape[:-1], (theta.shape[0], 1)))
     for j in range(theta.shape[1]):
-        dx = pos[..., 0] - theta[:, j, 0:1]
-        dy = pos[..., 1] - theta[:, j, 1:2]
-        beta = np.exp(np.clip(theta[:, j, 2:3], S_MIN, S_MAX))
-        miss *= 1.0 - np.clip(k * np.exp(-beta * np.sqrt(dx * dx + dy * dy)), P_EPS, 1.0 - P_EPS)
+        miss *= 1.0 - _p_of(theta[:, j], pos, k)
     return np.clip(1.0 - miss, P_EPS, 1.0 - P_EPS)
+
+
+def _p_of(theta: NDArray, pos: NDArray, k: float) -> NDArray:
+    """P (S, M) of one jammer per parameter set (``theta`` (S, 3)), clipped to [P_EPS, 1 - P_EPS]."""
+    dx = pos[..., 0] - theta[:, 0:1]
+    dy = pos[..., 1] - theta[:, 1:2]
+    beta = np.exp(np.clip(theta[:, 2:3], S_MIN, S_MAX))
+    return np.clip(k * np.exp(-beta * np.sqrt(dx * dx + dy * dy)), P_EPS, 1.0 - P_EPS)
 
 
 def log_p_one(theta: NDArray, pos: NDArray, k: float) -> NDArray:
