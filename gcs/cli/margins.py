@@ -29,8 +29,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=1, help="seed of the scenario draws (default 1)")
     parser.add_argument("--margins", default="0.5,1,2", help="comma-separated margin values (default 0.5,1,2)")
     parser.add_argument("--speed", type=float, default=10.0, help="stub clock speed (default 10)")
-    parser.add_argument("--parallel", type=int, default=sweep.default_parallel(),
-                        help=f"scenarios flown at once (default: one per two cores, {sweep.default_parallel()} here)")
+    parallel = sweep.default_parallel()
+    parser.add_argument("--parallel", type=int, default=parallel,
+                        help=f"scenarios flown at once (default: one per two cores, {parallel} here)")
     parser.add_argument("--out", metavar="DIR", help="keep each run's folder here (default: a fresh runs/margins-<timestamp>/)")
     parser.add_argument("--plot", metavar="FILE", help="write the path ratio against clearance figure here (.png)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of the totals")

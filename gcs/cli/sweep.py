@@ -74,11 +74,12 @@ def default_parallel() -> int:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parallel = default_parallel()
     parser.add_argument("--n", type=int, default=10, help="number of scenarios (default 10)")
     parser.add_argument("--seed", type=int, default=1, help="seed of the scenario draws (default 1)")
     parser.add_argument("--speed", type=float, default=10.0, help="stub clock speed (default 10)")
-    parser.add_argument("--parallel", type=int, default=default_parallel(),
-                        help=f"scenarios flown at once (default: one per two cores, {default_parallel()} here)")
+    parser.add_argument("--parallel", type=int, default=parallel,
+                        help=f"scenarios flown at once (default: one per two cores, {parallel} here)")
     parser.add_argument("--out", metavar="DIR", help="keep each run's folder here (default: a fresh runs/sweep-<timestamp>/)")
     parser.add_argument("--json", action="store_true", help="end with one JSON line of the totals")
     parser.add_argument("--autopilot", choices=("ardupilot", "px4", "mixed"), default="ardupilot",
