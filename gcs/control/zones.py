@@ -25,6 +25,13 @@ planner keeps out of. Three things the raw estimate does not give:
    window) is below ``safe_share * P_tau`` is demonstrably outside the danger disc, so
    the zone is clipped to leave it just outside (never below ``r_tau + floor_m``):
    a safe vehicle is never "inside", and the planner never has to find it a way out.
+5. *Jammers add up.* The vehicles' loss is the jammers' combined ``1 - prod (1 - P_j)``, so
+   beside a second jammer the loss passes ``P_tau`` outside the first one's own disc (sweep
+   seed 2: vehicles jammed 1-3 m outside the nearer disc, at a combined P of 0.501 where
+   that jammer alone gave 0.45-0.48). Each zone's ``r_tau`` is the radius at which its
+   jammer's P, combined with what the other tracks' jammers give at the point of its edge
+   nearest to each of them (the paper's law with ``k = 1``: ``P = P_tau ** (d / r_tau)``),
+   reaches ``P_tau`` (``combined_r_tau``).
 """
 from __future__ import annotations
 
@@ -124,13 +131,18 @@ class ZoneKeeper:
         """One zone per track, grown by ``extra_m`` and clipped by the vehicles' measured P."""
         pos = np.asarray(positions, dtype=float).reshape(-1, 2)
         pm = np.asarray(p, dtype=float).reshape(-1)
-        return [self._zone(t, pos, pm, extra_m) for t in self.tracks]
+        cores = [(t.centre(), float(np.median(np.array(t.entries)[:, 2]))) for t in self.tracks]
+        out = []
+        for k, t in enumerate(self.tracks):
+            c, r = cores[k]
+            others = [(float(np.linalg.norm(c - ck)), rk) for i, (ck, rk) in enumerate(cores) if i != k]
+            out.append(self._zone(t, pos, pm, extra_m, combined_r_tau(r, others, self.p_tau)))
+        return out
 
-    def _zone(self, t: _Track, pos: Array, pm: Array, extra_m: float) -> Zone:
+    def _zone(self, t: _Track, pos: Array, pm: Array, extra_m: float, r_tau: float) -> Zone:
         q = self.params
         e = np.array(t.entries)
         c = np.median(e[:, :2], axis=0)
-        r_tau = float(np.median(e[:, 2]))
         jitter = float(np.median(np.linalg.norm(e[:, :2] - c, axis=1)))
         dist = np.linalg.norm(pos - c, axis=1) if len(pos) else np.array([0.0])
         t.nearest_m = min(t.nearest_m, float(dist.min())) if len(pos) else t.nearest_m
@@ -155,3 +167,28 @@ class ZoneKeeper:
         upper = p + 2.0 * np.sqrt(p * (1.0 - p) / w) + 1.0 / w
         return upper < self.params.safe_share * self.p_tau
 
+
+
+def combined_r_tau(r_tau: float, others: list[tuple[float, float]], p_tau: float) -> float:
+    """The radius at which one jammer's P (danger radius ``r_tau``), combined with the P of
+    the ``others`` (each: distance between the centres, its danger radius) at the point of
+    this disc's edge nearest to each, reaches ``p_tau`` (module doc, 5). The paper's law with
+    ``k = 1``: a jammer of radius ``r`` gives ``p_tau ** (d / r)`` at ``d``. A fixed point
+    from ``r_tau`` (each step widens it, so it only grows); where the others alone jam at
+    the edge, the zone reaches the nearest other centre (the two zones close the gap)."""
+    if r_tau <= 0.0 or not others or not 0.0 < p_tau < 1.0:
+        return r_tau
+    r = r_tau
+    for _ in range(20):
+        keep = 1.0
+        for d, rk in others:
+            if rk > 0.0 and math.isfinite(rk):
+                keep *= 1.0 - p_tau ** (max(d - r, 0.0) / rk)
+        if keep <= 1.0 - p_tau:  # the others alone jam at the edge
+            return max(r, min(d for d, _ in others))
+        need = 1.0 - (1.0 - p_tau) / keep  # the P this jammer alone may give at the edge
+        new = r_tau * math.log(need) / math.log(p_tau)
+        if new - r < 1e-3:
+            return max(new, r)
+        r = new
+    return r

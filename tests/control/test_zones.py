@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from gcs.control.zones import ZoneKeeper, ZoneParams
+from gcs.control.zones import ZoneKeeper, ZoneParams, combined_r_tau
+from models.world.jamming import Jammer, disruption, strength_for_radius
 from models.estimator.snapshot import Estimate, JammerEstimate
 
 
@@ -78,3 +79,25 @@ def test_two_jammers_are_two_tracks_and_uninformative_ticks_keep_them():
     two = Estimate(jammers=[_est(100.0, 0.0).jammers[0], _est(250.0, 50.0).jammers[0]], informative=True)
     assert len(k.update(two, FAR, SAFE_P)) == 2
     assert len(k.update(Estimate(jammers=[], informative=False), FAR, SAFE_P)) == 2
+
+
+def test_beside_a_second_jammer_a_zone_grows_to_where_the_combined_loss_reaches_p_tau():
+    """The stub jams at the combined ``1 - prod (1 - P_j)``: a vehicle on a jammer's own disc
+    edge, on the side of a second jammer, is already jammed there; the zone's core is where
+    the combined loss is P_tau."""
+    p_tau, r1, r2, d = 0.5, 20.0, 25.0, 100.0
+    jam = [Jammer(0.0, 0.0, strength_for_radius(r1, p_tau)), Jammer(d, 0.0, strength_for_radius(r2, p_tau))]
+    assert disruption(np.array([r1, 0.0]), jam) > p_tau  # on the first disc's own edge, facing the other: jammed
+    r = combined_r_tau(r1, [(d, r2)], p_tau)
+    assert r > r1 + 1.0
+    assert abs(disruption(np.array([r, 0.0]), jam) - p_tau) < 1e-3  # the grown edge: the combined P is P_tau
+    assert combined_r_tau(r1, [], p_tau) == r1  # alone: its own disc
+    assert combined_r_tau(r1, [(1000.0, r2)], p_tau) - r1 < 1e-3  # a jammer far away adds nothing to speak of
+    assert combined_r_tau(r1, [(50.0, r2)], p_tau) >= 50.0  # the gap between them jammed: the zones meet
+
+    q = ZoneParams(margin_m=4.0, sigma_k=0.0, far_share=0.0, reaction_share=0.0)
+    two = Estimate(jammers=[_est(0.0, 0.0, r1).jammers[0], _est(d, 0.0, r2).jammers[0]], informative=True)
+    z1 = ZoneKeeper(q, p_tau).update(two, FAR, SAFE_P)[0]
+    assert abs(z1.radius_m - (r + 4.0)) < 1e-6
+    alone = ZoneKeeper(q, p_tau).update(_est(0.0, 0.0, r1), FAR, SAFE_P)[0]
+    assert abs(alone.radius_m - (r1 + 4.0)) < 1e-6
