@@ -32,6 +32,13 @@ planner keeps out of. Three things the raw estimate does not give:
    jammer's P, combined with what the other tracks' jammers give at the point of its edge
    nearest to each of them (the paper's law with ``k = 1``: ``P = P_tau ** (d / r_tau)``),
    reaches ``P_tau`` (``combined_r_tau``).
+6. *Room to turn where a zone moves.* The reaction distance (how far a vehicle flies on its
+   old mission before a new one takes effect) is room for a zone that grows or moves
+   between a plan and its upload: a path planned round a zone that stays put stays safe.
+   So a zone grows by the reaction distance, or by how far its footprint (centre and
+   radius) reached beyond its footprints of the last ``history + 1`` ticks if that is less;
+   a track younger than that (a jammer just found, maybe from close by) gets all of it.
+   Closed loop, seed 1, 20 flights: pooled path ratio 1.152 -> see docs/PATHS.md.
 """
 from __future__ import annotations
 
@@ -66,6 +73,9 @@ class ZoneParams:
     # so a wide early zone does not set a wide detour; the whole ``sigma_k`` applies once a vehicle
     # is within ``near_m`` of the zone's core (r_tau + margin_m), sliding between ``near_m`` and ``far_m``
     far_sigma_share: float = 1.0
+    # a zone grows by the reaction distance only as far as it grew itself lately (module doc, 6):
+    # False, the whole reaction distance for every zone, always
+    reaction_by_growth: bool = True
     near_m: float = 20.0
     far_m: float = 60.0
     max_std_m: float = 60.0  # estimates less certain than this make no zone
@@ -82,6 +92,15 @@ class _Track:
     entries: deque[tuple[float, float, float, float]] = field(default_factory=lambda: deque(maxlen=5))
     missed: int = 0
     nearest_m: float = math.inf  # the closest any vehicle has been to its centre (m)
+    # the zone's footprint (centre x, y, radius before the reaction distance) at its last ticks
+    footprints: deque[tuple[float, float, float]] = field(default_factory=lambda: deque(maxlen=6))
+
+    def growth_m(self, x: float, y: float, radius: float) -> float:
+        """How far the footprint ``(x, y, radius)`` reaches beyond the ones of the last ticks,
+        at most (inf for a track too young to tell)."""
+        if len(self.footprints) < self.footprints.maxlen:  # type: ignore[operator]
+            return math.inf
+        return max(0.0, max(radius - r + math.hypot(x - fx, y - fy) for fx, fy, r in self.footprints))
 
     def centre(self) -> Array:
         e = np.array(self.entries)
@@ -152,7 +171,10 @@ class ZoneKeeper:
         core_gap = float(dist.min()) - r_tau - q.margin_m if len(pos) else math.inf
         near = min(max((q.far_m - core_gap) / max(q.far_m - q.near_m, 1e-9), 0.0), 1.0)
         spread = min(q.sigma_k * (q.far_sigma_share + (1.0 - q.far_sigma_share) * near) * std, q.max_extra_m)
-        radius = r_tau + q.margin_m + spread + q.reaction_share * max(extra_m, 0.0)
+        radius = r_tau + q.margin_m + spread
+        grew = t.growth_m(float(c[0]), float(c[1]), radius) if q.reaction_by_growth else math.inf
+        t.footprints.append((float(c[0]), float(c[1]), radius))
+        radius += q.reaction_share * min(max(extra_m, 0.0), grew)
         safe = self._safe(pm)
         if len(pos) and np.any(safe):
             tight = float(dist[safe].min()) - q.clip_gap_m

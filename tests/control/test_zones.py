@@ -101,3 +101,26 @@ def test_beside_a_second_jammer_a_zone_grows_to_where_the_combined_loss_reaches_
     assert abs(z1.radius_m - (r + 4.0)) < 1e-6
     alone = ZoneKeeper(q, p_tau).update(_est(0.0, 0.0, r1), FAR, SAFE_P)[0]
     assert abs(alone.radius_m - (r1 + 4.0)) < 1e-6
+
+
+def test_the_reaction_distance_is_room_for_a_zone_that_moves_not_for_one_that_stays_put():
+    q = ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0)
+    k = ZoneKeeper(q)
+    core = 20.0 + 4.0 + 2.0 * np.hypot(2.0, 0.5)
+    first = k.update(_est(150.0, 4.0), FAR, SAFE_P, extra_m=10.0)[0]
+    assert abs(first.radius_m - core - 10.0) < 1e-6  # a jammer just found: all of it
+    for _ in range(8):
+        still = k.update(_est(150.0, 4.0), FAR, SAFE_P, extra_m=10.0)[0]
+    assert abs(still.radius_m - core) < 1e-6  # it stayed put: a path round it stays safe
+    for _ in range(3):  # the estimates move 3 m east: the median centre follows once they are the majority
+        moved = k.update(_est(153.0, 4.0), FAR, SAFE_P, extra_m=10.0)[0]
+    assert abs(moved.x - 153.0) < 1e-6 and abs(moved.radius_m - core - 3.0) < 1e-6  # room for as far as it moved
+    for _ in range(8):
+        k.update(_est(153.0, 4.0), FAR, SAFE_P, extra_m=10.0)
+    for _ in range(3):  # then its r_tau grows by 2 m: room for the 2 m
+        grown = k.update(_est(153.0, 4.0, 22.0), FAR, SAFE_P, extra_m=10.0)[0]
+    assert abs(grown.radius_m - (core + 2.0) - 2.0) < 1e-6
+    whole = ZoneKeeper(ZoneParams(margin_m=4.0, sigma_k=2.0, far_share=0.0, reaction_by_growth=False))
+    for _ in range(8):
+        z = whole.update(_est(150.0, 4.0), FAR, SAFE_P, extra_m=10.0)[0]
+    assert abs(z.radius_m - core - 10.0) < 1e-6
