@@ -181,3 +181,31 @@ def polyline_clear(points: Array, discs: list[tuple[float, float, float]]) -> bo
             if ex * ex + ey * ey < r * r:
                 return False
     return True
+
+
+def straight_exits(p: ArrayLike, centres: ArrayLike, radii: ArrayLike, directions: ArrayLike) -> Array:
+    """For each unit direction (K, 2): how far (m) a straight line from ``p`` runs before it
+    is outside every disc (0 where ``p`` is outside them all). Along a ray each disc covers
+    an interval; the answer is the end of the run of overlapping intervals that holds 0, so
+    a line that leaves one disc inside a neighbour goes on through the neighbour."""
+    u = np.asarray(directions, dtype=float).reshape(-1, 2)
+    rel = np.asarray(centres, dtype=float).reshape(-1, 2) - np.asarray(p, dtype=float).reshape(1, 2)
+    r = np.asarray(radii, dtype=float).reshape(-1)
+    along = u @ rel.T  # (K, Z): the centre's coordinate along each ray
+    half2 = r[None, :] ** 2 - (np.sum(rel**2, axis=1)[None, :] - along**2)
+    hit = half2 > 0.0
+    half = np.sqrt(np.where(hit, half2, 0.0))
+    t_in, t_out = along - half, along + half
+    t = np.zeros(len(u))
+    for _ in range(len(r) + 1):
+        cover = hit & (t_in <= t[:, None]) & (t_out > t[:, None])
+        if not cover.any():
+            break
+        t = np.where(cover.any(axis=1), np.max(np.where(cover, t_out, -np.inf), axis=1), t)
+    return t
+
+
+def unit_directions(n: int = 72) -> Array:
+    """``n`` unit vectors evenly round the circle (n, 2)."""
+    a = np.arange(n) * (2.0 * math.pi / n)
+    return np.stack([np.cos(a), np.sin(a)], axis=1)

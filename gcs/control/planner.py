@@ -6,8 +6,9 @@ whenever ``needs_replan`` says so, and ``path_threatened`` / ``path_length`` to 
 
 How ``plan`` works
 ------------------
-1. *Shortest way out.* A vehicle inside a zone first flies radially out of it (to
-   ``clearance_m`` beyond its edge); overlapping zones are left one after another.
+1. *Shortest way out.* A vehicle inside a zone first flies straight out of it (to
+   ``clearance_m`` beyond its edge): radially, or where zones overlap along the shortest
+   straight line out of them together.
 2. *Sides.* Overlapping zones form a cluster; each vehicle passes a cluster on the side
    it is already on, so the swarm splits (``gcs.control.lanes``).
 3. *Lanes.* On each side the threatened vehicles are ranked from the inside out and the
@@ -38,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcs.control.geometry import crossing_pairs, polyline_clearance, segment_point_distance
+from gcs.control.geometry import crossing_pairs, polyline_clearance, segment_point_distance, straight_exits, unit_directions
 from gcs.control.lanes import MIN_STANDOFF_M, Scene, clusters, passing_sides, sides_and_lanes
 from gcs.control.tangent_graph import route
 from models.estimator.snapshot import JammerEstimate
@@ -280,21 +281,25 @@ def _check_goals(g: Array, centres: Array, radii: Array) -> None:
 
 
 def _way_out(p: Array, goal: Array, centres: Array, radii: Array, clearance_m: float) -> list[Array]:
-    """Radial exits (m) out of every zone ``p`` is inside, one after another."""
-    out: list[Array] = []
-    cur = p
-    for _ in range(len(radii) + 1):
-        d = np.linalg.norm(centres - cur, axis=1)
-        inside = np.flatnonzero(d < radii)
-        if len(inside) == 0:
-            return out
-        z = int(inside[np.argmin(radii[inside] - d[inside])])  # the nearest edge
-        away = cur - centres[z]
-        if np.linalg.norm(away) < 1e-9:
-            away = goal - cur if np.linalg.norm(goal - cur) > 1e-9 else np.array([1.0, 0.0])
-        cur = centres[z] + away / np.linalg.norm(away) * (radii[z] + clearance_m + MIN_STANDOFF_M)
-        out.append(cur)
-    raise PlanError(f"no way out of the zones from ({p[0]:.1f}, {p[1]:.1f})")
+    """The way out (one waypoint, ``clearance_m`` outside every zone) for ``p`` inside a zone
+    (none when it is outside all): the shortest straight line out of the zones together,
+    over the radial directions of the zones it is in, the goal's and 72 round the circle.
+    Radially out of one zone alone; where zones overlap, a radial exit out of one may end
+    deep in the next (sweep seed 2: a vehicle 5 m from a second zone's centre had no
+    mission that passed the checks and flew on into the jammer), so the zones are left
+    together, in a straight line."""
+    rel = p - centres
+    d = np.linalg.norm(rel, axis=1)
+    inside = d < radii
+    if not inside.any():
+        return []
+    towards = [rel[i] / d[i] for i in np.flatnonzero(inside) if d[i] > 1e-9]
+    if np.linalg.norm(goal - p) > 1e-9:
+        towards.append((goal - p) / np.linalg.norm(goal - p))
+    dirs = np.vstack(towards + [unit_directions()])
+    t = straight_exits(p, centres, radii + clearance_m + MIN_STANDOFF_M, dirs)
+    best = int(np.argmin(t))
+    return [p + dirs[best] * (float(t[best]) + 1e-6)]
 
 
 # ---- judging plans -------------------------------------------------------------------
@@ -349,7 +354,7 @@ def needs_replan(
 
 def nearest_safe_point(point: ArrayLike, zones: list[Zone], clearance_m: float = 2.0) -> Array:
     """``point`` itself if it is outside every zone, else the nearest point ``clearance_m``
-    outside the zones (radially out, zone after zone). For a goal inside a zone."""
+    outside the zones (``_way_out``: straight out of them together). For a goal inside a zone."""
     p = np.asarray(point, dtype=float).reshape(2)
     if not zones:
         return p.copy()

@@ -2,7 +2,8 @@
 
 Pure numpy, local frame (x east, y north, metres). ``check_plan`` returns one line per
 problem (empty list: send it). The planner's own paths pass by construction; this is
-the independent check, so it shares no code with the planner but the segment test.
+the independent check, so it shares no code with the planner but the geometry helpers
+(the segment test, the straight way out of overlapping discs).
 """
 from __future__ import annotations
 
@@ -13,10 +14,15 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from gcs.control.geometry import segment_point_distance, segments_cross
+from gcs.control.geometry import segment_point_distance, segments_cross, straight_exits, unit_directions
 from gcs.control.planner import Zone
 
 Array = NDArray[np.float64]
+
+# A first leg out of overlapping zones may be this many times the shortest straight way out
+# of them, plus this (m: the plan pad and standoff beyond the edge), and no longer.
+EXIT_SLACK = 2.0
+EXIT_PAD_M = 20.0
 
 
 @dataclass(frozen=True)
@@ -92,7 +98,9 @@ def check_plan(path: ArrayLike, zones: list[Zone], geofence: Any = None) -> list
     (segment-disc distance below the radius); every waypoint inside the geofence and no
     leg leaving a polygon fence. One exception, so that the planner's way out of a zone
     passes: the *first* point may lie inside a zone when the first leg leads straight
-    out of it (the distance to that centre grows along the leg and ends outside). Pass
+    out of it (the distance to that centre grows along the leg and ends outside), or out
+    of every zone at once, not much longer than the shortest straight way out (where
+    zones overlap: ``_leaves_them_all``). Pass
     the vehicle's position as the first row to check the leg it is about to fly.
     ``geofence``: a ``Geofence``, an object with ``min_x/max_x/min_y/max_y``, or None.
     """
@@ -111,11 +119,12 @@ def check_plan(path: ArrayLike, zones: list[Zone], geofence: Any = None) -> list
 
 def _zone_reasons(pts: Array, zones: list[Zone]) -> list[str]:
     out: list[str] = []
+    out_of_all = _leaves_them_all(pts, zones)
     for j, z in enumerate(zones):
         c = np.array([z.x, z.y])
         where = f"danger zone {j} (centre ({z.x:.1f}, {z.y:.1f}), radius {z.radius_m:.1f} m)"
         d_pts = np.linalg.norm(pts - c, axis=1)
-        exits = _leaves_straight(pts, c, z.radius_m)
+        exits = out_of_all or _leaves_straight(pts, c, z.radius_m)
         for i in np.flatnonzero(d_pts < z.radius_m):
             if not (i == 0 and exits):
                 out.append(f"waypoint {int(i)} ({pts[i, 0]:.1f}, {pts[i, 1]:.1f}) is inside {where}")
@@ -132,6 +141,23 @@ def _leaves_straight(pts: Array, c: Array, r: float) -> bool:
     if len(pts) < 2 or np.linalg.norm(pts[0] - c) >= r or np.linalg.norm(pts[1] - c) < r:
         return False
     return float(np.dot(pts[1] - pts[0], pts[0] - c)) >= 0.0
+
+
+def _leaves_them_all(pts: Array, zones: list[Zone]) -> bool:
+    """Does the first leg start inside zones and end outside every zone, no longer than
+    ``EXIT_SLACK`` times the shortest straight way out of them (plus ``EXIT_PAD_M``)? Where
+    zones overlap no leg may lead away from every centre it starts in (a radial exit out of
+    one ends in the next), and the vehicle must still be let out; a leg across a zone, out
+    of its far side, is still refused. Legs into zones the start is not in are checked as
+    any other leg."""
+    if len(pts) < 2 or not zones:
+        return False
+    c = np.array([[z.x, z.y] for z in zones], dtype=float)
+    r = np.array([z.radius_m for z in zones], dtype=float)
+    if np.all(np.linalg.norm(c - pts[0], axis=1) >= r) or np.any(np.linalg.norm(c - pts[1], axis=1) < r):
+        return False
+    shortest = float(np.min(straight_exits(pts[0], c, r, unit_directions())))
+    return float(np.linalg.norm(pts[1] - pts[0])) <= EXIT_SLACK * shortest + EXIT_PAD_M
 
 
 def _fence_reasons(pts: Array, fence: Geofence) -> list[str]:

@@ -71,3 +71,26 @@ def test_not_finite_and_bad_shape():
 def test_empty_geofence_is_refused():
     with pytest.raises(ValueError, match="empty"):
         Geofence(10, 0, 0, 10)
+
+
+def test_a_vehicle_inside_overlapping_zones_is_planned_straight_out_of_them_all():
+    """Sweep seed 2, scenario 2017: two tracks of one weak jammer, 17 m apart, and four
+    vehicles inside both. The radial exit out of one ended deep in the other, every plan
+    and every fallback failed this check, and the vehicles flew on into the jammer."""
+    zones = [Zone(103.0, 124.0, 30.0), Zone(92.3, 110.9, 27.5)]
+    here, goal = np.array([93.9, 115.5]), np.array([180.0, 280.0])
+    path = planner.plan(here[None], goal[None], zones, clearance_m=6.0)[0]
+    assert check_plan(np.vstack([here, path]), zones, None) == []
+    out = path[0]  # the first waypoint: out of both zones
+    assert all(math.dist(out, (z.x, z.y)) >= z.radius_m + 6.0 for z in zones)
+    assert math.dist(out, here) < 40.0  # a straight way out, not round the far side
+    hold = planner.nearest_safe_point(here, zones, 6.0)  # the fallback's place to hold at passes too
+    assert check_plan(np.array([here, hold]), zones, None) == []
+
+
+def test_a_first_leg_across_overlapping_zones_out_of_their_far_side_is_refused():
+    zones = [Zone(0.0, 0.0, 30.0), Zone(20.0, 0.0, 30.0)]
+    here = np.array([-25.0, 0.0])  # 5 m inside the union's west edge
+    assert check_plan(np.array([here, [-40.0, 0.0]]), zones, None) == []  # out of the near side
+    reasons = check_plan(np.array([here, [60.0, 0.0]]), zones, None)  # 85 m across both
+    assert reasons and all("waypoint 0" in r or "leg 0->1" in r for r in reasons)
