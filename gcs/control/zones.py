@@ -31,7 +31,7 @@ planner keeps out of. Three things the raw estimate does not give:
    that jammer alone gave 0.45-0.48). Each zone's ``r_tau`` is the radius at which its
    jammer's P, combined with what the other tracks' jammers give at the point of its edge
    nearest to each of them (the paper's law with ``k = 1``: ``P = P_tau ** (d / r_tau)``),
-   reaches ``P_tau`` (``combined_r_tau``).
+   reaches ``P_tau``, grown by a quarter of ``r_tau`` at most (``combined_r_tau``).
 6. *Room to turn where a zone moves.* The reaction distance (how far a vehicle flies on its
    old mission before a new one takes effect) is room for a zone that grows or moves
    between a plan and its upload: a path planned round a zone that stays put stays safe.
@@ -191,13 +191,16 @@ class ZoneKeeper:
 
 
 
-def combined_r_tau(r_tau: float, others: list[tuple[float, float]], p_tau: float) -> float:
+def combined_r_tau(r_tau: float, others: list[tuple[float, float]], p_tau: float, cap_share: float = 0.25) -> float:
     """The radius at which one jammer's P (danger radius ``r_tau``), combined with the P of
     the ``others`` (each: distance between the centres, its danger radius) at the point of
     this disc's edge nearest to each, reaches ``p_tau`` (module doc, 5). The paper's law with
-    ``k = 1``: a jammer of radius ``r`` gives ``p_tau ** (d / r)`` at ``d``. A fixed point
-    from ``r_tau`` (each step widens it, so it only grows); where the others alone jam at
-    the edge, the zone reaches the nearest other centre (the two zones close the gap)."""
+    ``k = 1``: a jammer of radius ``r`` gives ``p_tau ** (d / r)`` at ``d``, a long tail (a
+    third of P_tau at two radii), so an estimate too strong far away would swell every zone
+    near it: the growth is at most ``cap_share`` of ``r_tau`` (sweep seed 2 with no cap: a
+    phantom of r_tau ~ 100 m 124 m away grew a 23 m jammer's zone to 126 m, and the swarm
+    was told to hold all over the map). A fixed point from ``r_tau``: each step widens it."""
+    top = r_tau * (1.0 + max(cap_share, 0.0))
     if r_tau <= 0.0 or not others or not 0.0 < p_tau < 1.0:
         return r_tau
     r = r_tau
@@ -207,9 +210,8 @@ def combined_r_tau(r_tau: float, others: list[tuple[float, float]], p_tau: float
             if rk > 0.0 and math.isfinite(rk):
                 keep *= 1.0 - p_tau ** (max(d - r, 0.0) / rk)
         if keep <= 1.0 - p_tau:  # the others alone jam at the edge
-            return max(r, min(d for d, _ in others))
-        need = 1.0 - (1.0 - p_tau) / keep  # the P this jammer alone may give at the edge
-        new = r_tau * math.log(need) / math.log(p_tau)
+            return top
+        new = min(r_tau * math.log(1.0 - (1.0 - p_tau) / keep) / math.log(p_tau), top)
         if new - r < 1e-3:
             return max(new, r)
         r = new

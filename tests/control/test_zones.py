@@ -93,7 +93,8 @@ def test_beside_a_second_jammer_a_zone_grows_to_where_the_combined_loss_reaches_
     assert abs(disruption(np.array([r, 0.0]), jam) - p_tau) < 1e-3  # the grown edge: the combined P is P_tau
     assert combined_r_tau(r1, [], p_tau) == r1  # alone: its own disc
     assert combined_r_tau(r1, [(1000.0, r2)], p_tau) - r1 < 1e-3  # a jammer far away adds nothing to speak of
-    assert combined_r_tau(r1, [(50.0, r2)], p_tau) >= 50.0  # the gap between them jammed: the zones meet
+    assert combined_r_tau(r1, [(50.0, r2)], p_tau) == 1.25 * r1  # the gap between them jammed: a quarter more
+    assert combined_r_tau(r1, [(124.0, 100.0)], p_tau) == 1.25 * r1  # a far estimate too strong swells it no more
 
     q = ZoneParams(margin_m=4.0, sigma_k=0.0, far_share=0.0, reaction_share=0.0)
     two = Estimate(jammers=[_est(0.0, 0.0, r1).jammers[0], _est(d, 0.0, r2).jammers[0]], informative=True)
