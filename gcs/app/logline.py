@@ -67,7 +67,8 @@ _EVENT_LINES: dict[type, str] = {
 def event_line(ev: Any) -> str | None:
     """The log line of one station event, or None."""
     if isinstance(ev, PlanSent):
-        return f"plan ({ev.reason}) for vehicle {ev.sysid}: {len(ev.waypoints)} waypoint(s)"
+        route = " ".join(f"({x:.0f}, {y:.0f})" for x, y in ev.waypoints)  # local metres: a flight read from its log
+        return f"plan ({ev.reason}) for vehicle {ev.sysid}: {len(ev.waypoints)} waypoint(s) {route}".rstrip()
     if isinstance(ev, MissionUploaded):
         after = f", {ev.reaction_s:.2f} s after the tick" if ev.reaction_s is not None else ""
         return (f"vehicle {ev.sysid}: mission v{ev.version} uploaded: ACCEPTED in {ev.elapsed_s:.2f} s, "

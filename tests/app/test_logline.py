@@ -35,7 +35,7 @@ def test_json_lines_and_quiet() -> None:
 
 
 def test_each_event_worth_a_line_has_one() -> None:
-    assert event_line(PlanSent(2, 10.0, ((1.0, 2.0), (3.0, 4.0)), "replan")) == "plan (replan) for vehicle 2: 2 waypoint(s)"
+    assert event_line(PlanSent(2, 10.0, ((1.0, 2.0), (3.0, 4.0)), "replan")) == "plan (replan) for vehicle 2: 2 waypoint(s) (1, 2) (3, 4)"
     assert event_line(MissionUploaded(2, 4, 0.31, 2, 0.25, 1)) == ("vehicle 2: mission v4 uploaded: ACCEPTED in 0.25 s, "
                                                                   "2 resend(s), attempt 1, 0.31 s after the tick")
     assert "given up" in event_line(UploadGaveUp(5, 1))
