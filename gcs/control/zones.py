@@ -2,7 +2,7 @@
 
 Pure numpy, local frame (x east, y north, metres), no clock: ``ZoneKeeper.update`` takes
 one tick's estimate and the vehicles' positions and measured P, and returns the discs the
-planner keeps out of. Three things the raw estimate does not give:
+planner keeps out of. What the raw estimate does not give:
 
 1. *Memory.* Each jammer is a track: estimates are matched to tracks by nearest centre
    (a new track only when the tracker reports more jammers than there are tracks), and
@@ -38,7 +38,7 @@ planner keeps out of. Three things the raw estimate does not give:
    So a zone grows by the reaction distance, or by how far its footprint (centre and
    radius) reached beyond its footprints of the last ``history + 1`` ticks if that is less;
    a track younger than that (a jammer just found, maybe from close by) gets all of it.
-   Closed loop, seed 1, 20 flights: pooled path ratio 1.152 -> see docs/PATHS.md.
+   Closed loop, seed 1, 20 flights: pooled path ratio 1.152 -> 1.136 (docs/PATHS.md, fifth pass).
 """
 from __future__ import annotations
 
@@ -137,7 +137,7 @@ class ZoneKeeper:
                 used_e.add(i)
         for i, e in enumerate(entries):
             if i not in used_e:
-                t = _Track(deque(maxlen=self.params.history))
+                t = _Track(deque(maxlen=self.params.history), footprints=deque(maxlen=self.params.history + 1))
                 t.entries.append(e)
                 self.tracks.append(t)
                 used_t.add(len(self.tracks) - 1)
@@ -188,7 +188,6 @@ class ZoneKeeper:
         p = np.clip(np.nan_to_num(pm, nan=1.0), 0.0, 1.0)
         upper = p + 2.0 * np.sqrt(p * (1.0 - p) / w) + 1.0 / w
         return upper < self.params.safe_share * self.p_tau
-
 
 
 def combined_r_tau(r_tau: float, others: list[tuple[float, float]], p_tau: float, cap_share: float = 0.25) -> float:
