@@ -61,9 +61,12 @@ class ControlParams:
     lane_m: float | None = None
     # Every this often (vehicle s) the swarm is planned afresh; a vehicle whose new path is
     # shorter by tighten_gain_m and tighten_share of what is left gets it (gcs.control.tighten).
+    # An upload costs a few messages; 2 m is 0.4 s of flight. 10 m and 5 % (before session 7)
+    # left paths planned round early, wide zones in place: sweep --n 20 --seed 1, one run each,
+    # 1.160 -> 1.140 pooled, worst vehicle 1.557 -> 1.461, time ratio 1.44 -> 1.36 (docs/PATHS.md).
     tighten_interval_s: float = 2.0
-    tighten_gain_m: float = 10.0
-    tighten_share: float = 0.05
+    tighten_gain_m: float = 2.0
+    tighten_share: float = 0.005
     # Arcs round a zone turn at most this much between waypoints (deg): fewer items.
     arc_step_deg: float = 40.0
     # A vehicle is re-planned at most this often (vehicle s), and the whole swarm's
