@@ -6,8 +6,11 @@ passes on the side it is already on: if the cluster's centre lies left of its st
 line to the goal it keeps the cluster on its left (goes round it counter-clockwise,
 i.e. passes right), and the other way round. Vehicles left of the line through the zone
 centre along the travel direction therefore go left, the others right: the swarm splits.
-Two vehicles in file would cross on one side, so the follower takes the other
-(``_split_files``).
+Two vehicles in file may cross on one side; the planner's untangling search sends one
+round the other side only where that costs less than the crossing (until session 7 the
+follower of a pair always took the other side: a vehicle 60 m to one side of a 160 m
+zone flew 437 m round the far side where 306 m would do; sweep seed 1, scenario 1008,
+one vehicle 2.06 times its optimum).
 
 *Lanes.* On each side the threatened vehicles are ranked from the inside out (by how far
 their straight path misses the centre; a leading vehicle counts as slightly further in),
@@ -95,8 +98,6 @@ def sides_and_lanes(scene: Scene, flips: frozenset[tuple[int, int]] = frozenset(
         miss = u[:, 0] * rel[:, 1] - u[:, 1] * rel[:, 0]  # > 0: centre on the left
         along = -np.einsum("nd,nd->n", u, rel)  # ahead of the others: larger
         side = np.where(miss >= 0, 1, -1)
-        ahead_g = -np.einsum("nd,nd->n", u, ref - g)
-        _split_files(side, miss, along, ahead_g, np.any(line_d[:, cl] < radii[cl] + scene.clearance_m, axis=1), scene.lane_m)
         if scene.keep is not None:  # a side once taken is kept (no flip-flop) unless the centre moved well across
             kept = scene.keep[:, ci]
             hold = (kept != 0) & (np.abs(miss) < KEEP_SIDE_SHARE * float(np.max(radii[cl])))
@@ -151,31 +152,6 @@ def _apply_swaps(lanes: list[list[int]], swaps: list[tuple[int, int]]) -> None:
         if i in where and j in where:
             (ki, mi), (kj, mj) = where[i], where[j]
             lanes[ki][mi], lanes[kj][mj] = j, i
-
-
-def _split_files(side: NDArray[np.int64], miss: Array, ahead_s: Array, ahead_g: Array, pushed: NDArray[np.bool_], lane_m: float) -> None:
-    """Send the follower of a pair in file to the other side (in place).
-
-    Two vehicles in file (straight paths less than half a lane apart) whose starts and
-    goals come in the same order along the track cannot both go round one side in
-    nested lanes without crossing: the leader must take the inner lane to get in and the
-    outer one to get out. So the follower goes round the other side. Longer files (big
-    swarms) stay together and share one lane, the followers flying in the leader's wake.
-    """
-    for sgn in (1, -1):
-        members = np.flatnonzero((side == sgn) & pushed)
-        if len(members) < 2:
-            continue
-        depth = np.abs(miss[members])
-        mates = members[depth - depth.min() < lane_m / 2]
-        if len(mates) != 2:
-            continue  # not a pair, or longer files: they fly in file, sharing a lane
-        a, b = mates
-        if (ahead_s[a] - ahead_s[b]) * (ahead_g[a] - ahead_g[b]) > 0:
-            # the one nearer the centre line crosses it (the follower on a tie)
-            da, db = abs(miss[a]), abs(miss[b])
-            nearer = a if (da, ahead_s[b]) < (db, ahead_s[a]) else b
-            side[nearer] = -sgn
 
 
 def _standoff(plan_r: Array, s: Array, g: Array, centres: Array, radii: Array, clearance_m: float) -> None:

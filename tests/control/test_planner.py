@@ -347,3 +347,18 @@ def test_a_vehicle_keeps_the_side_it_goes_round_on_while_the_zone_stays_near_its
     assert passes_south(moved, south)  # the vehicle on its way south keeps south: no flip-flop
     far = Zone(100.0, -20.0, 30.0)  # moved well across: the south side costs too much now
     assert not passes_south(far, south)
+
+
+def test_a_pair_in_file_deep_on_one_side_of_a_zone_is_not_sent_round_the_far_side():
+    """Two vehicles one behind the other, 60 m south of a 80 m zone's centre: going round
+    the north side would cost one of them 130 m more than the south, more than the paths
+    crossing on one side costs; both pass south (the rule that sent the follower of a pair
+    to the other side flew it 437 m where 306 m would do)."""
+    zone = Zone(150.0, 0.0, 80.0)
+    pos = np.array([[0.0, -60.0], [-10.0, -60.0]])
+    goals = np.array([[300.0, -60.0], [290.0, -60.0]])
+    paths = planner.plan(pos, goals, [zone], clearance_m=6.0)
+    for s, path in zip(pos, paths):
+        assert np.all(path[:, 1] < 0.0)  # the south side
+        assert planner.path_length(s, path) < 320.0
+        assert not planner.path_threatened(s, path, [zone])
