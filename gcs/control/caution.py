@@ -30,8 +30,10 @@ Radio evidence (``models.estimator.interference``, through ``Estimate.sinr_margi
 vehicle whose radio measures its SINR within ``sinr_margin_db`` of the SINR at which its link
 fails is near a jammer before it loses any frame (a noise *rise* over time was tried: it
 vanishes once the swarm slows, and the caution flapped). While no estimate is confident it
-begins and holds a caution as a rising loss does, ended by a confident estimate, the SINR
-margin recovering, or ``radio_max_s`` (a radio-held caution is not a far-field phantom: the
+begins and holds a caution as a rising loss does, ended by a confident estimate (zone std
+``radio_confident_m``; that jammer's estimate then answers the radio evidence while it stays
+within ``radio_confident_hold_m``, so a stated std jittering about the threshold does not
+slow and free the swarm every few seconds), the SINR margin recovering, or ``radio_max_s`` (a radio-held caution is not a far-field phantom: the
 noise is measured, so it gets longer than ``max_s``).
 
 Blind cruise: with nothing but link loss to go on (``Estimate.sensing == "loss-only"``: no
@@ -75,6 +77,9 @@ class CautionParams:
     radio_max_s: float = 120.0  # a caution held by radio evidence ends after this at the latest (vehicle s)
     radio_confident_m: float = 12.0  # a radio caution ends on an estimate this certain (zone std, m): ones
     # claiming 18-20 m ended it in sinr sweeps and the swarm sped into zones that were wider
+    radio_confident_hold_m: float = 18.0  # ... and that jammer's estimate answers the radio evidence while it
+    # stays this certain (a fit's stated std jitters by several metres tick to tick: ending at 12 m and
+    # beginning again at 13 m slowed the swarm to the caution speed every few seconds)
     blind_mps: float = 2.5  # the cruise while only link loss can tell where danger is (m/s)
 
 
@@ -110,6 +115,7 @@ class Caution:
         self.count = 0  # cautions begun
         self.blind = False  # flying at the blind cruise (module doc)
         self.by_radio = False  # the caution began on radio evidence
+        self.answered: tuple[float, float] | None = None  # the jammer whose confident estimate ended a radio caution
 
     def caution_speed(self, planned_mps: float, cycle_s: float) -> float:
         """The speed at which loss grows by at most ``growth_per_cycle`` in one cycle (m/s)."""
@@ -154,7 +160,9 @@ class Caution:
         sure += [(z.x, z.y, z.radius_m) for z in zones if z.spread_m < 2.0 * q.max_zone_std_m]
         # radio evidence holds until an estimate itself is confident (a tracked zone's spread is not
         # enough: one 23 m off to the wrong side "explained" the loss and the swarm sped into the jammer)
-        conf = [j for j in confident if j.zone_std_m <= q.radio_confident_m]
+        conf = [j for j in confident if j.zone_std_m <= q.radio_confident_m or self._still_answers(j)]
+        if self.answered is not None and not any(self._still_answers(j) for j in conf):
+            self.answered = None  # that jammer's estimate loosened past the hold, or moved away
         # ... and once begun, until the margin is ``sinr_hysteresis_db`` wider (readings jitter by a dB or two)
         edge = q.sinr_margin_db + (q.sinr_hysteresis_db if self.active and self.by_radio else 0.0)
         radio = est is not None and est.sensing == "radio" and est.sinr_margin_db < edge and not conf
@@ -169,7 +177,7 @@ class Caution:
                 self.speed_mps = round(min(max(q.radio_mps, self.speed_mps), planned_mps), 1)
                 return SpeedOrder(self.speed_mps, (
                     f"caution: a vehicle's radio measures its SINR {est.sinr_margin_db:.1f} dB above the SINR its link "  # type: ignore[union-attr]
-                    f"fails at (a jammer felt before any frame is lost) and {self._why_unsure(est)}: swarm slowed to "
+                    f"fails at (a jammer felt before any frame is lost) and {self._why_unsure(est, True)}: swarm slowed to "
                     f"{self.speed_mps:.1f} m/s"))
             worst = max(up, key=lambda v: LossTrend.share(v.loss.recent))  # type: ignore[union-attr]
             return SpeedOrder(self.speed_mps, (
@@ -183,7 +191,7 @@ class Caution:
         limit = q.radio_max_s if radio_was else q.max_s
         if now_s - self.since >= limit:
             self.cooldown_until = now_s + q.cooldown_s
-            return self._end(f"caution ended: timed out after {limit:g} s with {self._why_unsure(est)}; "
+            return self._end(f"caution ended: timed out after {limit:g} s with {self._why_unsure(est, radio_was)}; "
                              f"no new caution for {q.cooldown_s:g} s")
         slow = round(self.caution_speed(planned_mps, cycle_s), 1)
         up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
@@ -197,6 +205,7 @@ class Caution:
             return None
         if conf and radio_was:
             j = conf[0]
+            self.answered = (j.x, j.y)
             return self._end(f"caution ended: estimate confident, a zone at ({j.x:.0f}, {j.y:.0f}) r {j.r_tau_m:.0f} m "
                              f"+- {j.zone_std_m:.0f} m accounts for the radio's SINR")
         if radio_was and not radio and est is not None and est.sinr_margin_db < q.sinr_margin_db + q.sinr_hysteresis_db:
@@ -207,6 +216,13 @@ class Caution:
                              f"explains the loss")
         return self._end(f"caution ended: loss below {q.min_rise_p:.0%} on every vehicle")
 
+    def _still_answers(self, j: JammerEstimate) -> bool:
+        """``j`` is the jammer whose confident estimate ended the last radio caution (its centre within its
+        zone of that one's), and it is still certain to ``radio_confident_hold_m``."""
+        if self.answered is None or j.zone_std_m > self.params.radio_confident_hold_m:
+            return False
+        return math.dist((j.x, j.y), self.answered) <= max(j.r_tau_m, j.zone_std_m)
+
     def _end(self, reason: str) -> SpeedOrder:
         self.active, self.speed_mps = False, None
         self.streak.clear()
@@ -214,11 +230,12 @@ class Caution:
             return SpeedOrder(self.params.blind_mps, f"{reason}; back to the blind cruise {self.params.blind_mps:.1f} m/s")
         return SpeedOrder(None, f"{reason}; back to the planned cruise")
 
-    def _why_unsure(self, est: Estimate | None) -> str:
+    def _why_unsure(self, est: Estimate | None, radio: bool = False) -> str:
         if est is None or not est.informative or not est.jammers:
             return "no informative estimate"
         j = est.jammers[0]
-        return (f"no estimate certain to {self.params.max_zone_std_m:g} m (best: ({j.x:.0f}, {j.y:.0f}) "
+        need = self.params.radio_confident_m if radio else self.params.max_zone_std_m
+        return (f"no estimate certain to {need:g} m (best: ({j.x:.0f}, {j.y:.0f}) "
                 f"+- {j.zone_std_m:.0f} m)")
 
 

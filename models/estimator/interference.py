@@ -57,7 +57,10 @@ from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
 N_MIN, N_MAX = 1.6, 4.0  # path-loss exponents a jammer's path may have
 N_BEARINGS = 24
 N_SAMPLES = 16
-MIN_SCALE = 1.0  # the whitened residual variance is taken as at least this (0.15 made 2 dB-shadowed fits 48 m off claim +- 29 m)
+MIN_SCALE = 0.25  # the whitened residual variance is taken as at least this (0.15 made 2 dB-shadowed fits 48 m off claim +- 29 m)
+SCALE_Z = -1.2816  # ... and as the residuals' upper 90 % bound: rss over chi-square's 10 % quantile (docs/WORLDS.md)
+N_GRID_K = (-1.0, 0.0, 1.0)  # the grid posterior's exponents: n0 + k n_prior_std
+RECENT_FITS = 5  # fits whose centres' spread is uncertainty too
 PAIR_S = 2.0  # the span of one (ratio, loss) pair: the loss window the GCS counts (gcs.fleet.loss RECENT_S)
 
 
@@ -93,6 +96,12 @@ class InterferenceParams:
 def rnr_db(sinr_db: float) -> float:
     """The RSSI-to-noise ratio (dB) a radio measures at ``sinr_db``: RSSI is signal plus noise."""
     return 10.0 * math.log10(1.0 + 10.0 ** (sinr_db / 10.0))
+
+
+def _chi2_quantile(dof: int, z: float) -> float:
+    """Chi-square's quantile at the standard normal's ``z`` (Wilson-Hilferty), at least 0.05 dof."""
+    c = 2.0 / (9.0 * dof)
+    return dof * max(1.0 - c + z * math.sqrt(c), 0.37) ** 3
 
 
 def _db(mw: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -163,6 +172,7 @@ class InterferenceEstimator:
         self._sinr: dict[int, float] = {}  # newest measured SINR per vehicle index (dB)
         self._rnr: dict[int, deque[tuple[float, float]]] = {}  # (t, rssi - noise) per vehicle index
         self._theta: NDArray[np.float64] | None = None
+        self._recent: deque[tuple[float, float]] = deque(maxlen=RECENT_FITS)  # the last fits' centres
         self._updates = 0
         self.floor_dbm = q.noise_floor_dbm
         self.sinr_margin_db = math.inf
@@ -236,9 +246,10 @@ class InterferenceEstimator:
         return np.linalg.inv(np.linalg.cholesky(cov))
 
     def _grid(self, pos: NDArray, noise: NDArray, floor_mw: float, n0: float,
-              cnt: NDArray) -> tuple[NDArray, NDArray, NDArray, int]:
-        """Candidate positions (C, 2) over a grid, each one's P by least squares on the
-        interference (n = ``n0``), its whitened residual sum of squares, and the cells used."""
+              cnt: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray, int]:
+        """Candidates (C, 2) over a grid of positions, each at the exponents ``n0 + k n_prior_std``
+        (``N_GRID_K``): each one's P by least squares on the interference, its whitened residual sum
+        of squares, its exponent (C,), and the cells used."""
         q = self.q
         use = noise > _db(floor_mw) + 3.0
         if use.sum() < 3:
@@ -248,13 +259,15 @@ class InterferenceEstimator:
         W = self._whitener(p, cnt[use])
         lo, hi = p.min(axis=0) - q.search_m, p.max(axis=0) + q.search_m
         gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, q.grid_m), np.arange(lo[1], hi[1] + 1e-9, q.grid_m))
-        cand = np.stack([gx.ravel(), gy.ravel()], axis=-1)
-        L = 10.0 * np.log10(np.maximum(np.linalg.norm(cand[:, None, :] - p[None, :, :], axis=-1), 1.0))  # (C, m)
+        xy = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+        L = 10.0 * np.log10(np.maximum(np.linalg.norm(xy[:, None, :] - p[None, :, :], axis=-1), 1.0))  # (C, m)
         u = W @ np.ones(len(y))
-        v = (y[None, :] + n0 * L) @ W.T  # (C, m): whitened y + n L, which is P times u
+        wy, wl = W @ y, L @ W.T
+        ns = sorted({min(max(n0 + k * q.n_prior_std, N_MIN), N_MAX) for k in N_GRID_K})
+        v = np.concatenate([wy[None, :] + n * wl for n in ns])  # (C k, m): whitened y + n L, which is P times u
         P = v @ u / (u @ u)
         rss = ((v - P[:, None] * u[None, :]) ** 2).sum(axis=1)
-        return cand, P, rss, len(y)
+        return np.tile(xy, (len(ns), 1)), P, rss, np.repeat(ns, len(xy)), len(y)
 
     @staticmethod
     def _model(th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
@@ -337,19 +350,26 @@ class InterferenceEstimator:
         # the position's posterior over the grid (the profile likelihood, P solved per cell): honest
         # where the Laplace approximation is not (readings along one track leave the bearing to the
         # jammer loose, a banana round the swarm, not an ellipse)
-        cand, P, rss_c, m_used = self._grid(pos, noise, floor_mw, n0, cnt)
+        # the exponent is not known either (the GCS signal's, +- n_prior_std): a jammer nearer with a steeper
+        # fall-off fits a track's readings as well as one further off, so the posterior is over (position, n)
+        # on three exponents, weighted by the prior (fixed at n0, a wrong n placed the jammer 20-40 m off, +- 9 m)
+        cand, P, rss_c, n_c, m_used = self._grid(pos, noise, floor_mw, n0, cnt)
         # the residuals say how much shadowing there is: 0-3 dB in the worlds flown, the whitening assumes
         # shadow_sigma_db; a scale under 1 (down to MIN_SCALE) sharpens the posterior where it is less
-        scale = max(float(rss_c.min()) / max(m_used - 3, 1), MIN_SCALE)
-        w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale))
+        scale = max(float(rss_c.min()) / _chi2_quantile(max(m_used - 3, 1), SCALE_Z), MIN_SCALE)
+        w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale) - 0.5 * ((n_c - n0) / q.n_prior_std) ** 2)
         w /= w.sum()
         b = int(np.argmax(w))
-        starts = [np.array([cand[b, 0], cand[b, 1], P[b], n0])] + ([] if self._theta is None else [self._theta])
+        starts = [np.array([cand[b, 0], cand[b, 1], P[b], n_c[b]])] + ([] if self._theta is None else [self._theta])
         th, _ = min((self._lm(s.copy(), pos, noise, floor_mw, n0, W) for s in starts), key=lambda f: f[1])
         self._theta = th
         mean = w @ cand
         dev = cand - mean
-        cov = (dev * w[:, None]).T @ dev + np.eye(2) * (q.grid_m ** 2 / 12.0 + float(np.sum((th[:2] - mean) ** 2)))
+        # ... and the last fits' centres: a fit that moved by tens of metres a tick ago is not known better than that
+        # (a posterior sharpened on a wrong mode claimed +- 8 m 40 m off; the mode before it was elsewhere)
+        self._recent.append((float(th[0]), float(th[1])))
+        moved = float(np.median([math.dist(c, (th[0], th[1])) for c in self._recent]))
+        cov = (dev * w[:, None]).T @ dev + np.eye(2) * (q.grid_m ** 2 / 12.0 + float(np.sum((th[:2] - mean) ** 2)) + moved ** 2)
         self.failure.fit()
         # the zone's edge: the failure point and the margin (its uncertainty is in r_tau_std; adding one
         # standard deviation too made 90 m zones of 30 m jammers, and flights ran out of time round them)
@@ -357,7 +377,7 @@ class InterferenceEstimator:
         r_hat = float(self._radii(th, sig_ab, thr, floor_mw).max())
         rng = np.random.default_rng(self._updates)
         pick = rng.choice(len(w), size=N_SAMPLES, p=w)
-        draws = np.stack([cand[pick, 0], cand[pick, 1], P[pick], np.full(N_SAMPLES, n0)], axis=-1)
+        draws = np.stack([cand[pick, 0], cand[pick, 1], P[pick], n_c[pick]], axis=-1)
         mids = rng.normal(0.0, math.sqrt(max(self.failure.cov[0, 0], 0.0)), N_SAMPLES)
         rs = np.array([self._radii(d, sig_ab, thr + dm, floor_mw).max() for d, dm in zip(draws, mids)])
         r_std = float(math.hypot(np.std(rs), np.mean(rs) - r_hat))

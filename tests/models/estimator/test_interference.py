@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 
+from gcs.control.caution import CautionParams
 from gcs.fleet.radio import sik_dbm
 from models.estimator.interference import CombinedEstimator, FailureSinr, InterferenceEstimator, rnr_db
 from models.estimator.snapshot import Snapshot
@@ -45,12 +46,14 @@ def _fly(est, field: SinrField, leads: np.ndarray, lateral: float = 0.0, seed: i
 
 def test_from_150_to_60_m_it_fits_the_jammer_but_does_not_claim_it() -> None:
     """One track's readings 60-150 m away fix the range, not the bearing, once 2-3 dB of correlated
-    shadowing is allowed for: the best fit is near the jammer, the estimate says it is not sure."""
+    shadowing is allowed for: the best fit is near the jammer, the estimate says it is not sure
+    (its stated std over twice its error, and far from what ends a radio caution)."""
     est = InterferenceEstimator()
     e = _fly(est, _field(0.0), np.arange(0.0, 91.0, 1.5), lateral=15.0, loss=False)  # lead 150 -> 60 m away
     j = est.last_fit
-    assert j is not None and math.dist((j.x, j.y), JAMMER) < 10.0
-    assert e is not None and not e.informative and j.pos_std_m > math.dist((j.x, j.y), JAMMER)
+    err = math.dist((j.x, j.y), JAMMER) if j is not None else math.inf
+    assert j is not None and err < 10.0
+    assert e is not None and j.pos_std_m > 2.0 * err and j.zone_std_m > 2.0 * CautionParams().radio_confident_m
 
 
 def test_from_150_to_35_m_it_finds_the_jammer_and_a_zone_near_the_true_contour() -> None:
