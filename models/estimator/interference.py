@@ -14,10 +14,14 @@ that rise the way a radio engineer would, over a sliding window of the flight's 
   metres, so the fit is generalised least squares with error covariance
   ``shadow_sigma_db**2 exp(-d / shadow_corr_m) + sigma_db**2 / count`` (without it a track's
   shadowing was fitted as a jammer 50 m to one side, claimed to +- 17 m). A grid over candidate
-  positions solves ``P_j`` for each; its profile likelihood is the position's posterior (mean,
+  positions, each at three exponents (``n0`` and ``n0 +- n_prior_std``, weighted by the prior),
+  solves ``P_j`` for each; its profile likelihood is the position's posterior (mean,
   covariance: a Laplace approximation at the best fit claimed +- 25 m for a jammer 45 m off, the
-  bearing from one track being a banana, not an ellipse), and Levenberg-Marquardt refines the
-  best cell on the full model;
+  bearing from one track being a banana, not an ellipse), its scale the whitened residuals'
+  upper 90 % bound (chi-square), at least ``MIN_SCALE`` (fixed at 1, never below the shadowing
+  assumed, fits 2-5 m off claimed +- 12-25 m: docs/WORLDS.md), widened by how far the last
+  ``RECENT_FITS`` fits' centres lie from this one; Levenberg-Marquardt refines the best cell on
+  the full model;
 - **signal**: the GCS's signal at the vehicle (RSSI less noise, ``gcs.fleet.radio``) fitted as
   log-distance from the GCS (``gcs_xy``);
 - **failure SINR**: the SINR at which the link loses ``p_tau`` of its frames, *learned* from the
