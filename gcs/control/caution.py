@@ -33,7 +33,11 @@ vanishes once the swarm slows, and the caution flapped). While no estimate is co
 begins and holds a caution as a rising loss does, ended by a confident estimate (zone std
 ``radio_confident_m``; that jammer's estimate then answers the radio evidence while it stays
 within ``radio_confident_hold_m``, so a stated std jittering about the threshold does not
-slow and free the swarm every few seconds), the SINR margin recovering, or ``radio_max_s`` (a radio-held caution is not a far-field phantom: the
+slow and free the swarm every few seconds), the SINR margin recovering, or ``radio_max_s``. Its speed follows the radio's margin ``m`` now, down and up
+(slowing to the worst margin seen held swarms at 1.1 m/s long after they had passed the closest
+point): a failure point at least ``closest_fail_m`` from its jammer, on a path-loss exponent of at
+most ``steepest_exp``, is at least ``closest_fail_m (10 ** (m / (10 steepest_exp)) - 1)`` further in,
+and the swarm covers that in no less than one cycle (between the caution speed and ``radio_mps``) (a radio-held caution is not a far-field phantom: the
 noise is measured, so it gets longer than ``max_s``).
 
 Blind cruise: with nothing but link loss to go on (``Estimate.sensing == "loss-only"``: no
@@ -73,7 +77,9 @@ class CautionParams:
     sinr_hysteresis_db: float = 3.0
     radio_mps: float = 2.5  # the cruise of a caution on radio evidence alone (m/s): the SINR is read every second,
     # and a loss that begins to rise under it slows the swarm to the caution speed (1.3 m/s held flights 120 s)
-    sinr_slow_db: float = 10.0  # ... and within this, slowed to the caution speed (dB)
+    closest_fail_m: float = 10.0  # the nearest a link's failure point may lie to its jammer (m: the 15-35 m
+    # contours flown, bent in to 11 m by shadowing) ...
+    steepest_exp: float = 4.0  # ... and the steepest path-loss exponent there (the interference fit's largest)
     radio_max_s: float = 120.0  # a caution held by radio evidence ends after this at the latest (vehicle s)
     radio_confident_m: float = 12.0  # a radio caution ends on an estimate this certain (zone std, m): ones
     # claiming 18-20 m ended it in sinr sweeps and the swarm sped into zones that were wider
@@ -122,6 +128,19 @@ class Caution:
         q = self.params
         step_m = q.growth_per_cycle * 4.0 * q.steepest_width_m
         return min(max(step_m / max(cycle_s, 1e-3), q.min_speed_mps), planned_mps)
+
+    def _room(self, margin_db: float) -> float:
+        """How far (m) a vehicle whose radio is ``margin_db`` above its failure point is from that point at
+        least: jammer-dominated log-distance, the ratio rises ``10 n log10`` of the distance to the jammer,
+        so the point lies ``closest_fail_m (10 ** (margin / (10 steepest_exp)) - 1)`` or more further in."""
+        q = self.params
+        return q.closest_fail_m * (10.0 ** (max(margin_db, 0.0) / (10.0 * q.steepest_exp)) - 1.0)
+
+    def radio_speed(self, margin_db: float, planned_mps: float, cycle_s: float) -> float:
+        """A radio caution's speed: the failure point not reached within one cycle (``_room``), at least
+        the caution speed, at most ``radio_mps`` and the planned cruise (m/s, one decimal)."""
+        v = max(self._room(margin_db) / max(cycle_s, 1e-3), self.caution_speed(planned_mps, cycle_s))
+        return round(min(v, self.params.radio_mps, planned_mps), 1)
 
     def confident(self, est: Estimate | None) -> list[JammerEstimate]:
         """The jammers of ``est`` certain enough to plan around."""
@@ -174,7 +193,7 @@ class Caution:
             self.speed_mps = round(self.caution_speed(planned_mps, cycle_s), 1)
             self.by_radio = radio
             if not up:
-                self.speed_mps = round(min(max(q.radio_mps, self.speed_mps), planned_mps), 1)
+                self.speed_mps = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s)  # type: ignore[union-attr]
                 return SpeedOrder(self.speed_mps, (
                     f"caution: a vehicle's radio measures its SINR {est.sinr_margin_db:.1f} dB above the SINR its link "  # type: ignore[union-attr]
                     f"fails at (a jammer felt before any frame is lost) and {self._why_unsure(est, True)}: swarm slowed to "
@@ -195,12 +214,18 @@ class Caution:
                              f"no new caution for {q.cooldown_s:g} s")
         slow = round(self.caution_speed(planned_mps, cycle_s), 1)
         up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
-        near = radio and est is not None and est.sinr_margin_db < q.sinr_slow_db
-        if (up or near) and self.speed_mps is not None and self.speed_mps > slow:  # a radio caution, and now closer
+        if up and self.speed_mps is not None and self.speed_mps > slow:
             self.speed_mps = slow
-            why = (f"loss rising on vehicle(s) {sorted(v.sysid for v in up)}" if up else
-                   f"a radio's SINR {est.sinr_margin_db:.1f} dB above its failure point")  # type: ignore[union-attr]
-            return SpeedOrder(slow, f"caution: {why} under a radio caution: swarm slowed further to {slow:.1f} m/s")
+            return SpeedOrder(slow, f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} under a radio "
+                                    f"caution: swarm slowed further to {slow:.1f} m/s")
+        if radio and not up and self.speed_mps is not None:  # the radio's margin now sets the speed, down or up
+            to = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s)  # type: ignore[union-attr]
+            if to < self.speed_mps or (to >= 1.25 * self.speed_mps and not worrying):  # up by a quarter or more: no chatter
+                how = "slowed further" if to < self.speed_mps else "sped up"
+                self.speed_mps = to
+                return SpeedOrder(to, f"caution: a radio's SINR {est.sinr_margin_db:.1f} dB above its failure point "  # type: ignore[union-attr]
+                                      f"under a radio caution: swarm {how} to {to:.1f} m/s (the failure point at least "
+                                      f"{self._room(est.sinr_margin_db):.1f} m further, one {cycle_s:.1f} s cycle)")  # type: ignore[union-attr]
         if worrying or radio:
             return None
         if conf and radio_was:

@@ -99,3 +99,17 @@ def test_a_radio_caution_ends_on_a_certain_estimate_and_that_jammer_answers_whil
     c2.update(1.0, quiet, _radio(11.0, 12.0), 5.0, 1.5)
     assert not c2.active
     assert c2.update(2.0, quiet, _radio(15.0, 12.0, x=200.0), 5.0, 1.5) is not None and c2.active
+
+
+def test_a_radio_caution_speed_follows_the_margin_down_and_up() -> None:
+    c, q = Caution(), CautionParams()
+    quiet = [_view(1, (0, 20))]
+    begin = c.update(0.0, quiet, _radio(30.0, 14.0), 5.0, 2.0)  # 14 dB: the failure point 12 m further at least
+    assert begin is not None and begin.speed_mps == q.radio_mps
+    down = c.update(1.0, quiet, _radio(30.0, 3.0), 5.0, 2.0)  # 3 dB: 1.9 m, under one cycle's caution speed
+    assert down is not None and down.speed_mps == round(c.caution_speed(5.0, 2.0), 1) and "slowed further" in down.reason
+    assert c.update(2.0, quiet, _radio(30.0, 3.5), 5.0, 2.0) is None  # no chatter on a small change
+    up = c.update(3.0, quiet, _radio(30.0, 9.0), 5.0, 2.0)  # past the closest point: 6.8 m of room, 3.4 m/s, capped
+    assert up is not None and up.speed_mps == q.radio_mps and "sped up" in up.reason and c.active
+    rising_loss = [_view(1, (6, 20))]
+    assert c.update(4.0, rising_loss, _radio(30.0, 9.0), 5.0, 2.0).speed_mps == round(c.caution_speed(5.0, 2.0), 1)
