@@ -60,7 +60,7 @@ from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
 
 N_MIN, N_MAX = 1.6, 4.0  # path-loss exponents a jammer's path may have
 N_BEARINGS = 24
-N_SAMPLES = 16
+N_SAMPLES = 16  # draws for r_tau_std: the stated zone std jitters by 3 m a tick (median), 35 m (p90); 64 halve the p90 (docs/WORLDS.md)
 MIN_SCALE = 0.25  # the whitened residual variance is taken as at least this (0.15 made 2 dB-shadowed fits 48 m off claim +- 29 m)
 SCALE_Z = -1.2816  # ... and as the residuals' upper 90 % bound: rss over chi-square's 10 % quantile (docs/WORLDS.md)
 N_GRID_K = (-1.0, 0.0, 1.0)  # the grid posterior's exponents: n0 + k n_prior_std
@@ -320,17 +320,24 @@ class InterferenceEstimator:
         a, slope = np.linalg.solve(A, b)
         return float(a), float(slope)
 
-    def _radii(self, th: NDArray, sig_ab: tuple[float, float], threshold_db: float, floor_mw: float) -> NDArray:
-        """Outermost radius (m) of the zone along each bearing from the jammer at ``th``."""
+    def _radii(self, th: NDArray, sig_ab: tuple[float, float], threshold_db: Any, floor_mw: float) -> NDArray:
+        """Outermost radius (m) of the zone along each bearing from the jammer at ``th`` (4,), or (D, 24)
+        for D jammers ``th`` (D, 4) at thresholds (D,)."""
+        one = th.ndim == 1
+        th = np.atleast_2d(th)
+        thr = np.broadcast_to(np.asarray(threshold_db, dtype=float), (len(th),))
         ang = np.linspace(0.0, 2 * math.pi, N_BEARINGS, endpoint=False)
         r = np.arange(1.0, self.q.max_zone_m + 1.0, 2.0)
-        pts = th[None, None, :2] + r[None, :, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[:, None, :]
+        pts = th[:, None, None, :2] + r[None, None, :, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None, :, None, :]
         dg = np.maximum(np.hypot(pts[..., 0] - self.q.gcs_xy[0], pts[..., 1] - self.q.gcs_xy[1]), 1.0)
-        s = sig_ab[0] - sig_ab[1] * 10.0 * np.log10(dg)
-        i = _db(floor_mw + _mw(th[2] - th[3] * 10.0 * np.log10(r)))[None, :]
-        inside = 10.0 * np.log10(1.0 + _mw(s - i)) < threshold_db  # the RSSI-to-noise ratio there
-        last = np.where(inside.any(axis=1), len(r) - 1 - np.argmax(inside[:, ::-1], axis=1), -1)
-        return np.where(last >= 0, r[np.maximum(last, 0)], 0.0)
+        s = sig_ab[0] - sig_ab[1] * 10.0 * np.log10(dg)  # (D, bearings, radii)
+        i = _db(floor_mw + _mw(th[:, 2:3] - th[:, 3:4] * 10.0 * np.log10(r)[None, :]))[:, None, :]
+        # the RSSI-to-noise ratio there, 10 log10(1 + SINR), under the threshold: SINR under 10^(thr/10) - 1
+        sinr_thr = _db(np.maximum(_mw(thr) - 1.0, 1e-30))
+        inside = s - i < sinr_thr[:, None, None]
+        last = np.where(inside.any(axis=2), len(r) - 1 - np.argmax(inside[..., ::-1], axis=2), -1)
+        out = np.where(last >= 0, r[np.maximum(last, 0)], 0.0)
+        return out[0] if one else out
 
     def fail_point(self) -> float:
         """The ratio (dB) at which the link loses ``p_tau``: learned, but at most ``max_learn_down_db``
@@ -383,7 +390,7 @@ class InterferenceEstimator:
         pick = rng.choice(len(w), size=N_SAMPLES, p=w)
         draws = np.stack([cand[pick, 0], cand[pick, 1], P[pick], n_c[pick]], axis=-1)
         mids = rng.normal(0.0, math.sqrt(max(self.failure.cov[0, 0], 0.0)), N_SAMPLES)
-        rs = np.array([self._radii(d, sig_ab, thr + dm, floor_mw).max() for d, dm in zip(draws, mids)])
+        rs = self._radii(draws, sig_ab, thr + mids, floor_mw).max(axis=1)
         r_std = float(math.hypot(np.std(rs), np.mean(rs) - r_hat))
         r_tau = max(r_hat, 0.0)
         A = (q.p_tau ** (1.0 / r_tau)) if r_tau > 1e-6 else 1e-9
