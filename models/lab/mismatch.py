@@ -27,21 +27,40 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from gcs.fleet.radio import sik_dbm
 from models.estimator.interference import InterferenceEstimator
 from models.estimator.snapshot import Snapshot
 from models.estimator.tracker import Tracker
 from models.world.field import PaperField, SinrField
 from models.world.formation import slots
-from models.world.jamming import Jammer, strength_for_radius
+from models.world import sinr
+from models.world.jamming import Jammer, danger_radius, strength_for_radius
 from models.world.sinr import LinkBudget, SinrJammer, tx_for_r50
-from sitl_stub.link import radio_levels, sik_units
 
 PACKETS, DT_S, SPEED_MPS, NEAR_M = 20, 0.5, 5.0, 60.0
 Z90 = 1.6448536269514722
 ESTIMATORS = (("tracker, paper model (zone off)", False), ("tracker + model-free zone (GCS default)", True),
               ("radio interference estimate (RADIO_STATUS)", None))
 RADIO_S = 1.0  # a RADIO_STATUS reading (and an interference fit) a second
+
+
+def _radio(field: object, link: LinkBudget, pos: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Each vehicle's (RSSI, noise) in dBm as its SiK radio reports them: the stub's levels
+    (``sitl_stub.link.radio_levels``: a sinr world's jammer powers, a paper jammer's equivalent
+    point jammer putting the link's 50 % SINR on its r_tau), 1 dB of noise, SiK's 1/1.9 dB steps
+    (``(dBm + 127) 1.9`` within 0..254; the lab may not import the stub, so the same formulas)."""
+    if hasattr(field, "powers"):
+        i_mw = np.sum(10.0 ** (np.asarray(field.powers(pos)) / 10.0), axis=-1)  # type: ignore[attr-defined]
+    else:
+        i_mw = np.zeros(len(pos))
+        for j in field.jammers:  # type: ignore[attr-defined]
+            r_tau = float(danger_radius(j.A, field.p_tau, j.k))  # type: ignore[attr-defined]
+            edge = 10.0 ** ((float(sinr.gcs_dbm(np.array([j.x, j.y]), link)) - link.mid_db) / 10.0) - 10.0 ** (link.noise_dbm / 10.0)
+            d = np.maximum(np.hypot(pos[:, 0] - j.x, pos[:, 1] - j.y), sinr.MIN_DISTANCE_M)
+            i_mw = i_mw + max(edge, 0.0) * (max(r_tau, sinr.MIN_DISTANCE_M) / d) ** link.path_loss_exp
+    floor = 10.0 ** (link.noise_dbm / 10.0)
+    s_mw = 10.0 ** (np.asarray(sinr.gcs_dbm(pos, link)) / 10.0)
+    sik = lambda dbm: np.clip(np.round((dbm + rng.normal(0.0, 1.0, len(pos)) + 127.0) * 1.9), 0, 254) / 1.9 - 127.0  # noqa: E731
+    return sik(10.0 * np.log10(s_mw + i_mw + floor)), sik(10.0 * np.log10(i_mw + floor))
 
 
 @dataclass
@@ -92,11 +111,7 @@ def _flight(field: object, xy: tuple[float, float], r50: float, rng: np.random.G
         pos = start + SPEED_MPS * t * along + off
         pm = rng.binomial(PACKETS, field.loss(pos)) / PACKETS  # type: ignore[attr-defined]
         if i % round(RADIO_S / DT_S) == 0:
-            rssi, noise = rssi.copy(), noise.copy()
-            for k, p in enumerate(pos):
-                vr, vn, _, _ = radio_levels(field, link, (float(p[0]), float(p[1])))
-                rssi[k] = sik_dbm(sik_units(vr + radio_rng.normal(0.0, 1.0)))
-                noise[k] = sik_dbm(sik_units(vn + radio_rng.normal(0.0, 1.0)))
+            rssi, noise = _radio(field, link, pos, radio_rng)
             radio_t = np.full(6, float(t))
         out.append(Snapshot(pos, np.tile(SPEED_MPS * along, (6, 1)), pm, np.zeros(6), 20.0, 0.5, 1.0, PACKETS, float(t),
                             rssi_dbm=rssi, noise_dbm=noise, radio_t=radio_t))
