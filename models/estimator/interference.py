@@ -14,10 +14,14 @@ that rise the way a radio engineer would, over a sliding window of the flight's 
   metres, so the fit is generalised least squares with error covariance
   ``shadow_sigma_db**2 exp(-d / shadow_corr_m) + sigma_db**2 / count`` (without it a track's
   shadowing was fitted as a jammer 50 m to one side, claimed to +- 17 m). A grid over candidate
-  positions solves ``P_j`` for each; its profile likelihood is the position's posterior (mean,
+  positions, each at three exponents (``n0`` and ``n0 +- n_prior_std``, weighted by the prior),
+  solves ``P_j`` for each; its profile likelihood is the position's posterior (mean,
   covariance: a Laplace approximation at the best fit claimed +- 25 m for a jammer 45 m off, the
-  bearing from one track being a banana, not an ellipse), and Levenberg-Marquardt refines the
-  best cell on the full model;
+  bearing from one track being a banana, not an ellipse), its scale the whitened residuals'
+  upper 90 % bound (chi-square), at least ``MIN_SCALE`` (fixed at 1, never below the shadowing
+  assumed, fits 2-5 m off claimed +- 12-25 m: docs/WORLDS.md), widened by how far the last
+  ``RECENT_FITS`` fits' centres lie from this one; Levenberg-Marquardt refines the best cell on
+  the full model;
 - **signal**: the GCS's signal at the vehicle (RSSI less noise, ``gcs.fleet.radio``) fitted as
   log-distance from the GCS (``gcs_xy``);
 - **failure SINR**: the SINR at which the link loses ``p_tau`` of its frames, *learned* from the
@@ -56,8 +60,11 @@ from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
 
 N_MIN, N_MAX = 1.6, 4.0  # path-loss exponents a jammer's path may have
 N_BEARINGS = 24
-N_SAMPLES = 16
-MIN_SCALE = 1.0  # the whitened residual variance is taken as at least this (0.15 made 2 dB-shadowed fits 48 m off claim +- 29 m)
+N_SAMPLES = 16  # draws for r_tau_std: the stated zone std jitters by 3 m a tick (median), 35 m (p90); 64 halve the p90 (docs/WORLDS.md)
+MIN_SCALE = 0.25  # the whitened residual variance is taken as at least this (0.15 made 2 dB-shadowed fits 48 m off claim +- 29 m)
+SCALE_Z = -1.2816  # ... and as the residuals' upper 90 % bound: rss over chi-square's 10 % quantile (docs/WORLDS.md)
+N_GRID_K = (-1.0, 0.0, 1.0)  # the grid posterior's exponents: n0 + k n_prior_std
+RECENT_FITS = 5  # fits whose centres' spread is uncertainty too
 PAIR_S = 2.0  # the span of one (ratio, loss) pair: the loss window the GCS counts (gcs.fleet.loss RECENT_S)
 
 
@@ -93,6 +100,12 @@ class InterferenceParams:
 def rnr_db(sinr_db: float) -> float:
     """The RSSI-to-noise ratio (dB) a radio measures at ``sinr_db``: RSSI is signal plus noise."""
     return 10.0 * math.log10(1.0 + 10.0 ** (sinr_db / 10.0))
+
+
+def _chi2_quantile(dof: int, z: float) -> float:
+    """Chi-square's quantile at the standard normal's ``z`` (Wilson-Hilferty), at least 0.05 dof."""
+    c = 2.0 / (9.0 * dof)
+    return dof * max(1.0 - c + z * math.sqrt(c), 0.37) ** 3
 
 
 def _db(mw: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -163,6 +176,7 @@ class InterferenceEstimator:
         self._sinr: dict[int, float] = {}  # newest measured SINR per vehicle index (dB)
         self._rnr: dict[int, deque[tuple[float, float]]] = {}  # (t, rssi - noise) per vehicle index
         self._theta: NDArray[np.float64] | None = None
+        self._recent: deque[tuple[float, float]] = deque(maxlen=RECENT_FITS)  # the last fits' centres
         self._updates = 0
         self.floor_dbm = q.noise_floor_dbm
         self.sinr_margin_db = math.inf
@@ -236,9 +250,10 @@ class InterferenceEstimator:
         return np.linalg.inv(np.linalg.cholesky(cov))
 
     def _grid(self, pos: NDArray, noise: NDArray, floor_mw: float, n0: float,
-              cnt: NDArray) -> tuple[NDArray, NDArray, NDArray, int]:
-        """Candidate positions (C, 2) over a grid, each one's P by least squares on the
-        interference (n = ``n0``), its whitened residual sum of squares, and the cells used."""
+              cnt: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray, int]:
+        """Candidates (C, 2) over a grid of positions, each at the exponents ``n0 + k n_prior_std``
+        (``N_GRID_K``): each one's P by least squares on the interference, its whitened residual sum
+        of squares, its exponent (C,), and the cells used."""
         q = self.q
         use = noise > _db(floor_mw) + 3.0
         if use.sum() < 3:
@@ -248,13 +263,15 @@ class InterferenceEstimator:
         W = self._whitener(p, cnt[use])
         lo, hi = p.min(axis=0) - q.search_m, p.max(axis=0) + q.search_m
         gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, q.grid_m), np.arange(lo[1], hi[1] + 1e-9, q.grid_m))
-        cand = np.stack([gx.ravel(), gy.ravel()], axis=-1)
-        L = 10.0 * np.log10(np.maximum(np.linalg.norm(cand[:, None, :] - p[None, :, :], axis=-1), 1.0))  # (C, m)
+        xy = np.stack([gx.ravel(), gy.ravel()], axis=-1)
+        L = 10.0 * np.log10(np.maximum(np.linalg.norm(xy[:, None, :] - p[None, :, :], axis=-1), 1.0))  # (C, m)
         u = W @ np.ones(len(y))
-        v = (y[None, :] + n0 * L) @ W.T  # (C, m): whitened y + n L, which is P times u
+        wy, wl = W @ y, L @ W.T
+        ns = sorted({min(max(n0 + k * q.n_prior_std, N_MIN), N_MAX) for k in N_GRID_K})
+        v = np.concatenate([wy[None, :] + n * wl for n in ns])  # (C k, m): whitened y + n L, which is P times u
         P = v @ u / (u @ u)
         rss = ((v - P[:, None] * u[None, :]) ** 2).sum(axis=1)
-        return cand, P, rss, len(y)
+        return np.tile(xy, (len(ns), 1)), P, rss, np.repeat(ns, len(xy)), len(y)
 
     @staticmethod
     def _model(th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
@@ -303,17 +320,24 @@ class InterferenceEstimator:
         a, slope = np.linalg.solve(A, b)
         return float(a), float(slope)
 
-    def _radii(self, th: NDArray, sig_ab: tuple[float, float], threshold_db: float, floor_mw: float) -> NDArray:
-        """Outermost radius (m) of the zone along each bearing from the jammer at ``th``."""
+    def _radii(self, th: NDArray, sig_ab: tuple[float, float], threshold_db: Any, floor_mw: float) -> NDArray:
+        """Outermost radius (m) of the zone along each bearing from the jammer at ``th`` (4,), or (D, 24)
+        for D jammers ``th`` (D, 4) at thresholds (D,)."""
+        one = th.ndim == 1
+        th = np.atleast_2d(th)
+        thr = np.broadcast_to(np.asarray(threshold_db, dtype=float), (len(th),))
         ang = np.linspace(0.0, 2 * math.pi, N_BEARINGS, endpoint=False)
         r = np.arange(1.0, self.q.max_zone_m + 1.0, 2.0)
-        pts = th[None, None, :2] + r[None, :, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[:, None, :]
+        pts = th[:, None, None, :2] + r[None, None, :, None] * np.stack([np.cos(ang), np.sin(ang)], axis=-1)[None, :, None, :]
         dg = np.maximum(np.hypot(pts[..., 0] - self.q.gcs_xy[0], pts[..., 1] - self.q.gcs_xy[1]), 1.0)
-        s = sig_ab[0] - sig_ab[1] * 10.0 * np.log10(dg)
-        i = _db(floor_mw + _mw(th[2] - th[3] * 10.0 * np.log10(r)))[None, :]
-        inside = 10.0 * np.log10(1.0 + _mw(s - i)) < threshold_db  # the RSSI-to-noise ratio there
-        last = np.where(inside.any(axis=1), len(r) - 1 - np.argmax(inside[:, ::-1], axis=1), -1)
-        return np.where(last >= 0, r[np.maximum(last, 0)], 0.0)
+        s = sig_ab[0] - sig_ab[1] * 10.0 * np.log10(dg)  # (D, bearings, radii)
+        i = _db(floor_mw + _mw(th[:, 2:3] - th[:, 3:4] * 10.0 * np.log10(r)[None, :]))[:, None, :]
+        # the RSSI-to-noise ratio there, 10 log10(1 + SINR), under the threshold: SINR under 10^(thr/10) - 1
+        sinr_thr = _db(np.maximum(_mw(thr) - 1.0, 1e-30))
+        inside = s - i < sinr_thr[:, None, None]
+        last = np.where(inside.any(axis=2), len(r) - 1 - np.argmax(inside[..., ::-1], axis=2), -1)
+        out = np.where(last >= 0, r[np.maximum(last, 0)], 0.0)
+        return out[0] if one else out
 
     def fail_point(self) -> float:
         """The ratio (dB) at which the link loses ``p_tau``: learned, but at most ``max_learn_down_db``
@@ -337,19 +361,26 @@ class InterferenceEstimator:
         # the position's posterior over the grid (the profile likelihood, P solved per cell): honest
         # where the Laplace approximation is not (readings along one track leave the bearing to the
         # jammer loose, a banana round the swarm, not an ellipse)
-        cand, P, rss_c, m_used = self._grid(pos, noise, floor_mw, n0, cnt)
+        # the exponent is not known either (the GCS signal's, +- n_prior_std): a jammer nearer with a steeper
+        # fall-off fits a track's readings as well as one further off, so the posterior is over (position, n)
+        # on three exponents, weighted by the prior (fixed at n0, a wrong n placed the jammer 20-40 m off, +- 9 m)
+        cand, P, rss_c, n_c, m_used = self._grid(pos, noise, floor_mw, n0, cnt)
         # the residuals say how much shadowing there is: 0-3 dB in the worlds flown, the whitening assumes
         # shadow_sigma_db; a scale under 1 (down to MIN_SCALE) sharpens the posterior where it is less
-        scale = max(float(rss_c.min()) / max(m_used - 3, 1), MIN_SCALE)
-        w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale))
+        scale = max(float(rss_c.min()) / _chi2_quantile(max(m_used - 3, 1), SCALE_Z), MIN_SCALE)
+        w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale) - 0.5 * ((n_c - n0) / q.n_prior_std) ** 2)
         w /= w.sum()
         b = int(np.argmax(w))
-        starts = [np.array([cand[b, 0], cand[b, 1], P[b], n0])] + ([] if self._theta is None else [self._theta])
+        starts = [np.array([cand[b, 0], cand[b, 1], P[b], n_c[b]])] + ([] if self._theta is None else [self._theta])
         th, _ = min((self._lm(s.copy(), pos, noise, floor_mw, n0, W) for s in starts), key=lambda f: f[1])
         self._theta = th
         mean = w @ cand
         dev = cand - mean
-        cov = (dev * w[:, None]).T @ dev + np.eye(2) * (q.grid_m ** 2 / 12.0 + float(np.sum((th[:2] - mean) ** 2)))
+        # ... and the last fits' centres: a fit that moved by tens of metres a tick ago is not known better than that
+        # (a posterior sharpened on a wrong mode claimed +- 8 m 40 m off; the mode before it was elsewhere)
+        self._recent.append((float(th[0]), float(th[1])))
+        moved = float(np.median([math.dist(c, (th[0], th[1])) for c in self._recent]))
+        cov = (dev * w[:, None]).T @ dev + np.eye(2) * (q.grid_m ** 2 / 12.0 + float(np.sum((th[:2] - mean) ** 2)) + moved ** 2)
         self.failure.fit()
         # the zone's edge: the failure point and the margin (its uncertainty is in r_tau_std; adding one
         # standard deviation too made 90 m zones of 30 m jammers, and flights ran out of time round them)
@@ -357,9 +388,9 @@ class InterferenceEstimator:
         r_hat = float(self._radii(th, sig_ab, thr, floor_mw).max())
         rng = np.random.default_rng(self._updates)
         pick = rng.choice(len(w), size=N_SAMPLES, p=w)
-        draws = np.stack([cand[pick, 0], cand[pick, 1], P[pick], np.full(N_SAMPLES, n0)], axis=-1)
+        draws = np.stack([cand[pick, 0], cand[pick, 1], P[pick], n_c[pick]], axis=-1)
         mids = rng.normal(0.0, math.sqrt(max(self.failure.cov[0, 0], 0.0)), N_SAMPLES)
-        rs = np.array([self._radii(d, sig_ab, thr + dm, floor_mw).max() for d, dm in zip(draws, mids)])
+        rs = self._radii(draws, sig_ab, thr + mids, floor_mw).max(axis=1)
         r_std = float(math.hypot(np.std(rs), np.mean(rs) - r_hat))
         r_tau = max(r_hat, 0.0)
         A = (q.p_tau ** (1.0 / r_tau)) if r_tau > 1e-6 else 1e-9
