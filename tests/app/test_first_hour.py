@@ -51,7 +51,10 @@ def _check_screen(demo: dict[str, Any]) -> None:
     screen, joined = demo["screen"]
     lines = screen.rstrip("\n").splitlines()
     assert lines and lines[0].startswith("antijam watch"), screen  # the header is on screen
-    assert lines == joined.rstrip("\n").splitlines(), "a row wrapped:\n" + screen
+    # a wrapped row is two screen lines that ``-J`` joins back into one; the two captures are
+    # a moment apart and the view redraws 4 times a second (its "heard" ages tick), so the
+    # line count is compared, not the text
+    assert len(lines) == len(joined.rstrip("\n").splitlines()), "a row wrapped:\n" + screen
     rows = [l for l in lines if l[:5].strip().isdigit()]
     assert [int(l[:5]) for l in rows] == [1, 2, 3, 4, 5, 6], screen
     assert "target (" in lines[1], screen
