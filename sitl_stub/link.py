@@ -33,9 +33,8 @@ from typing import Any
 import numpy as np
 
 from models.world import sinr
-from models.world.jamming import danger_radius
 from models.world.measurement import measure_p
-from models.world.sinr import LinkBudget
+from models.world.sinr import LinkBudget, interference_mw
 
 # SiK radios report RSSI and noise as 0..254 (255: unknown)
 RSSI_MAX = 254
@@ -52,22 +51,6 @@ def sik_units(dbm: float) -> int:
 
 def _mw(dbm: float) -> float:
     return 10.0 ** (dbm / 10.0)
-
-
-def interference_mw(law: Any, link: LinkBudget, xy: tuple[float, float]) -> float:
-    """The jammers' received power (mW) at ``xy`` (module doc: a paper jammer's equivalent)."""
-    total = 0.0
-    pos = np.asarray(xy, dtype=float)
-    for f in getattr(law, "parts", [law]):
-        if hasattr(f, "powers"):  # a sinr world: each jammer's power there, shadowing included
-            total += float(np.sum(10.0 ** (np.asarray(f.powers(pos)) / 10.0)))
-            continue
-        for j in getattr(f, "jammers", []):  # the paper's: the equivalent point jammer (module doc)
-            r_tau = float(danger_radius(j.A, f.p_tau, j.k))
-            at_edge = _mw(float(sinr.gcs_dbm(np.array([j.x, j.y]), link)) - link.mid_db) - _mw(link.noise_dbm)
-            d = max(math.hypot(pos[0] - j.x, pos[1] - j.y), sinr.MIN_DISTANCE_M)
-            total += max(at_edge, 0.0) * (max(r_tau, sinr.MIN_DISTANCE_M) / d) ** link.path_loss_exp
-    return total
 
 
 def radio_levels(law: Any, link: LinkBudget, xy: tuple[float, float],

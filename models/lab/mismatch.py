@@ -33,7 +33,7 @@ from models.estimator.tracker import Tracker
 from models.world.field import PaperField, SinrField
 from models.world.formation import slots
 from models.world import sinr
-from models.world.jamming import Jammer, danger_radius, strength_for_radius
+from models.world.jamming import Jammer, strength_for_radius
 from models.world.sinr import LinkBudget, SinrJammer, tx_for_r50
 
 PACKETS, DT_S, SPEED_MPS, NEAR_M = 20, 0.5, 5.0, 60.0
@@ -45,18 +45,9 @@ RADIO_S = 1.0  # a RADIO_STATUS reading (and an interference fit) a second
 
 def _radio(field: object, link: LinkBudget, pos: np.ndarray, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     """Each vehicle's (RSSI, noise) in dBm as its SiK radio reports them: the stub's levels
-    (``sitl_stub.link.radio_levels``: a sinr world's jammer powers, a paper jammer's equivalent
-    point jammer putting the link's 50 % SINR on its r_tau), 1 dB of noise, SiK's 1/1.9 dB steps
-    (``(dBm + 127) 1.9`` within 0..254; the lab may not import the stub, so the same formulas)."""
-    if hasattr(field, "powers"):
-        i_mw = np.sum(10.0 ** (np.asarray(field.powers(pos)) / 10.0), axis=-1)  # type: ignore[attr-defined]
-    else:
-        i_mw = np.zeros(len(pos))
-        for j in field.jammers:  # type: ignore[attr-defined]
-            r_tau = float(danger_radius(j.A, field.p_tau, j.k))  # type: ignore[attr-defined]
-            edge = 10.0 ** ((float(sinr.gcs_dbm(np.array([j.x, j.y]), link)) - link.mid_db) / 10.0) - 10.0 ** (link.noise_dbm / 10.0)
-            d = np.maximum(np.hypot(pos[:, 0] - j.x, pos[:, 1] - j.y), sinr.MIN_DISTANCE_M)
-            i_mw = i_mw + max(edge, 0.0) * (max(r_tau, sinr.MIN_DISTANCE_M) / d) ** link.path_loss_exp
+    (``models.world.sinr.interference_mw``, as ``sitl_stub.link.radio_levels``), 1 dB of noise,
+    SiK's 1/1.9 dB steps (``(dBm + 127) 1.9`` within 0..254)."""
+    i_mw = np.array([sinr.interference_mw(field, link, (float(x), float(y))) for x, y in pos])
     floor = 10.0 ** (link.noise_dbm / 10.0)
     s_mw = 10.0 ** (np.asarray(sinr.gcs_dbm(pos, link)) / 10.0)
     sik = lambda dbm: np.clip(np.round((dbm + rng.normal(0.0, 1.0, len(pos)) + 127.0) * 1.9), 0, 254) / 1.9 - 127.0  # noqa: E731

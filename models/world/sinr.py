@@ -40,6 +40,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from models.world.jamming import danger_radius
+
 MIN_DISTANCE_M = 1.0  # path loss is not extrapolated inside the 1 m reference distance
 N_FEATURES = 256  # cosines per shadowing field: correlation error ~ 1/sqrt(N)
 P_EPS = 1e-12  # the loss stays below 1 (as the paper model's)
@@ -222,3 +224,23 @@ def sinr_loss(positions: ArrayLike, jammers: list[SinrJammer], link: LinkBudget,
               shadows: list[ShadowField]) -> NDArray[np.float64]:
     """True packet loss at ``positions`` (...): the logistic of the SINR."""
     return loss_from_sinr(sinr_db(positions, jammer_dbm(positions, jammers, link, shadows), link), link)
+
+
+def interference_mw(law: object, link: LinkBudget, xy: tuple[float, float]) -> float:
+    """The jammers' received power (mW) at ``xy``: a sinr world's, each jammer's power there
+    with its shadowing; a paper world's (no radio physics), its equivalent point jammer at the
+    jammer's position over the link's log-distance law, with the power that puts the link's
+    50 % SINR (``mid_db``) on the paper's ``r_tau`` (``sitl_stub.link``'s module doc). What
+    the stub's radios report (RADIO_STATUS) and the lab's flights feed the interference fit."""
+    total = 0.0
+    pos = np.asarray(xy, dtype=float)
+    for f in getattr(law, "parts", [law]):
+        if hasattr(f, "powers"):
+            total += float(np.sum(10.0 ** (np.asarray(f.powers(pos)) / 10.0)))
+            continue
+        for j in getattr(f, "jammers", []):
+            r_tau = float(danger_radius(j.A, f.p_tau, j.k))
+            at_edge = 10.0 ** ((float(gcs_dbm(np.array([j.x, j.y]), link)) - link.mid_db) / 10.0) - 10.0 ** (link.noise_dbm / 10.0)
+            d = max(math.hypot(pos[0] - j.x, pos[1] - j.y), MIN_DISTANCE_M)
+            total += max(at_edge, 0.0) * (max(r_tau, MIN_DISTANCE_M) / d) ** link.path_loss_exp
+    return total
