@@ -151,17 +151,19 @@ class ZoneKeeper:
         pos = np.asarray(positions, dtype=float).reshape(-1, 2)
         pm = np.asarray(p, dtype=float).reshape(-1)
         cores = [(t.centre(), float(np.median(np.array(t.entries)[:, 2]))) for t in self.tracks]
+        safe = self._safe(pm)
         out = []
         for k, t in enumerate(self.tracks):
             c, r = cores[k]
             others = [(float(np.linalg.norm(c - ck)), rk) for i, (ck, rk) in enumerate(cores) if i != k]
-            out.append(self._zone(t, pos, pm, extra_m, combined_r_tau(r, others, self.p_tau)))
+            out.append(self._zone(t, c, combined_r_tau(r, others, self.p_tau), pos, safe, extra_m))
         return out
 
-    def _zone(self, t: _Track, pos: Array, pm: Array, extra_m: float, r_tau: float) -> Zone:
+    def _zone(self, t: _Track, c: Array, r_tau: float, pos: Array, safe: NDArray[np.bool_], extra_m: float) -> Zone:
+        """Track ``t``'s zone round its centre ``c`` with its core ``r_tau`` (``zones``);
+        ``safe``: the vehicles whose measured P proves them outside every disc."""
         q = self.params
         e = np.array(t.entries)
-        c = np.median(e[:, :2], axis=0)
         jitter = float(np.median(np.linalg.norm(e[:, :2] - c, axis=1)))
         dist = np.linalg.norm(pos - c, axis=1) if len(pos) else np.array([0.0])
         t.nearest_m = min(t.nearest_m, float(dist.min())) if len(pos) else t.nearest_m
@@ -175,7 +177,6 @@ class ZoneKeeper:
         grew = t.growth_m(float(c[0]), float(c[1]), radius) if q.reaction_by_growth else math.inf
         t.footprints.append((float(c[0]), float(c[1]), radius))
         radius += q.reaction_share * min(max(extra_m, 0.0), grew)
-        safe = self._safe(pm)
         if len(pos) and np.any(safe):
             tight = float(dist[safe].min()) - q.clip_gap_m
             radius = min(radius, max(tight, r_tau + q.floor_m))
