@@ -148,8 +148,9 @@ def _leaves_them_all(pts: Array, zones: list[Zone]) -> bool:
     ``EXIT_SLACK`` times the shortest straight way out of them (plus ``EXIT_PAD_M``)? Where
     zones overlap no leg may lead away from every centre it starts in (a radial exit out of
     one ends in the next), and the vehicle must still be let out; a leg across a zone, out
-    of its far side, is still refused. Legs into zones the start is not in are checked as
-    any other leg."""
+    of its far side, is still refused by the length. Such a leg is excused for every zone,
+    those the start is not in too (the planner's way out runs on through an overlapping
+    neighbour), so within that length it may also cross a zone it meets after leaving."""
     if len(pts) < 2 or not zones:
         return False
     c = np.array([[z.x, z.y] for z in zones], dtype=float)
