@@ -38,7 +38,7 @@ def make_estimator(cfg: GcsConfig) -> Any:
     tracker = Tracker(p_tau=cfg.p_tau, k=cfg.k, comm_range_m=cfg.comm_range_m, max_jammers=cfg.max_jammers)
     est = CombinedEstimator(tracker, InterferenceEstimator(InterferenceParams(
         noise_floor_dbm=r.noise_floor_dbm, fail_sinr_prior_db=r.fail_sinr_prior_db, margin_db=r.margin_db,
-        p_tau=cfg.p_tau)))
+        cliff_db=r.cliff_db, p_tau=cfg.p_tau)))
     pos = np.array([[0.0, 0.0], [10.0, 0.0], [0.0, 10.0]])
     est.update(Snapshot(pos, np.zeros_like(pos), np.array([0.01, 0.02, 0.0]), np.zeros(3),
                         cfg.comm_range_m, cfg.p_tau, cfg.k, 100, 0.0))

@@ -113,7 +113,9 @@ class RadioSenseModel(_Strict):
                                    "-174 dBm/Hz over a ~250 kHz SiK channel plus ~8 dB noise figure")
     fail_sinr_prior_db: float = Field(10.0, ge=-10, le=40, description="prior SINR at which a link loses p_tau of its "
                                       "frames (dB), learned in flight from loss vs measured SINR; conservative: FSK needs ~10 dB")
-    margin_db: float = Field(3.0, ge=0, le=20, description="the interference zone is where SINR is below the failure SINR + this (dB)")
+    margin_db: float = Field(0.0, ge=0, le=20, description="the interference zone is where SINR is below the failure SINR + this (dB)")
+    cliff_db: float = Field(3.0, ge=0, le=20, description="wherever a radio measured its SINR within this of the failure SINR "
+                            "is inside the danger zone, whatever the fitted zone says (dB)")
     blind_speed_mps: float = Field(2.5, gt=0, le=50, description="cruise while only link loss can tell where a jammer is "
                                    "(no JAM_P, no RADIO_STATUS): a loss cliff is seen once loss begins (m/s)")
 

@@ -81,9 +81,9 @@ class CautionParams:
     # contours flown, bent in to 11 m by shadowing) ...
     steepest_exp: float = 4.0  # ... and the steepest path-loss exponent there (the interference fit's largest)
     radio_max_s: float = 120.0  # a caution held by radio evidence ends after this at the latest (vehicle s)
-    radio_confident_m: float = 12.0  # a radio caution ends on an estimate this certain (zone std, m): ones
+    radio_confident_m: float = 20.0  # a radio caution ends on an estimate this certain (zone std, m): ones
     # claiming 18-20 m ended it in sinr sweeps and the swarm sped into zones that were wider
-    radio_confident_hold_m: float = 18.0  # ... and that jammer's estimate answers the radio evidence while it
+    radio_confident_hold_m: float = 26.0  # ... and that jammer's estimate answers the radio evidence while it
     # stays this certain (a fit's stated std jitters by several metres tick to tick: ending at 12 m and
     # beginning again at 13 m slowed the swarm to the caution speed every few seconds)
     blind_mps: float = 2.5  # the cruise while only link loss can tell where danger is (m/s)
@@ -148,6 +148,16 @@ class Caution:
             return []
         return [j for j in est.jammers if math.isfinite(j.r_tau_m) and j.zone_std_m <= self.params.max_zone_std_m]
 
+    def placed(self, est: Estimate | None) -> list[JammerEstimate]:
+        """The jammers of ``est`` that answer radio evidence: placed to ``radio_confident_m`` (their
+        ``placed_std_m``: the link's failure point, learned only from loss at the cliff, does not
+        shrink while the swarm stands off, and the zone's uncertainty term already holds it), or the
+        one that ended the last radio caution, still placed to ``radio_confident_hold_m``."""
+        if est is None or not est.informative:
+            return []
+        return [j for j in est.jammers if math.isfinite(j.r_tau_m)
+                and (j.placed_std_m <= self.params.radio_confident_m or self._still_answers(j))]
+
     def _explained(self, v: VehicleView, sure: list[tuple[float, float, float]]) -> bool:
         """Its loss is accounted for: a confident zone lies near it, and its loss no longer rises
         (a vehicle planned round a right zone sees its loss level off; one whose loss still rises
@@ -179,7 +189,7 @@ class Caution:
         sure += [(z.x, z.y, z.radius_m) for z in zones if z.spread_m < 2.0 * q.max_zone_std_m]
         # radio evidence holds until an estimate itself is confident (a tracked zone's spread is not
         # enough: one 23 m off to the wrong side "explained" the loss and the swarm sped into the jammer)
-        conf = [j for j in confident if j.zone_std_m <= q.radio_confident_m or self._still_answers(j)]
+        conf = self.placed(est)
         if self.answered is not None and not any(self._still_answers(j) for j in conf):
             self.answered = None  # that jammer's estimate loosened past the hold, or moved away
         # ... and once begun, until the margin is ``sinr_hysteresis_db`` wider (readings jitter by a dB or two)
@@ -232,7 +242,7 @@ class Caution:
             j = conf[0]
             self.answered = (j.x, j.y)
             return self._end(f"caution ended: estimate confident, a zone at ({j.x:.0f}, {j.y:.0f}) r {j.r_tau_m:.0f} m "
-                             f"+- {j.zone_std_m:.0f} m accounts for the radio's SINR")
+                             f"(placed to +- {j.placed_std_m:.0f} m, zone +- {j.zone_std_m:.0f} m) accounts for the radio's SINR")
         if radio_was and not radio and est is not None and est.sinr_margin_db < q.sinr_margin_db + q.sinr_hysteresis_db:
             return None  # radio evidence answered only by a zone not yet certain to radio_confident_m
         if sure:
@@ -244,7 +254,7 @@ class Caution:
     def _still_answers(self, j: JammerEstimate) -> bool:
         """``j`` is the jammer whose confident estimate ended the last radio caution (its centre within its
         zone of that one's), and it is still certain to ``radio_confident_hold_m``."""
-        if self.answered is None or j.zone_std_m > self.params.radio_confident_hold_m:
+        if self.answered is None or j.placed_std_m > self.params.radio_confident_hold_m:
             return False
         return math.dist((j.x, j.y), self.answered) <= max(j.r_tau_m, j.zone_std_m)
 
@@ -260,6 +270,10 @@ class Caution:
             return "no informative estimate"
         j = est.jammers[0]
         need = self.params.radio_confident_m if radio else self.params.max_zone_std_m
+        if radio:
+            j = min(est.jammers, key=lambda k: k.placed_std_m)
+            return (f"no jammer placed to {need:g} m (best: ({j.x:.0f}, {j.y:.0f}) "
+                    f"+- {j.placed_std_m:.0f} m, zone +- {j.zone_std_m:.0f} m)")
         return (f"no estimate certain to {need:g} m (best: ({j.x:.0f}, {j.y:.0f}) "
                 f"+- {j.zone_std_m:.0f} m)")
 

@@ -25,6 +25,12 @@ planner keeps out of. What the raw estimate does not give:
    window) is below ``safe_share * P_tau`` is demonstrably outside the danger disc, so
    the zone is clipped to leave it just outside (never below ``r_tau + floor_m``):
    a safe vehicle is never "inside", and the planner never has to find it a way out.
+   That proof holds where P is the jammer's own (``JAM_P``: the paper's smooth law). Where
+   P is the link's loss (no ``JAM_P``: ``Estimate.sensing`` "radio" or "loss-only") it does
+   not: a real link's loss is a cliff, under 1 % until a few metres from 50 %, so a clip
+   there keeps ``cliff_keep_share`` of the uncertainty term (sinr sweep, seed 1: clipped to
+   ``r_tau + floor_m`` round a radio zone 9 m off, a vehicle was jammed 2 m inside the
+   true contour).
 5. *Jammers add up.* The vehicles' loss is the jammers' combined ``1 - prod (1 - P_j)``, so
    beside a second jammer the loss passes ``P_tau`` outside the first one's own disc (sweep
    seed 2: vehicles jammed 1-3 m outside the nearer disc, at a combined P of 0.501 where
@@ -32,7 +38,14 @@ planner keeps out of. What the raw estimate does not give:
    jammer's P, combined with what the other tracks' jammers give at the point of its edge
    nearest to each of them (the paper's law with ``k = 1``: ``P = P_tau ** (d / r_tau)``),
    reaches ``P_tau``, grown by a quarter of ``r_tau`` at most (``combined_r_tau``).
-6. *Room to turn where a zone moves.* The reaction distance (how far a vehicle flies on its
+6. *Where a radio measured the cliff is inside.* Without ``JAM_P`` a vehicle's radio measures how
+   close its link is to failing (``Estimate.cliff_xy``: where its SINR came within a few dB of the
+   failure point, ``models.estimator.interference``). A fitted zone is a circle and a real contour
+   is not (shadowing stretched one to 74 m on one side of a 21 m jammer, and vehicles flew into
+   it outside the zone): each such point within ``cliff_reach_m`` of a zone's edge puts it inside
+   that zone (the nearest), ``margin_m`` deep, so the planner takes the vehicle out and keeps the
+   others off. The points stay as long as the readings (jammers stand still).
+7. *Room to turn where a zone moves.* The reaction distance (how far a vehicle flies on its
    old mission before a new one takes effect) is room for a zone that grows or moves
    between a plan and its upload: a path planned round a zone that stays put stays safe.
    So a zone grows by the reaction distance, or by how far its footprint (centre and
@@ -83,7 +96,9 @@ class ZoneParams:
     floor_m: float = 2.0  # clipping never shrinks a zone below r_tau + this
     safe_share: float = 0.8  # P below this share of P_tau (upper bound) proves a vehicle safe
     clip_gap_m: float = 1.0  # a safe vehicle is left this far outside a clipped zone
+    cliff_keep_share: float = 0.5  # ... and a clip keeps this share of the uncertainty term where P is link loss
     history: int = 5  # estimates per track in the median
+    cliff_reach_m: float = 40.0  # a cliff point this far outside a zone's edge or nearer grows it (module doc, 6)
     forget_ticks: int = 20  # unmatched informative ticks before a track is dropped
 
 
@@ -115,10 +130,16 @@ class ZoneKeeper:
         self.p_tau = p_tau
         self.window_packets = window_packets
         self.tracks: list[_Track] = []
+        self.link_loss = False  # P is the link's loss, not the jammer's (module doc, 4)
+        self.cliff = np.zeros((0, 2))  # where radios measured the cliff (module doc, 6)
 
     def update(self, est: Estimate | None, positions: Array, p: Array, extra_m: float = 0.0) -> list[Zone]:
         """Zones after this tick's estimate (None or uninformative: the tracks as they are),
         each grown by ``reaction_share`` of ``extra_m`` (the reaction distance) before the clipping."""
+        if est is not None and est.sensing:
+            self.link_loss = est.sensing != "jam-p"
+        if est is not None and est.cliff_xy is not None:
+            self.cliff = np.asarray(est.cliff_xy, dtype=float).reshape(-1, 2)
         if est is not None and est.informative:
             good = [j for j in est.jammers if j.pos_std_m <= self.params.max_std_m and math.isfinite(j.r_tau_m)]
             self._match([(j.x, j.y, max(j.r_tau_m, 0.0), j.zone_std_m) for j in good])
@@ -157,7 +178,21 @@ class ZoneKeeper:
             c, r = cores[k]
             others = [(float(np.linalg.norm(c - ck)), rk) for i, (ck, rk) in enumerate(cores) if i != k]
             out.append(self._zone(t, c, combined_r_tau(r, others, self.p_tau), pos, safe, extra_m))
-        return out
+        return self._cliff_inside(out)
+
+    def _cliff_inside(self, zones: list[Zone]) -> list[Zone]:
+        """Each zone grown to hold the cliff points nearest its edge, ``margin_m`` deep (module doc, 6)."""
+        if not zones or not len(self.cliff):
+            return zones
+        c = np.array([[z.x, z.y] for z in zones])
+        r = np.array([z.radius_m for z in zones])
+        d = np.linalg.norm(self.cliff[:, None, :] - c[None, :, :], axis=-1)  # (points, zones)
+        k = np.argmin(d - r[None, :], axis=1)
+        gap = d[np.arange(len(d)), k] - r[k]
+        need = r.copy()
+        for i in np.flatnonzero(gap <= self.params.cliff_reach_m):
+            need[k[i]] = max(need[k[i]], d[i, k[i]] + self.params.margin_m)
+        return [z if need[i] <= z.radius_m else Zone(z.x, z.y, float(need[i]), z.spread_m) for i, z in enumerate(zones)]
 
     def _zone(self, t: _Track, c: Array, r_tau: float, pos: Array, safe: NDArray[np.bool_], extra_m: float) -> Zone:
         """Track ``t``'s zone round its centre ``c`` with its core ``r_tau`` (``zones``);
@@ -179,7 +214,8 @@ class ZoneKeeper:
         radius += q.reaction_share * min(max(extra_m, 0.0), grew)
         if len(pos) and np.any(safe):
             tight = float(dist[safe].min()) - q.clip_gap_m
-            radius = min(radius, max(tight, r_tau + q.floor_m))
+            keep = q.cliff_keep_share * spread if self.link_loss else 0.0
+            radius = min(radius, max(tight, r_tau + q.floor_m + keep))
         spread = max(0.0, min(spread, radius - r_tau - q.floor_m))
         return Zone(float(c[0]), float(c[1]), float(radius), float(spread))
 

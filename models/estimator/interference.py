@@ -38,7 +38,8 @@ that rise the way a radio engineer would, over a sliding window of the flight's 
   below the failure SINR + ``margin_db``, traced along ``N_BEARINGS`` rays from the jammer; its
   ``r_tau`` is the farthest ray (the zone is not a circle: it reaches further beyond the jammer,
   where the GCS's signal is weaker). ``r_tau_std`` from ``N_SAMPLES`` draws of the grid
-  posterior and of the failure SINR.
+  posterior and of the failure SINR; ``r_tau_std_placed_m`` from the same draws at the failure
+  SINR as it stands (how well the jammer itself is placed: the caution's test, ``gcs.control.caution``).
 
 ``sinr_margin_db``: the smallest margin of any vehicle's measured ratio (now) over the learned
 failure point or the prior's, whichever is higher: the caution's radio evidence (``gcs.control.caution``).
@@ -75,7 +76,10 @@ class InterferenceParams:
     fail_sinr_prior_std_db: float = 3.0
     fail_width_prior_db: float = 2.0  # prior logistic width (dB)
     max_learn_down_db: float = 3.0  # learning lowers the failure point by at most this (dB)
-    margin_db: float = 3.0  # the zone is where SINR is under the failure SINR + this
+    margin_db: float = 0.0  # the zone is where SINR is under the failure SINR + this: 0, where the link fails
+    # (3 dB made every zone 1.3-2.2x the true contour, and flights ran out of time round them) ...
+    cliff_db: float = 3.0  # ... and wherever a radio measured its ratio within this of the failure point is
+    # inside it (``cliff_points``: a real contour is no circle, shadowing stretched one to 74 m on one side)
     min_excess_db: float = 6.0  # informative once cells measure interference this far above the floor
     min_cells: int = 8
     near_margin_db: float = 4.0
@@ -175,6 +179,7 @@ class InterferenceEstimator:
         self._pair_t: dict[int, float] = {}
         self._sinr: dict[int, float] = {}  # newest measured SINR per vehicle index (dB)
         self._rnr: dict[int, deque[tuple[float, float]]] = {}  # (t, rssi - noise) per vehicle index
+        self._ratios: deque[tuple[float, float, float, float]] = deque(maxlen=4000)  # t, x, y, ratio (3 readings)
         self._theta: NDArray[np.float64] | None = None
         self._recent: deque[tuple[float, float]] = deque(maxlen=RECENT_FITS)  # the last fits' centres
         self._updates = 0
@@ -192,7 +197,7 @@ class InterferenceEstimator:
         # the caution's margin is over the learned failure point or the prior's, whichever is higher:
         # a paper world's gradual loss taught a broad curve whose midpoint wandered 5-12 dB, and the
         # swarm was slowed only once inside the loss
-        fail = max(self.failure.at(self.q.p_tau), self.failure.prior[0])
+        fail = self.fail_point()
         for i in range(snap.n):
             t_i = float(snap.radio_t[i])
             if math.isfinite(t_i) and snap.t - t_i <= self.q.fresh_s and i in self._sinr:
@@ -212,6 +217,7 @@ class InterferenceEstimator:
             margin = min(margin, r - noise - fail)
             h = self._rnr.setdefault(i, deque(maxlen=16))
             h.append((t, r - noise))
+            self._ratios.append((t, x, y, float(_db(np.mean(_mw(np.array([v for _, v in list(h)[-3:]])))))))
             if t - self._pair_t.get(i, -math.inf) >= PAIR_S and snap.window_packets:
                 # the loss share is counted over the last PAIR_S: paired with the ratio over the same
                 # span (the newest reading alone, nearer the jammer than the frames counted, taught a
@@ -339,6 +345,17 @@ class InterferenceEstimator:
         out = np.where(last >= 0, r[np.maximum(last, 0)], 0.0)
         return out[0] if one else out
 
+    def cliff_points(self, t_now: float) -> NDArray[np.float64]:
+        """Where a vehicle's radio measured its ratio (the power mean of its last 3 readings, 0.6 dB of noise
+        where one has 1) within ``cliff_db`` of the failure point (``fail_point``), over the window (M, 2) m:
+        inside the danger zone by measurement. Loss on a real link's cliff climbs from 1 % to 50 % in a few
+        metres; the ratio falls ~0.5 dB a metre there, readings come once a second: 3 dB is a few seconds."""
+        if not self._ratios:
+            return np.zeros((0, 2))
+        a = np.array(self._ratios)
+        keep = (a[:, 0] >= t_now - self.q.window_s) & (a[:, 3] < self.fail_point() + self.q.cliff_db)
+        return a[keep, 1:3]
+
     def fail_point(self) -> float:
         """The ratio (dB) at which the link loses ``p_tau``: learned, but at most ``max_learn_down_db``
         under the prior's (module doc)."""
@@ -392,10 +409,13 @@ class InterferenceEstimator:
         mids = rng.normal(0.0, math.sqrt(max(self.failure.cov[0, 0], 0.0)), N_SAMPLES)
         rs = self._radii(draws, sig_ab, thr + mids, floor_mw).max(axis=1)
         r_std = float(math.hypot(np.std(rs), np.mean(rs) - r_hat))
+        # ... and the same draws at the failure point as it is now: how well the jammer itself is placed
+        rs0 = self._radii(draws, sig_ab, np.full(N_SAMPLES, thr), floor_mw).max(axis=1)
+        r_std0 = float(math.hypot(np.std(rs0), np.mean(rs0) - r_hat))
         r_tau = max(r_hat, 0.0)
         A = (q.p_tau ** (1.0 / r_tau)) if r_tau > 1e-6 else 1e-9
         j = JammerEstimate(float(th[0]), float(th[1]), float(min(max(A, 1e-9), 1 - 1e-9)), r_tau,
-                           np.asarray(cov), max(r_std, 1.0))
+                           np.asarray(cov), max(r_std, 1.0), max(min(r_std0, r_std), 1.0))
         self.last_fit = j
         # a vehicle at the cliff (its ratio within near_margin_db of the failure point) gets the fit as it is,
         # up to near_pos_std_m: a wide zone to keep out of beats none (swarms crept into the cliff waiting)
@@ -451,7 +471,9 @@ class CombinedEstimator:
         ie = None
         if how == "radio":  # not with JAM_P: its tick time (tens of ms) is the tracker's then
             ie = self.last_interference = self.interference.update(snap)
-        out = replace(est, jammers=list(est.jammers), sinr_margin_db=self.interference.sinr_margin_db, sensing=how)
+        cliff = self.interference.cliff_points(snap.t) if how == "radio" else None
+        out = replace(est, jammers=list(est.jammers), sinr_margin_db=self.interference.sinr_margin_db, sensing=how,
+                      cliff_xy=cliff)
         if ie is None or how == "jam-p":  # a P the vehicles measure themselves: the tracker's, as before
             return out
         if not ie.informative:

@@ -57,6 +57,10 @@ class JammerEstimate:
     r_tau_m: float
     cov_xy: NDArray[np.float64] = field(default_factory=lambda: np.eye(2) * 1e6)  # (2, 2) m^2
     r_tau_std_m: float = 1e3
+    # the part of ``r_tau_std_m`` left when the link's failure point is taken as known (None: all of
+    # it). The radio estimate's zone is where the link would fail, and that point is learned only from
+    # loss near the cliff (models.estimator.interference): it does not shrink while the swarm stands off
+    r_tau_std_placed_m: float | None = None
 
     @property
     def pos_std_m(self) -> float:
@@ -67,6 +71,13 @@ class JammerEstimate:
     def zone_std_m(self) -> float:
         """The danger zone's uncertainty (m): position and radius together, ``hypot(pos_std_m, r_tau_std_m)``."""
         return math.hypot(self.pos_std_m, self.r_tau_std_m)
+
+    @property
+    def placed_std_m(self) -> float:
+        """How well the jammer itself is known (m): ``zone_std_m`` with the link's failure point taken as
+        known (``r_tau_std_placed_m``); the same as ``zone_std_m`` for an estimate without one."""
+        r = self.r_tau_std_m if self.r_tau_std_placed_m is None else self.r_tau_std_placed_m
+        return math.hypot(self.pos_std_m, r)
 
     def to_dict(self) -> dict:
         return {
@@ -92,6 +103,9 @@ class Estimate:
     # the estimate rests on ("jam-p", "radio", "loss-only"; "" unknown).
     sinr_margin_db: float = float("inf")
     sensing: str = ""
+    # where a vehicle's radio measured itself at the cliff, near the SINR its link fails at (M, 2) m:
+    # inside the danger zone by measurement, whatever the fitted zone says (None: no radio evidence)
+    cliff_xy: NDArray[np.float64] | None = None
 
     def to_dict(self) -> dict:
         return {"jammers": [j.to_dict() for j in self.jammers], "informative": self.informative}

@@ -74,31 +74,45 @@ def test_a_phantom_cannot_stop_the_swarm_for_good() -> None:
     assert c.active and c.count == 2
 
 
-def _radio(std: float, margin_db: float, x: float = 60.0) -> Estimate:
-    e = Estimate([JammerEstimate(x, 0.0, 0.9, 30.0, np.eye(2) * std ** 2, 1.0)], informative=True)
+def _radio(std: float, margin_db: float, x: float = 60.0, fail_std: float | None = None) -> Estimate:
+    """A radio estimate placed to ``std``; ``fail_std``: its radius's std from the failure point's uncertainty too."""
+    e = Estimate([JammerEstimate(x, 0.0, 0.9, 30.0, np.eye(2) * std ** 2, fail_std or 1.0, 1.0)], informative=True)
     e.sinr_margin_db, e.sensing = margin_db, "radio"
     return e
 
 
-def test_a_radio_caution_ends_on_a_certain_estimate_and_that_jammer_answers_while_its_std_jitters() -> None:
+def test_a_radio_caution_ends_on_a_placed_jammer_and_that_jammer_answers_while_its_std_jitters() -> None:
     c, q = Caution(), CautionParams()
+    need, hold = q.radio_confident_m, q.radio_confident_hold_m
     quiet = [_view(1, (0, 20))]
-    order = c.update(0.0, quiet, _radio(30.0, 12.0), 5.0, 1.5)  # the radio near its failure point, no certain estimate
-    assert order is not None and c.active and c.by_radio and "certain to 12 m" in order.reason
-    assert c.update(1.0, quiet, _radio(15.0, 12.0), 5.0, 1.5) is None  # +- 15 m: not certain enough to end it
-    end = c.update(2.0, quiet, _radio(11.0, 12.0), 5.0, 1.5)
+    order = c.update(0.0, quiet, _radio(need + 10.0, 12.0), 5.0, 1.5)  # the radio near its failure point, none placed
+    assert order is not None and c.active and c.by_radio and f"placed to {need:g} m" in order.reason
+    assert c.update(1.0, quiet, _radio(need + 3.0, 12.0), 5.0, 1.5) is None  # not placed well enough to end it
+    end = c.update(2.0, quiet, _radio(need - 1.0, 12.0), 5.0, 1.5)
     assert end is not None and end.speed_mps is None and "estimate confident" in end.reason and not c.active
-    # the same jammer's stated std back at 15 m: still answers the radio evidence, no new caution
-    assert c.update(3.0, quiet, _radio(15.0, 12.0), 5.0, 1.5) is None and not c.active
+    # the same jammer's stated std back over the threshold: still answers the radio evidence, no new caution
+    assert c.update(3.0, quiet, _radio(need + 3.0, 12.0), 5.0, 1.5) is None and not c.active
     # loosened past the hold: the radio evidence is unanswered again
-    again = c.update(4.0, quiet, _radio(q.radio_confident_hold_m + 2.0, 12.0), 5.0, 1.5)
+    again = c.update(4.0, quiet, _radio(hold + 2.0, 12.0), 5.0, 1.5)
     assert again is not None and c.active
     # ... and a jammer elsewhere is not the one that answered
     c2 = Caution()
-    c2.update(0.0, quiet, _radio(30.0, 12.0), 5.0, 1.5)
-    c2.update(1.0, quiet, _radio(11.0, 12.0), 5.0, 1.5)
+    c2.update(0.0, quiet, _radio(need + 10.0, 12.0), 5.0, 1.5)
+    c2.update(1.0, quiet, _radio(need - 1.0, 12.0), 5.0, 1.5)
     assert not c2.active
-    assert c2.update(2.0, quiet, _radio(15.0, 12.0, x=200.0), 5.0, 1.5) is not None and c2.active
+    assert c2.update(2.0, quiet, _radio(need + 3.0, 12.0, x=200.0), 5.0, 1.5) is not None and c2.active
+
+
+def test_the_failure_points_uncertainty_does_not_hold_a_radio_caution() -> None:
+    """The link's failure point is learned only from loss at the cliff: a jammer placed well whose zone is
+    wide only from it ends the caution (the planner's zone keeps that uncertainty)."""
+    c, q = Caution(), CautionParams()
+    quiet = [_view(1, (0, 20))]
+    c.update(0.0, quiet, _radio(q.radio_confident_m + 10.0, 12.0), 5.0, 1.5)
+    wide = _radio(5.0, 12.0, fail_std=3.0 * q.radio_confident_m)
+    assert wide.jammers[0].zone_std_m > 2.0 * q.radio_confident_m
+    end = c.update(1.0, quiet, wide, 5.0, 1.5)
+    assert end is not None and "estimate confident" in end.reason and not c.active
 
 
 def test_a_radio_caution_speed_follows_the_margin_down_and_up() -> None:

@@ -74,6 +74,30 @@ def test_a_vehicle_whose_p_proves_it_safe_is_left_outside_the_zone():
     assert unsafe.radius_m > 40.0  # a vehicle near P_tau proves nothing: no clipping
 
 
+def test_where_p_is_link_loss_a_low_loss_clips_the_zone_less():
+    """A link's loss is a cliff: a vehicle losing 5 % may be metres from 50 %, so a clip keeps half of
+    the uncertainty term there, and all of the clip is kept where P is the jammer's own (JAM_P)."""
+    pos = np.array([[150.0, -26.0]])  # 30 m from the estimate, measuring 5 %
+    def zone(sensing: str) -> float:
+        e = _est(150.0, 4.0, 20.0, 10.0)  # radius 20 + 4 + 20 = 44 m
+        e.sensing = sensing
+        return ZoneKeeper(ZoneParams(far_share=0.0), window_packets=100).update(e, pos, np.array([0.05]))[0].radius_m
+    jam_p, link = zone("jam-p"), zone("radio")
+    assert jam_p < 30.0  # the vehicle left outside
+    assert link > jam_p and link >= 20.0 + 2.0 + 0.5 * 2.0 * np.hypot(10.0, 0.5) - 1e-6
+
+
+def test_where_a_radio_measured_the_cliff_is_inside_the_nearest_zone():
+    k = ZoneKeeper(ZoneParams(far_share=0.0, margin_m=4.0))
+    e = _est(150.0, 4.0, 20.0, 2.0)
+    plain = k.update(e, FAR, SAFE_P)[0].radius_m
+    e.cliff_xy = np.array([[150.0, 4.0 + plain + 10.0], [400.0, 4.0]])  # 10 m beyond the edge, and far off
+    z = k.update(e, FAR, SAFE_P)[0]
+    assert abs(z.radius_m - (plain + 10.0 + 4.0)) < 1e-6  # the near point inside, margin_m deep; the far one ignored
+    again = k.update(None, FAR, SAFE_P)[0]  # an uninformative tick keeps the points
+    assert abs(again.radius_m - z.radius_m) < 1e-6
+
+
 def test_two_jammers_are_two_tracks_and_uninformative_ticks_keep_them():
     k = ZoneKeeper()
     two = Estimate(jammers=[_est(100.0, 0.0).jammers[0], _est(250.0, 50.0).jammers[0]], informative=True)
