@@ -155,10 +155,12 @@ class Parts:
     ridge: NDArray  # (B, 3, 3): the range-strength ridge's share of the second moment (``ridge_images``)
     pos: NDArray
     pm: NDArray
+    th_gcn: NDArray | None = None  # (B, 3): the GCN's answer (the prior's mean)
+    shift: NDArray | None = None  # (B, 3): how far ``near_blend`` moves the answer (``combine``)
 
     def raw(self) -> tuple[NDArray, NDArray, NDArray, NDArray]:
-        """The answer (B, 3), the two parts' mixture covariance (B, 3, 3) before the scale, the
-        range-strength ridge's second moment (B, 3, 3) and the mirror image's (B, 3, 3)."""
+        """The answer (B, 3) before the near blend, the two parts' mixture covariance (B, 3, 3)
+        before the scale, the range-strength ridge's second moment (B, 3, 3) and the mirror image's (B, 3, 3)."""
         mean, cov = mixture(self.w, self.th_map, self.cov_map, self.th_ml, self.cov_ml)
         d = self.mirror
         return mean, cov, self.ridge, self.p_mirror[:, None, None] * d[:, :, None] * d[:, None, :]
@@ -170,10 +172,29 @@ class Parts:
 
     def combine(self, noise: NoiseModel) -> tuple[NDArray, NDArray]:
         """The answer (B, 3) and its stated covariance (B, 3, 3): ``stated_region`` of the two
-        parts' mixture (scaled by ``region_scale``), the ridge's and the mirror image's moments."""
+        parts' mixture (scaled by ``region_scale``), the ridge's and the mirror image's moments;
+        then the near blend's ``shift`` of the answer and ``holding_both`` of that region."""
         mean, cov, ridge, mirror = self.raw()
         scaled = region_scale.region(noise_key(noise), self.features(mean, cov), cov, ridge)
-        return mean, stated_region(self.w, scaled, self.cov_ml, ridge) + mirror
+        stated = stated_region(self.w, scaled, self.cov_ml, ridge) + mirror
+        if self.shift is None:
+            return mean, stated
+        return mean + self.shift, holding_both(stated, self.shift)
+
+
+def holding_both(cov: NDArray, shift: NDArray) -> NDArray:
+    """A covariance (B, 3, 3) whose 90 % region about the answer moved by ``shift`` (B, 3) holds
+    the 90 % region of ``cov`` (B, 3, 3) about the answer before the move, whole (and so its
+    position block's 2-D region holds the old one's): the Minkowski sum of that ellipsoid and
+    the segment of the move, (1 + r) cov + (1 + 1/r) shift shift^T / q, r the move in units of
+    the region's radius (sqrt(shift^T cov^-1 shift / q), q the chi-square quantile ``CHI2_2_90``),
+    which widens the region by 1 + r each way and holds both ends of the move. So the near
+    blend moves the answer and never narrows what the stated region covered."""
+    r = np.sqrt(np.maximum(np.einsum("bi,bi->b", shift, solve_batch(cov, shift)), 0.0) / CHI2_2_90)
+    moved = r > 1e-12
+    rr = np.where(moved, r, 1.0)
+    out = (1.0 + r)[:, None, None] * cov + ((1.0 + 1.0 / rr) / CHI2_2_90)[:, None, None] * shift[:, :, None] * shift[:, None, :]
+    return np.where(moved[:, None, None], out, cov)
 
 
 def stated_region(w: NDArray, scaled: NDArray, cov_ml: NDArray, ridge: NDArray) -> NDArray:
@@ -188,6 +209,30 @@ def stated_region(w: NDArray, scaled: NDArray, cov_ml: NDArray, ridge: NDArray) 
     within 60 m; 93-96 % with the likelihood's own; docs/ESTIMATOR.md)."""
     wb = w[:, None, None]
     return wb * scaled + (1.0 - wb) * (cov_ml + ridge)
+
+
+def near_blend(th_map: NDArray, th_gcn: NDArray, th_ml: NDArray, centre: NDArray, key: str) -> NDArray:
+    """The GCN part's answer (B, 3) after the near blend: the MAP ``th_map``, moved where the likelihood fit's own
+    range from the swarm's centroid ``centre`` (B, 2) is small toward the fixed blend
+    ``a th_gcn + (1 - a) th_ml`` of the GCN's answer and the likelihood fit's, by the gate
+    1 / (1 + exp((range - r0) / width)) (``region_scale.blend``: a, r0, width per noise key,
+    fitted on the calibration split by ``models.lab.posterior_calibration``; no blend where
+    the calibration has none). Why: close to the jammer the two answers' errors are only
+    0.3-0.4 correlated (windows of 20 packets, within 30 m), so their average is far better
+    than either (0.69-0.75x least squares' median position error on four draws), while the
+    MAP, weighting them by their Laplace precisions on a curved likelihood, lands by the fit
+    (0.85-0.97x): no precision weighting tried (the double count's correction, a tempered
+    likelihood, a stronger prior) came near the plain average there (docs/ESTIMATOR.md).
+    The stated region is computed before the move and then widened to hold it whole
+    (``holding_both``): the blend is a point estimate's rule, not a posterior's."""
+    params = region_scale.blend(key)
+    if params is None:
+        return th_map
+    a, r0, width = params
+    rho = np.linalg.norm(th_ml[:, :2] - centre, axis=1)
+    g = 1.0 / (1.0 + np.exp(np.clip((rho - r0) / width, -50.0, 50.0)))
+    target = a * th_gcn + (1.0 - a) * th_ml
+    return th_map + g[:, None] * (target - th_map)
 
 
 def support_weight(r_tau_gcn_m: NDArray) -> NDArray:
@@ -303,9 +348,11 @@ def ridge_from_nll(theta: NDArray, pts: NDArray, nll_answer: NDArray, nll_pts: N
 
 def make_parts(th_map: NDArray, cov_map: NDArray, th_ml: NDArray, cov_q: NDArray, d2: NDArray, phi: NDArray,
                prior: Prior, r_tau_gcn_m: NDArray, pos: NDArray, pm: NDArray, noise: NoiseModel, k: float) -> Parts:
-    """``Parts`` from the fits: the GCN part's weight (conflict and training support) and the
-    mirror image of the mixture's answer under the mixture (``prior``: the GCN's, heavy-tailed)."""
+    """``Parts`` from the fits: the GCN part's weight (conflict and training support), the mirror
+    image of the mixture's answer under the mixture (``prior``: the GCN's, heavy-tailed) and the
+    near blend's shift of the answer (``near_blend``, in the GCN part's share)."""
     w = prior_weight(d2) * support_weight(r_tau_gcn_m)
+    shift = w[:, None] * (near_blend(th_map, prior.mean, th_ml, pos.mean(axis=1), noise_key(noise)) - th_map)
     mean = w[:, None] * th_map + (1.0 - w[:, None]) * th_ml
 
     def prior_gap(a: NDArray, b: NDArray) -> NDArray:
@@ -319,7 +366,7 @@ def make_parts(th_map: NDArray, cov_map: NDArray, th_ml: NDArray, cov_q: NDArray
     mirror, p_mirror = img - mean, mirror_probability(nll[:, 0], nll[:, 1], line, prior_gap(mean, img), phi)
     ridge = ridge_from_nll(mean, pts, nll[:, :1], nll[:, 2:], phi)
     return Parts(th_map, cov_map * phi[:, None, None], th_ml, cov_q, w, phi, d2, pos.mean(axis=1), mirror, p_mirror,
-                 ridge, pos, pm)
+                 ridge, pos, pm, prior.mean, shift)
 
 
 def map_start(mean: NDArray, precision: NDArray, theta_ml: NDArray, cov_ml: NDArray) -> NDArray:

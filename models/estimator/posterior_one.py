@@ -121,9 +121,9 @@ def posterior_one(mean: NDArray, prior_cov: NDArray, r_tau_gcn_m: float, th_ml: 
     th_map, _, fisher = fit_one(np.array(start), pos, pm, None, noise.objective, k, iters=gp.MAP_ITERS,
                                 prior=PriorOne(mu, prec), problem=prob)
     w = _logistic(0.5 * (d2 - gp.CONFLICT_D2)) * _logistic((r_tau_gcn_m - gp.SUPPORT_EDGE_M) / gp.SUPPORT_SOFTNESS_M)
+    cx, cy = _centre(pos)
     tm = th_map.tolist()
     answer = (w * tm[0] + (1.0 - w) * ml[0], w * tm[1] + (1.0 - w) * ml[1], w * tm[2] + (1.0 - w) * ml[2])
-    cx, cy = _centre(pos)
     nll0 = prob.nll(*answer)
     mirror, p_mirror = _mirror(answer, nll0, cx, cy, pos, prob, prec, mu, w, phi)
     gap = np.array([tm[0] - ml[0], tm[1] - ml[1], tm[2] - ml[2]])
@@ -133,7 +133,22 @@ def posterior_one(mean: NDArray, prior_cov: NDArray, r_tau_gcn_m: float, th_ml: 
     scaled = region_scale.region_one(gp.noise_key(noise), f, cov) + ridge
     stated = w * scaled + (1.0 - w) * (full3(cq) + ridge)  # ``gcn_posterior.stated_region``
     dm = np.array(mirror)
-    return np.array(answer), stated + p_mirror * np.outer(dm, dm)
+    stated = stated + p_mirror * np.outer(dm, dm)
+    blended = _near_blend(tm, mu, ml, cx, cy, gp.noise_key(noise))
+    if blended is tm:
+        return np.array(answer), stated
+    shift = np.array([w * (a - b) for a, b in zip(blended, tm)])
+    return np.array(answer) + shift, gp.holding_both(stated[None], shift[None])[0]
+
+
+def _near_blend(tm: list[float], mu: Grad, ml: Grad, cx: float, cy: float, key: str) -> list[float]:
+    """``gcn_posterior.near_blend`` of one MAP answer ``tm`` (GCN's answer ``mu``, the fit's ``ml``)."""
+    params = region_scale.blend(key)
+    if params is None:
+        return tm
+    a, r0, width = params
+    g = _logistic((math.hypot(ml[0] - cx, ml[1] - cy) - r0) / width)
+    return [t + g * (a * m + (1.0 - a) * q - t) for t, m, q in zip(tm, mu, ml)]
 
 
 def _ridge_one(theta: Grad, nll0: float, cx: float, cy: float, prob: OneProblem, phi: float) -> NDArray:

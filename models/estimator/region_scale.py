@@ -71,6 +71,34 @@ def load(path: str = str(CALIBRATION_FILE)) -> dict[str, tuple[NDArray, ...]]:
             for key, v in data["models"].items()}
 
 
+# The near blend's parameters per noise key, in place of the calibration file's when not None
+# (``models.lab.posterior_calibration`` fits the blend with it off, then the scale with the fit).
+BLEND_OVERRIDE: dict[str, tuple[float, float, float]] | None = None
+
+
+def blend(key: str) -> tuple[float, float, float] | None:
+    """The near blend of noise ``key`` (``gcn_posterior.near_blend``): (the GCN's share of the
+    blended answer, the likelihood fit's range (m) where the gate is 1/2, the gate's width (m));
+    None where the calibration has none for ``key`` (no blend)."""
+    if BLEND_OVERRIDE is not None:
+        return BLEND_OVERRIDE.get(key)
+    return _blend_file(str(CALIBRATION_FILE)).get(key)
+
+
+@lru_cache(maxsize=4)
+def _blend_file(path: str) -> dict[str, tuple[float, float, float]]:
+    try:
+        data = json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return {}
+    out = {}
+    for key, v in data.get("models", {}).items():
+        b = v.get("near_blend")
+        if b:
+            out[key] = (float(b["gcn_share"]), float(b["range_m"]), float(b["width_m"]))
+    return out
+
+
 def scales(key: str, f: NDArray) -> tuple[NDArray, NDArray]:
     """(position scale, ln r_tau scale) (B,) for features ``f`` under noise ``key``; ones when the
     calibration is not there. Features are clipped to the calibration split's range: a linear

@@ -38,9 +38,9 @@ import numpy as np
 from numpy.typing import NDArray
 
 from models.estimator import region_scale
-from models.estimator.baselines import informative
+from models.estimator.baselines import informative, least_squares
 from models.estimator.gcn_posterior import noise_key
-from models.estimator.likelihood import NoiseModel, s_from_r_tau
+from models.estimator.likelihood import NoiseModel, r_tau_from_s, s_from_r_tau
 from models.estimator.snapshot_estimator import SnapshotEstimator
 from models.lab.crb import CHI2_2_90
 from models.lab.dataset import FlightConfig, sample_snapshots, with_vehicles
@@ -67,6 +67,16 @@ RIDGE = 1e-3
 GROUP_ROUNDS, GROUP_STEP, LEVELS, GROUP_MIN = 12, 0.8, (0.5, 0.995), 60
 # The features' range the scale trusts: these quantiles of the split.
 CLIP_QUANTILES = (0.005, 0.995)
+# The near blend's candidates (``gcn_posterior.near_blend``): the GCN's share of the blended
+# answer, the likelihood fit's range (m) where the gate is 1/2, its width (m); the bands
+# (true distance, m) whose median errors over least squares' the choice minimises, each
+# over its issue 17 target (0.90x within 30 m, 0.75x at 30-60 m).
+BLEND_SHARES = (0.0, 0.1, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7)
+BLEND_RANGES_M = (15.0, 20.0, 25.0, 30.0, 35.0, 40.0)
+BLEND_WIDTH_M = 3.0
+BLEND_BANDS_M = ((0.0, 30.0, 0.90), (30.0, 60.0, 0.75))
+# A blend is kept only where it lowers the score by this much (less is the split's noise).
+BLEND_MIN_GAIN = 0.01
 
 
 @dataclass
@@ -177,19 +187,94 @@ def group_fit(f: NDArray, y: NDArray, group: NDArray, target: float = QUANTILE) 
     return b
 
 
+@dataclass
+class BlendCases:
+    """The unblended posterior's parts on the split's training-distribution swarms (``SWARMS``),
+    the truth, least squares' errors, the true distance (informative cases only)."""
+
+    th_map: NDArray
+    th_gcn: NDArray
+    th_ml: NDArray
+    w: NDArray
+    centre: NDArray
+    truth: NDArray  # (B, 3): x, y, r_tau
+    ls_err: NDArray  # (B, 2): position, r_tau
+    distance_m: NDArray
+    p_tau: float
+    k: float
+
+
+def blend_cases(est: SnapshotEstimator, noise: NoiseModel, cases: int, seed: int) -> BlendCases:
+    """``BlendCases`` of ``SWARMS`` in their shares (the split's seeds; ``Parts.th_map`` is the MAP before the blend)."""
+    base = FlightConfig(noise_kind=noise.kind, window_packets=noise.window_packets, lognormal_sigma=noise.lognormal_sigma)
+    cols: dict[str, list] = {n: [] for n in ("th_map", "th_gcn", "th_ml", "w", "centre", "truth", "ls_err", "distance_m")}
+    for j, (n, form, share) in enumerate(SWARMS):
+        ss = sample_snapshots(max(int(cases * share), 50), seed + 10 * j, with_vehicles(base, n, form))
+        parts = est.posterior_parts(ss.positions, ss.velocities, ss.p, ss.dpdt, noise, ss.p_tau, ss.k, ss.comm_range_m)
+        assert parts is not None and parts.th_gcn is not None
+        ls, _ = least_squares(ss.positions, ss.p, noise, ss.p_tau, ss.k)
+        inf = informative(ss.p)
+        truth = np.concatenate([ss.jammer[:, :2], ss.r_tau[:, None]], axis=1)
+        ls_err = np.stack([np.linalg.norm(ls[:, :2] - truth[:, :2], axis=1),
+                           np.abs(r_tau_from_s(ls[:, 2], ss.p_tau, ss.k) - ss.r_tau)], axis=1)
+        for name, arr in (("th_map", parts.th_map), ("th_gcn", parts.th_gcn), ("th_ml", parts.th_ml), ("w", parts.w),
+                          ("centre", parts.centre), ("truth", truth), ("ls_err", ls_err), ("distance_m", ss.distance_m)):
+            cols[name].append(arr[inf])
+    return BlendCases(*(np.concatenate(cols[n]) for n in cols), p_tau=ss.p_tau, k=ss.k)  # type: ignore[arg-type]
+
+
+def blend_score(c: BlendCases, params: tuple[float, float, float] | None) -> float:
+    """The worst (plus a tenth of the mean) over ``BLEND_BANDS_M`` x (position, r_tau) of the
+    blended posterior's median error over least squares', over the band's target (``params``:
+    None for no blend)."""
+    th = c.th_map
+    if params is not None:
+        a, r0, width = params
+        g = 1.0 / (1.0 + np.exp(np.clip((np.linalg.norm(c.th_ml[:, :2] - c.centre, axis=1) - r0) / width, -50, 50)))
+        th = th + g[:, None] * (a * c.th_gcn + (1.0 - a) * c.th_ml - th)
+    ans = c.w[:, None] * th + (1.0 - c.w[:, None]) * c.th_ml
+    err = np.stack([np.linalg.norm(ans[:, :2] - c.truth[:, :2], axis=1),
+                    np.abs(r_tau_from_s(ans[:, 2], c.p_tau, c.k) - c.truth[:, 2])], axis=1)
+    ratios = []
+    for lo, hi, target in BLEND_BANDS_M:
+        sel = (c.distance_m >= lo) & (c.distance_m < hi)
+        ratios += list(np.median(err[sel], axis=0) / np.median(c.ls_err[sel], axis=0) / target)
+    return max(ratios) + 0.1 * float(np.mean(ratios))
+
+
+def fit_blend(c: BlendCases) -> tuple[tuple[float, float, float] | None, float, float]:
+    """The near blend with the lowest ``blend_score`` of the candidates, None (no blend) unless
+    it beats no blend by ``BLEND_MIN_GAIN``: (its parameters, its score, no blend's score)."""
+    best, none_score = None, blend_score(c, None)
+    score = none_score
+    for a in BLEND_SHARES:
+        for r0 in BLEND_RANGES_M:
+            s = blend_score(c, (a, r0, BLEND_WIDTH_M))
+            if s < score - 1e-9 and s < none_score - BLEND_MIN_GAIN:
+                best, score = (a, r0, BLEND_WIDTH_M), s
+    return best, score, none_score
+
+
 def fit_all(cases: int = 6000, seed: int = CALIBRATION_SEED, log=print) -> dict:
     """The calibration file's content: per noise key, both coefficient vectors."""
     est = SnapshotEstimator()
     if not est.has_gcn:
         raise SystemExit("the GCN's weights do not load: nothing to calibrate")
-    models = {}
+    models: dict[str, dict] = {}
+    blends: dict[str, tuple[float, float, float]] = {}
     for i, noise in enumerate(NOISES):
-        c = split(est, noise, cases, seed + 100 * i)
+        blend, score, none_score = fit_blend(blend_cases(est, noise, cases, seed + 100 * i))
+        log(f"{noise_key(noise)}: near blend {blend} (score {score:.3f}; without {none_score:.3f})")
+        if blend is not None:
+            blends[noise_key(noise)] = blend
+        c = split(est, noise, cases, seed + 100 * i)  # the region before the blend (``Parts.raw``)
         low, high = np.quantile(c.f, CLIP_QUANTILES[0], axis=0), np.quantile(c.f, CLIP_QUANTILES[1], axis=0)
         f = np.clip(c.f, low, high)
         b_pos, b_s = group_fit(f, c.need_pos, c.group), group_fit(f, c.need_s, c.group)
         models[noise_key(noise)] = {name: [round(float(v), 6) for v in arr] for name, arr in
                                     (("position", b_pos), ("ln_r_tau", b_s), ("low", low), ("high", high))}
+        if blend is not None:
+            models[noise_key(noise)]["near_blend"] = {"gcn_share": blend[0], "range_m": blend[1], "width_m": blend[2]}
         ok = c.need_pos <= f @ b_pos
         worst = min(float(ok[c.group == g].mean()) for g in np.unique(c.group))
         log(f"{noise_key(noise)}: {len(c.f)} cases; in the region on the split: position {100 * ok.mean():.1f}% "

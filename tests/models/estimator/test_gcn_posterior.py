@@ -120,3 +120,49 @@ def test_a_gcn_answer_at_the_top_of_its_training_range_is_not_trusted() -> None:
 
     w = support_weight(np.array([15.0, 25.0, R_TAU_TRAINED_M]))
     assert w[0] > 0.999 and w[1] > 0.99 and w[2] < 0.01
+
+
+def test_the_moved_region_holds_the_region_before_the_move() -> None:
+    from models.estimator.gcn_posterior import CHI2_2_90, holding_both
+
+    rng = np.random.default_rng(5)
+    a = rng.normal(0.0, 1.0, (50, 3, 3)) * [3.0, 3.0, 0.2]
+    cov = a @ np.swapaxes(a, 1, 2) + 1e-3 * np.eye(3)
+    shift = rng.normal(0.0, 1.0, (50, 3)) * [10.0, 10.0, 0.3]
+    shift[0] = 0.0
+    new = holding_both(cov, shift)
+    np.testing.assert_array_equal(new[0], cov[0])  # no move, no change
+    u = rng.normal(0.0, 1.0, (50, 200, 3))
+    u /= np.linalg.norm(u, axis=-1, keepdims=True)
+    edge = np.einsum("bij,bkj->bki", np.linalg.cholesky(cov), u) * np.sqrt(CHI2_2_90)  # the old region's boundary
+    for centre in (np.zeros((50, 1, 3)), shift[:, None, :]):  # about the old answer, and the old region moved along
+        d = edge + centre - shift[:, None, :]
+        d2 = np.einsum("bki,bki->bk", d, np.linalg.solve(new[:, None], d[..., None])[..., 0])
+        assert d2.max() <= CHI2_2_90 * (1 + 1e-9)
+
+
+def test_the_near_blend_moves_near_answers_only_and_narrows_no_region() -> None:
+    from models.estimator import region_scale
+    from models.lab.crb import inside_region
+
+    est = SnapshotEstimator()
+    noise = NoiseModel("window", 20)
+    key, blend = "window 20", region_scale.blend("window 20")
+    assert blend is not None  # the shipped calibration blends near answers with windows of 20
+    ss = sample_snapshots(300, 29, FlightConfig(noise_kind="window", window_packets=20))
+    parts = est.posterior_parts(ss.positions, ss.velocities, ss.p, ss.dpdt, noise)
+    region_scale.BLEND_OVERRIDE = {}
+    try:
+        before = est.posterior_parts(ss.positions, ss.velocities, ss.p, ss.dpdt, noise)
+    finally:
+        region_scale.BLEND_OVERRIDE = None
+    (th, cov), (th0, cov0) = parts.combine(noise), before.combine(noise)
+    rho = np.linalg.norm(parts.th_ml[:, :2] - parts.centre, axis=1)
+    far, near = rho > blend[1] + 12 * blend[2], (rho < blend[1] - 3 * blend[2]) & (parts.w > 0.9)
+    assert near.sum() > 20 and far.sum() > 20
+    np.testing.assert_allclose(th[far], th0[far], atol=1e-3)  # the gate there is below 1e-5
+    np.testing.assert_allclose(cov[far], cov0[far], rtol=1e-3)
+    assert np.median(np.linalg.norm(th[near, :2] - th0[near, :2], axis=1)) > 1.0
+    inside0, inside = (inside_region(t[:, :2] - ss.jammer[:, :2], c[:, :2, :2]) for t, c in ((th0, cov0), (th, cov)))
+    assert np.all(inside[inside0])  # every truth the region held before the move it still holds
+    assert region_scale.blend(key) == blend

@@ -1,13 +1,14 @@
 """The region scale's calibration (``models.lab.posterior_calibration``, ``models.estimator.region_scale``):
 the scale a case needs, the quantile fit that widens where the split under-covered, the
-group levels that lift a group the features cannot tell apart, and the shipped file."""
+group levels that lift a group the features cannot tell apart, the near blend's choice, and
+the shipped file."""
 from __future__ import annotations
 
 import numpy as np
 
 from models.estimator import region_scale
 from models.lab.crb import CHI2_2_90, inside_region
-from models.lab.posterior_calibration import group_fit, needed_ln_scale, quantile_fit
+from models.lab.posterior_calibration import BlendCases, fit_blend, group_fit, needed_ln_scale, quantile_fit
 
 
 def test_the_needed_scale_is_the_smallest_that_holds_the_truth() -> None:
@@ -64,3 +65,26 @@ def test_the_shipped_calibration_matches_the_features() -> None:
     for b_pos, b_s, low, high in models.values():
         assert len(b_pos) == len(b_s) == len(low) == len(high) == len(region_scale.FEATURES)
         assert np.all(low <= high)
+
+
+def test_the_blend_fit_keeps_a_blend_only_where_it_beats_none() -> None:
+    """Near cases whose GCN and likelihood answers err independently: their average halves the
+    error, so the fit keeps a blend there; where the GCN's answer is the truth plus the fit's
+    error (nothing to average out) it keeps none."""
+    rng = np.random.default_rng(2)
+    n = 4000
+    truth = np.concatenate([rng.uniform(-50, 50, (n, 2)), np.full((n, 1), 20.0)], axis=1)
+    centre = truth[:, :2] + rng.normal(0.0, 1.0, (n, 2)) * rng.uniform(5, 55, (n, 1)) / np.sqrt(2)
+    dist = np.linalg.norm(truth[:, :2] - centre, axis=1)
+    s_true = np.log(np.log(2.0) / truth[:, 2])
+    theta = np.concatenate([truth[:, :2], s_true[:, None]], axis=1)
+    e_ml = rng.normal(0.0, 1.0, (n, 3)) * [8.0, 8.0, 0.2]
+    e_gcn = rng.normal(0.0, 1.0, (n, 3)) * [8.0, 8.0, 0.2]
+    ls_err = np.stack([np.full(n, 12.0), np.full(n, 6.0)], axis=1)
+    for gcn, keeps in ((theta + e_gcn, True), (theta + e_ml, False)):
+        c = BlendCases(th_map=theta + e_ml, th_gcn=gcn, th_ml=theta + e_ml, w=np.ones(n), centre=centre, truth=truth,
+                       ls_err=ls_err, distance_m=dist, p_tau=0.5, k=1.0)
+        best, score, none_score = fit_blend(c)
+        assert (best is not None) == keeps
+        if keeps:
+            assert 0.3 <= best[0] <= 0.7 and score < none_score - 0.05
