@@ -137,8 +137,19 @@ def posterior_one(mean: NDArray, prior_cov: NDArray, r_tau_gcn_m: float, th_ml: 
     blended = _near_blend(tm, mu, ml, cx, cy, gp.noise_key(noise))
     if blended is tm:
         return np.array(answer), stated
-    shift = np.array([w * (a - b) for a, b in zip(blended, tm)])
-    return np.array(answer) + shift, gp.holding_both(stated[None], shift[None])[0]
+    shift = (w * (blended[0] - tm[0]), w * (blended[1] - tm[1]), w * (blended[2] - tm[2]))
+    return np.array([a + b for a, b in zip(answer, shift)]), _holding_both(stated, shift)
+
+
+def _holding_both(cov: NDArray, shift: Grad) -> NDArray:
+    """``gcn_posterior.holding_both`` of one covariance (3, 3) and move, on floats."""
+    inv = _inv(_sym(cov))
+    m = _quad(inv, shift) if inv is not None else float(np.dot(shift, np.linalg.solve(cov, shift)))
+    r = math.sqrt(max(m, 0.0) / gp.CHI2_2_90)
+    if not r > 1e-12:
+        return cov
+    v = np.array(shift)
+    return (1.0 + r) * cov + ((1.0 + 1.0 / r) / gp.CHI2_2_90) * np.outer(v, v)
 
 
 def _near_blend(tm: list[float], mu: Grad, ml: Grad, cx: float, cy: float, key: str) -> list[float]:
