@@ -181,7 +181,8 @@ def checks(results: list[ev.Result], snapshot_name: str) -> list[dict]:
 
 
 def posterior_checks(results: list[ev.Result], ood: list[ev.Result], snapshot_name: str) -> list[dict]:
-    """The rest of the must-show: 30-60 m at most 0.75x LS, the tracker against least squares
+    """The rest of the must-show: 30-60 m at most 0.75x LS (and within 30 m 0.90x, as within
+    60 m), the tracker against least squares
     on the same track, the stated 90% region holding 85-95% in every band (in distribution
     and out of it), and 1.10x LS out of distribution."""
     out = []
@@ -191,6 +192,8 @@ def posterior_checks(results: list[ev.Result], ood: list[ev.Result], snapshot_na
         if mine and ls:
             for what, a, b, ok in ev.ratio_check(mine, ls, 0.75, 30.0, 60.0):
                 out.append({"check": f"{label}: 30-60 m, {what} median <= 0.75x LS", "value": a, "reference": b, "ok": ok})
+            for what, a, b, ok in ev.ratio_check(mine, ls, 0.90, 0.0, 30.0):  # "within 60 m" in every band
+                out.append({"check": f"{label}: < 30 m, {what} median <= 0.90x LS", "value": a, "reference": b, "ok": ok})
     for res, bands in [(r, ev.BANDS) for r in results] + [(r, ev.OOD_BANDS) for r in ood]:
         if res.estimator == snapshot_name:
             for band, share, ok in ev.calibration_checks(res, bands):
