@@ -1,5 +1,13 @@
-"""Fit the snapshot posterior's region scale (``models.estimator.region_scale``) on a
-calibration split and write ``models/weights/posterior_calibration.json``.
+"""Fit the snapshot posterior's region scale (``models.estimator.region_scale``) and its near
+blend (``models.estimator.gcn_posterior.near_blend``) on a calibration split and write
+``models/weights/posterior_calibration.json``.
+
+The near blend first (``fit_blend``): on the split's training-distribution swarms, the
+candidate (the GCN's share, the gate's range) whose answers have the lowest worst median
+error over least squares' on the same cases, each band over issue 17's target (0.90x
+within 30 m, 0.75x at 30-60 m), kept only where it beats no blend by ``BLEND_MIN_GAIN``.
+The region scale is fitted on the answers before the blend (``Parts.raw``): the blend moves
+the answer afterwards and widens that region to hold it (``gcn_posterior.holding_both``).
 
 For every calibration case the scale it needs is measured: the smallest ``c`` that puts the
 truth inside the stated 90 % region ``c * cov + extra`` (``extra``: the mirror image's and the
