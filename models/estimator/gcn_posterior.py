@@ -32,6 +32,11 @@ functions with B = 1):
    cases) from what the estimator itself sees (its estimated range and spread, the loudest
    and mean P, the dispersion, the conflict, the prior's weight, the mirror and the ridge),
    fitted by ``python -m models.lab.posterior_calibration``.
+6. The near blend (``near_blend``, per noise model where the calibration keeps one: windows
+   of 20 packets): where the likelihood fit's own range is short the answer moves toward a
+   fixed blend of the GCN's answer and the fit's (their errors there are nearly
+   independent; the MAP leaned on the fit), and the region of step 5 is widened to hold
+   itself about both the old and the moved answer (``holding_both``).
 """
 from __future__ import annotations
 
