@@ -9,10 +9,12 @@ counts: ``Caution.update`` runs every tick and
   before it and its far-field baseline by ``z`` binomial standard errors, and at least
   ``min_rise_p`` (one lost frame, or a steady far-field 1-3 %, is not a rise), for
   ``confirm_ticks`` ticks in a row;
-- calls an estimate **confident** when it is informative and a jammer's stated zone
-  uncertainty (``hypot(pos_std, r_tau_std)``, as ``gcs.control.zones`` uses it) is at most
-  ``max_zone_std_m``: 20 m, where the zone's uncertainty term (2 std, capped at 40 m) stops
-  covering it (a tracked zone whose uncertainty term is under 40 m counts alike); a vehicle's
+- calls an estimate **confident** when it is informative and a jammer is placed (``placed_std_m``:
+  ``hypot(pos_std, r_tau_std)``, as ``gcs.control.zones`` uses it, less a radio zone's share from
+  the link's failure point, which shrinks only from loss at the cliff and which the zone's own
+  uncertainty term keeps) to ``max_zone_std_m``: 20 m, where the zone's uncertainty term (2 std,
+  capped at 40 m) stops covering it (a tracked zone whose uncertainty term is under 40 m counts
+  alike); a vehicle's
   loss is **explained** when a confident jammer or zone lies within its ``r_tau + explain_m``
   and the loss no longer rises (a loss still rising beside a zone says the zone is wrong);
 - while some vehicle's loss rises unexplained, slows the swarm (``SpeedOrder``: the station's
@@ -146,7 +148,7 @@ class Caution:
         """The jammers of ``est`` certain enough to plan around."""
         if est is None or not est.informative:
             return []
-        return [j for j in est.jammers if math.isfinite(j.r_tau_m) and j.zone_std_m <= self.params.max_zone_std_m]
+        return [j for j in est.jammers if math.isfinite(j.r_tau_m) and j.placed_std_m <= self.params.max_zone_std_m]
 
     def placed(self, est: Estimate | None) -> list[JammerEstimate]:
         """The jammers of ``est`` that answer radio evidence: placed to ``radio_confident_m`` (their

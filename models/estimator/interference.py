@@ -66,6 +66,8 @@ MIN_SCALE = 0.25  # the whitened residual variance is taken as at least this (0.
 SCALE_Z = -1.2816  # ... and as the residuals' upper 90 % bound: rss over chi-square's 10 % quantile (docs/WORLDS.md)
 N_GRID_K = (-1.0, 0.0, 1.0)  # the grid posterior's exponents: n0 + k n_prior_std
 RECENT_FITS = 5  # fits whose centres' spread is uncertainty too
+SHOWN_HOLD = 1.5  # a jammer shown stays shown until its position std passes this multiple of the limit: a std
+# jittering about the limit dropped it every few ticks, and each drop began a new caution (paper sweep, 1004)
 PAIR_S = 2.0  # the span of one (ratio, loss) pair: the loss window the GCS counts (gcs.fleet.loss RECENT_S)
 
 
@@ -179,7 +181,7 @@ class InterferenceEstimator:
         self._pair_t: dict[int, float] = {}
         self._sinr: dict[int, float] = {}  # newest measured SINR per vehicle index (dB)
         self._rnr: dict[int, deque[tuple[float, float]]] = {}  # (t, rssi - noise) per vehicle index
-        self._ratios: deque[tuple[float, float, float, float]] = deque(maxlen=4000)  # t, x, y, ratio (3 readings)
+        self._ratios: deque[tuple[float, float, float, float]] = deque(maxlen=4000)  # t, x, y, rssi - noise
         self._theta: NDArray[np.float64] | None = None
         self._recent: deque[tuple[float, float]] = deque(maxlen=RECENT_FITS)  # the last fits' centres
         self._updates = 0
@@ -187,6 +189,7 @@ class InterferenceEstimator:
         self.sinr_margin_db = math.inf
         self.seen = False
         self.last_fit: JammerEstimate | None = None  # the newest fit, informative or not
+        self._shown = False  # the last fit was informative (SHOWN_HOLD)
 
     # ---- ingest -------------------------------------------------------------------
     def _ingest(self, snap: Snapshot) -> None:
@@ -217,7 +220,7 @@ class InterferenceEstimator:
             margin = min(margin, r - noise - fail)
             h = self._rnr.setdefault(i, deque(maxlen=16))
             h.append((t, r - noise))
-            self._ratios.append((t, x, y, float(_db(np.mean(_mw(np.array([v for _, v in list(h)[-3:]])))))))
+            self._ratios.append((t, x, y, r - noise))
             if t - self._pair_t.get(i, -math.inf) >= PAIR_S and snap.window_packets:
                 # the loss share is counted over the last PAIR_S: paired with the ratio over the same
                 # span (the newest reading alone, nearer the jammer than the frames counted, taught a
@@ -346,10 +349,11 @@ class InterferenceEstimator:
         return out[0] if one else out
 
     def cliff_points(self, t_now: float) -> NDArray[np.float64]:
-        """Where a vehicle's radio measured its ratio (the power mean of its last 3 readings, 0.6 dB of noise
-        where one has 1) within ``cliff_db`` of the failure point (``fail_point``), over the window (M, 2) m:
-        inside the danger zone by measurement. Loss on a real link's cliff climbs from 1 % to 50 % in a few
-        metres; the ratio falls ~0.5 dB a metre there, readings come once a second: 3 dB is a few seconds."""
+        """Where a vehicle's radio measured its ratio within ``cliff_db`` of the failure point (``fail_point``),
+        over the window (M, 2) m: inside the danger zone by measurement. Loss on a real link's cliff climbs
+        from 1 % to 50 % in a few metres, the ratio falls ~0.5 dB a metre there and readings come once a
+        second: 3 dB is a few seconds. Each reading counts alone (a mean of three lags a vehicle flying in by
+        a reading; one reading's 1 dB of noise errs on the safe side)."""
         if not self._ratios:
             return np.zeros((0, 2))
         a = np.array(self._ratios)
@@ -420,8 +424,11 @@ class InterferenceEstimator:
         # a vehicle at the cliff (its ratio within near_margin_db of the failure point) gets the fit as it is,
         # up to near_pos_std_m: a wide zone to keep out of beats none (swarms crept into the cliff waiting)
         near = self.sinr_margin_db < q.near_margin_db
-        if j.pos_std_m > (q.near_pos_std_m if near else q.max_pos_std_m):
+        limit = (q.near_pos_std_m if near else q.max_pos_std_m) * (SHOWN_HOLD if self._shown else 1.0)
+        if j.pos_std_m > limit:
+            self._shown = False
             return Estimate([], informative=False)
+        self._shown = True
         return Estimate([j], informative=True)
 
 
@@ -430,8 +437,9 @@ class CombinedEstimator:
 
     With no RADIO_STATUS reading from any vehicle, or with vehicles reporting their own P
     (JAM_P: the tracker's model is then measured directly), it is the tracker. Otherwise a
-    jammer both place (centres within their zones and ``match_m``) keeps the larger zone; one
-    only the interference estimate finds is added; the list is ordered by zone uncertainty."""
+    jammer both place (centres within their zones and ``match_m``) keeps the larger zone (the
+    radio's where the tracker does not place it to ``max_pos_std_m``); one only the
+    interference estimate finds is added; the list is ordered by zone uncertainty."""
 
     def __init__(self, tracker: Any, interference: InterferenceEstimator, match_m: float = 30.0,
                  blind_after_s: float = 5.0) -> None:
@@ -486,7 +494,9 @@ class CombinedEstimator:
                 merged.append(j)
                 continue
             k = match[0]
-            if j.r_tau_m > merged[k].r_tau_m:
+            # the larger zone, of two that place the jammer: a loss fit that does not (paper worlds without
+            # JAM_P: placed to +- 200-700 m with r_tau up to km) took the place of the radio's, every few ticks
+            if j.r_tau_m > merged[k].r_tau_m or merged[k].pos_std_m > self.interference.q.max_pos_std_m:
                 merged[k] = j
         merged.sort(key=lambda j: j.zone_std_m)
         return replace(out, jammers=merged, informative=True)

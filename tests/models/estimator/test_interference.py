@@ -143,3 +143,31 @@ def test_where_both_place_a_jammer_the_larger_zone_is_kept() -> None:
     assert t.calls > 0 and e.sensing == "radio"
     assert e.informative and len(e.jammers) == 1  # matched: one jammer, not two
     assert e.jammers[0].r_tau_m > 12.0  # the interference zone, larger than the tracker's 12 m
+
+
+def test_a_loss_fit_that_does_not_place_the_jammer_never_takes_the_radio_ones_place() -> None:
+    """Without JAM_P a paper-model fit of link loss can claim a km-wide zone placed to +- 200 m: the
+    radio's jammer, placed, is kept (the zone the planner keeps out of, and what ends a radio caution)."""
+    from models.estimator.snapshot import Estimate, JammerEstimate
+
+    t = _Tracker()
+    t.answer = Estimate([JammerEstimate(140.0, 0.0, 0.999, 300.0, np.eye(2) * 200.0 ** 2, 100.0)])
+    e = _fly(CombinedEstimator(t, InterferenceEstimator()), _field(0.0), np.arange(0.0, 116.0, 1.0), lateral=15.0)
+    assert e.informative and len(e.jammers) == 1
+    j = e.jammers[0]
+    assert j.r_tau_m < 100.0 and j.pos_std_m < 40.0 and math.dist((j.x, j.y), JAMMER) < 20.0
+
+
+def test_where_a_radio_measured_itself_near_failing_is_a_cliff_point() -> None:
+    """Cliff points are where a vehicle's ratio came within ``cliff_db`` of the failure point: near the
+    true contour on the way in, none far out."""
+    field = _field(0.0)
+    combined = CombinedEstimator(_Tracker(), InterferenceEstimator())
+    far = _fly(combined, field, np.arange(0.0, 60.0, 1.0), lateral=15.0, loss=False)  # lead 150 -> 90 m away
+    assert far.cliff_xy is not None and len(far.cliff_xy) == 0
+    combined.reset()
+    near = _fly(combined, field, np.arange(0.0, 124.0, 1.0), lateral=15.0)  # lead 150 -> 27 m, losses seen
+    assert near.cliff_xy is not None and len(near.cliff_xy) > 0
+    d = np.linalg.norm(near.cliff_xy - np.array(JAMMER), axis=1)
+    r50 = field.zones()[0]["r50_m"]
+    assert d.max() < 2.5 * r50 and d.min() > 0.8 * field.zones()[0]["r50_min_m"]
