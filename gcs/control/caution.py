@@ -32,10 +32,11 @@ Radio evidence (``models.estimator.interference``, through ``Estimate.sinr_margi
 vehicle whose radio measures its SINR within ``sinr_margin_db`` of the SINR at which its link
 fails is near a jammer before it loses any frame (a noise *rise* over time was tried: it
 vanishes once the swarm slows, and the caution flapped). While no estimate is confident it
-begins and holds a caution as a rising loss does, ended by a confident estimate (zone std
-``radio_confident_m``; that jammer's estimate then answers the radio evidence while it stays
-within ``radio_confident_hold_m``, so a stated std jittering about the threshold does not
-slow and free the swarm every few seconds), the SINR margin recovering, or ``radio_max_s``. Its speed follows the radio's margin ``m`` now, down and up
+begins and holds a caution as a rising loss does, ended by a jammer placed to
+``radio_confident_m`` (``placed_std_m``; that jammer's estimate then answers the radio evidence
+while it stays placed to ``radio_confident_hold_m``, so a stated std jittering about the
+threshold does not slow and free the swarm every few seconds; meanwhile it answers for the
+whole swarm, and cliff points, ``gcs.control.zones``, keep vehicles off what its zone misses), the SINR margin recovering, or ``radio_max_s``. Its speed follows the radio's margin ``m`` now, down and up
 (slowing to the worst margin seen held swarms at 1.1 m/s long after they had passed the closest
 point): a failure point at least ``closest_fail_m`` from its jammer, on a path-loss exponent of at
 most ``steepest_exp``, is at least ``closest_fail_m (10 ** (m / (10 steepest_exp)) - 1)`` further in,
@@ -83,11 +84,12 @@ class CautionParams:
     # contours flown, bent in to 11 m by shadowing) ...
     steepest_exp: float = 4.0  # ... and the steepest path-loss exponent there (the interference fit's largest)
     radio_max_s: float = 120.0  # a caution held by radio evidence ends after this at the latest (vehicle s)
-    radio_confident_m: float = 20.0  # a radio caution ends on an estimate this certain (zone std, m): ones
-    # claiming 18-20 m ended it in sinr sweeps and the swarm sped into zones that were wider
+    radio_confident_m: float = 20.0  # a radio caution ends on a jammer placed this well (placed_std_m, m; it was 12 m
+    # of zone std, with the failure point's share, which held flights 120 s with the jammer 5 m off; before the
+    # radio fit's std was honest, fits claiming 18-20 m ended it and the swarm sped into zones that were wider)
     radio_confident_hold_m: float = 26.0  # ... and that jammer's estimate answers the radio evidence while it
-    # stays this certain (a fit's stated std jitters by several metres tick to tick: ending at 12 m and
-    # beginning again at 13 m slowed the swarm to the caution speed every few seconds)
+    # stays placed this well (a fit's stated std jitters by several metres tick to tick: ending at the threshold
+    # and beginning again a metre over it slowed the swarm to the caution speed every few seconds)
     blind_mps: float = 2.5  # the cruise while only link loss can tell where danger is (m/s)
 
 
@@ -258,7 +260,7 @@ class Caution:
         zone of that one's), and it is still certain to ``radio_confident_hold_m``."""
         if self.answered is None or j.placed_std_m > self.params.radio_confident_hold_m:
             return False
-        return math.dist((j.x, j.y), self.answered) <= max(j.r_tau_m, j.zone_std_m)
+        return math.dist((j.x, j.y), self.answered) <= max(j.r_tau_m, j.placed_std_m)
 
     def _end(self, reason: str) -> SpeedOrder:
         self.active, self.speed_mps = False, None

@@ -30,7 +30,8 @@ planner keeps out of. What the raw estimate does not give:
    not: a real link's loss is a cliff, under 1 % until a few metres from 50 %, so a clip
    there keeps ``cliff_keep_share`` of the uncertainty term (sinr sweep, seed 1: clipped to
    ``r_tau + floor_m`` round a radio zone 9 m off, a vehicle was jammed 2 m inside the
-   true contour).
+   true contour), and such a vehicle may be left inside (the planner's way out takes it
+   out, as it does one inside a cliff point's growth, 6).
 5. *Jammers add up.* The vehicles' loss is the jammers' combined ``1 - prod (1 - P_j)``, so
    beside a second jammer the loss passes ``P_tau`` outside the first one's own disc (sweep
    seed 2: vehicles jammed 1-3 m outside the nearer disc, at a combined P of 0.501 where
@@ -43,8 +44,10 @@ planner keeps out of. What the raw estimate does not give:
    failure point, ``models.estimator.interference``). A fitted zone is a circle and a real contour
    is not (shadowing stretched one to 74 m on one side of a 21 m jammer, and vehicles flew into
    it outside the zone): each such point within ``cliff_reach_m`` of a zone's edge puts it inside
-   that zone (the nearest), ``margin_m`` deep, so the planner takes the vehicle out and keeps the
-   others off. The points stay as long as the readings (jammers stand still).
+   that zone (the nearest edge), ``margin_m`` deep plus the reaction distance, so the planner takes
+   the vehicle out and keeps the others off; a point farther from every zone grows none (the
+   caution's radio evidence answers it). The points stay as long as the readings (jammers stand
+   still); they are dropped once the vehicles report JAM_P.
 7. *Room to turn where a zone moves.* The reaction distance (how far a vehicle flies on its
    old mission before a new one takes effect) is room for a zone that grows or moves
    between a plan and its upload: a path planned round a zone that stays put stays safe.
@@ -140,6 +143,8 @@ class ZoneKeeper:
             self.link_loss = est.sensing != "jam-p"
         if est is not None and est.cliff_xy is not None:
             self.cliff = np.asarray(est.cliff_xy, dtype=float).reshape(-1, 2)
+        elif est is not None and est.sensing == "jam-p":
+            self.cliff = np.zeros((0, 2))  # the vehicles measure P themselves now
         if est is not None and est.informative:
             good = [j for j in est.jammers if j.pos_std_m <= self.params.max_std_m and math.isfinite(j.r_tau_m)]
             self._match([(j.x, j.y, max(j.r_tau_m, 0.0), j.zone_std_m) for j in good])
@@ -178,10 +183,11 @@ class ZoneKeeper:
             c, r = cores[k]
             others = [(float(np.linalg.norm(c - ck)), rk) for i, (ck, rk) in enumerate(cores) if i != k]
             out.append(self._zone(t, c, combined_r_tau(r, others, self.p_tau), pos, safe, extra_m))
-        return self._cliff_inside(out)
+        return self._cliff_inside(out, self.params.reaction_share * max(extra_m, 0.0))
 
-    def _cliff_inside(self, zones: list[Zone]) -> list[Zone]:
-        """Each zone grown to hold the cliff points nearest its edge, ``margin_m`` deep (module doc, 6)."""
+    def _cliff_inside(self, zones: list[Zone], room_m: float = 0.0) -> list[Zone]:
+        """Each zone grown to hold the cliff points nearest its edge, ``margin_m`` deep and ``room_m`` (the
+        reaction distance) more: a lobe just found is a zone that grew (module doc, 6 and 7)."""
         if not zones or not len(self.cliff):
             return zones
         c = np.array([[z.x, z.y] for z in zones])
@@ -191,7 +197,7 @@ class ZoneKeeper:
         gap = d[np.arange(len(d)), k] - r[k]
         need = r.copy()
         for i in np.flatnonzero(gap <= self.params.cliff_reach_m):
-            need[k[i]] = max(need[k[i]], d[i, k[i]] + self.params.margin_m)
+            need[k[i]] = max(need[k[i]], d[i, k[i]] + self.params.margin_m + room_m)
         return [z if need[i] <= z.radius_m else Zone(z.x, z.y, float(need[i]), z.spread_m) for i, z in enumerate(zones)]
 
     def _zone(self, t: _Track, c: Array, r_tau: float, pos: Array, safe: NDArray[np.bool_], extra_m: float) -> Zone:

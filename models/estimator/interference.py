@@ -41,11 +41,12 @@ that rise the way a radio engineer would, over a sliding window of the flight's 
   posterior and of the failure SINR; ``r_tau_std_placed_m`` from the same draws at the failure
   SINR as it stands (how well the jammer itself is placed: the caution's test, ``gcs.control.caution``).
 
-``sinr_margin_db``: the smallest margin of any vehicle's measured ratio (now) over the learned
-failure point or the prior's, whichever is higher: the caution's radio evidence (``gcs.control.caution``).
+``sinr_margin_db``: the smallest margin of any vehicle's measured ratio (now) over the failure
+point the zone is drawn at (``fail_point``): the caution's radio evidence (``gcs.control.caution``).
 
 The estimate is informative only when the interference is measurably above the floor
-(``min_excess_db``) over enough cells and the jammer is placed to ``max_pos_std_m``. ``CombinedEstimator`` merges it with the loss tracker's.
+(``min_excess_db``) over enough cells and the jammer is placed to ``max_pos_std_m`` (once shown,
+until ``SHOWN_HOLD`` times that). ``CombinedEstimator`` merges it with the loss tracker's.
 """
 from __future__ import annotations
 
@@ -197,9 +198,9 @@ class InterferenceEstimator:
             return
         rssi = snap.rssi_dbm if snap.rssi_dbm is not None else np.full(snap.n, np.nan)
         margin = math.inf
-        # the caution's margin is over the learned failure point or the prior's, whichever is higher:
-        # a paper world's gradual loss taught a broad curve whose midpoint wandered 5-12 dB, and the
-        # swarm was slowed only once inside the loss
+        # the caution's margin is over the zone's failure point (learned, at most max_learn_down_db under the
+        # prior: a paper world's gradual loss taught a broad curve whose midpoint wandered 5-12 dB); it was
+        # the prior's while zones were drawn 3 dB further out (margin_db), and cautions held flights to the limit
         fail = self.fail_point()
         for i in range(snap.n):
             t_i = float(snap.radio_t[i])
@@ -352,7 +353,8 @@ class InterferenceEstimator:
         """Where a vehicle's radio measured its ratio within ``cliff_db`` of the failure point (``fail_point``),
         over the window (M, 2) m: inside the danger zone by measurement. Loss on a real link's cliff climbs
         from 1 % to 50 % in a few metres, the ratio falls ~0.5 dB a metre there and readings come once a
-        second: 3 dB is a few seconds. Each reading counts alone (a mean of three lags a vehicle flying in by
+        second: 3 dB is a few seconds at the caution's speeds (a reading or two at 5-10 m/s, which is why the
+        margin slows the swarm before it). Each reading counts alone (a mean of three lags a vehicle flying in by
         a reading; one reading's 1 dB of noise errs on the safe side)."""
         if not self._ratios:
             return np.zeros((0, 2))
@@ -374,6 +376,7 @@ class InterferenceEstimator:
         floor_mw = float(_mw(self.floor_dbm))
         excess = (noise - self.floor_dbm) >= q.min_excess_db
         if len(noise) < q.min_cells or excess.sum() < q.min_cells:
+            self._shown = False
             return Estimate([], informative=False)
         self._updates += 1
         sig_ab = self._signal_fit(pos, sig)

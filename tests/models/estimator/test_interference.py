@@ -53,7 +53,7 @@ def test_from_150_to_60_m_it_fits_the_jammer_but_does_not_claim_it() -> None:
     j = est.last_fit
     err = math.dist((j.x, j.y), JAMMER) if j is not None else math.inf
     assert j is not None and err < 10.0
-    assert e is not None and j.pos_std_m > 2.0 * err and j.zone_std_m > 2.0 * CautionParams().radio_confident_m
+    assert e is not None and j.pos_std_m > 2.0 * err and j.placed_std_m > CautionParams().radio_confident_hold_m
 
 
 def test_from_150_to_35_m_it_finds_the_jammer_and_a_zone_near_the_true_contour() -> None:
