@@ -38,8 +38,9 @@ while it stays placed to ``radio_confident_hold_m``, so a stated std jittering a
 threshold does not slow and free the swarm every few seconds; meanwhile it answers for the
 whole swarm, and cliff points, ``gcs.control.zones``, keep vehicles off what its zone misses), the SINR margin recovering, or ``radio_max_s``. Its speed follows the radio's margin ``m`` now, down and up
 (slowing to the worst margin seen held swarms at 1.1 m/s long after they had passed the closest
-point): a failure point at least ``closest_fail_m`` from its jammer, on a path-loss exponent of at
-most ``steepest_exp``, is at least ``closest_fail_m (10 ** (m / (10 steepest_exp)) - 1)`` further in,
+point): a failure point at least ``c`` from its jammer (``closest_fail_m``, or the radio estimate's
+nearest failure contour in any draw of its posterior where that is further, ``closest_fail``), on a
+path-loss exponent of at most ``steepest_exp``, is at least ``c (10 ** (m / (10 steepest_exp)) - 1)`` further in,
 and the swarm covers that in no less than one cycle (between the caution speed and ``radio_mps``) (a radio-held caution is not a far-field phantom: the
 noise is measured, so it gets longer than ``max_s``).
 
@@ -133,17 +134,29 @@ class Caution:
         step_m = q.growth_per_cycle * 4.0 * q.steepest_width_m
         return min(max(step_m / max(cycle_s, 1e-3), q.min_speed_mps), planned_mps)
 
-    def _room(self, margin_db: float) -> float:
+    def _room(self, margin_db: float, closest_m: float | None = None) -> float:
         """How far (m) a vehicle whose radio is ``margin_db`` above its failure point is from that point at
         least: jammer-dominated log-distance, the ratio rises ``10 n log10`` of the distance to the jammer,
-        so the point lies ``closest_fail_m (10 ** (margin / (10 steepest_exp)) - 1)`` or more further in."""
+        so the point lies ``closest (10 ** (margin / (10 steepest_exp)) - 1)`` or more further in, the
+        failure point ``closest`` (``closest_m``, at least ``closest_fail_m``) or more from its jammer."""
         q = self.params
-        return q.closest_fail_m * (10.0 ** (max(margin_db, 0.0) / (10.0 * q.steepest_exp)) - 1.0)
+        closest = max(q.closest_fail_m, closest_m or 0.0)
+        return closest * (10.0 ** (max(margin_db, 0.0) / (10.0 * q.steepest_exp)) - 1.0)
 
-    def radio_speed(self, margin_db: float, planned_mps: float, cycle_s: float) -> float:
+    @staticmethod
+    def closest_fail(est: Estimate | None) -> float | None:
+        """The nearest a radio's failure point may lie to its jammer by the radio estimate (m): the least,
+        over its shown jammers, of the nearest point of their failure contours in any draw of their posterior
+        (``JammerEstimate.fail_near_m``); None where there is none (``closest_fail_m`` then)."""
+        if est is None or not est.informative or est.sensing != "radio":
+            return None
+        near = [j.fail_near_m for j in est.jammers if j.fail_near_m is not None and math.isfinite(j.fail_near_m)]
+        return min(near) if near else None
+
+    def radio_speed(self, margin_db: float, planned_mps: float, cycle_s: float, closest_m: float | None = None) -> float:
         """A radio caution's speed: the failure point not reached within one cycle (``_room``), at least
         the caution speed, at most ``radio_mps`` and the planned cruise (m/s, one decimal)."""
-        v = max(self._room(margin_db) / max(cycle_s, 1e-3), self.caution_speed(planned_mps, cycle_s))
+        v = max(self._room(margin_db, closest_m) / max(cycle_s, 1e-3), self.caution_speed(planned_mps, cycle_s))
         return round(min(v, self.params.radio_mps, planned_mps), 1)
 
     def confident(self, est: Estimate | None) -> list[JammerEstimate]:
@@ -207,7 +220,7 @@ class Caution:
             self.speed_mps = round(self.caution_speed(planned_mps, cycle_s), 1)
             self.by_radio = radio
             if not up:
-                self.speed_mps = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s)  # type: ignore[union-attr]
+                self.speed_mps = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, self.closest_fail(est))  # type: ignore[union-attr]
                 return SpeedOrder(self.speed_mps, (
                     f"caution: a vehicle's radio measures its SINR {est.sinr_margin_db:.1f} dB above the SINR its link "  # type: ignore[union-attr]
                     f"fails at (a jammer felt before any frame is lost) and {self._why_unsure(est, True)}: swarm slowed to "
@@ -233,13 +246,13 @@ class Caution:
             return SpeedOrder(slow, f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} under a radio "
                                     f"caution: swarm slowed further to {slow:.1f} m/s")
         if radio and not up and self.speed_mps is not None:  # the radio's margin now sets the speed, down or up
-            to = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s)  # type: ignore[union-attr]
+            to = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, self.closest_fail(est))  # type: ignore[union-attr]
             if to < self.speed_mps or (to >= 1.25 * self.speed_mps and not worrying):  # up by a quarter or more: no chatter
                 how = "slowed further" if to < self.speed_mps else "sped up"
                 self.speed_mps = to
                 return SpeedOrder(to, f"caution: a radio's SINR {est.sinr_margin_db:.1f} dB above its failure point "  # type: ignore[union-attr]
                                       f"under a radio caution: swarm {how} to {to:.1f} m/s (the failure point at least "
-                                      f"{self._room(est.sinr_margin_db):.1f} m further, one {cycle_s:.1f} s cycle)")  # type: ignore[union-attr]
+                                      f"{self._room(est.sinr_margin_db, self.closest_fail(est)):.1f} m further, one {cycle_s:.1f} s cycle)")  # type: ignore[union-attr]
         if worrying or radio:
             return None
         if conf and radio_was:

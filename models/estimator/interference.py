@@ -414,7 +414,8 @@ class InterferenceEstimator:
         pick = rng.choice(len(w), size=N_SAMPLES, p=w)
         draws = np.stack([cand[pick, 0], cand[pick, 1], P[pick], n_c[pick]], axis=-1)
         mids = rng.normal(0.0, math.sqrt(max(self.failure.cov[0, 0], 0.0)), N_SAMPLES)
-        rs = self._radii(draws, sig_ab, thr + mids, floor_mw).max(axis=1)
+        rays = self._radii(draws, sig_ab, thr + mids, floor_mw)  # (N_SAMPLES, bearings)
+        rs = rays.max(axis=1)
         r_std = float(math.hypot(np.std(rs), np.mean(rs) - r_hat))
         # ... and the same draws at the failure point as it is now: how well the jammer itself is placed
         rs0 = self._radii(draws, sig_ab, np.full(N_SAMPLES, thr), floor_mw).max(axis=1)
@@ -422,7 +423,7 @@ class InterferenceEstimator:
         r_tau = max(r_hat, 0.0)
         A = (q.p_tau ** (1.0 / r_tau)) if r_tau > 1e-6 else 1e-9
         j = JammerEstimate(float(th[0]), float(th[1]), float(min(max(A, 1e-9), 1 - 1e-9)), r_tau,
-                           np.asarray(cov), max(r_std, 1.0), max(min(r_std0, r_std), 1.0))
+                           np.asarray(cov), max(r_std, 1.0), max(min(r_std0, r_std), 1.0), float(rays.min()))
         self.last_fit = j
         # a vehicle at the cliff (its ratio within near_margin_db of the failure point) gets the fit as it is,
         # up to near_pos_std_m: a wide zone to keep out of beats none (swarms crept into the cliff waiting)

@@ -61,6 +61,9 @@ class JammerEstimate:
     # it). The radio estimate's zone is where the link would fail, and that point is learned only from
     # loss near the cliff (models.estimator.interference): it does not shrink while the swarm stands off
     r_tau_std_placed_m: float | None = None
+    # the nearest the link's failure contour lies to this jammer in any draw of its posterior (m; the
+    # radio estimate's, None: unknown): how far in a radio's failure point may be (gcs.control.caution)
+    fail_near_m: float | None = None
 
     @property
     def pos_std_m(self) -> float:

@@ -127,3 +127,19 @@ def test_a_radio_caution_speed_follows_the_margin_down_and_up() -> None:
     assert up is not None and up.speed_mps == q.radio_mps and "sped up" in up.reason and c.active
     rising_loss = [_view(1, (6, 20))]
     assert c.update(4.0, rising_loss, _radio(30.0, 9.0), 5.0, 2.0).speed_mps == round(c.caution_speed(5.0, 2.0), 1)
+
+
+def test_a_radio_estimate_that_bounds_the_failure_contour_gives_the_caution_room() -> None:
+    """The failure point lies at least as far from its jammer as the radio estimate's nearest contour in
+    any draw (``fail_near_m``): at the same margin a caution flies faster with it, never faster than the
+    worst-case law allows without one, and an uninformative estimate gives the worst case."""
+    c, q = Caution(), CautionParams()
+    bare = _radio(q.radio_confident_m + 10.0, 5.0)
+    near = _radio(q.radio_confident_m + 10.0, 5.0)
+    near.jammers[0].fail_near_m = 3.0 * q.closest_fail_m
+    assert c.closest_fail(bare) is None and c.closest_fail(near) == 3.0 * q.closest_fail_m
+    slow, fast = (c.radio_speed(5.0, 5.0, 2.0, c.closest_fail(e)) for e in (bare, near))
+    assert fast > slow >= round(c.caution_speed(5.0, 2.0), 1)
+    assert abs(c._room(5.0, c.closest_fail(near)) - 3.0 * c._room(5.0)) < 1e-9
+    near.informative = False
+    assert c.closest_fail(near) is None
