@@ -44,7 +44,7 @@ planner keeps out of. What the raw estimate does not give:
    failure point, ``models.estimator.interference``). A fitted zone is a circle and a real contour
    is not (shadowing stretched one to 74 m on one side of a 21 m jammer, and vehicles flew into
    it outside the zone): each such point within ``cliff_reach_m`` of a zone's edge puts it inside
-   that zone (the nearest edge), ``margin_m`` deep plus the reaction distance, so the planner takes
+   that zone (the nearest edge), ``margin_m`` deep, so the planner takes
    the vehicle out and keeps the others off; a point farther from every zone grows none (the
    caution's radio evidence answers it). The points stay as long as the readings (jammers stand
    still); they are dropped once the vehicles report JAM_P.
@@ -183,11 +183,14 @@ class ZoneKeeper:
             c, r = cores[k]
             others = [(float(np.linalg.norm(c - ck)), rk) for i, (ck, rk) in enumerate(cores) if i != k]
             out.append(self._zone(t, c, combined_r_tau(r, others, self.p_tau), pos, safe, extra_m))
-        return self._cliff_inside(out, self.params.reaction_share * max(extra_m, 0.0))
+        return self._cliff_inside(out)
 
-    def _cliff_inside(self, zones: list[Zone], room_m: float = 0.0) -> list[Zone]:
-        """Each zone grown to hold the cliff points nearest its edge, ``margin_m`` deep and ``room_m`` (the
-        reaction distance) more: a lobe just found is a zone that grew (module doc, 6 and 7)."""
+    def _cliff_inside(self, zones: list[Zone]) -> list[Zone]:
+        """Each zone grown to hold the cliff points nearest its edge, ``margin_m`` deep (module doc, 6). Not
+        the reaction distance too: a point stays put once measured (room to turn is for zones that move,
+        7), the vehicle that measured it is in the band ``cliff_db`` short of failing, and with it (sinr
+        sweep, seed 1, scenario 1014: 13-34 m at --speed 10) one lobe grew a zone round a 34 m contour to
+        144 m."""
         if not zones or not len(self.cliff):
             return zones
         c = np.array([[z.x, z.y] for z in zones])
@@ -197,7 +200,7 @@ class ZoneKeeper:
         gap = d[np.arange(len(d)), k] - r[k]
         need = r.copy()
         for i in np.flatnonzero(gap <= self.params.cliff_reach_m):
-            need[k[i]] = max(need[k[i]], d[i, k[i]] + self.params.margin_m + room_m)
+            need[k[i]] = max(need[k[i]], d[i, k[i]] + self.params.margin_m)
         return [z if need[i] <= z.radius_m else Zone(z.x, z.y, float(need[i]), z.spread_m) for i, z in enumerate(zones)]
 
     def _zone(self, t: _Track, c: Array, r_tau: float, pos: Array, safe: NDArray[np.bool_], extra_m: float) -> Zone:
