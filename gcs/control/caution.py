@@ -246,13 +246,14 @@ class Caution:
             return SpeedOrder(slow, f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} under a radio "
                                     f"caution: swarm slowed further to {slow:.1f} m/s")
         if radio and not up and self.speed_mps is not None:  # the radio's margin now sets the speed, down or up
-            to = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, self.closest_fail(est))  # type: ignore[union-attr]
+            closest = self.closest_fail(est)
+            to = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, closest)  # type: ignore[union-attr]
             if to < self.speed_mps or (to >= 1.25 * self.speed_mps and not worrying):  # up by a quarter or more: no chatter
                 how = "slowed further" if to < self.speed_mps else "sped up"
                 self.speed_mps = to
                 return SpeedOrder(to, f"caution: a radio's SINR {est.sinr_margin_db:.1f} dB above its failure point "  # type: ignore[union-attr]
                                       f"under a radio caution: swarm {how} to {to:.1f} m/s (the failure point at least "
-                                      f"{self._room(est.sinr_margin_db, self.closest_fail(est)):.1f} m further, one {cycle_s:.1f} s cycle)")  # type: ignore[union-attr]
+                                      f"{self._room(est.sinr_margin_db, closest):.1f} m further, one {cycle_s:.1f} s cycle)")  # type: ignore[union-attr]
         if worrying or radio:
             return None
         if conf and radio_was:
@@ -285,13 +286,12 @@ class Caution:
     def _why_unsure(self, est: Estimate | None, radio: bool = False) -> str:
         if est is None or not est.informative or not est.jammers:
             return "no informative estimate"
-        j = est.jammers[0]
-        need = self.params.radio_confident_m if radio else self.params.max_zone_std_m
         if radio:
             j = min(est.jammers, key=lambda k: k.placed_std_m)
-            return (f"no jammer placed to {need:g} m (best: ({j.x:.0f}, {j.y:.0f}) "
+            return (f"no jammer placed to {self.params.radio_confident_m:g} m (best: ({j.x:.0f}, {j.y:.0f}) "
                     f"+- {j.placed_std_m:.0f} m, zone +- {j.zone_std_m:.0f} m)")
-        return (f"no estimate certain to {need:g} m (best: ({j.x:.0f}, {j.y:.0f}) "
+        j = est.jammers[0]
+        return (f"no estimate certain to {self.params.max_zone_std_m:g} m (best: ({j.x:.0f}, {j.y:.0f}) "
                 f"+- {j.zone_std_m:.0f} m)")
 
 

@@ -198,9 +198,9 @@ class ZoneKeeper:
         d = np.linalg.norm(self.cliff[:, None, :] - c[None, :, :], axis=-1)  # (points, zones)
         k = np.argmin(d - r[None, :], axis=1)
         gap = d[np.arange(len(d)), k] - r[k]
+        near = np.flatnonzero(gap <= self.params.cliff_reach_m)
         need = r.copy()
-        for i in np.flatnonzero(gap <= self.params.cliff_reach_m):
-            need[k[i]] = max(need[k[i]], d[i, k[i]] + self.params.margin_m)
+        np.maximum.at(need, k[near], d[near, k[near]] + self.params.margin_m)
         return [z if need[i] <= z.radius_m else Zone(z.x, z.y, float(need[i]), z.spread_m) for i, z in enumerate(zones)]
 
     def _zone(self, t: _Track, c: Array, r_tau: float, pos: Array, safe: NDArray[np.bool_], extra_m: float) -> Zone:
