@@ -25,6 +25,7 @@ from __future__ import annotations
 import json
 import math
 from functools import lru_cache
+from typing import Any
 from pathlib import Path
 
 import numpy as np
@@ -56,16 +57,21 @@ def features(theta: NDArray, cov: NDArray, pos: NDArray, pm: NDArray, phi: NDArr
     ], axis=1)
 
 
+def _read(path: str) -> dict[str, Any] | None:
+    """The calibration file's JSON, or None when it is missing or unreadable."""
+    try:
+        return json.loads(Path(path).read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+
+
 @lru_cache(maxsize=4)
 def load(path: str = str(CALIBRATION_FILE)) -> dict[str, tuple[NDArray, ...]]:
     """Per noise key: (position coefficients, ln r_tau coefficients, the features' lowest and
     highest values on the calibration split); {} when the file is missing or was fitted on
     other features (the region is then the posterior's, unscaled)."""
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-    if tuple(data.get("features", ())) != FEATURES:
+    data = _read(path)
+    if data is None or tuple(data.get("features", ())) != FEATURES:
         return {}
     return {key: tuple(np.asarray(v[name], float) for name in ("position", "ln_r_tau", "low", "high"))
             for key, v in data["models"].items()}
@@ -87,12 +93,9 @@ def blend(key: str) -> tuple[float, float, float] | None:
 
 @lru_cache(maxsize=4)
 def _blend_file(path: str) -> dict[str, tuple[float, float, float]]:
-    try:
-        data = json.loads(Path(path).read_text(encoding="utf-8"))
-    except (OSError, ValueError):
-        return {}
-    out = {}
-    for key, v in data.get("models", {}).items():
+    data = _read(path)
+    out: dict[str, tuple[float, float, float]] = {}
+    for key, v in (data or {}).get("models", {}).items():
         b = v.get("near_blend")
         if b:
             out[key] = (float(b["gcn_share"]), float(b["range_m"]), float(b["width_m"]))

@@ -130,6 +130,14 @@ def link_range_m(p: float, link: LinkBudget) -> float:
     return MIN_DISTANCE_M * 10.0 ** (margin / (10.0 * link.path_loss_exp)) if margin > 0 else 0.0
 
 
+def _budget_mw(jammer_xy: tuple[float, float], link: LinkBudget) -> float:
+    """The jammer power (mW) received at the jammer's own position at which the GCS link's SINR there is
+    its 50 % point (``mid_db``): the GCS signal there over ``mid_db``, less the noise floor (<= 0: the
+    link is lost there without any jammer)."""
+    s = float(gcs_dbm(np.asarray(jammer_xy, dtype=float), link))
+    return 10.0 ** ((s - link.mid_db) / 10.0) - 10.0 ** (link.noise_dbm / 10.0)
+
+
 def tx_for_r50(r50_m: float, jammer_xy: tuple[float, float], link: LinkBudget) -> float:
     """Jammer power (dBm) whose nominal 50 % contour is ``r50_m`` out (module doc: where).
 
@@ -137,8 +145,7 @@ def tx_for_r50(r50_m: float, jammer_xy: tuple[float, float], link: LinkBudget) -
     """
     if not (math.isfinite(r50_m) and r50_m > 0):
         raise ValueError(f"r50_m must be > 0, got {r50_m}")
-    s = float(gcs_dbm(np.asarray(jammer_xy, dtype=float), link))
-    budget_mw = 10.0 ** ((s - link.mid_db) / 10.0) - 10.0 ** (link.noise_dbm / 10.0)
+    budget_mw = _budget_mw(jammer_xy, link)
     if budget_mw <= 0.0:
         raise ValueError(f"the GCS link is lost at the jammer ({jammer_xy[0]:.0f}, {jammer_xy[1]:.0f}) "
                          "without it: no jammer power gives a 50 % contour there")
@@ -149,8 +156,7 @@ def tx_for_r50(r50_m: float, jammer_xy: tuple[float, float], link: LinkBudget) -
 def r50_for_tx(tx_dbm: float, jammer_xy: tuple[float, float], link: LinkBudget) -> float:
     """The nominal 50 % radius (m) of a jammer of ``tx_dbm`` (``tx_for_r50``'s inverse; 0 when
     the link is lost there without it, ``MIN_DISTANCE_M`` for a jammer too weak to reach past it)."""
-    s = float(gcs_dbm(np.asarray(jammer_xy, dtype=float), link))
-    budget_mw = 10.0 ** ((s - link.mid_db) / 10.0) - 10.0 ** (link.noise_dbm / 10.0)
+    budget_mw = _budget_mw(jammer_xy, link)
     if budget_mw <= 0.0:
         return 0.0
     excess = tx_dbm - link.ref_loss_db - 10.0 * math.log10(budget_mw)
@@ -240,7 +246,7 @@ def interference_mw(law: object, link: LinkBudget, xy: tuple[float, float]) -> f
             continue
         for j in getattr(f, "jammers", []):
             r_tau = float(danger_radius(j.A, f.p_tau, j.k))
-            at_edge = 10.0 ** ((float(gcs_dbm(np.array([j.x, j.y]), link)) - link.mid_db) / 10.0) - 10.0 ** (link.noise_dbm / 10.0)
+            at_edge = _budget_mw((j.x, j.y), link)
             d = max(math.hypot(pos[0] - j.x, pos[1] - j.y), MIN_DISTANCE_M)
             total += max(at_edge, 0.0) * (max(r_tau, MIN_DISTANCE_M) / d) ** link.path_loss_exp
     return total
