@@ -144,6 +144,10 @@ class Autopilot:
         """DO_REPOSITION's param 2: ArduCopter flies to the point in GUIDED whatever it says."""
         return None
 
+    def reposition_speed(self, speed_mps: float) -> None:
+        """DO_REPOSITION's param 1, the ground speed: ArduCopter ignores it (GCS_MAVLink_Copter.cpp
+        ``handle_command_int_do_reposition`` reads the location and the change-mode flag only)."""
+
     def relative_alt(self, alt_m: float, frame: int) -> float:
         """A command's altitude above home (the stub's ArduCopter reads every frame so)."""
         return alt_m

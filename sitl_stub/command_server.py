@@ -122,7 +122,10 @@ def reposition(v: Vehicle, c: Command, now: float) -> Result:
     refused = v.ap.reposition_flags(c.params[1])  # PX4: only with the change-mode flag
     if refused is not None:
         return refused, []
-    return (ACCEPTED if v.ap.reposition(lat, lon, alt, now) else v.ap.REFUSED), []
+    if not v.ap.reposition(lat, lon, alt, now):
+        return v.ap.REFUSED, []
+    v.ap.reposition_speed(c.params[0])
+    return ACCEPTED, []
 
 
 def change_speed(v: Vehicle, c: Command, now: float) -> Result:

@@ -17,7 +17,9 @@ m/s, stock default 5) and flies that unless told otherwise:
   own DO_CHANGE_SPEED item, or the ground station sends the command after the mode change.
   A mission item with a speed not positive is ignored (``do_change_speed``).
   PX4 (navigator_main.cpp): always ACCEPTED; param 2 > 0 sets the cruising speed, anything
-  else resets it to ``MPC_XY_CRUISE``; it holds across modes (the navigator keeps it).
+  else resets it to ``MPC_XY_CRUISE``; it holds across modes (the navigator keeps it). A
+  DO_REPOSITION sets it likewise from its param 1 (``Px4Autopilot.reposition_speed``);
+  ArduCopter's ignores param 1.
 - PARAM_SET of the cruise parameter changes the default; it takes effect in flight unless a
   DO_CHANGE_SPEED is in force (AC_WPNav ``_check_wp_speed_change``).
 """

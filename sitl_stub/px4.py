@@ -133,6 +133,12 @@ class Px4Autopilot(Autopilot):
         self.disarm_at = None  # taking off: no auto-disarm
         self.world.set_goal(self.i, *self.world.pos[self.i], rel_alt_m)
 
+    def reposition_speed(self, speed_mps: float) -> None:
+        """DO_REPOSITION's param 1, the ground speed: flown where positive and finite, else the cruising speed
+        goes back to MPC_XY_CRUISE (navigator_main.cpp, ``VEHICLE_CMD_DO_REPOSITION``: ``cruising_speed``
+        is param 1 if above zero, else the default; docs/sources/px4-behaviour.md, 5)."""
+        self.cruise.command(0.0, speed_mps, True)
+
     def reposition_flags(self, flags: float) -> int | None:
         """Commander's DO_REPOSITION check: None if it may go on, else the MAV_RESULT."""
         bits = int(flags) if math.isfinite(flags) else 0

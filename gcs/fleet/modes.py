@@ -147,6 +147,7 @@ class ModeKeeper:
         self.held = False
         self.commands: dict[int, ModeCommand] = {}  # the keeper's own (operator), one per vehicle
         self.last_mode_at: dict[int, float] = {}  # sysid -> wall s of its last own mode command
+        self.asked: dict[int, int] = {}  # sysid -> the custom mode last asked of it (any mode command made here)
         self.failures: deque[str] = deque(maxlen=50)  # newest last
         self._reasserts: dict[int, int] = {}  # sysid -> reasserts since it was last seen in LOITER
         # how the keeper's own mode commands ended: ACK accepted, mode seen in the heartbeat first, failed
@@ -170,6 +171,7 @@ class ModeKeeper:
     def command(self, sysid: int, comp: int, mode: int, retry: ModeRetry, seen_ends: bool = False) -> ModeCommand:
         """A mode command for a sequence that runs it as one of its steps (take-off, uploader)."""
         params = [*self.autopilot_of(sysid).set_mode_params(mode), 0.0, 0.0, 0.0, 0.0]
+        self.asked[sysid] = mode
         return ModeCommand(sysid, comp, mode, params, self.own,
                            lambda: command_timeouts(*self.link_quality(sysid)), retry, seen_ends)
 

@@ -10,7 +10,10 @@ faster than planned flies through the reaction distance the zones were grown by.
   after them), and to every vehicle when the swarm's cruise changes (a caution,
   ``gcs.control.caution``). Each entry, because ArduCopter forgets the speed on entering
   AUTO (``ModeAuto::init`` resets ``desired_speed_override``; ``docs/sources/speed.md``),
-  and PX4 resets its cruising speed on take-off and reposition commands.
+  and PX4 resets its cruising speed on take-off and reposition commands. An entry this GCS
+  made (an ACCEPTED DO_REPOSITION, DO_SET_MODE to AUTO or GUIDED, MISSION_START) is told at
+  its ACK, not at the next heartbeat (``_entered``); a DO_REPOSITION carries the speed in its
+  param 1 as well (``told_speed``, ``gcs.fleet.uploader``), which PX4 flies.
 - **Measured.** Ground speed from GLOBAL_POSITION_INT (vx, vy) and VFR_HUD (groundspeed),
   only while the vehicle flies in AUTO or GUIDED: the cruise is the largest median-of-three
   over the last ``WINDOW_S`` vehicle seconds (a vehicle slows at each waypoint; one bad
@@ -88,8 +91,11 @@ class SpeedKeeper:
     """What every vehicle is told to cruise at and what it flies (module doc)."""
 
     def __init__(self, planned_mps: float, autopilot_of: Callable[[int], Autopilot], own: tuple[int, int] = (255, 190),
-                 link_quality: LinkQuality | None = None, enabled: bool = True) -> None:
+                 link_quality: LinkQuality | None = None, enabled: bool = True,
+                 asked_mode: Callable[[int], int | None] | None = None) -> None:
         self.planned_mps = planned_mps
+        # sysid -> the custom mode its last DO_SET_MODE from this GCS asked (``ModeKeeper.asked``)
+        self.asked_mode = asked_mode or (lambda sysid: None)
         self.target_mps = planned_mps  # what the swarm is told now
         self.why = "the planned cruise"
         self.autopilot_of = autopilot_of
@@ -120,13 +126,18 @@ class SpeedKeeper:
         measured = [c for s in ids if (c := self.cruise(s)) is not None]
         return max([self.target_mps, *measured])
 
+    def told_speed(self, sysid: int) -> float | None:
+        """The ground speed vehicle ``sysid`` is to fly (m/s; None with speed commands off): what a
+        command that sets its speed as it moves it says (DO_REPOSITION's param 1, ``gcs.fleet.uploader``)."""
+        return self.target_mps if self.enabled else None
+
     # ---- the machine -------------------------------------------------------------------
     def handle_message(self, sysid: int, comp: int, msg: Any, now: float, t_s: float, flying: bool) -> Out:
         """A message of vehicle ``sysid`` at vehicle time ``t_s``; ``flying``: it is in the air."""
         kind = msg.get_type()
         self.t_s[sysid] = max(self.t_s.get(sysid, t_s), t_s)
         if kind == "COMMAND_ACK":
-            return self._on_ack(sysid, msg, now)
+            return self._on_ack(sysid, msg, now) + (self._entered(sysid, comp, msg, now, t_s) if flying else [])
         if kind == "HEARTBEAT":
             mode, was = int(msg.custom_mode), self.modes.get(sysid)
             self.modes[sysid] = mode
@@ -185,6 +196,26 @@ class SpeedKeeper:
         self.commands[sysid] = (cmd, speed, why)
         self.counters["sent"] += 1
         return [(sysid, m) for m in cmd.start(now)] + self._settle(sysid, now)
+
+    def _entered(self, sysid: int, comp: int, msg: Any, now: float, t_s: float) -> Out:
+        """An ACCEPTED command of this GCS that put the vehicle in a mode that flies: tell it the speed now,
+        not at its next heartbeat (up to a second later, and a round trip more: ArduCopter meanwhile flew
+        WPNAV_SPEED, and told 1.1 m/s under a caution, vehicles were measured at 4-7 m/s after each urgent
+        re-plan, sinr sweep seed 1, 1010). DO_REPOSITION enters the guided mode (ArduCopter GUIDED; PX4 Hold,
+        which keeps the speed in the command's param 1, told anyway), DO_SET_MODE the mode this GCS asked
+        (``asked_mode``), MISSION_START AUTO. A vehicle already in that mode is not told again (ArduCopter's
+        ``set_mode`` to the mode it is in changes nothing); the heartbeat's mode change then finds it told."""
+        if int(msg.result) != M.MAV_RESULT_ACCEPTED:
+            return []
+        ap = self.autopilot_of(sysid)
+        cmd = int(msg.command)
+        mode = {M.MAV_CMD_DO_REPOSITION: ap.guided, M.MAV_CMD_MISSION_START: ap.auto}.get(cmd)
+        if cmd == M.MAV_CMD_DO_SET_MODE:
+            mode = self.asked_mode(sysid)
+        if mode is None or mode == self.modes.get(sysid) or not self._moving(sysid, mode):
+            return []
+        self.modes[sysid] = mode
+        return self._tell(sysid, comp, self.target_mps, now, t_s, f"entered {ap.mode_name(mode)}")
 
     def _on_ack(self, sysid: int, msg: Any, now: float) -> Out:
         entry = self.commands.get(sysid)

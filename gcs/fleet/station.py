@@ -85,8 +85,10 @@ class Station:
         self.swarm = Swarm(s.home, s.comm_range_m, s.p_tau, s.k, own=(s.source_system, 190))
         self.modes = ModeKeeper(autopilot, s.source_system, link_quality=lq, kind_of=self.autopilot_kind)
         self.flight = Flight(s.alt_m, s.telemetry_hz, s.source_system, link_quality=lq, modes=self.modes)
-        self.uploader = Uploader(s.source_system, link_quality=lq, modes=self.modes, ground_amsl=self.ground_amsl)
-        self.speeds = SpeedKeeper(s.speed_mps, self.modes.autopilot_of, (s.source_system, 190), lq, s.command_speed)
+        self.speeds = SpeedKeeper(s.speed_mps, self.modes.autopilot_of, (s.source_system, 190), lq, s.command_speed,
+                                  asked_mode=self.modes.asked.get)
+        self.uploader = Uploader(s.source_system, link_quality=lq, modes=self.modes, ground_amsl=self.ground_amsl,
+                                 speed_of=self.speeds.told_speed)
         self.supervisor = HeartbeatSupervisor(timeout_s=s.heartbeat_timeout_s, own_system=s.source_system)
         self.controller = Controller(params, estimator, held=self.modes.is_held)
         self.takeover = Takeover(s.home, self.swarm, self.flight, self.uploader, self.controller,

@@ -65,8 +65,11 @@ class Uploader:
 
     def __init__(self, own_system: int = 255, own_component: int = 190,
                  link_quality: LinkQuality | None = None,
-                 modes: ModeKeeper | None = None, ground_amsl: Callable[[int], float] | None = None) -> None:
+                 modes: ModeKeeper | None = None, ground_amsl: Callable[[int], float] | None = None,
+                 speed_of: Callable[[int], float | None] | None = None) -> None:
         self.own = (own_system, own_component)
+        # the ground speed a vehicle is told (m/s; None: its own default): DO_REPOSITION's param1
+        self.speed_of = speed_of or (lambda sysid: None)
         # home's AMSL altitude under a vehicle (m): PX4 is told reposition altitudes AMSL
         self.ground_amsl = ground_amsl or (lambda sysid: 0.0)
         self.link_quality = link_quality or (lambda sysid: (0.1, 0.0))
@@ -203,11 +206,18 @@ class Uploader:
 
     def _reposition(self, sysid: int, where: tuple[int, int, float]) -> OneCommand:
         """DO_REPOSITION, param 2 MAV_DO_REPOSITION_FLAGS_CHANGE_MODE (PX4 switches to Hold only
-        with it, Commander.cpp); the altitude in the autopilot's frame (PX4: AMSL, GLOBAL_INT)."""
+        with it, Commander.cpp); the altitude in the autopilot's frame (PX4: AMSL, GLOBAL_INT).
+        Param 1 is the ground speed the vehicle is told (``speed_of``; -1, its default, when none):
+        PX4's navigator flies a reposition at param 1, and one without it at MPC_XY_CRUISE
+        (docs/sources/px4-behaviour.md, 5), which the speed keeper could not undo while a swarm's
+        vehicles were stepped on in Hold; ArduCopter ignores it (GCS_MAVLink_Copter.cpp
+        ``handle_command_int_do_reposition``), and the speed keeper tells it on its GUIDED entry."""
         ap = self.modes.autopilot_of(sysid)
         lat_e7, lon_e7, alt_m = where
         at = (lat_e7, lon_e7, ap.command_alt(alt_m, self.ground_amsl(sysid)))
-        return self._command(sysid, DIALECT.MAV_CMD_DO_REPOSITION, (-1.0, 1.0, 0.0, math.nan), at,
+        speed = self.speed_of(sysid)
+        param1 = float(speed) if speed is not None and math.isfinite(speed) and speed > 0 else -1.0
+        return self._command(sysid, DIALECT.MAV_CMD_DO_REPOSITION, (param1, 1.0, 0.0, math.nan), at,
                              ap.reposition_frame())
 
     def _start_upload(self, sysid: int, now: float) -> Out:

@@ -105,3 +105,30 @@ def test_with_speed_commands_off_nothing_is_sent_and_the_cruise_is_still_measure
     assert not _speed_commands(_fly(k, r, 0.2, SETTLE_S + 2.0, 10.0, 1.0))
     assert k.plan_speed() == 10.0
     assert any("speed commands are off" in a for a in k.alerts)
+
+
+def _cmd_ack(command: int, result: int = M.MAV_RESULT_ACCEPTED) -> Any:
+    return Radio(1).frame(M.MAVLink_command_ack_message(command, result, 0, 0, 255, 190))
+
+
+def test_a_mode_entered_by_an_accepted_command_is_told_the_speed_at_once_not_at_the_next_heartbeat() -> None:
+    """ArduCopter flies WPNAV_SPEED from the moment it enters AUTO or GUIDED: the ACK of the command that
+    put it there is the earliest the GCS knows, a heartbeat may come a second later."""
+    asked: dict[int, int] = {}
+    k, r = SpeedKeeper(5.0, lambda sysid: ARDUCOPTER, asked_mode=asked.get), Radio(1)
+    k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.0, 1.0, True)
+    k.handle_message(1, 1, _ack(), 0.1, 1.1, True)
+    k.target_mps = 2.0  # a caution told since
+    # an urgent re-plan: the DO_REPOSITION's ACK, in AUTO: it is in GUIDED now
+    assert _speed_commands(k.handle_message(1, 1, _cmd_ack(M.MAV_CMD_DO_REPOSITION), 1.0, 2.0, True)) == [(1, 1.0, 2.0, -1.0)]
+    assert not _speed_commands(k.handle_message(1, 1, r.frame(heartbeat(GUIDED, armed=True)), 1.1, 2.1, True))  # told
+    assert not _speed_commands(k.handle_message(1, 1, _cmd_ack(M.MAV_CMD_DO_REPOSITION), 1.2, 2.2, True))  # already GUIDED
+    asked[1] = AUTO  # the mission is on board: back to AUTO
+    assert _speed_commands(k.handle_message(1, 1, _cmd_ack(M.MAV_CMD_DO_SET_MODE), 2.0, 3.0, True)) == [(1, 1.0, 2.0, -1.0)]
+    assert not _speed_commands(k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 2.1, 3.1, True))
+    asked[1] = LOITER  # the operator's hold: LOITER takes no speed
+    assert not _speed_commands(k.handle_message(1, 1, _cmd_ack(M.MAV_CMD_DO_SET_MODE), 3.0, 4.0, True))
+    asked[1] = GUIDED
+    refused = _cmd_ack(M.MAV_CMD_DO_SET_MODE, M.MAV_RESULT_DENIED)
+    assert not _speed_commands(k.handle_message(1, 1, refused, 4.0, 5.0, True))
+    assert not _speed_commands(k.handle_message(1, 1, _cmd_ack(M.MAV_CMD_DO_SET_MODE), 5.0, 6.0, False))  # on the ground

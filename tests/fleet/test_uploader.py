@@ -136,3 +136,15 @@ def test_uploads_complete_through_30_percent_loss_each_way_with_retries_counted(
         links.close()
         for r in relays:
             r.close()
+
+
+def test_an_urgent_missions_reposition_carries_the_speed_the_vehicle_is_told() -> None:
+    """DO_REPOSITION's param 1 is the ground speed (PX4 flies a reposition without one at MPC_XY_CRUISE)."""
+    from gcs.protocol.mission_types import DIALECT as M
+
+    def repositions(up: Uploader) -> list[float]:
+        sent = up.upload(1, _plan(1), in_flight=True, now=0.0, urgent=True)
+        return [m.param1 for _, m in sent if m.get_type() in ("COMMAND_INT", "COMMAND_LONG") and m.command == M.MAV_CMD_DO_REPOSITION]
+
+    assert repositions(Uploader(speed_of=lambda sysid: 2.5)) == [2.5]
+    assert repositions(Uploader()) == [-1.0]  # none told: the vehicle's own default

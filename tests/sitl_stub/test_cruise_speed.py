@@ -118,5 +118,12 @@ def test_px4_cruises_at_mpc_xy_cruise_and_keeps_a_commanded_speed_across_modes()
             assert _change_speed(c, -1.0) == M.MAV_RESULT_ACCEPTED  # no speed: back to MPC_XY_CRUISE
             c.collect(3.0 / SPEED)
             assert _ground_speed(c)[0] == pytest.approx(8.0, abs=0.15)
+            # DO_REPOSITION (into Hold) flies at its param 1, and one without a speed at MPC_XY_CRUISE
+            lat, lon = home_of(sc).to_global(300.0, 400.0)
+            for speed, flown in ((3.0, 3.0), (-1.0, 8.0)):
+                ack = c.command(1, M.MAV_CMD_DO_REPOSITION, speed, 1, 0, math.nan, lat, lon, 10.0, tries=8, timeout=0.5)
+                assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
+                c.collect(3.0 / SPEED)
+                assert _ground_speed(c)[0] == pytest.approx(flown, abs=0.15)
         finally:
             c.close()
