@@ -79,8 +79,10 @@ class CautionParams:
     sinr_margin_db: float = 15.0  # a vehicle's measured SINR this close to its failure SINR is evidence of a jammer (dB):
     # 8 dB was 15-20 m before the cliff (the ratio falls 0.5 dB/m there), crossed within one tick at 5 m/s
     sinr_hysteresis_db: float = 3.0
-    radio_mps: float = 2.5  # the cruise of a caution on radio evidence alone (m/s): the SINR is read every second,
-    # and a loss that begins to rise under it slows the swarm to the caution speed (1.3 m/s held flights 120 s)
+    radio_mps: float = 5.0  # the fastest a caution on radio evidence alone flies (m/s; the room per cycle sets it
+    # below this): 2.5 held swarms at half the planned cruise while 100 m and more from the jammer, where the
+    # margin's room allowed 4-5 m/s; five sinr flights (seed 1: 1004, 1010, 1013, 1014, 1017) 2 -> 4 reached
+    # the target in time, none jammed (docs/WORLDS.md, session 9)
     closest_fail_m: float = 10.0  # the nearest a link's failure point may lie to its jammer (m: the 15-35 m
     # contours flown, bent in to 11 m by shadowing) ...
     steepest_exp: float = 4.0  # ... and the steepest path-loss exponent there (the interference fit's largest)
@@ -92,6 +94,10 @@ class CautionParams:
     # stays placed this well (a fit's stated std jitters by several metres tick to tick: ending at the threshold
     # and beginning again a metre over it slowed the swarm to the caution speed every few seconds)
     blind_mps: float = 2.5  # the cruise while only link loss can tell where danger is (m/s)
+    crawl_mps: float = 0.3  # with no zone to plan round, a radio caution's speed is the room per cycle down to this
+    # (m/s), not down to the caution speed: that floor (1.2-1.3 m/s) is more than the room below 4-5 dB, and flew a
+    # vehicle measured at its failure point 4.5 m further in, into the jammer, before the first zone came (sinr
+    # sweep seed 1, 1013); crawling, the others go on measuring and a zone comes first
 
 
 def rising(t: LossTrend, q: CautionParams) -> bool:
@@ -153,11 +159,16 @@ class Caution:
         near = [j.fail_near_m for j in est.jammers if j.fail_near_m is not None and math.isfinite(j.fail_near_m)]
         return min(near) if near else None
 
-    def radio_speed(self, margin_db: float, planned_mps: float, cycle_s: float, closest_m: float | None = None) -> float:
+    def radio_speed(self, margin_db: float, planned_mps: float, cycle_s: float, closest_m: float | None = None,
+                    zoned: bool = True) -> float:
         """A radio caution's speed: the failure point not reached within one cycle (``_room``), at least
-        the caution speed, at most ``radio_mps`` and the planned cruise (m/s, one decimal)."""
-        v = max(self._room(margin_db, closest_m) / max(cycle_s, 1e-3), self.caution_speed(planned_mps, cycle_s))
-        return round(min(v, self.params.radio_mps, planned_mps), 1)
+        the caution speed, at most ``radio_mps`` and the planned cruise (m/s, one decimal). ``zoned``: some
+        zone is planned round (the planner steers vehicles off it and off the cliff points it holds); with
+        none, nothing does, and the floor is ``crawl_mps`` (a radio at its failure point has no room)."""
+        q = self.params
+        floor = self.caution_speed(planned_mps, cycle_s) if zoned else q.crawl_mps
+        v = max(self._room(margin_db, closest_m) / max(cycle_s, 1e-3), floor)
+        return round(min(v, q.radio_mps, planned_mps), 1)
 
     def confident(self, est: Estimate | None) -> list[JammerEstimate]:
         """The jammers of ``est`` certain enough to plan around."""
@@ -220,7 +231,8 @@ class Caution:
             self.speed_mps = round(self.caution_speed(planned_mps, cycle_s), 1)
             self.by_radio = radio
             if not up:
-                self.speed_mps = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, self.closest_fail(est))  # type: ignore[union-attr]
+                self.speed_mps = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, self.closest_fail(est),  # type: ignore[union-attr]
+                                                  bool(zones))
                 return SpeedOrder(self.speed_mps, (
                     f"caution: a vehicle's radio measures its SINR {est.sinr_margin_db:.1f} dB above the SINR its link "  # type: ignore[union-attr]
                     f"fails at (a jammer felt before any frame is lost) and {self._why_unsure(est, True)}: swarm slowed to "
@@ -247,13 +259,14 @@ class Caution:
                                     f"caution: swarm slowed further to {slow:.1f} m/s")
         if radio and not up and self.speed_mps is not None:  # the radio's margin now sets the speed, down or up
             closest = self.closest_fail(est)
-            to = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, closest)  # type: ignore[union-attr]
+            to = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, closest, bool(zones))  # type: ignore[union-attr]
             if to < self.speed_mps or (to >= 1.25 * self.speed_mps and not worrying):  # up by a quarter or more: no chatter
                 how = "slowed further" if to < self.speed_mps else "sped up"
                 self.speed_mps = to
                 return SpeedOrder(to, f"caution: a radio's SINR {est.sinr_margin_db:.1f} dB above its failure point "  # type: ignore[union-attr]
                                       f"under a radio caution: swarm {how} to {to:.1f} m/s (the failure point at least "
-                                      f"{self._room(est.sinr_margin_db, closest):.1f} m further, one {cycle_s:.1f} s cycle)")  # type: ignore[union-attr]
+                                      f"{self._room(est.sinr_margin_db, closest):.1f} m further, one {cycle_s:.1f} s cycle"  # type: ignore[union-attr]
+                                      f"{'' if zones else ', no zone to plan round'})")
         if worrying or radio:
             return None
         if conf and radio_was:

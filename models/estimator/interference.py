@@ -69,6 +69,7 @@ N_GRID_K = (-1.0, 0.0, 1.0)  # the grid posterior's exponents: n0 + k n_prior_st
 RECENT_FITS = 5  # fits whose centres' spread is uncertainty too
 SHOWN_HOLD = 1.5  # a jammer shown stays shown until its position std passes this multiple of the limit: a std
 # jittering about the limit dropped it every few ticks, and each drop began a new caution (paper sweep, 1004)
+CLIFF_PAIR_S = 3.0  # two readings this close in time (vehicle s) make a cliff point (``cliff_points``)
 PAIR_S = 2.0  # the span of one (ratio, loss) pair: the loss window the GCS counts (gcs.fleet.loss RECENT_S)
 
 
@@ -182,7 +183,7 @@ class InterferenceEstimator:
         self._pair_t: dict[int, float] = {}
         self._sinr: dict[int, float] = {}  # newest measured SINR per vehicle index (dB)
         self._rnr: dict[int, deque[tuple[float, float]]] = {}  # (t, rssi - noise) per vehicle index
-        self._ratios: deque[tuple[float, float, float, float]] = deque(maxlen=4000)  # t, x, y, rssi - noise
+        self._ratios: deque[tuple[float, float, float, float, int]] = deque(maxlen=4000)  # t, x, y, rssi - noise, vehicle
         self._theta: NDArray[np.float64] | None = None
         self._recent: deque[tuple[float, float]] = deque(maxlen=RECENT_FITS)  # the last fits' centres
         self._updates = 0
@@ -221,7 +222,7 @@ class InterferenceEstimator:
             margin = min(margin, r - noise - fail)
             h = self._rnr.setdefault(i, deque(maxlen=16))
             h.append((t, r - noise))
-            self._ratios.append((t, x, y, r - noise))
+            self._ratios.append((t, x, y, r - noise, i))
             if t - self._pair_t.get(i, -math.inf) >= PAIR_S and snap.window_packets:
                 # the loss share is counted over the last PAIR_S: paired with the ratio over the same
                 # span (the newest reading alone, nearer the jammer than the frames counted, taught a
@@ -354,12 +355,21 @@ class InterferenceEstimator:
         over the window (M, 2) m: inside the danger zone by measurement. Loss on a real link's cliff climbs
         from 1 % to 50 % in a few metres, the ratio falls ~0.5 dB a metre there and readings come once a
         second: 3 dB is a few seconds at the caution's speeds (a reading or two at 5-10 m/s, which is why the
-        margin slows the swarm before it). Each reading counts alone (a mean of three lags a vehicle flying in by
-        a reading; one reading's 1 dB of noise errs on the safe side)."""
+        margin slows the swarm before it). A reading counts where the same vehicle's reading before or after it
+        (within ``CLIFF_PAIR_S``) is under the line too: one reading is off by 1.4 dB (rssi and noise, 1 dB
+        each), and over a flight's thousands of readings, single readings 3 dB low put cliff points 100-150 m
+        from a jammer whose contour was 27-49 m (sinr sweep, seed 1, scenario 1004: a zone grown to 133 m).
+        Two in a row lag a vehicle flying in by one reading (1-2.5 m at the caution's speeds)."""
         if not self._ratios:
             return np.zeros((0, 2))
         a = np.array(self._ratios)
-        keep = (a[:, 0] >= t_now - self.q.window_s) & (a[:, 3] < self.fail_point() + self.q.cliff_db)
+        a = a[a[:, 0] >= t_now - self.q.window_s]
+        a = a[np.lexsort((a[:, 0], a[:, 4]))]  # by vehicle, then time
+        low = a[:, 3] < self.fail_point() + self.q.cliff_db
+        pair = low[1:] & low[:-1] & (a[1:, 4] == a[:-1, 4]) & (a[1:, 0] - a[:-1, 0] <= CLIFF_PAIR_S)
+        keep = np.zeros(len(a), dtype=bool)
+        keep[1:] |= pair
+        keep[:-1] |= pair
         return a[keep, 1:3]
 
     def fail_point(self) -> float:

@@ -116,17 +116,21 @@ def test_the_failure_points_uncertainty_does_not_hold_a_radio_caution() -> None:
 
 
 def test_a_radio_caution_speed_follows_the_margin_down_and_up() -> None:
+    from gcs.control.planner import Zone
+
     c, q = Caution(), CautionParams()
+    planned = [Zone(60.0, 0.0, 40.0, 10.0)]  # a zone planned round: the caution speed is the floor
     quiet = [_view(1, (0, 20))]
-    begin = c.update(0.0, quiet, _radio(30.0, 14.0), 5.0, 2.0)  # 14 dB: the failure point 12 m further at least
+    begin = c.update(0.0, quiet, _radio(30.0, 14.0), 5.0, 2.0, zones=planned)  # 14 dB: the failure point 12 m further at least
     assert begin is not None and begin.speed_mps == q.radio_mps
-    down = c.update(1.0, quiet, _radio(30.0, 3.0), 5.0, 2.0)  # 3 dB: 1.9 m, under one cycle's caution speed
+    down = c.update(1.0, quiet, _radio(30.0, 3.0), 5.0, 2.0, zones=planned)  # 3 dB: 1.9 m, under one cycle's caution speed
     assert down is not None and down.speed_mps == round(c.caution_speed(5.0, 2.0), 1) and "slowed further" in down.reason
-    assert c.update(2.0, quiet, _radio(30.0, 3.5), 5.0, 2.0) is None  # no chatter on a small change
-    up = c.update(3.0, quiet, _radio(30.0, 9.0), 5.0, 2.0)  # past the closest point: 6.8 m of room, 3.4 m/s, capped
-    assert up is not None and up.speed_mps == q.radio_mps and "sped up" in up.reason and c.active
+    assert c.update(2.0, quiet, _radio(30.0, 3.5), 5.0, 2.0, zones=planned) is None  # no chatter on a small change
+    up = c.update(3.0, quiet, _radio(30.0, 9.0), 5.0, 2.0, zones=planned)  # past the closest point: 6.8 m of room, 3.4 m/s
+    assert up is not None and up.speed_mps == round(c._room(9.0) / 2.0, 1) < q.radio_mps and "sped up" in up.reason
+    assert c.active
     rising_loss = [_view(1, (6, 20))]
-    assert c.update(4.0, rising_loss, _radio(30.0, 9.0), 5.0, 2.0).speed_mps == round(c.caution_speed(5.0, 2.0), 1)
+    assert c.update(4.0, rising_loss, _radio(30.0, 9.0), 5.0, 2.0, zones=planned).speed_mps == round(c.caution_speed(5.0, 2.0), 1)
 
 
 def test_a_radio_estimate_that_bounds_the_failure_contour_gives_the_caution_room() -> None:
@@ -143,3 +147,21 @@ def test_a_radio_estimate_that_bounds_the_failure_contour_gives_the_caution_room
     assert abs(c._room(5.0, c.closest_fail(near)) - 3.0 * c._room(5.0)) < 1e-9
     near.informative = False
     assert c.closest_fail(near) is None
+
+
+def test_with_no_zone_to_plan_round_a_radio_caution_flies_the_room_it_has_down_to_a_crawl() -> None:
+    """The caution speed's floor is more room than a radio near its failure point has: with no zone the
+    planner could steer round, the speed is the room per cycle, down to ``crawl_mps``; once a zone is
+    planned round, the floor is the caution speed again."""
+    from gcs.control.planner import Zone
+
+    c, q = Caution(), CautionParams()
+    quiet = [_view(1, (0, 20))]
+    c.update(0.0, quiet, _radio(30.0, 8.0), 5.0, 2.0)
+    near = c.update(1.0, quiet, _radio(30.0, 2.0), 5.0, 2.0)  # 2 dB: 1.2 m of room, 0.6 m/s
+    assert near is not None and near.speed_mps == round(c._room(2.0) / 2.0, 1) < round(c.caution_speed(5.0, 2.0), 1)
+    assert "no zone to plan round" in near.reason
+    at = c.update(2.0, quiet, _radio(30.0, -0.5), 5.0, 2.0)  # past its failure point: no room
+    assert at is not None and at.speed_mps == q.crawl_mps
+    zoned = c.update(3.0, quiet, _radio(30.0, -0.5), 5.0, 2.0, zones=[Zone(60.0, 0.0, 50.0, 10.0)])
+    assert zoned is not None and zoned.speed_mps == round(c.caution_speed(5.0, 2.0), 1) > q.crawl_mps

@@ -166,8 +166,23 @@ def test_where_a_radio_measured_itself_near_failing_is_a_cliff_point() -> None:
     far = _fly(combined, field, np.arange(0.0, 60.0, 1.0), lateral=15.0, loss=False)  # lead 150 -> 90 m away
     assert far.cliff_xy is not None and len(far.cliff_xy) == 0
     combined.reset()
-    near = _fly(combined, field, np.arange(0.0, 124.0, 1.0), lateral=15.0)  # lead 150 -> 27 m, losses seen
+    near = _fly(combined, field, np.arange(0.0, 128.0, 1.0), lateral=15.0)  # lead 150 -> 22 m, losses seen
     assert near.cliff_xy is not None and len(near.cliff_xy) > 0
     d = np.linalg.norm(near.cliff_xy - np.array(JAMMER), axis=1)
     r50 = field.zones()[0]["r50_m"]
     assert d.max() < 2.5 * r50 and d.min() > 0.8 * field.zones()[0]["r50_min_m"]
+
+
+def test_one_reading_low_by_its_noise_is_no_cliff_point_two_in_a_row_are() -> None:
+    """One vehicle's radio reads 20 dB a second, once 15 dB low (a reading's noise, far out), later twice in
+    a row (it flew near the cliff): only the pair are cliff points (one reading alone put points 100-150 m
+    from a 27-49 m contour, and a zone grown round them)."""
+    est = InterferenceEstimator()
+    low = {5: 5.0, 10: 5.0, 11: 5.0}  # the ratio (dB) where it is not 20
+    for k in range(15):
+        ratio = low.get(k, 20.0)
+        est.update(Snapshot(np.array([[10.0 * k, 0.0]]), np.zeros((1, 2)), np.zeros(1), np.zeros(1), t=float(k),
+                            rssi_dbm=np.array([-100.0 + ratio]), noise_dbm=np.array([-100.0]), radio_t=np.array([float(k)])))
+    assert est.fail_point() + est.q.cliff_db < 20.0
+    pts = est.cliff_points(14.0)
+    assert sorted(pts[:, 0].tolist()) == [100.0, 110.0]
