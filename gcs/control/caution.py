@@ -60,8 +60,12 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from gcs.control.decision import LossTrend, SpeedOrder, VehicleView
 from models.estimator.snapshot import Estimate, JammerEstimate
+
+MATCH_M = 2.0  # a vehicle's own radio margin is the one measured this close to where it is (m)
 
 
 @dataclass(frozen=True)
@@ -126,7 +130,8 @@ class Caution:
         self.params = params
         self.active = False
         self.since = 0.0
-        self.speed_mps: float | None = None  # the caution speed told, while active
+        self.speed_mps: float | None = None  # the caution speed told, while active (each vehicle's least)
+        self.each: dict[int, float] | None = None  # sysid -> its own speed, while a radio caution sets them
         self.cooldown_until = -math.inf
         self.streak: dict[int, int] = {}
         self.count = 0  # cautions begun
@@ -169,6 +174,38 @@ class Caution:
         floor = self.caution_speed(planned_mps, cycle_s) if zoned else q.crawl_mps
         v = max(self._room(margin_db, closest_m) / max(cycle_s, 1e-3), floor)
         return round(min(v, q.radio_mps, planned_mps), 1)
+
+    def radio_speeds(self, est: Estimate, vehicles: list[VehicleView], planned_mps: float, cycle_s: float,
+                     zoned: bool) -> dict[int, float]:
+        """Each vehicle's radio-caution speed from its own margin (``Estimate.sinr_margins_xy``, matched by
+        position within ``MATCH_M``; a vehicle with no fresh reading of its own gets the swarm's least margin).
+        A vehicle's margin bounds its own distance to the failure point, not another's: one at the cliff held
+        the whole swarm to 1.1-1.3 m/s while the others, 10-20 m further out, had the room for 2-4 m/s."""
+        closest = self.closest_fail(est)
+        own = est.sinr_margins_xy if est.sinr_margins_xy is not None else np.zeros((0, 3))
+        out: dict[int, float] = {}
+        if not vehicles:  # none to give its own: the swarm's, from the least margin
+            return {-1: self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, closest, zoned)}
+        for v in vehicles:
+            m = est.sinr_margin_db
+            if len(own):
+                d = np.hypot(own[:, 0] - v.x, own[:, 1] - v.y)
+                k = int(np.argmin(d))
+                if d[k] <= MATCH_M:
+                    m = float(own[k, 2])
+            out[v.sysid] = self.radio_speed(m, planned_mps, cycle_s, closest, zoned)
+        return out
+
+    def _radio_order(self, each: dict[int, float], how: str, est: Estimate, zones: Sequence[Any], cycle_s: float) -> SpeedOrder:
+        """A radio caution's order: each vehicle of ``each`` (sysid -> m/s, not empty) its own speed."""
+        self.each = {k: v for k, v in each.items() if k >= 0} or None
+        self.speed_mps = min(each.values())
+        span = _span(each)
+        return SpeedOrder(self.speed_mps, f"caution: a radio's SINR {est.sinr_margin_db:.1f} dB above its failure point under a "
+                                          f"radio caution: vehicles {how} to {span} (a failure point at least "
+                                          f"{self._room(est.sinr_margin_db, self.closest_fail(est)):.1f} m further, one "
+                                          f"{cycle_s:.1f} s cycle{'' if zones else ', no zone to plan round'})",
+                           dict(self.each) if self.each else None)
 
     def confident(self, est: Estimate | None) -> list[JammerEstimate]:
         """The jammers of ``est`` certain enough to plan around."""
@@ -231,12 +268,12 @@ class Caution:
             self.speed_mps = round(self.caution_speed(planned_mps, cycle_s), 1)
             self.by_radio = radio
             if not up:
-                self.speed_mps = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, self.closest_fail(est),  # type: ignore[union-attr]
-                                                  bool(zones))
-                return SpeedOrder(self.speed_mps, (
+                each = self.radio_speeds(est, live, planned_mps, cycle_s, bool(zones))  # type: ignore[arg-type]
+                order = self._radio_order(each, "slowed", est, zones, cycle_s)  # type: ignore[arg-type]
+                return SpeedOrder(order.speed_mps, (
                     f"caution: a vehicle's radio measures its SINR {est.sinr_margin_db:.1f} dB above the SINR its link "  # type: ignore[union-attr]
-                    f"fails at (a jammer felt before any frame is lost) and {self._why_unsure(est, True)}: swarm slowed to "
-                    f"{self.speed_mps:.1f} m/s"))
+                    f"fails at (a jammer felt before any frame is lost) and {self._why_unsure(est, True)}: vehicles slowed to "
+                    f"{_span(each)}"), order.per_vehicle)
             worst = max(up, key=lambda v: LossTrend.share(v.loss.recent))  # type: ignore[union-attr]
             return SpeedOrder(self.speed_mps, (
                 f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} (vehicle {worst.sysid}: "
@@ -253,20 +290,21 @@ class Caution:
                              f"no new caution for {q.cooldown_s:g} s")
         slow = round(self.caution_speed(planned_mps, cycle_s), 1)
         up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
-        if up and self.speed_mps is not None and self.speed_mps > slow:
-            self.speed_mps = slow
+        if up and self.speed_mps is not None and (self.speed_mps > slow or self.each is not None):
+            self.speed_mps, self.each = min(slow, self.speed_mps), None
+            slow = self.speed_mps
             return SpeedOrder(slow, f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} under a radio "
                                     f"caution: swarm slowed further to {slow:.1f} m/s")
-        if radio and not up and self.speed_mps is not None:  # the radio's margin now sets the speed, down or up
-            closest = self.closest_fail(est)
-            to = self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, closest, bool(zones))  # type: ignore[union-attr]
-            if to < self.speed_mps or (to >= 1.25 * self.speed_mps and not worrying):  # up by a quarter or more: no chatter
-                how = "slowed further" if to < self.speed_mps else "sped up"
-                self.speed_mps = to
-                return SpeedOrder(to, f"caution: a radio's SINR {est.sinr_margin_db:.1f} dB above its failure point "  # type: ignore[union-attr]
-                                      f"under a radio caution: swarm {how} to {to:.1f} m/s (the failure point at least "
-                                      f"{self._room(est.sinr_margin_db, closest):.1f} m further, one {cycle_s:.1f} s cycle"  # type: ignore[union-attr]
-                                      f"{'' if zones else ', no zone to plan round'})")
+        if radio and not up and self.speed_mps is not None:  # each radio's margin now sets its speed, down or up
+            was = self.each or {}
+            new = {}
+            for sysid, to in self.radio_speeds(est, live, planned_mps, cycle_s, bool(zones)).items():  # type: ignore[arg-type]
+                old = was.get(sysid, self.speed_mps)
+                # up by a quarter or more, and not while loss worries: no chatter
+                new[sysid] = to if to < old or (to >= 1.25 * old and not worrying) else old
+            if new and new != {k: was.get(k, self.speed_mps) for k in new}:
+                how = "slowed further" if min(new.values()) < self.speed_mps else "sped up"
+                return self._radio_order(new, how, est, zones, cycle_s)  # type: ignore[arg-type]
         if worrying or radio:
             return None
         if conf and radio_was:
@@ -290,7 +328,7 @@ class Caution:
         return math.dist((j.x, j.y), self.answered) <= max(j.r_tau_m, j.placed_std_m)
 
     def _end(self, reason: str) -> SpeedOrder:
-        self.active, self.speed_mps = False, None
+        self.active, self.speed_mps, self.each = False, None, None
         self.streak.clear()
         if self.blind:
             return SpeedOrder(self.params.blind_mps, f"{reason}; back to the blind cruise {self.params.blind_mps:.1f} m/s")
@@ -306,6 +344,11 @@ class Caution:
         j = est.jammers[0]
         return (f"no estimate certain to {self.params.max_zone_std_m:g} m (best: ({j.x:.0f}, {j.y:.0f}) "
                 f"+- {j.zone_std_m:.0f} m)")
+
+
+def _span(each: dict[int, float]) -> str:
+    lo, hi = min(each.values()), max(each.values())
+    return f"{lo:.1f} m/s" if hi - lo < 0.05 else f"{lo:.1f}-{hi:.1f} m/s (each by its own radio's margin)"
 
 
 def _pct(counts: tuple[int, int]) -> str:

@@ -126,10 +126,12 @@ class MissionRequest:
 
 @dataclass(frozen=True)
 class SpeedOrder:
-    """Tell the swarm this cruise (m/s; None: back to the planned one), and why."""
+    """Tell the swarm this cruise (m/s; None: back to the planned one), and why; ``per_vehicle``: each
+    vehicle's own (sysid -> m/s, ``speed_mps`` their least), where each gets the speed its own radio allows."""
 
     speed_mps: float | None
     reason: str
+    per_vehicle: dict[int, float] | None = None
 
 
 @dataclass

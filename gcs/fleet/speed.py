@@ -96,7 +96,8 @@ class SpeedKeeper:
         self.planned_mps = planned_mps
         # sysid -> the custom mode its last DO_SET_MODE from this GCS asked (``ModeKeeper.asked``)
         self.asked_mode = asked_mode or (lambda sysid: None)
-        self.target_mps = planned_mps  # what the swarm is told now
+        self.target_mps = planned_mps  # what the swarm is told now (the least, where each vehicle has its own)
+        self.target_of: dict[int, float] = {}  # sysid -> its own speed, where a caution gives each one
         self.why = "the planned cruise"
         self.autopilot_of = autopilot_of
         self.own = own
@@ -124,12 +125,16 @@ class SpeedKeeper:
         """The speed to plan with: the larger of the one told and the fastest measured (m/s)."""
         ids = self.tracks if sysids is None else sysids
         measured = [c for s in ids if (c := self.cruise(s)) is not None]
-        return max([self.target_mps, *measured])
+        return max([self.target_mps, *self.target_of.values(), *measured])
 
     def told_speed(self, sysid: int) -> float | None:
         """The ground speed vehicle ``sysid`` is to fly (m/s; None with speed commands off): what a
         command that sets its speed as it moves it says (DO_REPOSITION's param 1, ``gcs.fleet.uploader``)."""
-        return self.target_mps if self.enabled else None
+        return self.target(sysid) if self.enabled else None
+
+    def target(self, sysid: int) -> float:
+        """The speed vehicle ``sysid`` is to fly now (m/s): its own, or the swarm's."""
+        return self.target_of.get(sysid, self.target_mps)
 
     # ---- the machine -------------------------------------------------------------------
     def handle_message(self, sysid: int, comp: int, msg: Any, now: float, t_s: float, flying: bool) -> Out:
@@ -142,7 +147,7 @@ class SpeedKeeper:
             mode, was = int(msg.custom_mode), self.modes.get(sysid)
             self.modes[sysid] = mode
             if flying and mode != was and self._moving(sysid, mode):
-                return self._tell(sysid, comp, self.target_mps, now, t_s, f"entered {self.autopilot_of(sysid).mode_name(mode)}")
+                return self._tell(sysid, comp, self.target(sysid), now, t_s, f"entered {self.autopilot_of(sysid).mode_name(mode)}")
             return []
         if not (flying and self._moving(sysid, self.modes.get(sysid))):
             return []
@@ -171,15 +176,21 @@ class SpeedKeeper:
         out, self._events = self._events, []
         return out
 
-    def set_target(self, speed_mps: float | None, now: float, why: str, flying: list[tuple[int, int, float]]) -> Out:
-        """The swarm's cruise is now ``speed_mps`` (None: the planned one): tell every vehicle of
-        ``flying`` (sysid, comp, its vehicle time)."""
+    def set_target(self, speed_mps: float | None, now: float, why: str, flying: list[tuple[int, int, float]],
+                   per_vehicle: dict[int, float] | None = None) -> Out:
+        """The swarm's cruise is now ``speed_mps`` (None: the planned one), or each vehicle's own
+        (``per_vehicle``; one not in it flies ``speed_mps``): tell every vehicle of ``flying`` (sysid,
+        comp, its vehicle time) whose speed changed (all of them for a swarm-wide one)."""
+        was = {sysid: self.target(sysid) for sysid, _, _ in flying}
         self.target_mps = self.planned_mps if speed_mps is None else float(speed_mps)
+        self.target_of = {k: float(v) for k, v in (per_vehicle or {}).items()}
         self.why = why
         out: Out = []
         for sysid, comp, t_s in flying:
+            if per_vehicle is not None and self.target(sysid) == was[sysid] and sysid in self.told:
+                continue
             self.tries.pop(sysid, None)
-            out += self._tell(sysid, comp, self.target_mps, now, t_s, why)
+            out += self._tell(sysid, comp, self.target(sysid), now, t_s, why)
         return out
 
     # ---- internals ---------------------------------------------------------------------
@@ -215,7 +226,7 @@ class SpeedKeeper:
         if mode is None or mode == self.modes.get(sysid) or not self._moving(sysid, mode):
             return []
         self.modes[sysid] = mode
-        return self._tell(sysid, comp, self.target_mps, now, t_s, f"entered {ap.mode_name(mode)}")
+        return self._tell(sysid, comp, self.target(sysid), now, t_s, f"entered {ap.mode_name(mode)}")
 
     def _on_ack(self, sysid: int, msg: Any, now: float) -> Out:
         entry = self.commands.get(sysid)
@@ -246,7 +257,7 @@ class SpeedKeeper:
         self.retry_at[sysid] = now + min(RETRY_S * 2 ** (n - 1), RETRY_MAX_S)
 
     def _check_fast(self, sysid: int, comp: int, now: float, t_s: float) -> Out:
-        told = self.target_mps
+        told = self.target(sysid)
         since = self.told_t.get(sysid, -math.inf) + SETTLE_S
         cruise = self.tracks[sysid].sustained(since)
         if cruise is None or cruise <= FAST_SHARE * told or now < self.retry_at.get(sysid, -math.inf) or sysid in self.commands:

@@ -187,7 +187,7 @@ class Station:
         if d.speed is not None:  # a caution began or ended: every vehicle in the air is told the new cruise
             vs = self.swarm.vehicles
             out += self.speeds.set_target(d.speed.speed_mps, now, d.speed.reason.split(":")[0],
-                                          [(s, vs[s].comp_id, vs[s].t_s) for s in self.flying()])
+                                          [(s, vs[s].comp_id, vs[s].t_s) for s in self.flying()], d.speed.per_vehicle)
         for req in d.uploads:
             if self.modes.held or not self.flight.ready(req.sysid):
                 # held since the tick began, or restarted/landed meanwhile: planned again later

@@ -189,6 +189,7 @@ class InterferenceEstimator:
         self._updates = 0
         self.floor_dbm = q.noise_floor_dbm
         self.sinr_margin_db = math.inf
+        self.margins_xy = np.zeros((0, 3))  # each fresh vehicle's position and own margin (``Estimate.sinr_margins_xy``)
         self.seen = False
         self.last_fit: JammerEstimate | None = None  # the newest fit, informative or not
         self._shown = False  # the last fit was informative (SHOWN_HOLD)
@@ -199,6 +200,7 @@ class InterferenceEstimator:
             return
         rssi = snap.rssi_dbm if snap.rssi_dbm is not None else np.full(snap.n, np.nan)
         margin = math.inf
+        mine: dict[int, float] = {}  # each vehicle's own margin, where its reading is fresh
         # the caution's margin is over the zone's failure point (learned, at most max_learn_down_db under the
         # prior: a paper world's gradual loss taught a broad curve whose midpoint wandered 5-12 dB); it was
         # the prior's while zones were drawn 3 dB further out (margin_db), and cautions held flights to the limit
@@ -207,6 +209,7 @@ class InterferenceEstimator:
             t_i = float(snap.radio_t[i])
             if math.isfinite(t_i) and snap.t - t_i <= self.q.fresh_s and i in self._sinr:
                 margin = min(margin, self._sinr[i] - fail)
+                mine[i] = self._sinr[i] - fail
             t, noise = float(snap.radio_t[i]), float(snap.noise_dbm[i])
             if not (math.isfinite(t) and math.isfinite(noise)) or t <= self._last_t.get(i, -math.inf):
                 continue
@@ -220,6 +223,7 @@ class InterferenceEstimator:
                 continue
             self._sinr[i] = r - noise  # the RSSI-to-noise ratio: what the radio measures, no subtraction
             margin = min(margin, r - noise - fail)
+            mine[i] = r - noise - fail
             h = self._rnr.setdefault(i, deque(maxlen=16))
             h.append((t, r - noise))
             self._ratios.append((t, x, y, r - noise, i))
@@ -232,6 +236,7 @@ class InterferenceEstimator:
                 n = float(snap.window_packets)
                 self.failure.add(float(_db(np.mean(_mw(np.array(span))))), float(snap.p[i]) * n, n)
         self.sinr_margin_db = margin
+        self.margins_xy = np.array([[*snap.positions[i], m] for i, m in sorted(mine.items())], dtype=float).reshape(-1, 3)
 
     # ---- fit ----------------------------------------------------------------------
     def _cells(self, t_now: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -495,6 +500,7 @@ class CombinedEstimator:
             ie = self.last_interference = self.interference.update(snap)
         cliff = self.interference.cliff_points(snap.t) if how == "radio" else None
         out = replace(est, jammers=list(est.jammers), sinr_margin_db=self.interference.sinr_margin_db, sensing=how,
+                      sinr_margins_xy=self.interference.margins_xy if how == "radio" else None,
                       cliff_xy=cliff)
         if ie is None or how == "jam-p":  # a P the vehicles measure themselves: the tracker's, as before
             return out

@@ -165,3 +165,31 @@ def test_with_no_zone_to_plan_round_a_radio_caution_flies_the_room_it_has_down_t
     assert at is not None and at.speed_mps == q.crawl_mps
     zoned = c.update(3.0, quiet, _radio(30.0, -0.5), 5.0, 2.0, zones=[Zone(60.0, 0.0, 50.0, 10.0)])
     assert zoned is not None and zoned.speed_mps == round(c.caution_speed(5.0, 2.0), 1) > q.crawl_mps
+
+
+def test_each_vehicle_gets_the_radio_caution_speed_its_own_margin_allows() -> None:
+    """A vehicle's radio margin bounds its own distance to the failure point: the one at the cliff is slow,
+    one 10 dB further from failing may fly faster, and one with no fresh reading of its own gets the
+    swarm's least margin."""
+    from gcs.control.planner import Zone
+
+    c = Caution()
+    planned = [Zone(60.0, 0.0, 40.0, 10.0)]
+    near, far, unread = _view(1, (0, 20), x=0.0), _view(2, (0, 20), x=20.0), _view(3, (0, 20), x=40.0)
+    e = _radio(30.0, 2.0)
+    e.sinr_margins_xy = np.array([[0.0, 0.0, 2.0], [20.0, 0.0, 12.0]])
+    order = c.update(0.0, [near, far, unread], e, 5.0, 2.0, zones=planned)
+    assert order is not None and order.per_vehicle is not None
+    each = order.per_vehicle
+    assert each[1] == c.radio_speed(2.0, 5.0, 2.0) == each[3] == order.speed_mps
+    assert each[2] == c.radio_speed(12.0, 5.0, 2.0) > each[1]
+    assert "each by its own radio's margin" in order.reason
+    rising_loss = [_view(1, (6, 20), x=0.0), far, unread]  # loss rising: the whole swarm at the caution speed again
+    slow = c.update(1.0, rising_loss, e, 5.0, 2.0, zones=planned)
+    assert slow is not None and slow.per_vehicle is None and slow.speed_mps == round(c.caution_speed(5.0, 2.0), 1)
+
+
+def test_with_no_vehicle_to_give_its_own_a_radio_caution_is_the_swarms() -> None:
+    c = Caution()
+    order = c.update(0.0, [], _radio(30.0, 6.0), 5.0, 2.0)
+    assert order is not None and order.per_vehicle is None and order.speed_mps == c.radio_speed(6.0, 5.0, 2.0, zoned=False)

@@ -132,3 +132,20 @@ def test_a_mode_entered_by_an_accepted_command_is_told_the_speed_at_once_not_at_
     refused = _cmd_ack(M.MAV_CMD_DO_SET_MODE, M.MAV_RESULT_DENIED)
     assert not _speed_commands(k.handle_message(1, 1, refused, 4.0, 5.0, True))
     assert not _speed_commands(k.handle_message(1, 1, _cmd_ack(M.MAV_CMD_DO_SET_MODE), 5.0, 6.0, False))  # on the ground
+
+
+def test_a_caution_with_a_speed_for_each_vehicle_tells_each_its_own_and_only_those_that_changed() -> None:
+    k, r1, r2 = _keeper(), Radio(1), Radio(2)
+    for sysid, r in ((1, r1), (2, r2)):
+        k.handle_message(sysid, 1, r.frame(heartbeat(AUTO, armed=True)), 0.0, 1.0, True)
+        k.handle_message(sysid, 1, Radio(sysid).frame(M.MAVLink_command_ack_message(M.MAV_CMD_DO_CHANGE_SPEED, 0, 0, 0, 255, 190)), 0.1, 1.1, True)
+    flying = [(1, 1, 2.0), (2, 1, 2.0)]
+    sent = k.set_target(1.2, 1.0, "caution", flying, {1: 1.2, 2: 3.5})
+    assert sorted(_speed_commands(sent)) == [(1, 1.0, 1.2, -1.0), (2, 1.0, 3.5, -1.0)]
+    assert k.target(1) == 1.2 and k.target(2) == 3.5 and k.told_speed(2) == 3.5 and k.plan_speed([1, 2]) == 3.5
+    for sysid, speed in ((1, 1.2), (2, 3.5)):
+        k.handle_message(sysid, 1, Radio(sysid).frame(M.MAVLink_command_ack_message(M.MAV_CMD_DO_CHANGE_SPEED, 0, 0, 0, 255, 190)), 1.1, 2.1, True)
+    again = k.set_target(1.2, 2.0, "caution", flying, {1: 1.2, 2: 4.5})  # only vehicle 2's changed
+    assert _speed_commands(again) == [(2, 1.0, 4.5, -1.0)]
+    back = k.set_target(None, 3.0, "caution ended", flying)  # the planned cruise, to all
+    assert sorted(_speed_commands(back)) == [(1, 1.0, 5.0, -1.0), (2, 1.0, 5.0, -1.0)] and k.target(2) == 5.0
