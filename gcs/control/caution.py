@@ -36,13 +36,18 @@ begins and holds a caution as a rising loss does, ended by a jammer placed to
 ``radio_confident_m`` (``placed_std_m``; that jammer's estimate then answers the radio evidence
 while it stays placed to ``radio_confident_hold_m``, so a stated std jittering about the
 threshold does not slow and free the swarm every few seconds; meanwhile it answers for the
-whole swarm, and cliff points, ``gcs.control.zones``, keep vehicles off what its zone misses), the SINR margin recovering, or ``radio_max_s``. Its speed follows the radio's margin ``m`` now, down and up
-(slowing to the worst margin seen held swarms at 1.1 m/s long after they had passed the closest
-point): a failure point at least ``c`` from its jammer (``closest_fail_m``, or the radio estimate's
-nearest failure contour in any draw of its posterior where that is further, ``closest_fail``), on a
-path-loss exponent of at most ``steepest_exp``, is at least ``c (10 ** (m / (10 steepest_exp)) - 1)`` further in,
-and the swarm covers that in no less than one cycle (between the caution speed and ``radio_mps``) (a radio-held caution is not a far-field phantom: the
-noise is measured, so it gets longer than ``max_s``).
+whole swarm, and cliff points, ``gcs.control.zones``, keep vehicles off what its zone misses), the SINR margin recovering, or ``radio_max_s``. Each
+vehicle's speed follows its own radio's margin ``m`` now, down and up (slowing to the worst margin
+seen held swarms at 1.1 m/s long after they had passed the closest point; the whole swarm at the
+speed of the one nearest the cliff held the others, 10-20 m further out, as slow): a failure point
+at least ``c`` from its jammer (``closest_fail_m``, or the radio estimate's nearest failure contour
+in any draw of its posterior where that is further, ``closest_fail``), on a path-loss exponent of
+at most ``steepest_exp``, is at least ``c (10 ** (m / (10 steepest_exp)) - 1)`` further in, and the
+vehicle covers that in no less than one cycle and its reading's age (at most ``radio_mps``; at least
+the caution speed where a zone is planned round near it, else ``crawl_mps``: with no zone to steer it
+off the cliff, a vehicle at its failure point has no room) (a radio-held caution is not a far-field
+phantom: the noise is measured, so it gets longer than ``max_s``). A loss rising under it slows the
+whole swarm to one speed again.
 
 Blind cruise: with nothing but link loss to go on (``Estimate.sensing == "loss-only"``: no
 ``JAM_P``, no RADIO_STATUS) the loss curve's cliff is seen only once loss has begun, so the
@@ -65,7 +70,8 @@ import numpy as np
 from gcs.control.decision import LossTrend, SpeedOrder, VehicleView
 from models.estimator.snapshot import Estimate, JammerEstimate
 
-MATCH_M = 2.0  # a vehicle's own radio margin is the one measured this close to where it is (m)
+MATCH_M = 2.0  # a vehicle's own radio margin is the one reported this close to where it is (m)
+STALE_S = 3.0  # ... and one older than this (vehicle s) counts no higher than the swarm's least
 
 
 @dataclass(frozen=True)
@@ -166,34 +172,40 @@ class Caution:
 
     def radio_speed(self, margin_db: float, planned_mps: float, cycle_s: float, closest_m: float | None = None,
                     zoned: bool = True) -> float:
-        """A radio caution's speed: the failure point not reached within one cycle (``_room``), at least
-        the caution speed, at most ``radio_mps`` and the planned cruise (m/s, one decimal). ``zoned``: some
-        zone is planned round (the planner steers vehicles off it and off the cliff points it holds); with
-        none, nothing does, and the floor is ``crawl_mps`` (a radio at its failure point has no room)."""
+        """A radio caution's speed: the failure point not reached within one cycle (``_room``), at most
+        ``radio_mps`` and the planned cruise (m/s, one decimal); at least the caution speed where ``zoned``
+        (a zone is planned round: the planner steers vehicles off it and off the cliff points it holds),
+        else ``crawl_mps`` (nothing steers a radio at its failure point off the cliff, and it has no room)."""
         q = self.params
         floor = self.caution_speed(planned_mps, cycle_s) if zoned else q.crawl_mps
         v = max(self._room(margin_db, closest_m) / max(cycle_s, 1e-3), floor)
         return round(min(v, q.radio_mps, planned_mps), 1)
 
     def radio_speeds(self, est: Estimate, vehicles: list[VehicleView], planned_mps: float, cycle_s: float,
-                     zoned: bool) -> dict[int, float]:
+                     zones: Sequence[Any]) -> dict[int, float]:
         """Each vehicle's radio-caution speed from its own margin (``Estimate.sinr_margins_xy``, matched by
-        position within ``MATCH_M``; a vehicle with no fresh reading of its own gets the swarm's least margin).
-        A vehicle's margin bounds its own distance to the failure point, not another's: one at the cliff held
-        the whole swarm to 1.1-1.3 m/s while the others, 10-20 m further out, had the room for 2-4 m/s."""
+        position within ``MATCH_M``). A vehicle's margin bounds its own distance to the failure point, not
+        another's: one at the cliff held the whole swarm to 1.1-1.3 m/s while the others, 10-20 m further
+        out, had the room for 2-4 m/s. The room is flown in the cycle and the reading's age together (it
+        flew on since); a vehicle with no reading of its own, or one older than ``STALE_S`` (its link may be
+        failing), gets the least of its own and the swarm's margin. Each is ``zoned`` (the caution speed's
+        floor, else the crawl) by a zone whose edge lies within ``explain_m`` of it, not by one anywhere."""
         closest = self.closest_fail(est)
-        own = est.sinr_margins_xy if est.sinr_margins_xy is not None else np.zeros((0, 3))
+        own = est.sinr_margins_xy if est.sinr_margins_xy is not None else np.zeros((0, 4))
         out: dict[int, float] = {}
         if not vehicles:  # none to give its own: the swarm's, from the least margin
-            return {-1: self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, closest, zoned)}
+            return {-1: self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, closest, bool(zones))}
         for v in vehicles:
-            m = est.sinr_margin_db
+            m, age = est.sinr_margin_db, 0.0
             if len(own):
                 d = np.hypot(own[:, 0] - v.x, own[:, 1] - v.y)
                 k = int(np.argmin(d))
                 if d[k] <= MATCH_M:
-                    m = float(own[k, 2])
-            out[v.sysid] = self.radio_speed(m, planned_mps, cycle_s, closest, zoned)
+                    m, age = float(own[k, 2]), float(own[k, 3])
+                    if age > STALE_S:
+                        m = min(m, est.sinr_margin_db)
+            near = any(math.hypot(v.x - z.x, v.y - z.y) - z.radius_m <= self.params.explain_m for z in zones)
+            out[v.sysid] = self.radio_speed(m, planned_mps, cycle_s + age, closest, near)
         return out
 
     def _radio_order(self, each: dict[int, float], how: str, est: Estimate, zones: Sequence[Any], cycle_s: float) -> SpeedOrder:
@@ -268,7 +280,7 @@ class Caution:
             self.speed_mps = round(self.caution_speed(planned_mps, cycle_s), 1)
             self.by_radio = radio
             if not up:
-                each = self.radio_speeds(est, live, planned_mps, cycle_s, bool(zones))  # type: ignore[arg-type]
+                each = self.radio_speeds(est, live, planned_mps, cycle_s, zones)  # type: ignore[arg-type]
                 order = self._radio_order(each, "slowed", est, zones, cycle_s)  # type: ignore[arg-type]
                 return SpeedOrder(order.speed_mps, (
                     f"caution: a vehicle's radio measures its SINR {est.sinr_margin_db:.1f} dB above the SINR its link "  # type: ignore[union-attr]
@@ -298,7 +310,7 @@ class Caution:
         if radio and not up and self.speed_mps is not None:  # each radio's margin now sets its speed, down or up
             was = self.each or {}
             new = {}
-            for sysid, to in self.radio_speeds(est, live, planned_mps, cycle_s, bool(zones)).items():  # type: ignore[arg-type]
+            for sysid, to in self.radio_speeds(est, live, planned_mps, cycle_s, zones).items():  # type: ignore[arg-type]
                 old = was.get(sysid, self.speed_mps)
                 # up by a quarter or more, and not while loss worries: no chatter
                 new[sysid] = to if to < old or (to >= 1.25 * old and not worrying) else old

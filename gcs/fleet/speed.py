@@ -8,7 +8,8 @@ faster than planned flies through the reaction distance the zones were grown by.
   m/s, param3 -1 = throttle unchanged) as COMMAND_LONG with ACK and resends each time it is
   seen entering a mode that flies (AUTO, GUIDED: its take-off, a reposition, every AUTO
   after them), and to every vehicle when the swarm's cruise changes (a caution,
-  ``gcs.control.caution``). Each entry, because ArduCopter forgets the speed on entering
+  ``gcs.control.caution``; one that gives each vehicle its own speed tells those whose
+  speed changed, or that have not taken it). Each entry, because ArduCopter forgets the speed on entering
   AUTO (``ModeAuto::init`` resets ``desired_speed_override``; ``docs/sources/speed.md``),
   and PX4 resets its cruising speed on take-off and reposition commands. An entry this GCS
   made (an ACCEPTED DO_REPOSITION, DO_SET_MODE to AUTO or GUIDED, MISSION_START) is told at
@@ -94,7 +95,7 @@ class SpeedKeeper:
                  link_quality: LinkQuality | None = None, enabled: bool = True,
                  asked_mode: Callable[[int], int | None] | None = None) -> None:
         self.planned_mps = planned_mps
-        # sysid -> the custom mode its last DO_SET_MODE from this GCS asked (``ModeKeeper.asked``)
+        # sysid -> the custom mode of the last DO_SET_MODE this GCS made for it (``ModeKeeper.asked``)
         self.asked_mode = asked_mode or (lambda sysid: None)
         self.target_mps = planned_mps  # what the swarm is told now (the least, where each vehicle has its own)
         self.target_of: dict[int, float] = {}  # sysid -> its own speed, where a caution gives each one
@@ -110,6 +111,7 @@ class SpeedKeeper:
         self.retry_at: dict[int, float] = {}  # sysid -> wall s before which it is not told again for being fast
         self.tries: dict[int, int] = {}  # sysid -> tellings in a row that did not take
         self.modes: dict[int, int] = {}  # sysid -> custom mode last seen
+        self.acked: dict[int, int] = {}  # sysid -> the mode an ACK said it entered, told then, not yet in a heartbeat
         self.t_s: dict[int, float] = {}  # sysid -> its newest vehicle time seen
         self.alerts: deque[str] = deque(maxlen=MAX_ALERTS)
         self.counters = {"sent": 0, "accepted": 0, "failed": 0, "too_fast": 0}
@@ -146,6 +148,8 @@ class SpeedKeeper:
         if kind == "HEARTBEAT":
             mode, was = int(msg.custom_mode), self.modes.get(sysid)
             self.modes[sysid] = mode
+            if mode != was and self.acked.pop(sysid, None) == mode:
+                return []  # the entry was told at its ACK (``_entered``)
             if flying and mode != was and self._moving(sysid, mode):
                 return self._tell(sysid, comp, self.target(sysid), now, t_s, f"entered {self.autopilot_of(sysid).mode_name(mode)}")
             return []
@@ -187,8 +191,10 @@ class SpeedKeeper:
         self.why = why
         out: Out = []
         for sysid, comp, t_s in flying:
-            if per_vehicle is not None and self.target(sysid) == was[sysid] and sysid in self.told:
-                continue
+            pending = self.commands.get(sysid)
+            settled = self.told.get(sysid) == self.target(sysid) and (pending is None or pending[1] == self.target(sysid))
+            if per_vehicle is not None and self.target(sysid) == was[sysid] and settled:
+                continue  # told this speed already and took it (a failed telling is told again)
             self.tries.pop(sysid, None)
             out += self._tell(sysid, comp, self.target(sysid), now, t_s, why)
         return out
@@ -209,24 +215,36 @@ class SpeedKeeper:
         return [(sysid, m) for m in cmd.start(now)] + self._settle(sysid, now)
 
     def _entered(self, sysid: int, comp: int, msg: Any, now: float, t_s: float) -> Out:
-        """An ACCEPTED command of this GCS that put the vehicle in a mode that flies: tell it the speed now,
+        """An ACCEPTED command addressed to this GCS that put the vehicle in a mode that flies: tell it the speed now,
         not at its next heartbeat (up to a second later, and a round trip more: ArduCopter meanwhile flew
         WPNAV_SPEED, and told 1.1 m/s under a caution, vehicles were measured at 4-7 m/s after each urgent
         re-plan, sinr sweep seed 1, 1010). DO_REPOSITION enters the guided mode (ArduCopter GUIDED; PX4 Hold,
-        which keeps the speed in the command's param 1, told anyway), DO_SET_MODE the mode this GCS asked
-        (``asked_mode``), MISSION_START AUTO. A vehicle already in that mode is not told again (ArduCopter's
-        ``set_mode`` to the mode it is in changes nothing); the heartbeat's mode change then finds it told."""
-        if int(msg.result) != M.MAV_RESULT_ACCEPTED:
+        which flies the command's param 1: told at every such ACK, since a resent one may carry an older
+        speed), DO_SET_MODE the mode this GCS last asked (``asked_mode``), MISSION_START AUTO. A vehicle
+        already in that mode is not told again (ArduCopter's ``set_mode`` to the mode it is in changes
+        nothing), nor at the heartbeat that then shows the entry."""
+        if int(msg.result) != M.MAV_RESULT_ACCEPTED or not self._to_us(msg):
             return []
         ap = self.autopilot_of(sysid)
         cmd = int(msg.command)
         mode = {M.MAV_CMD_DO_REPOSITION: ap.guided, M.MAV_CMD_MISSION_START: ap.auto}.get(cmd)
         if cmd == M.MAV_CMD_DO_SET_MODE:
             mode = self.asked_mode(sysid)
-        if mode is None or mode == self.modes.get(sysid) or not self._moving(sysid, mode):
+        # PX4 flies a reposition at its param 1, which a resent or late one may carry from before a caution
+        again = cmd == M.MAV_CMD_DO_REPOSITION and ap.px4_packing
+        known = self.acked.get(sysid, self.modes.get(sysid))
+        if mode is None or (mode == known and not again) or not self._moving(sysid, mode):
             return []
-        self.modes[sysid] = mode
+        # the heartbeats' ``self.modes`` stays theirs: the entry an ACK told is noted beside it, and the next
+        # heartbeat that shows it is not told again (one that shows another mode is, as ever)
+        self.acked[sysid] = mode
         return self._tell(sysid, comp, self.target(sysid), now, t_s, f"entered {ap.mode_name(mode)}")
+
+    def _to_us(self, msg: Any) -> bool:
+        """Is this COMMAND_ACK addressed to this GCS (ArduPilot and PX4 fill its target_system and
+        target_component with the sender's; 0 where an older one leaves them)?"""
+        ts, tc = int(getattr(msg, "target_system", 0) or 0), int(getattr(msg, "target_component", 0) or 0)
+        return ts in (0, self.own[0]) and tc in (0, self.own[1])
 
     def _on_ack(self, sysid: int, msg: Any, now: float) -> Out:
         entry = self.commands.get(sysid)

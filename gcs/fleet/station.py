@@ -184,7 +184,7 @@ class Station:
             self._started(t)
             self.log(f"t={t:.1f}s: first plan for {len(d.uploads)} vehicles")
         out: Out = []
-        if d.speed is not None:  # a caution began or ended: every vehicle in the air is told the new cruise
+        if d.speed is not None:  # a caution began, changed or ended: the vehicles in the air are told (speeds)
             vs = self.swarm.vehicles
             out += self.speeds.set_target(d.speed.speed_mps, now, d.speed.reason.split(":")[0],
                                           [(s, vs[s].comp_id, vs[s].t_s) for s in self.flying()], d.speed.per_vehicle)

@@ -189,7 +189,8 @@ class InterferenceEstimator:
         self._updates = 0
         self.floor_dbm = q.noise_floor_dbm
         self.sinr_margin_db = math.inf
-        self.margins_xy = np.zeros((0, 3))  # each fresh vehicle's position and own margin (``Estimate.sinr_margins_xy``)
+        self.margins_xy = np.zeros((0, 4))  # each vehicle's position, own margin and its age (``Estimate.sinr_margins_xy``)
+        self._n = -1  # vehicles in the last snapshot
         self.seen = False
         self.last_fit: JammerEstimate | None = None  # the newest fit, informative or not
         self._shown = False  # the last fit was informative (SHOWN_HOLD)
@@ -199,17 +200,21 @@ class InterferenceEstimator:
         if snap.noise_dbm is None or snap.radio_t is None:
             return
         rssi = snap.rssi_dbm if snap.rssi_dbm is not None else np.full(snap.n, np.nan)
+        if snap.n != self._n:  # a vehicle lost or found: the per-vehicle state is kept by place in the snapshot
+            self._sinr.clear(), self._last_t.clear(), self._rnr.clear(), self._pair_t.clear()
+            self._n = snap.n
         margin = math.inf
-        mine: dict[int, float] = {}  # each vehicle's own margin, where its reading is fresh
+        mine: dict[int, tuple[float, float]] = {}  # each vehicle's own margin and its reading's age (s)
         # the caution's margin is over the zone's failure point (learned, at most max_learn_down_db under the
         # prior: a paper world's gradual loss taught a broad curve whose midpoint wandered 5-12 dB); it was
         # the prior's while zones were drawn 3 dB further out (margin_db), and cautions held flights to the limit
         fail = self.fail_point()
         for i in range(snap.n):
             t_i = float(snap.radio_t[i])
+            if math.isfinite(t_i) and i in self._sinr:
+                mine[i] = (self._sinr[i] - fail, max(snap.t - t_i, 0.0))
             if math.isfinite(t_i) and snap.t - t_i <= self.q.fresh_s and i in self._sinr:
                 margin = min(margin, self._sinr[i] - fail)
-                mine[i] = self._sinr[i] - fail
             t, noise = float(snap.radio_t[i]), float(snap.noise_dbm[i])
             if not (math.isfinite(t) and math.isfinite(noise)) or t <= self._last_t.get(i, -math.inf):
                 continue
@@ -223,7 +228,7 @@ class InterferenceEstimator:
                 continue
             self._sinr[i] = r - noise  # the RSSI-to-noise ratio: what the radio measures, no subtraction
             margin = min(margin, r - noise - fail)
-            mine[i] = r - noise - fail
+            mine[i] = (r - noise - fail, max(snap.t - t, 0.0))
             h = self._rnr.setdefault(i, deque(maxlen=16))
             h.append((t, r - noise))
             self._ratios.append((t, x, y, r - noise, i))
@@ -236,7 +241,8 @@ class InterferenceEstimator:
                 n = float(snap.window_packets)
                 self.failure.add(float(_db(np.mean(_mw(np.array(span))))), float(snap.p[i]) * n, n)
         self.sinr_margin_db = margin
-        self.margins_xy = np.array([[*snap.positions[i], m] for i, m in sorted(mine.items())], dtype=float).reshape(-1, 3)
+        self.margins_xy = np.array([[*snap.positions[i], m, age] for i, (m, age) in sorted(mine.items())],
+                                   dtype=float).reshape(-1, 4)
 
     # ---- fit ----------------------------------------------------------------------
     def _cells(self, t_now: float) -> tuple[NDArray, NDArray, NDArray, NDArray]:
@@ -364,7 +370,7 @@ class InterferenceEstimator:
         (within ``CLIFF_PAIR_S``) is under the line too: one reading is off by 1.4 dB (rssi and noise, 1 dB
         each), and over a flight's thousands of readings, single readings 3 dB low put cliff points 100-150 m
         from a jammer whose contour was 27-49 m (sinr sweep, seed 1, scenario 1004: a zone grown to 133 m).
-        Two in a row lag a vehicle flying in by one reading (1-2.5 m at the caution's speeds)."""
+        Two in a row lag a vehicle flying in by one reading (its radio caution speed for a second: 0.3-5 m)."""
         if not self._ratios:
             return np.zeros((0, 2))
         a = np.array(self._ratios)

@@ -109,8 +109,9 @@ class Estimate:
     # where a vehicle's radio measured itself at the cliff, near the SINR its link fails at (M, 2) m:
     # inside the danger zone by measurement, whatever the fitted zone says (None: no radio evidence)
     cliff_xy: NDArray[np.float64] | None = None
-    # each vehicle's own margin (dB) where its radio reading is fresh, with where it was then (M, 3): x, y,
-    # margin (None: no radio evidence); the caution gives each vehicle the speed its own margin allows
+    # each vehicle's own margin (dB) from its newest radio reading, where it is now, and that reading's age
+    # (M, 4): x, y, margin, age s (None: no radio evidence); the caution gives each vehicle the speed its own
+    # margin allows
     sinr_margins_xy: NDArray[np.float64] | None = None
 
     def to_dict(self) -> dict:

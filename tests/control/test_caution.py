@@ -169,24 +169,29 @@ def test_with_no_zone_to_plan_round_a_radio_caution_flies_the_room_it_has_down_t
 
 def test_each_vehicle_gets_the_radio_caution_speed_its_own_margin_allows() -> None:
     """A vehicle's radio margin bounds its own distance to the failure point: the one at the cliff is slow,
-    one 10 dB further from failing may fly faster, and one with no fresh reading of its own gets the
-    swarm's least margin."""
+    one 10 dB further from failing may fly faster (never past ``radio_mps``), one with no reading of its
+    own gets the swarm's least margin, and one whose reading is old the least of the two, over the cycle
+    and the reading's age."""
     from gcs.control.planner import Zone
 
-    c = Caution()
+    c, q = Caution(), CautionParams()
     planned = [Zone(60.0, 0.0, 40.0, 10.0)]
-    near, far, unread = _view(1, (0, 20), x=0.0), _view(2, (0, 20), x=20.0), _view(3, (0, 20), x=40.0)
-    e = _radio(30.0, 2.0)
-    e.sinr_margins_xy = np.array([[0.0, 0.0, 2.0], [20.0, 0.0, 12.0]])
-    order = c.update(0.0, [near, far, unread], e, 5.0, 2.0, zones=planned)
+    views = [_view(s, (0, 20), x=20.0 * (s - 1)) for s in (1, 2, 3, 4)]
+    e = _radio(30.0, 1.0)  # the swarm's least margin: 1 dB
+    e.sinr_margins_xy = np.array([[0.0, 0.0, 2.0, 0.0], [20.0, 0.0, 14.0, 0.0], [60.0, 0.0, 8.0, 5.0]])
+    order = c.update(0.0, views, e, 8.0, 2.0, zones=planned)
     assert order is not None and order.per_vehicle is not None
     each = order.per_vehicle
-    assert each[1] == c.radio_speed(2.0, 5.0, 2.0) == each[3] == order.speed_mps
-    assert each[2] == c.radio_speed(12.0, 5.0, 2.0) > each[1]
+    assert each[1] == c.radio_speed(2.0, 8.0, 2.0)
+    assert each[2] == q.radio_mps > each[1]  # 14 dB: more room than radio_mps per cycle, capped
+    assert each[3] == c.radio_speed(1.0, 8.0, 2.0)  # no reading of its own
+    assert each[4] == c.radio_speed(1.0, 8.0, 7.0) < each[3]  # 5 s old: no higher than the swarm's, over 2 + 5 s
+    assert order.speed_mps == min(each.values())
     assert "each by its own radio's margin" in order.reason
-    rising_loss = [_view(1, (6, 20), x=0.0), far, unread]  # loss rising: the whole swarm at the caution speed again
-    slow = c.update(1.0, rising_loss, e, 5.0, 2.0, zones=planned)
-    assert slow is not None and slow.per_vehicle is None and slow.speed_mps == round(c.caution_speed(5.0, 2.0), 1)
+    rising_loss = [_view(1, (6, 20), x=0.0), *views[1:]]  # loss rising: the whole swarm at one speed again, the
+    slow = c.update(1.0, rising_loss, e, 8.0, 2.0, zones=planned)  # least of the caution speed and the slowest's
+    assert slow is not None and slow.per_vehicle is None
+    assert slow.speed_mps == min(round(c.caution_speed(8.0, 2.0), 1), order.speed_mps)
 
 
 def test_with_no_vehicle_to_give_its_own_a_radio_caution_is_the_swarms() -> None:

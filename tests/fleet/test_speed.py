@@ -149,3 +149,17 @@ def test_a_caution_with_a_speed_for_each_vehicle_tells_each_its_own_and_only_tho
     assert _speed_commands(again) == [(2, 1.0, 4.5, -1.0)]
     back = k.set_target(None, 3.0, "caution ended", flying)  # the planned cruise, to all
     assert sorted(_speed_commands(back)) == [(1, 1.0, 5.0, -1.0), (2, 1.0, 5.0, -1.0)] and k.target(2) == 5.0
+
+
+def test_an_ack_to_another_ground_station_is_no_entry_and_a_failed_telling_is_told_again() -> None:
+    asked = {1: AUTO}
+    k, r = SpeedKeeper(5.0, lambda sysid: ARDUCOPTER, asked_mode=asked.get), Radio(1)
+    k.handle_message(1, 1, r.frame(heartbeat(LOITER, armed=True)), 0.0, 1.0, True)
+    other = Radio(1).frame(M.MAVLink_command_ack_message(M.MAV_CMD_DO_SET_MODE, M.MAV_RESULT_ACCEPTED, 0, 0, 250, 190))
+    assert not _speed_commands(k.handle_message(1, 1, other, 0.1, 1.1, True))  # another GCS's mode change
+    assert _speed_commands(k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.2, 1.2, True))  # seen: told
+    k.handle_message(1, 1, _ack(M.MAV_RESULT_FAILED), 0.3, 1.3, True)  # ... and it refused
+    flying = [(1, 1, 2.0)]
+    k.set_target(5.0, 1.0, "caution", flying, {1: 2.0})
+    k.handle_message(1, 1, _ack(M.MAV_RESULT_FAILED), 1.1, 2.1, True)  # 2 m/s refused too
+    assert _speed_commands(k.set_target(5.0, 2.0, "caution", flying, {1: 2.0})) == [(1, 1.0, 2.0, -1.0)]  # not taken: again
