@@ -302,9 +302,15 @@ class Caution:
                              f"no new caution for {q.cooldown_s:g} s")
         slow = round(self.caution_speed(planned_mps, cycle_s), 1)
         up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
-        if up and self.speed_mps is not None and (self.speed_mps > slow or self.each is not None):
-            self.speed_mps, self.each = min(slow, self.speed_mps), None
-            slow = self.speed_mps
+        if up and self.each and max(self.each.values()) > slow:
+            # each vehicle no faster than the caution speed, and the ones its radio holds slower stay so (all at
+            # the slowest one's 0.3 m/s held paper flights to the limit)
+            capped = {k: min(v, slow) for k, v in self.each.items()}
+            self.each, self.speed_mps = capped, min(capped.values())
+            return SpeedOrder(self.speed_mps, f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} under a "
+                                              f"radio caution: vehicles slowed further to {_span(capped)}", dict(capped))
+        if up and self.speed_mps is not None and self.speed_mps > slow and not self.each:
+            self.speed_mps = slow
             return SpeedOrder(slow, f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} under a radio "
                                     f"caution: swarm slowed further to {slow:.1f} m/s")
         if radio and not up and self.speed_mps is not None:  # each radio's margin now sets its speed, down or up
@@ -315,7 +321,7 @@ class Caution:
                 # up by a quarter or more, and not while loss worries: no chatter
                 new[sysid] = to if to < old or (to >= 1.25 * old and not worrying) else old
             if new and new != {k: was.get(k, self.speed_mps) for k in new}:
-                how = "slowed further" if min(new.values()) < self.speed_mps else "sped up"
+                how = "slowed further" if any(v < was.get(k, self.speed_mps) for k, v in new.items()) else "sped up"
                 return self._radio_order(new, how, est, zones, cycle_s)  # type: ignore[arg-type]
         if worrying or radio:
             return None

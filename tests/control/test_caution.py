@@ -188,10 +188,11 @@ def test_each_vehicle_gets_the_radio_caution_speed_its_own_margin_allows() -> No
     assert each[4] == c.radio_speed(1.0, 8.0, 7.0) < each[3]  # 5 s old: no higher than the swarm's, over 2 + 5 s
     assert order.speed_mps == min(each.values())
     assert "each by its own radio's margin" in order.reason
-    rising_loss = [_view(1, (6, 20), x=0.0), *views[1:]]  # loss rising: the whole swarm at one speed again, the
-    slow = c.update(1.0, rising_loss, e, 8.0, 2.0, zones=planned)  # least of the caution speed and the slowest's
-    assert slow is not None and slow.per_vehicle is None
-    assert slow.speed_mps == min(round(c.caution_speed(8.0, 2.0), 1), order.speed_mps)
+    rising_loss = [_view(1, (6, 20), x=0.0), *views[1:]]  # loss rising: none faster than the caution speed,
+    slow = c.update(1.0, rising_loss, e, 8.0, 2.0, zones=planned)  # and the ones held slower stay so
+    floor = round(c.caution_speed(8.0, 2.0), 1)
+    assert slow is not None and slow.per_vehicle == {k: min(v, floor) for k, v in each.items()}
+    assert slow.per_vehicle[4] == each[4] < floor and "slowed further" in slow.reason
 
 
 def test_with_no_vehicle_to_give_its_own_a_radio_caution_is_the_swarms() -> None:
