@@ -19,6 +19,7 @@ import json
 import queue
 import shutil
 import sys
+import threading
 import time
 from typing import Any
 
@@ -30,6 +31,7 @@ from gcs.edge.payloads import PayloadError, parse_payload, to_document
 from gcs.view.watch_state import WatchState, render
 
 REDRAW_S = 0.25
+CLOSE_S = 2.0  # Ctrl-C waits this long at most for the zenoh session to close (s)
 _CLEAR = "\x1b[H\x1b[2J"
 
 
@@ -117,7 +119,11 @@ class _Watcher:
                 next_draw = now + REDRAW_S
 
     def close(self) -> None:
-        self.session.close()
+        """Close the session, waiting ``CLOSE_S`` at most: on a loaded machine, with the GCS it listened to
+        gone, a zenoh close took over 5 s, and Ctrl-C must end a watcher at once (the process exits anyway)."""
+        t = threading.Thread(target=self.session.close, name="zenoh-close", daemon=True)
+        t.start()
+        t.join(CLOSE_S)
 
 
 def run(args: argparse.Namespace) -> int:
