@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import queue
 import shutil
 import sys
@@ -118,12 +119,13 @@ class _Watcher:
                 sys.stdout.flush()
                 next_draw = now + REDRAW_S
 
-    def close(self) -> None:
-        """Close the session, waiting ``CLOSE_S`` at most: on a loaded machine, with the GCS it listened to
-        gone, a zenoh close took over 5 s, and Ctrl-C must end a watcher at once (the process exits anyway)."""
+    def close(self) -> bool:
+        """Close the session, waiting ``CLOSE_S`` at most; False if it has not closed by then (in the full
+        suite on 2 cores, with the GCS it listened to gone, a watcher took over 10 s to end after Ctrl-C)."""
         t = threading.Thread(target=self.session.close, name="zenoh-close", daemon=True)
         t.start()
         t.join(CLOSE_S)
+        return not t.is_alive()
 
 
 def run(args: argparse.Namespace) -> int:
@@ -134,10 +136,15 @@ def run(args: argparse.Namespace) -> int:
         watcher = _Watcher(args, keys)
     except FanoutError as e:
         raise CliError(str(e)) from None
+    closed = False
     try:
         watcher.loop()
     except (KeyboardInterrupt, BrokenPipeError):
         pass
     finally:
-        watcher.close()
+        closed = watcher.close()
+    if not closed:  # a session that will not close must not keep a watcher from ending: it only read
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(0)
     return 0
