@@ -16,11 +16,10 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import queue
 import shutil
+import signal
 import sys
-import threading
 import time
 from typing import Any
 
@@ -32,7 +31,6 @@ from gcs.edge.payloads import PayloadError, parse_payload, to_document
 from gcs.view.watch_state import WatchState, render
 
 REDRAW_S = 0.25
-CLOSE_S = 2.0  # Ctrl-C waits this long at most for the zenoh session to close (s)
 _CLEAR = "\x1b[H\x1b[2J"
 
 
@@ -119,16 +117,15 @@ class _Watcher:
                 sys.stdout.flush()
                 next_draw = now + REDRAW_S
 
-    def close(self) -> bool:
-        """Close the session, waiting ``CLOSE_S`` at most; False if it has not closed by then (in the full
-        suite on 2 cores, with the GCS it listened to gone, a watcher took over 10 s to end after Ctrl-C)."""
-        t = threading.Thread(target=self.session.close, name="zenoh-close", daemon=True)
-        t.start()
-        t.join(CLOSE_S)
-        return not t.is_alive()
+    def close(self) -> None:
+        self.session.close()
 
 
 def run(args: argparse.Namespace) -> int:
+    # SIGINT ends a watcher (Ctrl-C; a supervisor's stop) even where it was started with SIGINT ignored, as
+    # POSIX shells start background jobs (`cmd &` in a script): Python then installs no KeyboardInterrupt,
+    # and such a watcher ran on until it was killed (the suite, run from a background job, failed so)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     if args.duration < 0:
         raise CliError(f"--duration: must be >= 0 seconds, got {args.duration}")
     try:
@@ -136,15 +133,10 @@ def run(args: argparse.Namespace) -> int:
         watcher = _Watcher(args, keys)
     except FanoutError as e:
         raise CliError(str(e)) from None
-    closed = False
     try:
         watcher.loop()
     except (KeyboardInterrupt, BrokenPipeError):
         pass
     finally:
-        closed = watcher.close()
-    if not closed:  # a session that will not close must not keep a watcher from ending: it only read
-        sys.stdout.flush()
-        sys.stderr.flush()
-        os._exit(0)
+        watcher.close()
     return 0

@@ -93,8 +93,8 @@ class WatchProcess:
         return self.snapshot()
 
     def stop(self) -> str:
-        """Kill by pid (SIGINT first, then SIGKILL after 10 s: the suite's load on 2 cores); return stderr."""
-        stop_process(self.proc, 10.0)
+        """Kill by pid (SIGINT first, then SIGKILL); return stderr."""
+        stop_process(self.proc, 5.0)
         self._reader.join(timeout=5)
         assert self.proc.stderr is not None
         return self.proc.stderr.read()
