@@ -208,16 +208,20 @@ class Caution:
             out[v.sysid] = self.radio_speed(m, planned_mps, cycle_s + age, closest, near)
         return out
 
-    def _radio_order(self, each: dict[int, float], how: str, est: Estimate, zones: Sequence[Any], cycle_s: float) -> SpeedOrder:
-        """A radio caution's order: each vehicle of ``each`` (sysid -> m/s, not empty) its own speed."""
+    def _take(self, each: dict[int, float]) -> dict[int, float] | None:
+        """Hold ``each`` (sysid -> m/s, not empty; ``radio_speeds``) as the speeds told; the order's
+        ``per_vehicle`` (None where it is the swarm's one speed)."""
         self.each = {k: v for k, v in each.items() if k >= 0} or None
         self.speed_mps = min(each.values())
-        span = _span(each)
+        return dict(self.each) if self.each else None
+
+    def _radio_order(self, each: dict[int, float], how: str, est: Estimate, zones: Sequence[Any], cycle_s: float) -> SpeedOrder:
+        """A radio caution's order: each vehicle of ``each`` (sysid -> m/s, not empty) its own speed."""
+        per_vehicle = self._take(each)
         return SpeedOrder(self.speed_mps, f"caution: a radio's SINR {est.sinr_margin_db:.1f} dB above its failure point under a "
-                                          f"radio caution: vehicles {how} to {span} (a failure point at least "
+                                          f"radio caution: vehicles {how} to {_span(each)} (a failure point at least "
                                           f"{self._room(est.sinr_margin_db, self.closest_fail(est)):.1f} m further, one "
-                                          f"{cycle_s:.1f} s cycle{'' if zones else ', no zone to plan round'})",
-                           dict(self.each) if self.each else None)
+                                          f"{cycle_s:.1f} s cycle{'' if zones else ', no zone to plan round'})", per_vehicle)
 
     def confident(self, est: Estimate | None) -> list[JammerEstimate]:
         """The jammers of ``est`` certain enough to plan around."""
@@ -281,11 +285,11 @@ class Caution:
             self.by_radio = radio
             if not up:
                 each = self.radio_speeds(est, live, planned_mps, cycle_s, zones)  # type: ignore[arg-type]
-                order = self._radio_order(each, "slowed", est, zones, cycle_s)  # type: ignore[arg-type]
-                return SpeedOrder(order.speed_mps, (
+                per_vehicle = self._take(each)
+                return SpeedOrder(self.speed_mps, (
                     f"caution: a vehicle's radio measures its SINR {est.sinr_margin_db:.1f} dB above the SINR its link "  # type: ignore[union-attr]
                     f"fails at (a jammer felt before any frame is lost) and {self._why_unsure(est, True)}: vehicles slowed to "
-                    f"{_span(each)}"), order.per_vehicle)
+                    f"{_span(each)}"), per_vehicle)
             worst = max(up, key=lambda v: LossTrend.share(v.loss.recent))  # type: ignore[union-attr]
             return SpeedOrder(self.speed_mps, (
                 f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} (vehicle {worst.sysid}: "

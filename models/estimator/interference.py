@@ -201,7 +201,8 @@ class InterferenceEstimator:
             return
         rssi = snap.rssi_dbm if snap.rssi_dbm is not None else np.full(snap.n, np.nan)
         if snap.n != self._n:  # a vehicle lost or found: the per-vehicle state is kept by place in the snapshot
-            self._sinr.clear(), self._last_t.clear(), self._rnr.clear(), self._pair_t.clear()
+            for kept in (self._sinr, self._last_t, self._rnr, self._pair_t):
+                kept.clear()
             self._n = snap.n
         margin = math.inf
         mine: dict[int, tuple[float, float]] = {}  # each vehicle's own margin and its reading's age (s)
