@@ -41,6 +41,12 @@ that rise the way a radio engineer would, over a sliding window of the flight's 
   posterior and of the failure SINR; ``r_tau_std_placed_m`` from the same draws at the failure
   SINR as it stands (how well the jammer itself is placed: the caution's test, ``gcs.control.caution``).
 
+**Two jammers** (``_pair``): where the first leaves interference unexplained, a second is sought over
+the same grid on the cells' noise less the first's (in mW), both are refined together, and the pair is
+kept where the whitened residuals fall by ``PAIR_Z`` over their scale, each jammer is heard on its own
+and they stand ``PAIR_APART_M`` apart; each one's posterior is then its grid's with the other's
+interference taken out. One jammer fitted to two sat between them, neither zone right.
+
 ``sinr_margin_db``: the smallest margin of any vehicle's measured ratio (now) over the failure
 point the zone is drawn at (``fail_point``): the caution's radio evidence (``gcs.control.caution``).
 
@@ -67,6 +73,10 @@ MIN_SCALE = 0.25  # the whitened residual variance is taken as at least this (0.
 SCALE_Z = -1.2816  # ... and as the residuals' upper 90 % bound: rss over chi-square's 10 % quantile (docs/WORLDS.md)
 N_GRID_K = (-1.0, 0.0, 1.0)  # the grid posterior's exponents: n0 + k n_prior_std
 RECENT_FITS = 5  # fits whose centres' spread is uncertainty too
+PAIR_Z = 30.0  # two jammers, not one, where the whitened residuals fall by this over their scale (4 more
+# parameters: chi-square's 1e-5 tail is 25); a pair kept stays while they fall by half this
+PAIR_CELLS = 4  # ... and each of the two is heard over the floor (min_excess_db) and the other in this many cells
+PAIR_APART_M = 50.0  # ... this far apart: nearer, one jammer's shadowed lobes are not two jammers
 SHOWN_HOLD = 1.5  # a jammer shown stays shown until its position std passes this multiple of the limit: a std
 # jittering about the limit dropped it every few ticks, and each drop began a new caution (paper sweep, 1004)
 CLIFF_PAIR_S = 3.0  # two readings this close in time (vehicle s) make a cliff point (``cliff_points``)
@@ -185,14 +195,16 @@ class InterferenceEstimator:
         self._rnr: dict[int, deque[tuple[float, float]]] = {}  # (t, rssi - noise) per vehicle index
         self._ratios: deque[tuple[float, float, float, float, int]] = deque(maxlen=4000)  # t, x, y, rssi - noise, vehicle
         self._theta: NDArray[np.float64] | None = None
-        self._recent: deque[tuple[float, float]] = deque(maxlen=RECENT_FITS)  # the last fits' centres
+        self._pair_th: NDArray[np.float64] | None = None  # the two jammers of the last fit, where it had two
+        self._recent: deque[list[tuple[float, float]]] = deque(maxlen=RECENT_FITS)  # the last fits' centres
         self._updates = 0
         self.floor_dbm = q.noise_floor_dbm
         self.sinr_margin_db = math.inf
         self.margins_xy = np.zeros((0, 4))  # each vehicle's position, own margin and its age (``Estimate.sinr_margins_xy``)
         self._n = -1  # vehicles in the last snapshot
         self.seen = False
-        self.last_fit: JammerEstimate | None = None  # the newest fit, informative or not
+        self.last_fit: JammerEstimate | None = None  # the newest fit, informative or not ...
+        self.last_fits: list[JammerEstimate] = []  # ... and all its jammers (two, where a pair explains the cells)
         self._shown = False  # the last fit was informative (SHOWN_HOLD)
 
     # ---- ingest -------------------------------------------------------------------
@@ -272,11 +284,12 @@ class InterferenceEstimator:
         cov = q.shadow_sigma_db ** 2 * np.exp(-d / q.shadow_corr_m) + np.diag(q.sigma_db ** 2 / np.maximum(cnt, 1))
         return np.linalg.inv(np.linalg.cholesky(cov))
 
-    def _grid(self, pos: NDArray, noise: NDArray, floor_mw: float, n0: float,
-              cnt: NDArray) -> tuple[NDArray, NDArray, NDArray, NDArray, int]:
-        """Candidates (C, 2) over a grid of positions, each at the exponents ``n0 + k n_prior_std``
-        (``N_GRID_K``): each one's P by least squares on the interference, its whitened residual sum
-        of squares, its exponent (C,), and the cells used."""
+    def _grid(self, pos: NDArray, noise: NDArray, floor_mw: float, n0: float, cnt: NDArray,
+              around: NDArray | None = None) -> tuple[NDArray, NDArray, NDArray, NDArray, int]:
+        """Candidates (C, 2) over a grid of positions (``search_m`` beyond the readings, or half that round
+        ``around``), each at the exponents ``n0 + k n_prior_std`` (``N_GRID_K``): each one's P by least
+        squares on the interference, its whitened residual sum of squares, its exponent (C,), and the
+        cells used."""
         q = self.q
         use = noise > _db(floor_mw) + 3.0
         if use.sum() < 3:
@@ -285,6 +298,8 @@ class InterferenceEstimator:
         p = pos[use]
         W = self._whitener(p, cnt[use])
         lo, hi = p.min(axis=0) - q.search_m, p.max(axis=0) + q.search_m
+        if around is not None:
+            lo, hi = around - q.search_m / 2.0, around + q.search_m / 2.0
         gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, q.grid_m), np.arange(lo[1], hi[1] + 1e-9, q.grid_m))
         xy = np.stack([gx.ravel(), gy.ravel()], axis=-1)
         L = 10.0 * np.log10(np.maximum(np.linalg.norm(xy[:, None, :] - p[None, :, :], axis=-1), 1.0))  # (C, m)
@@ -297,30 +312,40 @@ class InterferenceEstimator:
         return np.tile(xy, (len(ns), 1)), P, rss, np.repeat(ns, len(xy)), len(y)
 
     @staticmethod
-    def _model(th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
-        d = np.maximum(np.hypot(pos[:, 0] - th[0], pos[:, 1] - th[1]), 1.0)
-        return _db(floor_mw + _mw(th[2] - th[3] * 10.0 * np.log10(d)))
+    def _interference_mw(th: NDArray, pos: NDArray) -> NDArray:
+        """Each jammer's interference (mW) at the cells: (m, K) for ``th`` (4K,), four parameters a jammer."""
+        t = th.reshape(-1, 4)
+        d = np.maximum(np.hypot(pos[:, None, 0] - t[None, :, 0], pos[:, None, 1] - t[None, :, 1]), 1.0)
+        return _mw(t[None, :, 2] - t[None, :, 3] * 10.0 * np.log10(d))
+
+    @classmethod
+    def _model(cls, th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
+        """The noise (dBm) the cells would measure: the floor and every jammer of ``th`` (4K,), in mW."""
+        return _db(floor_mw + cls._interference_mw(th, pos).sum(axis=1))
 
     def _jac(self, th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
-        h = np.array([0.05, 0.05, 0.01, 0.001])
+        h = np.tile([0.05, 0.05, 0.01, 0.001], len(th) // 4)
         f0 = self._model(th, pos, floor_mw)
-        cols = [(self._model(th + np.eye(4)[k] * h[k], pos, floor_mw) - f0) / h[k] for k in range(4)]
+        cols = [(self._model(th + np.eye(len(th))[k] * h[k], pos, floor_mw) - f0) / h[k] for k in range(len(th))]
         return np.stack(cols, axis=-1)
 
     def _lm(self, th: NDArray, pos: NDArray, noise: NDArray, floor_mw: float, n0: float, W: NDArray,
             iters: int = 10) -> tuple[NDArray, float]:
-        """Levenberg-Marquardt on the whitened cells, the exponent's prior as one more residual."""
+        """Levenberg-Marquardt on the whitened cells, each jammer's exponent's prior as one more residual."""
         lam = 1e-2
         wp = 1.0 / self.q.n_prior_std
-        res = lambda t: np.append(W @ (noise - self._model(t, pos, floor_mw)), (n0 - t[3]) * wp)  # noqa: E731
+        k = len(th) // 4
+        prior_rows = np.zeros((k, len(th)))
+        prior_rows[np.arange(k), 4 * np.arange(k) + 3] = wp
+        res = lambda t: np.append(W @ (noise - self._model(t, pos, floor_mw)), (n0 - t[3::4]) * wp)  # noqa: E731
         r = res(th)
         rss = float(r @ r)
         for _ in range(iters):
-            J = np.vstack([W @ self._jac(th, pos, floor_mw), [0.0, 0.0, 0.0, wp]])
+            J = np.vstack([W @ self._jac(th, pos, floor_mw), prior_rows])
             A = J.T @ J
             step = np.linalg.solve(A + lam * np.diag(np.diag(A) + 1e-9), J.T @ r)
             cand = th + step
-            cand[3] = min(max(cand[3], N_MIN), N_MAX)
+            cand[3::4] = np.clip(cand[3::4], N_MIN, N_MAX)
             rc = res(cand)
             if float(rc @ rc) < rss:
                 th, r, rss, lam = cand, rc, float(rc @ rc), lam * 0.3
@@ -329,6 +354,38 @@ class InterferenceEstimator:
             else:
                 lam *= 10.0
         return th, rss
+
+    def _pair(self, th1: NDArray, rss1: float, pos: NDArray, noise: NDArray, floor_mw: float, n0: float,
+              W: NDArray, cnt: NDArray) -> NDArray | None:
+        """Two jammers (8,), where two explain the cells better than one by more than chance (``PAIR_Z``),
+        or None. The second is sought where the first leaves interference unexplained (the cells' noise
+        less the first's, in mW, over the same grid), then both are refined together; the pair is kept
+        while its gain is half that (``_paired``). One jammer fitted to two (paper sweep, seed 2, 2017:
+        jammers 135 m apart) sat between them, neither zone right, and the swarm crept under a caution to
+        the time limit."""
+        q = self.q
+        starts = [] if self._pair_th is None else [self._pair_th]
+        rest = _db(np.maximum(_mw(noise) - self._interference_mw(th1, pos)[:, 0], floor_mw))
+        if int((rest > _db(floor_mw) + q.min_excess_db).sum()) >= q.min_cells:
+            cand, P, rss_c, n_c, m_used = self._grid(pos, rest, floor_mw, n0, cnt)
+            b = int(np.argmin(rss_c / (2.0 * max(float(rss_c.min()) / _chi2_quantile(max(m_used - 3, 1), SCALE_Z),
+                                                   MIN_SCALE)) + 0.5 * ((n_c - n0) / q.n_prior_std) ** 2))
+            starts.append(np.concatenate([th1, [cand[b, 0], cand[b, 1], P[b], n_c[b]]]))
+        if not starts:
+            return None
+        th, rss2 = min((self._lm(s.copy(), pos, noise, floor_mw, n0, W) for s in starts), key=lambda f: f[1])
+        scale = max(rss2 / _chi2_quantile(max(len(noise) - 8, 1), SCALE_Z), MIN_SCALE)
+        gain = (rss1 - rss2) / scale
+        mw = self._interference_mw(th, pos)
+        # each jammer must be heard on its own: above the floor by min_excess_db and over the other, in cells
+        own = [int(((mw[:, k] > floor_mw * _mw(q.min_excess_db)) & (mw[:, k] > mw[:, 1 - k])).sum()) for k in (0, 1)]
+        apart = math.dist(th[0:2], th[4:6])
+        need = PAIR_Z * (0.5 if self._pair_th is not None else 1.0)
+        if gain < need or min(own) < PAIR_CELLS or apart < PAIR_APART_M:
+            self._pair_th = None
+            return None
+        self._pair_th = th
+        return th
 
     # ---- zone ---------------------------------------------------------------------
     def _signal_fit(self, pos: NDArray, sig: NDArray) -> tuple[float, float]:
@@ -418,21 +475,50 @@ class InterferenceEstimator:
         w /= w.sum()
         b = int(np.argmax(w))
         starts = [np.array([cand[b, 0], cand[b, 1], P[b], n_c[b]])] + ([] if self._theta is None else [self._theta])
-        th, _ = min((self._lm(s.copy(), pos, noise, floor_mw, n0, W) for s in starts), key=lambda f: f[1])
+        th, rss1 = min((self._lm(s.copy(), pos, noise, floor_mw, n0, W) for s in starts), key=lambda f: f[1])
         self._theta = th
-        mean = w @ cand
-        dev = cand - mean
-        # ... and the last fits' centres: a fit that moved by tens of metres a tick ago is not known better than that
-        # (a posterior sharpened on a wrong mode claimed +- 8 m 40 m off; the mode before it was elsewhere)
-        self._recent.append((float(th[0]), float(th[1])))
-        moved = float(np.median([math.dist(c, (th[0], th[1])) for c in self._recent]))
-        cov = (dev * w[:, None]).T @ dev + np.eye(2) * (q.grid_m ** 2 / 12.0 + float(np.sum((th[:2] - mean) ** 2)) + moved ** 2)
+        pair = self._pair(th, rss1, pos, noise, floor_mw, n0, W, cnt)
+        fits = [th] if pair is None else [pair[:4], pair[4:]]
+        recent = list(self._recent)
+        self._recent.append([(float(t[0]), float(t[1])) for t in fits])
         self.failure.fit()
         # the zone's edge: the failure point and the margin (its uncertainty is in r_tau_std; adding one
         # standard deviation too made 90 m zones of 30 m jammers, and flights ran out of time round them)
         thr = self.fail_point() + q.margin_db
-        r_hat = float(self._radii(th, sig_ab, thr, floor_mw).max())
         rng = np.random.default_rng(self._updates)
+        found = []
+        for k, t in enumerate(fits):
+            if pair is not None:  # each jammer's posterior with the other's interference taken out
+                other = self._interference_mw(fits[1 - k], pos)[:, 0]
+                rest = _db(np.maximum(_mw(noise) - other, floor_mw))
+                cand, P, rss_c, n_c, m_used = self._grid(pos, rest, floor_mw, n0, cnt, around=t[:2])
+                scale = max(float(rss_c.min()) / _chi2_quantile(max(m_used - 3, 1), SCALE_Z), MIN_SCALE)
+                w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale) - 0.5 * ((n_c - n0) / q.n_prior_std) ** 2)
+                w /= w.sum()
+            # ... and the last fits' centres: a fit that moved by tens of metres a tick ago is not known better than
+            # that (a posterior sharpened on a wrong mode claimed +- 8 m 40 m off; the mode before it was elsewhere)
+            moved = float(np.median([min(math.dist(c, (t[0], t[1])) for c in r) for r in recent + [[(t[0], t[1])]]]))
+            found.append(self._jammer(t, cand, P, n_c, w, moved, sig_ab, thr, floor_mw, rng))
+        j = found[0]
+        self.last_fit = j
+        self.last_fits = found
+        # a vehicle at the cliff (its ratio within near_margin_db of the failure point) gets the fit as it is,
+        # up to near_pos_std_m: a wide zone to keep out of beats none (swarms crept into the cliff waiting)
+        near = self.sinr_margin_db < q.near_margin_db
+        limit = (q.near_pos_std_m if near else q.max_pos_std_m) * (SHOWN_HOLD if self._shown else 1.0)
+        shown = [f for f in found if f.pos_std_m <= limit]
+        self._shown = bool(shown)
+        return Estimate(shown, informative=bool(shown))
+
+    def _jammer(self, th: NDArray, cand: NDArray, P: NDArray, n_c: NDArray, w: NDArray, moved: float,
+                sig_ab: tuple[float, float], thr: float, floor_mw: float, rng: np.random.Generator) -> JammerEstimate:
+        """The jammer at ``th`` (4,) with its grid posterior (``cand``, ``P``, ``n_c`` weighted ``w``): its
+        position's covariance and its zone, whose std is from draws of that posterior and the failure SINR."""
+        q = self.q
+        mean = w @ cand
+        dev = cand - mean
+        cov = (dev * w[:, None]).T @ dev + np.eye(2) * (q.grid_m ** 2 / 12.0 + float(np.sum((th[:2] - mean) ** 2)) + moved ** 2)
+        r_hat = float(self._radii(th, sig_ab, thr, floor_mw).max())
         pick = rng.choice(len(w), size=N_SAMPLES, p=w)
         draws = np.stack([cand[pick, 0], cand[pick, 1], P[pick], n_c[pick]], axis=-1)
         mids = rng.normal(0.0, math.sqrt(max(self.failure.cov[0, 0], 0.0)), N_SAMPLES)
@@ -444,18 +530,8 @@ class InterferenceEstimator:
         r_std0 = float(math.hypot(np.std(rs0), np.mean(rs0) - r_hat))
         r_tau = max(r_hat, 0.0)
         A = (q.p_tau ** (1.0 / r_tau)) if r_tau > 1e-6 else 1e-9
-        j = JammerEstimate(float(th[0]), float(th[1]), float(min(max(A, 1e-9), 1 - 1e-9)), r_tau,
-                           np.asarray(cov), max(r_std, 1.0), max(min(r_std0, r_std), 1.0), float(rays.min()))
-        self.last_fit = j
-        # a vehicle at the cliff (its ratio within near_margin_db of the failure point) gets the fit as it is,
-        # up to near_pos_std_m: a wide zone to keep out of beats none (swarms crept into the cliff waiting)
-        near = self.sinr_margin_db < q.near_margin_db
-        limit = (q.near_pos_std_m if near else q.max_pos_std_m) * (SHOWN_HOLD if self._shown else 1.0)
-        if j.pos_std_m > limit:
-            self._shown = False
-            return Estimate([], informative=False)
-        self._shown = True
-        return Estimate([j], informative=True)
+        return JammerEstimate(float(th[0]), float(th[1]), float(min(max(A, 1e-9), 1 - 1e-9)), r_tau,
+                              np.asarray(cov), max(r_std, 1.0), max(min(r_std0, r_std), 1.0), float(rays.min()))
 
 
 class CombinedEstimator:

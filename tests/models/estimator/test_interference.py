@@ -26,8 +26,10 @@ def _field(sigma_db: float, seed: int = 3) -> SinrField:
     return SinrField([SinrJammer(*JAMMER, tx_for_r50(25.0, JAMMER, LINK), sigma_db, 30.0)], LINK, 0.5, seed=seed)
 
 
-def _fly(est, field: SinrField, leads: np.ndarray, lateral: float = 0.0, seed: int = 0, loss: bool = True):
-    """Fly the formation's lead along ``leads`` (x), one reading per vehicle per second, as SiK reports them."""
+def _fly(est, field: SinrField, leads: np.ndarray, lateral: float = 0.0, seed: int = 0, loss: bool = True,
+         each=None):
+    """Fly the formation's lead along ``leads`` (x), one reading per vehicle per second, as SiK reports them;
+    ``each(est)`` after every update."""
     rng = np.random.default_rng(seed)
     out = None
     for k, x in enumerate(leads):
@@ -41,6 +43,8 @@ def _fly(est, field: SinrField, leads: np.ndarray, lateral: float = 0.0, seed: i
         snap = Snapshot(pos, np.zeros_like(pos), p_true, np.zeros(6), t=float(k), window_packets=35,
                         rssi_dbm=rssi, noise_dbm=noise, radio_t=np.full(6, float(k)))
         out = est.update(snap)
+        if each is not None:
+            each(est)
     return out
 
 
@@ -78,6 +82,37 @@ def test_with_shadowing_its_stated_uncertainty_covers_its_error() -> None:
         assert j is not None
         err = math.dist((j.x, j.y), JAMMER)
         assert err <= 3.0 * j.pos_std_m + 10.0, (seed, j.x, j.y, j.pos_std_m)  # never a confident wrong place
+
+
+def _two_jammer_flight(sigma_db: float, seed: int) -> tuple[InterferenceEstimator, list[tuple[float, float]]]:
+    """The formation flown past a 15 m jammer (45 m to one side) toward a 25 m one 150 m on, up to 27 m
+    from it (its lead inside the contour: the readings, not a plan, are under test)."""
+    jams = [(150.0, 45.0, 15.0), (300.0, -20.0, 25.0)]
+    field = SinrField([SinrJammer(x, y, tx_for_r50(r, (x, y), LINK), sigma_db, 30.0) for x, y, r in jams], LINK, 0.5,
+                      seed=seed)
+    est = InterferenceEstimator()
+    _fly(est, field, np.arange(0.0, 275.0, 1.5), seed=seed)
+    return est, [(x, y) for x, y, _ in jams]
+
+
+def test_two_jammers_on_the_route_are_fitted_as_two() -> None:
+    """One jammer fitted to two sat between them (the first's estimate dragged 30 m toward the second,
+    the second never placed): the pair is fitted once the second is heard over the first."""
+    for sigma, seed in ((0.0, 1), (2.0, 1)):
+        est, truth = _two_jammer_flight(sigma, seed)
+        fits = est.last_fits
+        assert len(fits) == 2, (sigma, seed, [(f.x, f.y) for f in fits])
+        for (x, y), f in zip(truth, sorted(fits, key=lambda f: f.x)):
+            assert math.dist((x, y), (f.x, f.y)) < 20.0, (sigma, seed, (x, y), (f.x, f.y))
+
+
+def test_one_shadowed_jammer_is_never_fitted_as_two() -> None:
+    """3 dB of shadowing correlated over 60 m (twice what the fit assumes) is no second jammer."""
+    field = SinrField([SinrJammer(*JAMMER, tx_for_r50(25.0, JAMMER, LINK), 3.0, 60.0)], LINK, 0.5, seed=1)
+    fitted: list[int] = []
+    _fly(InterferenceEstimator(), field, np.arange(0.0, 116.0, 1.0), lateral=15.0, seed=1,
+         each=lambda est: fitted.append(len(est.last_fits)))
+    assert len(fitted) == 116 and max(fitted) == 1 and fitted[-1] == 1
 
 
 def test_no_estimate_without_interference_above_the_floor() -> None:
