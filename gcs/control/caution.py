@@ -96,7 +96,10 @@ class CautionParams:
     closest_fail_m: float = 10.0  # the nearest a link's failure point may lie to its jammer (m: the 15-35 m
     # contours flown, bent in to 11 m by shadowing) ...
     steepest_exp: float = 4.0  # ... and the steepest path-loss exponent there (the interference fit's largest)
-    radio_max_s: float = 120.0  # a caution held by radio evidence ends after this at the latest (vehicle s)
+    radio_max_s: float = 120.0  # a caution held by radio evidence ends after this at the latest (vehicle s) ...
+    cliff_guard_db: float = 1.0  # ... unless a vehicle's radio is this near failing (dB), which no cooldown keeps
+    # from beginning one either: its own link, no phantom (a time-out sent four vehicles at the cliff on at the
+    # cruise, and one was jammed 2 s later: paper sweep, seed 2, 2017)
     radio_confident_m: float = 20.0  # a radio caution ends on a jammer placed this well (placed_std_m, m; it was 12 m
     # of zone std, with the failure point's share, which held flights 120 s with the jammer 5 m off; before the
     # radio fit's std was honest, fits claiming 18-20 m ended it and the swarm sped into zones that were wider)
@@ -144,6 +147,7 @@ class Caution:
         self.blind = False  # flying at the blind cruise (module doc)
         self.by_radio = False  # the caution began on radio evidence
         self.answered: tuple[float, float] | None = None  # the jammer whose confident estimate ended a radio caution
+        self.guarded = False  # this caution's time-out is held off by a radio at its cliff (``cliff_guard_db``), said
 
     def caution_speed(self, planned_mps: float, cycle_s: float) -> float:
         """The speed at which loss grows by at most ``growth_per_cycle`` in one cycle (m/s)."""
@@ -276,11 +280,12 @@ class Caution:
         # ... and once begun, until the margin is ``sinr_hysteresis_db`` wider (readings jitter by a dB or two)
         edge = q.sinr_margin_db + (q.sinr_hysteresis_db if self.active and self.by_radio else 0.0)
         radio = est is not None and est.sensing == "radio" and est.sinr_margin_db < edge and not conf
+        at_cliff = est is not None and est.sensing == "radio" and est.sinr_margin_db < q.cliff_guard_db
         if not self.active:
             up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
-            if (not up and not radio) or now_s < self.cooldown_until:
+            if (not up and not radio) or (now_s < self.cooldown_until and not (radio and at_cliff)):
                 return None
-            self.active, self.since, self.count = True, now_s, self.count + 1
+            self.active, self.since, self.count, self.guarded = True, now_s, self.count + 1, False
             self.speed_mps = round(self.caution_speed(planned_mps, cycle_s), 1)
             self.by_radio = radio
             if not up:
@@ -300,10 +305,19 @@ class Caution:
                     and not self._explained(v, sure)]
         radio_was = self.by_radio
         limit = q.radio_max_s if radio_was else q.max_s
-        if now_s - self.since >= limit:
+        if now_s - self.since >= limit and radio_was and at_cliff:
+            if not self.guarded:  # a radio at its cliff is no phantom: the caution holds (said once)
+                self.guarded = True
+                return SpeedOrder(self.speed_mps, (
+                    f"caution held past its {limit:g} s limit: a vehicle's radio measures its SINR "
+                    f"{est.sinr_margin_db:.1f} dB above its failure point (under {q.cliff_guard_db:g} dB: its own "  # type: ignore[union-attr]
+                    f"link, no phantom); it ends once every radio is further from failing"),
+                    dict(self.each) if self.each else None)
+        elif now_s - self.since >= limit:
             self.cooldown_until = now_s + q.cooldown_s
             return self._end(f"caution ended: timed out after {limit:g} s with {self._why_unsure(est, radio_was)}; "
-                             f"no new caution for {q.cooldown_s:g} s")
+                             f"no new caution for {q.cooldown_s:g} s unless a radio is within {q.cliff_guard_db:g} dB "
+                             f"of failing")
         slow = round(self.caution_speed(planned_mps, cycle_s), 1)
         up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
         if up and self.each and max(self.each.values()) > slow:

@@ -103,6 +103,30 @@ def test_a_radio_caution_ends_on_a_placed_jammer_and_that_jammer_answers_while_i
     assert c2.update(2.0, quiet, _radio(need + 3.0, 12.0, x=200.0), 5.0, 1.5) is not None and c2.active
 
 
+def test_a_radio_caution_outlasts_its_limit_only_while_a_radio_is_at_its_cliff() -> None:
+    """A radio caution with no jammer placed times out after ``radio_max_s`` (no phantom holds the swarm
+    for good), but not while a vehicle's own radio is within ``cliff_guard_db`` of failing: that link is no
+    phantom, and the time-out sent vehicles at the cliff on at the cruise. It says so once, and ends once
+    every radio is further from failing; no cooldown keeps a radio at its cliff from beginning another."""
+    c, q = Caution(), CautionParams()
+    quiet = [_view(1, (0, 20))]
+    unplaced = q.radio_confident_m + 10.0
+    assert c.update(0.0, quiet, _radio(unplaced, 8.0), 5.0, 2.0) is not None and c.by_radio
+    c.update(1.0, quiet, _radio(unplaced, q.cliff_guard_db - 1.0), 5.0, 2.0)
+    held = c.update(q.radio_max_s + 1.0, quiet, _radio(unplaced, q.cliff_guard_db - 1.0), 5.0, 2.0)
+    assert held is not None and held.speed_mps is not None and "held past its" in held.reason and c.active
+    assert c.update(q.radio_max_s + 2.0, quiet, _radio(unplaced, q.cliff_guard_db - 1.0), 5.0, 2.0) is None and c.active
+    end = c.update(q.radio_max_s + 3.0, quiet, _radio(unplaced, q.cliff_guard_db + 2.0), 5.0, 2.0)
+    assert end is not None and end.speed_mps is None and "timed out" in end.reason and not c.active
+    assert c.update(q.radio_max_s + 4.0, quiet, _radio(unplaced, q.cliff_guard_db + 2.0), 5.0, 2.0) is None  # cooldown
+    again = c.update(q.radio_max_s + 5.0, quiet, _radio(unplaced, q.cliff_guard_db - 1.0), 5.0, 2.0)
+    assert again is not None and c.active
+    c2 = Caution()  # further from failing: the limit holds
+    c2.update(0.0, quiet, _radio(unplaced, 8.0), 5.0, 2.0)
+    out = c2.update(q.radio_max_s + 1.0, quiet, _radio(unplaced, 8.0), 5.0, 2.0)
+    assert out is not None and "timed out" in out.reason and not c2.active
+
+
 def test_the_failure_points_uncertainty_does_not_hold_a_radio_caution() -> None:
     """The link's failure point is learned only from loss at the cliff: a jammer placed well whose zone is
     wide only from it ends the caution (the planner's zone keeps that uncertainty)."""
