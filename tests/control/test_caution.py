@@ -103,6 +103,19 @@ def test_a_radio_caution_ends_on_a_placed_jammer_and_that_jammer_answers_while_i
     assert c2.update(2.0, quiet, _radio(need + 3.0, 12.0, x=200.0), 5.0, 1.5) is not None and c2.active
 
 
+def test_a_loss_caution_that_times_out_hands_over_to_the_radio_evidence() -> None:
+    """Loss rising unexplained for ``max_s`` may be a phantom, a radio near its failure point is not: the
+    caution goes on as a radio caution (each vehicle its own radio's speed), not back to the cruise."""
+    c, q = Caution(), CautionParams()
+    high = [_view(1, (6, 20))]
+    unplaced = q.radio_confident_m + 10.0
+    c.update(0.5, high, None, 5.0, 1.5)
+    assert c.active and not c.by_radio
+    order = c.update(q.max_s + 0.5, high, _radio(unplaced, 4.0), 5.0, 1.5)
+    assert order is not None and order.speed_mps is not None and "past the loss caution's" in order.reason
+    assert c.active and c.by_radio and order.per_vehicle == {1: c.radio_speed(4.0, 5.0, 1.5, zoned=False)}
+
+
 def test_a_radio_caution_outlasts_its_limit_only_while_a_radio_is_at_its_cliff() -> None:
     """A radio caution with no jammer placed times out after ``radio_max_s`` (no phantom holds the swarm
     for good), but not while a vehicle's own radio is within ``cliff_guard_db`` of failing: that link is no
