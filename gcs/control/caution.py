@@ -243,6 +243,24 @@ class Caution:
         return [j for j in est.jammers if math.isfinite(j.r_tau_m)
                 and (j.placed_std_m <= self.params.radio_confident_m or self._still_answers(j))]
 
+    def _answers(self, est: Estimate, conf: list[JammerEstimate]) -> bool:
+        """The placed jammers ``conf`` account for the radio evidence: each vehicle whose own fresh reading
+        (``STALE_S``) is within ``cliff_guard_db`` of failing lies within ``2 r_tau + explain_m`` of one; a radio
+        further from failing is answered by any placed jammer (one jammer is heard 100 m and more away, and a
+        paper world's gradual loss teaches a failure point 2-3 dB high: within 3 dB of it, or 6, held single-jammer
+        flights to the limit). A jammer placed on one side of the swarm does not answer a radio failing on the
+        other: the first of two jammers' estimate ended the caution while a vehicle's radio stood 1.7 dB under
+        its failure point 110 m from it, near the second, and four vehicles sped into that one (paper sweep,
+        seed 2, 2017)."""
+        if not conf:
+            return False
+        m = est.sinr_margins_xy
+        if m is None or not len(m):
+            return True
+        low = m[(m[:, 2] < self.params.cliff_guard_db) & (m[:, 3] <= STALE_S)]
+        return all(any(math.dist((float(x), float(y)), (j.x, j.y)) <= 2.0 * j.r_tau_m + self.params.explain_m
+                       for j in conf) for x, y in low[:, :2])
+
     def _explained(self, v: VehicleView, sure: list[tuple[float, float, float]]) -> bool:
         """Its loss is accounted for: a confident zone lies near it, and its loss no longer rises
         (a vehicle planned round a right zone sees its loss level off; one whose loss still rises
@@ -279,7 +297,7 @@ class Caution:
             self.answered = None  # that jammer's estimate loosened past the hold, or moved away
         # ... and once begun, until the margin is ``sinr_hysteresis_db`` wider (readings jitter by a dB or two)
         edge = q.sinr_margin_db + (q.sinr_hysteresis_db if self.active and self.by_radio else 0.0)
-        radio = est is not None and est.sensing == "radio" and est.sinr_margin_db < edge and not conf
+        radio = est is not None and est.sensing == "radio" and est.sinr_margin_db < edge and not self._answers(est, conf)
         at_cliff = est is not None and est.sensing == "radio" and est.sinr_margin_db < q.cliff_guard_db
         if not self.active:
             up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]

@@ -140,6 +140,29 @@ def test_a_radio_caution_outlasts_its_limit_only_while_a_radio_is_at_its_cliff()
     assert out is not None and "timed out" in out.reason and not c2.active
 
 
+def test_a_jammer_placed_far_from_a_radio_at_its_cliff_does_not_answer_it() -> None:
+    """Two jammers: the first placed well, a vehicle's radio at its failure point 150 m from it, near the
+    second. The first does not answer that radio (the caution holds); a placed jammer near it does, and
+    any placed jammer answers a radio further from failing."""
+    c, q = Caution(), CautionParams()
+    quiet = [_view(1, (0, 20), x=210.0), _view(2, (0, 20), x=60.0)]
+
+    def placed_at(x: float, std: float, margin_db: float) -> Estimate:
+        e = _radio(std, margin_db, x=x)
+        e.sinr_margins_xy = np.array([[210.0, 0.0, margin_db, 0.0], [60.0, 0.0, 12.0, 0.0]])
+        return e
+    at_cliff = q.cliff_guard_db - 1.0
+    assert c.update(0.0, quiet, placed_at(60.0, q.radio_confident_m + 10.0, at_cliff), 5.0, 1.5) is not None
+    order = c.update(1.0, quiet, placed_at(60.0, 5.0, at_cliff), 5.0, 1.5)  # placed to 5 m, r_tau 30 m, 150 m off
+    assert c.active and (order is None or "ended" not in order.reason)
+    end = c.update(2.0, quiet, placed_at(240.0, 5.0, at_cliff), 5.0, 1.5)
+    assert end is not None and "accounts for the radio's SINR" in end.reason and not c.active
+    c2 = Caution()
+    assert c2.update(0.0, quiet, placed_at(60.0, q.radio_confident_m + 10.0, 6.0), 5.0, 1.5) is not None
+    end2 = c2.update(1.0, quiet, placed_at(60.0, 5.0, 6.0), 5.0, 1.5)
+    assert end2 is not None and "accounts for the radio's SINR" in end2.reason and not c2.active
+
+
 def test_the_failure_points_uncertainty_does_not_hold_a_radio_caution() -> None:
     """The link's failure point is learned only from loss at the cliff: a jammer placed well whose zone is
     wide only from it ends the caution (the planner's zone keeps that uncertainty)."""
