@@ -36,7 +36,10 @@ begins and holds a caution as a rising loss does, ended by a jammer placed to
 ``radio_confident_m`` (``placed_std_m``; that jammer's estimate then answers the radio evidence
 while it stays placed to ``radio_confident_hold_m``, so a stated std jittering about the
 threshold does not slow and free the swarm every few seconds; meanwhile it answers for the
-whole swarm, and cliff points, ``gcs.control.zones``, keep vehicles off what its zone misses), the SINR margin recovering, or ``radio_max_s``. Each
+whole swarm, and cliff points, ``gcs.control.zones``, keep vehicles off what its zone misses), the SINR margin recovering, or ``radio_max_s`` (not while a
+radio is within ``cliff_guard_db`` of failing: that is its own link, no phantom; such a radio is
+answered only by a placed jammer near it, ``_answers``, and no cooldown keeps it from beginning a
+caution; a loss caution that times out with radio evidence unanswered goes on as a radio one). Each
 vehicle's speed follows its own radio's margin ``m`` now, down and up (slowing to the worst margin
 seen held swarms at 1.1 m/s long after they had passed the closest point; the whole swarm at the
 speed of the one nearest the cliff held the others, 10-20 m further out, as slow): a failure point
