@@ -311,6 +311,18 @@ class InterferenceEstimator:
         rss = ((v - P[:, None] * u[None, :]) ** 2).sum(axis=1)
         return np.tile(xy, (len(ns), 1)), P, rss, np.repeat(ns, len(xy)), len(y)
 
+    def _weights(self, rss_c: NDArray, n_c: NDArray, m_used: int, n0: float) -> NDArray:
+        """The grid's posterior weights (C,), summing to 1: the whitened residuals over their scale (the
+        residuals' upper 90 % bound, at least ``MIN_SCALE``) and the exponent's prior."""
+        scale = max(float(rss_c.min()) / _chi2_quantile(max(m_used - 3, 1), SCALE_Z), MIN_SCALE)
+        w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale) - 0.5 * ((n_c - n0) / self.q.n_prior_std) ** 2)
+        return w / w.sum()
+
+    @classmethod
+    def _less(cls, noise: NDArray, th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
+        """The cells' noise (dBm) with the interference of the jammer ``th`` (4,) taken out, in mW, down to the floor."""
+        return _db(np.maximum(_mw(noise) - cls._interference_mw(th, pos)[:, 0], floor_mw))
+
     @staticmethod
     def _interference_mw(th: NDArray, pos: NDArray) -> NDArray:
         """Each jammer's interference (mW) at the cells: (m, K) for ``th`` (4K,), four parameters a jammer."""
@@ -359,17 +371,16 @@ class InterferenceEstimator:
               W: NDArray, cnt: NDArray) -> NDArray | None:
         """Two jammers (8,), where two explain the cells better than one by more than chance (``PAIR_Z``),
         or None. The second is sought where the first leaves interference unexplained (the cells' noise
-        less the first's, in mW, over the same grid), then both are refined together; the pair is kept
-        while its gain is half that (``_paired``). One jammer fitted to two (paper sweep, seed 2, 2017:
+        less the first's, in mW, over the same grid), then both are refined together; a pair kept from the
+        last fit stays while its gain is half that. One jammer fitted to two (paper sweep, seed 2, 2017:
         jammers 135 m apart) sat between them, neither zone right, and the swarm crept under a caution to
         the time limit."""
         q = self.q
         starts = [] if self._pair_th is None else [self._pair_th]
-        rest = _db(np.maximum(_mw(noise) - self._interference_mw(th1, pos)[:, 0], floor_mw))
+        rest = self._less(noise, th1, pos, floor_mw)
         if int((rest > _db(floor_mw) + q.min_excess_db).sum()) >= q.min_cells:
             cand, P, rss_c, n_c, m_used = self._grid(pos, rest, floor_mw, n0, cnt)
-            b = int(np.argmin(rss_c / (2.0 * max(float(rss_c.min()) / _chi2_quantile(max(m_used - 3, 1), SCALE_Z),
-                                                   MIN_SCALE)) + 0.5 * ((n_c - n0) / q.n_prior_std) ** 2))
+            b = int(np.argmax(self._weights(rss_c, n_c, m_used, n0)))
             starts.append(np.concatenate([th1, [cand[b, 0], cand[b, 1], P[b], n_c[b]]]))
         if not starts:
             return None
@@ -470,9 +481,7 @@ class InterferenceEstimator:
         cand, P, rss_c, n_c, m_used = self._grid(pos, noise, floor_mw, n0, cnt)
         # the residuals say how much shadowing there is: 0-3 dB in the worlds flown, the whitening assumes
         # shadow_sigma_db; a scale under 1 (down to MIN_SCALE) sharpens the posterior where it is less
-        scale = max(float(rss_c.min()) / _chi2_quantile(max(m_used - 3, 1), SCALE_Z), MIN_SCALE)
-        w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale) - 0.5 * ((n_c - n0) / q.n_prior_std) ** 2)
-        w /= w.sum()
+        w = self._weights(rss_c, n_c, m_used, n0)
         b = int(np.argmax(w))
         starts = [np.array([cand[b, 0], cand[b, 1], P[b], n_c[b]])] + ([] if self._theta is None else [self._theta])
         th, rss1 = min((self._lm(s.copy(), pos, noise, floor_mw, n0, W) for s in starts), key=lambda f: f[1])
@@ -489,19 +498,14 @@ class InterferenceEstimator:
         found = []
         for k, t in enumerate(fits):
             if pair is not None:  # each jammer's posterior with the other's interference taken out
-                other = self._interference_mw(fits[1 - k], pos)[:, 0]
-                rest = _db(np.maximum(_mw(noise) - other, floor_mw))
+                rest = self._less(noise, fits[1 - k], pos, floor_mw)
                 cand, P, rss_c, n_c, m_used = self._grid(pos, rest, floor_mw, n0, cnt, around=t[:2])
-                scale = max(float(rss_c.min()) / _chi2_quantile(max(m_used - 3, 1), SCALE_Z), MIN_SCALE)
-                w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale) - 0.5 * ((n_c - n0) / q.n_prior_std) ** 2)
-                w /= w.sum()
+                w = self._weights(rss_c, n_c, m_used, n0)
             # ... and the last fits' centres: a fit that moved by tens of metres a tick ago is not known better than
             # that (a posterior sharpened on a wrong mode claimed +- 8 m 40 m off; the mode before it was elsewhere)
             moved = float(np.median([min(math.dist(c, (t[0], t[1])) for c in r) for r in recent + [[(t[0], t[1])]]]))
             found.append(self._jammer(t, cand, P, n_c, w, moved, sig_ab, thr, floor_mw, rng))
-        j = found[0]
-        self.last_fit = j
-        self.last_fits = found
+        self.last_fit, self.last_fits = found[0], found
         # a vehicle at the cliff (its ratio within near_margin_db of the failure point) gets the fit as it is,
         # up to near_pos_std_m: a wide zone to keep out of beats none (swarms crept into the cliff waiting)
         near = self.sinr_margin_db < q.near_margin_db
