@@ -9,7 +9,9 @@ in the numbers (a loaded machine delays uploads by seconds of wall time, which a
 - vehicles start in their formation slots (``sitl_stub.server.start_positions``' rule), are
   airborne and ready, fly their waypoints at the cruise speed, turning on the spot;
 - each tick (``loop_hz`` of the GCS config, 2 Hz) every vehicle measures P as lost packets of
-  a 100-packet window (``models.world.measurement``, binomial), dP/dt over 1 s;
+  a 100-packet window (``models.world.measurement``, binomial), dP/dt over 1 s, and reports it
+  as ``JAM_P`` does (``Snapshot.p_reported``: without it the estimator took P for link loss
+  after its ``blind_after_s``, and the zones were those of a flight without ``JAM_P``);
 - a mission the controller hands out takes effect ``UPLOAD_S`` later (no reposition);
 - the controller is told the reaction distance the service would tell it at ``--speed 10``.
 
@@ -73,7 +75,8 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
         pm = rng.binomial(100, np.clip(p_true, 0.0, 1.0)) / 100.0
         history.append(pm)
         dpdt = pm - history[-3] if len(history) >= 3 else np.zeros(n)
-        snap = Snapshot(pos.copy(), vel.copy(), pm, dpdt, sc.world.comm_range_m, p_tau, sc.world.k, 100, t)
+        snap = Snapshot(pos.copy(), vel.copy(), pm, dpdt, sc.world.comm_range_m, p_tau, sc.world.k, 100, t,
+                        p_reported=np.ones(n, dtype=bool))  # JAM_P, as the sweep's vehicles report it
         views = [VehicleView(k + 1, float(pos[k, 0]), float(pos[k, 1]), True, seq[k] + 1 if wps[k] is not None else -1,
                              False, ver[k], float(pm[k])) for k in range(n)]
         d = ctl.tick(t, snap, views, start=True, reaction_m=reaction_m, clock_rate=10.0)

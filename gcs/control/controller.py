@@ -72,7 +72,7 @@ class Controller:
         self._held = held or (lambda: False)  # the mode keeper's hold flag (gcs.fleet.modes)
         self.estimator = estimator
         zp = ZoneParams(margin_m=params.margin_m, sigma_k=params.sigma_margin, max_std_m=params.max_zone_std_m,
-                        far_sigma_share=params.far_sigma_share)
+                        far_sigma_share=params.far_sigma_share, clip_pad_m=params.plan_pad_m)
         self.keeper = ZoneKeeper(zp, params.p_tau)
         self.zones: list[Any] = []
         self.plan_zones: list[Any] = []

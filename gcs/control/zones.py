@@ -32,6 +32,12 @@ planner keeps out of. What the raw estimate does not give:
    ``r_tau + floor_m`` round a radio zone 9 m off, a vehicle was jammed 2 m inside the
    true contour), and such a vehicle may be left inside (the planner's way out takes it
    out, as it does one inside a cliff point's growth, 6).
+   Where P is the jammer's own, the clip leaves the safe vehicles the planner's
+   pad (``clip_pad_m``) too: a zone known only to stop short of the swarm was clipped to 1 m
+   short of the nearest vehicle each tick, the pad kept beyond it sent that vehicle 5 m
+   further out, the next clip followed it, and the swarm spiralled away from a zone whose
+   size it did not know (closed loop, sweep seed 2, scenario 2012: from 86 to 126 m off a
+   36 m jammer in 8 s).
 5. *Jammers add up.* The vehicles' loss is the jammers' combined ``1 - prod (1 - P_j)``, so
    beside a second jammer the loss passes ``P_tau`` outside the first one's own disc (sweep
    seed 2: vehicles jammed 1-3 m outside the nearer disc, at a combined P of 0.501 where
@@ -99,6 +105,10 @@ class ZoneParams:
     floor_m: float = 2.0  # clipping never shrinks a zone below r_tau + this
     safe_share: float = 0.8  # P below this share of P_tau (upper bound) proves a vehicle safe
     clip_gap_m: float = 1.0  # a safe vehicle is left this far outside a clipped zone
+    # ... and this much more where P is the jammer's own (JAM_P; module doc, 4): the planner's pad
+    # (``ControlParams.plan_pad_m``, which the controller passes), so that the pad kept beyond a
+    # clipped edge does not push a proven-safe vehicle out by itself each tick
+    clip_pad_m: float = 0.0
     cliff_keep_share: float = 0.5  # ... and a clip keeps this share of the uncertainty term where P is link loss
     history: int = 5  # estimates per track in the median
     cliff_reach_m: float = 40.0  # a cliff point this far outside a zone's edge or nearer grows it (module doc, 6)
@@ -134,6 +144,7 @@ class ZoneKeeper:
         self.window_packets = window_packets
         self.tracks: list[_Track] = []
         self.link_loss = False  # P is the link's loss, not the jammer's (module doc, 4)
+        self.jam_p = False  # ... and known to be the jammer's own (the vehicles report JAM_P)
         self.cliff = np.zeros((0, 2))  # where radios measured the cliff (module doc, 6)
 
     def update(self, est: Estimate | None, positions: Array, p: Array, extra_m: float = 0.0) -> list[Zone]:
@@ -141,6 +152,7 @@ class ZoneKeeper:
         each grown by ``reaction_share`` of ``extra_m`` (the reaction distance) before the clipping."""
         if est is not None and est.sensing:
             self.link_loss = est.sensing != "jam-p"
+            self.jam_p = not self.link_loss
         if est is not None and est.cliff_xy is not None:
             self.cliff = np.asarray(est.cliff_xy, dtype=float).reshape(-1, 2)
         elif est is not None and est.sensing == "jam-p":
@@ -222,7 +234,8 @@ class ZoneKeeper:
         t.footprints.append((float(c[0]), float(c[1]), radius))
         radius += q.reaction_share * min(max(extra_m, 0.0), grew)
         if len(pos) and np.any(safe):
-            tight = float(dist[safe].min()) - q.clip_gap_m
+            pad = q.clip_pad_m if self.jam_p else 0.0
+            tight = float(dist[safe].min()) - q.clip_gap_m - pad
             keep = q.cliff_keep_share * spread if self.link_loss else 0.0
             radius = min(radius, max(tight, r_tau + q.floor_m + keep))
         spread = max(0.0, min(spread, radius - r_tau - q.floor_m))

@@ -87,6 +87,25 @@ def test_where_p_is_link_loss_a_low_loss_clips_the_zone_less():
     assert link > jam_p and link >= 20.0 + 2.0 + 0.5 * 2.0 * np.hypot(10.0, 0.5) - 1e-6
 
 
+def test_a_zone_clipped_by_a_swarm_proven_safe_leaves_it_the_planners_pad():
+    """A zone known only to stop short of the swarm leaves every safe vehicle the pad the planner keeps
+    beyond a zone's edge, so a re-plan does not push the nearest one further out each tick (the swarm
+    spiralled away from a jammer it could not size); where P is link loss the clip is as before."""
+    pos = np.array([[150.0, 94.0], [160.0, 110.0]])  # 90 m and more from the estimate, measuring 10 %
+    def zone(sensing: str, pad: float) -> float:
+        e = _est(150.0, 4.0, 70.0, 30.0)  # radius 70 + 4 + 40 = 114 m: the swarm inside
+        e.sensing = sensing
+        keeper = ZoneKeeper(ZoneParams(far_share=0.0, clip_pad_m=pad), window_packets=100)
+        return keeper.update(e, pos, np.array([0.1, 0.1]))[0].radius_m
+    assert abs(zone("jam-p", 0.0) - (90.0 - 1.0)) < 1e-6  # 1 m short of the nearest vehicle
+    assert abs(zone("jam-p", 6.0) - (90.0 - 1.0 - 6.0)) < 1e-6  # ... and the pad
+    assert abs(zone("radio", 6.0) - zone("radio", 0.0)) < 1e-6  # link loss: no pad taken off
+    floor = _est(150.0, 4.0, 88.0, 30.0)
+    floor.sensing = "jam-p"
+    low = ZoneKeeper(ZoneParams(far_share=0.0, clip_pad_m=6.0), window_packets=100).update(floor, pos, np.array([0.1, 0.1]))
+    assert abs(low[0].radius_m - (88.0 + 2.0)) < 1e-6  # never below r_tau + floor_m
+
+
 def test_where_a_radio_measured_the_cliff_is_inside_the_nearest_zone():
     k = ZoneKeeper(ZoneParams(far_share=0.0, margin_m=4.0))
     e = _est(150.0, 4.0, 20.0, 2.0)
