@@ -33,11 +33,16 @@ planner keeps out of. What the raw estimate does not give:
    true contour), and such a vehicle may be left inside (the planner's way out takes it
    out, as it does one inside a cliff point's growth, 6).
    Where P is the jammer's own, the clip leaves the safe vehicles the planner's
-   pad (``clip_pad_m``) too: a zone known only to stop short of the swarm was clipped to 1 m
-   short of the nearest vehicle each tick, the pad kept beyond it sent that vehicle 5 m
-   further out, the next clip followed it, and the swarm spiralled away from a zone whose
-   size it did not know (closed loop, sweep seed 2, scenario 2012: from 86 to 126 m off a
-   36 m jammer in 8 s).
+   pad (``clip_pad_m``) too, where the zone would reach past them by more than twice the pad
+   (by as much as that excess over one pad, up to a whole pad): a zone known only to stop
+   short of the swarm was clipped to 1 m short of the nearest vehicle each tick, the pad
+   kept beyond it sent that vehicle 5 m further out, the next clip followed it, and the
+   swarm spiralled away from a zone whose size it did not know (closed loop, sweep seed 2,
+   scenario 2012: from 86 to 126 m off a 36 m jammer in 8 s). A zone that reaches only a
+   little past a vehicle is mostly the estimate itself, not its uncertainty: with the whole
+   pad taken off such a zone round a weak jammer placed 13 m off, a tightened path passed
+   1.8 m outside its disc, where the other jammer's loss jammed the vehicle (sweep seed 2,
+   scenario 2007).
 5. *Jammers add up.* The vehicles' loss is the jammers' combined ``1 - prod (1 - P_j)``, so
    beside a second jammer the loss passes ``P_tau`` outside the first one's own disc (sweep
    seed 2: vehicles jammed 1-3 m outside the nearer disc, at a combined P of 0.501 where
@@ -234,8 +239,9 @@ class ZoneKeeper:
         t.footprints.append((float(c[0]), float(c[1]), radius))
         radius += q.reaction_share * min(max(extra_m, 0.0), grew)
         if len(pos) and np.any(safe):
-            pad = q.clip_pad_m if self.jam_p else 0.0
-            tight = float(dist[safe].min()) - q.clip_gap_m - pad
+            tight = float(dist[safe].min()) - q.clip_gap_m
+            if self.jam_p:  # the pad too, as far as the zone would reach past the vehicle beyond a pad (module doc, 4)
+                tight -= min(q.clip_pad_m, max(radius - tight - q.clip_pad_m, 0.0))
             keep = q.cliff_keep_share * spread if self.link_loss else 0.0
             radius = min(radius, max(tight, r_tau + q.floor_m + keep))
         spread = max(0.0, min(spread, radius - r_tau - q.floor_m))

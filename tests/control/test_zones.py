@@ -88,9 +88,10 @@ def test_where_p_is_link_loss_a_low_loss_clips_the_zone_less():
 
 
 def test_a_zone_clipped_by_a_swarm_proven_safe_leaves_it_the_planners_pad():
-    """A zone known only to stop short of the swarm leaves every safe vehicle the pad the planner keeps
-    beyond a zone's edge, so a re-plan does not push the nearest one further out each tick (the swarm
-    spiralled away from a jammer it could not size); where P is link loss the clip is as before."""
+    """A zone known only to stop short of the swarm (reaching far past it) leaves every safe vehicle the
+    pad the planner keeps beyond a zone's edge, so a re-plan does not push the nearest one further out
+    each tick (the swarm spiralled away from a jammer it could not size); a zone reaching only a little
+    past the vehicle is clipped as before, and so is every zone where P is link loss."""
     pos = np.array([[150.0, 94.0], [160.0, 110.0]])  # 90 m and more from the estimate, measuring 10 %
     def zone(sensing: str, pad: float) -> float:
         e = _est(150.0, 4.0, 70.0, 30.0)  # radius 70 + 4 + 40 = 114 m: the swarm inside
@@ -98,8 +99,16 @@ def test_a_zone_clipped_by_a_swarm_proven_safe_leaves_it_the_planners_pad():
         keeper = ZoneKeeper(ZoneParams(far_share=0.0, clip_pad_m=pad), window_packets=100)
         return keeper.update(e, pos, np.array([0.1, 0.1]))[0].radius_m
     assert abs(zone("jam-p", 0.0) - (90.0 - 1.0)) < 1e-6  # 1 m short of the nearest vehicle
-    assert abs(zone("jam-p", 6.0) - (90.0 - 1.0 - 6.0)) < 1e-6  # ... and the pad
+    assert abs(zone("jam-p", 6.0) - (90.0 - 1.0 - 6.0)) < 1e-6  # ... and the pad (the zone reached 25 m past)
     assert abs(zone("radio", 6.0) - zone("radio", 0.0)) < 1e-6  # link loss: no pad taken off
+    near = _est(150.0, 4.0, 78.0, 3.0)  # 78 + 4 + 2 x 3.04 = 88.1 m: short of the nearest vehicle
+    near.sensing = "jam-p"
+    z = ZoneKeeper(ZoneParams(far_share=0.0, clip_pad_m=6.0), window_packets=100).update(near, pos, np.array([0.1, 0.1]))
+    assert abs(z[0].radius_m - (78.0 + 4.0 + 2.0 * np.hypot(3.0, 0.5))) < 1e-6  # not clipped: the pad takes nothing off
+    bit = _est(150.0, 4.0, 84.0, 3.0)  # 94 m: 5 m past 89, under twice the pad
+    bit.sensing = "jam-p"
+    z = ZoneKeeper(ZoneParams(far_share=0.0, clip_pad_m=6.0), window_packets=100).update(bit, pos, np.array([0.1, 0.1]))
+    assert abs(z[0].radius_m - 89.0) < 1e-6  # the plain clip, no pad taken off
     floor = _est(150.0, 4.0, 88.0, 30.0)
     floor.sensing = "jam-p"
     low = ZoneKeeper(ZoneParams(far_share=0.0, clip_pad_m=6.0), window_packets=100).update(floor, pos, np.array([0.1, 0.1]))
