@@ -282,10 +282,13 @@ class SpeedKeeper:
             return []
         self.counters["too_fast"] += 1
         self._backoff(sysid, now)
-        self._events.append(SpeedTooFast(sysid, cruise, told))
+        # said and planned at its measured cruise (the fastest it flew lately, what ``plan_speed`` takes), not
+        # at the slowest speed of the span that proved it too fast: that may still be in its acceleration
+        flies = self.tracks[sysid].cruise() or cruise
+        self._events.append(SpeedTooFast(sysid, flies, told))
         again = "told again" if self.enabled else "speed commands are off (command_speed)"
-        self._alert(f"sysid {sysid}: flies {cruise:.1f} m/s, told {told:.1f} m/s: {again}; planned at {cruise:.1f} m/s")
-        return self._tell(sysid, comp, told, now, t_s, f"measured {cruise:.1f} m/s")
+        self._alert(f"sysid {sysid}: flies {flies:.1f} m/s, told {told:.1f} m/s: {again}; planned at {flies:.1f} m/s")
+        return self._tell(sysid, comp, told, now, t_s, f"measured {flies:.1f} m/s")
 
     def _alert(self, text: str) -> None:
         if text not in self.alerts:

@@ -63,6 +63,19 @@ def test_a_vehicle_measured_faster_than_told_is_alerted_told_again_and_planned_a
     assert not _speed_commands(_fly(k, r, SETTLE_S + FAST_SPAN_S + 0.6, 1.0, 10.0, 2.5))  # no second telling within RETRY_S
 
 
+def test_a_vehicle_still_accelerating_when_found_too_fast_is_said_and_planned_at_its_cruise() -> None:
+    # speed commands off: the vehicle flies its own 8 m/s. Found too fast while the span that proves it
+    # still holds its acceleration (6.5 m/s), it is said to fly, and planned at, what it flies now
+    k, r = _keeper(enabled=False), Radio(1)
+    k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.0, 0.0, True)  # held to it SETTLE_S on
+    _fly(k, r, 0.0, SETTLE_S + 0.4, 6.5, 0.5)
+    _fly(k, r, SETTLE_S + 0.4, FAST_SPAN_S, 8.0, 1.0)
+    assert any(isinstance(e, SpeedTooFast) and e.measured_mps == 8.0 for e in k.poll_events())
+    assert any("flies 8.0 m/s, told 5.0 m/s: speed commands are off (command_speed); planned at 8.0 m/s" in a
+               for a in k.alerts), k.alerts
+    assert k.plan_speed() == 8.0
+
+
 def test_a_second_too_fast_after_a_mode_change_is_not_held_against_the_vehicle() -> None:
     # ArduCopter forgets a commanded speed on entering AUTO; the GCS learns of the new mode from
     # the next heartbeat (1 Hz) and tells the speed again: the second in between is not an alert
