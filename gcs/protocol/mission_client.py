@@ -63,7 +63,9 @@ class MissionUpload(Transfer):
     after our resend of item s can only mean it awaits s + 1 and its request was lost:
     item s + 1 is sent at once, not after ArduPilot's own 1 s re-request. PX4 ignores the
     duplicate and re-requests on its 250 ms timer. The COUNT is never resent once a
-    request came (ArduPilot would restart the upload, PX4 answer MAV_MISSION_ERROR).
+    request came (ArduPilot would restart the upload, PX4 answer MAV_MISSION_ERROR). One
+    resent while the first request was on its way may still restart ArduPilot's upload:
+    its request for item 0 after a later one is read as that restart (``_on_count_restarted``).
 
     Success is only MAV_MISSION_ACCEPTED from the target, for this mission type, after
     every item has been sent since the last COUNT. A vehicle that has left the upload
@@ -94,12 +96,14 @@ class MissionUpload(Transfer):
         self.last_result: int | None = None
         self._pushable = False  # the timer resent the last item and no request came since
         self._after_restart = False  # until the new COUNT's request 0, older requests may arrive
+        self._counts = 0  # COUNTs sent since the upload (re)started: more than one may restart ArduPilot's
 
     @property
     def _all_sent(self) -> bool:
         return len(self.sent) == len(self.items)
 
     def _count_msg(self, now: float) -> Any:
+        self._counts += 1
         msg = DIALECT.MAVLink_mission_count_message(*self.target, len(self.items), self.mission_type)
         return self._sent("count", msg, now)
 
@@ -148,7 +152,7 @@ class MissionUpload(Transfer):
         self.requested.clear()
         self.last_sent = None
         self._forget_sends()
-        self._pushable, self._after_restart = False, True
+        self._pushable, self._after_restart, self._counts = False, True, 0
         self._progress(now)
         return [self._count_msg(now)]
 
@@ -161,6 +165,8 @@ class MissionUpload(Transfer):
         if self._after_restart and seq != 0:
             return self._ignore("request from before the restart")
         self._pushable = False
+        if seq == 0 and seq in self.requested and self._counts > 1 and (self.last_sent or 0) > 0:
+            return self._on_count_restarted(now)
         if seq in self.requested:
             return self._on_repeat(seq, now)
         self.requested.add(seq)  # the vehicle has everything before seq
@@ -171,6 +177,21 @@ class MissionUpload(Transfer):
         if self._is_duplicate(seq, now):
             return []  # pushed a moment ago: that answers this request
         return [self._item_msg(seq, now)]
+
+    def _on_count_restarted(self, now: float) -> list[Any]:
+        """A request for item 0 after a later one, when our COUNT went out more than once: ArduPilot
+        restarts an upload on each COUNT from the same GCS (docs/sources/mission-protocol.md), so the
+        COUNT our timer resent reached it after its upload had begun, and it asks from 0 again. Item 0
+        goes at once (not held back as a duplicate: ArduPilot re-requests only after 1 s) and the
+        requests are counted afresh, so that its INVALID_SEQUENCE to the items sent for its older
+        requests is not read as a lost request for the next one (which pushed items it had not asked
+        for). A reordered old copy of the first request is answered as harmlessly: the vehicle's
+        INVALID_SEQUENCE to that item changes nothing, and its own requests go on."""
+        self.requested = {0}
+        self.last_sent = 0
+        self.retries += 1
+        self._progress(now)
+        return [self._item_msg(0, now)]
 
     def _is_duplicate(self, seq: int, now: float) -> bool:
         last = self._last_sent_at(("item", seq))

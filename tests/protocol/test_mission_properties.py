@@ -216,6 +216,10 @@ def _take(queue: list, op: str) -> list:
 # then meets a vehicle that is not receiving (MAV_MISSION_ERROR), which is not success.
 @example(["up", "down", "up", "down", "up_drop"] + ["vehicle_timer"] * 9 + ["down_drop"] * 9
          + ["gcs_timer", "up", "down"], 2)
+# The COUNT resent while the vehicle's first request was on its way: ArduPilot restarts on the
+# second COUNT and asks for item 0 again after asking for 1 (found by this test, session 11: the
+# GCS held that request back as a duplicate and pushed items 2 and 3 on the INVALID_SEQUENCEs).
+@example(["up", "gcs_timer", "down", "down", "up_swap"], 4)
 def test_resent_items_and_repeated_requests_never_corrupt_a_mission(script: list[str], n: int) -> None:
     """The GCS resends its last item on a timeout and answers repeated requests again;
     whatever the network does with those copies, the vehicle keeps its old mission or
