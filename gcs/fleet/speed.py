@@ -284,7 +284,7 @@ class SpeedKeeper:
         self._backoff(sysid, now)
         # said and planned at its measured cruise (the fastest it flew lately, what ``plan_speed`` takes), not
         # at the slowest speed of the span that proved it too fast: that may still be in its acceleration
-        flies = self.tracks[sysid].cruise() or cruise
+        flies = self.cruise(sysid) or cruise
         self._events.append(SpeedTooFast(sysid, flies, told))
         again = "told again" if self.enabled else "speed commands are off (command_speed)"
         self._alert(f"sysid {sysid}: flies {flies:.1f} m/s, told {told:.1f} m/s: {again}; planned at {flies:.1f} m/s")

@@ -96,14 +96,12 @@ class MissionUpload(Transfer):
         self.last_result: int | None = None
         self._pushable = False  # the timer resent the last item and no request came since
         self._after_restart = False  # until the new COUNT's request 0, older requests may arrive
-        self._counts = 0  # COUNTs sent since the upload (re)started: more than one may restart ArduPilot's
 
     @property
     def _all_sent(self) -> bool:
         return len(self.sent) == len(self.items)
 
     def _count_msg(self, now: float) -> Any:
-        self._counts += 1
         msg = DIALECT.MAVLink_mission_count_message(*self.target, len(self.items), self.mission_type)
         return self._sent("count", msg, now)
 
@@ -152,7 +150,7 @@ class MissionUpload(Transfer):
         self.requested.clear()
         self.last_sent = None
         self._forget_sends()
-        self._pushable, self._after_restart, self._counts = False, True, 0
+        self._pushable, self._after_restart = False, True
         self._progress(now)
         return [self._count_msg(now)]
 
@@ -165,7 +163,7 @@ class MissionUpload(Transfer):
         if self._after_restart and seq != 0:
             return self._ignore("request from before the restart")
         self._pushable = False
-        if seq == 0 and seq in self.requested and self._counts > 1 and (self.last_sent or 0) > 0:
+        if seq == 0 and seq in self.requested and self._times_sent("count") > 1 and (self.last_sent or 0) > 0:
             return self._on_count_restarted(now)
         if seq in self.requested:
             return self._on_repeat(seq, now)

@@ -318,6 +318,10 @@ class Transfer:
         times = self._sends.get(key)
         return times[-1] if times else None
 
+    def _times_sent(self, key: Hashable) -> int:
+        """How often ``key`` went out since the sends were last forgotten."""
+        return len(self._sends.get(key, ()))
+
     def _answered(self, key: Hashable, now: float) -> None:
         """The answer to ``key`` arrived: one round-trip sample if it was sent once (Karn)."""
         times = self._sends.get(key)
