@@ -326,7 +326,8 @@ class Caution:
                     and not self._explained(v, sure)]
         radio_was = self.by_radio
         limit = q.radio_max_s if radio_was else q.max_s
-        if now_s - self.since >= limit and radio_was and at_cliff:
+        timed_out = now_s - self.since >= limit
+        if timed_out and radio_was and at_cliff:
             if not self.guarded:  # a radio at its cliff is no phantom: the caution holds (said once)
                 self.guarded = True
                 return SpeedOrder(self.speed_mps, (
@@ -334,14 +335,14 @@ class Caution:
                     f"{est.sinr_margin_db:.1f} dB above its failure point (under {q.cliff_guard_db:g} dB: its own "  # type: ignore[union-attr]
                     f"link, no phantom); it ends once every radio is further from failing"),
                     dict(self.each) if self.each else None)
-        elif now_s - self.since >= limit and not radio_was and radio:
+        elif timed_out and not radio_was and radio:
             # a loss caution timed out, but a radio's margin is its own: a radio caution from now (the loss one's
             # time-out, then its cooldown, sent vehicles on at the cruise and one flew into the jammer: paper
             # sweep, seed 1, 1017)
             self.by_radio, self.since = True, now_s
             each = self.radio_speeds(est, live, planned_mps, cycle_s, zones)  # type: ignore[arg-type]
             return self._radio_order(each, f"held, past the loss caution's {limit:g} s limit, at", est, zones, cycle_s)  # type: ignore[arg-type]
-        elif now_s - self.since >= limit:
+        elif timed_out:
             self.cooldown_until = now_s + q.cooldown_s
             return self._end(f"caution ended: timed out after {limit:g} s with {self._why_unsure(est, radio_was)}; "
                              f"no new caution for {q.cooldown_s:g} s unless a radio is within {q.cliff_guard_db:g} dB "

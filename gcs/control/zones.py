@@ -148,16 +148,24 @@ class ZoneKeeper:
         self.p_tau = p_tau
         self.window_packets = window_packets
         self.tracks: list[_Track] = []
-        self.link_loss = False  # P is the link's loss, not the jammer's (module doc, 4)
-        self.jam_p = False  # ... and known to be the jammer's own (the vehicles report JAM_P)
+        self.sensing = ""  # how the vehicles' P was last said to be sensed (``Estimate.sensing``; "": not yet)
         self.cliff = np.zeros((0, 2))  # where radios measured the cliff (module doc, 6)
+
+    @property
+    def link_loss(self) -> bool:
+        """P is the link's loss, not the jammer's (module doc, 4)."""
+        return self.sensing not in ("", "jam-p")
+
+    @property
+    def jam_p(self) -> bool:
+        """P is known to be the jammer's own: the vehicles report JAM_P."""
+        return self.sensing == "jam-p"
 
     def update(self, est: Estimate | None, positions: Array, p: Array, extra_m: float = 0.0) -> list[Zone]:
         """Zones after this tick's estimate (None or uninformative: the tracks as they are),
         each grown by ``reaction_share`` of ``extra_m`` (the reaction distance) before the clipping."""
         if est is not None and est.sensing:
-            self.link_loss = est.sensing != "jam-p"
-            self.jam_p = not self.link_loss
+            self.sensing = est.sensing
         if est is not None and est.cliff_xy is not None:
             self.cliff = np.asarray(est.cliff_xy, dtype=float).reshape(-1, 2)
         elif est is not None and est.sensing == "jam-p":
