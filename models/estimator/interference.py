@@ -311,10 +311,15 @@ class InterferenceEstimator:
         rss = ((v - P[:, None] * u[None, :]) ** 2).sum(axis=1)
         return np.tile(xy, (len(ns), 1)), P, rss, np.repeat(ns, len(xy)), len(y)
 
+    @staticmethod
+    def _scale(rss: float, dof: int) -> float:
+        """The whitened residuals' variance: their upper 90 % bound (``SCALE_Z``), at least ``MIN_SCALE``."""
+        return max(rss / _chi2_quantile(max(dof, 1), SCALE_Z), MIN_SCALE)
+
     def _weights(self, rss_c: NDArray, n_c: NDArray, m_used: int, n0: float) -> NDArray:
-        """The grid's posterior weights (C,), summing to 1: the whitened residuals over their scale (the
-        residuals' upper 90 % bound, at least ``MIN_SCALE``) and the exponent's prior."""
-        scale = max(float(rss_c.min()) / _chi2_quantile(max(m_used - 3, 1), SCALE_Z), MIN_SCALE)
+        """The grid's posterior weights (C,), summing to 1: the whitened residuals over their scale
+        (``_scale``) and the exponent's prior."""
+        scale = self._scale(float(rss_c.min()), m_used - 3)
         w = np.exp(-(rss_c - rss_c.min()) / (2.0 * scale) - 0.5 * ((n_c - n0) / self.q.n_prior_std) ** 2)
         return w / w.sum()
 
@@ -338,7 +343,8 @@ class InterferenceEstimator:
     def _jac(self, th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
         h = np.tile([0.05, 0.05, 0.01, 0.001], len(th) // 4)
         f0 = self._model(th, pos, floor_mw)
-        cols = [(self._model(th + np.eye(len(th))[k] * h[k], pos, floor_mw) - f0) / h[k] for k in range(len(th))]
+        unit = np.eye(len(th))
+        cols = [(self._model(th + unit[k] * h[k], pos, floor_mw) - f0) / h[k] for k in range(len(th))]
         return np.stack(cols, axis=-1)
 
     def _lm(self, th: NDArray, pos: NDArray, noise: NDArray, floor_mw: float, n0: float, W: NDArray,
@@ -385,7 +391,7 @@ class InterferenceEstimator:
         if not starts:
             return None
         th, rss2 = min((self._lm(s.copy(), pos, noise, floor_mw, n0, W) for s in starts), key=lambda f: f[1])
-        scale = max(rss2 / _chi2_quantile(max(len(noise) - 8, 1), SCALE_Z), MIN_SCALE)
+        scale = self._scale(rss2, len(noise) - 8)
         gain = (rss1 - rss2) / scale
         mw = self._interference_mw(th, pos)
         # each jammer must be heard on its own: above the floor by min_excess_db and over the other, in cells
