@@ -461,7 +461,20 @@ class InterferenceEstimator:
     def fail_point(self) -> float:
         """The ratio (dB) at which the link loses ``p_tau``: learned, but at most ``max_learn_down_db``
         under the prior's (module doc)."""
-        return max(self.failure.at(self.q.p_tau), self.failure.prior[0] - self.q.max_learn_down_db)
+        return max(self.failure.at(self.q.p_tau), self._fail_floor())
+
+    def _fail_floor(self) -> float:
+        return self.failure.prior[0] - self.q.max_learn_down_db
+
+    def fail_draws(self, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
+        """``n`` draws of the failure point (dB) from the learned one's uncertainty, each held at the floor
+        ``fail_point`` holds it at: a draw is the stated point's draw. Drawn about the learned point
+        unfloored, a fit the floor holds (a paper world's gradual loss fits a logistic at its widest, its
+        midpoint tens of dB under the floor, with a wide variance) put draws above the floor that no pair
+        supports, and its zones' std doubled (paper sweep, seed 1, 1004: +- 27-29 m against +- 12-13 m
+        placed; the zones 95-100 m round a 40 m jammer, and the flight timed out)."""
+        sd = math.sqrt(max(float(self.failure.cov[0, 0]), 0.0))
+        return np.maximum(self.failure.at(self.q.p_tau) + rng.normal(0.0, sd, n), self._fail_floor())
 
     def update(self, snap: Snapshot) -> Estimate:
         self._ingest(snap)
@@ -531,7 +544,7 @@ class InterferenceEstimator:
         r_hat = float(self._radii(th, sig_ab, thr, floor_mw).max())
         pick = rng.choice(len(w), size=N_SAMPLES, p=w)
         draws = np.stack([cand[pick, 0], cand[pick, 1], P[pick], n_c[pick]], axis=-1)
-        mids = rng.normal(0.0, math.sqrt(max(self.failure.cov[0, 0], 0.0)), N_SAMPLES)
+        mids = self.fail_draws(rng, N_SAMPLES) - self.fail_point()
         rays = self._radii(draws, sig_ab, thr + mids, floor_mw)  # (N_SAMPLES, bearings)
         rs = rays.max(axis=1)
         r_std = float(math.hypot(np.std(rs), np.mean(rs) - r_hat))

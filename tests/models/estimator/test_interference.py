@@ -137,6 +137,33 @@ def test_the_failure_point_is_learned_from_ratio_and_loss_pairs() -> None:
     assert rnr_db(6.0) > 6.0 and abs(rnr_db(30.0) - 30.0) < 0.01
 
 
+def test_a_failure_point_held_at_its_floor_is_drawn_at_its_floor() -> None:
+    # a paper world's loss is a law of the distance to the jammer alone, not of the ratio (which the GCS's
+    # distance sets too): pairs far from the cliff losing 8-12 % at every ratio. The logistic fits at its
+    # widest with its midpoint far under the floor (as flights fitted it: 1004 of the paper sweep, seed 1),
+    # and its wide variance must not put draws of the stated failure point above the floor
+    est = InterferenceEstimator()
+    rng = np.random.default_rng(1)
+    for s in rng.uniform(6.0, 25.0, 300):
+        est.failure.add(float(s), float(rng.binomial(100, 0.12 - 0.002 * (s - 6.0))), 100.0)
+    est.failure.fit()
+    floor = est.failure.prior[0] - est.q.max_learn_down_db
+    assert est.failure.at(0.5) < floor - 3.0 * math.sqrt(est.failure.cov[0, 0])  # the floor holds it
+    assert math.sqrt(est.failure.cov[0, 0]) > 1.0  # ... and the fit's own variance is wide
+    assert est.fail_point() == floor
+    draws = est.fail_draws(np.random.default_rng(0), 64)
+    assert np.all(draws >= floor) and float(np.max(draws)) - floor < 0.1
+    # a point learned above the floor is drawn about itself, both ways
+    sure = InterferenceEstimator()
+    for s in rng.uniform(2.0, 25.0, 300):
+        p = 1.0 / (1.0 + math.exp((s - 14.0) / 1.5))
+        sure.failure.add(float(s), float(rng.binomial(40, p)), 40.0)
+    sure.failure.fit()
+    d = sure.fail_draws(np.random.default_rng(0), 256)
+    assert sure.fail_point() > floor + 1.0
+    assert np.min(d) < sure.fail_point() < np.max(d) and abs(float(np.mean(d)) - sure.fail_point()) < 0.2
+
+
 class _Tracker:
     """A stand-in loss tracker: answers fixed estimates, counts calls (the combiner's contract only)."""
 
