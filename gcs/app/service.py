@@ -244,7 +244,7 @@ class Service:
                      f"reaction distance {plan_mps * cycle_s:.1f} m over a {cycle_s:.2f} s cycle")
         busy, rate, ctl, cruise = bool(st.uploader.running), self.clock_rate, st.controller, st.speeds.planned_mps
         return lambda: ctl.tick(t, snap, views, start, busy=busy, reaction_m=reaction_m, clock_rate=rate, remote=remote,
-                                speed_mps=cruise, cycle_s=cycle_s, loss_lag_s=LOSS_LAG_S)
+                                speed_mps=cruise, cycle_s=cycle_s + LOSS_LAG_S)
 
     def upload_wall_s(self) -> float:
         """Wall s for a command to turn a vehicle (an urgent mission's DO_REPOSITION, one round

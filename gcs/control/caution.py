@@ -22,8 +22,8 @@ counts: ``Caution.update`` runs every tick and
   grow by at most ``growth_per_cycle`` in one control-and-upload cycle on the steepest loss
   curve designed for (a logistic of width ``steepest_width_m``, whose slope peaks at
   ``1 / (4 w)`` per metre): ``v = growth_per_cycle * 4 w / cycle_s``, between
-  ``min_speed_mps`` and the planned cruise; the cycle is the tick period and the measured
-  upload time (``cycle_s``, the service measures them) and the loss window's lag (``loss_lag_s``);
+  ``min_speed_mps`` and the planned cruise; ``cycle_s`` is the tick period, the measured
+  upload time and the loss window's lag (the service measures them);
 - ends every caution, with its reason: a confident estimate explains every vehicle with loss; the loss fell back below ``min_rise_p`` on every vehicle; or
   ``max_s`` passed (a phantom from far-field loss never stops the swarm for good; then no
   new caution for ``cooldown_s``).
@@ -178,35 +178,30 @@ class Caution:
         return min(near) if near else None
 
     def radio_speed(self, margin_db: float, planned_mps: float, cycle_s: float, closest_m: float | None = None,
-                    zoned: bool = True, loss_cycle_s: float | None = None) -> float:
-        """A radio caution's speed: the failure point not reached within ``cycle_s`` (``_room``: the cycle
-        and the reading's age), at most ``radio_mps`` and the planned cruise (m/s, one decimal); at least the
-        caution speed (over ``loss_cycle_s``, the loss caution's cycle, ``cycle_s`` where None) where ``zoned``
+                    zoned: bool = True) -> float:
+        """A radio caution's speed: the failure point not reached within one cycle (``_room``), at most
+        ``radio_mps`` and the planned cruise (m/s, one decimal); at least the caution speed where ``zoned``
         (a zone is planned round: the planner steers vehicles off it and off the cliff points it holds),
         else ``crawl_mps`` (nothing steers a radio at its failure point off the cliff, and it has no room)."""
         q = self.params
-        floor = self.caution_speed(planned_mps, cycle_s if loss_cycle_s is None else loss_cycle_s) if zoned else q.crawl_mps
+        floor = self.caution_speed(planned_mps, cycle_s) if zoned else q.crawl_mps
         v = max(self._room(margin_db, closest_m) / max(cycle_s, 1e-3), floor)
         return round(min(v, q.radio_mps, planned_mps), 1)
 
     def radio_speeds(self, est: Estimate, vehicles: list[VehicleView], planned_mps: float, cycle_s: float,
-                     zones: Sequence[Any], loss_lag_s: float = 0.0) -> dict[int, float]:
+                     zones: Sequence[Any]) -> dict[int, float]:
         """Each vehicle's radio-caution speed from its own margin (``Estimate.sinr_margins_xy``, matched by
         position within ``MATCH_M``). A vehicle's margin bounds its own distance to the failure point, not
         another's: one at the cliff held the whole swarm to 1.1-1.3 m/s while the others, 10-20 m further
         out, had the room for 2-4 m/s. The room is flown in the cycle and the reading's age together (it
         flew on since); a vehicle with no reading of its own, or one older than ``STALE_S`` (its link may be
         failing), gets the least of its own and the swarm's margin. Each is ``zoned`` (the caution speed's
-        floor, else the crawl) by a zone whose edge lies within ``explain_m`` of it, not by one anywhere.
-        The loss window's lag (``loss_lag_s``) is no part of a radio reading's age: it counts in the floor
-        (the caution speed, over the cycle, the lag and the age, as before) and not in the room's time
-        (counted there too, it held radio cautions a third slower than their readings allow: paper sweep,
-        seed 1, 1004 and 1013 at the 200 s limit)."""
+        floor, else the crawl) by a zone whose edge lies within ``explain_m`` of it, not by one anywhere."""
         closest = self.closest_fail(est)
         own = est.sinr_margins_xy if est.sinr_margins_xy is not None else np.zeros((0, 4))
         out: dict[int, float] = {}
         if not vehicles:  # none to give its own: the swarm's, from the least margin
-            return {-1: self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, closest, bool(zones), cycle_s + loss_lag_s)}
+            return {-1: self.radio_speed(est.sinr_margin_db, planned_mps, cycle_s, closest, bool(zones))}
         for v in vehicles:
             m, age = est.sinr_margin_db, 0.0
             if len(own):
@@ -217,7 +212,7 @@ class Caution:
                     if age > STALE_S:
                         m = min(m, est.sinr_margin_db)
             near = any(math.hypot(v.x - z.x, v.y - z.y) - z.radius_m <= self.params.explain_m for z in zones)
-            out[v.sysid] = self.radio_speed(m, planned_mps, cycle_s + age, closest, near, cycle_s + age + loss_lag_s)
+            out[v.sysid] = self.radio_speed(m, planned_mps, cycle_s + age, closest, near)
         return out
 
     def _take(self, each: dict[int, float]) -> dict[int, float] | None:
@@ -278,14 +273,11 @@ class Caution:
         return any(math.dist((v.x, v.y), (x, y)) <= r + self.params.explain_m for x, y, r in sure)
 
     def update(self, now_s: float, vehicles: list[VehicleView], est: Estimate | None, planned_mps: float,
-               cycle_s: float, zones: Sequence[Any] = (), loss_lag_s: float = 0.0) -> SpeedOrder | None:
-        """This tick's change of cruise (None: no change). ``cycle_s``: the control-and-upload cycle
-        (vehicle s), to which a loss-based speed adds ``loss_lag_s`` (how late the link-loss P is) and a
-        radio-based one each reading's age. ``zones``: the controller's tracked
+               cycle_s: float, zones: Sequence[Any] = ()) -> SpeedOrder | None:
+        """This tick's change of cruise (None: no change). ``zones``: the controller's tracked
         zones (``gcs.control.zones``); one whose uncertainty term is under ``2 max_zone_std_m``
         (not capped) explains a vehicle's loss as a confident jammer of this tick does."""
         q = self.params
-        loss_cycle = cycle_s + loss_lag_s
         if not self.blind and est is not None and est.sensing == "loss-only" and planned_mps > q.blind_mps:
             self.blind = True
             if not self.active:
@@ -315,10 +307,10 @@ class Caution:
             if (not up and not radio) or (now_s < self.cooldown_until and not (radio and at_cliff)):
                 return None
             self.active, self.since, self.count, self.guarded = True, now_s, self.count + 1, False
-            self.speed_mps = round(self.caution_speed(planned_mps, loss_cycle), 1)
+            self.speed_mps = round(self.caution_speed(planned_mps, cycle_s), 1)
             self.by_radio = radio
             if not up:
-                each = self.radio_speeds(est, live, planned_mps, cycle_s, zones, loss_lag_s)  # type: ignore[arg-type]
+                each = self.radio_speeds(est, live, planned_mps, cycle_s, zones)  # type: ignore[arg-type]
                 per_vehicle = self._take(each)
                 return SpeedOrder(self.speed_mps, (
                     f"caution: a vehicle's radio measures its SINR {est.sinr_margin_db:.1f} dB above the SINR its link "  # type: ignore[union-attr]
@@ -329,7 +321,7 @@ class Caution:
                 f"caution: loss rising on vehicle(s) {sorted(v.sysid for v in up)} (vehicle {worst.sysid}: "
                 f"{_pct(worst.loss.recent)} now, {_pct(worst.loss.before)} before, {_pct(worst.loss.base)} far field) "  # type: ignore[union-attr]
                 f"and {self._why_unsure(est) if not sure else 'still rising beside the zones estimated'}: swarm slowed to {self.speed_mps:.1f} m/s "
-                f"(loss can grow by {q.growth_per_cycle:.0%} in one {loss_cycle:.1f} s cycle at most)"))
+                f"(loss can grow by {q.growth_per_cycle:.0%} in one {cycle_s:.1f} s cycle at most)"))
         worrying = [v for v in live if LossTrend.share(v.loss.recent) >= q.min_rise_p  # type: ignore[union-attr]
                     and not self._explained(v, sure)]
         radio_was = self.by_radio
@@ -348,14 +340,14 @@ class Caution:
             # time-out, then its cooldown, sent vehicles on at the cruise and one flew into the jammer: paper
             # sweep, seed 1, 1017)
             self.by_radio, self.since = True, now_s
-            each = self.radio_speeds(est, live, planned_mps, cycle_s, zones, loss_lag_s)  # type: ignore[arg-type]
+            each = self.radio_speeds(est, live, planned_mps, cycle_s, zones)  # type: ignore[arg-type]
             return self._radio_order(each, f"held, past the loss caution's {limit:g} s limit, at", est, zones, cycle_s)  # type: ignore[arg-type]
         elif timed_out:
             self.cooldown_until = now_s + q.cooldown_s
             return self._end(f"caution ended: timed out after {limit:g} s with {self._why_unsure(est, radio_was)}; "
                              f"no new caution for {q.cooldown_s:g} s unless a radio is within {q.cliff_guard_db:g} dB "
                              f"of failing")
-        slow = round(self.caution_speed(planned_mps, loss_cycle), 1)
+        slow = round(self.caution_speed(planned_mps, cycle_s), 1)
         up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
         if up and self.each and max(self.each.values()) > slow:
             # each vehicle no faster than the caution speed, and the ones its radio holds slower stay so (all at
@@ -371,7 +363,7 @@ class Caution:
         if radio and not up and self.speed_mps is not None:  # each radio's margin now sets its speed, down or up
             was = self.each or {}
             new = {}
-            for sysid, to in self.radio_speeds(est, live, planned_mps, cycle_s, zones, loss_lag_s).items():  # type: ignore[arg-type]
+            for sysid, to in self.radio_speeds(est, live, planned_mps, cycle_s, zones).items():  # type: ignore[arg-type]
                 old = was.get(sysid, self.speed_mps)
                 # up by a quarter or more, and not while loss worries: no chatter
                 new[sysid] = to if to < old or (to >= 1.25 * old and not worrying) else old

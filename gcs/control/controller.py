@@ -161,8 +161,7 @@ class Controller:
     # ---- one tick -----------------------------------------------------------------
     def tick(self, now_s: float, snapshot: Snapshot | None, vehicles: list[VehicleView], start: bool,
              busy: bool = False, reaction_m: float = 0.0, clock_rate: float = 1.0,
-             remote: Sequence[tuple[int, float, float]] = (), speed_mps: float = 5.0, cycle_s: float = 1.0,
-             loss_lag_s: float = 0.0) -> Decision:
+             remote: Sequence[tuple[int, float, float]] = (), speed_mps: float = 5.0, cycle_s: float = 1.0) -> Decision:
         """Decide at vehicle time ``now_s``. ``start``: the swarm is ready for its first plan;
         ``busy``: uploads are in flight (per vehicle: ``VehicleView.busy``); ``reaction_m``:
         how far a vehicle flies from a decision until a command has turned it (m); the tick adds
@@ -170,9 +169,8 @@ class Controller:
         a tick came late), and every zone grows by the sum so a threat is seen while there is
         time to act; ``clock_rate``: vehicle s per wall s;
         ``remote``: ``(sysid, x, y)`` of other parts' vehicles, for the formation (gcs.edge.peers);
-        ``speed_mps``: the planned cruise, ``cycle_s`` one control-and-upload cycle (vehicle s) and
-        ``loss_lag_s`` how late the link-loss P is, from which the caution speeds are made
-        (``gcs.control.caution``)."""
+        ``speed_mps``: the planned cruise and ``cycle_s`` one control-and-upload cycle (vehicle s),
+        from which the caution speed is made (``gcs.control.caution``)."""
         # a tick that comes late (a loaded machine) is flown through too: the reaction
         # distance includes how far the fastest vehicle flew since the last tick
         gap_s = min(max(now_s - self.last_tick_t, 0.0), MAX_GAP_S) if math.isfinite(self.last_tick_t) else 0.0
@@ -207,7 +205,7 @@ class Controller:
         flying = [v for v in live if v.sysid not in self.arrived]
         if self.goals and self.params.avoidance:
             d.speed = self.caution.update(now_s, flying, est if est is not None else self.last_estimate, speed_mps, cycle_s,
-                                          self.zones, loss_lag_s)
+                                          self.zones)
             if d.speed is not None:
                 d.alerts.append(d.speed.reason)
         if self.held:

@@ -259,21 +259,3 @@ def test_with_no_vehicle_to_give_its_own_a_radio_caution_is_the_swarms() -> None
     c = Caution()
     order = c.update(0.0, [], _radio(30.0, 6.0), 5.0, 2.0)
     assert order is not None and order.per_vehicle is None and order.speed_mps == c.radio_speed(6.0, 5.0, 2.0, zoned=False)
-
-
-def test_the_loss_windows_lag_slows_a_loss_caution_and_not_a_radios_room() -> None:
-    """The link-loss P is ``loss_lag_s`` late, a radio reading only its own age: a loss caution's speed is
-    over the cycle and the lag, a radio caution's room over the cycle and the reading's age (its floor,
-    the caution speed, over all three)."""
-    from gcs.control.planner import Zone
-
-    loss = Caution()
-    order = loss.update(0.0, [_view(1, (6, 20))], None, 5.0, 1.5, loss_lag_s=1.0)
-    assert order is not None and order.speed_mps == round(loss.caution_speed(5.0, 2.5), 1) < round(loss.caution_speed(5.0, 1.5), 1)
-    radio = Caution()
-    e = _radio(30.0, 6.0)
-    e.sinr_margins_xy = np.array([[0.0, 0.0, 6.0, 0.5]])
-    order = radio.update(0.0, [_view(1, (0, 20))], e, 8.0, 2.0, zones=[Zone(60.0, 0.0, 40.0, 10.0)], loss_lag_s=1.0)
-    assert order is not None and order.per_vehicle is not None
-    assert order.per_vehicle[1] == radio.radio_speed(6.0, 8.0, 2.5, zoned=True, loss_cycle_s=3.5)
-    assert order.per_vehicle[1] > radio.radio_speed(6.0, 8.0, 3.5)  # what counting the lag twice gave
