@@ -50,13 +50,15 @@ MIN_AGE_WALL_S = 1.0
 
 @dataclass(frozen=True)
 class PeerRows:
-    """Fresh remote vehicles, by sysid: positions/velocities (N, 2) m, m/s; p, dpdt (N,)."""
+    """Fresh remote vehicles, by sysid: positions/velocities (N, 2) m, m/s; p, dpdt (N,);
+    ``reported`` (N,): the P is the vehicle's own JAM_P (``p_source``), not link loss."""
 
     sysids: tuple[int, ...]
     positions: Array
     velocities: Array
     p: Array
     dpdt: Array
+    reported: Array
 
     @property
     def n(self) -> int:
@@ -67,7 +69,7 @@ class PeerRows:
         return [(s, float(x), float(y)) for s, (x, y) in zip(self.sysids, self.positions)]
 
 
-EMPTY_ROWS = PeerRows((), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0))
+EMPTY_ROWS = PeerRows((), np.zeros((0, 2)), np.zeros((0, 2)), np.zeros(0), np.zeros(0), np.zeros(0, dtype=bool))
 
 
 class PeerTable:
@@ -116,6 +118,7 @@ class PeerTable:
             velocities=np.array([[d.vx, d.vy] for d in keep], dtype=float),
             p=np.array([d.p for d in keep], dtype=float),
             dpdt=np.array([d.dpdt for d in keep], dtype=float),
+            reported=np.array([d.p_source == "reported" for d in keep], dtype=bool),
         )
 
 
@@ -134,9 +137,17 @@ def _key_sysid(key: str) -> int | None:
 
 
 def merge_snapshot(own: Snapshot, rows: PeerRows) -> Snapshot:
-    """The tracker's input: this part's vehicles followed by the other parts' (same time ``own.t``)."""
+    """The tracker's input: this part's vehicles followed by the other parts' (same time ``own.t``).
+
+    Which P is a vehicle's own JAM_P (``p_reported``) is kept for every vehicle, and this part's
+    radio readings (RADIO_STATUS) for its own, the others' unknown (NaN: the telemetry payload carries
+    none). Dropped, as they once were, a two-part swarm's estimator read no JAM_P and no radio, took
+    every P for link loss and flew the blind cruise."""
     if rows.n == 0:
         return own
+    unknown = np.full(rows.n, np.nan)
+    radio = lambda a: None if a is None else np.concatenate([np.asarray(a, dtype=float).reshape(-1), unknown])  # noqa: E731
+    mine = np.zeros(own.n, dtype=bool) if own.p_reported is None else np.asarray(own.p_reported, dtype=bool).reshape(-1)
     return Snapshot(
         positions=np.vstack([own.positions.reshape(-1, 2), rows.positions]),
         velocities=np.vstack([own.velocities.reshape(-1, 2), rows.velocities]),
@@ -144,6 +155,10 @@ def merge_snapshot(own: Snapshot, rows: PeerRows) -> Snapshot:
         dpdt=np.concatenate([own.dpdt, rows.dpdt]),
         comm_range_m=own.comm_range_m, p_tau=own.p_tau, k=own.k,
         window_packets=own.window_packets, t=own.t,
+        rssi_dbm=radio(own.rssi_dbm), noise_dbm=radio(own.noise_dbm), radio_t=radio(own.radio_t),
+        p_reported=np.concatenate([mine, rows.reported]),
+        sysids=None if own.sysids is None else np.concatenate([np.asarray(own.sysids, dtype=np.int64).reshape(-1),
+                                                                np.array(rows.sysids, dtype=np.int64)]),
     )
 
 

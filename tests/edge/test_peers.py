@@ -68,6 +68,33 @@ def test_merged_snapshot_has_every_part_measurement() -> None:
     assert snap.p.tolist() == [0.2, 0.3] and snap.t == 7.0 and snap.window_packets == 20
 
 
+def test_merged_snapshot_keeps_who_reports_jam_p_and_this_parts_radio_readings() -> None:
+    """Dropped, a two-part swarm's estimator saw no JAM_P and no radio: it took every P for link loss
+    after its blind time and flew the blind cruise (``CombinedEstimator.sensing``)."""
+    from models.estimator.interference import CombinedEstimator, InterferenceEstimator
+    from models.estimator.tracker import Tracker
+
+    own = Snapshot(np.array([[0.0, 0.0], [10.0, 0.0]]), np.zeros((2, 2)), np.array([0.2, 0.1]), np.zeros(2), t=7.0,
+                   window_packets=20, rssi_dbm=np.array([-70.0, -71.0]), noise_dbm=np.array([-100.0, np.nan]),
+                   radio_t=np.array([6.5, np.nan]), p_reported=np.array([False, False]))
+    t = PeerTable()
+    t.offer(KEY.format(4), _telemetry(4, x=5.0, p=0.3), now=0.0)  # p_source "reported": JAM_P
+    snap = merge_snapshot(own, t.rows(0.0, {1, 2}))
+    assert snap.n == 3 and snap.p_reported.tolist() == [False, False, True]
+    assert snap.noise_dbm[0] == -100.0 and np.isnan(snap.noise_dbm[1:]).all()
+    assert snap.rssi_dbm[:2].tolist() == [-70.0, -71.0] and np.isnan(snap.rssi_dbm[2])
+    assert snap.radio_t[0] == 6.5 and np.isnan(snap.radio_t[1:]).all()
+    est = CombinedEstimator(Tracker(use_gcn=False), InterferenceEstimator())
+    for k in range(12):  # past the blind time: the other part's vehicle reports JAM_P
+        est.update(merge_snapshot(Snapshot(own.positions, own.velocities, own.p, own.dpdt, t=7.0 + k,
+                                           window_packets=20, p_reported=np.array([False, False])),
+                                  t.rows(0.0, {1, 2})))
+    assert est.sensing(snap) == "jam-p"
+    bare = Snapshot(own.positions, own.velocities, own.p, own.dpdt, t=7.0)  # no radio, nobody says
+    merged = merge_snapshot(bare, t.rows(0.0, {1, 2}))
+    assert merged.rssi_dbm is None and merged.noise_dbm is None and merged.p_reported.tolist() == [False, False, True]
+
+
 def test_controller_of_one_part_waits_for_the_rest_of_the_swarm() -> None:
     c = Controller(ControlParams(target=(300.0, 0.0), swarm_size=6), estimator=None)
     own = [VehicleView(s, 0.0, 10.0 * s, ready=True) for s in (1, 2, 3)]
