@@ -157,8 +157,6 @@ def merge_snapshot(own: Snapshot, rows: PeerRows) -> Snapshot:
         window_packets=own.window_packets, t=own.t,
         rssi_dbm=radio(own.rssi_dbm), noise_dbm=radio(own.noise_dbm), radio_t=radio(own.radio_t),
         p_reported=np.concatenate([mine, rows.reported]),
-        sysids=None if own.sysids is None else np.concatenate([np.asarray(own.sysids, dtype=np.int64).reshape(-1),
-                                                                np.array(rows.sysids, dtype=np.int64)]),
     )
 
 

@@ -97,7 +97,6 @@ class Swarm:
         return Snapshot(
             rssi_dbm=col("rssi_dbm"), noise_dbm=col("noise_dbm"), radio_t=col("t_s"),
             p_reported=np.array([v.p_source == "reported" for v in live], dtype=bool),
-            sysids=np.array([v.sysid for v in live], dtype=np.int64),
             positions=pos,
             velocities=vel,
             p=np.array([v.p for v in live], dtype=float),

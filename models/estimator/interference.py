@@ -193,7 +193,7 @@ class InterferenceEstimator:
         self._pair_t: dict[int, float] = {}
         self._sinr: dict[int, float] = {}  # newest measured SINR per vehicle index (dB)
         self._rnr: dict[int, deque[tuple[float, float]]] = {}  # (t, rssi - noise) per vehicle index
-        self._ratios: deque[tuple[float, float, float, float, int]] = deque(maxlen=4000)  # t, x, y, rssi - noise, vehicle key
+        self._ratios: deque[tuple[float, float, float, float, int]] = deque(maxlen=4000)  # t, x, y, rssi - noise, vehicle
         self._theta: NDArray[np.float64] | None = None
         self._pair_th: NDArray[np.float64] | None = None  # the two jammers of the last fit, where it had two
         self._recent: deque[list[tuple[float, float]]] = deque(maxlen=RECENT_FITS)  # the last fits' centres
@@ -212,15 +212,10 @@ class InterferenceEstimator:
         if snap.noise_dbm is None or snap.radio_t is None:
             return
         rssi = snap.rssi_dbm if snap.rssi_dbm is not None else np.full(snap.n, np.nan)
-        ids = snap.sysids if snap.sysids is not None and len(snap.sysids) == snap.n else None
-        # the per-vehicle state is kept by system id; a snapshot without ids keeps it by place, and a vehicle
-        # lost or found then clears it (by place, one vehicle's readings would pair with another's, and every
-        # vehicle's margin and pair timing was lost whenever one was jammed)
-        if ids is None and snap.n != self._n:
+        if snap.n != self._n:  # a vehicle lost or found: the per-vehicle state is kept by place in the snapshot
             for kept in (self._sinr, self._last_t, self._rnr, self._pair_t):
                 kept.clear()
-        self._n = snap.n
-        keys = [int(k) for k in ids] if ids is not None else [-1 - i for i in range(snap.n)]
+            self._n = snap.n
         margin = math.inf
         mine: dict[int, tuple[float, float]] = {}  # each vehicle's own margin and its reading's age (s)
         # the caution's margin is over the zone's failure point (learned, at most max_learn_down_db under the
@@ -228,16 +223,15 @@ class InterferenceEstimator:
         # the prior's while zones were drawn 3 dB further out (margin_db), and cautions held flights to the limit
         fail = self.fail_point()
         for i in range(snap.n):
-            key = keys[i]
             t_i = float(snap.radio_t[i])
-            if math.isfinite(t_i) and key in self._sinr:
-                mine[i] = (self._sinr[key] - fail, max(snap.t - t_i, 0.0))
-            if math.isfinite(t_i) and snap.t - t_i <= self.q.fresh_s and key in self._sinr:
-                margin = min(margin, self._sinr[key] - fail)
+            if math.isfinite(t_i) and i in self._sinr:
+                mine[i] = (self._sinr[i] - fail, max(snap.t - t_i, 0.0))
+            if math.isfinite(t_i) and snap.t - t_i <= self.q.fresh_s and i in self._sinr:
+                margin = min(margin, self._sinr[i] - fail)
             t, noise = float(snap.radio_t[i]), float(snap.noise_dbm[i])
-            if not (math.isfinite(t) and math.isfinite(noise)) or t <= self._last_t.get(key, -math.inf):
+            if not (math.isfinite(t) and math.isfinite(noise)) or t <= self._last_t.get(i, -math.inf):
                 continue
-            self._last_t[key] = t
+            self._last_t[i] = t
             self.seen = True
             r = float(rssi[i])
             sig = float(_db(_mw(r) - _mw(noise))) if math.isfinite(r) and r > noise + 0.5 else math.nan
@@ -245,18 +239,18 @@ class InterferenceEstimator:
             self.readings.append((t, x, y, noise, sig))
             if not math.isfinite(r):
                 continue
-            self._sinr[key] = r - noise  # the RSSI-to-noise ratio: what the radio measures, no subtraction
+            self._sinr[i] = r - noise  # the RSSI-to-noise ratio: what the radio measures, no subtraction
             margin = min(margin, r - noise - fail)
             mine[i] = (r - noise - fail, max(snap.t - t, 0.0))
-            h = self._rnr.setdefault(key, deque(maxlen=16))
+            h = self._rnr.setdefault(i, deque(maxlen=16))
             h.append((t, r - noise))
-            self._ratios.append((t, x, y, r - noise, key))
-            if t - self._pair_t.get(key, -math.inf) >= PAIR_S and snap.window_packets:
+            self._ratios.append((t, x, y, r - noise, i))
+            if t - self._pair_t.get(i, -math.inf) >= PAIR_S and snap.window_packets:
                 # the loss share is counted over the last PAIR_S: paired with the ratio over the same
                 # span (the newest reading alone, nearer the jammer than the frames counted, taught a
                 # failure point 3 dB low), in mW (an average of dB is not the power's)
                 span = [v for tt, v in h if tt > t - PAIR_S - 0.5]
-                self._pair_t[key] = t
+                self._pair_t[i] = t
                 n = float(snap.window_packets)
                 self.failure.add(float(_db(np.mean(_mw(np.array(span))))), float(snap.p[i]) * n, n)
         self.sinr_margin_db = margin

@@ -34,9 +34,6 @@ class Snapshot:
     noise_dbm: NDArray[np.float64] | None = None
     radio_t: NDArray[np.float64] | None = None
     p_reported: NDArray[np.bool_] | None = None
-    # Each vehicle's MAVLink system id (N,), where known: what keeps per-vehicle state across
-    # snapshots (the interference estimator's), as the place in the array cannot once one is lost.
-    sysids: NDArray[np.int64] | None = None
 
     @property
     def n(self) -> int:

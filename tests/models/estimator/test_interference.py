@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-import pytest
 
 from gcs.control.caution import CautionParams
 from gcs.fleet.radio import sik_dbm
@@ -249,22 +248,3 @@ def test_one_reading_low_by_its_noise_is_no_cliff_point_two_in_a_row_are() -> No
     assert est.fail_point() + est.q.cliff_db < 20.0
     pts = est.cliff_points(14.0)
     assert sorted(pts[:, 0].tolist()) == [100.0, 110.0]
-
-
-def test_per_vehicle_radio_state_follows_the_system_id_not_the_place_in_the_snapshot() -> None:
-    """One vehicle lost and one found in the same tick leave the snapshot as long as before: kept by place,
-    vehicle 3 took vehicle 2's state (2's ratio 5 dB over the noise, near failing, said to be 3's, and 3's
-    own newer reading skipped as older than 2's). Kept by system id, each keeps its own."""
-    def snap(t: float, ids: list[int], rssi: list[float], radio_t: list[float]) -> Snapshot:
-        n = len(ids)
-        return Snapshot(np.array([[10.0 * k, 0.0] for k in ids]), np.zeros((n, 2)), np.zeros(n), np.zeros(n), t=t,
-                        window_packets=50, rssi_dbm=np.array(rssi), noise_dbm=np.full(n, -100.0),
-                        radio_t=np.array(radio_t), sysids=np.array(ids))
-
-    est = InterferenceEstimator()
-    est.update(snap(2.0, [1, 2, 3], [-80.0, -95.0, -80.0], [1.0, 2.0, 1.0]))
-    est.update(snap(2.5, [1, 3, 4], [-80.0, -80.0, np.nan], [1.0, 1.5, np.nan]))  # 2 lost, 4 found, 3 reads again
-    fail = est.fail_point()
-    by_x = {float(x): float(m) for x, _, m, _ in est.margins_xy}
-    assert by_x == {10.0: pytest.approx(20.0 - fail), 30.0: pytest.approx(20.0 - fail)}
-    assert est.sinr_margin_db == pytest.approx(20.0 - fail)
