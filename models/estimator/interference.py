@@ -464,15 +464,16 @@ class InterferenceEstimator:
         return max(self.failure.at(self.q.p_tau), self._fail_floor())
 
     def _fail_floor(self) -> float:
+        """The lowest failure point learning may reach (dB): ``max_learn_down_db`` under the prior's."""
         return self.failure.prior[0] - self.q.max_learn_down_db
 
     def fail_draws(self, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
-        """``n`` draws of the failure point (dB) from the learned one's uncertainty, each held at the floor
-        ``fail_point`` holds it at: a draw is the stated point's draw. Drawn about the learned point
-        unfloored, a fit the floor holds (a paper world's gradual loss fits a logistic at its widest, its
-        midpoint tens of dB under the floor, with a wide variance) put draws above the floor that no pair
-        supports, and its zones' std doubled (paper sweep, seed 1, 1004: +- 27-29 m against +- 12-13 m
-        placed; the zones 95-100 m round a 40 m jammer, and the flight timed out)."""
+        """``n`` draws of the failure point (dB): the learned point with its uncertainty, each held at the
+        floor as ``fail_point`` is. Drawn about the stated point with the fit's variance, a fit the floor
+        holds (a paper world's loss fits the logistic at its widest, its midpoint tens of dB under the
+        floor, with a wide variance) put half its draws above the floor, where no pair puts the point, and
+        its zones' std doubled (paper sweep, seed 1, 1004: +- 22-29 m against +- 12-13 m placed; zones
+        95-100 m round a 40 m jammer)."""
         sd = math.sqrt(max(float(self.failure.cov[0, 0]), 0.0))
         return np.maximum(self.failure.at(self.q.p_tau) + rng.normal(0.0, sd, n), self._fail_floor())
 
