@@ -153,3 +153,8 @@ def test_two_gcs_fly_one_swarm(tmp_path: Path) -> None:
         assert any(st["counters"]["vehicles_seen"] == 6 and st["counters"]["peer_vehicles"] == 3 for st in mine), mine[-1]
         assert all(st["counters"].get("peer_bad_payloads", 0) == 0 for st in mine)
     assert codes == [0, 0], logs
+    # the vehicles report JAM_P, and each part's estimator knows it through the merged snapshot: no part
+    # takes every P for link loss and slows the swarm to the blind cruise (before the merge kept
+    # p_reported, both did, and the flight took 172 s of vehicle time instead of 136)
+    for p in "ab":
+        assert "blind cruise" not in (tmp_path / f"gcs-{p}.log").read_text(errors="replace"), p
