@@ -545,8 +545,8 @@ class InterferenceEstimator:
         r_hat = float(self._radii(th, sig_ab, thr, floor_mw).max())
         pick = rng.choice(len(w), size=N_SAMPLES, p=w)
         draws = np.stack([cand[pick, 0], cand[pick, 1], P[pick], n_c[pick]], axis=-1)
-        mids = self.fail_draws(rng, N_SAMPLES) - self.fail_point()
-        rays = self._radii(draws, sig_ab, thr + mids, floor_mw)  # (N_SAMPLES, bearings)
+        # each draw's zone edge as ``thr`` is the stated one's: its failure point and the margin
+        rays = self._radii(draws, sig_ab, self.fail_draws(rng, N_SAMPLES) + q.margin_db, floor_mw)  # (N_SAMPLES, bearings)
         rs = rays.max(axis=1)
         r_std = float(math.hypot(np.std(rs), np.mean(rs) - r_hat))
         # ... and the same draws at the failure point as it is now: how well the jammer itself is placed
