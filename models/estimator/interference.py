@@ -200,6 +200,7 @@ class InterferenceEstimator:
         self._updates = 0
         self.floor_dbm = q.noise_floor_dbm
         self.sinr_margin_db = math.inf
+        self._margins_over = self.fail_point()  # the failure point the margins were taken over (dB)
         self.margins_xy = np.zeros((0, 4))  # each vehicle's position, own margin and its age (``Estimate.sinr_margins_xy``)
         self._n = -1  # vehicles in the last snapshot
         self.seen = False
@@ -221,7 +222,7 @@ class InterferenceEstimator:
         # the caution's margin is over the zone's failure point (learned, at most max_learn_down_db under the
         # prior: a paper world's gradual loss taught a broad curve whose midpoint wandered 5-12 dB); it was
         # the prior's while zones were drawn 3 dB further out (margin_db), and cautions held flights to the limit
-        fail = self.fail_point()
+        fail = self._margins_over = self.fail_point()
         for i in range(snap.n):
             t_i = float(snap.radio_t[i])
             if math.isfinite(t_i) and i in self._sinr:
@@ -467,6 +468,10 @@ class InterferenceEstimator:
         """The lowest failure point learning may reach (dB): ``max_learn_down_db`` under the prior's."""
         return self.failure.prior[0] - self.q.max_learn_down_db
 
+    def loss_curve(self) -> tuple[float, float, float]:
+        """The learned loss-vs-ratio logistic's (midpoint, width) and the failure point (dB): ``Estimate.loss_curve``."""
+        return self.failure.mid, self.failure.width, self._margins_over
+
     def fail_draws(self, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
         """``n`` draws of the failure point (dB): the learned point with its uncertainty, each held at the
         floor as ``fail_point`` is. Drawn about the stated point with the fit's variance, a fit the floor
@@ -608,6 +613,7 @@ class CombinedEstimator:
         cliff = self.interference.cliff_points(snap.t) if how == "radio" else None
         out = replace(est, jammers=list(est.jammers), sinr_margin_db=self.interference.sinr_margin_db, sensing=how,
                       sinr_margins_xy=self.interference.margins_xy if how == "radio" else None,
+                      loss_curve=self.interference.loss_curve() if how == "radio" else None,
                       cliff_xy=cliff)
         if ie is None or how == "jam-p":  # a P the vehicles measure themselves: the tracker's, as before
             return out

@@ -259,3 +259,44 @@ def test_with_no_vehicle_to_give_its_own_a_radio_caution_is_the_swarms() -> None
     c = Caution()
     order = c.update(0.0, [], _radio(30.0, 6.0), 5.0, 2.0)
     assert order is not None and order.per_vehicle is None and order.speed_mps == c.radio_speed(6.0, 5.0, 2.0, zoned=False)
+
+
+def test_a_loss_the_learned_loss_curve_predicts_at_a_vehicles_ratio_does_not_slow_the_swarm() -> None:
+    """A paper world's loss is gradual: it rises 100-150 m from the jammer, 10-20 dB above the failure point,
+    and the curve learned from (ratio, loss) pairs predicts it there. Such a rise says nothing against the
+    radio margin, so it neither begins a caution nor slows a radio caution to the caution speed; the same rise
+    on a steep curve (a sinr world's, the prior's), or on a vehicle with no fresh reading of its own, does."""
+    from gcs.control.planner import Zone
+
+    def radio(margin_db: float, curve: tuple[float, float, float], age_s: float = 0.0) -> Estimate:
+        e = _radio(200.0, margin_db)  # nothing placed
+        e.jammers = []
+        e.sinr_margins_xy = np.array([[0.0, 0.0, margin_db, age_s], [20.0, 0.0, margin_db + 2.0, 0.0]])
+        e.loss_curve = curve
+        return e
+
+    gradual, steep = (9.0, 10.0, 7.4), (5.4, 1.8, 7.4)
+    # 20 dB over the failure point: the gradual curve predicts 1 / (1 + e^((27.4 - 9) / 10)) = 14 % there
+    assert abs(radio(20.0, gradual).predicted_loss(20.0) - 0.137) < 0.001  # type: ignore[operator]
+    views = [_view(1, (3, 20)), _view(2, (0, 20), x=20.0)]  # vehicle 1: 15 % now, none before: rising
+    assert rising(views[0].loss, CautionParams())  # type: ignore[arg-type]
+    assert Caution().update(0.0, views, radio(20.0, gradual), 5.0, 2.0) is None
+    begun = Caution().update(0.0, views, radio(20.0, steep), 5.0, 2.0)
+    assert begun is not None and "loss rising on vehicle(s) [1]" in begun.reason
+    stale = Caution().update(0.0, views, radio(20.0, gradual, age_s=5.0), 5.0, 2.0)  # its own reading 5 s old
+    assert stale is not None and "loss rising on vehicle(s) [1]" in stale.reason
+    # under a radio caution (12 dB: within sinr_margin_db), the rise keeps each vehicle at its radio speed on
+    # the gradual curve, and caps every one at the caution speed on the steep one
+    planned = [Zone(60.0, 0.0, 30.0, 10.0)]
+    quiet = [_view(1, (0, 20)), _view(2, (0, 20), x=20.0)]
+    for curve, capped in ((gradual, False), (steep, True)):
+        c = Caution()
+        first = c.update(0.0, quiet, radio(12.0, curve), 8.0, 2.0, zones=planned)
+        assert first is not None and first.per_vehicle is not None and c.by_radio
+        assert max(first.per_vehicle.values()) > c.caution_speed(8.0, 2.0)
+        second = c.update(1.0, views, radio(12.0, curve), 8.0, 2.0, zones=planned)
+        if capped:
+            assert second is not None and "loss rising on vehicle(s) [1]" in second.reason
+            assert max(second.per_vehicle.values()) == round(c.caution_speed(8.0, 2.0), 1)  # type: ignore[union-attr]
+        else:
+            assert second is None and c.each == first.per_vehicle
