@@ -52,6 +52,15 @@ off the cliff, a vehicle at its failure point has no room) (a radio-held caution
 phantom: the noise is measured, so it gets longer than ``max_s``). A loss rising under it slows the
 whole swarm to one speed again.
 
+A loss the radio accounts for (``_curve_explains``): the link's loss against its measured ratio is learned
+through the flight (``Estimate.loss_curve``, the interference estimate's ``FailureSinr``). A vehicle whose
+loss is what that curve predicts at its own fresh ratio, within ``z`` binomial standard errors, is no sign
+that its margin is wrong: such a loss neither begins a caution, nor slows a radio caution to the caution
+speed, nor holds one, and the margin's room sets its speed. A paper world's loss is gradual (the curve
+learns a 10 dB width) and rose on every vehicle 10-14 dB above the failure point; a sinr world's curve is
+1-2 dB wide and predicts loss only at the cliff, where the room is small anyway. A loss above the curve's
+(a failure point learned too low, a ratio that does not follow the jammer) still slows the whole swarm.
+
 Blind cruise: with nothing but link loss to go on (``Estimate.sensing == "loss-only"``: no
 ``JAM_P``, no RADIO_STATUS) the loss curve's cliff is seen only once loss has begun, so the
 swarm's cruise is at most ``blind_mps`` for the whole flight (an alert says so once); a caution
@@ -109,6 +118,8 @@ class CautionParams:
     radio_confident_hold_m: float = 26.0  # ... and that jammer's estimate answers the radio evidence while it
     # stays placed this well (a fit's stated std jitters by several metres tick to tick: ending at the threshold
     # and beginning again a metre over it slowed the swarm to the caution speed every few seconds)
+    cliff_crawl_db: float = 3.0  # a radio this near its failure point crawls (``crawl_mps``), zone or none: the cliff
+    # points' band (``models.estimator.interference`` cliff_db), inside the zone by measurement
     blind_mps: float = 2.5  # the cruise while only link loss can tell where danger is (m/s)
     crawl_mps: float = 0.3  # with no zone to plan round, a radio caution's speed is the room per cycle down to this
     # (m/s), not down to the caution speed: that floor (1.2-1.3 m/s) is more than the room below 4-5 dB, and flew a
@@ -181,10 +192,14 @@ class Caution:
                     zoned: bool = True) -> float:
         """A radio caution's speed: the failure point not reached within one cycle (``_room``), at most
         ``radio_mps`` and the planned cruise (m/s, one decimal); at least the caution speed where ``zoned``
-        (a zone is planned round: the planner steers vehicles off it and off the cliff points it holds),
-        else ``crawl_mps`` (nothing steers a radio at its failure point off the cliff, and it has no room)."""
+        (a zone is planned round: the planner steers vehicles off it and off the cliff points it holds)
+        and the margin is ``cliff_crawl_db`` or more, else ``crawl_mps`` (nothing steers a radio at its failure
+        point off the cliff, and it has no room; within ``cliff_crawl_db`` of it a zone near it is not enough
+        either: vehicles 0-1.5 dB from failing flew on at the caution speed's 1.0-1.2 m/s, 3 m a cycle, with
+        the contour 1.7-3 m away, and two were jammed before the plan round the zone took them off it; sinr
+        sweep, seed 1, 1013)."""
         q = self.params
-        floor = self.caution_speed(planned_mps, cycle_s) if zoned else q.crawl_mps
+        floor = self.caution_speed(planned_mps, cycle_s) if zoned and margin_db >= q.cliff_crawl_db else q.crawl_mps
         v = max(self._room(margin_db, closest_m) / max(cycle_s, 1e-3), floor)
         return round(min(v, q.radio_mps, planned_mps), 1)
 

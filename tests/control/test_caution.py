@@ -212,7 +212,7 @@ def test_a_radio_estimate_that_bounds_the_failure_contour_gives_the_caution_room
 def test_with_no_zone_to_plan_round_a_radio_caution_flies_the_room_it_has_down_to_a_crawl() -> None:
     """The caution speed's floor is more room than a radio near its failure point has: with no zone the
     planner could steer round, the speed is the room per cycle, down to ``crawl_mps``; once a zone is
-    planned round, the floor is the caution speed again."""
+    planned round, the floor is the caution speed again, but not within ``cliff_crawl_db`` of failing."""
     from gcs.control.planner import Zone
 
     c, q = Caution(), CautionParams()
@@ -223,8 +223,12 @@ def test_with_no_zone_to_plan_round_a_radio_caution_flies_the_room_it_has_down_t
     assert "no zone to plan round" in near.reason
     at = c.update(2.0, quiet, _radio(30.0, -0.5), 5.0, 2.0)  # past its failure point: no room
     assert at is not None and at.speed_mps == q.crawl_mps
-    zoned = c.update(3.0, quiet, _radio(30.0, -0.5), 5.0, 2.0, zones=[Zone(60.0, 0.0, 50.0, 10.0)])
-    assert zoned is not None and zoned.speed_mps == round(c.caution_speed(5.0, 2.0), 1) > q.crawl_mps
+    planned = [Zone(60.0, 0.0, 50.0, 10.0)]
+    assert c.update(3.0, quiet, _radio(30.0, -0.5), 5.0, 2.0, zones=planned) is None  # at its cliff, zone or not
+    near_cliff = q.cliff_crawl_db - 0.5  # its room per cycle, not the caution speed, zone or not
+    assert c.radio_speed(near_cliff, 5.0, 2.0, zoned=True) == round(c._room(near_cliff) / 2.0, 1) < round(c.caution_speed(5.0, 2.0), 1)
+    zoned = c.update(4.0, quiet, _radio(30.0, 4.0), 5.0, 2.0, zones=planned)  # 4 dB: 2.6 m of room, 1.3 m/s
+    assert zoned is not None and zoned.speed_mps == round(c.caution_speed(5.0, 2.0), 1) > round(c._room(4.0) / 2.0, 1)
 
 
 def test_each_vehicle_gets_the_radio_caution_speed_its_own_margin_allows() -> None:
@@ -237,15 +241,15 @@ def test_each_vehicle_gets_the_radio_caution_speed_its_own_margin_allows() -> No
     c, q = Caution(), CautionParams()
     planned = [Zone(60.0, 0.0, 40.0, 10.0)]
     views = [_view(s, (0, 20), x=20.0 * (s - 1)) for s in (1, 2, 3, 4)]
-    e = _radio(30.0, 1.0)  # the swarm's least margin: 1 dB
-    e.sinr_margins_xy = np.array([[0.0, 0.0, 2.0, 0.0], [20.0, 0.0, 14.0, 0.0], [60.0, 0.0, 8.0, 5.0]])
+    e = _radio(30.0, 4.0)  # the swarm's least margin: 4 dB
+    e.sinr_margins_xy = np.array([[0.0, 0.0, 4.5, 0.0], [20.0, 0.0, 14.0, 0.0], [60.0, 0.0, 8.0, 5.0]])
     order = c.update(0.0, views, e, 8.0, 2.0, zones=planned)
     assert order is not None and order.per_vehicle is not None
     each = order.per_vehicle
-    assert each[1] == c.radio_speed(2.0, 8.0, 2.0)
+    assert each[1] == c.radio_speed(4.5, 8.0, 2.0)
     assert each[2] == q.radio_mps > each[1]  # 14 dB: more room than radio_mps per cycle, capped
-    assert each[3] == c.radio_speed(1.0, 8.0, 2.0)  # no reading of its own
-    assert each[4] == c.radio_speed(1.0, 8.0, 7.0) < each[3]  # 5 s old: no higher than the swarm's, over 2 + 5 s
+    assert each[3] == c.radio_speed(4.0, 8.0, 2.0)  # no reading of its own
+    assert each[4] == c.radio_speed(4.0, 8.0, 7.0) < each[3]  # 5 s old: no higher than the swarm's, over 2 + 5 s
     assert order.speed_mps == min(each.values())
     assert "each by its own radio's margin" in order.reason
     rising_loss = [_view(1, (6, 20), x=0.0), *views[1:]]  # loss rising: none faster than the caution speed,
