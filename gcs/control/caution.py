@@ -47,8 +47,9 @@ at least ``c`` from its jammer (``closest_fail_m``, or the radio estimate's near
 in any draw of its posterior where that is further, ``closest_fail``), on a path-loss exponent of
 at most ``steepest_exp``, is at least ``c (10 ** (m / (10 steepest_exp)) - 1)`` further in, and the
 vehicle covers that in no less than one cycle and its reading's age (at most ``radio_mps``; at least
-the caution speed where a zone is planned round near it, else ``crawl_mps``: with no zone to steer it
-off the cliff, a vehicle at its failure point has no room) (a radio-held caution is not a far-field
+the caution speed where a zone is planned round near it and its margin is ``cliff_crawl_db`` or more, else
+``crawl_mps``: with no zone to steer it off the cliff, a vehicle at its failure point has no room, and within
+3 dB of it a plan round a zone comes a cycle too late) (a radio-held caution is not a far-field
 phantom: the noise is measured, so it gets longer than ``max_s``). A loss rising under it slows the
 whole swarm to one speed again.
 
@@ -362,8 +363,10 @@ class Caution:
                 f"{_pct(worst.loss.recent)} now, {_pct(worst.loss.before)} before, {_pct(worst.loss.base)} far field) "  # type: ignore[union-attr]
                 f"and {self._why_unsure(est) if not sure else 'still rising beside the zones estimated'}: swarm slowed to {self.speed_mps:.1f} m/s "
                 f"(loss can grow by {q.growth_per_cycle:.0%} in one {cycle_s:.1f} s cycle at most)"))
+        # a loss the curve explains still worries (no vehicle speeds up while one has it): on a sinr cliff that
+        # loss is 3-5 dB from failing, and a speed-up there flew a vehicle into the contour (sinr 1009)
         worrying = [v for v in live if LossTrend.share(v.loss.recent) >= q.min_rise_p  # type: ignore[union-attr]
-                    and not self._explained(v, sure) and not self._curve_explains(v, est)]
+                    and not self._explained(v, sure)]
         radio_was = self.by_radio
         limit = q.radio_max_s if radio_was else q.max_s
         timed_out = now_s - self.since >= limit

@@ -68,7 +68,8 @@ from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
 
 N_MIN, N_MAX = 1.6, 4.0  # path-loss exponents a jammer's path may have
 N_BEARINGS = 24
-N_SAMPLES = 64  # draws for r_tau_std: with 16 the stated zone std jittered by 3 m a tick (median), 35 m (p90); 64 halve the p90 (docs/WORLDS.md)
+N_SAMPLES = 16  # draws for r_tau_std: the stated zone std jitters by 3 m a tick (median), 35 m (p90); 64 halve the p90, but
+# ended radio cautions sooner, and two sinr flights were jammed right after (docs/WORLDS.md, session 13)
 MIN_SCALE = 0.25  # the whitened residual variance is taken as at least this (0.15 made 2 dB-shadowed fits 48 m off claim +- 29 m)
 SCALE_Z = -1.2816  # ... and as the residuals' upper 90 % bound: rss over chi-square's 10 % quantile (docs/WORLDS.md)
 N_GRID_K = (-1.0, 0.0, 1.0)  # the grid posterior's exponents: n0 + k n_prior_std
