@@ -56,10 +56,12 @@ whole swarm to one speed again.
 A loss the radio accounts for (``_curve_explains``): the link's loss against its measured ratio is learned
 through the flight (``Estimate.loss_curve``, the interference estimate's ``FailureSinr``). A vehicle whose
 loss is what that curve predicts at its own fresh ratio, within ``z`` binomial standard errors, is no sign
-that its margin is wrong: such a loss neither begins a caution, nor slows a radio caution to the caution
-speed, nor holds one, and the margin's room sets its speed. A paper world's loss is gradual (the curve
-learns a 10 dB width) and rose on every vehicle 10-14 dB above the failure point; a sinr world's curve is
-1-2 dB wide and predicts loss only at the cliff, where the room is small anyway. A loss above the curve's
+that its margin is wrong: such a loss neither begins a caution nor slows a radio caution to the caution
+speed, and the margin's room sets its speed; it still keeps every vehicle from speeding up (on a sinr
+cliff such a loss is 3-5 dB from failing, and a speed-up beside it flew a vehicle into the contour). A
+paper world's loss is gradual (the curve learns a 10 dB width) and rose on every vehicle 10-14 dB above
+the failure point; a sinr world's curve is 1-2 dB wide and predicts loss only at the cliff, where the
+room is small anyway. A loss above the curve's
 (a failure point learned too low, a ratio that does not follow the jammer) still slows the whole swarm.
 
 Blind cruise: with nothing but link loss to go on (``Estimate.sensing == "loss-only"``: no
@@ -291,7 +293,7 @@ class Caution:
     def _curve_explains(self, v: VehicleView, est: Estimate | None) -> bool:
         """Its loss is what the link's learned loss-vs-ratio curve (``Estimate.loss_curve``) predicts at its own
         fresh radio margin, within ``z`` binomial standard errors: loss that the ratio accounts for, so the margin
-        stands and the radio room sets its speed. A paper world's loss is gradual (the curve learns a 10 dB width):
+        stands and the radio room sets its speed (it still holds speed-ups back: ``update``'s ``worrying``). A paper world's loss is gradual (the curve learns a 10 dB width):
         it rose on every vehicle 100-150 m from a 40 m jammer, 10-14 dB above the failure point, and slowing the
         swarm to the caution speed for the steepest cliff held it at 1.2 m/s for 30-50 s (paper sweep, seed 1,
         1004). A loss above the curve's (a failure point learned too low, a ratio that does not track the

@@ -304,3 +304,28 @@ def test_a_loss_the_learned_loss_curve_predicts_at_a_vehicles_ratio_does_not_slo
             assert max(second.per_vehicle.values()) == round(c.caution_speed(8.0, 2.0), 1)  # type: ignore[union-attr]
         else:
             assert second is None and c.each == first.per_vehicle
+
+
+def test_a_loss_the_curve_explains_still_holds_every_vehicles_speed_up_back() -> None:
+    """On a sinr cliff the loss the curve predicts is 3-5 dB from failing: while a vehicle has it, no
+    vehicle speeds up, though the others' margins would allow it; once the loss is gone they do."""
+    from gcs.control.planner import Zone
+
+    planned = [Zone(60.0, 0.0, 30.0, 10.0)]
+
+    def radio(m1: float, m2: float) -> Estimate:
+        e = _radio(200.0, min(m1, m2))
+        e.jammers = []
+        e.sinr_margins_xy = np.array([[0.0, 0.0, m1, 0.0], [20.0, 0.0, m2, 0.0]])
+        e.loss_curve = (9.0, 10.0, 7.4)  # gradual: 39 % predicted at 6 dB, so vehicle 1's 15 % is explained
+        return e
+
+    c = Caution()
+    quiet = [_view(1, (0, 20)), _view(2, (0, 20), x=20.0)]
+    first = c.update(0.0, quiet, radio(6.0, 8.0), 8.0, 2.0, zones=planned)
+    assert first is not None and first.per_vehicle == {1: c.radio_speed(6.0, 8.0, 2.0), 2: c.radio_speed(8.0, 8.0, 2.0)}
+    lossy = [_view(1, (3, 20)), _view(2, (0, 20), x=20.0)]
+    assert c.update(1.0, lossy, radio(6.0, 14.0), 8.0, 2.0, zones=planned) is None  # neither capped nor sped up
+    assert c.each == first.per_vehicle
+    up = c.update(2.0, quiet, radio(6.0, 14.0), 8.0, 2.0, zones=planned)
+    assert up is not None and "sped up" in up.reason and up.per_vehicle[2] == c.radio_speed(14.0, 8.0, 2.0) > first.per_vehicle[2]  # type: ignore[index]
