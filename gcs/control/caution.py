@@ -53,17 +53,6 @@ the caution speed where a zone is planned round near it and its margin is ``clif
 phantom: the noise is measured, so it gets longer than ``max_s``). A loss rising under it slows the
 whole swarm to one speed again.
 
-A loss the radio accounts for (``_curve_explains``): the link's loss against its measured ratio is learned
-through the flight (``Estimate.loss_curve``, the interference estimate's ``FailureSinr``). A vehicle whose
-loss is what that curve predicts at its own fresh ratio, within ``z`` binomial standard errors, is no sign
-that its margin is wrong: such a loss neither begins a caution nor slows a radio caution to the caution
-speed, and the margin's room sets its speed; it still keeps every vehicle from speeding up (on a sinr
-cliff such a loss is 3-5 dB from failing, and a speed-up beside it flew a vehicle into the contour). A
-paper world's loss is gradual (the curve learns a 10 dB width) and rose on every vehicle 10-14 dB above
-the failure point; a sinr world's curve is 1-2 dB wide and predicts loss only at the cliff, where the
-room is small anyway. A loss above the curve's
-(a failure point learned too low, a ratio that does not follow the jammer) still slows the whole swarm.
-
 Blind cruise: with nothing but link loss to go on (``Estimate.sensing == "loss-only"``: no
 ``JAM_P``, no RADIO_STATUS) the loss curve's cliff is seen only once loss has begun, so the
 swarm's cruise is at most ``blind_mps`` for the whole flight (an alert says so once); a caution
@@ -290,30 +279,6 @@ class Caution:
             return False
         return any(math.dist((v.x, v.y), (x, y)) <= r + self.params.explain_m for x, y, r in sure)
 
-    def _curve_explains(self, v: VehicleView, est: Estimate | None) -> bool:
-        """Its loss is what the link's learned loss-vs-ratio curve (``Estimate.loss_curve``) predicts at its own
-        fresh radio margin, within ``z`` binomial standard errors: loss that the ratio accounts for, so the margin
-        stands and the radio room sets its speed (it still holds speed-ups back: ``update``'s ``worrying``). A paper world's loss is gradual (the curve learns a 10 dB width):
-        it rose on every vehicle 100-150 m from a 40 m jammer, 10-14 dB above the failure point, and slowing the
-        swarm to the caution speed for the steepest cliff held it at 1.2 m/s for 30-50 s (paper sweep, seed 1,
-        1004). A loss above the curve's (a failure point learned too low, a ratio that does not track the
-        jammer) is unexplained and slows the swarm as before; so is a vehicle with no fresh reading of its own."""
-        if est is None or est.sensing != "radio" or est.loss_curve is None or v.loss is None:
-            return False
-        own = est.sinr_margins_xy
-        lost, n = v.loss.recent
-        if own is None or not len(own) or n <= 0:
-            return False
-        d = np.hypot(own[:, 0] - v.x, own[:, 1] - v.y)
-        k = int(np.argmin(d))
-        if d[k] > MATCH_M or own[k, 3] > STALE_S:
-            return False
-        p_hat = est.predicted_loss(float(own[k, 2]))
-        if p_hat is None:
-            return False
-        se = math.sqrt(max(p_hat, 1.0 / n) * (1.0 - p_hat) / n)
-        return lost / n - p_hat < self.params.z * se
-
     def update(self, now_s: float, vehicles: list[VehicleView], est: Estimate | None, planned_mps: float,
                cycle_s: float, zones: Sequence[Any] = ()) -> SpeedOrder | None:
         """This tick's change of cruise (None: no change). ``zones``: the controller's tracked
@@ -345,8 +310,7 @@ class Caution:
         radio = est is not None and est.sensing == "radio" and est.sinr_margin_db < edge and not self._answers(est, conf)
         at_cliff = est is not None and est.sensing == "radio" and est.sinr_margin_db < q.cliff_guard_db
         if not self.active:
-            up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)
-                  and not self._curve_explains(v, est)]
+            up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
             if (not up and not radio) or (now_s < self.cooldown_until and not (radio and at_cliff)):
                 return None
             self.active, self.since, self.count, self.guarded = True, now_s, self.count + 1, False
@@ -365,8 +329,6 @@ class Caution:
                 f"{_pct(worst.loss.recent)} now, {_pct(worst.loss.before)} before, {_pct(worst.loss.base)} far field) "  # type: ignore[union-attr]
                 f"and {self._why_unsure(est) if not sure else 'still rising beside the zones estimated'}: swarm slowed to {self.speed_mps:.1f} m/s "
                 f"(loss can grow by {q.growth_per_cycle:.0%} in one {cycle_s:.1f} s cycle at most)"))
-        # a loss the curve explains still worries (no vehicle speeds up while one has it): on a sinr cliff that
-        # loss is 3-5 dB from failing, and a speed-up there flew a vehicle into the contour (sinr 1009)
         worrying = [v for v in live if LossTrend.share(v.loss.recent) >= q.min_rise_p  # type: ignore[union-attr]
                     and not self._explained(v, sure)]
         radio_was = self.by_radio
@@ -393,8 +355,7 @@ class Caution:
                              f"no new caution for {q.cooldown_s:g} s unless a radio is within {q.cliff_guard_db:g} dB "
                              f"of failing")
         slow = round(self.caution_speed(planned_mps, cycle_s), 1)
-        up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)
-              and not self._curve_explains(v, est)]
+        up = [v for v in live if self.streak.get(v.sysid, 0) >= q.confirm_ticks and not self._explained(v, sure)]
         if up and self.each and max(self.each.values()) > slow:
             # each vehicle no faster than the caution speed, and the ones its radio holds slower stay so (all at
             # the slowest one's 0.3 m/s held paper flights to the limit)
@@ -429,7 +390,7 @@ class Caution:
             x, y, r = sure[0]
             return self._end(f"caution ended: estimate confident, a zone at ({x:.0f}, {y:.0f}) r {r:.0f} m "
                              f"explains the loss")
-        return self._end(f"caution ended: loss below {q.min_rise_p:.0%} on every vehicle, or what its radio's ratio accounts for")
+        return self._end(f"caution ended: loss below {q.min_rise_p:.0%} on every vehicle")
 
     def _still_answers(self, j: JammerEstimate) -> bool:
         """``j`` is the jammer whose confident estimate ended the last radio caution (its centre within its

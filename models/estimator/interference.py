@@ -69,7 +69,7 @@ from models.estimator.snapshot import Estimate, JammerEstimate, Snapshot
 N_MIN, N_MAX = 1.6, 4.0  # path-loss exponents a jammer's path may have
 N_BEARINGS = 24
 N_SAMPLES = 16  # draws for r_tau_std: the stated zone std jitters by 3 m a tick (median), 35 m (p90); 64 halve the p90, but
-# ended radio cautions sooner, and two sinr flights were jammed right after (docs/WORLDS.md, session 13)
+# ended radio cautions sooner, and sinr flights were jammed right after (docs/WORLDS.md, session 13)
 MIN_SCALE = 0.25  # the whitened residual variance is taken as at least this (0.15 made 2 dB-shadowed fits 48 m off claim +- 29 m)
 SCALE_Z = -1.2816  # ... and as the residuals' upper 90 % bound: rss over chi-square's 10 % quantile (docs/WORLDS.md)
 N_GRID_K = (-1.0, 0.0, 1.0)  # the grid posterior's exponents: n0 + k n_prior_std
@@ -201,7 +201,6 @@ class InterferenceEstimator:
         self._updates = 0
         self.floor_dbm = q.noise_floor_dbm
         self.sinr_margin_db = math.inf
-        self._margins_over = self.fail_point()  # the failure point the margins were taken over (dB)
         self.margins_xy = np.zeros((0, 4))  # each vehicle's position, own margin and its age (``Estimate.sinr_margins_xy``)
         self._n = -1  # vehicles in the last snapshot
         self.seen = False
@@ -223,7 +222,7 @@ class InterferenceEstimator:
         # the caution's margin is over the zone's failure point (learned, at most max_learn_down_db under the
         # prior: a paper world's gradual loss taught a broad curve whose midpoint wandered 5-12 dB); it was
         # the prior's while zones were drawn 3 dB further out (margin_db), and cautions held flights to the limit
-        fail = self._margins_over = self.fail_point()
+        fail = self.fail_point()
         for i in range(snap.n):
             t_i = float(snap.radio_t[i])
             if math.isfinite(t_i) and i in self._sinr:
@@ -469,10 +468,6 @@ class InterferenceEstimator:
         """The lowest failure point learning may reach (dB): ``max_learn_down_db`` under the prior's."""
         return self.failure.prior[0] - self.q.max_learn_down_db
 
-    def loss_curve(self) -> tuple[float, float, float]:
-        """The learned loss-vs-ratio logistic's (midpoint, width) and the failure point (dB): ``Estimate.loss_curve``."""
-        return self.failure.mid, self.failure.width, self._margins_over
-
     def fail_draws(self, rng: np.random.Generator, n: int) -> NDArray[np.float64]:
         """``n`` draws of the failure point (dB): the learned point with its uncertainty, each held at the
         floor as ``fail_point`` is. Drawn about the stated point with the fit's variance, a fit the floor
@@ -614,7 +609,6 @@ class CombinedEstimator:
         cliff = self.interference.cliff_points(snap.t) if how == "radio" else None
         out = replace(est, jammers=list(est.jammers), sinr_margin_db=self.interference.sinr_margin_db, sensing=how,
                       sinr_margins_xy=self.interference.margins_xy if how == "radio" else None,
-                      loss_curve=self.interference.loss_curve() if how == "radio" else None,
                       cliff_xy=cliff)
         if ie is None or how == "jam-p":  # a P the vehicles measure themselves: the tracker's, as before
             return out

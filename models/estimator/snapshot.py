@@ -113,19 +113,6 @@ class Estimate:
     # (M, 4): x, y, margin, age s (None: no radio evidence); the caution gives each vehicle the speed its own
     # margin allows
     sinr_margins_xy: NDArray[np.float64] | None = None
-    # the link's loss against its measured ratio as the flight has learned it (models.estimator.interference
-    # ``FailureSinr``): (midpoint dB, width dB, the failure point the margins are over, dB); None: no radio
-    # evidence. A vehicle's loss this curve predicts at its own ratio is no sign that its margin is wrong
-    loss_curve: tuple[float, float, float] | None = None
-
-    def predicted_loss(self, margin_db: float) -> float | None:
-        """The loss share the learned curve (``loss_curve``) predicts at ``margin_db`` over the failure point
-        (None: no curve)."""
-        if self.loss_curve is None or not math.isfinite(margin_db):
-            return None
-        mid, width, fail = self.loss_curve
-        z = min(max((fail + margin_db - mid) / max(width, 1e-3), -40.0), 40.0)
-        return 1.0 / (1.0 + math.exp(z))
 
     def to_dict(self) -> dict:
         return {"jammers": [j.to_dict() for j in self.jammers], "informative": self.informative}
