@@ -36,7 +36,9 @@ true danger-disc edge. ``--json``: the last line is ``{"n", "succeeded", "jammed
 jammers that follow the SINR law, vehicles that send no JAM_P, a cruise speed of the
 vehicles' own (``gcs.cli.sweep_worlds`` documents the ranges drawn).
 Each run's folder (report, tlog, truth) is kept under ``--out`` (default: a fresh
-``runs/sweep-<timestamp>/``). Exit status 1 when any scenario failed, as ``antijam demo``.
+``runs/sweep-<timestamp>/``). Exit status 1 when any scenario failed, as ``antijam demo``; SIGTERM or SIGINT
+ends the flight in progress at its next tick (its stub stopped), prints the totals of those flown and
+exits 130.
 """
 from __future__ import annotations
 
@@ -45,6 +47,8 @@ import json
 import math
 import multiprocessing
 import os
+import signal
+import threading
 import time
 from collections.abc import Iterator
 from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -165,8 +169,11 @@ def _estimator_for(sc: Scenario) -> Any:
     return est
 
 
-def _fly_one(i: int, doc: str, base: str, speed: float, margin: float | None = None) -> dict[str, Any]:
-    """Fly one scenario (JSON text) in this worker; the report, or the reason there is none."""
+def _fly_one(i: int, doc: str, base: str, speed: float, margin: float | None = None,
+             stop: threading.Event | None = None) -> dict[str, Any]:
+    """Fly one scenario (JSON text) in this worker; the report, or the reason there is none.
+    ``stop`` (one flight at a time, in the sweep's own process): set by SIGTERM/SIGINT, it ends the
+    flight at its next tick, its stub stopped."""
     from gcs.app.run import RunError, fly
 
     sc = Scenario.model_validate_json(doc)
@@ -175,8 +182,9 @@ def _fly_one(i: int, doc: str, base: str, speed: float, margin: float | None = N
     t0 = time.monotonic()
     out: dict[str, Any] = {"i": i, "error": None}
     try:
-        res = fly(sc, d, speed, estimator=est, config=None if margin is None else {"margin": margin})
+        res = fly(sc, d, speed, estimator=est, config=None if margin is None else {"margin": margin}, stop=stop)
         out["report"] = res.report
+        out["interrupted"] = res.interrupted
     except (RunError, OSError) as e:
         out["error"] = f"{type(e).__name__}: {e}"
     out["wall_s"] = round(time.monotonic() - t0, 1)
@@ -184,18 +192,27 @@ def _fly_one(i: int, doc: str, base: str, speed: float, margin: float | None = N
 
 
 def _flights(scenarios: list[Scenario], base: Path, speed: float, workers: int,
-             margin: float | None = None) -> Iterator[dict[str, Any]]:
+             margin: float | None = None, stop: threading.Event | None = None) -> Iterator[dict[str, Any]]:
     """Each scenario's ``_fly_one`` result as it ends: in ``workers`` spawned processes, or
-    one after another in this process for one worker (no second interpreter to start)."""
+    one after another in this process for one worker (no second interpreter to start). Once ``stop``
+    is set no flight begins: the one in this process ends at its next tick; the workers' running
+    flights end as they do (each stops its own stub), the rest are cancelled."""
+    stop = stop or threading.Event()
     if workers == 1:
         for i, sc in enumerate(scenarios):
-            yield _fly_one(i, sc.model_dump_json(), str(base), speed, margin)
+            if stop.is_set():
+                return
+            yield _fly_one(i, sc.model_dump_json(), str(base), speed, margin, stop)
         return
     ctx = multiprocessing.get_context("spawn")
     with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futs = [pool.submit(_fly_one, i, sc.model_dump_json(), str(base), speed, margin) for i, sc in enumerate(scenarios)]
         for fut in as_completed(futs):
-            yield fut.result()
+            if stop.is_set():
+                for f in futs:
+                    f.cancel()
+            if not fut.cancelled():
+                yield fut.result()
 
 
 def score(sc: Scenario, res: dict[str, Any]) -> dict[str, Any]:
@@ -267,20 +284,55 @@ def run(args: argparse.Namespace) -> int:
     base = _out_base(args.out)
     print(f"runs kept in {base}; {describe(args.world, jam_p, args.cruise_mps)}", flush=True)
     t0 = time.monotonic()
+    stop = _stop_on_signals()
     scores: list[dict[str, Any]] = [{} for _ in range(args.n)]
-    for k, res in enumerate(_flights(scenarios, base, args.speed, min(args.parallel, args.n), args.margin), start=1):
+    flown: list[int] = []
+    for k, res in enumerate(_flights(scenarios, base, args.speed, min(args.parallel, args.n), args.margin, stop), start=1):
         i = res["i"]
+        if res.get("interrupted"):
+            print(f"[{k}/{args.n}] scenario {scenarios[i].seed}: interrupted, not scored (its run folder holds what was known)",
+                  flush=True)
+            continue
         scores[i] = s = score(scenarios[i], res)
+        flown.append(i)
         print(_line(k, args.n, scenarios[i], s, res["wall_s"]), flush=True)
+    if stop.is_set():
+        print(f"antijam sweep: interrupted after {len(flown)} of {args.n} flights; totals over those", flush=True)
+        total = totals(len(flown), [scores[i] for i in flown])
+        _print_totals(total, len(flown), t0, args.json)
+        return 130
     total = totals(args.n, scores)
-    print(f"succeeded {total['succeeded']}/{args.n} ({100.0 * total['succeeded'] / args.n:.0f} %), "
+    _print_totals(total, args.n, t0, args.json)
+    return 0 if total["succeeded"] == args.n else 1
+
+
+def _print_totals(total: dict[str, Any], n: int, t0: float, as_json: bool) -> None:
+    share = f"{100.0 * total['succeeded'] / n:.0f} %" if n else "-"
+    print(f"succeeded {total['succeeded']}/{n} ({share}), "
           f"jammed {total['jammed']}, worst clearance {total['worst_clearance_m']} m, path ratio to the "
           f"known-jammer optimum {total['path_ratio']} (worst vehicle {total['path_ratio_worst']}), "
           f"time ratio {total['time_ratio']}, reaction median {total['reaction_s']['median']} s "
           f"(max {total['reaction_s']['max']} s), {time.monotonic() - t0:.0f} s wall", flush=True)
-    if args.json:
+    if as_json:
         print(json.dumps(total))
-    return 0 if total["succeeded"] == args.n else 1
+
+
+def _stop_on_signals() -> threading.Event:
+    """SIGTERM and SIGINT set the returned flag (``antijam demo``'s rule): the flight in this process ends
+    at its next tick with its stub stopped, no flight begins, and the totals of those flown are printed
+    (exit 130). A second signal raises KeyboardInterrupt at once. Before, SIGTERM killed the sweep and left
+    its flight's stub process flying on its own, a busy process that slowed the next sweep's flights."""
+    stop = threading.Event()
+
+    def handler(signum: int, frame: Any) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    if threading.current_thread() is threading.main_thread():
+        signal.signal(signal.SIGTERM, handler)
+        signal.signal(signal.SIGINT, handler)
+    return stop
 
 
 def _out_base(arg: str | None) -> Path:

@@ -119,3 +119,47 @@ def test_sweep_bad_cruise_and_world_are_exit_2() -> None:
         r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", *args], cwd=ROOT, capture_output=True,
                            text=True, timeout=60)
         assert r.returncode == 2 and flag in r.stderr, r.stderr
+
+
+def _processes_naming(text: str) -> list[int]:
+    """Pids of live processes whose command line contains ``text``."""
+    pids = []
+    for d in Path("/proc").iterdir():
+        if not d.name.isdigit():
+            continue
+        try:
+            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmd:
+            pids.append(int(d.name))
+    return pids
+
+
+def test_sigterm_ends_the_flight_in_progress_and_leaves_no_stub_running(tmp_path: Path) -> None:
+    """SIGTERM mid-flight: the flight ends at its next tick with its stub stopped, no flight begins, the totals
+    of those flown are printed and the sweep exits 130 (before, SIGTERM left the stub flying on its own)."""
+    import signal
+    import time
+
+    out = tmp_path / "sweep"
+    proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sweep", "--n", "3", "--parallel", "1", "--out", str(out)],
+                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        log = out / "run-000" / "gcs.log"
+        deadline = time.monotonic() + 120
+        while time.monotonic() < deadline and "found vehicle" not in (log.read_text() if log.exists() else ""):
+            assert proc.poll() is None, proc.communicate()[1][-2000:]
+            time.sleep(0.2)
+        assert _processes_naming(str(out / "run-000")), "the flight's stub did not start"
+        proc.send_signal(signal.SIGTERM)
+        stdout, stderr = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, stderr[-2000:]
+    assert "interrupted after 0 of 3 flights" in stdout and "succeeded 0/0" in stdout, stdout
+    assert not (out / "run-001").exists()  # no flight began after it
+    assert _processes_naming(str(out)) == []  # its stub stopped with it
+    assert json.loads((out / "run-000" / "report.json").read_text())["interrupted"] is True
