@@ -9,7 +9,10 @@ from __future__ import annotations
 import argparse
 import importlib
 import os
+import signal
 import sys
+import threading
+from typing import Any
 
 # name -> (module, one-line help)
 COMMANDS: dict[str, tuple[str, str]] = {
@@ -32,6 +35,23 @@ COMMANDS: dict[str, tuple[str, str]] = {
 
 class CliError(Exception):
     """Bad input to a command: printed as one line, exit status 2."""
+
+
+def stop_on_signals() -> threading.Event:
+    """SIGTERM and SIGINT set the returned flag (``antijam demo``, ``antijam sweep``): a flight ends at its
+    next tick, its stub stopped and its report written (``gcs.app.run.fly``'s ``stop``), and the command
+    ends with what is known (exit 130). A second signal raises KeyboardInterrupt at once, for a flight that
+    no longer ticks. Call it from the main thread (``signal.signal``'s rule)."""
+    stop = threading.Event()
+
+    def handler(signum: int, frame: Any) -> None:
+        if stop.is_set():
+            raise KeyboardInterrupt
+        stop.set()
+
+    signal.signal(signal.SIGTERM, handler)
+    signal.signal(signal.SIGINT, handler)
+    return stop
 
 
 def _usage() -> str:

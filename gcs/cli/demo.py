@@ -16,14 +16,12 @@ from __future__ import annotations
 
 import argparse
 import json
-import signal
 import sys
-import threading
 import time
 from pathlib import Path
 from typing import Any
 
-from gcs.cli import CliError
+from gcs.cli import CliError, stop_on_signals
 from models.world.scenario import Scenario, ScenarioError, load_scenario, scenario_schema
 
 
@@ -74,22 +72,6 @@ def _sinks(out: Path, args: argparse.Namespace, say: Any) -> list[Any]:
     return sinks
 
 
-def _stop_on_signals() -> threading.Event:
-    """SIGTERM and SIGINT set the returned flag; the flight ends at its next tick (the stub
-    stopped, the report written). A second signal raises KeyboardInterrupt at once, for a
-    flight that no longer ticks."""
-    stop = threading.Event()
-
-    def handler(signum: int, frame: Any) -> None:
-        if stop.is_set():
-            raise KeyboardInterrupt
-        stop.set()
-
-    signal.signal(signal.SIGTERM, handler)
-    signal.signal(signal.SIGINT, handler)
-    return stop
-
-
 def _figures(out: Path, say: Any) -> None:
     try:
         from gcs.view import figures
@@ -126,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as e:
         raise CliError(f"--out: cannot make {out}: {e.strerror}") from None
-    stop = _stop_on_signals()
+    stop = stop_on_signals()
     try:
         res = fly(scenario, out, args.speed, sinks=_sinks(out, args, say), avoidance=not args.no_avoidance,
                   progress=say, stop=stop)

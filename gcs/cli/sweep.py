@@ -47,7 +47,6 @@ import json
 import math
 import multiprocessing
 import os
-import signal
 import threading
 import time
 from collections.abc import Iterator
@@ -57,7 +56,7 @@ from typing import Any
 
 import numpy as np
 
-from gcs.cli import CliError
+from gcs.cli import CliError, stop_on_signals
 from gcs.cli.sweep_worlds import R_TAU_M, WORLDS, as_sinr, describe, radius_range, with_radio_and_cruise, zone_text
 from models.world.scenario import Scenario, parse_scenario
 
@@ -284,7 +283,7 @@ def run(args: argparse.Namespace) -> int:
     base = _out_base(args.out)
     print(f"runs kept in {base}; {describe(args.world, jam_p, args.cruise_mps)}", flush=True)
     t0 = time.monotonic()
-    stop = _stop_on_signals()
+    stop = stop_on_signals()  # SIGTERM used to kill the sweep and leave its flight's stub flying on its own
     scores: list[dict[str, Any]] = [{} for _ in range(args.n)]
     flown: list[int] = []
     for k, res in enumerate(_flights(scenarios, base, args.speed, min(args.parallel, args.n), args.margin, stop), start=1):
@@ -315,24 +314,6 @@ def _print_totals(total: dict[str, Any], n: int, t0: float, as_json: bool) -> No
           f"(max {total['reaction_s']['max']} s), {time.monotonic() - t0:.0f} s wall", flush=True)
     if as_json:
         print(json.dumps(total))
-
-
-def _stop_on_signals() -> threading.Event:
-    """SIGTERM and SIGINT set the returned flag (``antijam demo``'s rule): the flight in this process ends
-    at its next tick with its stub stopped, no flight begins, and the totals of those flown are printed
-    (exit 130). A second signal raises KeyboardInterrupt at once. Before, SIGTERM killed the sweep and left
-    its flight's stub process flying on its own, a busy process that slowed the next sweep's flights."""
-    stop = threading.Event()
-
-    def handler(signum: int, frame: Any) -> None:
-        if stop.is_set():
-            raise KeyboardInterrupt
-        stop.set()
-
-    if threading.current_thread() is threading.main_thread():
-        signal.signal(signal.SIGTERM, handler)
-        signal.signal(signal.SIGINT, handler)
-    return stop
 
 
 def _out_base(arg: str | None) -> Path:

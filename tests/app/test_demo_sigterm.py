@@ -11,24 +11,7 @@ import threading
 import time
 from pathlib import Path
 
-from tests.edge.helpers import ROOT
-
-
-def _children(pid: int) -> list[int]:
-    try:
-        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
-    except OSError:
-        return []
-    return [int(p) for p in text.split()]
-
-
-def _alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    stat = Path(f"/proc/{pid}/stat").read_text() if Path(f"/proc/{pid}/stat").exists() else ""
-    return " Z " not in stat  # a zombie has ended
+from tests.edge.helpers import ROOT, alive, children
 
 
 def test_sigterm_stops_the_stub_and_writes_the_report(tmp_path: Path) -> None:
@@ -50,7 +33,7 @@ def test_sigterm_stops_the_stub_and_writes_the_report(tmp_path: Path) -> None:
     reader.start()
     try:
         assert seen.wait(90), "".join(lines)
-        stubs = _children(proc.pid)
+        stubs = children(proc.pid)
         assert stubs, "the stub is not a child of the demo"
         proc.send_signal(signal.SIGTERM)
         try:
@@ -66,6 +49,6 @@ def test_sigterm_stops_the_stub_and_writes_the_report(tmp_path: Path) -> None:
     report = json.loads((out / "report.json").read_text())
     assert report["interrupted"] is True and report["vehicles"] == 6
     deadline = time.monotonic() + 10
-    while any(_alive(p) for p in stubs) and time.monotonic() < deadline:
+    while any(alive(p) for p in stubs) and time.monotonic() < deadline:
         time.sleep(0.1)
-    assert not any(_alive(p) for p in stubs), "the stub outlived the demo"
+    assert not any(alive(p) for p in stubs), "the stub outlived the demo"

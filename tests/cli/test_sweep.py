@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from gcs.cli.sweep import scenario_for, totals
+from tests.edge.helpers import alive, children
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -121,21 +122,6 @@ def test_sweep_bad_cruise_and_world_are_exit_2() -> None:
         assert r.returncode == 2 and flag in r.stderr, r.stderr
 
 
-def _processes_naming(text: str) -> list[int]:
-    """Pids of live processes whose command line contains ``text``."""
-    pids = []
-    for d in Path("/proc").iterdir():
-        if not d.name.isdigit():
-            continue
-        try:
-            cmd = (d / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
-        except OSError:
-            continue
-        if text in cmd:
-            pids.append(int(d.name))
-    return pids
-
-
 def test_sigterm_ends_the_flight_in_progress_and_leaves_no_stub_running(tmp_path: Path) -> None:
     """SIGTERM mid-flight: the flight ends at its next tick with its stub stopped, no flight begins, the totals
     of those flown are printed and the sweep exits 130 (before, SIGTERM left the stub flying on its own)."""
@@ -151,7 +137,8 @@ def test_sigterm_ends_the_flight_in_progress_and_leaves_no_stub_running(tmp_path
         while time.monotonic() < deadline and "found vehicle" not in (log.read_text() if log.exists() else ""):
             assert proc.poll() is None, proc.communicate()[1][-2000:]
             time.sleep(0.2)
-        assert _processes_naming(str(out / "run-000")), "the flight's stub did not start"
+        stubs = children(proc.pid)
+        assert stubs, "the flight's stub is not a child of the sweep"
         proc.send_signal(signal.SIGTERM)
         stdout, stderr = proc.communicate(timeout=60)
     finally:
@@ -161,5 +148,8 @@ def test_sigterm_ends_the_flight_in_progress_and_leaves_no_stub_running(tmp_path
     assert proc.returncode == 130, stderr[-2000:]
     assert "interrupted after 0 of 3 flights" in stdout and "succeeded 0/0" in stdout, stdout
     assert not (out / "run-001").exists()  # no flight began after it
-    assert _processes_naming(str(out)) == []  # its stub stopped with it
+    deadline = time.monotonic() + 10
+    while any(alive(p) for p in stubs) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not any(alive(p) for p in stubs), "the stub outlived the sweep"  # its stub stopped with it
     assert json.loads((out / "run-000" / "report.json").read_text())["interrupted"] is True

@@ -21,6 +21,25 @@ from models.estimator.snapshot import Estimate, JammerEstimate
 ROOT = Path(__file__).resolve().parents[2]
 
 
+def children(pid: int) -> list[int]:
+    """The pids of process ``pid``'s children (none once it has ended)."""
+    try:
+        text = Path(f"/proc/{pid}/task/{pid}/children").read_text()
+    except OSError:
+        return []
+    return [int(p) for p in text.split()]
+
+
+def alive(pid: int) -> bool:
+    """Whether process ``pid`` still runs (a zombie has ended)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    stat = Path(f"/proc/{pid}/stat").read_text() if Path(f"/proc/{pid}/stat").exists() else ""
+    return " Z " not in stat
+
+
 def free_endpoint() -> str:
     """A zenoh TCP endpoint on 127.0.0.1 at a port the OS says is free now."""
     with socket.socket() as s:
