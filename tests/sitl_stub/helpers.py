@@ -125,6 +125,21 @@ class Client:
                 return ack
         return None
 
+    def request(self, target: int, kind: str, cmd: int, *params: float, timeout: float = 1.0,
+                tries: int = 4, cond: Any = None) -> tuple[Any, Any]:
+        """A command that asks for one message (REQUEST_MESSAGE and the like): (its COMMAND_ACK, the message
+        of type ``kind``), asked again while the message does not come, as a GCS does (a lossy link
+        loses the answer as often as the ACK: the paper's default jammer costs about 1 % at the start)."""
+        ack = None
+        for _ in range(tries):
+            ack = self.command(target, cmd, *params, timeout=timeout, tries=tries)
+            if ack is None or ack.result != M.MAV_RESULT_ACCEPTED:
+                return ack, None
+            msg = self.wait(kind, timeout, cond)
+            if msg is not None:
+                return ack, msg
+        return ack, None
+
     def transfer(self, t: Any, timeout: float = 10.0) -> list[Any]:
         """Run a sans-IO mission transfer (gcs.protocol.mission) over this link; its events."""
         events: list[Any] = []

@@ -1,6 +1,6 @@
 """The stub over real UDP with pymavlink as the ground station: discovery, streams, commands, missions.
 
-One six-vehicle stub (the paper's scenario) at speed 20 serves the module; each test
+One six-vehicle stub (the paper's scenario) at speed 10 serves the module; each test
 uses its own vehicles so the tests do not depend on one another's order. Rates are read
 in simulated time (``time_boot_ms``), waits are sized from ``SPEED``.
 """
@@ -20,7 +20,10 @@ from sitl_stub import Stub
 from sitl_stub.server import start_positions
 from tests.sitl_stub.helpers import M, Client, big_buffer, home_of, mission_through, stub_running, take_off
 
-SPEED = 20.0
+# x10, the demo's and the sweep's speed: the stub serving six ground stations in this process then needs
+# ~60 % of the core it shares (GIL) with the test's client; at x20 it needed ~85 % and, on a loaded
+# machine, skipped stream slots (GLOBAL_POSITION_INT at 5-7 Hz of its 10 in simulated time)
+SPEED = 10.0
 SC = Scenario()
 
 
@@ -86,8 +89,8 @@ def test_set_message_interval_changes_and_disables_a_stream(stub: Stub, clients:
     ack = c.command(3, M.MAV_CMD_SET_MESSAGE_INTERVAL, gpi_id, 500_000)
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
     assert c.command(3, M.MAV_CMD_SET_MESSAGE_INTERVAL, att_id, -1).result == M.MAV_RESULT_ACCEPTED
-    c.mav.command_long_send(3, 1, M.MAV_CMD_GET_MESSAGE_INTERVAL, 0, gpi_id, 0, 0, 0, 0, 0, 0)
-    iv = c.wait("MESSAGE_INTERVAL", cond=lambda m: m.message_id == gpi_id)
+    _, iv = c.request(3, "MESSAGE_INTERVAL", M.MAV_CMD_GET_MESSAGE_INTERVAL, gpi_id,
+                      cond=lambda m: m.message_id == gpi_id)
     assert iv is not None and iv.interval_us == 500_000
     c.collect(2.0 / SPEED)  # let what was queued at the old rates drain
     msgs = c.collect(15.0 / SPEED)
@@ -105,16 +108,15 @@ def test_version_requests_answer_with_distinct_uids_and_capabilities(stub: Stub,
     uids = set()
     for sysid in (1, 6):
         c = _client(stub, sysid, clients)
-        ack = c.command(sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
+        ack, ver = c.request(sysid, "AUTOPILOT_VERSION", M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
         assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
-        ver = c.wait("AUTOPILOT_VERSION")
         assert ver is not None and ver.capabilities & M.MAV_PROTOCOL_CAPABILITY_MISSION_INT
         assert ver.capabilities & M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
         uids.add(ver.uid)
-        assert c.command(sysid, M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1).result == M.MAV_RESULT_ACCEPTED
-        assert c.wait("AUTOPILOT_VERSION").uid == ver.uid
-        assert c.command(sysid, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION).result == 0
-        home = c.wait("HOME_POSITION")
+        ack, again = c.request(sysid, "AUTOPILOT_VERSION", M.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES, 1)
+        assert ack.result == M.MAV_RESULT_ACCEPTED and again is not None and again.uid == ver.uid
+        ack, home = c.request(sysid, "HOME_POSITION", M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_HOME_POSITION)
+        assert ack.result == M.MAV_RESULT_ACCEPTED and home is not None
         lat, lon = home_of(SC).to_global(*start_positions(SC)[sysid - 1])
         assert abs(home.latitude - lat * 1e7) <= 1 and abs(home.longitude - lon * 1e7) <= 1
     assert len(uids) == 2
@@ -160,7 +162,7 @@ def test_commands_arm_take_off_reposition_and_return(stub: Stub, clients: list[C
     take_off(c, 4, alt_m=20.0)
     hb = c.wait("HEARTBEAT", cond=lambda m: m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
     assert hb is not None and hb.custom_mode == 4
-    assert c.wait("GLOBAL_POSITION_INT", 5.0, cond=lambda m: m.relative_alt > 19_000) is not None
+    assert c.wait("GLOBAL_POSITION_INT", 100.0 / SPEED, cond=lambda m: m.relative_alt > 19_000) is not None
     state = c.wait("EXTENDED_SYS_STATE")
     assert state.landed_state == M.MAV_LANDED_STATE_IN_AIR
     home = home_of(SC)
@@ -174,10 +176,10 @@ def test_commands_arm_take_off_reposition_and_return(stub: Stub, clients: list[C
         if ack is not None:
             break
     assert ack is not None and ack.result == M.MAV_RESULT_ACCEPTED
-    there = c.wait("LOCAL_POSITION_NED", 5.0, cond=lambda m: abs(m.y - (x0 + 30.0)) < 0.5 and abs(m.vy) < 0.1)
+    there = c.wait("LOCAL_POSITION_NED", 100.0 / SPEED, cond=lambda m: abs(m.y - (x0 + 30.0)) < 0.5 and abs(m.vy) < 0.1)
     assert there is not None
     assert c.command(4, M.MAV_CMD_NAV_RETURN_TO_LAUNCH).result == M.MAV_RESULT_ACCEPTED
-    disarmed = c.wait("HEARTBEAT", 8.0, cond=lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+    disarmed = c.wait("HEARTBEAT", 160.0 / SPEED, cond=lambda m: not m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
     assert disarmed is not None and disarmed.custom_mode == 6  # RTL lands at launch and disarms
     v = stub.truth()["vehicles"]["4"]
     assert abs(v["x"] - x0) < 2.0 and abs(v["y"] - y0) < 2.0 and v["alt_m"] == 0.0
@@ -195,10 +197,10 @@ def test_a_mission_is_uploaded_downloaded_identical_and_flown_to_completion(stub
     c.transfer(down)
     assert down.done and tuple(down.received) == tuple(items)
     take_off(c, 5, alt_m=20.0)
-    assert c.wait("GLOBAL_POSITION_INT", 5.0, cond=lambda m: m.relative_alt > 19_000) is not None
+    assert c.wait("GLOBAL_POSITION_INT", 100.0 / SPEED, cond=lambda m: m.relative_alt > 19_000) is not None
     assert c.command(5, M.MAV_CMD_MISSION_START, 0, 0).result == M.MAV_RESULT_ACCEPTED
     reached = []
-    end = time.monotonic() + 8.0
+    end = time.monotonic() + 160.0 / SPEED
     while time.monotonic() < end and 3 not in reached:
         m = c.wait("MISSION_ITEM_REACHED", 0.5)
         if m is not None:
