@@ -37,9 +37,10 @@ def test_random_scenarios_are_seeded_per_index_and_follow_the_documented_distrib
 
 
 def test_small_sweep_prints_totals_as_json(tmp_path: Path) -> None:
-    # x20 (the sweep of 50 runs at the default x10): the control loop runs in vehicle time,
-    # so the flight is the same; clearances at x20 were 28-41 m over 6 runs
-    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", "--seed", "1", "--speed", "20", "--parallel", "1", "--json",
+    # at the sweep's default x10. Not x20: the GCS's planning and uploads take wall time, twice as much
+    # vehicle time at x20 (a re-plan decided at t=51.6 s was planned at 58.3 s), and 2 flights of 5 at
+    # x20 lost a vehicle (session 14; 18-21 m of clearance in 4 of 4 at x10)
+    r = subprocess.run([sys.executable, "-m", "gcs.cli", "sweep", "--n", "1", "--seed", "1", "--parallel", "1", "--json",
                         "--out", str(tmp_path / "sweep")],
                        cwd=ROOT, capture_output=True, text=True, timeout=200)
     assert r.returncode == 0, r.stderr[-2000:]
