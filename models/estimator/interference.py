@@ -135,6 +135,17 @@ def _mw(db: Any) -> Any:
     return 10.0 ** (np.minimum(np.asarray(db, dtype=float), 300.0) / 10.0)
 
 
+_JAC_STEPS = (0.05, 0.05, 0.01, 0.001)  # forward-difference steps of x, y (m), P (dBm) and n
+
+
+def _distances(a: NDArray, b: NDArray) -> NDArray:
+    """(len(a), len(b)) distances between points (rows of x, y): ``np.linalg.norm`` of the differences,
+    the same numbers without its (len(a), len(b), 2) intermediate (the grid's cost, ~3x)."""
+    dx = a[:, None, 0] - b[None, :, 0]
+    dy = a[:, None, 1] - b[None, :, 1]
+    return np.sqrt(dx * dx + dy * dy)
+
+
 class FailureSinr:
     """The loss-vs-SINR logistic ``P = 1 / (1 + exp((s - mid) / w))`` learned from pairs, MAP with a prior."""
 
@@ -281,7 +292,7 @@ class InterferenceEstimator:
     def _whitener(self, pos: NDArray, cnt: NDArray) -> NDArray:
         """``L^-1`` of the cells' error covariance (module doc): whitened residuals are ``W @ r``."""
         q = self.q
-        d = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+        d = _distances(pos, pos)
         cov = q.shadow_sigma_db ** 2 * np.exp(-d / q.shadow_corr_m) + np.diag(q.sigma_db ** 2 / np.maximum(cnt, 1))
         return np.linalg.inv(np.linalg.cholesky(cov))
 
@@ -303,7 +314,7 @@ class InterferenceEstimator:
             lo, hi = around - q.search_m / 2.0, around + q.search_m / 2.0
         gx, gy = np.meshgrid(np.arange(lo[0], hi[0] + 1e-9, q.grid_m), np.arange(lo[1], hi[1] + 1e-9, q.grid_m))
         xy = np.stack([gx.ravel(), gy.ravel()], axis=-1)
-        L = 10.0 * np.log10(np.maximum(np.linalg.norm(xy[:, None, :] - p[None, :, :], axis=-1), 1.0))  # (C, m)
+        L = 10.0 * np.log10(np.maximum(_distances(xy, p), 1.0))  # (C, m)
         u = W @ np.ones(len(y))
         wy, wl = W @ y, L @ W.T
         ns = sorted({min(max(n0 + k * q.n_prior_std, N_MIN), N_MAX) for k in N_GRID_K})
@@ -341,11 +352,26 @@ class InterferenceEstimator:
         """The noise (dBm) the cells would measure: the floor and every jammer of ``th`` (4K,), in mW."""
         return _db(floor_mw + cls._interference_mw(th, pos).sum(axis=1))
 
-    def _jac(self, th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
-        h = np.tile([0.05, 0.05, 0.01, 0.001], len(th) // 4)
-        f0 = self._model(th, pos, floor_mw)
-        unit = np.eye(len(th))
-        cols = [(self._model(th + unit[k] * h[k], pos, floor_mw) - f0) / h[k] for k in range(len(th))]
+    @staticmethod
+    def _jac(th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
+        """``_model``'s forward differences in each parameter of ``th`` (4K,): (m, 4K). A step moves one
+        jammer, so only its column of ``_interference_mw`` is computed again (and its distances only
+        when its position moved): the same numbers as ``_model`` at each stepped ``th``, at a third of
+        the cost (the radio fit was 70 % of a flight's control tick)."""
+        t = th.reshape(-1, 4)
+        d = np.maximum(np.hypot(pos[:, None, 0] - t[None, :, 0], pos[:, None, 1] - t[None, :, 1]), 1.0)
+        logd = np.log10(d)
+        mw = _mw(t[None, :, 2] - t[None, :, 3] * 10.0 * logd)  # (m, K), as _interference_mw
+        f0 = _db(floor_mw + mw.sum(axis=1))
+        cols = []
+        for k in range(len(t)):
+            for j, h in enumerate(_JAC_STEPS):
+                tk = t[k].copy()
+                tk[j] += h
+                lk = logd[:, k] if j >= 2 else np.log10(np.maximum(np.hypot(pos[:, 0] - tk[0], pos[:, 1] - tk[1]), 1.0))
+                stepped = mw.copy()
+                stepped[:, k] = _mw(tk[2] - tk[3] * 10.0 * lk)
+                cols.append((_db(floor_mw + stepped.sum(axis=1)) - f0) / h)
         return np.stack(cols, axis=-1)
 
     def _lm(self, th: NDArray, pos: NDArray, noise: NDArray, floor_mw: float, n0: float, W: NDArray,
