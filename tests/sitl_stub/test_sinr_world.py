@@ -4,6 +4,7 @@ send only what a real autopilot sends (radio.report_jam_p = false), over real UD
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -78,9 +79,15 @@ def test_without_jam_p_the_link_loses_what_the_sinr_world_says_and_sends_no_jam_
         c = Client(stub.ports[0])
         try:
             assert c.connect(timeout=8.0) is not None
-            msgs = c.collect(1.0)  # 20 simulated s
-            seqs = [m.get_seq() for m in msgs]
-            sent = sum((b - a) % 256 for a, b in zip(seqs, seqs[1:])) + 1
+            # ~20 simulated s: until the vehicle has sent 300 frames (its sequence numbers count the lost
+            # ones), not for a fixed wall time: a stub in this process stalled by the rest of the suite
+            # (one run: 114 sent in 1 s of wall time, 560 expected) sends fewer, not lossier
+            msgs: list = []
+            end, sent = time.monotonic() + 15.0, 0
+            while time.monotonic() < end and sent <= 300:
+                msgs += c.collect(0.25)
+                seqs = [m.get_seq() for m in msgs]
+                sent = sum((b - a) % 256 for a, b in zip(seqs, seqs[1:])) + 1
             assert sent > 300 and abs(len(seqs) / sent - (1 - p_true)) < 4 * math.sqrt(p_true * (1 - p_true) / sent) + 0.01
             assert not [m for m in msgs if m.get_type() == "NAMED_VALUE_FLOAT"]  # a real autopilot sends none
             ack = c.command(1, M.MAV_CMD_REQUEST_MESSAGE, M.MAVLINK_MSG_ID_NAMED_VALUE_FLOAT, 0, 0, 0, 0, 0, 0, tries=10)
