@@ -6,6 +6,7 @@ in simulated time (``time_boot_ms``), waits are sized from ``SPEED``.
 """
 from __future__ import annotations
 
+import math
 import socket
 import time
 from collections.abc import Iterator
@@ -65,9 +66,24 @@ def test_all_six_vehicles_answer_by_sysid_as_ardupilot_copters(stub: Stub, clien
         assert np.allclose([pos.y, pos.x], want[sysid - 1], atol=0.01) and abs(pos.z) < 0.01
 
 
+def _steady(c: Client, sim_s: float, period_s: float, tries: int = 3) -> list:
+    """What ``c`` receives over ``sim_s`` simulated s, in a window where the stub was not stalled: no gap
+    in GLOBAL_POSITION_INT's ``time_boot_ms`` over 5 of its periods (``period_s``) or a tenth of the
+    window, whichever is longer (a stall shorter than that moves a rate by under the tests' 20 %). A stub
+    stalled by its host skips the slots it missed (``telemetry.Streams.due``), so a stalled window reads
+    as a low rate; such a window is measured again, and every window stalled fails."""
+    for _ in range(tries):
+        msgs = c.collect(sim_s / SPEED)
+        t = [m.time_boot_ms for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
+        gap_s = max((b - a for a, b in zip(t, t[1:])), default=math.inf) / 1000.0
+        if len(t) >= 2 and gap_s <= max(5.0 * period_s, 0.1 * sim_s):
+            return msgs
+    raise AssertionError(f"the stub stalled in each of {tries} windows (last gap {gap_s:.2f} s)")
+
+
 def test_streams_arrive_at_their_rates_in_simulated_time(stub: Stub, clients: list[Client]) -> None:
     c = _client(stub, 2, clients)
-    msgs = c.collect(20.0 / SPEED)
+    msgs = _steady(c, 20.0, 0.1)
     gpi = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
     span_s = (gpi[-1].time_boot_ms - gpi[0].time_boot_ms) / 1000.0
     assert span_s > 12.0  # ~20 simulated s
@@ -93,7 +109,7 @@ def test_set_message_interval_changes_and_disables_a_stream(stub: Stub, clients:
                       cond=lambda m: m.message_id == gpi_id)
     assert iv is not None and iv.interval_us == 500_000
     c.collect(2.0 / SPEED)  # let what was queued at the old rates drain
-    msgs = c.collect(15.0 / SPEED)
+    msgs = _steady(c, 15.0, 0.5)
     hb = [m for m in msgs if m.get_type() == "HEARTBEAT"]
     gpi = [m for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
     span_s = (gpi[-1].time_boot_ms - gpi[0].time_boot_ms) / 1000.0
