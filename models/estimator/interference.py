@@ -341,37 +341,49 @@ class InterferenceEstimator:
         return _db(np.maximum(_mw(noise) - cls._interference_mw(th, pos)[:, 0], floor_mw))
 
     @staticmethod
-    def _interference_mw(th: NDArray, pos: NDArray) -> NDArray:
+    def _log_d(pos: NDArray, t: NDArray) -> NDArray:
+        """log10 of each cell's distance to each jammer of ``t`` (K, 4), at least 1 m: (m, K)."""
+        return np.log10(np.maximum(np.hypot(pos[:, None, 0] - t[None, :, 0], pos[:, None, 1] - t[None, :, 1]), 1.0))
+
+    @staticmethod
+    def _received_mw(t: NDArray, log_d: NDArray) -> NDArray:
+        """Each jammer of ``t`` (K, 4) received at ``log_d`` (m, K): ``P - n 10 log10 d``, in mW."""
+        return _mw(t[None, :, 2] - t[None, :, 3] * 10.0 * log_d)
+
+    @classmethod
+    def _interference_mw(cls, th: NDArray, pos: NDArray) -> NDArray:
         """Each jammer's interference (mW) at the cells: (m, K) for ``th`` (4K,), four parameters a jammer."""
         t = th.reshape(-1, 4)
-        d = np.maximum(np.hypot(pos[:, None, 0] - t[None, :, 0], pos[:, None, 1] - t[None, :, 1]), 1.0)
-        return _mw(t[None, :, 2] - t[None, :, 3] * 10.0 * np.log10(d))
+        return cls._received_mw(t, cls._log_d(pos, t))
+
+    @staticmethod
+    def _noise_dbm(mw: NDArray, floor_mw: float) -> NDArray:
+        """The noise (dBm) the cells measure: the floor and the jammers' interference ``mw`` (m, K)."""
+        return _db(floor_mw + mw.sum(axis=1))
 
     @classmethod
     def _model(cls, th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
         """The noise (dBm) the cells would measure: the floor and every jammer of ``th`` (4K,), in mW."""
-        return _db(floor_mw + cls._interference_mw(th, pos).sum(axis=1))
+        return cls._noise_dbm(cls._interference_mw(th, pos), floor_mw)
 
-    @staticmethod
-    def _jac(th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
+    @classmethod
+    def _jac(cls, th: NDArray, pos: NDArray, floor_mw: float) -> NDArray:
         """``_model``'s forward differences in each parameter of ``th`` (4K,): (m, 4K). A step moves one
         jammer, so only its column of ``_interference_mw`` is computed again (and its distances only
         when its position moved): the same numbers as ``_model`` at each stepped ``th``, at a third of
         the cost (the radio fit was 70 % of a flight's control tick)."""
         t = th.reshape(-1, 4)
-        d = np.maximum(np.hypot(pos[:, None, 0] - t[None, :, 0], pos[:, None, 1] - t[None, :, 1]), 1.0)
-        logd = np.log10(d)
-        mw = _mw(t[None, :, 2] - t[None, :, 3] * 10.0 * logd)  # (m, K), as _interference_mw
-        f0 = _db(floor_mw + mw.sum(axis=1))
+        log_d = cls._log_d(pos, t)
+        mw = cls._received_mw(t, log_d)
+        f0 = cls._noise_dbm(mw, floor_mw)
         cols = []
         for k in range(len(t)):
             for j, h in enumerate(_JAC_STEPS):
-                tk = t[k].copy()
-                tk[j] += h
-                lk = logd[:, k] if j >= 2 else np.log10(np.maximum(np.hypot(pos[:, 0] - tk[0], pos[:, 1] - tk[1]), 1.0))
+                tk = t[k:k + 1].copy()
+                tk[0, j] += h
                 stepped = mw.copy()
-                stepped[:, k] = _mw(tk[2] - tk[3] * 10.0 * lk)
-                cols.append((_db(floor_mw + stepped.sum(axis=1)) - f0) / h)
+                stepped[:, k:k + 1] = cls._received_mw(tk, log_d[:, k:k + 1] if j >= 2 else cls._log_d(pos, tk))
+                cols.append((cls._noise_dbm(stepped, floor_mw) - f0) / h)
         return np.stack(cols, axis=-1)
 
     def _lm(self, th: NDArray, pos: NDArray, noise: NDArray, floor_mw: float, n0: float, W: NDArray,
