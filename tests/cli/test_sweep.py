@@ -2,8 +2,10 @@
 from __future__ import annotations
 
 import json
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -126,9 +128,6 @@ def test_sweep_bad_cruise_and_world_are_exit_2() -> None:
 def test_sigterm_ends_the_flight_in_progress_and_leaves_no_stub_running(tmp_path: Path) -> None:
     """SIGTERM mid-flight: the flight ends at its next tick with its stub stopped, no flight begins, the totals
     of those flown are printed and the sweep exits 130 (before, SIGTERM left the stub flying on its own)."""
-    import signal
-    import time
-
     out = tmp_path / "sweep"
     proc = subprocess.Popen([sys.executable, "-m", "gcs.cli", "sweep", "--n", "3", "--parallel", "1", "--out", str(out)],
                             cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
