@@ -56,7 +56,7 @@ class GcsRecord:
     first_upload_t: float | None = None
     arrival_t: dict[int, float] = field(default_factory=dict)
     end_t: float = 0.0
-    estimates: deque[dict[str, Any]] = field(default_factory=lambda: deque(maxlen=MAX_ESTIMATES))  # {t, x, y, centroid}
+    estimates: deque[dict[str, Any]] = field(default_factory=lambda: deque(maxlen=MAX_ESTIMATES))  # {t, x, y, r_tau_m, zone_std_m, centroid}
     estimates_dropped: int = 0  # the oldest, pushed out of ``estimates``
     uploads: dict[str, int] = field(default_factory=lambda: {"missions": 0, "retries": 0, "failures": 0})
     replans: int = 0
@@ -117,8 +117,12 @@ def _estimate_errors(truth_jammers: list[dict[str, Any]], rec: GcsRecord) -> lis
         d = np.linalg.norm(jams - np.array([e["x"], e["y"]]), axis=1)
         i = int(np.argmin(d))
         cx, cy = e["centroid"]
-        out.append({"t": round(e["t"], 2), "error_m": round(float(d[i]), 2),
-                    "swarm_distance_m": round(float(math.dist((cx, cy), jams[i])), 2)})
+        row = {"t": round(e["t"], 2), "error_m": round(float(d[i]), 2),
+               "swarm_distance_m": round(float(math.dist((cx, cy), jams[i])), 2)}
+        for key in ("r_tau_m", "zone_std_m"):  # the estimate's own danger radius and its stated uncertainty
+            if key in e and math.isfinite(e[key]):
+                row[key] = round(float(e[key]), 2)
+        out.append(row)
     return out
 
 

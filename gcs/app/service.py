@@ -295,7 +295,8 @@ class Service:
                 cx = sum(v.fix.x for v in live) / len(live)  # type: ignore[union-attr]
                 cy = sum(v.fix.y for v in live) / len(live)  # type: ignore[union-attr]
                 j = est.jammers[0]
-                rec.add_estimate({"t": t, "x": j.x, "y": j.y, "centroid": (cx, cy)})
+                rec.add_estimate({"t": t, "x": j.x, "y": j.y, "r_tau_m": j.r_tau_m, "zone_std_m": j.zone_std_m,
+                                  "centroid": (cx, cy)})
         c = st.uploader.counters
         rec.uploads = {"missions": c["done"], "retries": c["retries"], "failures": c["failed"], "repositions": c["repositions"]}
         for a in d.alerts + st.alerts():

@@ -157,6 +157,7 @@ def merge_snapshot(own: Snapshot, rows: PeerRows) -> Snapshot:
         window_packets=own.window_packets, t=own.t,
         rssi_dbm=radio(own.rssi_dbm), noise_dbm=radio(own.noise_dbm), radio_t=radio(own.radio_t),
         p_reported=np.concatenate([mine, rows.reported]),
+        p_t=radio(own.p_t),  # when each own P was measured; the others' unknown (counted every tick, as before)
     )
 
 

@@ -97,6 +97,8 @@ class Swarm:
         return Snapshot(
             rssi_dbm=col("rssi_dbm"), noise_dbm=col("noise_dbm"), radio_t=col("t_s"),
             p_reported=np.array([v.p_source == "reported" for v in live], dtype=bool),
+            p_t=np.array([v.reported_p_t_s if v.p_source == "reported" and v.reported_p_t_s is not None else np.nan
+                          for v in live], dtype=float),
             positions=pos,
             velocities=vel,
             p=np.array([v.p for v in live], dtype=float),

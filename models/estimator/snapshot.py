@@ -34,6 +34,11 @@ class Snapshot:
     noise_dbm: NDArray[np.float64] | None = None
     radio_t: NDArray[np.float64] | None = None
     p_reported: NDArray[np.bool_] | None = None
+    # The vehicle time (s) each P was measured at (NaN: unknown, e.g. a link-loss P, which slides
+    # with every frame), None when no vehicle says. Ticks and reports are not in step: a tick that
+    # comes before a vehicle's next report (or after one lost on the link) carries the last P again,
+    # and a P whose time an estimator has seen already is the same measurement, not a new one.
+    p_t: NDArray[np.float64] | None = None
 
     @property
     def n(self) -> int:

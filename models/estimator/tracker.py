@@ -37,7 +37,11 @@ Uncertainty: the Laplace covariance (inverse of Fisher information plus the prio
 precision) at the answer, every tick, widened where the data are too few for it to hold
 (see ``_honest``). Measurements are treated as independent; radios whose packet
 windows overlap in time make them correlated, and ``info_scale`` (< 1) deflates the
-information to say so (the stub draws each 2 Hz measurement afresh: 1).
+information to say so (the stub draws each 2 Hz measurement afresh: 1). A P the snapshot
+says was measured at the same time as one the last snapshot carried (``Snapshot.p_t``) is
+that measurement again, not a second one: it gets no weight (the GCS ticks at 2 Hz and a
+vehicle reports JAM_P at 2 Hz, out of step and over a lossy link: a demo flight of the
+sweep's scenario 1017 carried 21 % of its P twice, and counted each of them twice).
 
 Nothing measurable (no loss anywhere in the window): the estimate is jammer-free with
 ``informative=False`` ("no known danger zone yet"); ``distance_bound_ratio`` says the
@@ -142,6 +146,7 @@ class Tracker:
     def reset(self) -> None:
         """Forget every measurement and jammer."""
         self._window.clear()
+        self._last_p_t: NDArray[np.float64] = np.empty(0)  # the measurement times of the last snapshot's P
         self._theta: NDArray[np.float64] | None = None  # (J, 3)
         self._noise: NoiseModel | None = None
         self._count = 0
@@ -185,7 +190,15 @@ class Tracker:
         pm = np.asarray(snap.p, dtype=float).reshape(-1)
         pos = np.asarray(snap.positions, dtype=float).reshape(-1, 2)
         ok = np.isfinite(pm) & np.all(np.isfinite(pos), axis=1)
-        self._window.push(float(snap.t), pos[ok], pm[ok], noise.weights(pm[ok]) * self.info_scale)
+        w = noise.weights(pm) * self.info_scale
+        p_t = None if snap.p_t is None else np.asarray(snap.p_t, dtype=float).reshape(-1)
+        if p_t is not None and p_t.shape == pm.shape:
+            known = np.isfinite(p_t)
+            w = np.where(known & np.isin(p_t, self._last_p_t), 0.0, w)  # counted last tick already
+            self._last_p_t = p_t[known]
+        else:
+            self._last_p_t = np.empty(0)
+        self._window.push(float(snap.t), pos[ok], pm[ok], w[ok])
 
     def _prior(self, j: int) -> Prior:
         """The prior for ``j`` jammers, shaped to broadcast over a batch: the snapshot

@@ -19,6 +19,17 @@ def test_estimates_keep_the_newest_and_count_the_dropped() -> None:
     assert len(build_report(truth, rec, 100.0)["estimate_error_m"]) == MAX_ESTIMATES
 
 
+def test_the_estimate_log_carries_the_danger_radius_and_its_uncertainty() -> None:
+    rec = GcsRecord()
+    rec.add_estimate({"t": 1.0, "x": 13.0, "y": 4.0, "r_tau_m": 31.234, "zone_std_m": 6.789, "centroid": (0.0, 0.0)})
+    rec.add_estimate({"t": 1.5, "x": 13.0, "y": 4.0, "r_tau_m": float("nan"), "zone_std_m": float("inf"),
+                      "centroid": (0.0, 0.0)})  # not finite: left out, never written as NaN into the JSON
+    truth = {"vehicles": {}, "jammers": [{"x": 10.0, "y": 0.0, "r_tau_m": 30.0}]}
+    first, second = build_report(truth, rec, 100.0)["estimate_error_m"]
+    assert first == {"t": 1.0, "error_m": 5.0, "swarm_distance_m": 10.0, "r_tau_m": 31.23, "zone_std_m": 6.79}
+    assert set(second) == {"t", "error_m", "swarm_distance_m"}
+
+
 def test_alerts_keep_the_first_for_the_report_and_the_newest_for_status() -> None:
     rec = GcsRecord()
     n = 3 * FIRST_ALERTS + RECENT_ALERTS

@@ -44,6 +44,23 @@ def test_reported_p_and_its_rate_over_one_second() -> None:
     assert v.dpdt == pytest.approx(float(rate_from_history(0.16, 0.10, 1.0)), rel=1e-6)
 
 
+def test_the_snapshot_says_when_each_p_was_measured() -> None:
+    """A tick between two JAM_P reports carries the last P again, with its time: the tracker counts
+    it once (``Snapshot.p_t``). A P from link loss slides with every frame: no time (NaN)."""
+    sw, a, b = Swarm(HOME), Radio(1), Radio(2)
+    lat, lon = _latlon(10.0, 0.0)
+    for r in (a, b):
+        _feed(sw, r, heartbeat())
+    _feed(sw, a, named(10.0, "JAM_P", 0.10))
+    for t in (10.1, 10.3):
+        for r in (a, b):
+            _feed(sw, r, position(t, lat, lon))
+        snap = sw.snapshot()
+        assert snap.p_t[0] == pytest.approx(10.0) and math.isnan(snap.p_t[1])  # the same measurement, twice
+    _feed(sw, a, named(10.5, "JAM_P", 0.12))
+    assert sw.snapshot().p_t[0] == pytest.approx(10.5)
+
+
 def test_p_falls_back_to_sequence_loss_without_jam_p() -> None:
     sw, r = Swarm(HOME), Radio(2)
     _feed(sw, r, heartbeat())

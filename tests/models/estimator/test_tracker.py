@@ -1,6 +1,8 @@
 """The flight tracker: converges along a flight, finds a second jammer, says when it knows nothing."""
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
@@ -96,3 +98,22 @@ def test_the_strength_prior_keeps_one_lost_packet_from_making_a_tiny_jammer() ->
     ests = _fly(tr, snaps)
     j = ests[-1].jammers[0]
     assert j.r_tau_m > 3.0 and j.pos_std_m > 20.0  # a weak answer, not a 0.7 m jammer on the vehicle
+
+
+def test_a_p_carried_again_is_not_counted_again() -> None:
+    """The GCS's tick and a vehicle's JAM_P are not in step: a tick that comes before the next
+    report carries the last P again, with the time it was measured at (``Snapshot.p_t``). Counted
+    as a second measurement, it would shrink the stated uncertainty for nothing."""
+    jam = Jammer(150.0, 14.0, 0.966)
+    snaps = [s for s in flight([jam], "window", seed=3, length_m=160.0) if s.t <= 26.0]  # 20 m from it: Laplace regime
+
+    def timed(s: Snapshot, t: float, p_t: float) -> Snapshot:
+        return replace(s, t=t, p_t=np.full(s.n, p_t))
+
+    once = [timed(s, s.t, s.t) for s in snaps]
+    twice = [x for s in snaps for x in (timed(s, s.t, s.t), timed(s, s.t + 0.25, s.t))]
+    unknown = [replace(x, p_t=None) for x in twice]
+    std = {name: _fly(Tracker(use_gcn=False), seq)[-1].jammers[0].pos_std_m
+           for name, seq in (("once", once), ("twice", twice), ("unknown", unknown))}
+    assert std["twice"] == pytest.approx(std["once"], rel=0.01)
+    assert std["unknown"] < 0.85 * std["once"]  # without the times each P counts twice: about 1 / sqrt(2)
