@@ -38,8 +38,8 @@ precision) at the answer, every tick, widened where the data are too few for it 
 (see ``_honest``). Measurements are treated as independent; radios whose packet
 windows overlap in time make them correlated, and ``info_scale`` (< 1) deflates the
 information to say so (the stub draws each 2 Hz measurement afresh: 1). A P the snapshot
-says was measured at the same time as one the last snapshot carried (``Snapshot.p_t``) is
-that measurement again, not a second one: it gets no weight (the GCS ticks at 2 Hz and a
+says was measured at the same time, with the same value, as one the last snapshot carried
+(``Snapshot.p_t``) is that measurement again, not a second one: it gets no weight (the GCS ticks at 2 Hz and a
 vehicle reports JAM_P at 2 Hz, out of step and over a lossy link: a demo flight of the
 sweep's scenario 1017 carried 21 % of its P twice, and counted each of them twice).
 
@@ -146,7 +146,7 @@ class Tracker:
     def reset(self) -> None:
         """Forget every measurement and jammer."""
         self._window.clear()
-        self._last_p_t: NDArray[np.float64] = np.empty(0)  # the measurement times of the last snapshot's P
+        self._last_p: set[tuple[float, float]] = set()  # (measurement time, P) of the last snapshot's P
         self._theta: NDArray[np.float64] | None = None  # (J, 3)
         self._noise: NoiseModel | None = None
         self._count = 0
@@ -193,11 +193,15 @@ class Tracker:
         w = noise.weights(pm) * self.info_scale
         p_t = None if snap.p_t is None else np.asarray(snap.p_t, dtype=float).reshape(-1)
         if p_t is not None and p_t.shape == pm.shape:
-            known = np.isfinite(p_t)
-            w = np.where(known & np.isin(p_t, self._last_p_t), 0.0, w)  # counted last tick already
-            self._last_p_t = p_t[known]
+            # the same measurement: the same time and the same value (vehicles may come and go between
+            # ticks, so not by index; two vehicles' times alone may meet to the millisecond)
+            known = np.isfinite(p_t) & np.isfinite(pm)
+            seen = self._last_p
+            again = np.array([bool(k) and (t, p) in seen for k, t, p in zip(known, p_t.tolist(), pm.tolist())], dtype=bool)
+            w = np.where(again, 0.0, w)  # counted last tick already
+            self._last_p = {(t, p) for k, t, p in zip(known, p_t.tolist(), pm.tolist()) if k}
         else:
-            self._last_p_t = np.empty(0)
+            self._last_p = set()
         self._window.push(float(snap.t), pos[ok], pm[ok], w[ok])
 
     def _prior(self, j: int) -> Prior:
