@@ -39,6 +39,7 @@ SNAPSHOT_EVERY_S = 10.0  # paper, Fig. 5: "snapshots ... saved every 10 seconds"
 MAX_PANELS = 16
 CONTOUR_LEVELS = (0.05, 0.1, 0.2, 0.3, 0.4)
 MARGIN_M = 15.0
+STATED_90 = math.sqrt(-2.0 * math.log(0.1))  # the 90 % radius of a 2-D Gaussian, in stds (2.146)
 
 
 @dataclass(frozen=True)
@@ -232,6 +233,22 @@ def error_series(track: Track, world: World) -> tuple[np.ndarray, np.ndarray, np
     return np.array(ts), np.array(errs), np.array(dists)
 
 
+def stated_series(track: Track, world: World) -> tuple[np.ndarray, np.ndarray]:
+    """(t s, the radius (m) of the circle that holds the most confident estimate's stated 90 %
+    position region) for the estimates ``error_series`` scores: ``sqrt(chi2_2(0.9)) = 2.146``
+    times the std of its longer axis.
+    Where the error line runs above it, the estimate was surer of itself than it had cause to be."""
+    ts, radii = [], []
+    if not world.jammers:
+        return np.array(ts), np.array(radii)
+    for t, est in track.estimates:
+        if not est.jammers or track.centroid_at(t) is None:
+            continue
+        ts.append(t)
+        radii.append(STATED_90 * est.jammers[0].pos_std_m)
+    return np.array(ts), np.array(radii)
+
+
 def draw_error_vs_distance(track: Track, world: World, path: str | Path) -> Path:
     """Write the estimate-error plot to ``path`` (PNG); returns the path."""
     t, err, dist = error_series(track, world)
@@ -240,6 +257,10 @@ def draw_error_vs_distance(track: Track, world: World, path: str | Path) -> Path
         sc = a.scatter(dist, err, c=t, s=8, cmap="viridis")
         fig.colorbar(sc, ax=a, label="t (s)")
         b.plot(t, err, color="red", label="position error (m)")
+        ts, r90 = stated_series(track, world)
+        ok = np.isfinite(r90) & (r90 > 0)
+        if ok.any():
+            b.plot(ts[ok], r90[ok], color="red", linestyle=":", label="stated 90 % radius (m)")
         b.plot(t, dist, color="black", linestyle="--", label="swarm to jammer (m)")
         b.legend(fontsize=8)
         if err.max() > 50 * max(err.min(), 0.1):  # a far-off early guess would flatten the rest

@@ -7,10 +7,11 @@ from pathlib import Path
 
 import matplotlib.image as mpimg
 import numpy as np
+import pytest
 from pymavlink.dialects.v20 import common as mavlink2
 
 from gcs.cli import main
-from gcs.view.figures import World, draw_error_vs_distance, draw_snapshots, error_series, snapshot_times
+from gcs.view.figures import World, draw_error_vs_distance, draw_snapshots, error_series, snapshot_times, stated_series
 from gcs.edge.tlog import TlogSink
 from gcs.view.track import Track
 from models.world.jamming import Jammer
@@ -80,6 +81,31 @@ def test_error_against_distance(tmp_path: Path) -> None:
     two = World(jammers=[Jammer(150.0, 4.0, 0.966), Jammer(60.0, -30.0, 0.95)])
     _, err2, _ = error_series(tr, two)
     assert np.allclose(err2, err)  # matched to the nearest true jammer
+
+
+def test_the_error_plot_draws_the_stated_90_percent_radius_beside_the_error(tmp_path: Path) -> None:
+    tr = Track()
+    for t in np.arange(0.0, 40.0, 1.0):
+        for i, (dx, dy) in enumerate(OFFSETS):
+            tr.add_position(i + 1, float(t), 4.5 * t + dx, dy)
+        std = 30.0 / (1.0 + t / 5.0)
+        tr.add_estimate(float(t), Estimate([JammerEstimate(160.0, 4.0, 0.966, 20.0, cov_xy=np.diag([std**2, (std / 2) ** 2]))]))
+    tr.sort()
+    t, r90 = stated_series(tr, WORLD)
+    assert len(t) == len(error_series(tr, WORLD)[0]) == 40
+    assert r90[0] == pytest.approx(2.146 * 30.0, rel=1e-3) and r90[-1] == pytest.approx(2.146 * 30.0 / 8.8, rel=1e-3)
+    assert len(stated_series(tr, World(jammers=[], target=(90.0, 0.0)))[0]) == 0  # no truth: nothing is scored
+    red = lambda name, with_std: _colour_share(mpimg.imread(draw_error_vs_distance(  # noqa: E731
+        tr if with_std else _without_std(tr), WORLD, tmp_path / name)), (1, 0, 0))
+    assert red("with.png", True) > red("without.png", False)  # the dotted radius line is drawn
+
+
+def _without_std(track: Track) -> Track:
+    out = Track(positions=track.positions)
+    for t, est in track.estimates:
+        j = est.jammers[0]
+        out.add_estimate(t, Estimate([JammerEstimate(j.x, j.y, j.A, j.r_tau_m, cov_xy=np.zeros((2, 2)))]))
+    return out
 
 
 def _tlog_of(track: Track, path: Path) -> None:
