@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -31,6 +32,8 @@ from matplotlib.figure import Figure  # noqa: E402
 from matplotlib.patches import Circle  # noqa: E402
 
 from gcs.view.track import Track, read_tlog  # noqa: E402
+from models.estimator.gcn_posterior import CHI2_2_90  # noqa: E402
+from models.estimator.snapshot import JammerEstimate  # noqa: E402
 from models.world.geo import Home  # noqa: E402
 from models.world.jamming import Jammer, disruption  # noqa: E402
 from models.world.scenario import Scenario, ScenarioError, load_scenario, parse_scenario  # noqa: E402
@@ -39,7 +42,7 @@ SNAPSHOT_EVERY_S = 10.0  # paper, Fig. 5: "snapshots ... saved every 10 seconds"
 MAX_PANELS = 16
 CONTOUR_LEVELS = (0.05, 0.1, 0.2, 0.3, 0.4)
 MARGIN_M = 15.0
-STATED_90 = math.sqrt(-2.0 * math.log(0.1))  # the 90 % radius of a 2-D Gaussian, in stds (2.146)
+STATED_90 = math.sqrt(CHI2_2_90)  # the 90 % radius of a 2-D Gaussian, in stds (2.146)
 
 
 @dataclass(frozen=True)
@@ -217,15 +220,23 @@ def _panel_letter(i: int) -> str:
     return chr(ord("a") + i) if i < 26 else str(i + 1)
 
 
+def _scored(track: Track, world: World) -> Iterator[tuple[float, JammerEstimate, np.ndarray]]:
+    """The estimates the error plot scores: (t s, the most confident jammer, the swarm's centroid
+    then); none where the run has no true jammer to score against."""
+    if not world.jammers:
+        return
+    for t, est in track.estimates:
+        centre = track.centroid_at(t)
+        if est.jammers and centre is not None:
+            yield t, est.jammers[0], centre
+
+
 def error_series(track: Track, world: World) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(t s, position error m of the most confident estimate, swarm centroid to that jammer m)."""
     ts, errs, dists = [], [], []
     truth = np.array([[j.x, j.y] for j in world.jammers], dtype=float).reshape(-1, 2)
-    for t, est in track.estimates:
-        centre = track.centroid_at(t)
-        if not est.jammers or centre is None or len(truth) == 0:
-            continue
-        d = np.linalg.norm(truth - [est.jammers[0].x, est.jammers[0].y], axis=1)
+    for t, jam, centre in _scored(track, world):
+        d = np.linalg.norm(truth - [jam.x, jam.y], axis=1)
         nearest = int(np.argmin(d))
         ts.append(t)
         errs.append(float(d[nearest]))
@@ -238,15 +249,8 @@ def stated_series(track: Track, world: World) -> tuple[np.ndarray, np.ndarray]:
     position region) for the estimates ``error_series`` scores: ``sqrt(chi2_2(0.9)) = 2.146``
     times the std of its longer axis.
     Where the error line runs above it, the estimate was surer of itself than it had cause to be."""
-    ts, radii = [], []
-    if not world.jammers:
-        return np.array(ts), np.array(radii)
-    for t, est in track.estimates:
-        if not est.jammers or track.centroid_at(t) is None:
-            continue
-        ts.append(t)
-        radii.append(STATED_90 * est.jammers[0].pos_std_m)
-    return np.array(ts), np.array(radii)
+    rows = [(t, STATED_90 * jam.pos_std_m) for t, jam, _ in _scored(track, world)]
+    return np.array([r[0] for r in rows]), np.array([r[1] for r in rows])
 
 
 def draw_error_vs_distance(track: Track, world: World, path: str | Path) -> Path:
