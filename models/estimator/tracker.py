@@ -39,9 +39,9 @@ precision) at the answer, every tick, widened where the data are too few for it 
 windows overlap in time make them correlated, and ``info_scale`` (< 1) deflates the
 information to say so (the stub draws each 2 Hz measurement afresh: 1). A P the snapshot
 says was measured at the same time, with the same value, as one the last snapshot carried
-(``Snapshot.p_t``) is that measurement again, not a second one: it gets no weight (the GCS ticks at 2 Hz and a
-vehicle reports JAM_P at 2 Hz, out of step and over a lossy link: a demo flight of the
-sweep's scenario 1017 carried 21 % of its P twice, and counted each of them twice).
+(``Snapshot.p_t``) is that measurement again, not a second one: it gets no weight (the GCS
+ticks at 2 Hz and a vehicle reports JAM_P at 2 Hz, out of step and over a lossy link: a demo
+flight of the sweep's scenario 1017 carried 21 % of its P twice, and counted each twice).
 
 Nothing measurable (no loss anywhere in the window): the estimate is jammer-free with
 ``informative=False`` ("no known danger zone yet"); ``distance_bound_ratio`` says the
@@ -195,11 +195,11 @@ class Tracker:
         if p_t is not None and p_t.shape == pm.shape:
             # the same measurement: the same time and the same value (vehicles may come and go between
             # ticks, so not by index; two vehicles' times alone may meet to the millisecond)
-            known = np.isfinite(p_t) & np.isfinite(pm)
-            seen = self._last_p
-            again = np.array([bool(k) and (t, p) in seen for k, t, p in zip(known, p_t.tolist(), pm.tolist())], dtype=bool)
+            known = (np.isfinite(p_t) & np.isfinite(pm)).tolist()
+            pairs = list(zip(p_t.tolist(), pm.tolist()))
+            again = np.array([k and tp in self._last_p for k, tp in zip(known, pairs)], dtype=bool)
             w = np.where(again, 0.0, w)  # counted last tick already
-            self._last_p = {(t, p) for k, t, p in zip(known, p_t.tolist(), pm.tolist()) if k}
+            self._last_p = {tp for k, tp in zip(known, pairs) if k}
         else:
             self._last_p = set()
         self._window.push(float(snap.t), pos[ok], pm[ok], w[ok])
