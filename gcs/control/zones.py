@@ -23,8 +23,12 @@ planner keeps out of. What the raw estimate does not give:
 4. *The measured P bounds the zone.* ``radius = r_tau + margin_m + min(sigma_k * std,
    max_extra_m)``; a vehicle whose measured P (plus two binomial standard errors of its
    window) is below ``safe_share * P_tau`` is demonstrably outside the danger disc, so
-   the zone is clipped to leave it just outside (never below ``r_tau + floor_m``):
-   a safe vehicle is never "inside", and the planner never has to find it a way out.
+   the zone is clipped to leave it just outside (never below ``r_tau + floor_m``, except
+   where P is the jammer's own and that floor would take the vehicle in: then the estimate's
+   ``r_tau`` is what the measurement refutes, as in sweep seed 1, scenario 1004, where the
+   merged radius read 74-181 m for a 40 m jammer while vehicles 60-85 m off measured 25 %, and
+   the swarm was sent radially out of a zone of 120-180 m): a safe vehicle is never "inside",
+   and the planner never has to find it a way out.
    That proof holds where P is the jammer's own (``JAM_P``: the paper's smooth law). Where
    P is the link's loss (no ``JAM_P``: ``Estimate.sensing`` "radio" or "loss-only") it does
    not: a real link's loss is a cliff, under 1 % until a few metres from 50 %, so a clip
@@ -251,7 +255,10 @@ class ZoneKeeper:
             if self.jam_p:  # the pad too, as far as the zone would reach past the vehicle beyond a pad (module doc, 4)
                 tight -= min(q.clip_pad_m, max(radius - tight - q.clip_pad_m, 0.0))
             keep = q.cliff_keep_share * spread if self.link_loss else 0.0
-            radius = min(radius, max(tight, r_tau + q.floor_m + keep))
+            floor = r_tau + q.floor_m + keep
+            if self.jam_p:  # the vehicle's own P outranks an r_tau that puts it inside the disc (module doc, 4)
+                floor = min(floor, float(dist[safe].min()) - q.clip_gap_m)
+            radius = min(radius, max(tight, floor))
         spread = max(0.0, min(spread, radius - r_tau - q.floor_m))
         return Zone(float(c[0]), float(c[1]), float(radius), float(spread))
 

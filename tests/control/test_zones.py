@@ -109,10 +109,27 @@ def test_a_zone_clipped_by_a_swarm_proven_safe_leaves_it_the_planners_pad():
     bit.sensing = "jam-p"
     z = ZoneKeeper(ZoneParams(far_share=0.0, clip_pad_m=6.0), window_packets=100).update(bit, pos, np.array([0.1, 0.1]))
     assert abs(z[0].radius_m - 89.0) < 1e-6  # the plain clip, no pad taken off
-    floor = _est(150.0, 4.0, 88.0, 30.0)
+    floor = _est(150.0, 4.0, 86.0, 30.0)
     floor.sensing = "jam-p"
     low = ZoneKeeper(ZoneParams(far_share=0.0, clip_pad_m=6.0), window_packets=100).update(floor, pos, np.array([0.1, 0.1]))
-    assert abs(low[0].radius_m - (88.0 + 2.0)) < 1e-6  # never below r_tau + floor_m
+    assert abs(low[0].radius_m - (86.0 + 2.0)) < 1e-6  # never below r_tau + floor_m while that leaves the vehicles out
+
+
+def test_a_safe_vehicle_is_never_inside_a_zone_whose_r_tau_reaches_past_it_where_p_is_the_jammers_own():
+    """An estimate whose danger radius reaches past a vehicle that measures itself far from P_tau is
+    wrong about the radius (scenario 1004 of sweep seed 1: r_tau 74-181 m for a 40 m jammer, a
+    vehicle 60-85 m off measuring 25 %): with JAM_P the zone stops 1 m short of that vehicle instead
+    of taking it in and sending it out radially; where P is link loss the estimate's disc is kept."""
+    pos = np.array([[150.0, 64.0], [170.0, 70.0]])  # 60 m and more from the estimate, measuring 25 %
+    def zone(sensing: str) -> tuple[float, float]:
+        e = _est(150.0, 4.0, 90.0, 40.0)  # r_tau 90 m: both vehicles inside the estimated disc
+        e.sensing = sensing
+        z = ZoneKeeper(ZoneParams(far_share=0.0, clip_pad_m=6.0), window_packets=100).update(e, pos, np.array([0.25, 0.2]))[0]
+        return z.radius_m, z.spread_m
+    radius, spread = zone("jam-p")
+    assert abs(radius - (60.0 - 1.0)) < 1e-6 and spread == 0.0  # just outside the nearest safe vehicle
+    assert all(np.hypot(*(p - [150.0, 4.0])) > radius for p in pos)
+    assert zone("radio")[0] >= 90.0 + 2.0 - 1e-6  # link loss: the estimate's own disc and its floor
 
 
 def test_where_a_radio_measured_the_cliff_is_inside_the_nearest_zone():
