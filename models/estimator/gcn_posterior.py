@@ -62,7 +62,8 @@ PRIOR_T_NU = 4.0
 R_TAU_TRAINED_M = 40.0
 SUPPORT_EDGE_M = 35.0
 SUPPORT_SOFTNESS_M = 1.0
-# Chi-square quantile for 2 degrees of freedom at 90% (``models.lab.crb.CHI2_2_90``).
+# Chi-square quantile for 2 degrees of freedom at 90%: the stated 90% region is d^2 <= this
+# (``models.lab.crb`` re-exports it for the evaluation).
 CHI2_2_90 = 4.605170185988091
 # Largest quasi-likelihood dispersion (deviance / dof) the covariance is widened by.
 DISPERSION_MAX = 100.0

@@ -18,10 +18,8 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
+from models.estimator.gcn_posterior import CHI2_2_90  # the stated 90% region: d^2 <= this
 from models.estimator.likelihood import NoiseModel, covariance, model_p, s_from_r_tau
-
-# Chi-square quantile for 2 degrees of freedom at 90% (the stated 90% region: d^2 <= this).
-CHI2_2_90 = 4.605170185988091
 
 
 def truth_theta(jammer_xy: NDArray, r_tau_m: NDArray, p_tau: float, k: float) -> NDArray:
