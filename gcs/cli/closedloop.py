@@ -13,7 +13,12 @@ in the numbers (a loaded machine delays uploads by seconds of wall time, which a
   as ``JAM_P`` does (``Snapshot.p_reported``: without it the estimator took P for link loss
   after its ``blind_after_s``, and the zones were those of a flight without ``JAM_P``);
 - a mission the controller hands out takes effect ``UPLOAD_S`` later (no reposition);
-- the controller is told the reaction distance the service would tell it at ``--speed 10``.
+- the controller is told the reaction distance the service would tell it at ``--speed 10``;
+- each vehicle's link loses each of its ``FRAMES_HZ`` frames a second with its true P, counted
+  into the same loss windows the service keeps (``gcs.fleet.loss``), and the swarm flies the
+  speed the caution orders (``Decision.speed``, ``gcs.control.caution``): without it the closed
+  loop flew at the cruise all the way, where a real flight crawls at 1.2-1.6 m/s while loss
+  rises and no zone explains it (docs/PATHS.md, eighth pass).
 
 The score is ``gcs.cli.sweep.score``'s: flown over the known-jammer optimum, the clearance
 kept to a true danger disc, the vehicles jammed (combined P above P_tau at any step).
@@ -28,16 +33,21 @@ import numpy as np
 from models.world.scenario import Scenario
 
 UPLOAD_S = 1.0  # vehicle s from a decision to the mission flown (~0.1 s wall at --speed 10)
+# frames a vehicle sends a second: the stub's telemetry streams (sitl_stub.telemetry.STREAMS)
+FRAMES_HZ = 36
 STEP_S = 0.5
 MAX_T_S = 200.0
 
 
-def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_seed: int = 0) -> dict[str, Any]:
-    """Fly ``sc`` once in this process; the sweep's score fields."""
+def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_seed: int = 0,
+        caution: bool = True) -> dict[str, Any]:
+    """Fly ``sc`` once in this process; the sweep's score fields. ``caution`` False: the swarm flies
+    the cruise whatever the caution orders (the closed loop before session 16)."""
     from gcs.app.assembly import control_params, make_estimator
     from gcs.app.config import config_for_scenario
     from gcs.control.controller import Controller, VehicleView
     from gcs.control.optimum import optimum_length_m, pooled_ratio, worst_ratio
+    from gcs.fleet.loss import LossWindows
     from models.estimator.snapshot import Snapshot
     from models.world.formation import slots
     from models.world.jamming import disruption
@@ -65,7 +75,14 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
     radii = np.array([j.r_tau(p_tau) for j in jams])
     clearance = np.full(n, math.inf)
     jammed = np.zeros(n, dtype=bool)
-    reaction_m = speed * (10.0 * 0.1 + 0.5)  # gcs.app.service at --speed 10 (the controller adds the tick period)
+    act_s = 10.0 * 0.1 + 0.5  # gcs.app.service at --speed 10: the upload's wall time and the turn
+    reaction_m = speed * act_s  # (the controller adds the tick period)
+    cycle_s = 1.0 / cfg.loop_hz + act_s + 1.0  # ... and the loss window's lag (gcs.app.service.LOSS_LAG_S)
+    mps = np.full(n, speed)  # each vehicle's speed: the cruise, or what the caution ordered
+    loss = [LossWindows() for _ in range(n)]
+    sent = np.zeros(n, dtype=np.int64)
+    received = np.zeros(n, dtype=np.int64)
+    slowed_s = 0.0  # vehicle s with some vehicle below the cruise
     t, end_t, first_t = 0.0, None, None
     while t < MAX_T_S:
         p_true = disruption(pos, jams)
@@ -77,9 +94,20 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
         dpdt = pm - history[-3] if len(history) >= 3 else np.zeros(n)
         snap = Snapshot(pos.copy(), vel.copy(), pm, dpdt, sc.world.comm_range_m, p_tau, sc.world.k, 100, t,
                         p_reported=np.ones(n, dtype=bool))  # JAM_P, as the sweep's vehicles report it
+        frames = rng.poisson(FRAMES_HZ * STEP_S, n)
+        sent += frames
+        received += np.where(jammed, 0, rng.binomial(frames, 1.0 - np.clip(p_true, 0.0, 1.0)))
+        for k in range(n):
+            loss[k].observe(t, int(sent[k]), int(received[k]))
         views = [VehicleView(k + 1, float(pos[k, 0]), float(pos[k, 1]), True, seq[k] + 1 if wps[k] is not None else -1,
-                             False, ver[k], float(pm[k])) for k in range(n)]
-        d = ctl.tick(t, snap, views, start=True, reaction_m=reaction_m, clock_rate=10.0)
+                             False, ver[k], float(pm[k]), loss=loss[k].trend() if loss[k].ready else None) for k in range(n)]
+        d = ctl.tick(t, snap, views, start=True, reaction_m=reaction_m, clock_rate=10.0, speed_mps=speed, cycle_s=cycle_s)
+        if d.speed is not None and caution:
+            told = speed if d.speed.speed_mps is None else min(d.speed.speed_mps, speed)
+            mps[:] = told
+            for sysid, v in (d.speed.per_vehicle or {}).items():
+                if 1 <= sysid <= n:
+                    mps[sysid - 1] = min(v, speed)
         for r in d.uploads:
             pending.append((t + UPLOAD_S, r.sysid - 1, np.array(r.waypoints, dtype=float), r.version))
             first_t = t if first_t is None else first_t
@@ -87,8 +115,9 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
         pending = [m for m in pending if m[0] > t]
         for _, k, w, v in landed:
             wps[k], seq[k], ver[k] = w, 0, v
+        slowed_s += STEP_S if np.any(mps < speed) else 0.0
         for k in range(n):
-            vel[k] = _advance(pos, k, wps[k], seq, speed * STEP_S, flown) / STEP_S
+            vel[k] = _advance(pos, k, wps[k], seq, float(mps[k]) * STEP_S, flown) / STEP_S
         if t > 1.0 and not pending and all(w is not None and s >= len(w) for w, s in zip(wps, seq)):
             end_t = t
             break
@@ -105,7 +134,7 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
     return {"ok": reached == n and not jammed.any(), "clearance": round(float(clearance.min()), 3) if len(radii) else None,
             "ratio": pooled_ratio(fl, opt), "worst": worst_ratio(fl, opt), "jammed": int(jammed.sum()),
             "flown_m": sum(fl[k] for k in ok), "optimum_m": sum(float(opt[k] or 0.0) for k in ok),
-            "time_s": mission_s, "optimum_s": t_opt, "why": "" if reached == n else f"reached {reached}/{n}, jammed {int(jammed.sum())}"}
+            "time_s": mission_s, "optimum_s": t_opt, "slowed_s": slowed_s, "why": "" if reached == n else f"reached {reached}/{n}, jammed {int(jammed.sum())}"}
 
 
 def _advance(pos: np.ndarray, k: int, path: np.ndarray | None, seq: list[int], step_m: float, flown: np.ndarray) -> np.ndarray:
