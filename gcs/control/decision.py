@@ -30,9 +30,11 @@ class ControlParams:
     avoidance: bool = True
     margin_m: float = 4.0
     sigma_margin: float = 2.0
-    # ... of which a zone far from every vehicle gets this share (gcs.control.zones; 1: all of it,
-    # the default: 0.5 flew shorter in the closed loop, not shown safe on a real sweep, docs/PATHS.md).
-    far_sigma_share: float = 1.0
+    # ... of which a zone far from every vehicle gets this share (gcs.control.zones; 1: all of it):
+    # none beyond ``ZoneParams.far_m`` of its core, all of it within ``near_m``. 0 since session 16:
+    # with a safe vehicle never inside a zone it flew 2-3 points shorter on both reported sweeps
+    # (docs/PATHS.md, eighth pass); before that, zones growing back onto a near swarm sent it in loops.
+    far_sigma_share: float = 0.0
     # Estimates less certain than this are not turned into zones (m, position std).
     max_zone_std_m: float = 60.0
     geofence: Any = None

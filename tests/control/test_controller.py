@@ -61,7 +61,7 @@ def test_a_zone_that_moves_a_little_uploads_nothing_new():
 
 def test_a_slot_inside_a_zone_is_approached_to_its_edge_and_flown_to_once_the_zone_clears():
     ctl, est, pos = _start(horizon_m=0.0)  # the zone over the slot, 300 m ahead, is acted on at once
-    est.set(300.0, 40.0, r_tau=30.0)  # covers the northern slot
+    est.set(290.0, 32.0, r_tau=28.0)  # covers the northern slot (28 m from it) with its core alone
     d = ctl.tick(1.0, _snap(pos, 1.0), _views(pos, ctl), start=False)
     cut = {r.sysid: r.waypoints[-1] for r in d.uploads}
     goal = ctl.goals[3]
