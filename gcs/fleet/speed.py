@@ -23,7 +23,13 @@ faster than planned flies through the reaction distance the zones were grown by.
   measured; the service grows the zones by the distance flown at it in one cycle.
 - **Held to it.** A vehicle measured more than ``FAST_SHARE`` faster than told, ``SETTLE_S``
   after it accepted (or, unanswered, was sent) the speed, is alerted and told again (pauses doubling from ``RETRY_S`` to
-  ``RETRY_MAX_S`` while it stays fast); a refusal or no answer is alerted likewise.
+  ``RETRY_MAX_S`` while it stays fast); a refusal or no answer is alerted likewise. So is one that flies
+  more than ``FAST_SHARE`` slower than told for ``FAST_SPAN_S`` while moving (never below ``MOVING_MPS``:
+  one holding a point, arrived or repositioned, is not held to its cruise). A COMMAND_ACK names the
+  command, not its parameters: where a caution's slow-down was superseded in flight by the end of the
+  caution, the slow-down's ACK was taken for the new speed's, the new one was lost on the jammed link,
+  and the vehicle crawled at 1.2 m/s to the end of the flight while the GCS believed it at 5 m/s
+  (sweep seed 2, scenario 2006: it never reached its slot).
 
 With ``enabled`` False (config ``command_speed``) nothing is sent: the vehicles fly their own
 cruise, which is measured and planned with all the same. Times: ``now`` wall s; samples in
@@ -48,6 +54,7 @@ WINDOW_S = 3.0  # vehicle s of speed samples the measured cruise is taken from
 FAST_SHARE = 1.2  # measured faster than told by more than this share: alert, tell again
 FAST_SPAN_S = 2.0  # vehicle s a vehicle must fly too fast before it is told again
 SETTLE_S = 3.0  # vehicle s after a vehicle was told before it is held to it (it decelerates)
+MOVING_MPS = 0.5  # a vehicle slower than this at any sample of the span is holding a point: not held to its cruise
 RETRY_S = 2.0  # wall s before a vehicle still too fast, or that refused, is told again
 RETRY_MAX_S = 16.0  # ... doubling up to this
 MAX_ALERTS = 32
@@ -114,7 +121,7 @@ class SpeedKeeper:
         self.acked: dict[int, int] = {}  # sysid -> the mode an ACK said it entered, told then, not yet in a heartbeat
         self.t_s: dict[int, float] = {}  # sysid -> its newest vehicle time seen
         self.alerts: deque[str] = deque(maxlen=MAX_ALERTS)
-        self.counters = {"sent": 0, "accepted": 0, "failed": 0, "too_fast": 0}
+        self.counters = {"sent": 0, "accepted": 0, "failed": 0, "too_fast": 0, "too_slow": 0}
         self._events: list[Any] = []
 
     # ---- what the plan uses -------------------------------------------------------------
@@ -162,7 +169,7 @@ class SpeedKeeper:
         else:
             return []
         self.tracks.setdefault(sysid, SpeedTrack()).add(t_s, speed)
-        return self._check_fast(sysid, comp, now, t_s)
+        return self._check_fast(sysid, comp, now, t_s) or self._check_slow(sysid, comp, now, t_s)
 
     def handle_timer(self, now: float) -> Out:
         out: Out = []
@@ -289,6 +296,22 @@ class SpeedKeeper:
         again = "told again" if self.enabled else "speed commands are off (command_speed)"
         self._alert(f"sysid {sysid}: flies {flies:.1f} m/s, told {told:.1f} m/s: {again}; planned at {flies:.1f} m/s")
         return self._tell(sysid, comp, told, now, t_s, f"measured {flies:.1f} m/s")
+
+    def _check_slow(self, sysid: int, comp: int, now: float, t_s: float) -> Out:
+        """Told again where it flies more than ``FAST_SHARE`` slower than told for ``FAST_SPAN_S``, moving
+        throughout (module doc, "Held to it")."""
+        if not self.enabled or sysid in self.commands or now < self.retry_at.get(sysid, -math.inf):
+            return []
+        told = self.target(sysid)
+        since = self.told_t.get(sysid, -math.inf) + SETTLE_S
+        track = self.tracks[sysid]
+        slowest, fastest = track.sustained(since), track.cruise(since)
+        if slowest is None or fastest is None or slowest < MOVING_MPS or fastest * FAST_SHARE >= told:
+            return []
+        self.counters["too_slow"] += 1
+        self._backoff(sysid, now)
+        self._alert(f"sysid {sysid}: flies {fastest:.1f} m/s, told {told:.1f} m/s: told again")
+        return self._tell(sysid, comp, told, now, t_s, f"measured {fastest:.1f} m/s")
 
     def _alert(self, text: str) -> None:
         if text not in self.alerts:

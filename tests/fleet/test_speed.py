@@ -176,3 +176,28 @@ def test_an_ack_to_another_ground_station_is_no_entry_and_a_failed_telling_is_to
     k.set_target(5.0, 1.0, "caution", flying, {1: 2.0})
     k.handle_message(1, 1, _ack(M.MAV_RESULT_FAILED), 1.1, 2.1, True)  # 2 m/s refused too
     assert _speed_commands(k.set_target(5.0, 2.0, "caution", flying, {1: 2.0})) == [(1, 1.0, 2.0, -1.0)]  # not taken: again
+
+
+def test_a_vehicle_flying_slower_than_told_is_told_again_but_not_one_holding_a_point() -> None:
+    # A COMMAND_ACK names the command, not its speed: a slow-down's ACK taken for a newer speed's, the newer
+    # command lost on a jammed link, and the vehicle crawls on at the old speed (sweep seed 2, scenario 2006)
+    k, r = _keeper(), Radio(1)
+    k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.0, 0.0, True)
+    k.handle_message(1, 1, _ack(), 0.1, 0.1, True)  # 5 m/s, taken
+    assert not _speed_commands(_fly(k, r, 0.2, SETTLE_S - 0.5, 1.2, 1.0))  # still settling: not held to it
+    again = _fly(k, r, SETTLE_S, FAST_SPAN_S + 0.4, 1.2, 2.0)  # crawling at 1.2 m/s, told 5
+    assert _speed_commands(again) == [(1, 1.0, 5.0, -1.0)]
+    assert any("flies 1.2 m/s, told 5.0 m/s: told again" in a for a in k.alerts)
+    k.handle_message(1, 1, _ack(), 2.5, 2.5, True)
+    assert not _speed_commands(_fly(k, r, SETTLE_S + FAST_SPAN_S + 0.6, 1.0, 1.2, 2.6))  # no second telling within RETRY_S
+    hover, hr = _keeper(), Radio(1)  # arrived: holding its last waypoint in AUTO
+    hover.handle_message(1, 1, hr.frame(heartbeat(AUTO, armed=True)), 0.0, 0.0, True)
+    hover.handle_message(1, 1, _ack(), 0.1, 0.1, True)
+    assert not _speed_commands(_fly(hover, hr, 0.2, SETTLE_S + FAST_SPAN_S + 2.0, 0.1, 1.0))
+    told = _keeper()  # a caution told it 1.2 m/s, and it flies that: nothing to correct
+    tr = Radio(1)
+    told.handle_message(1, 1, tr.frame(heartbeat(AUTO, armed=True)), 0.0, 0.0, True)
+    told.handle_message(1, 1, _ack(), 0.1, 0.1, True)
+    told.set_target(1.2, 0.2, "caution", [(1, 1, 0.2)])
+    told.handle_message(1, 1, _ack(), 0.3, 0.3, True)
+    assert not _speed_commands(_fly(told, tr, 0.4, SETTLE_S + FAST_SPAN_S + 2.0, 1.2, 1.0))
