@@ -17,9 +17,12 @@ planner keeps out of. What the raw estimate does not give:
    two danger radii the nearest vehicle is from the centre.
 3. *Near and far.* The uncertainty term is ``sigma_k * std`` once a vehicle is within
    ``near_m`` of the zone's core, ``far_sigma_share`` of it beyond ``far_m`` (linear between;
-   1 by default, the whole multiple everywhere): an early, far estimate's std shrinks before
-   the swarm gets there, so it need not set the detour (the tightening and the urgent re-plan
-   follow the zone as it changes).
+   1 here, the whole multiple everywhere; the controller's default is 0,
+   ``ControlParams.far_sigma_share``): an early, far estimate's std shrinks before the swarm
+   gets there (as the swarm's distance to the jammer to the power 1.5 in the sweeps' flights),
+   so it need not set the detour (the tightening and the urgent re-plan follow the zone as it
+   changes, and the clip of 4 keeps a zone that grows back near the swarm off the vehicles
+   that measure themselves safe: without it, that growth sent a sweep flight in loops).
 4. *The measured P bounds the zone.* ``radius = r_tau + margin_m + min(sigma_k * std,
    max_extra_m)``; a vehicle whose measured P (plus two binomial standard errors of its
    window) is below ``safe_share * P_tau`` is demonstrably outside the danger disc, so
