@@ -33,6 +33,7 @@ import numpy as np
 from models.world.scenario import Scenario
 
 UPLOAD_S = 1.0  # vehicle s from a decision to the mission flown (~0.1 s wall at --speed 10)
+CLOCK_RATE = 10.0  # vehicle s per wall s the service's delays are counted at (--speed 10)
 # frames a vehicle sends a second: the stub's telemetry streams (sitl_stub.telemetry.STREAMS)
 FRAMES_HZ = 36
 STEP_S = 0.5
@@ -44,6 +45,7 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
     """Fly ``sc`` once in this process; the sweep's score fields. ``caution`` False: the swarm flies
     the cruise whatever the caution orders (the closed loop before session 16)."""
     from gcs.app.assembly import control_params, make_estimator
+    from gcs.app.service import LOSS_LAG_S, REACTION_TURN_S, REACTION_WALL_S
     from gcs.app.config import config_for_scenario
     from gcs.control.controller import Controller, VehicleView
     from gcs.control.optimum import optimum_length_m, pooled_ratio, worst_ratio
@@ -75,9 +77,9 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
     radii = np.array([j.r_tau(p_tau) for j in jams])
     clearance = np.full(n, math.inf)
     jammed = np.zeros(n, dtype=bool)
-    act_s = 10.0 * 0.1 + 0.5  # gcs.app.service at --speed 10: the upload's wall time and the turn
+    act_s = CLOCK_RATE * REACTION_WALL_S + REACTION_TURN_S  # gcs.app.service: the upload's wall time and the turn
     reaction_m = speed * act_s  # (the controller adds the tick period)
-    cycle_s = 1.0 / cfg.loop_hz + act_s + 1.0  # ... and the loss window's lag (gcs.app.service.LOSS_LAG_S)
+    cycle_s = 1.0 / cfg.loop_hz + act_s + LOSS_LAG_S  # ... and the loss window's lag
     mps = np.full(n, speed)  # each vehicle's speed: the cruise, or what the caution ordered
     loss = [LossWindows() for _ in range(n)]
     sent = np.zeros(n, dtype=np.int64)
@@ -101,7 +103,7 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
             loss[k].observe(t, int(sent[k]), int(received[k]))
         views = [VehicleView(k + 1, float(pos[k, 0]), float(pos[k, 1]), True, seq[k] + 1 if wps[k] is not None else -1,
                              False, ver[k], float(pm[k]), loss=loss[k].trend() if loss[k].ready else None) for k in range(n)]
-        d = ctl.tick(t, snap, views, start=True, reaction_m=reaction_m, clock_rate=10.0, speed_mps=speed, cycle_s=cycle_s)
+        d = ctl.tick(t, snap, views, start=True, reaction_m=reaction_m, clock_rate=CLOCK_RATE, speed_mps=speed, cycle_s=cycle_s)
         if d.speed is not None and caution:
             told = speed if d.speed.speed_mps is None else min(d.speed.speed_mps, speed)
             mps[:] = told

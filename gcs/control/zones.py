@@ -254,13 +254,15 @@ class ZoneKeeper:
         t.footprints.append((float(c[0]), float(c[1]), radius))
         radius += q.reaction_share * min(max(extra_m, 0.0), grew)
         if len(pos) and np.any(safe):
-            tight = float(dist[safe].min()) - q.clip_gap_m
-            if self.jam_p:  # the pad too, as far as the zone would reach past the vehicle beyond a pad (module doc, 4)
-                tight -= min(q.clip_pad_m, max(radius - tight - q.clip_pad_m, 0.0))
+            outside = float(dist[safe].min()) - q.clip_gap_m  # just outside the nearest safe vehicle
+            tight = outside
             keep = q.cliff_keep_share * spread if self.link_loss else 0.0
             floor = r_tau + q.floor_m + keep
-            if self.jam_p:  # the vehicle's own P outranks an r_tau that puts it inside the disc (module doc, 4)
-                floor = min(floor, float(dist[safe].min()) - q.clip_gap_m)
+            if self.jam_p:  # module doc, 4
+                # the pad too, as far as the zone would reach past the vehicle beyond a pad; and the vehicle's
+                # own P outranks an r_tau that puts it inside the disc
+                tight -= min(q.clip_pad_m, max(radius - outside - q.clip_pad_m, 0.0))
+                floor = min(floor, outside)
             radius = min(radius, max(tight, floor))
         spread = max(0.0, min(spread, radius - r_tau - q.floor_m))
         return Zone(float(c[0]), float(c[1]), float(radius), float(spread))

@@ -87,7 +87,8 @@ class SpeedTrack:
         """The slowest median of three samples in a row since ``since_s``, once those samples
         span ``FAST_SPAN_S`` (None before): a vehicle is held to its speed only when it has
         flown too fast for that long, not for the second between an autopilot forgetting the
-        speed on a mode change (ArduCopter) and the heartbeat that tells the GCS so."""
+        speed on a mode change (ArduCopter) and the heartbeat that tells the GCS so; and held
+        to it for flying too slow only while this stays above ``MOVING_MPS`` (it kept moving)."""
         s = [(t, v) for t, v in self.samples if t >= since_s]
         if len(s) < 3 or s[-1][0] - s[0][0] < FAST_SPAN_S:
             return None
