@@ -169,8 +169,13 @@ class SpeedKeeper:
             speed = float(msg.groundspeed)
         else:
             return []
-        self.tracks.setdefault(sysid, SpeedTrack()).add(t_s, speed)
-        return self._check_fast(sysid, comp, now, t_s) or self._check_slow(sysid, comp, now, t_s)
+        track = self.tracks.setdefault(sysid, SpeedTrack())
+        track.add(t_s, speed)
+        since = self.told_t.get(sysid, -math.inf) + SETTLE_S
+        slowest = track.sustained(since)  # both checks start from it: once per report
+        if slowest is None:
+            return []
+        return self._check_fast(sysid, comp, now, t_s, slowest) or self._check_slow(sysid, comp, now, t_s, since, slowest)
 
     def handle_timer(self, now: float) -> Out:
         out: Out = []
@@ -282,11 +287,10 @@ class SpeedKeeper:
         n = self.tries[sysid] = self.tries.get(sysid, 0) + 1
         self.retry_at[sysid] = now + min(RETRY_S * 2 ** (n - 1), RETRY_MAX_S)
 
-    def _check_fast(self, sysid: int, comp: int, now: float, t_s: float) -> Out:
+    def _check_fast(self, sysid: int, comp: int, now: float, t_s: float, cruise: float) -> Out:
+        """Told again where even its slowest since it settled (``cruise``, ``SpeedTrack.sustained``) is too fast."""
         told = self.target(sysid)
-        since = self.told_t.get(sysid, -math.inf) + SETTLE_S
-        cruise = self.tracks[sysid].sustained(since)
-        if cruise is None or cruise <= FAST_SHARE * told or now < self.retry_at.get(sysid, -math.inf) or sysid in self.commands:
+        if cruise <= FAST_SHARE * told or now < self.retry_at.get(sysid, -math.inf) or sysid in self.commands:
             return []
         self.counters["too_fast"] += 1
         self._backoff(sysid, now)
@@ -298,16 +302,15 @@ class SpeedKeeper:
         self._alert(f"sysid {sysid}: flies {flies:.1f} m/s, told {told:.1f} m/s: {again}; planned at {flies:.1f} m/s")
         return self._tell(sysid, comp, told, now, t_s, f"measured {flies:.1f} m/s")
 
-    def _check_slow(self, sysid: int, comp: int, now: float, t_s: float) -> Out:
+    def _check_slow(self, sysid: int, comp: int, now: float, t_s: float, since: float, slowest: float) -> Out:
         """Told again where it flies more than ``FAST_SHARE`` slower than told for ``FAST_SPAN_S``, moving
-        throughout (module doc, "Held to it")."""
-        if not self.enabled or sysid in self.commands or now < self.retry_at.get(sysid, -math.inf):
-            return []
+        throughout (``slowest`` since ``since`` at least ``MOVING_MPS``; module doc, "Held to it")."""
         told = self.target(sysid)
-        since = self.told_t.get(sysid, -math.inf) + SETTLE_S
-        track = self.tracks[sysid]
-        slowest, fastest = track.sustained(since), track.cruise(since)
-        if slowest is None or fastest is None or slowest < MOVING_MPS or fastest * FAST_SHARE >= told:
+        if (not self.enabled or slowest < MOVING_MPS or slowest * FAST_SHARE >= told or sysid in self.commands
+                or now < self.retry_at.get(sysid, -math.inf)):
+            return []  # the slowest at its speed: so was the fastest (the usual case, decided without it)
+        fastest = self.tracks[sysid].cruise(since)
+        if fastest is None or fastest * FAST_SHARE >= told:
             return []
         self.counters["too_slow"] += 1
         self._backoff(sysid, now)
