@@ -42,8 +42,13 @@ STEP_MIN_S = 0.01  # the world is not stepped more finely than this (simulated s
 WAIT_MIN_S, WAIT_MAX_S = 0.001, 0.05  # bounds of one select() wait (wall s)
 PROGRESS_PERIOD_S = 10.0  # simulated seconds between progress lines
 RECV_BURST = 64  # datagrams read from one socket per turn, so no vehicle starves the rest
-# wall seconds one turn may spend reading, so a flood leaves the sending its share; the
-# sockets are served from a rotating start, so the budget does not always end on the same ones
+# CPU seconds of the stub's thread one turn may spend reading, so a flood leaves the sending its
+# share; the sockets are served from a rotating start, so the budget does not always end on the
+# same ones. CPU, not wall: on a busy machine (or beside the threads of a test process) the wall
+# clock runs on while the thread waits for a core or the GIL, and a wall budget spent waiting read
+# nothing: one datagram a turn or none, and the backlog grew to seconds (a mission upload's items
+# answered 7 s late, the GCS's resends piling up behind them). Each readable socket is read at
+# least once a turn, so input always moves.
 RECV_BUDGET_S = 0.004
 
 
@@ -174,7 +179,7 @@ class Stub:
         self._turns += 1
         if readable:
             k = self._turns % len(readable)
-            deadline = time.monotonic() + RECV_BUDGET_S
+            deadline = time.thread_time() + RECV_BUDGET_S
             for i in readable[k:] + readable[:k]:
                 if not self._receive(i, now, wall, deadline):
                     break
@@ -217,10 +222,11 @@ class Stub:
                 self._send(v, msg)
 
     def _receive(self, i: int, now: float, wall: float, deadline: float) -> bool:
-        """Read and handle up to RECV_BURST datagrams of vehicle ``i``; False once past ``deadline`` (wall)."""
+        """Read and handle up to RECV_BURST datagrams of vehicle ``i``, the first whatever the time; False
+        once past ``deadline`` (the thread's CPU time, ``time.thread_time``)."""
         v, sock = self.vehicles[i], self.socks[i]
-        for _ in range(RECV_BURST):
-            if time.monotonic() > deadline:
+        for n in range(RECV_BURST):
+            if n and time.thread_time() > deadline:
                 return False
             try:
                 data, addr = sock.recvfrom(65535)

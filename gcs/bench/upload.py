@@ -101,6 +101,8 @@ def drive(jobs: Sequence[tuple[Link, Any]], limit_s: float) -> list[Outcome]:
             for k, ((link, machine), out) in enumerate(zip(jobs, outs)):
                 if not out.done:
                     _step(link, machine, out, k in ready, t0)
+                    if out.done:  # its link stays readable (telemetry): selecting it would spin this loop
+                        sel.unregister(link.fileno())
     finally:
         sel.close()
     for (_, machine), out in zip(jobs, outs):
