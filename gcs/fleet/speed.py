@@ -25,7 +25,9 @@ faster than planned flies through the reaction distance the zones were grown by.
   after it accepted (or, unanswered, was sent) the speed, is alerted and told again (pauses doubling from ``RETRY_S`` to
   ``RETRY_MAX_S`` while it stays fast); a refusal or no answer is alerted likewise. So is one that flies
   more than ``FAST_SHARE`` slower than told for ``FAST_SPAN_S`` while moving (never below ``MOVING_MPS``:
-  one holding a point, arrived or repositioned, is not held to its cruise). A COMMAND_ACK names the
+  one holding a point, arrived or repositioned, is not held to its cruise) and steadily (within
+  ``STEADY_SHARE`` of the speed told: a vehicle braking for a sharp corner and speeding up again spends
+  2-3 s at 1-4 m/s told 5, and was told again; CI, the paper swarm as PX4 on a loaded machine). A COMMAND_ACK names the
   command, not its parameters: where a caution's slow-down was superseded in flight by the end of the
   caution, the slow-down's ACK was taken for the new speed's, the new one was lost on the jammed link,
   and the vehicle crawled at 1.2 m/s to the end of the flight while the GCS believed it at 5 m/s
@@ -55,6 +57,9 @@ FAST_SHARE = 1.2  # measured faster than told by more than this share: alert, te
 FAST_SPAN_S = 2.0  # vehicle s a vehicle must fly too fast before it is told again
 SETTLE_S = 3.0  # vehicle s after a vehicle was told before it is held to it (it decelerates)
 MOVING_MPS = 0.5  # a vehicle slower than this at any sample of the span is holding a point: not held to its cruise
+# a vehicle held to its cruise for flying slow flies steadily slow: the span's fastest and slowest (medians of
+# three) within this share of the speed told. One slowing for a corner and speeding up again is not.
+STEADY_SHARE = 0.1
 RETRY_S = 2.0  # wall s before a vehicle still too fast, or that refused, is told again
 RETRY_MAX_S = 16.0  # ... doubling up to this
 MAX_ALERTS = 32
@@ -304,14 +309,15 @@ class SpeedKeeper:
 
     def _check_slow(self, sysid: int, comp: int, now: float, t_s: float, since: float, slowest: float) -> Out:
         """Told again where it flies more than ``FAST_SHARE`` slower than told for ``FAST_SPAN_S``, moving
-        throughout (``slowest`` since ``since`` at least ``MOVING_MPS``; module doc, "Held to it")."""
+        throughout (``slowest`` since ``since`` at least ``MOVING_MPS``) and steadily (``STEADY_SHARE``;
+        module doc, "Held to it")."""
         told = self.target(sysid)
         if (not self.enabled or slowest < MOVING_MPS or slowest * FAST_SHARE >= told or sysid in self.commands
                 or now < self.retry_at.get(sysid, -math.inf)):
             return []  # the slowest at its speed: so was the fastest (the usual case, decided without it)
         fastest = self.tracks[sysid].cruise(since)
-        if fastest is None or fastest * FAST_SHARE >= told:
-            return []
+        if fastest is None or fastest * FAST_SHARE >= told or fastest - slowest > STEADY_SHARE * told:
+            return []  # at its speed somewhere in the span, or changing speed: a turn, not a cruise
         self.counters["too_slow"] += 1
         self._backoff(sysid, now)
         self._alert(f"sysid {sysid}: flies {fastest:.1f} m/s, told {told:.1f} m/s: told again")

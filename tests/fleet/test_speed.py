@@ -178,6 +178,22 @@ def test_an_ack_to_another_ground_station_is_no_entry_and_a_failed_telling_is_to
     assert _speed_commands(k.set_target(5.0, 2.0, "caution", flying, {1: 2.0})) == [(1, 1.0, 2.0, -1.0)]  # not taken: again
 
 
+def test_a_vehicle_slowing_for_a_corner_is_not_told_again() -> None:
+    # braking for a sharp turn at 2.5 m/s/s and speeding up again: 2-3 s below 4 m/s, told 5 (CI: the paper
+    # swarm as PX4 on a loaded machine was alerted "flies 3.1 m/s, told 5.0 m/s: told again")
+    k, r = _keeper(), Radio(1)
+    k.handle_message(1, 1, r.frame(heartbeat(AUTO, armed=True)), 0.0, 0.0, True)
+    k.handle_message(1, 1, _ack(), 0.1, 0.1, True)
+    assert not _speed_commands(_fly(k, r, 0.2, SETTLE_S - 1.0, 5.0, 1.0))
+    # it brakes as it settles: the span it is held to from then on never sees its cruise again until out of the turn
+    corner = [5.0 - 0.5 * i for i in range(9)] + [1.0] * 3 + [1.0 + 0.5 * i for i in range(9)]  # 5 -> 1 -> 5 m/s, 4.2 s
+    out: list[tuple[int, Any]] = []
+    for i, v in enumerate(corner):
+        t = SETTLE_S - 0.6 + i / 5
+        out += k.handle_message(1, 1, r.frame(position(t, 36.0, 127.0, vn=v)), 2.0, t, True)
+    assert not _speed_commands(out) and k.counters["too_slow"] == 0, k.alerts
+
+
 def test_a_vehicle_flying_slower_than_told_is_told_again_but_not_one_holding_a_point() -> None:
     # A COMMAND_ACK names the command, not its speed: a slow-down's ACK taken for a newer speed's, the newer
     # command lost on a jammed link, and the vehicle crawls on at the old speed (sweep seed 2, scenario 2006)
