@@ -37,6 +37,8 @@ than every ``MIN_WALL_S`` wall seconds, and once more at exit::
       },
       "min_clearance_m": 87.5,        # the smallest over all vehicles
       "min_contour_distance_m": 89.0, # the same for the 50 %-loss contour
+      "min_separation_m": 9.8,        # the closest two airborne vehicles came (3-D), null before two flew
+      "separation": {"sysids": [2, 4], "t_s": 47.8},   # which two, and when
       "counters": {                   # dropped and refused input (Stub.counters(), vehicle.COUNTER_NAMES)
         "total": {"datagrams": 120, "invalid": 3, "bad_crc": 1, "unsigned": 2, ...},
         "vehicles": {"1": {"datagrams": 60, ...}}
@@ -48,6 +50,11 @@ the distance to the nearest danger-disc edge (radius ``r_tau``, or ``r50`` for t
 contour); for sinr jammers the distance to the true contour, traced round each jammer
 (not a disc: shadowing and the GCS's own signal bend it). Null where there is no jammer.
 The recorder here is pure; ``write_atomic`` is the only I/O.
+
+Separation is measured at every world step between every two vehicles in the air (3-D, so
+one climbing under another counts its height), for swarms up to ``SEPARATION_MAX_N``
+(quadratic; a larger swarm gets null). The stub does not model collisions: a separation
+near zero is two real vehicles touching.
 
 The track is bounded: at most ``TRACK_MAX_POINTS`` points per vehicle (an hour at 1 Hz).
 When the tracks would grow past that, every other point is dropped and the period
@@ -78,6 +85,7 @@ SCHEMA = "antijam/sitl-truth/1"
 TRACK_PERIOD_S = 1.0
 TRACK_MAX_POINTS = 3600
 MIN_WALL_S = 0.5
+SEPARATION_MAX_N = 200  # vehicles up to which separation is measured (pairs at every step)
 
 
 class TruthRecorder:
@@ -98,6 +106,8 @@ class TruthRecorder:
         self.tracks: list[list[list[float]]] = [[] for _ in range(world.n)]
         self.track_period_s = TRACK_PERIOD_S
         self._next_track_t = 0.0
+        self.min_separation_m = math.inf
+        self.separation: dict[str, Any] | None = None  # the closest pair's sysids and time
         self.observe(world, 0.0)
 
     def observe(self, world: World, now: float) -> None:
@@ -109,6 +119,7 @@ class TruthRecorder:
             self.min_contour_m = self.min_clearance_m.copy()
         else:
             _lower(self.min_contour_m, world.pos, self._half_discs, self.field.contour_distance)
+        self._separate(world, now)
         if now >= self._next_track_t:
             t = round(now, 3)
             for i, (x, y) in enumerate(world.pos.tolist()):
@@ -117,6 +128,19 @@ class TruthRecorder:
                 self._thin_tracks()
             period = self.track_period_s
             self._next_track_t = math.floor(now / period + 1e-9) * period + period
+
+    def _separate(self, world: World, now: float) -> None:
+        """Lower ``min_separation_m`` to the closest two airborne vehicles now (module doc)."""
+        up = np.flatnonzero(world.airborne())
+        if len(up) < 2 or world.n > SEPARATION_MAX_N:
+            return
+        p = np.column_stack([world.pos[up], world.alt[up]])
+        gaps = np.linalg.norm(p[:, None] - p[None], axis=-1)
+        gaps[np.diag_indices(len(up))] = np.inf
+        a, b = np.unravel_index(int(np.argmin(gaps)), gaps.shape)
+        if gaps[a, b] < self.min_separation_m:
+            self.min_separation_m = float(gaps[a, b])
+            self.separation = {"sysids": sorted([int(up[a]) + 1, int(up[b]) + 1]), "t_s": round(now, 3)}
 
     def _thin_tracks(self) -> None:
         """Keep every other track point (the first one included) and double the period."""
@@ -145,6 +169,7 @@ class TruthRecorder:
             "p_tau": self.p_tau, "comm_range_m": self.comm_range_m, "vehicles": vehicles,
             "min_clearance_m": _num(self.min_clearance_m.min()) if world.n else None,
             "min_contour_distance_m": _num(self.min_contour_m.min()) if world.n else None,
+            "min_separation_m": _num(self.min_separation_m), "separation": self.separation,
         }
 
 

@@ -6,7 +6,8 @@ Fields: ``reached`` (sysids that reached the target), ``jammed`` (sysids ever in
 danger radius), ``regrouped`` (the survivors all reached the target and form one
 connected communication graph there: every vehicle within comm range of the group),
 ``min_clearance_m`` (smallest distance from any vehicle to any danger-zone edge;
-negative inside), ``mission_time_s`` (vehicle seconds from the first mission upload to
+negative inside), ``min_separation_m`` and ``separation`` (the closest two airborne vehicles
+came, 3-D, which two and when: the stub's truth, ``sitl_stub.truth``), ``mission_time_s`` (vehicle seconds from the first mission upload to
 the last arrival, or to the end of the run), ``path_length_m`` (per sysid),
 ``estimate_error_m`` (jammer position error over time, with the swarm's distance to
 the jammer), ``uploads`` (missions uploaded, retries, failures).
@@ -180,6 +181,8 @@ def build_report(truth: dict[str, Any], rec: GcsRecord, comm_range_m: float,
         "jammed": jammed,
         "regrouped": regrouped,
         "min_clearance_m": _finite(truth.get("min_clearance_m")),
+        "min_separation_m": _finite(truth.get("min_separation_m")),
+        "separation": truth.get("separation") if isinstance(truth.get("separation"), dict) else None,
         "mission_time_s": mission_time_s,
         "path_length_m": {str(s): round(float(v.get("path_length_m", 0.0)), 2) for s, v in sorted(vehicles.items())},
         **_optimum(truth, vehicles, mission_time_s, speed_mps),

@@ -85,6 +85,7 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
     sent = np.zeros(n, dtype=np.int64)
     received = np.zeros(n, dtype=np.int64)
     slowed_s = 0.0  # vehicle s with some vehicle below the cruise
+    separation = math.inf  # the closest two vehicles came (m)
     t, end_t, first_t = 0.0, None, None
     while t < MAX_T_S:
         p_true = disruption(pos, jams)
@@ -120,6 +121,9 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
         slowed_s += STEP_S if np.any(mps < speed) else 0.0
         for k in range(n):
             vel[k] = _advance(pos, k, wps[k], seq, float(mps[k]) * STEP_S, flown) / STEP_S
+        if n > 1:
+            gaps = np.linalg.norm(pos[:, None] - pos[None], axis=-1)
+            separation = min(separation, float(gaps[np.triu_indices(n, 1)].min()))
         if t > 1.0 and not pending and all(w is not None and s >= len(w) for w, s in zip(wps, seq)):
             end_t = t
             break
@@ -136,7 +140,9 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
     return {"ok": reached == n and not jammed.any(), "clearance": round(float(clearance.min()), 3) if len(radii) else None,
             "ratio": pooled_ratio(fl, opt), "worst": worst_ratio(fl, opt), "jammed": int(jammed.sum()),
             "flown_m": sum(fl[k] for k in ok), "optimum_m": sum(float(opt[k] or 0.0) for k in ok),
-            "time_s": mission_s, "optimum_s": t_opt, "slowed_s": slowed_s, "why": "" if reached == n else f"reached {reached}/{n}, jammed {int(jammed.sum())}"}
+            "time_s": mission_s, "optimum_s": t_opt, "slowed_s": slowed_s,
+            "vehicle_ratios": {k + 1: round(fl[k] / float(opt[k]), 4) for k in ok if opt[k]},
+            "separation_m": round(separation, 2) if math.isfinite(separation) else None, "why": "" if reached == n else f"reached {reached}/{n}, jammed {int(jammed.sum())}"}
 
 
 def _advance(pos: np.ndarray, k: int, path: np.ndarray | None, seq: list[int], step_m: float, flown: np.ndarray) -> np.ndarray:

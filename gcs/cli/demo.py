@@ -117,7 +117,8 @@ def run(args: argparse.Namespace) -> int:
     _figures(out, say)
     r = res.report
     print(f"reached {len(r['reached'])}/{r['vehicles']}, jammed {r['jammed']}, regrouped {r['regrouped']}, "
-          f"min clearance {r['min_clearance_m']} m, mission {r['mission_time_s']} s, "
+          f"min clearance {r['min_clearance_m']} m, closest two vehicles {r.get('min_separation_m')} m, "
+          f"mission {r['mission_time_s']} s, "
           f"uploads {json.dumps(r['uploads'])}, reaction median/max {_reaction(r)}; wall {res.wall_s:.1f} s")
     print(f"wrote {out / 'report.json'}")
     sys.stdout.flush()

@@ -30,8 +30,9 @@ the known-jammer optimum (``gcs.control.optimum``, each report's ``path_optimum_
 ``path_ratio`` is flown over optimum pooled over every vehicle of every flight,
 ``path_ratio_worst`` the worst single vehicle's, ``time_ratio`` the mission times over the
 optimum's times (pooled), ``worst_clearance_m`` the smallest distance any vehicle kept to a
-true danger-disc edge. ``--json``: the last line is ``{"n", "succeeded", "jammed",
-"worst_clearance_m", "path_ratio", "path_ratio_worst", "time_ratio"}``.
+true danger-disc edge, ``worst_separation_m`` the closest two vehicles of one flight came (each
+report's ``min_separation_m``). ``--json``: the last line is ``{"n", "succeeded", "jammed",
+"worst_clearance_m", "worst_separation_m", "path_ratio", "path_ratio_worst", "time_ratio"}``.
 ``--world sinr``, ``--no-jam-p`` and ``--cruise-mps X`` fly the same geometry in other worlds:
 jammers that follow the SINR law, vehicles that send no JAM_P, a cruise speed of the
 vehicles' own (``gcs.cli.sweep_worlds`` documents the ranges drawn).
@@ -224,7 +225,8 @@ def score(sc: Scenario, res: dict[str, Any]) -> dict[str, Any]:
     opt = {k: v for k, v in rep["path_optimum_m"].items() if v is not None}
     ok = len(rep["reached"]) == n and not rep["jammed"]
     why = "" if ok else f"reached {len(rep['reached'])}/{n}, jammed {rep['jammed']}"
-    return {"ok": ok, "clearance": rep["min_clearance_m"], "ratio": rep["path_ratio"], "worst": rep["path_ratio_worst"],
+    return {"ok": ok, "clearance": rep["min_clearance_m"], "separation": rep.get("min_separation_m"),
+            "ratio": rep["path_ratio"], "worst": rep["path_ratio_worst"],
             "jammed": len(rep["jammed"]), "flown_m": sum(float(rep["path_length_m"][k]) for k in opt),
             "optimum_m": sum(float(v) for v in opt.values()), "time_s": float(rep["mission_time_s"]),
             "optimum_s": float(rep["optimum_time_s"] or 0.0), "why": why,
@@ -234,6 +236,7 @@ def score(sc: Scenario, res: dict[str, Any]) -> dict[str, Any]:
 def totals(n: int, scores: list[dict[str, Any]]) -> dict[str, Any]:
     """The sweep's totals (module doc): pooled ratios, the worst vehicle, the worst clearance."""
     clear = [s["clearance"] for s in scores if s.get("clearance") is not None]
+    apart = [s["separation"] for s in scores if s.get("separation") is not None]
     worst = [s["worst"] for s in scores if s.get("worst") is not None]
     flown, opt = sum(s.get("flown_m", 0.0) for s in scores), sum(s.get("optimum_m", 0.0) for s in scores)
     t, t_opt = sum(s.get("time_s", 0.0) for s in scores if s.get("optimum_s")), sum(s.get("optimum_s", 0.0) for s in scores)
@@ -242,6 +245,7 @@ def totals(n: int, scores: list[dict[str, Any]]) -> dict[str, Any]:
         "succeeded": sum(1 for s in scores if s.get("ok")),
         "jammed": sum(s.get("jammed", 0) for s in scores),
         "worst_clearance_m": min(clear) if clear else None,
+        "worst_separation_m": min(apart) if apart else None,
         "path_ratio": round(flown / opt, 4) if opt > 0 else None,
         "path_ratio_worst": round(max(worst), 4) if worst else None,
         "time_ratio": round(t / t_opt, 4) if t_opt > 0 else None,
@@ -272,6 +276,7 @@ def _line(k: int, n: int, sc: Scenario, s: dict[str, Any], wall_s: float) -> str
     jams = zone_text(sc)
     time_ratio = round(s["time_s"] / s["optimum_s"], 3) if s["optimum_s"] else None
     return (f"[{k}/{n}] scenario {sc.seed}: {'ok  ' if s['ok'] else 'FAIL'} clearance {s['clearance']} m, "
+            f"separation {s.get('separation')} m, "
             f"path ratio {s['ratio']} (worst vehicle {s['worst']}), time ratio {time_ratio}, {wall_s} s ({jams}) {s['why']}")
 
 
@@ -308,7 +313,8 @@ def run(args: argparse.Namespace) -> int:
 def _print_totals(total: dict[str, Any], n: int, t0: float, as_json: bool) -> None:
     share = f"{100.0 * total['succeeded'] / n:.0f} %" if n else "-"
     print(f"succeeded {total['succeeded']}/{n} ({share}), "
-          f"jammed {total['jammed']}, worst clearance {total['worst_clearance_m']} m, path ratio to the "
+          f"jammed {total['jammed']}, worst clearance {total['worst_clearance_m']} m, "
+          f"closest two vehicles {total['worst_separation_m']} m, path ratio to the "
           f"known-jammer optimum {total['path_ratio']} (worst vehicle {total['path_ratio_worst']}), "
           f"time ratio {total['time_ratio']}, reaction median {total['reaction_s']['median']} s "
           f"(max {total['reaction_s']['max']} s), {time.monotonic() - t0:.0f} s wall", flush=True)

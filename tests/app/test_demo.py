@@ -26,7 +26,8 @@ ROOT = Path(__file__).resolve().parents[2]
 # main 1.20-1.33).
 PAPER_PATH_RATIO = 1.5
 KEYS = {"reached", "jammed", "regrouped", "min_clearance_m", "mission_time_s", "path_length_m", "estimate_error_m", "uploads",
-        "path_optimum_m", "clearance_m", "path_ratio", "path_ratio_worst", "optimum_time_s", "time_ratio", "reaction_s"}
+        "path_optimum_m", "clearance_m", "path_ratio", "path_ratio_worst", "optimum_time_s", "time_ratio", "reaction_s",
+        "min_separation_m", "separation"}
 
 
 def test_demo_paper_scenario_reaches_the_target_unjammed_in_under_a_minute(demo: dict[str, Any]) -> None:

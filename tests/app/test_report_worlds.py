@@ -60,3 +60,11 @@ def test_a_truth_file_without_discs_reads_each_jammers_r_tau() -> None:
              "jammers": [{"x": 150.0, "y": 0.0, "A": 0.966, "r_tau_m": 20.0}]}
     rep = build_report(truth, GcsRecord(goals={1: (300.0, 0.0)}), 20.0)
     assert rep["path_optimum_m"]["1"] == pytest.approx(optimum_length_m((0, 0), (300, 0), [(150.0, 0.0, 20.0)]), abs=0.01)
+    assert rep["min_separation_m"] is None and rep["separation"] is None  # an older file: not measured, not made up
+
+
+def test_the_report_says_how_close_two_vehicles_came() -> None:
+    truth = {"vehicles": {s: {"x": 300.0, "y": 0.0, "path_length_m": 300.0, "track": [[0.0, 0.0, 0.0]]} for s in ("1", "2")},
+             "min_separation_m": 0.8, "separation": {"sysids": [1, 2], "t_s": 41.5}}
+    rep = build_report(truth, GcsRecord(goals={1: (300.0, 0.0), 2: (300.0, 0.0)}), 20.0)
+    assert rep["min_separation_m"] == 0.8 and rep["separation"] == {"sysids": [1, 2], "t_s": 41.5}

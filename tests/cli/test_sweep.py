@@ -48,8 +48,9 @@ def test_small_sweep_prints_totals_as_json(tmp_path: Path) -> None:
     assert r.returncode == 0, r.stderr[-2000:]
     lines = r.stdout.strip().splitlines()
     last = json.loads(lines[-1])
-    assert set(last) == {"n", "succeeded", "jammed", "worst_clearance_m", "path_ratio", "path_ratio_worst", "time_ratio",
-                         "reaction_s"}
+    assert set(last) == {"n", "succeeded", "jammed", "worst_clearance_m", "worst_separation_m", "path_ratio",
+                         "path_ratio_worst", "time_ratio", "reaction_s"}
+    assert 0 < last["worst_separation_m"] < 1000  # two vehicles flew: measured, finite
     assert 0 < last["reaction_s"]["median"] <= last["reaction_s"]["max"] < 30  # tick to ACCEPTED, wall s
     assert last["n"] == 1 and last["succeeded"] == 1 and last["jammed"] == 0, r.stdout  # scenario 0 of seed 1: one 22 m jammer
     assert last["worst_clearance_m"] > 0
@@ -80,8 +81,10 @@ def test_totals_pool_over_every_vehicle_of_every_flight() -> None:
     b = {"ok": False, "clearance": None, "ratio": None, "worst": None, "jammed": 0, "flown_m": 0.0, "optimum_m": 0.0,
          "time_s": 0.0, "optimum_s": 0.0}
     c = {**a, "clearance": 1.5, "worst": 1.3, "jammed": 1, "flown_m": 300.0, "optimum_m": 200.0, "time_s": 50.0, "optimum_s": 40.0}
+    a, c = {**a, "separation": 4.0}, {**c, "separation": 7.5}  # b flew nothing: no separation
     t = totals(3, [a, b, c])
-    assert t == {"n": 3, "succeeded": 2, "jammed": 1, "worst_clearance_m": 1.5, "path_ratio": round(960 / 800, 4),
+    assert t == {"n": 3, "succeeded": 2, "jammed": 1, "worst_clearance_m": 1.5, "worst_separation_m": 4.0,
+                 "path_ratio": round(960 / 800, 4),
                  "path_ratio_worst": 1.3, "time_ratio": round(120 / 100, 4),
                  "reaction_s": {"median": None, "max": None}}
 
