@@ -61,7 +61,8 @@ def make_station(cfg: GcsConfig, estimator: Any = None, log: Callable[[str], Non
     """The sans-IO station (and its controller) for ``cfg``."""
     c = cfg
     settings = StationSettings(
-        home=Home(c.home.lat, c.home.lon, c.home.alt_m), alt_m=c.home.alt_m, source_system=c.source_system,
+        home=Home(c.home.lat, c.home.lon, c.home.alt_m), alt_m=c.home.alt_m, altitude_layers=c.altitude_layers,
+        layer_m=c.layer_m, source_system=c.source_system,
         telemetry_hz=c.telemetry_hz, heartbeat_timeout_s=c.heartbeat_timeout_s, discovery_s=c.discovery_s,
         vehicles=c.vehicles, swarm_size=c.swarm_size, comm_range_m=c.comm_range_m, p_tau=c.p_tau, k=c.k,
         speed_mps=c.speed_mps, command_speed=c.command_speed)

@@ -127,7 +127,12 @@ class GcsConfig(_Strict):
     swarm_size: int | None = Field(None, ge=1, le=250, description="vehicles in the whole formation when this GCS flies one part of a larger swarm whose other parts "
                                    "it hears over zenoh (gcs.edge.peers); slots go by global sysid order (default: the vehicles this GCS flies)")
     discovery_s: float = Field(3.0, gt=0, le=600, description="wall seconds to wait for vehicles when `vehicles` is not given (s)")
-    home: HomeModel = Field(default_factory=HomeModel, description="origin of the local frame; alt_m is the flight altitude")
+    home: HomeModel = Field(default_factory=HomeModel, description="origin of the local frame; alt_m is the flight altitude "
+                            "(of the lowest layer: `altitude_layers`)")
+    altitude_layers: int = Field(8, ge=1, le=64, description="vehicles fly in this many altitude layers, `layer_m` apart, by sysid "
+                                 "(sysid s at home.alt_m + layer_m * ((s - 1) mod layers)): two vehicles whose paths meet pass "
+                                 "one above the other (1: every vehicle at home.alt_m)")
+    layer_m: float = Field(3.0, ge=0, le=30, description="vertical distance between two altitude layers (m)")
     target: PointModel = Field(default_factory=lambda: PointModel(x=300.0, y=0.0), description="formation centre at the target (m)")
     formation: Literal[FORMATIONS] = Field("triangle", description="formation at the target")  # type: ignore[valid-type]
     spacing_m: float = Field(10.0, gt=0, le=1000, description="distance between neighbours in formation (m)")
@@ -165,6 +170,11 @@ class GcsConfig(_Strict):
         f = self.geofence
         if f is not None and self.home.alt_m > f.max_alt_m:
             raise ValueError(f"home.alt_m ({self.home.alt_m:g} m) is above geofence.max_alt_m ({f.max_alt_m:g} m)")
+        top = self.home.alt_m + self.layer_m * (self.altitude_layers - 1)
+        ceiling = min(f.max_alt_m if f is not None else MAX_FLIGHT_ALT_M, MAX_FLIGHT_ALT_M)
+        if top > ceiling:
+            raise ValueError(f"the top altitude layer (home.alt_m + layer_m * (altitude_layers - 1) = {top:g} m) is above "
+                             f"{'geofence.max_alt_m' if f is not None else 'the ceiling'} ({ceiling:g} m)")
         return self
 
 

@@ -59,7 +59,9 @@ class StationSettings:
     """What the station needs from the config, as plain values."""
 
     home: Home
-    alt_m: float  # flight altitude above home (m)
+    alt_m: float  # flight altitude above home (m), of the lowest layer
+    altitude_layers: int = 1  # vehicles fly in this many layers by sysid (``alt_of``)
+    layer_m: float = 0.0  # m between two layers
     source_system: int = 255
     telemetry_hz: float = 10.0
     heartbeat_timeout_s: float = 3.0  # wall s of silence before a vehicle is lost
@@ -71,6 +73,14 @@ class StationSettings:
     k: float = 1.0
     speed_mps: float = 5.0  # the planned cruise (m/s), which every vehicle is told (gcs.fleet.speed)
     command_speed: bool = True  # False: never send DO_CHANGE_SPEED (the vehicles' own cruise is measured)
+
+    def alt_of(self, sysid: int) -> float:
+        """Vehicle ``sysid``'s flight altitude above home (m): its layer, by sysid, so every part of a
+        larger swarm (``swarm_size``) gives a vehicle the same one. Paths that meet in the plane (lanes
+        converging on their slots, a re-plan across a neighbour's track) pass ``layer_m`` apart in height:
+        at one altitude two vehicles came within 0.05-3.6 m in every flight of a sweep (docs/PATHS.md,
+        ninth pass)."""
+        return self.alt_m + self.layer_m * ((int(sysid) - 1) % max(self.altitude_layers, 1))
 
 
 class Station:
@@ -84,7 +94,7 @@ class Station:
         lq = self.link_quality
         self.swarm = Swarm(s.home, s.comm_range_m, s.p_tau, s.k, own=(s.source_system, 190))
         self.modes = ModeKeeper(autopilot, s.source_system, link_quality=lq, kind_of=self.autopilot_kind)
-        self.flight = Flight(s.alt_m, s.telemetry_hz, s.source_system, link_quality=lq, modes=self.modes)
+        self.flight = Flight(s.alt_m, s.telemetry_hz, s.source_system, link_quality=lq, modes=self.modes, alt_of=s.alt_of)
         self.speeds = SpeedKeeper(s.speed_mps, self.modes.autopilot_of, (s.source_system, 190), lq, s.command_speed,
                                   asked_mode=self.modes.asked.get)
         self.uploader = Uploader(s.source_system, link_quality=lq, modes=self.modes, ground_amsl=self.ground_amsl,
@@ -218,7 +228,7 @@ class Station:
         v = self.swarm.vehicles.get(sysid)
         if v is None:
             return []
-        plan = MissionPlan.of(self.home, self.settings.alt_m, wps, version)
+        plan = MissionPlan.of(self.home, self.settings.alt_of(sysid), wps, version)
         in_flight = self.uploader.active_version(sysid) > 0
         out = self.uploader.upload(sysid, plan, in_flight, now, v.comp_id, urgent=urgent, decided_at=decided_at)
         self._events.append(PlanSent(sysid, t, plan.waypoints, reason))

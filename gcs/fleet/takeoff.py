@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -97,8 +98,9 @@ class Flight:
 
     def __init__(self, alt_m: float, telemetry_hz: float = 10.0, own_system: int = 255, own_component: int = 190,
                  link_quality: LinkQuality | None = None,
-                 modes: ModeKeeper | None = None) -> None:
+                 modes: ModeKeeper | None = None, alt_of: Callable[[int], float] | None = None) -> None:
         self.alt_m = alt_m
+        self.alt_of = alt_of or (lambda sysid: alt_m)  # each vehicle's flight altitude (its layer)
         self.telemetry_hz = telemetry_hz
         self.own = (own_system, own_component)
         # (RTT s, loss share) of a vehicle's link: command timeouts are sized from it
@@ -142,7 +144,7 @@ class Flight:
             return []
         if not self.modes.flown(seq.sysid):
             return self._refuse(seq)
-        seq.airborne = bool(seq.armed and (seq.alt_m or 0.0) >= READY_ALT_SHARE * self.alt_m)
+        seq.airborne = bool(seq.armed and (seq.alt_m or 0.0) >= READY_ALT_SHARE * self.alt_of(seq.sysid))
         seq.steps = deque(self._steps(seq))
         # flying already: the optional requests need not hold it up (as after a take-off)
         seq.phase, seq.wait_until = ("climbing" if seq.airborne else "starting"), None
@@ -162,7 +164,7 @@ class Flight:
         steps: list[_Step] = []
         ap = self.modes.autopilot_of(seq.sysid)
         if not seq.airborne:
-            alt = ap.command_alt(self.alt_m, seq.ground_amsl_m)
+            alt = ap.command_alt(self.alt_of(seq.sysid), seq.ground_amsl_m)
             where = (math.nan, math.nan, math.nan) if ap.amsl else (0.0, 0.0, 0.0)  # PX4: yaw, here
             steps += [
                 _Step("guided", M.MAV_CMD_DO_SET_MODE, (), True, mode=ap.guided),
@@ -222,7 +224,7 @@ class Flight:
     def update(self, sysid: int, alt_m: float, armed: bool) -> None:
         """Telemetry: a climbing vehicle near the flight altitude is ready."""
         seq = self.seqs.get(sysid)
-        if seq is not None and seq.phase == "climbing" and armed and alt_m >= READY_ALT_SHARE * self.alt_m:
+        if seq is not None and seq.phase == "climbing" and armed and alt_m >= READY_ALT_SHARE * self.alt_of(sysid):
             seq.phase = "ready"
 
     def ready(self, sysid: int) -> bool:

@@ -143,3 +143,12 @@ def test_unsafe_scenario_values_are_one_line_errors(data: dict, named: str) -> N
     with pytest.raises(ScenarioError) as e:
         parse_scenario(data, "s.toml")
     assert str(e.value).startswith(f"s.toml: {named}: "), str(e.value)
+
+
+def test_altitude_layers_stay_under_the_ceiling_and_each_sysid_has_its_own() -> None:
+    from gcs.app.assembly import make_station
+    st = make_station(GcsConfig()).settings  # 8 layers 3 m apart from home.alt_m (30 m)
+    assert [st.alt_of(s) for s in (1, 2, 6, 8, 9)] == [30.0, 33.0, 45.0, 51.0, 30.0]  # sysid 9 shares 1's layer
+    assert make_station(GcsConfig(altitude_layers=1)).settings.alt_of(6) == 30.0  # one layer: all at home.alt_m
+    with pytest.raises(ValueError, match=r"top altitude layer .*= 51 m\) is above geofence.max_alt_m \(40 m\)"):
+        GcsConfig(geofence={"min_x": -10, "max_x": 10, "min_y": -10, "max_y": 10, "max_alt_m": 40})

@@ -65,6 +65,15 @@ def test_the_demo_report_measures_the_paths_against_the_known_jammer_optimum(dem
     assert rep["path_ratio"] <= PAPER_PATH_RATIO, rep["path_ratio"]  # issue 14: fly tight
 
 
+def test_the_demo_flies_each_vehicle_in_its_own_altitude_layer(demo: dict[str, Any]) -> None:
+    # the config's defaults: 8 layers 3 m apart from 30 m, by sysid; in one layer two vehicles came within
+    # 0.05-3.6 m in every flight of a sweep, so the closest two now pass at least a layer apart
+    truth = json.loads((demo["out"] / "truth.json").read_text())
+    assert {s: round(v["alt_m"]) for s, v in truth["vehicles"].items()} == {str(s): 30 + 3 * (s - 1) for s in range(1, 7)}
+    rep = json.loads((demo["out"] / "report.json").read_text())
+    assert rep["min_separation_m"] >= 2.9 and len(rep["separation"]["sysids"]) == 2, rep["separation"]
+
+
 def test_the_demos_tlog_replays_every_vehicles_positions(demo: dict[str, Any]) -> None:
     assert demo["proc"].returncode == 0, demo["proc"].stderr[-2000:]
     sc = Scenario()
