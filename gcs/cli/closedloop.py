@@ -85,7 +85,7 @@ def fly(sc: Scenario, margin: float | None = None, estimator: Any = None, rng_se
     sent = np.zeros(n, dtype=np.int64)
     received = np.zeros(n, dtype=np.int64)
     slowed_s = 0.0  # vehicle s with some vehicle below the cruise
-    separation = math.inf  # the closest two vehicles came (m)
+    separation = math.inf  # the closest two vehicles came (m), in the plane: the closed loop flies no altitude
     t, end_t, first_t = 0.0, None, None
     while t < MAX_T_S:
         p_true = disruption(pos, jams)
