@@ -53,7 +53,11 @@ UNTANGLE_MAX_TRIES = 8
 # A crossing is removed at up to this much more flight in total (m): the search once sent a
 # vehicle 100 m round the far side of a zone to remove one of four crossings of a swarm that
 # had bunched up (issue 14); a plan with a crossing left flies on, re-planned as it untangles.
-CROSSING_COST_M = 50.0
+# 25, not 50, since the vehicles fly in altitude layers (gcs.fleet.station ``alt_of``): two whose
+# paths cross pass a layer apart, and at 50 m a crossing removed from an early, wide estimate sent
+# the formation's front vehicle alone round the far side for the whole flight (docs/PATHS.md, ninth
+# pass: sweeps 1.1046 -> 1.0873 and 1.1354 -> 1.1167, worst vehicle 1.47 -> 1.36 and 1.81 -> 1.39).
+CROSSING_COST_M = 25.0
 
 
 class PlanError(ValueError):
