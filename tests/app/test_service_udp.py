@@ -2,6 +2,7 @@
 the paper swarm behaving as PX4, and a mixed one (three of each), reach the target."""
 from __future__ import annotations
 
+import re
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -37,8 +38,13 @@ def _paper(autopilot: object) -> Scenario:
 def _regrouped_at_the_target(rep: dict) -> None:
     assert sorted(rep["reached"]) == [1, 2, 3, 4, 5, 6] and rep["jammed"] == [] and rep["regrouped"], rep
     # a caution (issue 19: the swarm slowed while loss rose near the jammer) is an alert that says
-    # why, and its end another; nothing else may be alerted
-    assert rep["min_clearance_m"] > 0 and [a for a in rep["alerts"] if not a.startswith("caution")] == [], rep
+    # why, and its end another; so is the speed keeper telling a vehicle again that still crawls at the
+    # caution's speed once it ended (a COMMAND_ACK names no speed: the superseded slow-down's ACK can be
+    # taken for the new speed's, gcs.fleet.speed "Held to it"; seen in CI on the mixed swarm, "sysid 3:
+    # flies 1.1 m/s, told 5.0 m/s: told again"); nothing else may be alerted
+    corrected = re.compile(r"sysid \d+: flies [\d.]+ m/s, told [\d.]+ m/s: told again$")
+    others = [a for a in rep["alerts"] if not a.startswith("caution") and not corrected.match(a)]
+    assert rep["min_clearance_m"] > 0 and others == [], rep
 
 
 def test_the_paper_swarm_behaving_as_px4_reaches_the_target(tmp_path: Path) -> None:
