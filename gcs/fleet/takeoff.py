@@ -99,8 +99,7 @@ class Flight:
     def __init__(self, alt_m: float, telemetry_hz: float = 10.0, own_system: int = 255, own_component: int = 190,
                  link_quality: LinkQuality | None = None,
                  modes: ModeKeeper | None = None, alt_of: Callable[[int], float] | None = None) -> None:
-        self.alt_m = alt_m
-        self.alt_of = alt_of or (lambda sysid: alt_m)  # each vehicle's flight altitude (its layer)
+        self.alt_of = alt_of or (lambda sysid: alt_m)  # each vehicle's flight altitude (its layer; default: all at alt_m)
         self.telemetry_hz = telemetry_hz
         self.own = (own_system, own_component)
         # (RTT s, loss share) of a vehicle's link: command timeouts are sized from it
